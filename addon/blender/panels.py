@@ -1,0 +1,34 @@
+"""The "ScanReel" tab of the 3D viewport sidebar: the parent panel and the mixin its sub-panels use.
+
+The sub-panels (Import, Mesh, Simplify, Film) live beside their operators in ``ops_*.py``;
+``draw()`` methods only lay out properties and operators, they never compute.
+"""
+
+import bpy
+
+
+class ScanReelPanelMixin:
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "ScanReel"
+
+
+class VIEW3D_PT_scanreel(ScanReelPanelMixin, bpy.types.Panel):
+    """Laser scan to film: import, mesh, simplify and render"""
+
+    bl_label = "ScanReel"
+
+    def draw(self, context):
+        layout = self.layout
+        obj = context.active_object
+        if obj is None:
+            layout.label(text="No active object", icon='INFO')
+            return
+        offset = obj.get("scanreel_offset")
+        layout.label(text=obj.name, icon='OUTLINER_OB_POINTCLOUD' if obj.type == 'POINTCLOUD'
+                     else 'OUTLINER_OB_MESH' if obj.type == 'MESH' else 'OBJECT_DATA')
+        if offset is not None:
+            layout.label(text="Offset: %.3f, %.3f, %.3f" % tuple(offset))
+
+
+classes = (VIEW3D_PT_scanreel,)
