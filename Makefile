@@ -48,7 +48,7 @@ extension: wheels
 	$(PY) $(BLENDER_EXT) build --source-dir . --output-dir dist
 
 bench: venv-bench
-	$(PY) -m pytest -q tests/bench -s
+	for f in tests/bench/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done
 
 clean:
 	rm -rf $(VENV) $(VENV42) wheels dist out .pytest_cache
