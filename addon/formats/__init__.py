@@ -1,8 +1,107 @@
-"""Scan file readers: bytes -> :class:`addon.core.scanset.ScanSet`. No bpy here.
+"""Scan file readers and writers: bytes <-> :class:`addon.core.scanset.ScanSet`. No bpy here.
 
-``read(path, **options)`` picks the reader from the file extension (filled by the import issue).
+``read(path, **options)`` picks the reader from the file extension and then applies the common
+options (subsampling, crop box, maximum range); ``write(path, scan_set)`` writes binary PLY, PTS
+or PTX. Format libraries (pye57, laspy) are imported only by the reader that needs them.
 """
 
-from .errors import ScanFormatError
+from __future__ import annotations
 
-__all__ = ["ScanFormatError"]
+from pathlib import Path
+
+from .errors import ScanFormatError
+from .filters import apply_options, recentre_offset
+
+__all__ = ["ScanFormatError", "read", "write", "READERS", "WRITERS", "apply_options",
+           "recentre_offset", "supported_extensions"]
+
+#: extension -> (module, function)
+READERS = {
+    ".pts": ("pts", "read_pts"),
+    ".ptx": ("ptx", "read_ptx"),
+    ".e57": ("e57", "read_e57"),
+    ".ply": ("ply", "read_ply"),
+    ".conf": ("ply", "read_conf"),
+    ".las": ("las", "read_las"),
+    ".laz": ("las", "read_las"),
+    ".xyz": ("xyz", "read_xyz"),
+    ".txt": ("xyz", "read_xyz"),
+    ".csv": ("xyz", "read_xyz"),
+}
+
+WRITERS = {
+    ".ply": ("ply", "write_ply"),
+    ".pts": ("pts", "write_pts"),
+    ".ptx": ("ptx", "write_ptx"),
+}
+
+#: Options handled by :func:`apply_options` after reading (the rest go to the reader).
+FILTER_OPTIONS = ("every_nth", "random_fraction", "voxel_size", "crop_min", "crop_max",
+                  "max_range", "seed")
+
+
+def supported_extensions() -> tuple[str, ...]:
+    return tuple(READERS)
+
+
+def _function(table, path, kind):
+    from importlib import import_module
+
+    ext = Path(path).suffix.lower()
+    if ext not in table:
+        known = " ".join(sorted(table))
+        raise ScanFormatError(path, f"unknown {kind} extension {ext or '(none)'!r}; use one of {known}")
+    module_name, func_name = table[ext]
+    module = import_module(f".{module_name}", __name__)
+    return getattr(module, func_name)
+
+
+def read(path, **options):
+    """Read a scan file into a :class:`~addon.core.scanset.ScanSet`.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.pts .ptx .e57 .ply .conf .las .laz .xyz .txt .csv``.
+    every_nth : int, optional
+        Keep every n-th point of each station (1 keeps all).
+    random_fraction : float, optional
+        Keep this fraction of the points, chosen at random with ``seed``.
+    voxel_size : float, optional
+        Keep one point (the first in file order) per cubic voxel of this edge length.
+    crop_min, crop_max : (3,) float, optional
+        Keep points inside this axis-aligned box of the common frame.
+    max_range : float, optional
+        Drop points farther than this from their station's scanner origin.
+    seed : int, optional
+        Random seed for ``random_fraction`` (default 0, so imports are repeatable).
+    **options
+        Passed to the reader (e.g. ``columns=``/``delimiter=`` for XYZ, ``scans=`` for E57).
+
+    Returns
+    -------
+    ScanSet
+
+    Raises
+    ------
+    ScanFormatError
+        (a ValueError) for a missing, unreadable or malformed file; the message names the file
+        and the line or element.
+    """
+    path = str(path)
+    if not Path(path).is_file():
+        raise ScanFormatError(path, "file not found")
+    filters = {k: options.pop(k) for k in FILTER_OPTIONS if k in options}
+    reader = _function(READERS, path, "scan file")
+    scan_set = reader(path, **options)
+    return apply_options(scan_set, **filters)
+
+
+def write(path, scan_set, **options):
+    """Write a scan set as binary PLY (``.ply``), PTS (``.pts``) or PTX (``.ptx``).
+
+    ``options`` go to the writer (``offset=`` adds a recentring offset back in float64 for PLY
+    and PTS). The target is written under a temporary name and renamed when complete.
+    """
+    writer = _function(WRITERS, str(path), "export")
+    writer(str(path), scan_set, **options)

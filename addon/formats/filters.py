@@ -1,0 +1,108 @@
+"""Point filters applied after reading (subsampling, crop box, range) and the recentring offset.
+
+All work on a :class:`~addon.core.scanset.ScanSet` through boolean masks and
+:meth:`ScanSet.subset`, so stations, grid indices and attributes stay aligned.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.scanset import ScanSet
+
+
+def every_nth_mask(scan_set: ScanSet, n: int) -> np.ndarray:
+    """(n_points,) bool keeping points 0, n, 2n, ... of each station."""
+    keep = np.zeros(scan_set.n_points, bool)
+    scans = scan_set.scans or []
+    if not scans:
+        keep[::n] = True
+        return keep
+    for scan in scans:
+        keep[scan.start:scan.stop:n] = True
+    return keep
+
+
+def voxel_mask(positions: np.ndarray, size: float) -> np.ndarray:
+    """(n,) bool keeping the first point (file order) in every cube of edge ``size``."""
+    if len(positions) == 0:
+        return np.zeros(0, bool)
+    cells = np.floor((positions - positions.min(axis=0)) / size).astype(np.int64)
+    dims = cells.max(axis=0) + 1
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) < 2.0 ** 62:
+        keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+        _, first = np.unique(keys, return_index=True)
+    else:
+        _, first = np.unique(cells, axis=0, return_index=True)
+    keep = np.zeros(len(positions), bool)
+    keep[first] = True
+    return keep
+
+
+def apply_options(scan_set: ScanSet, *, every_nth=None, random_fraction=None, voxel_size=None,
+                  crop_min=None, crop_max=None, max_range=None, seed=0) -> ScanSet:
+    """Return ``scan_set`` filtered by the given options (unchanged when none apply).
+
+    Order: range and crop first (they are geometric), then every-nth, random and voxel
+    subsampling of what is left. See :func:`addon.formats.read` for the meaning of each.
+    """
+    keep = None
+
+    def combine(mask):
+        nonlocal keep
+        keep = mask if keep is None else keep & mask
+
+    if max_range is not None:
+        if max_range <= 0:
+            raise ValueError(f"max_range must be positive, got {max_range}")
+        mask = np.ones(scan_set.n_points, bool)
+        for scan in scan_set.scans:
+            d = scan_set.positions[scan.slice] - np.asarray(scan.origin, np.float64)
+            mask[scan.slice] = np.einsum("ij,ij->i", d, d) <= float(max_range) ** 2
+        combine(mask)
+    if crop_min is not None or crop_max is not None:
+        lo = np.full(3, -np.inf) if crop_min is None else np.asarray(crop_min, np.float64)
+        hi = np.full(3, np.inf) if crop_max is None else np.asarray(crop_max, np.float64)
+        if np.any(lo > hi):
+            raise ValueError(f"crop box is empty: min {lo.tolist()} > max {hi.tolist()}")
+        p = scan_set.positions
+        combine(np.all((p >= lo) & (p <= hi), axis=1))
+    if keep is not None:
+        scan_set = scan_set.subset(keep)
+        keep = None
+    if every_nth is not None and int(every_nth) != 1:
+        if int(every_nth) < 1:
+            raise ValueError(f"every_nth must be at least 1, got {every_nth}")
+        combine(every_nth_mask(scan_set, int(every_nth)))
+    if random_fraction is not None and random_fraction < 1.0:
+        if not 0.0 < random_fraction <= 1.0:
+            raise ValueError(f"random_fraction must be in (0, 1], got {random_fraction}")
+        rng = np.random.default_rng(seed)
+        combine(rng.random(scan_set.n_points) < float(random_fraction))
+    if keep is not None:
+        scan_set = scan_set.subset(keep)
+        keep = None
+    if voxel_size is not None and voxel_size > 0:
+        scan_set = scan_set.subset(voxel_mask(scan_set.positions, float(voxel_size)))
+    return scan_set
+
+
+def recentre_offset(positions: np.ndarray, step: float = 1.0) -> np.ndarray:
+    """A round offset to subtract before float32: the bbox minimum floored to ``step``.
+
+    Near 10^7 m float32 spacing is 1 m, so survey coordinates must be moved near the origin
+    before Blender stores them. Flooring to a round number keeps the offset readable and exact
+    in float64. Coordinates already within 1 km of the origin get a zero offset.
+
+    Returns
+    -------
+    (3,) float64
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    if len(positions) == 0:
+        return np.zeros(3)
+    lo = positions.min(axis=0)
+    hi = positions.max(axis=0)
+    if np.all(np.abs(lo) < 1000.0) and np.all(np.abs(hi) < 1000.0):
+        return np.zeros(3)
+    return np.floor(lo / step) * step

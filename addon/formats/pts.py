@@ -1,0 +1,203 @@
+"""Leica PTS: unstructured ASCII points, ``x y z [intensity] [r g b]``, one or more blocks.
+
+Each block starts with a line holding its point count, then that many point lines. Intensity is
+Leica's -2048..2047 (other writers use 0..1 or 0..255; the range decides, see
+:func:`addon.formats.ptx._intensity_to_unit`). A file without count lines (first line already has
+3+ values) is read to its end as one block. Every block becomes one :class:`Scan` with identity
+pose (PTS is already registered).
+
+Parsing goes through :class:`addon.formats.text.NumericText`: the count line lets us preallocate
+the final arrays, and each parsed chunk is converted into them at once, so peak memory stays
+close to the arrays themselves.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..core.scanset import Scan, ScanSet
+from .errors import ScanFormatError
+from .ptx import _intensity_to_unit, _format_rows, check_finite
+from .text import NumericText
+
+#: Shortest possible point line, ``0 0 0\n``: bounds what a header count can claim.
+MIN_LINE_BYTES = 6
+
+
+class _Columns:
+    """Final arrays of one block, filled chunk by chunk from the parser's (k, w) blocks."""
+
+    def __init__(self, path, capacity):
+        self.path = path
+        self.capacity = capacity
+        self.n_values = None
+        self.positions = np.empty((capacity, 3), np.float64)
+        self.intensity = None
+        self.colors = None
+        self.count = 0
+
+    def grow(self, need):
+        if need <= self.capacity:
+            return
+        self.capacity = max(need, int(self.capacity * 1.5) + 1024)
+        self.positions = np.resize(self.positions, (self.capacity, 3))
+        if self.intensity is not None:
+            self.intensity = np.resize(self.intensity, self.capacity)
+        if self.colors is not None:
+            self.colors = np.resize(self.colors, (self.capacity, 3))
+
+    def __call__(self, block, row0, n_values):
+        if self.n_values is None:
+            if n_values not in (3, 4, 6, 7):
+                raise ScanFormatError(self.path, f"point lines have {n_values} values; expected "
+                                      f"x y z [intensity] [r g b]")
+            self.n_values = n_values
+            if n_values in (4, 7):
+                self.intensity = np.empty(self.capacity, np.float32)
+            if n_values in (6, 7):
+                self.colors = np.empty((self.capacity, 3), np.uint8)
+        k = len(block)
+        self.grow(row0 + k)
+        check_finite(self.path, block, "point")
+        sl = slice(row0, row0 + k)
+        self.positions[sl] = block[:, :3]
+        if self.intensity is not None:
+            self.intensity[sl] = block[:, 3]
+        if self.colors is not None:
+            rgb = block[:, -3:]
+            if rgb.min() < 0 or rgb.max() > 255:
+                bad = int(np.argmax(((rgb < 0) | (rgb > 255)).any(axis=1)))
+                raise ScanFormatError(self.path, f"RGB values must lie in 0..255 (point {row0 + bad})")
+            self.colors[sl] = rgb
+        self.count = row0 + k
+
+    def trimmed(self):
+        n = self.count
+        pick = lambda a: None if a is None else a[:n]  # noqa: E731
+        return self.positions[:n], pick(self.intensity), pick(self.colors)
+
+
+def read_pts(path, **_ignored) -> ScanSet:
+    """Read a PTS file.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    ScanSet
+        ``positions`` (n, 3) float64, ``intensity`` (n,) float32 0..1 if the file has it,
+        ``colors`` (n, 3) uint8 if it has RGB, one identity-pose :class:`Scan` per block.
+
+    Raises
+    ------
+    ScanFormatError
+        Empty or binary file, a count that disagrees with the data, truncation, a wrong number of
+        values on a line, non-numeric tokens, NaN/inf, RGB outside 0..255.
+    """
+    path = str(path)
+    stem = Path(path).stem
+    parts = []
+    with NumericText(path, "PTS") as text:
+        if text.at_end():
+            raise ScanFormatError(path, "empty file: no PTS points")
+        last_count = None
+        while not text.at_end():
+            count_line = text.line + 1
+            first = text.read_line(0, what="count")
+            if len(first) == 1:
+                count = first[0]
+                if count != int(count) or count < 0:
+                    raise ScanFormatError(path, f"the point count must be a non-negative integer, got "
+                                          f"{count:g}", line=count_line)
+                count = int(count)
+                if count * MIN_LINE_BYTES > text.size:
+                    raise ScanFormatError(path, f"header says {count} points, more than a "
+                                          f"{text.size}-byte file can hold", line=count_line)
+                last_count = (count_line, count)
+                columns = _Columns(path, count)
+                text.read_rows(count, 0, width=7, sink=columns)
+                if columns.count < count:
+                    raise ScanFormatError(path, f"truncated: the count on line {count_line} says {count} "
+                                          f"points, the file ends after {columns.count}", line=text.line)
+            else:
+                if parts:
+                    raise ScanFormatError(path, f"the count on line {last_count[0]} says "
+                                          f"{last_count[1]} points, but more point lines follow",
+                                          line=count_line)
+                # No count line: the first point is already parsed, the rest go to the end.
+                columns = _Columns(path, max(1024, text.size // 40))
+                columns(first[None, :], 0, len(first))
+                remaining = _Shifted(columns, 1)
+                text.read_rows(-1, len(first), width=7, sink=remaining)
+            parts.append(columns.trimmed())
+    positions = np.concatenate([p[0] for p in parts]) if len(parts) > 1 else parts[0][0]
+    intensity = colors = None
+    metadata = {"format": "PTS"}
+    if all(p[1] is not None for p in parts):
+        raw = np.concatenate([p[1] for p in parts]) if len(parts) > 1 else parts[0][1]
+        intensity, metadata["intensity_encoding"] = _intensity_to_unit(raw)
+    if all(p[2] is not None for p in parts):
+        colors = np.concatenate([p[2] for p in parts]) if len(parts) > 1 else parts[0][2]
+    scans, cursor = [], 0
+    for k, part in enumerate(parts):
+        n = len(part[0])
+        scans.append(Scan(f"{stem}_{k}" if len(parts) > 1 else stem, np.eye(4), np.zeros(3),
+                          cursor, cursor + n))
+        cursor += n
+    scan_set = ScanSet(positions, colors, intensity, None, scans, path, metadata)
+    scan_set.validate()
+    return scan_set
+
+
+class _Shifted:
+    """Sink wrapper that offsets row numbers (the first row was parsed separately)."""
+
+    def __init__(self, sink, shift):
+        self.sink, self.shift = sink, shift
+
+    def __call__(self, block, row0, n_values):
+        self.sink(block, row0 + self.shift, n_values)
+
+
+def write_pts(path, scan_set: ScanSet, offset=None) -> None:
+    """Write a scan set as one PTS block: ``x y z intensity r g b`` (fields present only).
+
+    Intensity is written in Leica's -2048..2047 integer convention. The file is written beside
+    the target and renamed at the end, so a failure never leaves a half-written file.
+
+    Parameters
+    ----------
+    path : str or Path
+    scan_set : ScanSet
+        Not modified. Positions are written with 6 decimals (1 micrometre).
+    offset : (3,) float, optional
+        Added to the positions before writing (float64), e.g. a Blender object's recentring offset.
+    """
+    path = str(path)
+    positions = np.asarray(scan_set.positions, dtype=np.float64)
+    if offset is not None:
+        positions = positions + np.asarray(offset, dtype=np.float64)
+    columns = [positions]
+    fmt = "%.6f %.6f %.6f"
+    if scan_set.intensity is not None:
+        leica = np.round(np.asarray(scan_set.intensity, np.float64) * 4095.0) - 2048.0
+        columns.append(np.clip(leica, -2048, 2047)[:, None])
+        fmt += " %d"
+    if scan_set.colors is not None:
+        columns.append(np.asarray(scan_set.colors, np.float64))
+        fmt += " %d %d %d"
+    tmp_path = path + ".part"
+    try:
+        with open(tmp_path, "w", encoding="ascii", newline="\n") as out:
+            out.write(f"{len(positions)}\n")
+            for start in range(0, len(positions), 1 << 20):
+                block = np.hstack([c[start:start + (1 << 20)] for c in columns])
+                _format_rows(fmt + "\n", block, out)
+        Path(tmp_path).replace(path)
+    except BaseException:
+        Path(tmp_path).unlink(missing_ok=True)
+        raise

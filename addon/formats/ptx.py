@@ -1,0 +1,253 @@
+"""Leica PTX: structured (gridded) scans, one or more stations per file, ASCII.
+
+Each station is a 10-line header followed by ``columns * rows`` point lines::
+
+    columns
+    rows
+    sx sy sz                 scanner position (registered)
+    ax ay az                 scanner axis X  \\
+    bx by bz                 scanner axis Y   > rotation, as rows
+    cx cy cz                 scanner axis Z  /
+    m00 m01 m02 0            4x4 transform in row-vector layout:
+    m10 m11 m12 0              p_common = p_local . M[:3, :3] + M[3, :3]
+    m20 m21 m22 0
+    tx  ty  tz  1
+    x y z intensity [r g b]  columns * rows lines, column by column, each column bottom to top
+
+A line ``0 0 0 ...`` is a missing return (Cyclone writes ``0 0 0 0.500000 0 0 0``). Points are in
+the scanner's local frame; the reader registers them with the 4x4 (column-vector pose = M^T), keeps
+only the returns and records each one's grid cell ``row * columns + column``.
+
+Reference: Leica Cyclone "PTX format" notes; libptx (github.com/srajotte/libptx).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..core.scanset import Scan, ScanSet
+from .errors import ScanFormatError
+from .text import NumericText
+
+#: Text of a missing return, as Cyclone writes it.
+MISSING_LINE = "0 0 0 0.500000 0 0 0"
+
+
+def _intensity_to_unit(raw: np.ndarray) -> tuple[np.ndarray, str]:
+    """Scale raw intensities to 0..1 and name the encoding that was detected.
+
+    Leica writes -2048..2047 in PTS (and a few PTX writers do too); others write 0..1, 0..255
+    or 0..65535. The range decides, since no header says.
+    """
+    raw = np.asarray(raw, dtype=np.float32)
+    if raw.size == 0:
+        return raw, "unit"
+    lo, hi = float(raw.min()), float(raw.max())
+    if lo < 0.0:
+        return np.clip((raw + 2048.0) / 4095.0, 0.0, 1.0).astype(np.float32), "leica_12bit"
+    if hi <= 1.0:
+        return raw, "unit"
+    if hi <= 255.0:
+        return (raw / 255.0).astype(np.float32), "8bit"
+    if hi <= 4095.0:
+        return (raw / 4095.0).astype(np.float32), "12bit"
+    return np.clip(raw / 65535.0, 0.0, 1.0).astype(np.float32), "16bit"
+
+
+def check_finite(path, values, what="point"):
+    """Raise ScanFormatError naming the first row with NaN or inf (e.g. from ``1e999``)."""
+    bad = ~np.isfinite(values).all(axis=1) if values.ndim == 2 else ~np.isfinite(values)
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise ScanFormatError(path, f"non-finite value (NaN or inf) in {what} {row}")
+
+
+def _read_header(text: NumericText, station: int):
+    """The 10 header lines of one station, or None at a clean end of file."""
+    if text.at_end():
+        return None
+    first_line = text.line + 1
+    cols = text.read_line(1, what=f"station {station} header (columns)")
+    rows = text.read_line(1, what=f"station {station} header (rows)")
+    if rows is None:
+        raise ScanFormatError(text.path, f"station {station} header is truncated", line=first_line)
+    block3, _ = text.read_rows(4, 3, what=f"station {station} header (position/axes)")
+    block4, _ = text.read_rows(4, 4, what=f"station {station} header (4x4 transform)")
+    if len(block3) < 4 or len(block4) < 4:
+        raise ScanFormatError(text.path, f"station {station} header is truncated", line=text.line)
+    n_cols, n_rows = cols[0], rows[0]
+    if n_cols != int(n_cols) or n_rows != int(n_rows) or n_cols < 0 or n_rows < 0:
+        raise ScanFormatError(text.path, f"station {station}: columns/rows must be non-negative "
+                              f"integers, got {n_cols:g} x {n_rows:g}", line=first_line)
+    n_cols, n_rows = int(n_cols), int(n_rows)
+    if n_cols * n_rows * 6 > text.size:
+        raise ScanFormatError(text.path, f"station {station}: header says {n_cols} x {n_rows} points, "
+                              f"more than the file can hold", line=first_line)
+    matrix = block4
+    if not np.allclose(matrix[:3, 3], 0.0, atol=1e-6) or abs(matrix[3, 3] - 1.0) > 1e-6:
+        raise ScanFormatError(text.path, f"station {station}: the 4x4 transform must end each row with "
+                              f"0 and the last with 1 (row-vector layout)", line=first_line + 6)
+    pose = np.ascontiguousarray(matrix.T)
+    return n_cols, n_rows, block3[0].copy(), block3[1:4].copy(), pose, first_line
+
+
+def read_ptx(path, *, max_range=None, **_ignored) -> ScanSet:
+    """Read every station of a PTX file.
+
+    Parameters
+    ----------
+    path : str or Path
+    max_range : float, optional
+        Drop returns farther than this from their scanner (in file units).
+
+    Returns
+    -------
+    ScanSet
+        ``positions`` (n, 3) float64 in the common frame; ``intensity`` (n,) float32 0..1;
+        ``colors`` (n, 3) uint8 when every station has RGB; one :class:`Scan` per station with
+        ``grid_shape = (rows, columns)`` and ``grid_index`` (k,) int64 ``row * columns + column``.
+        ``metadata["scanner_axes"]`` keeps each station's header axes.
+
+    Raises
+    ------
+    ScanFormatError
+        Empty or binary file, truncated station, wrong value counts, non-numeric tokens, NaN.
+    """
+    path = str(path)
+    positions, intensities, colors, scans, axes = [], [], [], [], []
+    with NumericText(path, "PTX") as text:
+        station = 0
+        while True:
+            header = _read_header(text, station)
+            if header is None:
+                break
+            n_cols, n_rows, position, axis_rows, pose, header_line = header
+            n_cells = n_cols * n_rows
+            values, n_values = text.read_rows(n_cells, 0, width=7, what=f"station {station} point")
+            if len(values) < n_cells:
+                raise ScanFormatError(path, f"station {station} is truncated: header (line {header_line}) "
+                                      f"says {n_cols} x {n_rows} = {n_cells} points, found {len(values)}",
+                                      line=text.line)
+            if n_cells and n_values not in (3, 4, 6, 7):
+                raise ScanFormatError(path, f"station {station}: point lines have {n_values} values; "
+                                      f"expected x y z [intensity] [r g b]", line=header_line + 10)
+            check_finite(path, values, f"station {station} point")
+            xyz = values[:, :3]
+            keep = np.any(xyz != 0.0, axis=1)
+            if max_range is not None:
+                keep &= np.einsum("ij,ij->i", xyz, xyz) <= float(max_range) ** 2
+            cell = np.flatnonzero(keep)
+            # Lines run column by column, each column bottom to top.
+            column, row = np.divmod(cell, max(n_rows, 1))
+            grid_index = (row * n_cols + column).astype(np.int64)
+            local = xyz[keep]
+            positions.append(local @ pose[:3, :3].T + pose[:3, 3])
+            if n_values in (4, 7):
+                intensities.append(values[keep, 3].astype(np.float32))
+            else:
+                intensities.append(None)
+            colors.append(values[keep, -3:] if n_values in (6, 7) else None)
+            start = sum(len(p) for p in positions[:-1])
+            scans.append(Scan(f"{Path(path).stem}_{station}", pose, position, start,
+                              start + len(local), (n_rows, n_cols), grid_index))
+            axes.append(axis_rows)
+            station += 1
+    if not scans:
+        raise ScanFormatError(path, "empty file: no PTX station found")
+    all_positions = np.concatenate(positions) if positions else np.empty((0, 3))
+    metadata = {"format": "PTX", "scanner_axes": axes}
+    intensity = None
+    if all(i is not None for i in intensities):
+        intensity, metadata["intensity_encoding"] = _intensity_to_unit(np.concatenate(intensities))
+    color = None
+    if all(c is not None for c in colors):
+        rgb = np.concatenate(colors)
+        if rgb.size and (rgb.min() < 0 or rgb.max() > 255):
+            raise ScanFormatError(path, "RGB values must lie in 0..255")
+        color = rgb.astype(np.uint8)
+    scan_set = ScanSet(all_positions, color, intensity, None, scans, path, metadata)
+    scan_set.validate()
+    return scan_set
+
+
+def _format_rows(fmt: str, values: np.ndarray, out, block=200_000):
+    """Write rows of ``values`` with ``fmt`` (one line per row) in blocks, without per-row calls."""
+    for start in range(0, len(values), block):
+        chunk = values[start:start + block]
+        out.write((fmt * len(chunk)) % tuple(chunk.ravel().tolist()))
+
+
+def write_ptx(path, scan_set: ScanSet) -> None:
+    """Write a scan set as PTX, one station per :class:`Scan`.
+
+    Points are written in each station's local frame (inverse of ``Scan.pose``); the header holds
+    the origin, the pose's axes and the 4x4 in Leica's row-vector layout. Cells without a point
+    are written ``0 0 0 0.500000 0 0 0`` (or ``0 0 0 0.500000`` without colour). Intensity is
+    written as 0..1 (0.5 when the scan set has none); RGB only when ``colors`` is set.
+    A station without a grid is written as one column of ``n`` rows.
+
+    Parameters
+    ----------
+    path : str or Path
+    scan_set : ScanSet
+        Not modified.
+
+    Raises
+    ------
+    ValueError
+        A station's grid indices are out of range or repeated.
+    """
+    path = str(path)
+    scan_set.validate()
+    scans = scan_set.scans or [Scan("scan", np.eye(4), np.zeros(3), 0, scan_set.n_points)]
+    has_rgb = scan_set.colors is not None
+    n_values = 7 if has_rgb else 4
+    fmt = "%.6f %.6f %.6f %.6f %d %d %d\n" if has_rgb else "%.6f %.6f %.6f %.6f\n"
+    tmp_path = path + ".part"
+    try:
+        with open(tmp_path, "w", encoding="ascii", newline="\n") as out:
+            for scan in scans:
+                sl = scan.slice
+                if scan.grid_shape is not None and scan.grid_index is not None:
+                    n_rows, n_cols = (int(v) for v in scan.grid_shape)
+                    cells = np.asarray(scan.grid_index, dtype=np.int64)
+                else:
+                    n_rows, n_cols = scan.n_points, 1
+                    cells = np.arange(scan.n_points, dtype=np.int64)
+                n_cells = n_rows * n_cols
+                if len(cells) and (cells.min() < 0 or cells.max() >= n_cells):
+                    raise ValueError(f"{path}: station {scan.name!r} has grid indices outside "
+                                     f"{n_rows} x {n_cols}")
+                if len(np.unique(cells)) != len(cells):
+                    raise ValueError(f"{path}: station {scan.name!r} has two points in one grid cell")
+                pose = np.asarray(scan.pose, dtype=np.float64)
+                inverse = np.linalg.inv(pose)
+                local = scan_set.positions[sl] @ inverse[:3, :3].T + inverse[:3, 3]
+                # Line k holds cell (row, column) = (k % rows, k // rows).
+                row, column = np.divmod(cells, n_cols)
+                line = column * n_rows + row
+                table = np.zeros((n_cells, n_values), np.float64)
+                table[:, 3] = 0.5
+                table[line, :3] = local
+                if scan_set.intensity is not None:
+                    table[line, 3] = scan_set.intensity[sl]
+                if has_rgb:
+                    table[line, 4:7] = scan_set.colors[sl]
+                # A real point at exactly (0, 0, 0) would read back as missing: nudge it.
+                at_zero = np.flatnonzero(~np.any(table[line, :3] != 0.0, axis=1))
+                table[line[at_zero], 0] = 1e-6
+                origin = np.asarray(scan.origin, dtype=np.float64)
+                out.write(f"{n_cols}\n{n_rows}\n")
+                out.write("%.6f %.6f %.6f\n" % tuple(origin))
+                for axis in pose[:3, :3].T:
+                    out.write("%.9f %.9f %.9f\n" % tuple(axis))
+                matrix = pose.T
+                for r in range(4):
+                    out.write("%.9f %.9f %.9f %.9f\n" % tuple(matrix[r]))
+                _format_rows(fmt, table, out)
+        Path(tmp_path).replace(path)
+    except BaseException:
+        Path(tmp_path).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,372 @@
+"""Chunked parsing of whitespace/comma separated numeric text (PTS, PTX, XYZ, ASCII PLY).
+
+The file is read in fixed-size byte chunks cut at line ends, and a small numba kernel turns the
+bytes of each chunk straight into a (rows, columns) float64 block: no Python string or float
+object is ever made per value, and only one chunk of text is alive at a time, so peak memory
+stays near the size of the final arrays. The kernel counts lines and checks that every row has
+the same number of tokens, so errors can name the line.
+
+Number syntax: optional sign, digits, optional fraction, optional exponent. Values are rebuilt
+from an integer mantissa and a power of ten (Clinger's fast path): exact for up to 15-16
+significant digits and |exponent| <= 22, which covers every scanner export we know of.
+Separators are space, tab, comma and semicolon; ``\\r`` is ignored, so CRLF files work.
+
+Reference: W. D. Clinger, "How to read floating point numbers accurately", PLDI 1990.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from numba import njit
+
+from .errors import ScanFormatError
+
+#: Bytes read per chunk. 16 MiB keeps the text buffer small next to a 12 M-point scan's arrays.
+CHUNK_BYTES = 1 << 24
+
+#: Kernel status codes.
+OK, BAD_TOKEN, BAD_COUNT = 0, 1, 2
+
+_POW10 = np.array([10.0 ** k for k in range(23)])
+
+
+@njit(cache=True, nogil=True)
+def _parse_block(buf, pos, end, final, out, max_rows, n_cols):
+    """Parse lines of ``buf[pos:end]`` into ``out`` rows.
+
+    Parameters
+    ----------
+    buf : (k,) uint8
+    pos, end : int
+        Byte range to parse.
+    final : bool
+        True when ``end`` is the end of the file (a last line without ``\\n`` is complete).
+    out : (r, w) float64
+        Receives the values; tokens beyond column ``w`` are counted but not stored.
+    max_rows : int
+        Stop after this many non-blank lines (at most ``r``).
+    n_cols : int
+        Required tokens per line, or 0 to take the first non-blank line's count.
+
+    Returns
+    -------
+    pos : int
+        Byte offset after the last complete line parsed (start of the bad line on error).
+    rows : int
+        Non-blank lines stored.
+    lines : int
+        Lines consumed, blank ones included (on error, the bad line is not counted).
+    status : int
+        OK, BAD_TOKEN (a token is not a number) or BAD_COUNT (wrong token count).
+    n_cols : int
+        The token count per line (detected if 0 was given).
+    bad_count : int
+        Tokens on the bad line for BAD_COUNT (0 otherwise).
+    """
+    pow10 = _POW10
+    width = out.shape[1]
+    rows = 0
+    lines = 0
+    while rows < max_rows:
+        line_start = pos
+        k = 0
+        p = pos
+        complete = False
+        while True:
+            # Skip separators: space, tab, \r, comma, semicolon.
+            while p < end:
+                c = buf[p]
+                if c == 32 or c == 9 or c == 13 or c == 44 or c == 59:
+                    p += 1
+                else:
+                    break
+            if p >= end:
+                break
+            c = buf[p]
+            if c == 10:
+                p += 1
+                complete = True
+                break
+            # One number.
+            neg = False
+            if c == 45:
+                neg = True
+                p += 1
+            elif c == 43:
+                p += 1
+            mant = 0
+            ndig = 0
+            exp10 = 0
+            seen = False
+            while p < end:
+                d = buf[p] - 48
+                if d < 0 or d > 9:
+                    break
+                seen = True
+                if ndig < 18:
+                    mant = mant * 10 + d
+                    if mant > 0:
+                        ndig += 1
+                else:
+                    exp10 += 1
+                p += 1
+            if p < end and buf[p] == 46:
+                p += 1
+                while p < end:
+                    d = buf[p] - 48
+                    if d < 0 or d > 9:
+                        break
+                    seen = True
+                    if ndig < 18:
+                        mant = mant * 10 + d
+                        exp10 -= 1
+                        if mant > 0:
+                            ndig += 1
+                    p += 1
+            if p < end and (buf[p] == 101 or buf[p] == 69):
+                p += 1
+                eneg = False
+                if p < end and (buf[p] == 45 or buf[p] == 43):
+                    eneg = buf[p] == 45
+                    p += 1
+                e = 0
+                eseen = False
+                while p < end:
+                    d = buf[p] - 48
+                    if d < 0 or d > 9:
+                        break
+                    eseen = True
+                    if e < 10000:
+                        e = e * 10 + d
+                    p += 1
+                if not eseen:
+                    seen = False
+                exp10 += -e if eneg else e
+            if p < end:
+                c = buf[p]
+                if not (c == 32 or c == 9 or c == 13 or c == 44 or c == 59 or c == 10):
+                    seen = False
+            elif not final:
+                # The token may continue in the next chunk: re-read this line then.
+                break
+            if not seen:
+                return line_start, rows, lines, BAD_TOKEN, n_cols, k
+            value = float(mant)
+            if exp10 < 0:
+                if exp10 >= -22:
+                    value = value / pow10[-exp10]
+                else:
+                    value = value / 10.0 ** (-exp10)
+            elif exp10 > 0:
+                if exp10 <= 22:
+                    value = value * pow10[exp10]
+                else:
+                    value = value * 10.0 ** exp10
+            if neg:
+                value = -value
+            if k < width:
+                out[rows, k] = value
+            k += 1
+        if not complete:
+            if p >= end and final and k > 0:
+                complete = True  # last line without a newline
+            else:
+                if p >= end and final:
+                    pos = end  # trailing separators only
+                else:
+                    pos = line_start
+                break
+        pos = p
+        lines += 1
+        if k == 0:
+            continue
+        if n_cols == 0:
+            n_cols = k
+        elif k != n_cols:
+            return line_start, rows, lines - 1, BAD_COUNT, n_cols, k
+        rows += 1
+    return pos, rows, lines, OK, n_cols, 0
+
+
+def _looks_binary(head: bytes) -> bool:
+    """True when a file's first bytes are not plain text (NUL or many control bytes)."""
+    if not head:
+        return False
+    if b"\x00" in head:
+        return True
+    control = sum(1 for b in head if b < 32 and b not in (9, 10, 13))
+    return control > len(head) // 100
+
+
+class NumericText:
+    """Sequential reader of numeric lines from a text file, one byte chunk in memory at a time.
+
+    Parameters
+    ----------
+    path : str or Path
+    format_name : str
+        Used in messages ("PTS", "PTX", ...).
+    start : int
+        Byte offset to start at (e.g. after a PLY header).
+    chunk_bytes : int
+
+    Attributes
+    ----------
+    line : int
+        Number of lines consumed so far; the next line is ``line + 1`` (1-based, counted from
+        ``first_line``).
+    """
+
+    def __init__(self, path, format_name, start=0, first_line=0, chunk_bytes=CHUNK_BYTES):
+        self.path = str(path)
+        self.format_name = format_name
+        self.size = os.path.getsize(self.path)
+        self.file = open(self.path, "rb")
+        self.file.seek(start)
+        self.buf = np.empty(chunk_bytes, np.uint8)
+        self.pos = 0
+        self.end = 0
+        self.eof = False
+        self.line = first_line
+        self._fill()
+        if start == 0 and _looks_binary(self.buf[:min(self.end, 4096)].tobytes()):
+            self.close()
+            raise ScanFormatError(self.path, f"this is a binary file, not ASCII {format_name} text")
+
+    def close(self):
+        self.file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def _fill(self) -> bool:
+        """Move the unparsed tail to the front and read more; False at end of file."""
+        if self.eof:
+            return False
+        tail = self.end - self.pos
+        if tail >= len(self.buf):
+            # A single line longer than the whole buffer: grow it.
+            self.buf = np.concatenate([self.buf, np.empty(len(self.buf), np.uint8)])
+        if tail:
+            self.buf[:tail] = self.buf[self.pos:self.end]
+        view = memoryview(self.buf)[tail:]
+        got = self.file.readinto(view)
+        self.pos, self.end = 0, tail + got
+        if got == 0:
+            self.eof = True
+        return got > 0
+
+    def at_end(self) -> bool:
+        """True when only blank lines remain."""
+        while True:
+            while self.pos < self.end and self.buf[self.pos] in (32, 9, 13, 10):
+                if self.buf[self.pos] == 10:
+                    self.line += 1
+                self.pos += 1
+            if self.pos < self.end:
+                return False
+            if not self._fill():
+                return True
+
+    def _bad_line_text(self, pos) -> str:
+        stop = pos
+        limit = min(self.end, pos + 200)
+        while stop < limit and self.buf[stop] != 10:
+            stop += 1
+        return self.buf[pos:stop].tobytes().decode("latin-1").strip()
+
+    def read_rows(self, n_rows, n_cols=0, *, width=None, what="point", sink=None, block_rows=1 << 20):
+        """Parse the next ``n_rows`` non-blank lines (fewer only at end of file).
+
+        Parameters
+        ----------
+        n_rows : int
+            Lines wanted; ``-1`` reads to the end of the file.
+        n_cols : int
+            Tokens every line must have, 0 to take the count of the first line.
+        width : int, optional
+            Columns to keep (default ``n_cols``, or 32 when detecting).
+        what : str
+            Name of a row in messages ("point", "header").
+        sink : callable(block (k, width) float64, row0 int, n_cols int), optional
+            Receives the parsed blocks one at a time instead of collecting them, so a caller can
+            convert them into its final arrays and let each block go.
+        block_rows : int
+            Rows per block handed to ``sink``.
+
+        Returns
+        -------
+        values : (k, width) float64 or None
+            The rows (None when ``sink`` is given).
+        n_cols : int
+            Tokens per line.
+        """
+        to_end = n_rows < 0
+        if width is None:
+            width = n_cols if n_cols else 32
+        total = 0
+        blocks = []
+        block_cap = block_rows if to_end else min(block_rows, max(n_rows, 1))
+        out = np.empty((block_cap, width), np.float64)
+        filled = 0
+        while to_end or total < n_rows:
+            want = block_cap - filled
+            if not to_end:
+                want = min(want, n_rows - total)
+            pos, rows, lines, status, cols, bad_cols = _parse_block(
+                self.buf, self.pos, self.end, self.eof, out[filled:], want, n_cols)
+            if status != OK:
+                line = self.line + lines + 1
+                text = self._bad_line_text(pos)
+                if status == BAD_TOKEN:
+                    lower = text.lower()
+                    if "nan" in lower or "inf" in lower:
+                        msg = f"non-finite value (NaN or inf) in {what} line {text!r}"
+                    else:
+                        msg = f"non-numeric token in {what} line {text!r}"
+                else:
+                    msg = (f"{what} line has {bad_cols} values, expected {cols} like the lines before "
+                           f"({text!r})")
+                raise ScanFormatError(self.path, msg, line=line)
+            if n_cols == 0 and rows:
+                n_cols = cols
+            self.pos = pos
+            self.line += lines
+            filled += rows
+            total += rows
+            if filled == block_cap or (not to_end and total == n_rows):
+                if sink is not None:
+                    sink(out[:filled], total - filled, n_cols)
+                else:
+                    blocks.append(out[:filled])
+                    out = np.empty((block_cap, width), np.float64)
+                filled = 0
+                continue
+            if not self._fill():
+                break
+        if filled:
+            if sink is not None:
+                sink(out[:filled], total - filled, n_cols)
+            else:
+                blocks.append(out[:filled])
+        if n_cols and width > n_cols:
+            blocks = [b[:, :n_cols] for b in blocks]
+        if sink is not None:
+            return None, n_cols
+        if not blocks:
+            return np.empty((0, n_cols or width), np.float64), n_cols
+        values = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+        return values, n_cols
+
+    def read_line(self, n_cols=0, what="header"):
+        """Parse one non-blank line; returns (values (k,) float64) or None at end of file."""
+        values, _ = self.read_rows(1, n_cols, width=64 if n_cols == 0 else n_cols, what=what)
+        if len(values) == 0:
+            return None
+        return values[0]
