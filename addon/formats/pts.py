@@ -114,11 +114,13 @@ def read_pts(path, **_ignored) -> ScanSet:
                     raise ScanFormatError(path, f"the point count must be a non-negative integer, got "
                                           f"{count:g}", line=count_line)
                 count = int(count)
-                if count * MIN_LINE_BYTES > text.size:
+                if count > text.size:
                     raise ScanFormatError(path, f"header says {count} points, more than a "
                                           f"{text.size}-byte file can hold", line=count_line)
                 last_count = (count_line, count)
-                columns = _Columns(path, count)
+                # Trust the count only as far as the file size allows (a bogus header must not
+                # allocate gigabytes); the arrays grow if lines are shorter than expected.
+                columns = _Columns(path, min(count, text.size // MIN_LINE_BYTES + 1))
                 text.read_rows(count, 0, width=7, sink=columns)
                 if columns.count < count:
                     raise ScanFormatError(path, f"truncated: the count on line {count_line} says {count} "

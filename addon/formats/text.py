@@ -33,7 +33,7 @@ _POW10 = np.array([10.0 ** k for k in range(23)])
 
 
 @njit(cache=True, nogil=True)
-def _parse_block(buf, pos, end, final, out, max_rows, n_cols):
+def _parse_block(buf, pos, end, final, out, max_rows, n_cols, decimal_comma=False):
     """Parse lines of ``buf[pos:end]`` into ``out`` rows.
 
     Parameters
@@ -49,6 +49,8 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols):
         Stop after this many non-blank lines (at most ``r``).
     n_cols : int
         Required tokens per line, or 0 to take the first non-blank line's count.
+    decimal_comma : bool
+        Read ``,`` as the decimal mark (European CSV); it then no longer separates values.
 
     Returns
     -------
@@ -67,6 +69,7 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols):
     """
     pow10 = _POW10
     width = out.shape[1]
+    comma = 255 if decimal_comma else 44  # a byte value that never appears in numbers
     rows = 0
     lines = 0
     while rows < max_rows:
@@ -78,7 +81,7 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols):
             # Skip separators: space, tab, \r, comma, semicolon.
             while p < end:
                 c = buf[p]
-                if c == 32 or c == 9 or c == 13 or c == 44 or c == 59:
+                if c == 32 or c == 9 or c == 13 or c == comma or c == 59:
                     p += 1
                 else:
                     break
@@ -112,7 +115,7 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols):
                 else:
                     exp10 += 1
                 p += 1
-            if p < end and buf[p] == 46:
+            if p < end and (buf[p] == 46 or (decimal_comma and buf[p] == 44)):
                 p += 1
                 while p < end:
                     d = buf[p] - 48
@@ -146,7 +149,7 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols):
                 exp10 += -e if eneg else e
             if p < end:
                 c = buf[p]
-                if not (c == 32 or c == 9 or c == 13 or c == 44 or c == 59 or c == 10):
+                if not (c == 32 or c == 9 or c == 13 or c == comma or c == 59 or c == 10):
                     seen = False
             elif not final:
                 # The token may continue in the next chunk: re-read this line then.
@@ -219,8 +222,10 @@ class NumericText:
         ``first_line``).
     """
 
-    def __init__(self, path, format_name, start=0, first_line=0, chunk_bytes=CHUNK_BYTES):
+    def __init__(self, path, format_name, start=0, first_line=0, chunk_bytes=CHUNK_BYTES,
+                 decimal_comma=False):
         self.path = str(path)
+        self.decimal_comma = bool(decimal_comma)
         self.format_name = format_name
         self.size = os.path.getsize(self.path)
         self.file = open(self.path, "rb")
@@ -260,7 +265,9 @@ class NumericText:
         self.pos, self.end = 0, tail + got
         if got == 0:
             self.eof = True
-        return got > 0
+            # A last line without a newline is still waiting: one more parse, now final.
+            return tail > 0
+        return True
 
     def at_end(self) -> bool:
         """True when only blank lines remain."""
@@ -320,7 +327,8 @@ class NumericText:
             if not to_end:
                 want = min(want, n_rows - total)
             pos, rows, lines, status, cols, bad_cols = _parse_block(
-                self.buf, self.pos, self.end, self.eof, out[filled:], want, n_cols)
+                self.buf, self.pos, self.end, self.eof, out[filled:], want, n_cols,
+                self.decimal_comma)
             if status != OK:
                 line = self.line + lines + 1
                 text = self._bad_line_text(pos)
@@ -342,7 +350,7 @@ class NumericText:
             total += rows
             if filled == block_cap or (not to_end and total == n_rows):
                 if sink is not None:
-                    sink(out[:filled], total - filled, n_cols)
+                    sink(out[:filled, :n_cols or width], total - filled, n_cols)
                 else:
                     blocks.append(out[:filled])
                     out = np.empty((block_cap, width), np.float64)
@@ -352,7 +360,7 @@ class NumericText:
                 break
         if filled:
             if sink is not None:
-                sink(out[:filled], total - filled, n_cols)
+                sink(out[:filled, :n_cols or width], total - filled, n_cols)
             else:
                 blocks.append(out[:filled])
         if n_cols and width > n_cols:
