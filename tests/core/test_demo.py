@@ -1,0 +1,68 @@
+"""The default demo scan: generated on demand, cached by parameters, two stations with markers."""
+
+import os
+
+import numpy as np
+import pytest
+
+from addon.core import demo
+from addon.core.accuracy import point_distances
+from addon.core.scanner import build_grid, find_markers
+
+
+@pytest.fixture(scope="module")
+def small_scan(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cache")
+    return folder, demo.default_scan_path(folder, n_points=40_000)
+
+
+def test_generated_once_then_cached(small_scan):
+    folder, path = small_scan
+    assert os.path.isfile(path) and os.path.dirname(path) == str(folder)
+    stamp = os.stat(path).st_mtime_ns
+    assert demo.default_scan_path(folder, n_points=40_000) == path
+    assert os.stat(path).st_mtime_ns == stamp
+    assert not [p for p in os.listdir(folder) if p.endswith(".part")]
+    # Other parameters, other file.
+    assert demo._cache_name(40_000, 1, demo.DEFAULT_STATIONS, "ptx", {}) != os.path.basename(path)
+
+
+def test_file_reads_back_with_the_default_stations(small_scan):
+    from addon.formats import read
+
+    scan_set = read(small_scan[1])
+    assert len(scan_set.scans) == len(demo.DEFAULT_STATIONS) == 2
+    assert 0.95 * 40_000 < scan_set.n_points <= 40_000
+    for station, scan in zip(demo.DEFAULT_STATIONS, scan_set.scans):
+        np.testing.assert_allclose(scan.pose, station.pose(), atol=1e-9)
+        assert not np.allclose(scan.pose[:3, :3], np.eye(3))     # registration is not trivial
+    # Every point is within the noise of the ground truth.
+    truth = demo.ground_truth()
+    d = point_distances(scan_set.positions, grid=build_grid(truth.positions, truth.triangles))
+    assert np.percentile(d, 99) < 0.06
+
+
+def test_default_demo_sees_every_marker_from_both_stations():
+    sim = demo.simulate_demo(300_000, elevation_range=(-20.0, 30.0))   # the default step, a band
+    for scan in sim.scan_set.scans:
+        s = scan.slice
+        centres, _ = find_markers(sim.scan_set.positions[s], sim.scan_set.intensity[s], demo.MARKER_RADIUS)
+        distance = np.linalg.norm(centres[:, None] - demo.MARKER_CENTRES[None], axis=2)
+        assert len(centres) == len(demo.MARKER_CENTRES)
+        assert distance.min(1).max() < 0.05
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="format"):
+        demo.default_scan_path(n_points=1000, fmt="las")
+    with pytest.raises(ValueError, match="step"):
+        demo.default_scan_path(n_points=1000, step=0.1)
+    with pytest.raises(ValueError, match="at least"):
+        demo.demo_settings(3)
+
+
+def test_default_cache_dir_honours_the_environment(monkeypatch, tmp_path):
+    monkeypatch.setenv("SCANREEL_CACHE", str(tmp_path))
+    assert demo.default_cache_dir() == tmp_path
+    monkeypatch.delenv("SCANREEL_CACHE")
+    assert demo.default_cache_dir() == demo.REPO_ROOT / "out" / "cache"
