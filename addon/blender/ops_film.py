@@ -1,12 +1,242 @@
-"""Film sub-panel of the ScanReel sidebar, its settings and operators (filled by the Film issue)."""
+"""Film sub-panel of the ScanReel sidebar, its settings and operators.
+
+The operators only convert settings into a :class:`.film.FilmOptions` and call :mod:`.film`
+(the same code ``render/movie.py`` runs): load a JSON camera path onto a camera, export a
+camera's animation to JSON, dress the scene for the film, and render it.
+"""
 
 import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from .panels import ScanReelPanelMixin
+
+ENGINE_ITEMS = (
+    ('CYCLES', "Cycles", "Path tracing on the CPU; renders scan points as real point clouds"),
+    ('EEVEE', "EEVEE", "Rasteriser; fast with a GPU, slow on a CPU-only machine"),
+    ('WORKBENCH', "Workbench", "Quick solid-shaded previews"),
+)
+FORMAT_ITEMS = (
+    ('PNG', "PNG Frames", "8-bit PNG frames"),
+    ('EXR', "Multilayer EXR", "Beauty, depth and normal passes with camera matrices in the header"),
+    ('MP4', "MP4 Movie", "PNG frames, then an H.264 movie through FFMPEG"),
+)
+MODE_ITEMS = (
+    ('POINTS', "Points", "Render scan points as point clouds"),
+    ('MESH', "Mesh", "Render meshes only"),
+    ('BOTH', "Both", "Render points and meshes together"),
+)
 
 
 class FilmSettings(bpy.types.PropertyGroup):
     __slots__ = ()
+
+    camera_path: StringProperty(name="Camera Path", description="Camera path JSON file (camera_paths/ format)",
+                                default="", subtype='FILE_PATH')
+    engine: EnumProperty(name="Engine", description="Render engine for the film", items=ENGINE_ITEMS,
+                         default='CYCLES')
+    samples: IntProperty(name="Samples", description="Samples per pixel", default=64, min=1, max=65536,
+                         soft_max=1024)
+    resolution_x: IntProperty(name="Width", description="Frame width in pixels", default=1280, min=4,
+                              max=16384, subtype='PIXEL')
+    resolution_y: IntProperty(name="Height", description="Frame height in pixels", default=720, min=4,
+                              max=16384, subtype='PIXEL')
+    denoise: BoolProperty(name="Denoise", description="OpenImageDenoise on the CPU (Cycles)", default=False)
+    output: StringProperty(name="Output", description="Folder for the frames, contact sheet and movie",
+                           default="//film", subtype='DIR_PATH')
+    file_format: EnumProperty(name="Format", description="What to write", items=FORMAT_ITEMS, default='PNG')
+    mode: EnumProperty(name="Show", description="Which scan objects the film shows", items=MODE_ITEMS,
+                       default='BOTH')
+    exposure: FloatProperty(name="Exposure", description="Exposure in stops (AgX view transform)",
+                            default=0.0, min=-10.0, max=10.0, soft_min=-4.0, soft_max=4.0)
+    environment: StringProperty(name="Environment", description="HDR/EXR environment map; empty for a "
+                                "procedural sky", default="", subtype='FILE_PATH')
+    sun_strength: FloatProperty(name="Sun", description="Sun strength (0 for no sun)", default=3.0,
+                                min=0.0, max=1000.0, soft_max=20.0)
+    area_lights: BoolProperty(name="Area Lights", description="Rectangle lights under the top of the scene",
+                              default=True)
+    area_power: FloatProperty(name="Area Power", description="Area light power per square metre",
+                              default=40.0, min=0.0, max=10000.0, soft_max=500.0, unit='POWER')
+    point_radius: FloatProperty(name="Point Radius", description="Point radius; 0 measures it from "
+                                "the point spacing", default=0.0, min=0.0, max=10.0, soft_max=0.1,
+                                subtype='DISTANCE', unit='LENGTH')
+    export_step: IntProperty(name="Export Step", description="Export a key every n-th frame", default=1,
+                             min=1, max=1000)
+
+
+def options_from_settings(settings, scene):
+    """Plain :class:`FilmOptions` from the panel settings (paths made absolute)."""
+    from pathlib import Path
+
+    from .film import FilmOptions
+
+    env = bpy.path.abspath(settings.environment) if settings.environment else None
+    return FilmOptions(
+        engine=settings.engine, samples=settings.samples,
+        resolution=(settings.resolution_x, settings.resolution_y), denoise=settings.denoise,
+        output=Path(bpy.path.abspath(settings.output)), format=settings.file_format.lower(),
+        mode=settings.mode.lower(), exposure=settings.exposure, environment=Path(env) if env else None,
+        sun_strength=settings.sun_strength, area_lights=settings.area_lights,
+        area_power=settings.area_power, point_radius=settings.point_radius or None)
+
+
+def _active_camera(context):
+    obj = context.active_object
+    if obj is not None and obj.type == 'CAMERA':
+        return obj
+    return None
+
+
+class OBJECT_OT_scanreel_camera_path_load(bpy.types.Operator, ImportHelper):
+    """Key a camera along a JSON camera path (the active camera, or a new scene camera)"""
+
+    bl_idname = "object.scanreel_camera_path_load"
+    bl_label = "Load Camera Path"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={'HIDDEN'})
+
+    def execute(self, context):
+        from ..core import camera_path as cpath
+        from . import film
+        from .mesh_bridge import DataTransaction
+
+        scene = context.scene
+        try:
+            path = cpath.read_path(self.filepath)
+            with DataTransaction() as tx:
+                cam = _active_camera(context)
+                if cam is None:
+                    cam = film.ensure_camera(scene, tx=tx) if scene.camera is None else scene.camera
+                samples = film.apply_path(scene, cam, path)
+        except ValueError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        scene.scanreel.film.camera_path = self.filepath
+        self.report({'INFO'}, f"{cam.name}: {len(samples.frames)} frames from {path.name or self.filepath}")
+        return {'FINISHED'}
+
+
+class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
+    """Write the active camera's animation to a JSON camera path"""
+
+    bl_idname = "object.scanreel_camera_path_export"
+    bl_label = "Export Camera Path"
+    bl_options = {'REGISTER'}
+
+    filename_ext = ".json"
+    filter_glob: StringProperty(default="*.json", options={'HIDDEN'})
+    step: IntProperty(name="Step", description="Write a key every n-th frame", default=1, min=1, max=1000)
+
+    @classmethod
+    def poll(cls, context):
+        if _active_camera(context) is None:
+            cls.poll_message_set("Active object is not a camera")
+            return False
+        return True
+
+    def execute(self, context):
+        import numpy as np
+
+        from ..core import camera_path as cpath
+        from . import camera_bridge, film
+
+        scene = context.scene
+        cam = _active_camera(context)
+        frames = np.arange(scene.frame_start, scene.frame_end + 1, self.step)
+        if frames[-1] != scene.frame_end:
+            frames = np.append(frames, scene.frame_end)
+        try:
+            s = camera_bridge.read_camera(scene, cam, frames, film.scene_offset(scene))
+            path = cpath.path_from_samples(
+                s.frames, s.locations, s.rotations, s.lens,
+                focus_distance=s.focus_distance if s.use_dof else None,
+                fstop=s.fstop if s.use_dof else None, fps=s.fps, name=cam.name,
+                interpolation="LINEAR" if self.step == 1 else "CATMULL_ROM")
+            cpath.write_path(path, self.filepath)
+        except (ValueError, OSError) as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"wrote {len(frames)} keys to {self.filepath}")
+        return {'FINISHED'}
+
+
+class RENDER_OT_scanreel_film_setup(bpy.types.Operator):
+    """Dress the scene for the film: scan materials, points, lights, sky, camera path, render settings"""
+
+    bl_idname = "render.scanreel_film_setup"
+    bl_label = "Set Up Film"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        if not context.scene.scanreel.film.camera_path:
+            cls.poll_message_set("Choose a camera path file first")
+            return False
+        return True
+
+    def execute(self, context):
+        from ..core import camera_path as cpath
+        from . import film
+
+        settings = context.scene.scanreel.film
+        try:
+            path = cpath.read_path(bpy.path.abspath(settings.camera_path))
+            result = film.build_film_scene(context.scene, path, options_from_settings(settings, context.scene))
+        except ValueError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"film scene: {result.n_points_objects} point and {result.n_mesh_objects} "
+                              f"mesh object(s), {len(result.samples.frames)} frames")
+        return {'FINISHED'}
+
+
+class RENDER_OT_scanreel_film_render(bpy.types.Operator):
+    """Render the film's frames (resumable: finished frames are skipped)"""
+
+    bl_idname = "render.scanreel_film_render"
+    bl_label = "Render Film"
+    bl_options = {'REGISTER'}
+
+    @classmethod
+    def poll(cls, context):
+        if context.scene.camera is None:
+            cls.poll_message_set("The scene has no camera (use Set Up Film)")
+            return False
+        return True
+
+    def execute(self, context):
+        from pathlib import Path
+
+        from ..core import camera_path as cpath
+        from . import film
+
+        scene = context.scene
+        settings = scene.scanreel.film
+        options = options_from_settings(settings, scene)
+        try:
+            options.validate()
+            if settings.camera_path:
+                path = cpath.read_path(bpy.path.abspath(settings.camera_path))
+            else:
+                path = cpath.CameraPath(keyframes=[], frame_start=scene.frame_start, frame_end=scene.frame_end,
+                                        fps=scene.render.fps / scene.render.fps_base)
+            film.configure_render(scene, options, path.fps)
+            wm = context.window_manager
+            start, end = path.frame_range
+            wm.progress_begin(start, end)
+            try:
+                report = film.render_shot(scene, path, options, Path(options.output),
+                                          progress=lambda s: (print(s), self.report({'INFO'}, s)))
+            finally:
+                wm.progress_end()
+        except ValueError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"{len(report.rendered)} frames rendered, {len(report.skipped)} skipped "
+                              f"into {options.output}")
+        return {'FINISHED'}
 
 
 class VIEW3D_PT_scanreel_film(ScanReelPanelMixin, bpy.types.Panel):
@@ -14,7 +244,35 @@ class VIEW3D_PT_scanreel_film(ScanReelPanelMixin, bpy.types.Panel):
     bl_parent_id = "VIEW3D_PT_scanreel"
 
     def draw(self, context):
-        self.layout.label(text="Film")
+        layout = self.layout
+        layout.use_property_split = True
+        settings = context.scene.scanreel.film
+        col = layout.column()
+        col.prop(settings, "camera_path")
+        row = col.row(align=True)
+        row.operator("object.scanreel_camera_path_load", text="Load Path", icon='IMPORT')
+        row.operator("object.scanreel_camera_path_export", text="Export", icon='EXPORT')
+        col = layout.column()
+        col.prop(settings, "engine")
+        col.prop(settings, "samples")
+        sub = col.column(align=True)
+        sub.prop(settings, "resolution_x", text="Resolution X")
+        sub.prop(settings, "resolution_y", text="Y")
+        col.prop(settings, "denoise")
+        col.prop(settings, "mode")
+        col = layout.column()
+        col.prop(settings, "environment")
+        col.prop(settings, "sun_strength")
+        col.prop(settings, "area_lights")
+        col.prop(settings, "area_power")
+        col.prop(settings, "exposure")
+        col.prop(settings, "point_radius")
+        col = layout.column()
+        col.prop(settings, "file_format")
+        col.prop(settings, "output")
+        layout.operator("render.scanreel_film_setup", icon='SCENE')
+        layout.operator("render.scanreel_film_render", icon='RENDER_ANIMATION')
 
 
-classes = (FilmSettings, VIEW3D_PT_scanreel_film)
+classes = (FilmSettings, OBJECT_OT_scanreel_camera_path_load, OBJECT_OT_scanreel_camera_path_export,
+           RENDER_OT_scanreel_film_setup, RENDER_OT_scanreel_film_render, VIEW3D_PT_scanreel_film)

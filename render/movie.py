@@ -1,0 +1,160 @@
+"""Render a ScanReel film headless.
+
+Runs both ways, with the arguments after ``--`` when present::
+
+    blender -b --factory-startup --python-exit-code 1 -P render/movie.py -- [options]
+    python render/movie.py [options]            # the bpy module (pip install bpy)
+
+With no arguments it renders the demo film: the procedural theatre is scanned, imported,
+meshed and simplified, then every path in ``camera_paths/`` is rendered at preview quality
+into ``out/film/<path name>/``. Thin by design: all logic lives in ``addon.blender.film``.
+
+Exit status: 0 when every requested frame exists, 1 on bad input (a one-line message), 2 on
+bad arguments (argparse), 3 when bpy is missing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+def script_args(argv=None) -> list[str]:
+    """The script's own arguments: after ``--``, or all of them in module mode."""
+    argv = list(sys.argv if argv is None else argv)
+    if "--" in argv:
+        return argv[argv.index("--") + 1:]
+    try:
+        import bpy
+        if bpy.app.binary_path:      # inside the Blender executable: the rest is Blender's
+            return []
+    except ImportError:
+        pass
+    return argv[1:]
+
+
+def _frames(text):
+    m = re.fullmatch(r"\s*(-?\d+)\s*(?:-\s*(-?\d+)\s*)?", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected A-B or A, got {text!r}")
+    a = int(m.group(1))
+    b = int(m.group(2)) if m.group(2) is not None else a
+    if b < a:
+        raise argparse.ArgumentTypeError(f"empty frame range {text!r}")
+    return a, b
+
+
+def _resolution(text):
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected WxH such as 1280x720, got {text!r}")
+    w, h = int(m.group(1)), int(m.group(2))
+    if not (4 <= w <= 16384 and 4 <= h <= 16384):
+        raise argparse.ArgumentTypeError(f"resolution {text!r} out of range (4..16384)")
+    return w, h
+
+
+def _positive_int(text):
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="render/movie.py",
+        description="Render keyframed flythroughs of laser scans (PNG, multilayer EXR, MP4). "
+                    "No arguments: the demo film at preview quality into out/film/.")
+    p.add_argument("--input", "-i", nargs="+", default=[], metavar="FILE",
+                   help="scan files (.ptx .pts .e57 .ply .las ...), meshes (.ply with faces, .obj, "
+                        ".stl, .glb) or one .blend; default: the demo theatre")
+    p.add_argument("--path", "-p", nargs="+", default=[], metavar="JSON",
+                   help="camera path file(s), one shot each; default: every camera_paths/*.json")
+    p.add_argument("--frames", type=_frames, metavar="A-B",
+                   help="render only these frames (inclusive), e.g. to share a film between machines")
+    p.add_argument("--quality", choices=("preview", "film", "final"),
+                   help="preset for resolution/samples/denoise: preview 320x180 8 spp every 3rd frame, film "
+                        "1280x720 64 spp, final 1920x1080 128 spp denoised (default: preview with "
+                        "no arguments, else film)")
+    p.add_argument("--resolution", type=_resolution, metavar="WxH")
+    p.add_argument("--samples", type=_positive_int, metavar="N", help="render samples per pixel")
+    p.add_argument("--engine", type=str.upper, choices=("CYCLES", "EEVEE", "WORKBENCH"), default="CYCLES",
+                   help="CYCLES (default, CPU), EEVEE, or WORKBENCH for quick previews")
+    p.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
+                   help="OpenImageDenoise on the CPU (Cycles)")
+    p.add_argument("--output", "-o", type=Path, default=ROOT / "out" / "film", metavar="DIR",
+                   help="output folder; each shot goes to DIR/<path name>/ (default out/film)")
+    p.add_argument("--format", type=str.lower, choices=("png", "exr", "mp4"), default="png",
+                   help="png frames, multilayer exr frames (beauty, depth, normal, camera matrices), "
+                        "or mp4 (png frames, then an H.264 movie)")
+    p.add_argument("--mode", type=str.lower, choices=("points", "mesh", "both"), default=None,
+                   help="what to render of scan inputs (default: mesh for the demo, both otherwise)")
+    p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops (AgX view)")
+    p.add_argument("--environment", type=Path, metavar="HDR",
+                   help="HDR/EXR environment map (default: procedural sky)")
+    p.add_argument("--environment-strength", type=float, default=1.0)
+    p.add_argument("--sun-strength", type=float, default=3.0, help="sun strength, 0 for none")
+    p.add_argument("--no-area-lights", action="store_true", help="no area lights under the top of the scene")
+    p.add_argument("--area-power", type=float, default=40.0, help="area light power per m^2 (W)")
+    p.add_argument("--point-radius", type=float, help="point radius in m (default: from the point spacing)")
+    p.add_argument("--seed", type=int, default=0, help="Cycles sampling seed")
+    p.add_argument("--bounces", type=int, metavar="N", help="Cycles max light bounces (default from --quality)")
+    p.add_argument("--frame-step", type=_positive_int, metavar="N",
+                   help="render every N-th frame (default from --quality: preview 3, else 1)")
+    p.add_argument("--demo-points", type=_positive_int, metavar="N",
+                   help="points in the demo scan (default: the demo site's own)")
+    p.add_argument("--simplify-ratio", type=float, default=0.25,
+                   help="fraction of triangles kept when meshing scan inputs")
+    p.add_argument("--no-contact-sheet", action="store_true")
+    return p
+
+
+def options_from_args(args):
+    from addon.blender.film import QUALITY, FilmOptions
+
+    quality = args.quality or ("preview" if not args.input and not args.path else "film")
+    resolution, samples, denoise, bounces, step = QUALITY[quality]
+    return FilmOptions(
+        engine=args.engine, samples=args.samples or samples, resolution=args.resolution or resolution,
+        denoise=denoise if args.denoise is None else args.denoise, output=args.output,
+        format=args.format, mode=args.mode or ("mesh" if not args.input else "both"),
+        frames=args.frames, exposure=args.exposure, environment=args.environment,
+        environment_strength=args.environment_strength, sun_strength=args.sun_strength,
+        area_lights=not args.no_area_lights, area_power=args.area_power,
+        point_radius=args.point_radius, seed=args.seed, max_bounces=args.bounces if args.bounces is not None
+        else bounces, frame_step=args.frame_step or step, contact_sheet=not args.no_contact_sheet)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(script_args(argv))
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        print("movie.py: error: bpy is not available; run inside Blender "
+              "(blender -b -P render/movie.py -- ...) or install the bpy module", file=sys.stderr)
+        return 3
+    from addon.blender import film
+
+    try:
+        options = options_from_args(args)
+        result = film.run_film(args.input, args.path, options, progress=lambda s: print(s, flush=True),
+                               demo_points=args.demo_points, target_ratio=args.simplify_ratio)
+    except (ValueError, OSError) as exc:       # FilmError, CameraPathError, ScanFormatError
+        print(f"movie.py: error: {exc}", file=sys.stderr, flush=True)
+        return 1
+    missing = [f for r in result.reports for f in r.missing]
+    if missing:
+        print(f"movie.py: error: frames missing after the run: {missing[:10]}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
