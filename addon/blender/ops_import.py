@@ -1,12 +1,548 @@
-"""Import sub-panel of the ScanReel sidebar, its settings and operators (filled by the Import issue)."""
+"""Import and export of laser scans: settings, operators, drag and drop, menus and the Import panel.
+
+``import_scene.scanreel_points`` reads one or more files with :func:`addon.formats.read` and
+builds, per file, an empty with one vertex-only mesh object per station (or one merged object).
+Vertices are the common-frame positions minus a round recentring offset (survey coordinates do
+not survive float32), kept in the ``scanreel_offset`` custom property; export adds it back in
+float64. Every datablock is created inside a :class:`~.mesh_bridge.DataTransaction` and linked to
+the scene only once everything succeeded, so a bad file leaves the scene exactly as it was.
+
+:func:`create_scan_objects` is the plain-function entry the film pipeline and the mesh tests use.
+"""
+
+from __future__ import annotations
+
+import os
 
 import bpy
+import numpy as np
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
+                       FloatVectorProperty, IntProperty, StringProperty)
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 
+from . import mesh_bridge
+from .mesh_bridge import DataTransaction
 from .panels import ScanReelPanelMixin
+
+EXTENSIONS = (".pts", ".ptx", ".e57", ".ply", ".conf", ".las", ".laz", ".xyz", ".txt", ".csv")
+FILTER_GLOB = ";".join("*" + e for e in EXTENSIONS)
+POINTS_GROUP = "ScanReel Points"
+POINTS_MATERIAL = "ScanReel Point Colour"
+#: Offsets are reused across imports while points stay this close to them (float32 keeps ~1 mm).
+OFFSET_REUSE_RANGE = 1.0e4
+
+SUBSAMPLE_ITEMS = (
+    ('NONE', "All Points", "Keep every point"),
+    ('EVERY_NTH', "Every Nth", "Keep every n-th point of each station"),
+    ('RANDOM', "Random", "Keep a random fraction of the points (repeatable seed)"),
+    ('VOXEL', "Voxel Grid", "Keep one point per cubic voxel"),
+)
+
+
+def _import_properties():
+    """Import options shared by the scene settings and the operator (one definition)."""
+    return {
+        "per_station": BoolProperty(
+            name="One Object per Station", default=True,
+            description="Make one object per scanner station under an empty per file; "
+                        "off merges all stations of a file into one object"),
+        "as_points": BoolProperty(
+            name="Show as Points", default=False,
+            description="Add a Mesh to Points modifier and a material reading Col, so the cloud "
+                        "renders in Cycles as spheres"),
+        "point_radius": FloatProperty(
+            name="Point Radius", default=0.0, min=0.0, soft_max=0.1, subtype='DISTANCE', unit='LENGTH',
+            description="Radius of the rendered points; 0 estimates half the point spacing"),
+        "subsample": EnumProperty(
+            name="Subsample", items=SUBSAMPLE_ITEMS, default='NONE',
+            description="How to thin the points while reading"),
+        "every_nth": IntProperty(
+            name="Every Nth", default=10, min=1, soft_max=1000,
+            description="Keep one point in this many"),
+        "random_fraction": FloatProperty(
+            name="Fraction", default=0.1, min=1e-6, max=1.0, subtype='FACTOR',
+            description="Fraction of the points to keep"),
+        "voxel_size": FloatProperty(
+            name="Voxel Size", default=0.01, min=1e-6, soft_max=1.0, subtype='DISTANCE', unit='LENGTH',
+            description="Edge length of the voxel grid (file units)"),
+        "use_crop": BoolProperty(
+            name="Crop Box", default=False, description="Keep only points inside a box"),
+        "crop_min": FloatVectorProperty(
+            name="Crop Min", default=(-1e4, -1e4, -1e4), size=3, subtype='XYZ', unit='LENGTH',
+            description="Lower corner of the crop box (file coordinates)"),
+        "crop_max": FloatVectorProperty(
+            name="Crop Max", default=(1e4, 1e4, 1e4), size=3, subtype='XYZ', unit='LENGTH',
+            description="Upper corner of the crop box (file coordinates)"),
+        "max_range": FloatProperty(
+            name="Maximum Range", default=0.0, min=0.0, soft_max=1000.0, subtype='DISTANCE', unit='LENGTH',
+            description="Drop points farther than this from their scanner; 0 keeps all"),
+        "seed": IntProperty(
+            name="Seed", default=0, min=0, description="Random seed of the random subsampling"),
+    }
+
+
+IMPORT_OPTION_NAMES = tuple(_import_properties())
 
 
 class ImportSettings(bpy.types.PropertyGroup):
+    """Scene-wide defaults for scan import, edited in the sidebar's Import panel"""
+
     __slots__ = ()
+    __annotations__ = _import_properties()
+
+
+def read_options(settings) -> dict:
+    """Turn import settings (operator or PropertyGroup) into :func:`addon.formats.read` options."""
+    options = {}
+    if settings.subsample == 'EVERY_NTH':
+        options["every_nth"] = settings.every_nth
+    elif settings.subsample == 'RANDOM':
+        options["random_fraction"] = settings.random_fraction
+        options["seed"] = settings.seed
+    elif settings.subsample == 'VOXEL':
+        options["voxel_size"] = settings.voxel_size
+    if settings.use_crop:
+        options["crop_min"] = tuple(settings.crop_min)
+        options["crop_max"] = tuple(settings.crop_max)
+    if settings.max_range > 0:
+        options["max_range"] = settings.max_range
+    return options
+
+
+# --------------------------------------------------------------------------------------------
+# Building objects
+
+
+def choose_offset(scene, positions) -> np.ndarray:
+    """Recentring offset: the scene's previous one if these points are near it, else a new one."""
+    from ..formats import recentre_offset
+
+    previous = scene.get("scanreel_offset") if scene is not None else None
+    if previous is not None and len(positions):
+        previous = np.asarray(previous, np.float64)
+        lo, hi = positions.min(axis=0), positions.max(axis=0)
+        if np.all(np.abs(lo - previous) < OFFSET_REUSE_RANGE) and np.all(np.abs(hi - previous) < OFFSET_REUSE_RANGE):
+            return previous
+    return recentre_offset(positions)
+
+
+def _points_node_group(tx):
+    """The shared Geometry Nodes group: Mesh to Points (radius input) -> Set Material."""
+    group = bpy.data.node_groups.get(POINTS_GROUP)
+    if group is not None and group.get("scanreel_points_version") == 1:
+        return group, group["scanreel_material"]
+    material = tx.add(bpy.data.materials.new(POINTS_MATERIAL))
+    if bpy.app.version < (5, 0, 0):
+        material.use_nodes = True
+    nodes = material.node_tree.nodes
+    bsdf = next((n for n in nodes if n.type == 'BSDF_PRINCIPLED'), None) or nodes.new("ShaderNodeBsdfPrincipled")
+    attribute = nodes.new("ShaderNodeAttribute")
+    attribute.attribute_type = 'GEOMETRY'
+    attribute.attribute_name = mesh_bridge.COLOR_ATTRIBUTE
+    attribute.location = (bsdf.location.x - 250, bsdf.location.y)
+    material.node_tree.links.new(attribute.outputs["Color"], bsdf.inputs["Base Color"])
+    material.diffuse_color = (0.8, 0.8, 0.8, 1.0)
+
+    group = tx.add(bpy.data.node_groups.new(POINTS_GROUP, "GeometryNodeTree"))
+    group.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    radius_socket = group.interface.new_socket("Radius", in_out='INPUT', socket_type='NodeSocketFloat')
+    radius_socket.default_value = 0.005
+    radius_socket.min_value = 0.0
+    group.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    nodes = group.nodes
+    group_in = nodes.new("NodeGroupInput")
+    group_out = nodes.new("NodeGroupOutput")
+    to_points = nodes.new("GeometryNodeMeshToPoints")
+    set_material = nodes.new("GeometryNodeSetMaterial")
+    set_material.inputs["Material"].default_value = material
+    group_in.location, to_points.location = (-400, 0), (-200, 0)
+    set_material.location, group_out.location = (0, 0), (200, 0)
+    links = group.links
+    links.new(group_in.outputs["Geometry"], to_points.inputs["Mesh"])
+    links.new(group_in.outputs["Radius"], to_points.inputs["Radius"])
+    links.new(to_points.outputs["Points"], set_material.inputs["Geometry"])
+    links.new(set_material.outputs["Geometry"], group_out.inputs["Geometry"])
+    group["scanreel_points_version"] = 1
+    group["scanreel_material"] = material
+    return group, material
+
+
+def add_points_display(obj, radius, tx):
+    """Show ``obj`` as spheres of ``radius``: GN modifier plus the material reading ``Col``."""
+    group, material = _points_node_group(tx)
+    modifier = obj.modifiers.new("ScanReel Points", 'NODES')
+    modifier.node_group = group
+    identifier = next(item.identifier for item in group.interface.items_tree
+                      if getattr(item, "in_out", None) == 'INPUT' and item.name == "Radius")
+    modifier[identifier] = float(radius)
+    # Also on the mesh, so a modifier-less view (or convert to points) keeps the material.
+    obj.data.materials.append(material)
+    return modifier
+
+
+def _set_scan_properties(obj, scan_set, scan, offset):
+    obj["scanreel_offset"] = [float(v) for v in offset]
+    obj["scanreel_source"] = scan_set.source
+    if scan is None:
+        return
+    obj["scanreel_station"] = scan.name
+    obj["scanreel_pose"] = [float(v) for v in np.asarray(scan.pose, np.float64).ravel()]
+    obj["scanreel_origin"] = [float(v) for v in np.asarray(scan.origin, np.float64)]
+    if scan.grid_shape is not None and scan.grid_index is not None:
+        obj["scanreel_grid_shape"] = [int(scan.grid_shape[0]), int(scan.grid_shape[1])]
+
+
+def _point_attributes(scan_set, sl, with_grid=None):
+    attributes = {}
+    if scan_set.colors is not None:
+        attributes[mesh_bridge.COLOR_ATTRIBUTE] = scan_set.colors[sl]
+    if scan_set.intensity is not None:
+        attributes["intensity"] = np.asarray(scan_set.intensity[sl], np.float32)
+    if scan_set.normals is not None:
+        attributes["scan_normal"] = np.asarray(scan_set.normals[sl], np.float32)
+    if with_grid is not None:
+        attributes["grid_index"] = np.asarray(with_grid, np.int32)
+    return attributes
+
+
+def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_points=False,
+                       point_radius=None, progress=None):
+    """Create (but do not link) the empty and mesh objects of one scan set.
+
+    Returns
+    -------
+    root : bpy.types.Object
+        The empty; station objects are parented to it.
+    objects : list of bpy.types.Object
+    """
+    from ..formats.filters import estimate_spacing
+
+    offset = np.asarray(offset, np.float64)
+    root = tx.add(bpy.data.objects.new(name, None))
+    root.empty_display_type = 'PLAIN_AXES'
+    _set_scan_properties(root, scan_set, None, offset)
+    scans = scan_set.scans
+    if not scans:
+        from ..core.scanset import Scan
+        scans = [Scan(name, np.eye(4), np.zeros(3), 0, scan_set.n_points)]
+    objects = []
+    if per_station:
+        groups = [(scan.name, scan.slice, [scan]) for scan in scans]
+    else:
+        groups = [(name + "_points", slice(0, scan_set.n_points), scans)]
+    for k, (obj_name, sl, members) in enumerate(groups):
+        local = scan_set.positions[sl] - offset
+        grid = members[0].grid_index if len(members) == 1 else None
+        attributes = _point_attributes(scan_set, sl, grid)
+        if len(members) > 1:
+            station = np.repeat(np.arange(len(members), dtype=np.int32), [m.n_points for m in members])
+            attributes["station"] = station
+        mesh = tx.add(mesh_bridge.new_mesh(obj_name, local, None, attributes))
+        obj = tx.add(bpy.data.objects.new(obj_name, mesh))
+        _set_scan_properties(obj, scan_set, members[0], offset)
+        if len(members) > 1:
+            obj["scanreel_station"] = ",".join(m.name for m in members)
+            obj.pop("scanreel_grid_shape", None)
+        obj.parent = root
+        objects.append(obj)
+        if progress is not None:
+            progress(k + 1, len(groups))
+    if as_points:
+        radius = point_radius
+        if not radius:
+            radius = 0.5 * estimate_spacing(scan_set) or 0.005
+        for obj in objects:
+            add_points_display(obj, radius, tx)
+    return root, objects
+
+
+def _link(root, objects, collection):
+    collection.objects.link(root)
+    for obj in objects:
+        collection.objects.link(obj)
+
+
+def create_scan_objects(context, scan_set, name, *, per_station=True, as_points=False,
+                        point_radius=None, collection=None):
+    """Build the Blender objects of a scan set, all or nothing.
+
+    Parameters
+    ----------
+    context : bpy.types.Context
+    scan_set : addon.core.scanset.ScanSet
+        Positions in the common frame (float64); recentred here.
+    name : str
+        Name of the empty (usually the file stem).
+    per_station : bool
+        One object per station (True) or one merged object.
+    as_points : bool
+        Add the Mesh to Points display (see :func:`add_points_display`).
+    point_radius : float or None
+        Sphere radius; None or 0 estimates half the point spacing.
+    collection : bpy.types.Collection, optional
+        Where to link (default: the scene collection).
+
+    Returns
+    -------
+    root_empty : bpy.types.Object
+    objects : list of bpy.types.Object
+        One vertex-only mesh object per station (or one), parented to ``root_empty``.
+    """
+    scene = context.scene
+    offset = choose_offset(scene, scan_set.positions)
+    collection = collection or scene.collection
+    with DataTransaction() as tx:
+        root, objects = build_scan_objects(scan_set, name, tx, offset=offset, per_station=per_station,
+                                           as_points=as_points, point_radius=point_radius)
+        _link(root, objects, collection)
+    scene["scanreel_offset"] = [float(v) for v in offset]
+    return root, objects
+
+
+# --------------------------------------------------------------------------------------------
+# Operators
+
+
+class _Progress:
+    """Window-manager progress that is silent headless (no window to show it in)."""
+
+    def __init__(self, context, total):
+        self.wm = getattr(context, "window_manager", None)
+        self.total = max(total, 1)
+        self.active = False
+        if self.wm is not None and getattr(context, "window", None) is not None:
+            self.wm.progress_begin(0, self.total)
+            self.active = True
+
+    def update(self, value):
+        if self.active:
+            self.wm.progress_update(min(value, self.total))
+
+    def end(self):
+        if self.active:
+            self.wm.progress_end()
+            self.active = False
+
+
+def _selected_paths(op):
+    directory = op.directory or os.path.dirname(op.filepath)
+    names = [f.name for f in op.files if f.name]
+    if names:
+        return [os.path.join(directory, n) for n in names]
+    return [op.filepath] if op.filepath else []
+
+
+class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
+    """Import laser scans (PTS, PTX, E57, PLY, Stanford .conf, LAS/LAZ, XYZ) as point objects"""
+
+    bl_idname = "import_scene.scanreel_points"
+    bl_label = "Import Laser Scan"
+    bl_options = {'REGISTER', 'UNDO', 'PRESET'}
+
+    __annotations__ = dict(_import_properties())
+    __annotations__.update({
+        "filter_glob": StringProperty(default=FILTER_GLOB, options={'HIDDEN'}, maxlen=255),
+        "files": CollectionProperty(type=bpy.types.OperatorFileListElement,
+                                    options={'HIDDEN', 'SKIP_SAVE'}),
+        "directory": StringProperty(subtype='DIR_PATH', options={'HIDDEN', 'SKIP_SAVE'}),
+        "use_scene_settings": BoolProperty(
+            name="Use Scene Settings", default=False, options={'HIDDEN', 'SKIP_SAVE'},
+            description="Take the options from the sidebar's Import panel"),
+    })
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        _draw_options(layout, self)
+
+    def invoke(self, context, event):
+        self._copy_scene_settings(context)
+        if self.files and self.files[0].name or (self.filepath and os.path.isfile(self.filepath)):
+            # Drag and drop (FileHandler) hands the files over: no browser needed.
+            return self.execute(context)
+        return ImportHelper.invoke(self, context, event)
+
+    def _copy_scene_settings(self, context):
+        settings = getattr(getattr(context.scene, "scanreel", None), "imports", None)
+        if settings is None:
+            return
+        for key in IMPORT_OPTION_NAMES:
+            if not self.properties.is_property_set(key):
+                setattr(self, key, getattr(settings, key))
+
+    def execute(self, context):
+        from ..core.scanset import concatenate  # noqa: F401  (keeps the import cost here)
+        from ..formats import read
+
+        if self.use_scene_settings:
+            self._copy_scene_settings(context)
+        paths = _selected_paths(self)
+        if not paths:
+            self.report({'ERROR'}, "No file selected")
+            return {'CANCELLED'}
+        options = read_options(self)
+        progress = _Progress(context, 2 * len(paths))
+        scan_sets = []
+        try:
+            # Read everything first: a bad file cancels before anything is created.
+            for k, path in enumerate(paths):
+                scan_sets.append(read(path, **options))
+                progress.update(k + 1)
+            scene = context.scene
+            everything = np.concatenate([s.positions for s in scan_sets]) if len(scan_sets) > 1 \
+                else scan_sets[0].positions
+            offset = choose_offset(scene, everything)
+            del everything
+            collection = context.collection or scene.collection
+            built = []
+            with DataTransaction() as tx:
+                for k, (path, scan_set) in enumerate(zip(paths, scan_sets)):
+                    name = os.path.splitext(os.path.basename(path))[0]
+                    built.append(build_scan_objects(
+                        scan_set, name, tx, offset=offset, per_station=self.per_station,
+                        as_points=self.as_points, point_radius=self.point_radius or None))
+                    progress.update(len(paths) + k + 1)
+                for root, objects in built:
+                    _link(root, objects, collection)
+        except ValueError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        finally:
+            progress.end()
+        scene["scanreel_offset"] = [float(v) for v in offset]
+        for obj in context.view_layer.objects:
+            obj.select_set(False)
+        for root, objects in built:
+            for obj in objects:
+                obj.select_set(True)
+        context.view_layer.objects.active = built[-1][1][0] if built[-1][1] else built[-1][0]
+        n_points = sum(s.n_points for s in scan_sets)
+        n_objects = sum(len(objects) for _, objects in built)
+        self.report({'INFO'}, f"Imported {n_points:,} points into {n_objects} object(s) from "
+                              f"{len(paths)} file(s)")
+        return {'FINISHED'}
+
+
+def _export_mesh_objects(context):
+    objects = [o for o in context.selected_objects if o.type == 'MESH']
+    if not objects and context.active_object is not None and context.active_object.type == 'MESH':
+        objects = [context.active_object]
+    return objects
+
+
+def scan_set_from_objects(objects):
+    """Collect mesh objects back into a ScanSet in common-frame float64 coordinates.
+
+    Vertices go through the object's world matrix (float64) and get ``scanreel_offset`` added
+    back; ``Col``, ``intensity`` and ``scan_normal`` come along when every object has them.
+    """
+    from ..core.scanset import Scan, ScanSet
+
+    positions, colors, intensities, normals, scans = [], [], [], [], []
+    cursor = 0
+    for obj in objects:
+        mesh = obj.data
+        local = mesh_bridge.mesh_positions(mesh)
+        matrix = np.array(obj.matrix_world, dtype=np.float64)
+        world = local @ matrix[:3, :3].T + matrix[:3, 3]
+        offset = np.asarray(obj.get("scanreel_offset", (0.0, 0.0, 0.0)), np.float64)
+        positions.append(world + offset)
+        colors.append(mesh_bridge.get_point_attribute(mesh, mesh_bridge.COLOR_ATTRIBUTE))
+        intensities.append(mesh_bridge.get_point_attribute(mesh, "intensity"))
+        normals.append(mesh_bridge.get_point_attribute(mesh, "scan_normal"))
+        n = len(local)
+        pose = np.asarray(obj.get("scanreel_pose", np.eye(4).ravel()), np.float64).reshape(4, 4)
+        origin = np.asarray(obj.get("scanreel_origin", (0.0, 0.0, 0.0)), np.float64)
+        scans.append(Scan(obj.get("scanreel_station", obj.name), pose, origin, cursor, cursor + n))
+        cursor += n
+
+    def join(parts):
+        return None if any(p is None for p in parts) else np.concatenate(parts)
+
+    return ScanSet(np.concatenate(positions), join(colors), join(intensities), join(normals), scans,
+                   ",".join(o.name for o in objects))
+
+
+class EXPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ExportHelper):
+    """Export the selected point objects as binary PLY or PTS, in their original coordinates"""
+
+    bl_idname = "export_scene.scanreel_points"
+    bl_label = "Export Laser Scan"
+    bl_options = {'REGISTER', 'PRESET'}
+
+    filename_ext = ".ply"
+    filter_glob: StringProperty(default="*.ply;*.pts", options={'HIDDEN'}, maxlen=255)
+    file_format: EnumProperty(
+        name="Format", default='PLY', description="File format to write",
+        items=(('PLY', "Binary PLY", "Binary little-endian PLY with double coordinates"),
+               ('PTS', "PTS", "Leica PTS ASCII: x y z intensity r g b")))
+
+    @classmethod
+    def poll(cls, context):
+        if not _export_mesh_objects(context):
+            cls.poll_message_set("No selected or active mesh object to export")
+            return False
+        return True
+
+    def check(self, context):
+        # Keep the extension in step with the chosen format.
+        ext = "." + self.file_format.lower()
+        if self.filepath and not self.filepath.lower().endswith(ext):
+            self.filepath = os.path.splitext(self.filepath)[0] + ext
+            return True
+        return False
+
+    def execute(self, context):
+        from ..formats import write
+
+        path = self.filepath
+        ext = os.path.splitext(path)[1].lower()
+        if ext not in (".ply", ".pts"):
+            path = os.path.splitext(path)[0] + "." + self.file_format.lower()
+        try:
+            scan_set = scan_set_from_objects(_export_mesh_objects(context))
+            write(path, scan_set)
+        except (ValueError, OSError) as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"Wrote {scan_set.n_points:,} points to {path}")
+        return {'FINISHED'}
+
+
+class IMPORT_SCENE_FH_scanreel_points(bpy.types.FileHandler):
+    """Drop laser scan files on the 3D viewport to import them"""
+
+    bl_idname = "IMPORT_SCENE_FH_scanreel_points"
+    bl_label = "Laser Scan"
+    bl_import_operator = "import_scene.scanreel_points"
+    bl_file_extensions = ";".join(EXTENSIONS)
+
+    @classmethod
+    def poll_drop(cls, context):
+        return context.area is not None and context.area.type == 'VIEW_3D'
+
+
+def _draw_options(layout, settings):
+    col = layout.column(heading="Objects")
+    col.prop(settings, "per_station")
+    col.prop(settings, "as_points")
+    sub = col.column()
+    sub.active = settings.as_points
+    sub.prop(settings, "point_radius")
+    col = layout.column()
+    col.prop(settings, "subsample")
+    if settings.subsample == 'EVERY_NTH':
+        col.prop(settings, "every_nth")
+    elif settings.subsample == 'RANDOM':
+        col.prop(settings, "random_fraction")
+        col.prop(settings, "seed")
+    elif settings.subsample == 'VOXEL':
+        col.prop(settings, "voxel_size")
+    col.prop(settings, "max_range")
+    col.prop(settings, "use_crop")
+    if settings.use_crop:
+        col.prop(settings, "crop_min")
+        col.prop(settings, "crop_max")
 
 
 class VIEW3D_PT_scanreel_import(ScanReelPanelMixin, bpy.types.Panel):
@@ -14,7 +550,37 @@ class VIEW3D_PT_scanreel_import(ScanReelPanelMixin, bpy.types.Panel):
     bl_parent_id = "VIEW3D_PT_scanreel"
 
     def draw(self, context):
-        self.layout.label(text="Import")
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.scanreel.imports
+        _draw_options(layout, settings)
+        row = layout.row()
+        op = row.operator("import_scene.scanreel_points", text="Import Laser Scan", icon='IMPORT')
+        op.use_scene_settings = True
+        obj = context.active_object
+        if obj is not None and obj.type == 'MESH':
+            layout.operator("export_scene.scanreel_points", text="Export Points", icon='EXPORT')
 
 
-classes = (ImportSettings, VIEW3D_PT_scanreel_import)
+def menu_import(self, context):
+    self.layout.operator(IMPORT_SCENE_OT_scanreel_points.bl_idname,
+                         text="Laser Scan (.pts .ptx .e57 .ply .las .laz .xyz)")
+
+
+def menu_export(self, context):
+    self.layout.operator(EXPORT_SCENE_OT_scanreel_points.bl_idname, text="Laser Scan (.ply .pts)")
+
+
+classes = (ImportSettings, IMPORT_SCENE_OT_scanreel_points, EXPORT_SCENE_OT_scanreel_points,
+           IMPORT_SCENE_FH_scanreel_points, VIEW3D_PT_scanreel_import)
+
+
+def register_hooks():
+    bpy.types.TOPBAR_MT_file_import.append(menu_import)
+    bpy.types.TOPBAR_MT_file_export.append(menu_export)
+
+
+def unregister_hooks():
+    bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    bpy.types.TOPBAR_MT_file_export.remove(menu_export)

@@ -106,3 +106,55 @@ def recentre_offset(positions: np.ndarray, step: float = 1.0) -> np.ndarray:
     if np.all(np.abs(lo) < 1000.0) and np.all(np.abs(hi) < 1000.0):
         return np.zeros(3)
     return np.floor(lo / step) * step
+
+
+def estimate_spacing(scan_set: ScanSet, sample: int = 200_000, seed: int = 0) -> float:
+    """Typical distance between neighbouring points, cheaply (no neighbour search).
+
+    Structured stations: the median distance between points in horizontally adjacent grid cells.
+    Otherwise a voxel density estimate on a random sample: at voxel size ``s`` a surface puts
+    about ``(s / spacing)^2`` points in each occupied voxel, so ``spacing = s / sqrt(mean count)``,
+    then rescaled from the sample to the full count (surface density grows with ``n``).
+
+    Returns
+    -------
+    float
+        Spacing in file units (0.0 for fewer than 2 points).
+    """
+    n = scan_set.n_points
+    if n < 2:
+        return 0.0
+    steps = []
+    for scan in scan_set.scans:
+        if scan.grid_index is None or scan.grid_shape is None or scan.n_points < 2:
+            continue
+        g = np.asarray(scan.grid_index)
+        order = np.argsort(g, kind="stable")
+        g_sorted = g[order]
+        adjacent = np.flatnonzero((np.diff(g_sorted) == 1)
+                                  & (g_sorted[1:] % scan.grid_shape[1] != 0))
+        if len(adjacent) == 0:
+            continue
+        p = scan_set.positions[scan.slice][order]
+        d = np.linalg.norm(p[adjacent + 1] - p[adjacent], axis=1)
+        steps.append(d)
+    if steps:
+        d = np.concatenate(steps)
+        return float(np.median(d[d > 0])) if np.any(d > 0) else 0.0
+    rng = np.random.default_rng(seed)
+    if n > sample:
+        pts = scan_set.positions[rng.choice(n, sample, replace=False)]
+    else:
+        pts = scan_set.positions
+    extent = pts.max(axis=0) - pts.min(axis=0)
+    diag = float(np.linalg.norm(extent))
+    if diag == 0.0:
+        return 0.0
+    # Aim for a few points per voxel: start from the surface-area guess and refine once.
+    size = diag / max(np.sqrt(len(pts)) / 2.0, 1.0)
+    for _ in range(2):
+        keys = np.floor((pts - pts.min(axis=0)) / size).astype(np.int64)
+        _, counts = np.unique(keys, axis=0, return_counts=True)
+        spacing = size / np.sqrt(max(counts.mean(), 1.0))
+        size = 4.0 * spacing
+    return float(spacing * np.sqrt(len(pts) / n))

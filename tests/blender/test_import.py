@@ -1,0 +1,203 @@
+"""import_scene.scanreel_points and create_scan_objects on real files and bad input."""
+
+import numpy as np
+import pytest
+
+from addon.formats import read
+
+PTS = "3\n1.5 2.0 3.0 -2048 255 0 0\n10.0 20.0 30.0 0 0 255 0\n4.0 5.0 6.0 2047 0 0 255\n"
+
+
+def datablock_counts(bpy):
+    return {name: len(getattr(bpy.data, name)) for name in
+            ("objects", "meshes", "materials", "node_groups", "collections")}
+
+
+def scene_objects(bpy):
+    return sorted(o.name for o in bpy.context.scene.objects)
+
+
+@pytest.mark.smoke
+def test_import_tiny_pts(clean_scene, tmp_path):
+    bpy = clean_scene
+    from addon.blender import mesh_bridge
+    path = tmp_path / "tiny.pts"
+    path.write_text(PTS)
+    assert bpy.ops.import_scene.scanreel_points(filepath=str(path)) == {'FINISHED'}
+    root = bpy.data.objects["tiny"]
+    assert root.type == 'EMPTY'
+    (obj,) = root.children
+    assert obj.type == 'MESH' and len(obj.data.polygons) == 0
+    offset = np.array(obj["scanreel_offset"])
+    positions = mesh_bridge.mesh_positions(obj.data) + offset
+    np.testing.assert_allclose(positions, [[1.5, 2, 3], [10, 20, 30], [4, 5, 6]], atol=1e-6)
+    assert obj.data.attributes["Col"].data_type == 'BYTE_COLOR'
+    assert obj.data.attributes["Col"].domain == 'POINT'
+    assert mesh_bridge.get_point_attribute(obj.data, "Col").tolist() == [[255, 0, 0], [0, 255, 0], [0, 0, 255]]
+    np.testing.assert_allclose(mesh_bridge.get_point_attribute(obj.data, "intensity"), [0, 2048 / 4095, 1], atol=1e-6)
+    assert obj["scanreel_source"] == str(path)
+    assert obj["scanreel_station"] == "tiny"
+    assert len(obj["scanreel_pose"]) == 16 and len(obj["scanreel_origin"]) == 3
+    assert np.array(obj.matrix_world).tolist() == np.eye(4).tolist()
+    assert not obj.data.validate()
+
+
+@pytest.mark.smoke
+def test_bad_file_leaves_scene_unchanged(clean_scene, tmp_path):
+    bpy = clean_scene
+    path = tmp_path / "bad.pts"
+    path.write_text("3\n1 2 3\n4 5 x\n7 8 9\n")
+    before = datablock_counts(bpy)
+    with pytest.raises(RuntimeError, match="line 3"):
+        bpy.ops.import_scene.scanreel_points(filepath=str(path))
+    assert datablock_counts(bpy) == before
+
+
+def test_bad_second_file_cancels_the_whole_import(clean_scene, tmp_path):
+    bpy = clean_scene
+    (tmp_path / "good.pts").write_text(PTS)
+    (tmp_path / "bad.ply").write_text("ply\nformat ascii 1.0\nelement vertex 1\nproperty quad x\nend_header\n1\n")
+    before = datablock_counts(bpy)
+    with pytest.raises(RuntimeError, match="unknown property type"):
+        bpy.ops.import_scene.scanreel_points(directory=str(tmp_path), files=[{"name": "good.pts"}, {"name": "bad.ply"}])
+    assert datablock_counts(bpy) == before
+
+
+def test_failure_while_building_rolls_back(clean_scene, monkeypatch):
+    bpy = clean_scene
+    from addon.blender import ops_import
+    from addon.core.scanset import Scan, ScanSet
+    s = ScanSet(np.random.default_rng(0).random((100, 3)), None, None, None,
+                [Scan("a", np.eye(4), np.zeros(3), 0, 50), Scan("b", np.eye(4), np.zeros(3), 50, 100)], "mem")
+    calls = []
+    real = ops_import.mesh_bridge.new_mesh
+
+    def failing(name, *args, **kwargs):
+        calls.append(name)
+        if len(calls) == 2:
+            raise ValueError("simulated failure")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(ops_import.mesh_bridge, "new_mesh", failing)
+    before = datablock_counts(bpy)
+    with pytest.raises(ValueError, match="simulated"):
+        ops_import.create_scan_objects(bpy.context, s, "x", as_points=True)
+    assert datablock_counts(bpy) == before
+
+
+def test_several_files_and_stations(clean_scene, shared_data):
+    bpy = clean_scene
+    folder = shared_data / "ptx-libptx"
+    res = bpy.ops.import_scene.scanreel_points(directory=str(folder), files=[{"name": "points.ptx"}])
+    assert res == {'FINISHED'}
+    root = bpy.data.objects["points"]
+    children = sorted(root.children, key=lambda o: o.name)
+    assert [len(o.data.vertices) for o in children] == [673, 90]
+    assert list(children[0]["scanreel_grid_shape"]) == [32, 25]
+    assert "grid_index" in children[0].data.attributes
+    reference = read(folder / "points.ptx")
+    from addon.blender import mesh_bridge
+    got = mesh_bridge.mesh_positions(children[1].data) + np.array(children[1]["scanreel_offset"])
+    np.testing.assert_allclose(got, reference.positions[reference.scans[1].slice], atol=1e-5)
+    np.testing.assert_allclose(np.array(children[1]["scanreel_pose"]).reshape(4, 4), reference.scans[1].pose)
+    np.testing.assert_allclose(children[1]["scanreel_origin"], reference.scans[1].origin)
+
+
+def test_merged_and_subsampled(clean_scene, shared_data):
+    bpy = clean_scene
+    path = shared_data / "ptx-libptx" / "points.ptx"
+    bpy.ops.import_scene.scanreel_points(filepath=str(path), per_station=False, subsample='EVERY_NTH', every_nth=2)
+    (obj,) = bpy.data.objects["points"].children
+    assert len(obj.data.vertices) == 337 + 45
+    assert "station" in obj.data.attributes
+
+
+def test_large_coordinates_recentred_and_exported_exactly(clean_scene, tmp_path):
+    bpy = clean_scene
+    rng = np.random.default_rng(2)
+    positions = np.round(np.array([5.0e6, 1.0e7, 250.0]) + rng.uniform(0, 100, (500, 3)), 3)
+    (tmp_path / "survey.xyz").write_text("".join("%.3f %.3f %.3f\n" % tuple(p) for p in positions))
+    bpy.ops.import_scene.scanreel_points(filepath=str(tmp_path / "survey.xyz"))
+    (obj,) = bpy.data.objects["survey"].children
+    offset = np.array(obj["scanreel_offset"])
+    assert offset[0] >= 5e6 and offset[1] >= 1e7
+    for name in ("out.ply", "out.pts"):
+        bpy.ops.object.select_all(action='DESELECT')
+        obj.select_set(True)
+        bpy.context.view_layer.objects.active = obj
+        assert bpy.ops.export_scene.scanreel_points(filepath=str(tmp_path / name)) == {'FINISHED'}
+        back = read(tmp_path / name)
+        assert np.abs(back.positions - positions).max() < 1e-3
+
+
+def test_export_round_trip_keeps_colour_and_intensity(clean_scene, tmp_path):
+    bpy = clean_scene
+    (tmp_path / "tiny.pts").write_text(PTS)
+    bpy.ops.import_scene.scanreel_points(filepath=str(tmp_path / "tiny.pts"))
+    bpy.context.view_layer.objects.active = bpy.data.objects["tiny"].children[0]
+    bpy.ops.export_scene.scanreel_points(filepath=str(tmp_path / "back.ply"))
+    a, b = read(tmp_path / "tiny.pts"), read(tmp_path / "back.ply")
+    np.testing.assert_allclose(b.positions, a.positions, atol=1e-6)
+    assert (a.colors == b.colors).all()
+    np.testing.assert_allclose(a.intensity, b.intensity, atol=1e-6)
+
+
+def test_export_refuses_without_a_mesh(clean_scene):
+    op = clean_scene.ops.export_scene.scanreel_points
+    assert not op.poll()
+    with pytest.raises(RuntimeError, match="No selected or active mesh"):
+        op(filepath="/tmp/never.ply")
+
+
+def test_points_display_renders_colour(clean_scene, shared_data):
+    bpy = clean_scene
+    from addon.blender.ops_import import create_scan_objects
+    s = read(shared_data / "pump-ptx-pts-derived" / "pump_stride2.ptx")
+    root, objects = create_scan_objects(bpy.context, s, "pump", as_points=True)
+    (obj,) = objects
+    mod = obj.modifiers["ScanReel Points"]
+    assert mod.type == 'NODES' and mod.node_group.name == "ScanReel Points"
+    radius = next(v for k, v in mod.items() if isinstance(v, float))
+    assert 0.001 < radius < 0.05  # half the stride-2 pump spacing (about 1 cm)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = obj.evaluated_get(depsgraph)
+    if hasattr(evaluated, "evaluated_geometry"):  # 4.4+: the evaluated result is a point cloud
+        geometry = evaluated.evaluated_geometry()
+        assert geometry.pointcloud is not None and len(geometry.pointcloud.points) == s.n_points
+        assert geometry.mesh is None or len(geometry.mesh.vertices) == 0
+    mat = obj.data.materials[0]
+    attr = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeAttribute")
+    assert attr.attribute_name == "Col" and attr.attribute_type == 'GEOMETRY'
+    assert any(l.to_node.type == 'BSDF_PRINCIPLED' and l.to_socket.name == "Base Color" for l in attr.outputs["Color"].links)
+    # A second import reuses the node group and material.
+    create_scan_objects(bpy.context, s, "pump2", as_points=True)
+    assert len([g for g in bpy.data.node_groups if g.name.startswith("ScanReel Points")]) == 1
+
+
+def test_e57_and_bunny_conf_import(clean_scene, shared_data):
+    bpy = clean_scene
+    bpy.ops.import_scene.scanreel_points(filepath=str(shared_data / "e57-pump" / "pumpAVisualReferenceImage.e57"))
+    (obj,) = bpy.data.objects["pumpAVisualReferenceImage"].children
+    assert len(obj.data.vertices) == 155201
+    assert list(obj["scanreel_grid_shape"]) == [1074, 345]
+    bpy.ops.import_scene.scanreel_points(filepath=str(shared_data / "las-autzen" / "autzen_trim.laz"))
+    (las,) = bpy.data.objects["autzen_trim"].children
+    assert len(las.data.vertices) == 110000
+    assert np.all(np.array(las["scanreel_offset"])[:2] > 1e5)  # feet coordinates recentred
+
+
+def test_scene_settings_feed_the_operator(clean_scene, tmp_path):
+    bpy = clean_scene
+    (tmp_path / "tiny.pts").write_text(PTS)
+    settings = bpy.context.scene.scanreel.imports
+    settings.subsample = 'EVERY_NTH'
+    settings.every_nth = 2
+    bpy.ops.import_scene.scanreel_points(filepath=str(tmp_path / "tiny.pts"), use_scene_settings=True)
+    assert len(bpy.data.objects["tiny"].children[0].data.vertices) == 2
+
+
+def test_menus_and_file_handler_registered(blender):
+    assert blender.types.IMPORT_SCENE_FH_scanreel_points.bl_import_operator == "import_scene.scanreel_points"
+    assert ".ptx" in blender.types.IMPORT_SCENE_FH_scanreel_points.bl_file_extensions
+    from addon.blender import ops_import
+    assert ops_import.menu_import in blender.types.TOPBAR_MT_file_import._dyn_ui_initialize()
