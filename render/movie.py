@@ -146,8 +146,8 @@ def main(argv=None) -> int:
         options = options_from_args(args)
         result = film.run_film(args.input, args.path, options, progress=lambda s: print(s, flush=True),
                                demo_points=args.demo_points, target_ratio=args.simplify_ratio)
-    except (ValueError, OSError) as exc:       # FilmError, CameraPathError, ScanFormatError
-        print(f"movie.py: error: {exc}", file=sys.stderr, flush=True)
+    except (ValueError, OSError, RuntimeError) as exc:   # FilmError, CameraPathError, ScanFormatError, bpy
+        print(f"movie.py: error: {' '.join(str(exc).split())}", file=sys.stderr, flush=True)
         return 1
     missing = [f for r in result.reports for f in r.missing]
     if missing:

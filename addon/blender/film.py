@@ -140,7 +140,8 @@ def scene_offset(scene) -> np.ndarray:
         off = obj.get("scanreel_offset")
         if off is not None:
             return np.asarray(list(off), np.float64)
-    return np.zeros(3)
+    off = scene.get("scanreel_offset")
+    return np.zeros(3) if off is None else np.asarray(list(off), np.float64)
 
 
 def scene_bounds(objects) -> tuple[np.ndarray, np.ndarray]:
@@ -612,7 +613,9 @@ def exr_camera_matrices(scene, cam_obj) -> tuple[np.ndarray, np.ndarray]:
     # OpenGL clip space (x, y in [-1, 1], y up) -> OpenEXR NDC (x, y in [0, 1], y down).
     to_ndc = np.array([[0.5, 0, 0, 0.5], [0, -0.5, 0, 0.5], [0, 0, 1, 0], [0, 0, 0, 1]])
     world_to_ndc = to_ndc @ proj @ world_to_blender_cam
-    return world_to_camera.T.astype(np.float32), world_to_ndc.T.astype(np.float32)
+    # ascontiguousarray: the OpenEXR binding reads the raw buffer and ignores strides.
+    return (np.ascontiguousarray(world_to_camera.T, dtype=np.float32),
+            np.ascontiguousarray(world_to_ndc.T, dtype=np.float32))
 
 
 def write_exr_header(src: Path, dst: Path, attributes: dict) -> None:
@@ -911,13 +914,17 @@ def encode_mp4(frame_paths, out_path: Path, fps: float = 24.0) -> Path:
     try:
         se = sc.sequence_editor_create()
         strips = se.strips if hasattr(se, "strips") else se.sequences
-        strip = strips.new_image("frames", str(frame_paths[0]), 1, 1)
+        try:
+            strip = strips.new_image("frames", str(frame_paths[0]), 1, 1, fit_method='FIT')
+        except TypeError:
+            strip = strips.new_image("frames", str(frame_paths[0]), 1, 1)
         for p in frame_paths[1:]:
             strip.elements.append(p.name)
         strip.directory = str(frame_paths[0].parent) + os.sep
         sc.frame_start, sc.frame_end = 1, len(frame_paths)
         r = sc.render
-        r.resolution_x, r.resolution_y, r.resolution_percentage = w, h, 100
+        # H.264 (yuv420p) needs even sizes: round down and let the strip fit.
+        r.resolution_x, r.resolution_y, r.resolution_percentage = w - w % 2, h - h % 2, 100
         r.fps, r.fps_base = _fps_pair(fps)
         im = r.image_settings
         if hasattr(im, "media_type"):
@@ -929,7 +936,10 @@ def encode_mp4(frame_paths, out_path: Path, fps: float = 24.0) -> Path:
         r.use_file_extension = True
         r.filepath = str(tmp_dir / "film_")
         sc.view_settings.view_transform = 'Standard'   # PNGs are already display-referred
-        bpy.ops.render.render(animation=True, scene=sc.name)
+        try:
+            bpy.ops.render.render(animation=True, scene=sc.name)
+        except RuntimeError as exc:
+            raise FilmError(f"FFMPEG could not write {out_path.name}: {str(exc).strip()}") from None
         produced = sorted(tmp_dir.glob("*.mp4"))
         if not produced:
             raise FilmError(f"FFMPEG wrote no movie into {tmp_dir}")
@@ -1040,11 +1050,11 @@ def _scan_objects(scan_set, path, progress):
     except ImportError:
         raise FilmError(f"{path}: the scan importer (ops_import.create_scan_objects) is not "
                         "available in this build") from None
-    made = create_scan_objects(scan_set, bpy.context)
-    return list(made) if isinstance(made, (list, tuple)) else [made]
+    root, objects = create_scan_objects(bpy.context, scan_set, Path(path).stem, per_station=True)
+    return [root] + list(objects)
 
 
-def load_inputs(paths, options: FilmOptions, progress=print) -> list:
+def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float = 0.25) -> list:
     """Bring inputs into the current scene: one ``.blend`` (opened), scans, meshes.
 
     Scan files go through :func:`addon.formats.read` and the importer's object contract; in
@@ -1091,7 +1101,7 @@ def load_inputs(paths, options: FilmOptions, progress=print) -> list:
             objects.extend(_scan_objects(scan_set, p, progress))
             progress(f"created point objects ({time.perf_counter() - t0:.1f} s)")
         if options.mode in ("mesh", "both"):
-            objects.append(mesh_scans(scan_set, p.stem, progress=progress))
+            objects.append(mesh_scans(scan_set, p.stem, target_ratio, progress=progress))
     return objects
 
 
@@ -1119,12 +1129,14 @@ def mesh_scans(scan_set, name: str, target_ratio: float = 0.25, progress=print):
         t0 = time.perf_counter()
         n_before = len(triangles)
         positions, triangles, birth2 = simplify(positions, triangles, target_ratio=target_ratio,
-                                                method="quadric")[:3]
+                                                method="quadric", attributes=dict(attrs),
+                                                what=name)[:3]
         attrs = {k: v[birth2] for k, v in attrs.items()}
         progress(f"simplified {name}: {n_before:,} -> {len(triangles):,} triangles "
                  f"({time.perf_counter() - t0:.1f} s)")
     scene = bpy.context.scene
-    has_offset = any(o.get("scanreel_offset") is not None for o in scene.objects)
+    has_offset = scene.get("scanreel_offset") is not None or any(
+        o.get("scanreel_offset") is not None for o in scene.objects)
     # One offset for the whole scene: the camera path is shifted by a single vector.
     offset = scene_offset(scene) if has_offset else np.asarray(recentre_offset(positions), np.float64)
     point_attributes = {}
@@ -1162,7 +1174,7 @@ def build_demo_scene(options: FilmOptions, n_points: int | None = None, cache_di
     kwargs = {} if n_points is None else {"n_points": n_points}
     scan_path = Path(demo.default_scan_path(cache_dir=cache_dir, **kwargs))
     progress(f"demo scan: {scan_path} ({time.perf_counter() - t0:.1f} s)")
-    return load_inputs([scan_path], options, progress)
+    return load_inputs([scan_path], options, progress, target_ratio)
 
 
 @dataclass
@@ -1199,7 +1211,7 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
     if not any(p.suffix.lower() == ".blend" for p in inputs):
         bpy.ops.wm.read_factory_settings(use_empty=True)
     if inputs:
-        load_inputs(inputs, options, progress)
+        load_inputs(inputs, options, progress, target_ratio)
     else:
         build_demo_scene(options, n_points=demo_points, target_ratio=target_ratio, progress=progress)
     load_seconds = time.perf_counter() - t0

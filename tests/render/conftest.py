@@ -67,12 +67,16 @@ def write_ply(path, positions, triangles, colors):
     Path(path).write_text("\n".join(lines + rows + faces) + "\n")
 
 
-def write_path(path, n_frames=3, **extra):
+def write_path(path, n_frames=3, offset=(0.0, 0.0, 0.0), **extra):
+    """A 2-key path through the room; ``offset`` shifts it into a scan's common frame."""
+    o = np.asarray(offset, float)
     doc = {"scanreel_camera_path": 1, "name": "test", "fps": 24, "frame_start": 1,
            "frame_end": n_frames, "interpolation": "CATMULL_ROM",
            "keyframes": [
-               {"frame": 1, "location": [0.8, 0.6, 1.6], "look_at": [4.5, 3.0, 1.0], "lens": 20},
-               {"frame": n_frames, "location": [2.5, 0.5, 1.8], "look_at": [5.5, 3.5, 0.8], "lens": 24},
+               {"frame": 1, "location": (o + [0.8, 0.6, 1.6]).tolist(),
+                "look_at": (o + [4.5, 3.0, 1.0]).tolist(), "lens": 20},
+               {"frame": n_frames, "location": (o + [2.5, 0.5, 1.8]).tolist(),
+                "look_at": (o + [5.5, 3.5, 0.8]).tolist(), "lens": 24},
            ]}
     doc.update(extra)
     Path(path).write_text(json.dumps(doc, indent=2))
@@ -84,6 +88,39 @@ def room_ply(tmp_path_factory):
     path = tmp_path_factory.mktemp("room") / "room.ply"
     write_ply(path, *room_geometry())
     return path
+
+
+POINTS_OFFSET = (1000.0, 2000.0, 0.0)
+
+BLEND_SCRIPT = """
+import sys, numpy as np
+sys.path.insert(0, sys.argv[1])
+import bpy
+from addon.blender.mesh_bridge import new_mesh, new_object
+data = np.load(sys.argv[2])
+bpy.ops.wm.read_factory_settings(use_empty=True)
+mesh = new_mesh("room points", data["positions"], None,
+                {"Col": data["colors"], "intensity": data["intensity"]})
+obj = new_object("room points", mesh)
+obj["scanreel_offset"] = [float(v) for v in data["offset"]]
+bpy.ops.wm.save_as_mainfile(filepath=sys.argv[3])
+"""
+
+
+@pytest.fixture(scope="session")
+def blend_points(tmp_path_factory):
+    """A .blend with one vertex-only scan object (colour, intensity) of the room, recentred by
+    :data:`POINTS_OFFSET` as the importer would (so paths use ``write_path(offset=POINTS_OFFSET)``)."""
+    folder = tmp_path_factory.mktemp("blend")
+    pos, _, cols = room_geometry(n=70)
+    rng = np.random.default_rng(0)
+    np.savez(folder / "pts.npz", positions=pos + rng.normal(0, 0.004, pos.shape), colors=cols,
+             intensity=rng.uniform(0.2, 0.9, len(pos)).astype(np.float32), offset=np.array(POINTS_OFFSET))
+    blend = folder / "points.blend"
+    r = subprocess.run([sys.executable, "-c", BLEND_SCRIPT, str(ROOT), str(folder / "pts.npz"), str(blend)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and blend.is_file(), r.stderr[-2000:]
+    return blend
 
 
 def run_movie(args, timeout=180, via_dashdash=False, env=None):
