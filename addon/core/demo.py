@@ -49,6 +49,18 @@ def ground_truth(cell: float = 0.5) -> theatre.Theatre:
     return theatre.build_theatre(cell)
 
 
+def clearance(points, site: theatre.Theatre | None = None) -> np.ndarray:
+    """Distance (m) from each of ``points`` (k, 3) to the nearest theatre surface.
+
+    For placing cameras and lights: a camera path is safe where this stays above the near clip
+    distance. ``site`` defaults to :func:`ground_truth`.
+    """
+    from .accuracy import point_distances
+
+    site = site or ground_truth()
+    return point_distances(points, site.positions, site.triangles)
+
+
 def demo_settings(n_points: int = DEFAULT_N_POINTS, stations=DEFAULT_STATIONS, **overrides) -> ScannerSettings:
     """Scanner settings whose panoramas total about ``n_points`` grid cells over ``stations``.
 

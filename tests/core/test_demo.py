@@ -66,3 +66,16 @@ def test_default_cache_dir_honours_the_environment(monkeypatch, tmp_path):
     assert demo.default_cache_dir() == tmp_path
     monkeypatch.delenv("SCANREEL_CACHE")
     assert demo.default_cache_dir() == demo.REPO_ROOT / "out" / "cache"
+
+
+def test_documented_free_air_is_clear_of_the_theatre():
+    """The camera-path regions promised in addon.core.theatre's docstring hold no geometry."""
+    rng = np.random.default_rng(0)
+    aisle = np.c_[rng.uniform(-0.6, 0.6, 3000), rng.uniform(9.0, 24.0, 3000), rng.uniform(0.3, 3.5, 3000)]
+    above = np.c_[rng.uniform(-5.5, 5.5, 3000), rng.uniform(9.0, 18.5, 3000), rng.uniform(1.2, 8.8, 3000)]
+    site = demo.ground_truth()
+    for points in (aisle, above):
+        assert demo.clearance(points, site).min() > 0.05
+    # And the stations themselves stand in free air.
+    origins = np.array([s.origin for s in demo.DEFAULT_STATIONS])
+    assert demo.clearance(origins, site).min() > 0.5
