@@ -116,11 +116,12 @@ def read_options(settings) -> dict:
 def choose_offset(scene, positions) -> np.ndarray:
     """Recentring offset: the scene's previous one if these points are near it, else a new one."""
     from ..formats import recentre_offset
+    from ..formats.filters import bounding_box
 
     previous = scene.get("scanreel_offset") if scene is not None else None
     if previous is not None and len(positions):
         previous = np.asarray(previous, np.float64)
-        lo, hi = positions.min(axis=0), positions.max(axis=0)
+        lo, hi = bounding_box(positions)
         if np.all(np.abs(lo - previous) < OFFSET_REUSE_RANGE) and np.all(np.abs(hi - previous) < OFFSET_REUSE_RANGE):
             return previous
     return recentre_offset(positions)
@@ -215,7 +216,7 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
         The empty; station objects are parented to it.
     objects : list of bpy.types.Object
     """
-    from ..formats.filters import estimate_spacing
+    from ..formats.filters import estimate_spacing, recentred_float32
 
     offset = np.asarray(offset, np.float64)
     root = tx.add(bpy.data.objects.new(name, None))
@@ -231,7 +232,7 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
     else:
         groups = [(name + "_points", slice(0, scan_set.n_points), scans)]
     for k, (obj_name, sl, members) in enumerate(groups):
-        local = scan_set.positions[sl] - offset
+        local = recentred_float32(scan_set.positions[sl], offset)
         grid = members[0].grid_index if len(members) == 1 else None
         attributes = _point_attributes(scan_set, sl, grid)
         if len(members) > 1:

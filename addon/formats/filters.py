@@ -7,8 +7,51 @@ All work on a :class:`~addon.core.scanset.ScanSet` through boolean masks and
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from ..core.scanset import ScanSet
+
+
+@njit(cache=True, nogil=True)
+def _bbox_kernel(positions):
+    lo = positions[0].copy()
+    hi = positions[0].copy()
+    for i in range(1, positions.shape[0]):
+        for k in range(3):
+            v = positions[i, k]
+            if v < lo[k]:
+                lo[k] = v
+            elif v > hi[k]:
+                hi[k] = v
+    return lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _recentre_kernel(positions, offset, out):
+    for i in range(positions.shape[0]):
+        for k in range(3):
+            out[i, k] = positions[i, k] - offset[k]
+
+
+def bounding_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (3,) float64, of (n, 3) positions in one pass (numpy's axis-0 min/max on
+    an (n, 3) array is several times slower)."""
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    if len(positions) == 0:
+        return np.zeros(3), np.zeros(3)
+    return _bbox_kernel(positions)
+
+
+def recentred_float32(positions: np.ndarray, offset) -> np.ndarray:
+    """``positions - offset`` computed in float64 and stored as (n, 3) float32 in one pass.
+
+    Subtracting first is what keeps millimetres at 10^7 m; the single pass avoids a float64
+    temporary the size of the input.
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    out = np.empty(positions.shape, np.float32)
+    _recentre_kernel(positions, np.asarray(offset, np.float64), out)
+    return out
 
 
 def every_nth_mask(scan_set: ScanSet, n: int) -> np.ndarray:
@@ -101,8 +144,7 @@ def recentre_offset(positions: np.ndarray, step: float = 1.0) -> np.ndarray:
     positions = np.asarray(positions, dtype=np.float64)
     if len(positions) == 0:
         return np.zeros(3)
-    lo = positions.min(axis=0)
-    hi = positions.max(axis=0)
+    lo, hi = bounding_box(positions)
     if np.all(np.abs(lo) < 1000.0) and np.all(np.abs(hi) < 1000.0):
         return np.zeros(3)
     return np.floor(lo / step) * step

@@ -16,14 +16,39 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..core.scanset import Scan, ScanSet
 from .errors import ScanFormatError
-from .ptx import _intensity_to_unit, _format_rows, check_finite
+from .ptx import _intensity_to_unit, _format_rows
 from .text import NumericText
 
 #: Shortest possible point line, ``0 0 0\n``: bounds what a header count can claim.
 MIN_LINE_BYTES = 6
+
+
+_NO_FLOATS = np.empty(0, np.float32)
+_NO_BYTES = np.empty((0, 3), np.uint8)
+
+
+@njit(cache=True, nogil=True)
+def _store_block(block, row0, positions, intensity, colors, has_intensity, has_colors):
+    """Copy parsed rows into the final arrays; returns the first row with bad RGB, or -1."""
+    n_values = block.shape[1]
+    for i in range(block.shape[0]):
+        r = row0 + i
+        positions[r, 0] = block[i, 0]
+        positions[r, 1] = block[i, 1]
+        positions[r, 2] = block[i, 2]
+        if has_intensity:
+            intensity[r] = block[i, 3]
+        if has_colors:
+            for k in range(3):
+                v = block[i, n_values - 3 + k]
+                if v < 0.0 or v > 255.0 or v != np.floor(v):
+                    return r
+                colors[r, k] = np.uint8(v)
+    return -1
 
 
 class _Columns:
@@ -60,17 +85,13 @@ class _Columns:
                 self.colors = np.empty((self.capacity, 3), np.uint8)
         k = len(block)
         self.grow(row0 + k)
-        check_finite(self.path, block, "point")
-        sl = slice(row0, row0 + k)
-        self.positions[sl] = block[:, :3]
-        if self.intensity is not None:
-            self.intensity[sl] = block[:, 3]
-        if self.colors is not None:
-            rgb = block[:, -3:]
-            if rgb.min() < 0 or rgb.max() > 255:
-                bad = int(np.argmax(((rgb < 0) | (rgb > 255)).any(axis=1)))
-                raise ScanFormatError(self.path, f"RGB values must lie in 0..255 (point {row0 + bad})")
-            self.colors[sl] = rgb
+        # The parser only returns finite values, so one copy pass is all that is left.
+        bad = _store_block(block, row0, self.positions,
+                           self.intensity if self.intensity is not None else _NO_FLOATS,
+                           self.colors if self.colors is not None else _NO_BYTES,
+                           self.intensity is not None, self.colors is not None)
+        if bad >= 0:
+            raise ScanFormatError(self.path, f"RGB values must be integers in 0..255 (point {bad})")
         self.count = row0 + k
 
     def trimmed(self):

@@ -6,7 +6,8 @@ object is ever made per value, and only one chunk of text is alive at a time, so
 stays near the size of the final arrays. The kernel counts lines and checks that every row has
 the same number of tokens, so errors can name the line.
 
-Number syntax: optional sign, digits, optional fraction, optional exponent. Values are rebuilt
+Number syntax: optional sign, digits, optional fraction, optional exponent. Every value the kernel returns is finite (NaN/inf
+tokens and overflowing exponents are errors), so callers need no extra pass. Values are rebuilt
 from an integer mantissa and a power of ten (Clinger's fast path): exact for up to 15-16
 significant digits and |exponent| <= 22, which covers every scanner export we know of.
 Separators are space, tab, comma and semicolon; ``\\r`` is ignored, so CRLF files work.
@@ -27,7 +28,7 @@ from .errors import ScanFormatError
 CHUNK_BYTES = 1 << 24
 
 #: Kernel status codes.
-OK, BAD_TOKEN, BAD_COUNT = 0, 1, 2
+OK, BAD_TOKEN, BAD_COUNT, NON_FINITE = 0, 1, 2, 3
 
 _POW10 = np.array([10.0 ** k for k in range(23)])
 
@@ -61,7 +62,8 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols, decimal_comma=Fals
     lines : int
         Lines consumed, blank ones included (on error, the bad line is not counted).
     status : int
-        OK, BAD_TOKEN (a token is not a number) or BAD_COUNT (wrong token count).
+        OK, BAD_TOKEN (a token is not a number, NaN and inf included), BAD_COUNT (wrong token
+        count) or NON_FINITE (a number too large for float64).
     n_cols : int
         The token count per line (detected if 0 was given).
     bad_count : int
@@ -169,6 +171,8 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols, decimal_comma=Fals
                     value = value * 10.0 ** exp10
             if neg:
                 value = -value
+            if value - value != 0.0:  # overflow to inf (e.g. 1e999)
+                return line_start, rows, lines, NON_FINITE, n_cols, k
             if k < width:
                 out[rows, k] = value
             k += 1
@@ -288,7 +292,7 @@ class NumericText:
             stop += 1
         return self.buf[pos:stop].tobytes().decode("latin-1").strip()
 
-    def read_rows(self, n_rows, n_cols=0, *, width=None, what="point", sink=None, block_rows=1 << 20):
+    def read_rows(self, n_rows, n_cols=0, *, width=None, what="point", sink=None, block_rows=1 << 18):
         """Parse the next ``n_rows`` non-blank lines (fewer only at end of file).
 
         Parameters
@@ -332,7 +336,9 @@ class NumericText:
             if status != OK:
                 line = self.line + lines + 1
                 text = self._bad_line_text(pos)
-                if status == BAD_TOKEN:
+                if status == NON_FINITE:
+                    msg = f"non-finite value (overflows float64) in {what} line {text!r}"
+                elif status == BAD_TOKEN:
                     lower = text.lower()
                     if "nan" in lower or "inf" in lower:
                         msg = f"non-finite value (NaN or inf) in {what} line {text!r}"
