@@ -157,39 +157,64 @@ def scene_bounds(objects) -> tuple[np.ndarray, np.ndarray]:
     return allc.min(0), allc.max(0)
 
 
-def estimate_point_spacing(positions: np.ndarray, n_sample: int = 3000, seed: int = 0) -> float:
-    """Median nearest-neighbour spacing of points lying on surfaces, without a k-d tree.
+def estimate_point_spacing(positions: np.ndarray, n_sample: int = 1000, seed: int = 0) -> float:
+    """Median nearest-neighbour distance of a scan's points, without a k-d tree.
 
-    A random subset of m of the n points keeps the same surface, so its spacing grows by
-    sqrt(n / m) (points per area fall by n / m). The subset's nearest neighbours are found by
-    brute force in chunks (m^2 distances), then scaled back.
+    A uniform cell hash sized for about 8 points per occupied cell (the size comes from the
+    occupancy of a sub-sample: scans are surfaces, so points per cell grow with its area) is
+    built over the points near ``n_sample`` random query points; each query's nearest
+    neighbour is searched in its 27 surrounding cells. Exact for every query whose neighbour
+    lies within one cell, which the cell size makes the rule.
 
     Parameters
     ----------
     positions : (n, 3) float
     n_sample : int
+        Number of query points.
+    seed : int
 
     Returns
     -------
-    float, metres (0 when fewer than 2 points).
+    float, metres (0 for fewer than 2 distinct points).
     """
     positions = np.asarray(positions, np.float64).reshape(-1, 3)
     n = len(positions)
     if n < 2:
         return 0.0
-    rng = np.random.default_rng(seed)
-    m = min(n, n_sample)
-    sub = positions[rng.choice(n, m, replace=False)] if m < n else positions
-    best = np.full(m, np.inf)
-    for a in range(0, m, 512):
-        d = ((sub[a:a + 512, None, :] - sub[None, :, :]) ** 2).sum(-1)
-        d[np.arange(d.shape[0]), np.arange(a, a + d.shape[0])] = np.inf
-        best[a:a + 512] = d.min(1)
-    dist = np.sqrt(best[np.isfinite(best)])
-    dist = dist[dist > 0]
-    if not len(dist):
+    lo = positions.min(0)
+    extent = float((positions.max(0) - lo).max())
+    if extent == 0:
         return 0.0
-    return float(np.median(dist) * math.sqrt(m / n))
+    rng = np.random.default_rng(seed)
+    sub = positions[rng.choice(n, min(n, 200_000), replace=False)] if n > 200_000 else positions
+    cell = extent / 64
+    for _ in range(4):
+        occupied = len(np.unique(np.floor((sub - lo) / cell).astype(np.int64) @ np.array([1 << 42, 1 << 21, 1])))
+        cell = max(cell * math.sqrt(8.0 * occupied / n), extent * 1e-7)
+    dims = np.floor(extent / cell).astype(np.int64) + 3
+    def keys_of(cells):
+        return ((cells[..., 0] + 1) * dims + cells[..., 1] + 1) * dims + cells[..., 2] + 1
+    cells_all = np.floor((positions - lo) / cell).astype(np.int64)
+    keys_all = keys_of(cells_all)
+    m = min(n, n_sample)
+    pick = rng.choice(n, m, replace=False)
+    around = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(27, 3)
+    wanted = keys_of(cells_all[pick][:, None, :] + around[None])          # (m, 27)
+    near = np.isin(keys_all, wanted)
+    cand, cand_keys = positions[near], keys_all[near]
+    order = np.argsort(cand_keys, kind="stable")
+    cand, cand_keys = cand[order], cand_keys[order]
+    starts = np.searchsorted(cand_keys, wanted, "left")
+    stops = np.searchsorted(cand_keys, wanted, "right")
+    nearest = np.full(m, np.nan)
+    for i in range(m):
+        idx = np.concatenate([np.arange(a, b) for a, b in zip(starts[i], stops[i]) if b > a])
+        d = np.sqrt(((cand[idx] - positions[pick[i]]) ** 2).sum(1))
+        d = d[d > 0]                          # itself (and exact duplicates)
+        if len(d):
+            nearest[i] = d.min()
+    nearest = nearest[np.isfinite(nearest)]
+    return float(np.median(nearest)) if len(nearest) else 0.0
 
 
 # --------------------------------------------------------------------------- materials
@@ -350,6 +375,8 @@ def setup_world(scene, options: FilmOptions, tx: DataTransaction | None = None):
         img = bpy.data.images.load(str(Path(options.environment).resolve()), check_existing=True)
         if tx is not None:
             tx.add(img)
+        if img.size[0] == 0:                  # loading is lazy: size forces it
+            raise FilmError(f"{options.environment}: cannot read this environment map")
         env = nodes.new("ShaderNodeTexEnvironment")
         env.image = img
         coord = nodes.new("ShaderNodeTexCoord")
