@@ -61,6 +61,31 @@ def clearance(points, site: theatre.Theatre | None = None) -> np.ndarray:
     return point_distances(points, site.positions, site.triangles)
 
 
+def score_mesh(positions, triangles, offset=(0.0, 0.0, 0.0), site: theatre.Theatre | None = None,
+               **options):
+    """Accuracy of a mesh reconstructed from the demo scan against the theatre, in millimetres.
+
+    Parameters
+    ----------
+    positions : (n, 3) float
+        Reconstructed vertices; ``offset`` (3,) is added first (a Blender object's
+        ``scanreel_offset``).
+    triangles : (m, 3) int
+        May be empty to score the points alone.
+    **options
+        Passed to :func:`addon.core.accuracy.mesh_accuracy` (``n_surface_samples``, ``seed``).
+
+    Returns
+    -------
+    addon.core.accuracy.AccuracyReport
+    """
+    from .accuracy import mesh_accuracy
+
+    site = site or ground_truth()
+    positions = np.asarray(positions, dtype=np.float64) + np.asarray(offset, dtype=np.float64)
+    return mesh_accuracy(positions, triangles, site.positions, site.triangles, **options)
+
+
 def demo_settings(n_points: int = DEFAULT_N_POINTS, stations=DEFAULT_STATIONS, **overrides) -> ScannerSettings:
     """Scanner settings whose panoramas total about ``n_points`` grid cells over ``stations``.
 

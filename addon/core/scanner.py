@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .mesh import check_positions, check_triangles
 from .scanset import Scan, ScanSet
 
 try:  # numba ships as a wheel with the extension; the pure-numpy fallback is only for safety.
@@ -436,8 +437,10 @@ def simulate_scans(positions, triangles, reflectivity, colors, stations, setting
     """
     settings = settings or ScannerSettings()
     azimuths, elevations = settings.grid()
-    positions = np.asarray(positions, dtype=np.float64)
-    triangles = np.asarray(triangles, dtype=np.int64)
+    positions = check_positions(positions, "scanned mesh")
+    triangles = check_triangles(triangles, len(positions), "scanned mesh").astype(np.int64)
+    if len(triangles) == 0:
+        raise ValueError("scanned mesh: cannot scan zero triangles")
     reflectivity = np.asarray(reflectivity, dtype=np.float64)
     colors = np.asarray(colors)
     if reflectivity.shape != (len(triangles),) or colors.shape != (len(triangles), 3):
@@ -445,6 +448,9 @@ def simulate_scans(positions, triangles, reflectivity, colors, stations, setting
                          f"{reflectivity.shape} and {colors.shape}")
     if not stations:
         raise ValueError("need at least one scanner station")
+    for station in stations:
+        if not np.isfinite(np.asarray(station.origin, dtype=np.float64)).all() or len(station.origin) != 3:
+            raise ValueError(f"station {station.name!r}: origin must be 3 finite numbers, got {station.origin}")
     names = [s.name for s in stations]
     if len(set(names)) != len(names):
         raise ValueError(f"station names must be unique, got {names}")

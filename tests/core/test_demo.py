@@ -79,3 +79,14 @@ def test_documented_free_air_is_clear_of_the_theatre():
     # And the stations themselves stand in free air.
     origins = np.array([s.origin for s in demo.DEFAULT_STATIONS])
     assert demo.clearance(origins, site).min() > 0.5
+
+
+def test_score_mesh_of_the_truth_and_of_a_shifted_copy():
+    site = demo.ground_truth()
+    assert demo.score_mesh(site.positions, site.triangles, site=site).max_mm < 1e-6
+    # Offsets are added back: a copy stored 5 m off with its offset scores exactly zero too.
+    shifted = site.positions - [5.0, 0.0, 0.0]
+    assert demo.score_mesh(shifted, site.triangles, offset=(5.0, 0.0, 0.0), site=site).max_mm < 1e-6
+    # Raising everything 10 mm: horizontal surfaces are 10 mm off, walls 0, nothing more than 10.
+    report = demo.score_mesh(site.positions + [0, 0, 0.01], site.triangles, site=site)
+    assert 1.0 < report.mean_mm < 10.0 and report.max_mm <= 10.0 + 1e-6

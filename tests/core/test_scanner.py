@@ -247,3 +247,15 @@ def test_station_poses_round_trip_through_the_ptx_reader(site, grid, tmp_path):
         np.testing.assert_allclose(pb, pa, atol=2e-6)
         ca = sim.scan_set.colors[a.slice][np.argsort(a.grid_index)]
         np.testing.assert_array_equal(back.colors[b.slice][np.argsort(b.grid_index)], ca)
+
+
+def test_bad_meshes_and_stations_are_rejected(site):
+    refl, colors = site.reflectivity(), site.colors()
+    bad = site.positions.copy()
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="scanned mesh"):
+        simulate_scans(bad, site.triangles, refl, colors, STATIONS)
+    with pytest.raises(ValueError, match="out of range"):
+        simulate_scans(site.positions, site.triangles + len(site.positions), refl, colors, STATIONS)
+    with pytest.raises(ValueError, match="origin"):
+        simulate_scans(site.positions, site.triangles, refl, colors, [Station("x", (0.0, np.inf, 1.0))])
