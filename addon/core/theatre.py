@@ -318,8 +318,11 @@ def _room(b, cell):
                                                        _arch(pw * np.cos(phi))))
         return x, z
 
-    _sheet(b, lambda u, v: np.stack([outline(u)[0], PROSCENIUM_Y[0] + (PROSCENIUM_Y[1] - PROSCENIUM_Y[0]) * v,
-                                     outline(u)[1]], -1), n_out, 1, "gilt", flip=True)
+    def soffit(u, v):
+        x, z = outline(u)
+        return np.stack([x, PROSCENIUM_Y[0] + (PROSCENIUM_Y[1] - PROSCENIUM_Y[0]) * v, z], -1)
+
+    _sheet(b, soffit, n_out, 1, "gilt", flip=True)
     # Curtain across the opening, gently folded, facing the audience.
     _sheet(b, lambda u, v: np.stack([-pw - 0.5 + (2 * pw + 1) * u,
                                      CURTAIN_Y + 0.12 * np.sin(2 * np.pi * 9 * u),
@@ -327,19 +330,16 @@ def _room(b, cell):
            _cells(2 * pw + 1, cell / 6), _cells(PROSCENIUM_CROWN, cell), "curtain", flip=True)
 
 
-def _seats(b, centres, yaw, rng_jitter=None):
-    """Seats (pedestal, cushion, back) at ``centres`` (k, 3) on the floor, facing ``yaw`` (k,).
+def _seats(b, centres, yaw):
+    """Seats (pedestal, cushion, back; 0.95 m tall) at ``centres`` (k, 3) on the floor.
 
-    The seat's local +y axis points away from the stage, so its back sits at +y.
+    ``yaw`` (k,) turns each seat's local +y axis, where its back is, away from the stage.
     """
-    k = len(centres)
     up = np.array([0.0, 0.0, 1.0])
-    c, s = np.cos(yaw), np.sin(yaw)
-    back_dir = np.stack([c * 0 - s * 1, s * 0 + c * 1, 0 * c], 1)    # local +y rotated
+    back_dir = np.stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)], 1)   # local +y, turned
     _boxes(b, centres, (0.30, 0.30, 0.40), yaw, "seat")
     _boxes(b, centres + 0.40 * up, (0.50, 0.48, 0.10), yaw, "seat")
     _boxes(b, centres + 0.27 * back_dir + 0.40 * up, (0.50, 0.08, 0.55), yaw, "seat")
-    assert k == len(yaw)
 
 
 def _stalls(b):
