@@ -162,7 +162,7 @@ def read_pts(path, **_ignored) -> ScanSet:
     metadata = {"format": "PTS"}
     if all(p[1] is not None for p in parts):
         raw = np.concatenate([p[1] for p in parts]) if len(parts) > 1 else parts[0][1]
-        intensity, metadata["intensity_encoding"] = _intensity_to_unit(raw)
+        intensity, metadata["intensity_encoding"] = _intensity_to_unit(raw, inplace=True)
     if all(p[2] is not None for p in parts):
         colors = np.concatenate([p[2] for p in parts]) if len(parts) > 1 else parts[0][2]
     scans, cursor = [], 0

@@ -35,25 +35,34 @@ from .text import NumericText
 MISSING_LINE = "0 0 0 0.500000 0 0 0"
 
 
-def _intensity_to_unit(raw: np.ndarray) -> tuple[np.ndarray, str]:
+def _intensity_to_unit(raw: np.ndarray, inplace: bool = False) -> tuple[np.ndarray, str]:
     """Scale raw intensities to 0..1 and name the encoding that was detected.
 
     Leica writes -2048..2047 in PTS (and a few PTX writers do too); others write 0..1, 0..255
-    or 0..65535. The range decides, since no header says.
+    or 0..65535. The range decides, since no header says. With ``inplace`` a float32 input is
+    overwritten instead of copied (readers pass their own buffers: no extra array at peak).
     """
-    raw = np.asarray(raw, dtype=np.float32)
-    if raw.size == 0:
-        return raw, "unit"
-    lo, hi = float(raw.min()), float(raw.max())
+    values = np.asarray(raw, dtype=np.float32)
+    if values is raw and not inplace:
+        values = values.copy()
+    if values.size == 0:
+        return values, "unit"
+    lo, hi = float(values.min()), float(values.max())
     if lo < 0.0:
-        return np.clip((raw + 2048.0) / 4095.0, 0.0, 1.0).astype(np.float32), "leica_12bit"
-    if hi <= 1.0:
-        return raw, "unit"
-    if hi <= 255.0:
-        return (raw / 255.0).astype(np.float32), "8bit"
-    if hi <= 4095.0:
-        return (raw / 4095.0).astype(np.float32), "12bit"
-    return np.clip(raw / 65535.0, 0.0, 1.0).astype(np.float32), "16bit"
+        shift, scale, encoding = 2048.0, 4095.0, "leica_12bit"
+    elif hi <= 1.0:
+        return values, "unit"
+    elif hi <= 255.0:
+        shift, scale, encoding = 0.0, 255.0, "8bit"
+    elif hi <= 4095.0:
+        shift, scale, encoding = 0.0, 4095.0, "12bit"
+    else:
+        shift, scale, encoding = 0.0, 65535.0, "16bit"
+    if shift:
+        values += np.float32(shift)
+    values *= np.float32(1.0 / scale)
+    np.clip(values, 0.0, 1.0, out=values)
+    return values, encoding
 
 
 def check_finite(path, values, what="point"):
@@ -62,6 +71,43 @@ def check_finite(path, values, what="point"):
     if bad.any():
         row = int(np.argmax(bad))
         raise ScanFormatError(path, f"non-finite value (NaN or inf) in {what} {row}")
+
+
+class _StationSink:
+    """Turns parsed point blocks of one station into registered returns, block by block, so the
+    full grid (returns and misses) is never held as float64."""
+
+    def __init__(self, path, station, n_rows, n_cols, pose, max_range):
+        self.path, self.station = path, station
+        self.n_rows, self.n_cols = n_rows, n_cols
+        self.pose = pose
+        self.max_range = max_range
+        self.parts = []  # (positions, grid_index, intensity or None, colors or None)
+        self.count = 0
+
+    def __call__(self, block, row0, n_values):
+        if n_values not in (3, 4, 6, 7):
+            raise ScanFormatError(self.path, f"station {self.station}: point lines have {n_values} "
+                                  f"values; expected x y z [intensity] [r g b]")
+        self.count = row0 + len(block)
+        xyz = block[:, :3]
+        keep = np.any(xyz != 0.0, axis=1)
+        if self.max_range is not None:
+            keep &= np.einsum("ij,ij->i", xyz, xyz) <= float(self.max_range) ** 2
+        line = np.flatnonzero(keep) + row0
+        # Lines run column by column, each column bottom to top.
+        column, row = np.divmod(line, max(self.n_rows, 1))
+        grid_index = (row * self.n_cols + column).astype(np.int64)
+        local = xyz[keep]
+        registered = local @ self.pose[:3, :3].T + self.pose[:3, 3]
+        intensity = block[keep, 3].astype(np.float32) if n_values in (4, 7) else None
+        rgb = None
+        if n_values in (6, 7):
+            rgb = block[keep, -3:]
+            if rgb.size and (rgb.min() < 0 or rgb.max() > 255):
+                raise ScanFormatError(self.path, f"station {self.station}: RGB values must lie in 0..255")
+            rgb = rgb.astype(np.uint8)
+        self.parts.append((registered, grid_index, intensity, rgb))
 
 
 def _read_header(text: NumericText, station: int):
@@ -125,30 +171,23 @@ def read_ptx(path, *, max_range=None, **_ignored) -> ScanSet:
                 break
             n_cols, n_rows, position, axis_rows, pose, header_line = header
             n_cells = n_cols * n_rows
-            values, n_values = text.read_rows(n_cells, 0, width=7, what=f"station {station} point")
-            if len(values) < n_cells:
+            station_sink = _StationSink(path, station, n_rows, n_cols, pose, max_range)
+            _, n_values = text.read_rows(n_cells, 0, width=7, what=f"station {station} point",
+                                         sink=station_sink)
+            if station_sink.count < n_cells:
                 raise ScanFormatError(path, f"station {station} is truncated: header (line {header_line}) "
-                                      f"says {n_cols} x {n_rows} = {n_cells} points, found {len(values)}",
-                                      line=text.line)
-            if n_cells and n_values not in (3, 4, 6, 7):
-                raise ScanFormatError(path, f"station {station}: point lines have {n_values} values; "
-                                      f"expected x y z [intensity] [r g b]", line=header_line + 10)
-            check_finite(path, values, f"station {station} point")
-            xyz = values[:, :3]
-            keep = np.any(xyz != 0.0, axis=1)
-            if max_range is not None:
-                keep &= np.einsum("ij,ij->i", xyz, xyz) <= float(max_range) ** 2
-            cell = np.flatnonzero(keep)
-            # Lines run column by column, each column bottom to top.
-            column, row = np.divmod(cell, max(n_rows, 1))
-            grid_index = (row * n_cols + column).astype(np.int64)
-            local = xyz[keep]
-            positions.append(local @ pose[:3, :3].T + pose[:3, 3])
-            if n_values in (4, 7):
-                intensities.append(values[keep, 3].astype(np.float32))
-            else:
-                intensities.append(None)
-            colors.append(values[keep, -3:] if n_values in (6, 7) else None)
+                                      f"says {n_cols} x {n_rows} = {n_cells} points, found "
+                                      f"{station_sink.count}", line=text.line)
+            local_parts = station_sink.parts
+            join = lambda k: np.concatenate([part[k] for part in local_parts]) if local_parts else None  # noqa: E731
+            registered = join(0) if local_parts else np.empty((0, 3))
+            grid_index = join(1) if local_parts else np.empty(0, np.int64)
+            positions.append(registered)
+            intensities.append(join(2) if n_values in (4, 7) and local_parts else
+                               (np.empty(0, np.float32) if n_values in (4, 7) else None))
+            colors.append(join(3) if n_values in (6, 7) and local_parts else
+                          (np.empty((0, 3)) if n_values in (6, 7) else None))
+            local = registered
             start = sum(len(p) for p in positions[:-1])
             scans.append(Scan(f"{Path(path).stem}_{station}", pose, position, start,
                               start + len(local), (n_rows, n_cols), grid_index))
@@ -160,13 +199,11 @@ def read_ptx(path, *, max_range=None, **_ignored) -> ScanSet:
     metadata = {"format": "PTX", "scanner_axes": axes}
     intensity = None
     if all(i is not None for i in intensities):
-        intensity, metadata["intensity_encoding"] = _intensity_to_unit(np.concatenate(intensities))
+        intensity, metadata["intensity_encoding"] = _intensity_to_unit(np.concatenate(intensities),
+                                                                       inplace=True)
     color = None
     if all(c is not None for c in colors):
-        rgb = np.concatenate(colors)
-        if rgb.size and (rgb.min() < 0 or rgb.max() > 255):
-            raise ScanFormatError(path, "RGB values must lie in 0..255")
-        color = rgb.astype(np.uint8)
+        color = np.concatenate(colors).astype(np.uint8)
     scan_set = ScanSet(all_positions, color, intensity, None, scans, path, metadata)
     scan_set.validate()
     return scan_set

@@ -201,3 +201,28 @@ def test_menus_and_file_handler_registered(blender):
     assert ".ptx" in blender.types.IMPORT_SCENE_FH_scanreel_points.bl_file_extensions
     from addon.blender import ops_import
     assert ops_import.menu_import in blender.types.TOPBAR_MT_file_import._dyn_ui_initialize()
+
+
+BAD_FILES = {
+    "empty.pts": b"",
+    "binary.pts": bytes(range(256)) * 8,
+    "count.pts": b"5\n1 2 3\n4 5 6\n",
+    "nan.xyz": b"1 2 3\nnan 5 6\n",
+    "columns.txt": b"1 2 3\n4 5 6 7\n",
+    "unknown.ply": b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float16 x\nend_header\n",
+    "truncated.ptx": b"2\n2\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n1 2 3 0.5\n",
+    "broken.e57": b"ASTM-E57" + bytes(1024),
+    "broken.laz": b"LASF" + bytes(400),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_FILES))
+def test_operator_reports_bad_input_and_changes_nothing(clean_scene, tmp_path, name):
+    bpy = clean_scene
+    path = tmp_path / name
+    path.write_bytes(BAD_FILES[name])
+    before = datablock_counts(bpy)
+    with pytest.raises(RuntimeError, match=name.replace(".", r"\.")):
+        bpy.ops.import_scene.scanreel_points(filepath=str(path))
+    assert datablock_counts(bpy) == before
+    assert "scanreel_offset" not in bpy.context.scene
