@@ -49,6 +49,52 @@ def ground_truth(cell: float = 0.5) -> theatre.Theatre:
     return theatre.build_theatre(cell)
 
 
+def ground_truth_path(cache_dir=None, cell: float = 0.5) -> str:
+    """Path of the ground-truth theatre as a binary PLY mesh in the cache, written if missing.
+
+    Vertex colours are the material colours, and a ``material`` face property holds the row of
+    :data:`addon.core.theatre.MATERIALS`; Blender's own PLY import and MeshLab read it, so a user
+    can lay the truth over a reconstruction.
+    """
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = folder / f"theatre_truth_v{DEMO_VERSION}_{cell:g}.ply"
+    if path.is_file():
+        return str(path)
+    folder.mkdir(parents=True, exist_ok=True)
+    site = ground_truth(cell)
+    # Every part owns its vertices, so a vertex takes the colour of any triangle using it.
+    vertex_colors = np.zeros((len(site.positions), 3), np.uint8)
+    vertex_colors[site.triangles.ravel()] = np.repeat(site.colors(), 3, axis=0)
+    vertices = np.empty(len(site.positions), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                                   ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    for k, name in enumerate("xyz"):
+        vertices[name] = site.positions[:, k]
+    for k, name in enumerate(("red", "green", "blue")):
+        vertices[name] = vertex_colors[:, k]
+    faces = np.empty(site.n_triangles, dtype=[("n", "u1"), ("v", "<i4", (3,)), ("material", "u1")])
+    faces["n"] = 3
+    faces["v"] = site.triangles
+    faces["material"] = site.material_ids
+    header = ("ply\nformat binary_little_endian 1.0\n"
+              f"comment ScanReel procedural theatre ground truth (demo v{DEMO_VERSION}, cell {cell:g} m)\n"
+              f"element vertex {len(vertices)}\n"
+              "property float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+              f"element face {len(faces)}\n"
+              "property list uchar int vertex_indices\nproperty uchar material\nend_header\n")
+    tmp = path.with_name(path.name + ".part")
+    try:
+        with open(tmp, "wb") as out:
+            out.write(header.encode("ascii"))
+            out.write(vertices.tobytes())
+            out.write(faces.tobytes())
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return str(path)
+
+
 def clearance(points, site: theatre.Theatre | None = None) -> np.ndarray:
     """Distance (m) from each of ``points`` (k, 3) to the nearest theatre surface.
 

@@ -90,3 +90,23 @@ def test_score_mesh_of_the_truth_and_of_a_shifted_copy():
     # Raising everything 10 mm: horizontal surfaces are 10 mm off, walls 0, nothing more than 10.
     report = demo.score_mesh(site.positions + [0, 0, 0.01], site.triangles, site=site)
     assert 1.0 < report.mean_mm < 10.0 and report.max_mm <= 10.0 + 1e-6
+
+
+def test_ground_truth_ply_reads_back_as_the_theatre(tmp_path):
+    path = demo.ground_truth_path(tmp_path)
+    assert demo.ground_truth_path(tmp_path) == path
+    site = demo.ground_truth()
+    data = open(path, "rb").read()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode()
+    assert f"element vertex {len(site.positions)}" in header
+    assert f"element face {site.n_triangles}" in header
+    vertex = np.dtype([("p", "<f4", (3,)), ("rgb", "u1", (3,))])
+    face = np.dtype([("n", "u1"), ("v", "<i4", (3,)), ("m", "u1")])
+    vertices = np.frombuffer(data, vertex, len(site.positions), end)
+    faces = np.frombuffer(data, face, site.n_triangles, end + vertex.itemsize * len(site.positions))
+    np.testing.assert_allclose(vertices["p"], site.positions, atol=1e-5)
+    np.testing.assert_array_equal(faces["v"], site.triangles)
+    np.testing.assert_array_equal(faces["m"], site.material_ids)
+    np.testing.assert_array_equal(vertices["rgb"][site.triangles[:, 0]], site.colors())
+    assert len(data) == end + vertex.itemsize * len(site.positions) + face.itemsize * site.n_triangles
