@@ -305,12 +305,17 @@ def create_scan_objects(context, scan_set, name, *, per_station=True, as_points=
 
 
 class _Progress:
-    """Window-manager progress that is silent headless (no window to show it in)."""
+    """Window-manager progress (the cursor's percentage), silent headless where no window exists.
+
+    ``update(step)`` marks whole steps done; ``within(step)`` returns a callback for the readers'
+    fraction of the current step, so a long parse moves the bar too.
+    """
 
     def __init__(self, context, total):
         self.wm = getattr(context, "window_manager", None)
         self.total = max(total, 1)
         self.active = False
+        self.last = -1.0
         if self.wm is not None and getattr(context, "window", None) is not None:
             self.wm.progress_begin(0, self.total)
             self.active = True
@@ -318,6 +323,11 @@ class _Progress:
     def update(self, value):
         if self.active:
             self.wm.progress_update(min(value, self.total))
+
+    def within(self, step):
+        def report(fraction):
+            self.update(step + float(fraction))
+        return report
 
     def end(self):
         if self.active:
@@ -387,7 +397,7 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
         try:
             # Read everything first: a bad file cancels before anything is created.
             for k, path in enumerate(paths):
-                scan_sets.append(read(path, **options))
+                scan_sets.append(read(path, progress=progress.within(k), **options))
                 progress.update(k + 1)
             scene = context.scene
             everything = np.concatenate([s.positions for s in scan_sets]) if len(scan_sets) > 1 \

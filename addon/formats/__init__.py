@@ -75,6 +75,8 @@ def read(path, **options):
         Drop points farther than this from their station's scanner origin.
     seed : int, optional
         Random seed for ``random_fraction`` (default 0, so imports are repeatable).
+    progress : callable(float), optional
+        Called with the fraction done (0..1) while reading, for a progress bar.
     **options
         Passed to the reader (e.g. ``columns=``/``delimiter=`` for XYZ, ``scans=`` for E57).
 
@@ -94,6 +96,8 @@ def read(path, **options):
     filters = {k: options.pop(k) for k in FILTER_OPTIONS if k in options}
     reader = _function(READERS, path, "scan file")
     scan_set = reader(path, **options)
+    if options.get("progress") is not None:
+        options["progress"](1.0)
     return apply_options(scan_set, **filters)
 
 

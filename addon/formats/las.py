@@ -22,7 +22,7 @@ from .errors import ScanFormatError
 CHUNK_POINTS = 2_000_000
 
 
-def read_las(path, **_ignored) -> ScanSet:
+def read_las(path, *, progress=None, **_ignored) -> ScanSet:
     """Read a LAS or LAZ file.
 
     Returns
@@ -69,6 +69,8 @@ def read_las(path, **_ignored) -> ScanSet:
                     raw_rgb[cursor:cursor + k, 1] = chunk.green
                     raw_rgb[cursor:cursor + k, 2] = chunk.blue
                 cursor += k
+                if progress is not None and n:
+                    progress(cursor / n)
         except ScanFormatError:
             raise
         except Exception as exc:

@@ -100,7 +100,7 @@ class _Columns:
         return self.positions[:n], pick(self.intensity), pick(self.colors)
 
 
-def read_pts(path, **_ignored) -> ScanSet:
+def read_pts(path, *, progress=None, **_ignored) -> ScanSet:
     """Read a PTS file.
 
     Parameters
@@ -122,7 +122,7 @@ def read_pts(path, **_ignored) -> ScanSet:
     path = str(path)
     stem = Path(path).stem
     parts = []
-    with NumericText(path, "PTS") as text:
+    with NumericText(path, "PTS", progress=progress) as text:
         if text.at_end():
             raise ScanFormatError(path, "empty file: no PTS points")
         last_count = None

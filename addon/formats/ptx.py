@@ -139,7 +139,7 @@ def _read_header(text: NumericText, station: int):
     return n_cols, n_rows, block3[0].copy(), block3[1:4].copy(), pose, first_line
 
 
-def read_ptx(path, *, max_range=None, **_ignored) -> ScanSet:
+def read_ptx(path, *, max_range=None, progress=None, **_ignored) -> ScanSet:
     """Read every station of a PTX file.
 
     Parameters
@@ -163,7 +163,7 @@ def read_ptx(path, *, max_range=None, **_ignored) -> ScanSet:
     """
     path = str(path)
     positions, intensities, colors, scans, axes = [], [], [], [], []
-    with NumericText(path, "PTX") as text:
+    with NumericText(path, "PTX", progress=progress) as text:
         station = 0
         while True:
             header = _read_header(text, station)

@@ -218,6 +218,10 @@ class NumericText:
     start : int
         Byte offset to start at (e.g. after a PLY header).
     chunk_bytes : int
+    decimal_comma : bool
+        Read ``,`` as the decimal mark.
+    progress : callable(float), optional
+        Called with the fraction of the file read so far after every chunk.
 
     Attributes
     ----------
@@ -226,15 +230,16 @@ class NumericText:
         ``first_line``).
     """
 
-    def __init__(self, path, format_name, start=0, first_line=0, chunk_bytes=CHUNK_BYTES,
-                 decimal_comma=False):
+    def __init__(self, path, format_name, start=0, first_line=0, chunk_bytes=None,
+                 decimal_comma=False, progress=None):
         self.path = str(path)
+        self.progress = progress
         self.decimal_comma = bool(decimal_comma)
         self.format_name = format_name
         self.size = os.path.getsize(self.path)
         self.file = open(self.path, "rb")
         self.file.seek(start)
-        self.buf = np.empty(chunk_bytes, np.uint8)
+        self.buf = np.empty(chunk_bytes or CHUNK_BYTES, np.uint8)
         self.pos = 0
         self.end = 0
         self.eof = False
@@ -267,6 +272,8 @@ class NumericText:
         view = memoryview(self.buf)[tail:]
         got = self.file.readinto(view)
         self.pos, self.end = 0, tail + got
+        if self.progress is not None and self.size:
+            self.progress(min(self.file.tell() / self.size, 1.0))
         if got == 0:
             self.eof = True
             # A last line without a newline is still waiting: one more parse, now final.

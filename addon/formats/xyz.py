@@ -93,7 +93,8 @@ def _parse_columns(path, columns, n):
     return roles
 
 
-def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None, **_ignored) -> ScanSet:
+def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None, progress=None,
+             **_ignored) -> ScanSet:
     """Read an ASCII point table.
 
     Parameters
@@ -191,7 +192,7 @@ def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None, **_ignor
     size = Path(path).stat().st_size
     sink = _Sink(path, max(1024, size // 30), where, has_rgb, has_i, has_n)
     with NumericText(path, "XYZ", start=skip_bytes, first_line=skip_lines,
-                     decimal_comma=decimal_comma) as text:
+                     decimal_comma=decimal_comma, progress=progress) as text:
         text.read_rows(-1, n_cols, sink=sink)
     n = sink.count
     if n == 0:

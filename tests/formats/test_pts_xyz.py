@@ -167,3 +167,15 @@ def test_large_coordinates_round_trip_exact_to_a_millimetre(tmp_path):
         write(tmp_path / name, relative, offset=offset)
         back = read(tmp_path / name)
         assert np.abs(back.positions - positions).max() < 1e-3
+
+
+def test_progress_reports_fractions(tmp_path, monkeypatch):
+    from addon.formats import text as text_module
+    monkeypatch.setattr(text_module, "CHUNK_BYTES", 4096)
+    path = put(tmp_path, "p.xyz", "".join("%d.5 2 3\n" % k for k in range(20000)))
+    seen = []
+    s = read(path, progress=seen.append)
+    assert s.n_points == 20000
+    np.testing.assert_array_equal(s.positions[-1], [19999.5, 2, 3])
+    assert len(seen) > 20 and seen[-1] == 1.0 and seen == sorted(seen)
+    assert all(0 <= f <= 1 for f in seen)
