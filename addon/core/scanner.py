@@ -15,7 +15,8 @@ parallel over pulses. Everything after the cast is numpy over flat arrays:
   ``dropout_signal`` 0.08). Dark, far or grazing surfaces (the seed paper's chairs) lose points:
   the seats (reflectivity 0.02) lose about a quarter of their points, walls 0.04 %;
 * intensity ``reflectivity * (0.6 + 0.4 |cos(incidence)|) / (1 + (r / 150)^2)`` plus 1 % noise,
-  clipped to 0..1. Marker spheres (reflectivity 1) are the only surfaces above 0.75;
+  clipped to 0..1. Other surfaces stay below 0.7 (+ noise), so marker spheres (reflectivity 1)
+  stand out above 0.8 wherever they face the scanner;
 * colour: the material's sRGB colour under a soft overhead light (ambient 0.45 + 0.55 Lambert),
   with 3 % multiplicative and 3-level additive noise, as the scanner's camera would see it.
 

@@ -110,3 +110,10 @@ def test_ground_truth_ply_reads_back_as_the_theatre(tmp_path):
     np.testing.assert_array_equal(faces["m"], site.material_ids)
     np.testing.assert_array_equal(vertices["rgb"][site.triangles[:, 0]], site.colors())
     assert len(data) == end + vertex.itemsize * len(site.positions) + face.itemsize * site.n_triangles
+
+
+def test_command_line_prints_the_path(tmp_path, capsys):
+    assert demo.main(["3000", "--cache", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    written = [p for p in tmp_path.iterdir() if p.suffix == ".ptx"]
+    assert len(written) == 1 and str(written[0]) in out and "%" in out

@@ -259,3 +259,13 @@ def test_bad_meshes_and_stations_are_rejected(site):
         simulate_scans(site.positions, site.triangles + len(site.positions), refl, colors, STATIONS)
     with pytest.raises(ValueError, match="origin"):
         simulate_scans(site.positions, site.triangles, refl, colors, [Station("x", (0.0, np.inf, 1.0))])
+
+
+def test_progress_is_reported_up_to_completion(site, grid):
+    calls = []
+    simulate_scans(site.positions, site.triangles, site.reflectivity(), site.colors(), STATIONS,
+                   ScannerSettings(step=0.5, elevation_range=(-10.0, 10.0)), grid=grid,
+                   progress=lambda fraction, message: calls.append((fraction, message)))
+    fractions = [f for f, _ in calls]
+    assert len(calls) >= 2 and fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
+    assert "front" in calls[0][1] and "rear" in calls[-1][1]
