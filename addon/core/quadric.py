@@ -1,0 +1,186 @@
+"""Garland–Heckbert error quadrics on flat arrays.
+
+A quadric is stored as the 10 distinct coefficients of the symmetric 4x4 matrix
+``Q = [[A, b], [b^T, c]]`` in the order ``a2 ab ac ad b2 bc bd c2 cd d2`` (one row of an
+(n, 10) float64 array per vertex), so that the error of a point ``p`` is
+``p^T A p + 2 b.p + c``: the weighted sum of squared distances to the planes summed into it.
+Face planes are weighted by triangle area; boundary edges add a plane through the edge that
+is perpendicular to its face, with a large weight, so that an open border can only slide
+along itself (Garland & Heckbert 1997, section 6.2).
+
+The kernels are small numba functions over plain arrays (they also run, slowly, as plain
+Python when numba is missing). References: M. Garland and P. Heckbert, "Surface
+simplification using quadric error metrics", SIGGRAPH 1997; H. Hoppe, "New quadric metric for
+simplifying meshes with appearance attributes", 1999 (colour handled here as a cost term).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - Blender without the numba wheel: same code, slower
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+#: weight of a boundary plane relative to the squared length of its edge
+BOUNDARY_WEIGHT = 1000.0
+
+
+@njit(cache=True)
+def add_plane(Q, W, i, a, b, c, d, w):
+    """Add ``w`` times the plane ``a x + b y + c z + d = 0`` (unit normal) to quadric ``i``."""
+    Q[i, 0] += w * a * a
+    Q[i, 1] += w * a * b
+    Q[i, 2] += w * a * c
+    Q[i, 3] += w * a * d
+    Q[i, 4] += w * b * b
+    Q[i, 5] += w * b * c
+    Q[i, 6] += w * b * d
+    Q[i, 7] += w * c * c
+    Q[i, 8] += w * c * d
+    Q[i, 9] += w * d * d
+    W[i] += w
+
+
+@njit(cache=True)
+def face_quadrics(P, T, Q, W):
+    """Accumulate the area-weighted plane of every triangle into its three vertices.
+
+    P : (n, 3) float64 positions; T : (m, 3) int64 triangles; Q : (n, 10) float64 and
+    W : (n,) float64 are updated in place (W sums the plane weights). Zero-area triangles
+    have no plane and add nothing.
+    """
+    for t in range(T.shape[0]):
+        i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
+        ux = P[i1, 0] - P[i0, 0]
+        uy = P[i1, 1] - P[i0, 1]
+        uz = P[i1, 2] - P[i0, 2]
+        vx = P[i2, 0] - P[i0, 0]
+        vy = P[i2, 1] - P[i0, 1]
+        vz = P[i2, 2] - P[i0, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        length = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if length == 0.0:
+            continue
+        nx /= length
+        ny /= length
+        nz /= length
+        d = -(nx * P[i0, 0] + ny * P[i0, 1] + nz * P[i0, 2])
+        w = 0.5 * length
+        add_plane(Q, W, i0, nx, ny, nz, d, w)
+        add_plane(Q, W, i1, nx, ny, nz, d, w)
+        add_plane(Q, W, i2, nx, ny, nz, d, w)
+
+
+@njit(cache=True)
+def boundary_quadrics(P, T, edge_tri, edge_a, edge_b, Q, W, weight):
+    """Add, for every boundary edge ``a -> b`` of triangle ``edge_tri``, the plane through the
+    edge perpendicular to the triangle, weighted by ``weight * |b - a|^2``, to ``a`` and ``b``.
+    """
+    for k in range(edge_tri.shape[0]):
+        t, a, b = edge_tri[k], edge_a[k], edge_b[k]
+        i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
+        ux = P[i1, 0] - P[i0, 0]
+        uy = P[i1, 1] - P[i0, 1]
+        uz = P[i1, 2] - P[i0, 2]
+        vx = P[i2, 0] - P[i0, 0]
+        vy = P[i2, 1] - P[i0, 1]
+        vz = P[i2, 2] - P[i0, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        ex = P[b, 0] - P[a, 0]
+        ey = P[b, 1] - P[a, 1]
+        ez = P[b, 2] - P[a, 2]
+        # m = e x n lies in the face plane, perpendicular to the edge
+        mx = ey * nz - ez * ny
+        my = ez * nx - ex * nz
+        mz = ex * ny - ey * nx
+        length = np.sqrt(mx * mx + my * my + mz * mz)
+        if length == 0.0:
+            continue
+        mx /= length
+        my /= length
+        mz /= length
+        d = -(mx * P[a, 0] + my * P[a, 1] + mz * P[a, 2])
+        w = weight * (ex * ex + ey * ey + ez * ez)
+        add_plane(Q, W, a, mx, my, mz, d, w)
+        add_plane(Q, W, b, mx, my, mz, d, w)
+
+
+@njit(cache=True)
+def quadric_error(q, x, y, z):
+    """Error ``p^T Q p`` of the point (x, y, z) for one quadric row ``q`` (10 floats)."""
+    return (q[0] * x * x + 2.0 * q[1] * x * y + 2.0 * q[2] * x * z + 2.0 * q[3] * x
+            + q[4] * y * y + 2.0 * q[5] * y * z + 2.0 * q[6] * y
+            + q[7] * z * z + 2.0 * q[8] * z + q[9])
+
+
+@njit(cache=True)
+def optimal_point(q, out):
+    """Minimiser of quadric ``q``: solve ``A p = -b`` into ``out`` (3,).
+
+    Returns False (``out`` untouched) when A is near singular, e.g. for a flat or a straight
+    neighbourhood, where the caller falls back to the endpoints or the midpoint.
+    """
+    a00, a01, a02, a11, a12, a22 = q[0], q[1], q[2], q[4], q[5], q[7]
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    scale = a00 + a11 + a22
+    # relative test: det is cubic in the weights, so compare with the cube of the trace
+    if scale <= 0.0 or abs(det) <= 1e-9 * scale * scale * scale:
+        return False
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    bx, by, bz = -q[3], -q[6], -q[8]
+    out[0] = (c00 * bx + c01 * by + c02 * bz) / det
+    out[1] = (c01 * bx + c11 * by + c12 * bz) / det
+    out[2] = (c02 * bx + c12 * by + c22 * bz) / det
+    return True
+
+
+def vertex_quadrics(positions: np.ndarray, triangles: np.ndarray, boundary_edges=None,
+                    boundary_weight: float = BOUNDARY_WEIGHT):
+    """Per-vertex quadrics of a mesh.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64
+    triangles : (m, 3) int
+    boundary_edges : tuple of three (k,) int arrays ``(triangle, a, b)``, optional
+        Directed boundary edges ``a -> b`` and the triangle holding each.
+    boundary_weight : float
+
+    Returns
+    -------
+    Q : (n, 10) float64
+        Quadric coefficients ``a2 ab ac ad b2 bc bd c2 cd d2``.
+    W : (n,) float64
+        Sum of the plane weights (area plus boundary weights) of each vertex.
+    """
+    P = np.ascontiguousarray(positions, dtype=np.float64)
+    T = np.ascontiguousarray(triangles, dtype=np.int64).reshape(-1, 3)
+    Q = np.zeros((len(P), 10))
+    W = np.zeros(len(P))
+    face_quadrics(P, T, Q, W)
+    if boundary_edges is not None and len(boundary_edges[0]):
+        et, ea, eb = (np.ascontiguousarray(x, dtype=np.int64) for x in boundary_edges)
+        boundary_quadrics(P, T, et, ea, eb, Q, W, float(boundary_weight))
+    return Q, W
+
+
+def evaluate(Q: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Vectorised ``p^T Q p`` for (k, 10) quadrics and (k, 3) points, (k,) float64."""
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    q = Q.T
+    return (q[0] * x * x + 2 * q[1] * x * y + 2 * q[2] * x * z + 2 * q[3] * x
+            + q[4] * y * y + 2 * q[5] * y * z + 2 * q[6] * y + q[7] * z * z + 2 * q[8] * z + q[9])

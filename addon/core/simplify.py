@@ -1,0 +1,1036 @@
+"""Mesh simplification by edge collapse: quadric (Garland–Heckbert), Melax and random.
+
+Works on ``positions`` (n, 3) float64 and ``triangles`` (m, 3) int32 (counter-clockwise) and
+returns a smaller mesh plus ``birth_vertex``, the input vertex each output vertex continues, so
+colours and intensities follow with ``colors[birth_vertex]`` (no attribute is blended).
+
+One driver runs all three methods. Candidate edges sit in a binary min-heap keyed by the
+method's cost; an entry stores the *versions* of its two endpoints and is stale (skipped when
+popped) once either endpoint has changed, so nothing is ever removed from the middle of the
+heap (the "lazy deletion" of meshoptimizer and Blender's Decimate). Every popped collapse is
+checked again against the current mesh before it is applied:
+
+* topology: the link condition (the endpoints share exactly the vertices opposite the edge),
+  no two faces left on the same three vertices, an interior edge between two boundary
+  vertices is never collapsed (that would pinch the surface into a bow-tie);
+* geometry: no face around the moved vertex turns by more than ``MAX_FLIP_ANGLE`` or
+  becomes degenerate (no normal flips, no fold-overs);
+* constraints: locked vertices never move, vertices on non-manifold edges or fans are locked
+  (the non-manifold part is left alone), and with ``keep_boundary`` a border vertex moves
+  only along the border (quadric: border planes keep it on the line; Melax/random: border
+  vertices are kept, so holes neither grow nor close);
+* ``max_error``: no collapse whose quadric error exceeds it.
+
+Costs, one function per method with the same shape (``a, b -> cost, keep, remove, p``):
+
+* ``quadric``: ``Q_a + Q_b`` at the optimal point (a 3x3 solve), falling back to the best of
+  the endpoints and the midpoint when that point is ill-defined; plus, when colours are given,
+  ``color_weight^2 * W * |c_a - c_b|^2`` (W = the quadric's plane weight), so edges across a
+  colour border are collapsed last and the scan colours do not smear.
+* ``melax``: ``|a - b| * max_f min_n (1 - n_f . n_n) / 2`` over the faces f around the removed
+  vertex and the faces n on the edge, collapsing into the other endpoint (Melax 1998).
+* ``random``: the seed paper's method: visit vertices in random order and collapse each into a
+  random neighbour (the next neighbour when a check fails).
+
+The heap loop is a numba kernel over flat arrays (one sequential priority queue cannot be
+vectorised; a pass-based numpy driver was an order of magnitude off the speed goal of 2 M faces
+in about the time of fast-simplification). Positions are rescaled to a unit box inside, as
+meshoptimizer does, so thresholds do not depend on units.
+
+References: M. Garland, P. Heckbert, "Surface simplification using quadric error metrics",
+SIGGRAPH 1997; S. Melax, "A simple, fast and effective polygon reduction algorithm", Game
+Developer 1998; T. Dey et al., "Topology preserving edge contraction", 1999 (link condition);
+A. Kapoulkine, meshoptimizer ``simplifier.cpp``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import mesh as meshutil
+from .quadric import (BOUNDARY_WEIGHT, add_plane, boundary_quadrics, face_quadrics, njit,
+                      optimal_point, quadric_error)
+
+METHODS = ("quadric", "melax", "random")
+_QUADRIC, _MELAX, _RANDOM = 0, 1, 2
+
+#: largest turn of a face normal a collapse may cause (degrees)
+MAX_FLIP_ANGLE = 75.0
+
+_INF = np.inf
+
+
+class SimplifyCancelled(Exception):
+    """Raised when the ``progress`` callback asks to stop; the input is left untouched."""
+
+
+# --------------------------------------------------------------------------- small kernels
+
+@njit(cache=True)
+def _build_refs(T, n):
+    """CSR vertex -> triangles: ``R[tstart[v]:tstart[v] + tcount[v]]`` (counting sort)."""
+    m = T.shape[0]
+    tcount = np.zeros(n, np.int64)
+    for t in range(m):
+        for c in range(3):
+            tcount[T[t, c]] += 1
+    tstart = np.zeros(n, np.int64)
+    acc = 0
+    for v in range(n):
+        tstart[v] = acc
+        acc += tcount[v]
+    # twice the space so collapses can append new lists before a compaction is needed
+    R = np.empty(max(2 * acc, 16), np.int64)
+    fill = tstart.copy()
+    for t in range(m):
+        for c in range(3):
+            v = T[t, c]
+            R[fill[v]] = t
+            fill[v] += 1
+    return R, tstart, tcount, acc
+
+
+@njit(cache=True)
+def _has(T, t, v):
+    return T[t, 0] == v or T[t, 1] == v or T[t, 2] == v
+
+
+@njit(cache=True)
+def _topology(T, n, R, tstart, tcount):
+    """Boundary and non-manifold classification.
+
+    Returns ``is_boundary`` (n,) bool, ``bad`` (n,) bool (vertex on a non-manifold or
+    inconsistently oriented edge, or a vertex whose faces form several fans) and the directed
+    boundary edges ``(edge_tri, edge_a, edge_b)``.
+    """
+    m = T.shape[0]
+    n_boundary = np.zeros(n, np.int64)
+    bad = np.zeros(n, np.bool_)
+    is_edge_b = np.zeros(3 * m, np.bool_)
+    for t in range(m):
+        for c in range(3):
+            a = T[t, c]
+            b = T[t, (c + 1) % 3]
+            same = 0
+            directed = 0
+            for i in range(tstart[a], tstart[a] + tcount[a]):
+                s = R[i]
+                for k in range(3):
+                    if T[s, k] == a:
+                        if T[s, (k + 1) % 3] == b:
+                            same += 1
+                            directed += 1
+                        elif T[s, (k + 2) % 3] == b:
+                            same += 1
+            if same == 1:
+                is_edge_b[3 * t + c] = True
+                n_boundary[a] += 1
+                n_boundary[b] += 1
+            elif same > 2 or directed > 1:
+                bad[a] = True
+                bad[b] = True
+    # a manifold vertex has one fan: E == F inside, E == F + 1 and two border edges on a border
+    mark = np.full(n, -1, np.int64)
+    for v in range(n):
+        f = tcount[v]
+        if f == 0:
+            continue
+        e = 0
+        for i in range(tstart[v], tstart[v] + f):
+            s = R[i]
+            for k in range(3):
+                w = T[s, k]
+                if w != v and mark[w] != v:
+                    mark[w] = v
+                    e += 1
+        nb = n_boundary[v]
+        if not ((nb == 0 and e == f) or (nb == 2 and e == f + 1)):
+            bad[v] = True
+    k = 0
+    for h in range(3 * m):
+        if is_edge_b[h]:
+            k += 1
+    edge_tri = np.empty(k, np.int64)
+    edge_a = np.empty(k, np.int64)
+    edge_b = np.empty(k, np.int64)
+    k = 0
+    for h in range(3 * m):
+        if is_edge_b[h]:
+            t = h // 3
+            c = h % 3
+            edge_tri[k] = t
+            edge_a[k] = T[t, c]
+            edge_b[k] = T[t, (c + 1) % 3]
+            k += 1
+    return n_boundary > 0, bad, edge_tri, edge_a, edge_b
+
+
+@njit(cache=True)
+def _ring(v, T, tdead, R, tstart, tcount, mark, stamp, buf):
+    """Distinct neighbours of ``v`` into ``buf``; returns their count. ``stamp`` must be new."""
+    k = 0
+    for i in range(tstart[v], tstart[v] + tcount[v]):
+        t = R[i]
+        if tdead[t]:
+            continue
+        for c in range(3):
+            w = T[t, c]
+            if w != v and mark[w] != stamp:
+                mark[w] = stamp
+                buf[k] = w
+                k += 1
+    return k
+
+
+@njit(cache=True)
+def _shared(a, b, T, tdead, R, tstart, tcount):
+    """Number of live faces holding both ``a`` and ``b`` (0: no edge, 1: border, 2: inside)."""
+    s = 0
+    for i in range(tstart[a], tstart[a] + tcount[a]):
+        t = R[i]
+        if not tdead[t] and _has(T, t, b):
+            s += 1
+    return s
+
+
+@njit(cache=True)
+def _normal(P, T, t, v, px, py, pz):
+    """Unnormalised normal of face ``t`` with vertex ``v`` placed at (px, py, pz)."""
+    i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
+    x0, y0, z0 = P[i0, 0], P[i0, 1], P[i0, 2]
+    x1, y1, z1 = P[i1, 0], P[i1, 1], P[i1, 2]
+    x2, y2, z2 = P[i2, 0], P[i2, 1], P[i2, 2]
+    if i0 == v:
+        x0, y0, z0 = px, py, pz
+    elif i1 == v:
+        x1, y1, z1 = px, py, pz
+    elif i2 == v:
+        x2, y2, z2 = px, py, pz
+    ux, uy, uz = x1 - x0, y1 - y0, z1 - z0
+    wx, wy, wz = x2 - x0, y2 - y0, z2 - z0
+    return uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
+
+
+@njit(cache=True)
+def _roles(a, b, shared, locked, bnd, keep_boundary, method):
+    """Which endpoint may go: 0 neither, 1 either (free placement), 2 only ``a``, 3 only ``b``."""
+    if shared == 0 or shared > 2:
+        return 0
+    on_border = shared == 1
+    if bnd[a] and bnd[b] and not on_border:
+        return 0  # interior edge between two border vertices: collapsing it pinches the surface
+    ma = not locked[a]
+    mb = not locked[b]
+    if keep_boundary:
+        if method == 0:
+            if bnd[a] and not on_border:
+                ma = False
+            if bnd[b] and not on_border:
+                mb = False
+        else:
+            if bnd[a]:
+                ma = False
+            if bnd[b]:
+                mb = False
+    if ma and mb:
+        return 1
+    if ma:
+        return 2
+    if mb:
+        return 3
+    return 0
+
+
+@njit(cache=True)
+def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, locked, bnd,
+               keep_boundary, qbuf, pbuf):
+    """Cost of collapsing edge (a, b). Returns ``(cost, keep, remove)``; the new position of
+    ``keep`` is written to ``pbuf``. ``cost`` is inf when the edge may not collapse."""
+    shared = _shared(a, b, T, tdead, R, tstart, tcount)
+    role = _roles(a, b, shared, locked, bnd, keep_boundary, method)
+    if role == 0:
+        return _INF, -1, -1
+    if method == 0:
+        for k in range(10):
+            qbuf[k] = Q[a, k] + Q[b, k]
+        if role == 2 or role == 3:
+            keep = b if role == 2 else a
+            pbuf[0], pbuf[1], pbuf[2] = P[keep, 0], P[keep, 1], P[keep, 2]
+            cost = quadric_error(qbuf, pbuf[0], pbuf[1], pbuf[2])
+        else:
+            # candidates: the optimum (when well defined and near the edge), both ends, midpoint
+            ex, ey, ez = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1], P[b, 2] - P[a, 2]
+            elen2 = ex * ex + ey * ey + ez * ez
+            mx, my, mz = 0.5 * (P[a, 0] + P[b, 0]), 0.5 * (P[a, 1] + P[b, 1]), 0.5 * (P[a, 2] + P[b, 2])
+            best = quadric_error(qbuf, mx, my, mz)
+            bx, by, bz = mx, my, mz
+            e = quadric_error(qbuf, P[a, 0], P[a, 1], P[a, 2])
+            if e < best:
+                best, bx, by, bz = e, P[a, 0], P[a, 1], P[a, 2]
+            e = quadric_error(qbuf, P[b, 0], P[b, 1], P[b, 2])
+            if e < best:
+                best, bx, by, bz = e, P[b, 0], P[b, 1], P[b, 2]
+            if optimal_point(qbuf, pbuf):
+                dx, dy, dz = pbuf[0] - mx, pbuf[1] - my, pbuf[2] - mz
+                # an optimum far from the edge comes from a nearly singular system
+                if dx * dx + dy * dy + dz * dz <= 4.0 * elen2:
+                    e = quadric_error(qbuf, pbuf[0], pbuf[1], pbuf[2])
+                    if e < best:
+                        best, bx, by, bz = e, pbuf[0], pbuf[1], pbuf[2]
+            pbuf[0], pbuf[1], pbuf[2] = bx, by, bz
+            cost = best
+            da = (P[a, 0] - bx) ** 2 + (P[a, 1] - by) ** 2 + (P[a, 2] - bz) ** 2
+            db = (P[b, 0] - bx) ** 2 + (P[b, 1] - by) ** 2 + (P[b, 2] - bz) ** 2
+            keep = a if da <= db else b
+        remove = b if keep == a else a
+        if cost < 0.0:
+            cost = 0.0
+        if color_w2 > 0.0:
+            dc = ((C[a, 0] - C[b, 0]) ** 2 + (C[a, 1] - C[b, 1]) ** 2 + (C[a, 2] - C[b, 2]) ** 2)
+            cost += color_w2 * (W[a] + W[b]) * dc
+        return cost, keep, remove
+    # Melax: directed cost, the removed vertex goes onto the kept one
+    best = _INF
+    keep = -1
+    elen = math.sqrt((P[b, 0] - P[a, 0]) ** 2 + (P[b, 1] - P[a, 1]) ** 2 + (P[b, 2] - P[a, 2]) ** 2)
+    for d in range(2):
+        r = a if d == 0 else b
+        k = b if d == 0 else a
+        if d == 0 and role == 3:
+            continue
+        if d == 1 and role == 2:
+            continue
+        curv = 0.0
+        for i in range(tstart[r], tstart[r] + tcount[r]):
+            f = R[i]
+            if tdead[f]:
+                continue
+            fx, fy, fz = _normal(P, T, f, -1, 0.0, 0.0, 0.0)
+            fl = math.sqrt(fx * fx + fy * fy + fz * fz)
+            if fl == 0.0:
+                continue
+            lowest = 1.0
+            for j in range(tstart[r], tstart[r] + tcount[r]):
+                s = R[j]
+                if tdead[s] or not _has(T, s, k):
+                    continue
+                sx, sy, sz = _normal(P, T, s, -1, 0.0, 0.0, 0.0)
+                sl = math.sqrt(sx * sx + sy * sy + sz * sz)
+                if sl == 0.0:
+                    continue
+                dot = (fx * sx + fy * sy + fz * sz) / (fl * sl)
+                val = 0.5 * (1.0 - dot)
+                if val < lowest:
+                    lowest = val
+            if lowest > curv:
+                curv = lowest
+        # a tiny length term orders collapses on flat parts (curvature 0) shortest first
+        cost = elen * curv + 1e-6 * elen
+        if cost < best:
+            best = cost
+            keep = k
+    if keep < 0:
+        return _INF, -1, -1
+    pbuf[0], pbuf[1], pbuf[2] = P[keep, 0], P[keep, 1], P[keep, 2]
+    return best, keep, (b if keep == a else a)
+
+
+@njit(cache=True)
+def _can_collapse(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2, stamp2,
+                  buf, buf2, mark, stamp, min_cos, max_err2, qbuf):
+    """Checks a collapse of ``r`` into ``k`` placed at (px, py, pz) against the current mesh."""
+    shared = _shared(r, k, T, tdead, R, tstart, tcount)
+    if shared == 0 or shared > 2:
+        return False
+    if max_err2 < _INF:
+        for j in range(10):
+            qbuf[j] = Q[r, j] + Q[k, j]
+        w = W[r] + W[k]
+        if w > 0.0 and quadric_error(qbuf, px, py, pz) > max_err2 * w:
+            return False
+    # link condition: common neighbours of r and k are exactly the faces' opposite vertices
+    nr = _ring(r, T, tdead, R, tstart, tcount, mark, stamp, buf)
+    for i in range(nr):
+        mark2[buf[i]] = stamp2
+    nk = _ring(k, T, tdead, R, tstart, tcount, mark, stamp + 1, buf2)
+    common = 0
+    for i in range(nk):
+        if mark2[buf2[i]] == stamp2:
+            common += 1
+    if common != shared:
+        return False
+    if shared == 1:
+        # a border face whose other two edges are border too is a lone triangle (or the tip of
+        # a strip): collapsing it would delete the last face there
+        c = -1
+        for i in range(tstart[r], tstart[r] + tcount[r]):
+            t = R[i]
+            if not tdead[t] and _has(T, t, k):
+                for j in range(3):
+                    if T[t, j] != r and T[t, j] != k:
+                        c = T[t, j]
+        if (_shared(r, c, T, tdead, R, tstart, tcount) == 1
+                and _shared(k, c, T, tdead, R, tstart, tcount) == 1):
+            return False
+    # no two faces may end on the same vertices (a tetrahedron collapsing onto itself)
+    for i in range(tstart[r], tstart[r] + tcount[r]):
+        t = R[i]
+        if tdead[t] or _has(T, t, k):
+            continue
+        a = -1
+        b = -1
+        for c in range(3):
+            if T[t, c] != r:
+                if a < 0:
+                    a = T[t, c]
+                else:
+                    b = T[t, c]
+        for j in range(tstart[k], tstart[k] + tcount[k]):
+            s = R[j]
+            if not tdead[s] and not _has(T, s, r) and _has(T, s, a) and _has(T, s, b):
+                return False
+    # no face around either end may flip, fold over or collapse to zero area
+    for d in range(2):
+        v = r if d == 0 else k
+        other = k if d == 0 else r
+        for i in range(tstart[v], tstart[v] + tcount[v]):
+            t = R[i]
+            if tdead[t] or _has(T, t, other):
+                continue
+            ox, oy, oz = _normal(P, T, t, -1, 0.0, 0.0, 0.0)
+            nx, ny, nz = _normal(P, T, t, v, px, py, pz)
+            ol = math.sqrt(ox * ox + oy * oy + oz * oz)
+            nl = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if ol == 0.0:
+                continue  # was already degenerate: any placement is no worse
+            if nl <= 1e-7 * ol:
+                return False
+            if ox * nx + oy * ny + oz * nz < min_cos * ol * nl:
+                return False
+            # and never face away from the input face this row started as: small turns
+            # must not add up to a flip over many collapses
+            if nx * N0[t, 0] + ny * N0[t, 1] + nz * N0[t, 2] <= 0.0:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _compact_refs(R, tstart, tcount, vdead, tdead, extra):
+    """Rewrite the vertex -> face lists without dead faces; returns the new array and fill."""
+    total = 0
+    n = tstart.shape[0]
+    for v in range(n):
+        if vdead[v]:
+            continue
+        for i in range(tstart[v], tstart[v] + tcount[v]):
+            if not tdead[R[i]]:
+                total += 1
+    cap = max(R.shape[0], 2 * (total + extra) + 16)
+    R2 = np.empty(cap, np.int64)
+    used = 0
+    for v in range(n):
+        if vdead[v]:
+            tcount[v] = 0
+            continue
+        start = used
+        for i in range(tstart[v], tstart[v] + tcount[v]):
+            t = R[i]
+            if not tdead[t]:
+                R2[used] = t
+                used += 1
+        tstart[v] = start
+        tcount[v] = used - start
+    return R2, used
+
+
+@njit(cache=True)
+def _collapse(r, k, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R, tstart, tcount,
+              state):
+    """Move ``k`` to p, merge ``r`` into it and drop the faces on the edge.
+
+    ::
+
+              o                 o
+             / \\               / \\
+            /   \\             /   \\
+        ---r-----k---   ->  ---k'---        faces (r, k, *) vanish, faces of r now use k
+            \\   /             \\   /
+             \\ /               \\ /
+              o                 o
+
+    Returns the (possibly reallocated) face-list array ``R``.
+    """
+    if px != P[k, 0] or py != P[k, 1] or pz != P[k, 2]:
+        moved[k] = True  # unmoved vertices are handed back with their exact input coordinates
+    P[k, 0], P[k, 1], P[k, 2] = px, py, pz
+    for j in range(10):
+        Q[k, j] += Q[r, j]
+    W[k] += W[r]
+    bnd[k] = bnd[k] or bnd[r]
+    for i in range(tstart[r], tstart[r] + tcount[r]):
+        t = R[i]
+        if tdead[t]:
+            continue
+        if _has(T, t, k):
+            tdead[t] = True
+            state[2] -= 1
+        else:
+            for c in range(3):
+                if T[t, c] == r:
+                    T[t, c] = k
+    need = tcount[k] + tcount[r]
+    if state[0] + need > R.shape[0]:
+        vdead[r] = True  # r's list is merged below; compaction may drop it
+        save_start, save_count = tstart[r], tcount[r]
+        R_old = R
+        R, used = _compact_refs(R, tstart, tcount, vdead, tdead, need)
+        # r was skipped by the compaction: copy its live faces from the old array
+        state[0] = used
+        start = used
+        for i in range(tstart[k], tstart[k] + tcount[k]):
+            R[used] = R[i]
+            used += 1
+        for i in range(save_start, save_start + save_count):
+            t = R_old[i]
+            if not tdead[t]:
+                R[used] = t
+                used += 1
+    else:
+        used = state[0]
+        start = used
+        for i in range(tstart[k], tstart[k] + tcount[k]):
+            t = R[i]
+            if not tdead[t]:
+                R[used] = t
+                used += 1
+        for i in range(tstart[r], tstart[r] + tcount[r]):
+            t = R[i]
+            if not tdead[t]:
+                R[used] = t
+                used += 1
+    tstart[k] = start
+    tcount[k] = used - start
+    state[0] = used
+    tcount[r] = 0
+    vdead[r] = True
+    version[k] += 1
+    version[r] += 1
+    state[4] += 1
+    return R
+
+
+# --------------------------------------------------------------------------- heap
+#
+# A 4-ary min-heap of (cost, slot) rows, 16 bytes each, so the four children of a node share
+# one cache line; the edge itself (a, b and their versions at push time) sits in the pool row
+# ``slot`` (E), and free pool rows are kept on a stack (F). The heap and pool have the same
+# capacity, so a free row exists whenever the heap has room.
+
+@njit(cache=True)
+def _sift_down(H, i, size):
+    key = H[i, 0]
+    slot = H[i, 1]
+    while True:
+        c = 4 * i + 1
+        if c >= size:
+            break
+        best = c
+        bk = H[c, 0]
+        for j in range(c + 1, min(c + 4, size)):
+            if H[j, 0] < bk:
+                best = j
+                bk = H[j, 0]
+        if bk >= key:
+            break
+        H[i, 0] = bk
+        H[i, 1] = H[best, 1]
+        i = best
+    H[i, 0] = key
+    H[i, 1] = slot
+
+
+@njit(cache=True)
+def _sift_up(H, i):
+    key = H[i, 0]
+    slot = H[i, 1]
+    while i > 0:
+        parent = (i - 1) // 4
+        if H[parent, 0] <= key:
+            break
+        H[i, 0] = H[parent, 0]
+        H[i, 1] = H[parent, 1]
+        i = parent
+    H[i, 0] = key
+    H[i, 1] = slot
+
+
+@njit(cache=True)
+def _new_heap(cap):
+    cap = max(cap, 16)
+    H = np.empty((cap, 2), np.float64)
+    E = np.empty((cap, 4), np.int64)
+    F = np.arange(cap - 1, -1, -1).astype(np.int64)
+    return H, E, F
+
+
+@njit(cache=True)
+def _stale(E, slot, version, vdead):
+    a = E[slot, 0]
+    b = E[slot, 1]
+    return vdead[a] or vdead[b] or version[a] != E[slot, 2] or version[b] != E[slot, 3]
+
+
+@njit(cache=True)
+def _push(H, E, F, state, a, b, cost, version, vdead):
+    """Push edge (a, b); drops stale entries or grows the heap when full. Returns (H, E, F)."""
+    size = state[1]
+    if size >= H.shape[0]:
+        k = 0
+        for i in range(size):
+            slot = int(H[i, 1])
+            if _stale(E, slot, version, vdead):
+                F[state[7]] = slot
+                state[7] += 1
+            else:
+                H[k, 0] = H[i, 0]
+                H[k, 1] = H[i, 1]
+                k += 1
+        for i in range((k - 2) // 4, -1, -1):
+            _sift_down(H, i, k)
+        size = k
+        if size > H.shape[0] // 2:
+            cap = H.shape[0]
+            H2 = np.empty((2 * cap, 2), np.float64)
+            E2 = np.empty((2 * cap, 4), np.int64)
+            F2 = np.empty(2 * cap, np.int64)
+            H2[:size] = H[:size]
+            E2[:cap] = E
+            nf = state[7]
+            F2[:nf] = F[:nf]
+            for j in range(cap):
+                F2[nf + j] = 2 * cap - 1 - j
+            state[7] = nf + cap
+            H, E, F = H2, E2, F2
+    state[7] -= 1
+    slot = F[state[7]]
+    E[slot, 0] = a
+    E[slot, 1] = b
+    E[slot, 2] = version[a]
+    E[slot, 3] = version[b]
+    H[size, 0] = cost
+    H[size, 1] = slot
+    _sift_up(H, size)
+    state[1] = size + 1
+    return H, E, F
+
+
+@njit(cache=True)
+def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, version, R, tstart,
+               tcount, locked, bnd, keep_boundary, mark, buf, qbuf, pbuf):
+    """(Re)build the heap from every live edge (each once, from its lower endpoint)."""
+    n = P.shape[0]
+    # everything in the heap is dropped: all pool rows become free
+    cap = H.shape[0]
+    for j in range(cap):
+        F[j] = cap - 1 - j
+    state[7] = cap
+    size = 0
+    for v in range(n):
+        if vdead[v] or tcount[v] == 0:
+            continue
+        state[3] += 1
+        nv = _ring(v, T, tdead, R, tstart, tcount, mark, state[3], buf)
+        for i in range(nv):
+            w = buf[i]
+            if w < v:
+                continue
+            cost, keep, remove = _edge_cost(v, w, method, P, Q, W, C, color_w2, T, tdead, R,
+                                            tstart, tcount, locked, bnd, keep_boundary, qbuf, pbuf)
+            if cost == _INF:
+                continue
+            if size >= H.shape[0]:
+                H2, E2, F2 = _new_heap(2 * H.shape[0])
+                H2[:size] = H[:size]
+                E2[:H.shape[0]] = E
+                H, E, F = H2, E2, F2
+                # rows [0, size) are taken: free only the new ones
+                state[7] = H.shape[0] - size
+                for j in range(state[7]):
+                    F[j] = H.shape[0] - 1 - j
+            state[7] -= 1
+            slot = F[state[7]]
+            E[slot, 0] = v
+            E[slot, 1] = w
+            E[slot, 2] = version[v]
+            E[slot, 3] = version[w]
+            H[size, 0] = cost
+            H[size, 1] = slot
+            size += 1
+    for i in range((size - 2) // 4, -1, -1):
+        _sift_down(H, i, size)
+    state[1] = size
+    return H, E, F
+
+
+@njit(cache=True)
+def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdead, version, moved, R,
+                tstart, tcount, locked, bnd, keep_boundary, H, E, F, state, mark, mark2, buf, buf2,
+                buf3, qbuf, pbuf, min_cos, max_err2):
+    """Pop up to ``budget`` heap entries. ``state``: [refs fill, heap size, live faces, stamp,
+    collapses, collapses at the last heap build, finished flag, free pool rows].
+    Returns (R, H, E, F)."""
+    steps = 0
+    while steps < budget:
+        if state[2] <= target:
+            state[6] = 1
+            break
+        if state[1] == 0:
+            # the heap ran dry: edges rejected earlier may be valid now; rebuild while it helps
+            if state[4] == state[5]:
+                state[6] = 1
+                break
+            state[5] = state[4]
+            H, E, F = _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead,
+                                version, R, tstart, tcount, locked, bnd, keep_boundary, mark,
+                                buf, qbuf, pbuf)
+            continue
+        steps += 1
+        slot = int(H[0, 1])
+        size = state[1] - 1
+        H[0, 0] = H[size, 0]
+        H[0, 1] = H[size, 1]
+        state[1] = size
+        _sift_down(H, 0, size)
+        F[state[7]] = slot
+        state[7] += 1
+        if _stale(E, slot, version, vdead):
+            continue
+        a = E[slot, 0]
+        b = E[slot, 1]
+        cost, keep, remove = _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart,
+                                        tcount, locked, bnd, keep_boundary, qbuf, pbuf)
+        if cost == _INF:
+            continue
+        px, py, pz = pbuf[0], pbuf[1], pbuf[2]
+        state[3] += 2
+        if not _can_collapse(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
+                             mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
+                             qbuf):
+            continue
+        R = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R,
+                      tstart, tcount, state)
+        # re-queue the edges whose cost changed: around k (quadric), and for Melax also the
+        # edges around k's neighbours, whose face normals moved
+        state[3] += 1
+        nk = _ring(keep, T, tdead, R, tstart, tcount, mark, state[3], buf)
+        if method == 1:
+            for i in range(nk):
+                version[buf[i]] += 1
+        for i in range(nk):
+            w = buf[i]
+            cost, kk, rr = _edge_cost(keep, w, method, P, Q, W, C, color_w2, T, tdead, R, tstart,
+                                      tcount, locked, bnd, keep_boundary, qbuf, pbuf)
+            if cost < _INF:
+                H, E, F = _push(H, E, F, state, keep, w, cost, version, vdead)
+        if method == 1:
+            for i in range(nk):
+                w = buf[i]
+                state[3] += 1
+                nw = _ring(w, T, tdead, R, tstart, tcount, mark, state[3], buf3)
+                for j in range(nw):
+                    x = buf3[j]
+                    if x == keep:
+                        continue
+                    cost, kk, rr = _edge_cost(w, x, method, P, Q, W, C, color_w2, T, tdead, R,
+                                              tstart, tcount, locked, bnd, keep_boundary, qbuf,
+                                              pbuf)
+                    if cost < _INF:
+                        H, E, F = _push(H, E, F, state, w, x, cost, version, vdead)
+    return R, H, E, F
+
+
+@njit(cache=True)
+def _random_steps(order, picks, pos, budget, target, P, Q, W, T, N0, tdead, vdead, version, moved, R,
+                  tstart, tcount, locked, bnd, keep_boundary, state, mark, mark2, buf, buf2,
+                  buf3, qbuf, min_cos, max_err2):
+    """The seed paper's loop: for vertices ``order[pos:pos + budget]``, collapse each into a
+    random neighbour (``picks`` in [0, 1) chooses where to start in its ring).
+    Returns (R, new pos)."""
+    end = min(pos + budget, order.shape[0])
+    i = pos
+    while i < end:
+        if state[2] <= target:
+            state[6] = 1
+            break
+        u = order[i]
+        pick = picks[i]
+        i += 1
+        if vdead[u] or tcount[u] == 0:
+            continue
+        state[3] += 1
+        nu = _ring(u, T, tdead, R, tstart, tcount, mark, state[3], buf)
+        if nu == 0:
+            continue
+        first = int(pick * nu)
+        for j in range(nu):
+            v = buf[(first + j) % nu]
+            shared = _shared(u, v, T, tdead, R, tstart, tcount)
+            role = _roles(u, v, shared, locked, bnd, keep_boundary, 2)
+            if role != 1 and role != 2:
+                continue
+            state[3] += 2
+            px, py, pz = P[v, 0], P[v, 1], P[v, 2]
+            # u's ring stays in buf while the checks use buf2 and buf3
+            if _can_collapse(u, v, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2,
+                             state[3], buf2, buf3, mark, state[3] - 1, min_cos, max_err2,
+                             qbuf):
+                R = _collapse(u, v, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R,
+                              tstart, tcount, state)
+                break
+    return R, i
+
+
+# --------------------------------------------------------------------------- driver
+
+class Simplifier:
+    """Resumable simplification: :meth:`step` does a bounded amount of work, so a caller (the
+    Blender operator's timer) can report progress and cancel between steps.
+
+    Parameters are those of :func:`simplify`. The inputs are copied, never modified.
+    """
+
+    def __init__(self, positions, triangles, *, target_ratio=None, target_count=None,
+                 max_error=None, method="quadric", attributes=None, color_weight=1.0,
+                 keep_boundary=True, locked=None, seed=0, what="mesh"):
+        if method not in METHODS:
+            raise ValueError(f"{what}: unknown simplification method {method!r}, "
+                             f"expected one of {', '.join(METHODS)}")
+        positions = meshutil.check_positions(positions, what)
+        n = len(positions)
+        if n == 0:
+            raise ValueError(f"{what}: the mesh is empty (no vertices)")
+        triangles = meshutil.check_triangles(triangles, n, what)
+        if len(triangles) == 0:
+            raise ValueError(f"{what}: the mesh has no faces to simplify")
+        repeated = ((triangles[:, 0] == triangles[:, 1]) | (triangles[:, 1] == triangles[:, 2])
+                    | (triangles[:, 2] == triangles[:, 0]))
+        # faces that repeat a vertex carry no surface; they are dropped, not simplified
+        self.n_dropped = int(repeated.sum())
+        triangles = triangles[~repeated]
+        m = len(triangles)
+        if m == 0:
+            raise ValueError(f"{what}: all {self.n_dropped} faces are degenerate "
+                             "(each repeats a vertex)")
+        if target_ratio is None and target_count is None and max_error is None:
+            raise ValueError(f"{what}: give target_ratio, target_count or max_error")
+        if target_ratio is not None and target_count is not None:
+            raise ValueError(f"{what}: give target_ratio or target_count, not both")
+        if target_ratio is not None:
+            if not (0.0 <= float(target_ratio) <= 1.0):
+                raise ValueError(f"{what}: target_ratio must lie in [0, 1], got {target_ratio}")
+            target = int(round(float(target_ratio) * m))
+        elif target_count is not None:
+            target = int(target_count)
+            if target < 0:
+                raise ValueError(f"{what}: target_count must be >= 0, got {target}")
+            if target > m:
+                raise ValueError(f"{what}: target of {target} faces is above the mesh's "
+                                 f"{m} faces; nothing to simplify")
+        else:
+            target = 0
+        if max_error is not None and not (float(max_error) >= 0.0):
+            raise ValueError(f"{what}: max_error must be >= 0, got {max_error}")
+        if locked is not None:
+            locked = np.asarray(locked, dtype=bool)
+            if locked.shape != (n,):
+                raise ValueError(f"{what}: locked must be ({n},) bool, got shape {locked.shape}")
+
+        self.method = METHODS.index(method)
+        self.target = target
+        self.m0 = m
+        self.original = positions
+        lo = positions.min(axis=0)
+        scale = float((positions.max(axis=0) - lo).max())
+        scale = scale if scale > 0.0 else 1.0
+        self.lo, self.scale = lo, scale
+        self.P = (positions - lo) / scale
+        self.T = triangles.astype(np.int64)
+        self.R, self.tstart, self.tcount, used = _build_refs(self.T, n)
+        self.bnd, bad, et, ea, eb = _topology(self.T, n, self.R, self.tstart, self.tcount)
+        self.locked = bad.copy() if locked is None else (bad | locked)
+        self.Q = np.zeros((n, 10))
+        self.W = np.zeros(n)
+        face_quadrics(self.P, self.T, self.Q, self.W)
+        self.keep_boundary = bool(keep_boundary)
+        if self.keep_boundary and len(et):
+            boundary_quadrics(self.P, self.T, et, ea, eb, self.Q, self.W, BOUNDARY_WEIGHT)
+
+        self.C = np.zeros((1, 3))
+        self.color_w2 = 0.0
+        colors = (attributes or {}).get("colors")
+        if colors is not None and self.method == _QUADRIC and color_weight > 0:
+            colors = np.asarray(colors)
+            if colors.shape[0] != n or colors.ndim != 2 or colors.shape[1] < 3:
+                raise ValueError(f"{what}: colors must be ({n}, 3), got shape {colors.shape}")
+            c = colors[:, :3].astype(np.float64)
+            self.C = c / 255.0 if colors.dtype == np.uint8 else c
+            self.color_w2 = float(color_weight) ** 2
+        if self.color_w2 == 0.0:
+            self.C = np.zeros((n, 3))
+
+        self.tdead = np.zeros(m, bool)
+        self.N0 = meshutil.triangle_normals(self.P, self.T)
+        self.vdead = np.zeros(n, bool)
+        self.version = np.zeros(n, np.int64)
+        self.moved = np.zeros(n, bool)
+        self.mark = np.full(n, -1, np.int64)
+        self.mark2 = np.full(n, -1, np.int64)
+        self.buf = np.empty(n + 1, np.int64)
+        self.buf2 = np.empty(n + 1, np.int64)
+        self.buf3 = np.empty(n + 1, np.int64)
+        self.qbuf = np.zeros(10)
+        self.pbuf = np.zeros(3)
+        self.min_cos = math.cos(math.radians(MAX_FLIP_ANGLE))
+        err = _INF if max_error is None else float(max_error) / scale
+        self.max_err2 = err * err
+        # [refs fill, heap size, live faces, stamp, collapses, collapses at last build, done,
+        #  free pool rows]
+        self.state = np.array([used, 0, m, 0, 0, 0, 0, 0], np.int64)
+        self.rng = np.random.default_rng(seed)
+        self.H, self.E, self.F = _new_heap(16)
+        if self.method == _RANDOM:
+            self._new_sweep()
+        elif target < m:
+            self.H, self.E, self.F = _new_heap(3 * m // 2 + 16)
+            self.H, self.E, self.F = _fill_heap(self.H, self.E, self.F, self.state, self.method,
+                                                self.P, self.Q, self.W, self.C, self.color_w2,
+                                                self.T, self.tdead, self.vdead, self.version,
+                                                self.R, self.tstart, self.tcount, self.locked,
+                                                self.bnd, self.keep_boundary, self.mark,
+                                                self.buf, self.qbuf, self.pbuf)
+        if target >= m:
+            self.state[6] = 1
+
+    def _new_sweep(self):
+        self.order = self.rng.permutation(len(self.P)).astype(np.int64)
+        self.picks = self.rng.random(len(self.P))
+        self.pos = 0
+        self.sweep_start = int(self.state[4])
+
+    @property
+    def done(self) -> bool:
+        return bool(self.state[6])
+
+    @property
+    def n_faces(self) -> int:
+        """Faces left now."""
+        return int(self.state[2])
+
+    @property
+    def fraction(self) -> float:
+        """Share of the work done, 0..1 (faces removed over faces to remove)."""
+        if self.done:
+            return 1.0
+        todo = self.m0 - self.target
+        return 0.0 if todo <= 0 else min(1.0, (self.m0 - self.n_faces) / todo)
+
+    def step(self, budget: int = 200_000) -> bool:
+        """Run up to ``budget`` candidate collapses; returns True once finished."""
+        if self.done:
+            return True
+        s = self
+        if s.method == _RANDOM:
+            s.R, s.pos = _random_steps(s.order, s.picks, s.pos, budget, s.target, s.P, s.Q, s.W,
+                                       s.T, s.N0, s.tdead, s.vdead, s.version, s.moved, s.R, s.tstart,
+                                       s.tcount, s.locked, s.bnd, s.keep_boundary, s.state,
+                                       s.mark, s.mark2, s.buf, s.buf2, s.buf3, s.qbuf,
+                                       s.min_cos, s.max_err2)
+            if not s.done and s.pos >= len(s.order):
+                if s.state[4] == s.sweep_start:
+                    s.state[6] = 1  # a whole sweep without a collapse: stuck
+                else:
+                    s._new_sweep()
+        else:
+            s.R, s.H, s.E, s.F = _heap_steps(budget, s.target, s.method, s.P, s.Q, s.W, s.C,
+                                             s.color_w2, s.T, s.N0, s.tdead, s.vdead, s.version,
+                                             s.moved, s.R, s.tstart, s.tcount, s.locked, s.bnd,
+                                             s.keep_boundary, s.H, s.E, s.F, s.state, s.mark,
+                                             s.mark2, s.buf, s.buf2, s.buf3, s.qbuf, s.pbuf,
+                                             s.min_cos, s.max_err2)
+        return self.done
+
+    def result(self):
+        """The current mesh: ``(positions (n', 3) float64, triangles (m', 3) int32,
+        birth_vertex (n',) int32)``; unmoved vertices keep their exact input coordinates."""
+        tris = self.T[~self.tdead]
+        used, inverse = np.unique(tris.ravel(), return_inverse=True)
+        out = self.original[used].copy()
+        moved = self.moved[used]
+        out[moved] = self.P[used[moved]] * self.scale + self.lo
+        return out, inverse.reshape(-1, 3).astype(np.int32), used.astype(np.int32)
+
+
+def simplify(positions, triangles, *, target_ratio=None, target_count=None, max_error=None,
+             method="quadric", attributes=None, color_weight=1.0, keep_boundary=True,
+             locked=None, seed=0, progress=None, what="mesh"):
+    """Simplify a triangle mesh by edge collapse.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64
+        Vertex coordinates. Not modified.
+    triangles : (m, 3) int
+        Vertex indices, counter-clockwise. Faces repeating a vertex are dropped first.
+    target_ratio : float in [0, 1], optional
+        Stop once at most ``round(target_ratio * m)`` faces are left.
+    target_count : int, optional
+        Stop once at most this many faces are left; above ``m`` is an error.
+    max_error : float, optional
+        Never make a collapse whose quadric error (area-weighted RMS distance of the new vertex
+        to the planes of the input faces merged into it, in the units of ``positions``) exceeds
+        this. Alone (no target) it simplifies as far as the error allows.
+    method : {"quadric", "melax", "random"}
+    attributes : dict, optional
+        Per-vertex arrays the cost may weigh; ``"colors"`` (n, 3) uint8 (or float in 0..1)
+        makes quadric collapses across colour changes expensive.
+    color_weight : float
+        Weight of a full colour difference, in units of the bounding box size.
+    keep_boundary : bool
+        Keep open borders in place (holes neither grow nor close).
+    locked : (n,) bool, optional
+        Vertices that must neither move nor disappear.
+    seed : int
+        Seed of the random method (the others are deterministic anyway).
+    progress : callable(fraction: float) -> bool, optional
+        Called between chunks of work; returning True cancels with :class:`SimplifyCancelled`.
+    what : str
+        Name used in error messages.
+
+    Returns
+    -------
+    positions : (n', 3) float64
+    triangles : (m', 3) int32
+        Counter-clockwise as the input; ``m' > target`` only when no further collapse is valid.
+    birth_vertex : (n',) int32
+        Input vertex each output vertex continues; vertices no face uses are dropped.
+
+    Raises
+    ------
+    ValueError
+        Empty mesh, bad shapes or indices, a target above the face count, bad parameters.
+    SimplifyCancelled
+        When ``progress`` returned True.
+    """
+    s = Simplifier(positions, triangles, target_ratio=target_ratio, target_count=target_count,
+                   max_error=max_error, method=method, attributes=attributes,
+                   color_weight=color_weight, keep_boundary=keep_boundary, locked=locked,
+                   seed=seed, what=what)
+    budget = max(50_000, s.m0 // 20)
+    while not s.step(budget):
+        if progress is not None and progress(s.fraction):
+            raise SimplifyCancelled(f"{what}: simplification cancelled")
+    if progress is not None:
+        progress(1.0)
+    return s.result()

@@ -1,0 +1,390 @@
+"""Edge-collapse simplification: exact small cases, invariants, constraints, quality, bad input."""
+
+import numpy as np
+import pytest
+
+from addon.core import mesh as meshutil
+from addon.core.mesh_distance import mesh_distance
+from addon.core.simplify import METHODS, SimplifyCancelled, Simplifier, simplify
+
+
+# ---------------------------------------------------------------- fixtures built by hand
+
+def grid(k, height=None, lo=0.0, hi=1.0):
+    """k x k vertices on [lo, hi]^2, two triangles per cell, counter-clockwise from +Z.
+
+    ::
+
+        c---d
+        | / |      cell (a, b, c, d): triangles (a, b, d) and (a, d, c)
+        a---b
+    """
+    x, y = np.meshgrid(np.linspace(lo, hi, k), np.linspace(lo, hi, k), indexing="xy")
+    z = np.zeros_like(x) if height is None else height(x, y)
+    positions = np.c_[x.ravel(), y.ravel(), z.ravel()]
+    idx = np.arange(k * k).reshape(k, k)
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    triangles = np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32)
+    return positions, triangles
+
+
+def bumps(x, y):
+    return 0.08 * np.sin(2.5 * np.pi * x) * np.cos(2.0 * np.pi * y) + 0.05 * x * y
+
+
+def torus(nu=48, nv=24, R=1.0, r=0.35):
+    u = np.linspace(0, 2 * np.pi, nu, endpoint=False)
+    v = np.linspace(0, 2 * np.pi, nv, endpoint=False)
+    U, V = np.meshgrid(u, v, indexing="ij")
+    rr = r * (1 + 0.15 * np.sin(3 * U))
+    P = np.c_[((R + rr * np.cos(V)) * np.cos(U)).ravel(), ((R + rr * np.cos(V)) * np.sin(U)).ravel(),
+              (rr * np.sin(V)).ravel()]
+    i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    T = np.r_[np.c_[a.ravel(), b.ravel(), c.ravel()], np.c_[a.ravel(), c.ravel(), d.ravel()]]
+    return P, T.astype(np.int32)
+
+
+def boundary_loops(triangles):
+    """Number of closed border loops (components of the border edges)."""
+    edges, counts = meshutil.edge_use_counts(triangles)
+    border = edges[counts == 1]
+    if len(border) == 0:
+        return 0
+    verts = np.unique(border)
+    parent = {int(v): int(v) for v in verts}
+
+    def find(v):
+        while parent[v] != v:
+            parent[v] = parent[parent[v]]
+            v = parent[v]
+        return v
+
+    for a, b in border:
+        parent[find(int(a))] = find(int(b))
+    return len({find(int(v)) for v in verts})
+
+
+def check_invariants(P_in, T_in, P, T, birth, up=None):
+    n = len(P)
+    assert T.dtype == np.int32 and birth.dtype == np.int32
+    assert P.shape == (n, 3) and birth.shape == (n,)
+    assert T.min() >= 0 and T.max() < n
+    assert len(np.unique(T)) == n, "every output vertex is used"
+    assert not ((T[:, 0] == T[:, 1]) | (T[:, 1] == T[:, 2]) | (T[:, 0] == T[:, 2])).any()
+    assert not meshutil.duplicate_triangles(T).any()
+    _, counts = meshutil.edge_use_counts(T)
+    assert counts.max() <= 2
+    assert len(np.unique(birth)) == n and birth.min() >= 0 and birth.max() < len(P_in)
+    if up is not None:  # a height field: no face may look down (random leaves some upright
+        normals = meshutil.triangle_normals(P, T)  # slivers along the border: z = 0)
+        lengths = np.linalg.norm(normals, axis=1)
+        assert (normals @ np.asarray(up) > -1e-9 * lengths).all(), "a face normal flipped"
+
+
+# ---------------------------------------------------------------- exact expected outputs
+
+def test_flat_3x3_grid_reaches_two_triangles_at_zero_error():
+    """::
+
+        6---7---8          6-------8
+        | / | / |          |     / |
+        3---4---5    ->    |   /   |
+        | / | / |          | /     |
+        0---1---2          0-------2
+    """
+    P, T = grid(3, lo=0.0, hi=2.0)
+    out_p, out_t, birth = simplify(P, T, target_count=0, max_error=1e-12)
+    assert len(out_t) == 2
+    assert sorted(birth.tolist()) == [0, 2, 6, 8]
+    np.testing.assert_array_equal(out_p, P[birth])  # corners never move
+    area = meshutil.triangle_areas(out_p, out_t).sum()
+    assert area == pytest.approx(4.0)
+    assert (meshutil.triangle_normals(out_p, out_t)[:, 2] > 0).all()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_lone_triangle_is_stuck(method):
+    P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
+    T = np.array([[0, 1, 2]], np.int32)
+    out_p, out_t, birth = simplify(P, T, target_count=0, method=method, keep_boundary=False)
+    np.testing.assert_array_equal(out_t, T)
+    np.testing.assert_array_equal(out_p, P)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_tetrahedron_is_stuck(method):
+    P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    T = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]], np.int32)
+    out_p, out_t, birth = simplify(P, T, target_count=0, method=method)
+    assert len(out_t) == 4
+    np.testing.assert_array_equal(out_p, P)
+
+
+def test_flat_grid_with_max_error_only():
+    P, T = grid(9)
+    out_p, out_t, _ = simplify(P, T, max_error=1e-9)
+    assert len(out_t) == 2
+
+
+# ---------------------------------------------------------------- invariants
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("ratio", [0.3, 0.05])
+def test_invariants_on_a_height_field(method, ratio):
+    P, T = grid(31, bumps)
+    out_p, out_t, birth = simplify(P, T, target_ratio=ratio, method=method, seed=3)
+    check_invariants(P, T, out_p, out_t, birth, up=(0, 0, 1))
+    target = round(ratio * len(T))
+    if method == "quadric":
+        assert len(out_t) <= target + 1
+    # vertices that never moved keep their exact input coordinates; the rest moved only a bit
+    same = (out_p == P[birth]).all(axis=1)
+    assert same.mean() > 0.3 or method == "quadric"
+    assert np.abs(out_p - P[birth]).max() < 0.2
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_same_seed_same_output(method):
+    P, T = grid(21, bumps)
+    a = simplify(P, T, target_ratio=0.2, method=method, seed=7)
+    b = simplify(P, T, target_ratio=0.2, method=method, seed=7)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_random_depends_on_seed():
+    P, T = grid(21, bumps)
+    a = simplify(P, T, target_ratio=0.2, method="random", seed=1)
+    b = simplify(P, T, target_ratio=0.2, method="random", seed=2)
+    assert not np.array_equal(a[2], b[2])
+
+
+def test_inputs_are_not_modified():
+    P, T = grid(11, bumps)
+    P0, T0 = P.copy(), T.copy()
+    simplify(P, T, target_ratio=0.2)
+    np.testing.assert_array_equal(P, P0)
+    np.testing.assert_array_equal(T, T0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_closed_manifold_stays_manifold(method):
+    P, T = torus()
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.1, method=method, seed=1)
+    check_invariants(P, T, out_p, out_t, birth)
+    edges, counts = meshutil.edge_use_counts(out_t)
+    assert (counts == 2).all(), "a closed surface stays closed"
+    # V - E + F = 0: still a torus (no handle closed, no pinch)
+    assert len(out_p) - len(edges) + len(out_t) == 0
+
+
+# ---------------------------------------------------------------- constraints
+
+@pytest.mark.parametrize("method", METHODS)
+def test_border_is_kept(method):
+    """Outer border and a square hole: border vertices stay on the border lines, loops stay 2."""
+    P, T = grid(25, bumps)
+    centre = P[T].mean(axis=1)
+    hole = (np.abs(centre[:, 0] - 0.5) < 0.15) & (np.abs(centre[:, 1] - 0.5) < 0.15)
+    T = T[~hole]
+    assert boundary_loops(T) == 2
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.05, method=method)
+    assert boundary_loops(out_t) == 2
+    edges, counts = meshutil.edge_use_counts(out_t)
+    border = np.unique(edges[counts == 1])
+    x, y = out_p[border, 0], out_p[border, 1]
+    # the quadric trades a border plane against the face planes, so allow a hair of drift
+    tol = 2e-3 if method == "quadric" else 1e-12
+    on_outer = (np.abs(x) < tol) | (np.abs(x - 1) < tol) | (np.abs(y) < tol) | (np.abs(y - 1) < tol)
+    in_hole_box = (np.abs(x - 0.5) <= 0.2 + tol) & (np.abs(y - 0.5) <= 0.2 + tol)
+    assert (on_outer | in_hole_box).all()
+    # original border vertices that survive sit exactly where they were (Melax/random keep
+    # them all; the quadric slides them only along straight border lines)
+    in_border = np.unique(meshutil.edge_use_counts(T)[0][meshutil.edge_use_counts(T)[1] == 1])
+    kept = np.isin(birth, in_border)
+    if method != "quadric":
+        assert kept.sum() == len(in_border)
+        np.testing.assert_array_equal(out_p[kept], P[birth[kept]])
+
+
+def test_border_may_move_without_keep_boundary():
+    P, T = grid(15, bumps)
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.02, keep_boundary=False)
+    check_invariants(P, T, out_p, out_t, birth)
+    assert len(out_t) <= round(0.02 * len(T)) + 1
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_locked_vertices_stay(method):
+    P, T = grid(21, bumps)
+    locked = np.zeros(len(P), bool)
+    locked[np.random.default_rng(0).choice(len(P), 40, replace=False)] = True
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.05, method=method, locked=locked)
+    kept = locked[birth]
+    assert kept.sum() == locked.sum()
+    np.testing.assert_array_equal(out_p[kept], P[birth[kept]])
+
+
+def test_non_manifold_input_is_left_alone():
+    """A fin: a third triangle on the middle edge of a grid; that edge must survive."""
+    P, T = grid(9, bumps)
+    a, b = 40, 41  # an interior edge of the grid (both triangles hold it)
+    assert sum(1 for t in T if a in t and b in t) == 2
+    P = np.vstack([P, [[P[a, 0], P[a, 1], 0.5]]])
+    T = np.vstack([T, [[a, b, len(P) - 1]]]).astype(np.int32)
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.1)
+    edges, counts = meshutil.edge_use_counts(out_t)
+    ia, ib = np.flatnonzero(birth == a), np.flatnonzero(birth == b)
+    assert len(ia) == 1 and len(ib) == 1
+    key = sorted((int(ia[0]), int(ib[0])))
+    row = np.flatnonzero((edges[:, 0] == key[0]) & (edges[:, 1] == key[1]))
+    assert len(row) == 1 and counts[row[0]] == 3
+
+
+def test_duplicate_and_inconsistent_faces_do_not_crash():
+    P, T = grid(9, bumps)
+    T = np.vstack([T, T[:5], T[5:10, ::-1]]).astype(np.int32)
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.2)
+    assert out_t.min() >= 0 and out_t.max() < len(out_p)
+
+
+def test_colours_are_kept_sharp():
+    """A flat plane split into two colours: weighing colour keeps the split line, so fewer
+    faces straddle both colours (they are what smears in a render)."""
+    P, T = grid(33)
+    colors = np.where((P[:, 0] + 0.37 * P[:, 1] < 0.62)[:, None], [[200, 30, 30]], [[30, 30, 200]])
+    colors = colors.astype(np.uint8)
+
+    def mixed_area(attrs):
+        out_p, out_t, birth = simplify(P, T, target_ratio=0.1, attributes=attrs, color_weight=1.0)
+        c = colors[birth][out_t][:, :, 2]
+        mixed = (c.min(axis=1) != c.max(axis=1))
+        return meshutil.triangle_areas(out_p, out_t)[mixed].sum()
+
+    plain = mixed_area(None)
+    weighted = mixed_area({"colors": colors})
+    assert weighted < 0.5 * plain
+
+
+# ---------------------------------------------------------------- quality
+
+def test_quadric_beats_melax_beats_random_on_a_smooth_surface():
+    P, T = torus(64, 32)
+    errors = {m: [] for m in METHODS}
+    for seed in range(3):
+        for method in METHODS:
+            out_p, out_t, _ = simplify(P, T, target_ratio=0.1, method=method, seed=seed)
+            errors[method].append(mesh_distance(P, T, out_p, out_t, n_samples=20_000, seed=seed)["rms"])
+    mean = {m: float(np.mean(v)) for m, v in errors.items()}
+    assert mean["quadric"] < 0.8 * mean["melax"]
+    assert mean["melax"] < 0.5 * mean["random"]  # the issue's goal: Melax at most half of random
+
+
+def test_max_error_is_monotonic():
+    P, T = grid(31, bumps)
+    counts = [len(simplify(P, T, max_error=e)[1]) for e in (1e-5, 1e-4, 1e-3, 1e-2)]
+    assert counts == sorted(counts, reverse=True) and counts[0] > counts[-1]
+
+
+def read_ascii_ply(path):
+    """Tiny reader for the bunny's ASCII PLY (x y z first; faces as '3 i j k')."""
+    with open(path, "rb") as f:
+        n_vertices = n_faces = 0
+        while True:
+            line = f.readline().decode().strip()
+            if line.startswith("element vertex"):
+                n_vertices = int(line.split()[2])
+            elif line.startswith("element face"):
+                n_faces = int(line.split()[2])
+            elif line == "end_header":
+                break
+        verts = np.loadtxt(f, max_rows=n_vertices)[:, :3]
+        faces = np.loadtxt(f, max_rows=n_faces, dtype=np.int64)[:, 1:4]
+    return verts, faces.astype(np.int32)
+
+
+def test_stanford_bunny(shared_data):
+    P, T = read_ascii_ply(shared_data / "stanford-bunny-mesh" / "bun_zipper.ply")
+    assert (len(P), len(T)) == (35947, 69451)
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.1)
+    check_invariants(P, T, out_p, out_t, birth)
+    assert abs(len(out_t) - 6945) <= 1
+    assert boundary_loops(out_t) == boundary_loops(T) == 5
+    d = mesh_distance(P, T, out_p, out_t, n_samples=50_000)
+    # measured 2.6e-4 here; pymeshlab's quadric edge collapse gives 2.8e-4
+    assert d["rms"] < 4e-4 and d["hausdorff"] < 5e-3
+
+
+def test_stanford_bunny_crude_decimation_is_robust(shared_data):
+    """res3 has 141 non-manifold edges: they are left alone, nothing crashes."""
+    P, T = read_ascii_ply(shared_data / "stanford-bunny-mesh" / "bun_zipper_res3.ply")
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.3)
+    assert out_t.min() >= 0 and out_t.max() < len(out_p)
+    assert len(out_t) < len(T)
+
+
+# ---------------------------------------------------------------- progress and bad input
+
+def test_progress_and_cancel():
+    P, T = grid(41, bumps)
+    seen = []
+    simplify(P, T, target_ratio=0.1, progress=lambda f: seen.append(f) or False)
+    assert seen[-1] == 1.0 and seen == sorted(seen)
+    s = Simplifier(P, T, target_ratio=0.1)
+    s.step(100)
+    assert 0.0 < s.fraction < 1.0 and not s.done
+    with pytest.raises(SimplifyCancelled):
+        # the budget per chunk is large, so use the resumable form to cancel midway
+        def cancel(_):
+            return True
+        big_P, big_T = grid(250, bumps)
+        simplify(big_P, big_T, target_ratio=0.01, progress=cancel)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"target_count": 10_000}, "above the mesh's"),
+    ({}, "give target_ratio"),
+    ({"target_ratio": 1.5}, "target_ratio must lie"),
+    ({"target_ratio": 0.5, "target_count": 3}, "not both"),
+    ({"target_ratio": 0.5, "method": "fancy"}, "unknown simplification method"),
+    ({"max_error": -1.0}, "max_error must be"),
+    ({"target_ratio": 0.5, "locked": np.zeros(3, bool)}, "locked must be"),
+])
+def test_bad_parameters(kwargs, match):
+    P, T = grid(5)
+    with pytest.raises(ValueError, match=match):
+        simplify(P, T, **kwargs)
+
+
+def test_bad_meshes():
+    with pytest.raises(ValueError, match="empty"):
+        simplify(np.zeros((0, 3)), np.zeros((0, 3), np.int32), target_ratio=0.5)
+    with pytest.raises(ValueError, match="no faces"):
+        simplify(np.zeros((3, 3)), np.zeros((0, 3), np.int32), target_ratio=0.5)
+    with pytest.raises(ValueError, match="degenerate"):
+        simplify(np.eye(3), np.array([[0, 0, 1], [1, 2, 2]]), target_ratio=0.5)
+    with pytest.raises(ValueError, match="out of range"):
+        simplify(np.eye(3), np.array([[0, 1, 3]]), target_ratio=0.5)
+    with pytest.raises(ValueError, match="NaN"):
+        simplify(np.array([[0, 0, np.nan], [1, 0, 0], [0, 1, 0]]), np.array([[0, 1, 2]]),
+                 target_ratio=0.5)
+    with pytest.raises(ValueError, match=r"\(m, 3\)"):
+        simplify(np.eye(4)[:, :3], np.array([[0, 1, 2, 3]]), target_ratio=0.5)
+
+
+def test_degenerate_faces_are_dropped_and_zero_area_faces_tolerated():
+    P, T = grid(9, bumps)
+    P = np.vstack([P, P[:1] + [0.5, 0, 0]])  # a collinear sliver along the first row
+    T = np.vstack([T, [[0, 0, 1]], [[0, 1, len(P) - 1]]]).astype(np.int32)
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.3)
+    assert out_t.min() >= 0 and not meshutil.duplicate_triangles(out_t).any()
+
+
+def test_target_equal_to_count_changes_nothing():
+    P, T = grid(5, bumps)
+    out_p, out_t, birth = simplify(P, T, target_count=len(T))
+    np.testing.assert_array_equal(out_t, T)
+    np.testing.assert_array_equal(out_p, P)
