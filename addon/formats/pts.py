@@ -20,7 +20,7 @@ from numba import njit
 
 from ..core.scanset import Scan, ScanSet
 from .errors import ScanFormatError
-from .ptx import _intensity_to_unit, _format_rows
+from .ptx import _intensity_to_unit, _write_rows
 from .text import NumericText
 
 #: Shortest possible point line, ``0 0 0\n``: bounds what a header count can claim.
@@ -205,21 +205,21 @@ def write_pts(path, scan_set: ScanSet, offset=None) -> None:
     if offset is not None:
         positions = positions + np.asarray(offset, dtype=np.float64)
     columns = [positions]
-    fmt = "%.6f %.6f %.6f"
+    decimals = [6, 6, 6]
     if scan_set.intensity is not None:
         leica = np.round(np.asarray(scan_set.intensity, np.float64) * 4095.0) - 2048.0
         columns.append(np.clip(leica, -2048, 2047)[:, None])
-        fmt += " %d"
+        decimals.append(0)
     if scan_set.colors is not None:
         columns.append(np.asarray(scan_set.colors, np.float64))
-        fmt += " %d %d %d"
+        decimals += [0, 0, 0]
     tmp_path = path + ".part"
     try:
-        with open(tmp_path, "w", encoding="ascii", newline="\n") as out:
-            out.write(f"{len(positions)}\n")
+        with open(tmp_path, "wb") as out:
+            out.write(f"{len(positions)}\n".encode("ascii"))
             for start in range(0, len(positions), 1 << 20):
                 block = np.hstack([c[start:start + (1 << 20)] for c in columns])
-                _format_rows(fmt + "\n", block, out)
+                _write_rows(out, block, decimals)
         Path(tmp_path).replace(path)
     except BaseException:
         Path(tmp_path).unlink(missing_ok=True)

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..core.scanset import Scan, ScanSet
 from .errors import ScanFormatError
-from .text import NumericText
+from .text import NumericText, format_rows
 
 #: Text of a missing return, as Cyclone writes it.
 MISSING_LINE = "0 0 0 0.500000 0 0 0"
@@ -209,11 +209,11 @@ def read_ptx(path, *, max_range=None, progress=None, **_ignored) -> ScanSet:
     return scan_set
 
 
-def _format_rows(fmt: str, values: np.ndarray, out, block=200_000):
-    """Write rows of ``values`` with ``fmt`` (one line per row) in blocks, without per-row calls."""
+def _write_rows(out, values: np.ndarray, decimals, block=200_000):
+    """Write rows of ``values`` to the binary file ``out``, column j with ``decimals[j]``
+    digits (``%.6f`` / ``%d`` style), one block at a time through the numba formatter."""
     for start in range(0, len(values), block):
-        chunk = values[start:start + block]
-        out.write((fmt * len(chunk)) % tuple(chunk.ravel().tolist()))
+        out.write(format_rows(values[start:start + block], decimals))
 
 
 def write_ptx(path, scan_set: ScanSet) -> None:
@@ -241,10 +241,10 @@ def write_ptx(path, scan_set: ScanSet) -> None:
     scans = scan_set.scans or [Scan("scan", np.eye(4), np.zeros(3), 0, scan_set.n_points)]
     has_rgb = scan_set.colors is not None
     n_values = 7 if has_rgb else 4
-    fmt = "%.6f %.6f %.6f %.6f %d %d %d\n" if has_rgb else "%.6f %.6f %.6f %.6f\n"
+    decimals = (6, 6, 6, 6, 0, 0, 0) if has_rgb else (6, 6, 6, 6)
     tmp_path = path + ".part"
     try:
-        with open(tmp_path, "w", encoding="ascii", newline="\n") as out:
+        with open(tmp_path, "wb") as out:
             for scan in scans:
                 sl = scan.slice
                 if scan.grid_shape is not None and scan.grid_index is not None:
@@ -276,14 +276,11 @@ def write_ptx(path, scan_set: ScanSet) -> None:
                 at_zero = np.flatnonzero(~np.any(table[line, :3] != 0.0, axis=1))
                 table[line[at_zero], 0] = 1e-6
                 origin = np.asarray(scan.origin, dtype=np.float64)
-                out.write(f"{n_cols}\n{n_rows}\n")
-                out.write("%.6f %.6f %.6f\n" % tuple(origin))
-                for axis in pose[:3, :3].T:
-                    out.write("%.9f %.9f %.9f\n" % tuple(axis))
-                matrix = pose.T
-                for r in range(4):
-                    out.write("%.9f %.9f %.9f %.9f\n" % tuple(matrix[r]))
-                _format_rows(fmt, table, out)
+                header = [f"{n_cols}", f"{n_rows}", "%.6f %.6f %.6f" % tuple(origin)]
+                header += ["%.9f %.9f %.9f" % tuple(axis) for axis in pose[:3, :3].T]
+                header += ["%.9f %.9f %.9f %.9f" % tuple(row) for row in pose.T]
+                out.write(("\n".join(header) + "\n").encode("ascii"))
+                _write_rows(out, table, decimals)
         Path(tmp_path).replace(path)
     except BaseException:
         Path(tmp_path).unlink(missing_ok=True)

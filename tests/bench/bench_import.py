@@ -42,16 +42,13 @@ def make_pts(path: Path, n_points: int) -> int:
     """Write an n-point PTS file; 1 M unique rows repeated (parsing cost does not depend on it)."""
     import numpy as np
 
-    from addon.formats.ptx import _format_rows
+    from addon.formats.text import format_rows
 
     rng = np.random.default_rng(0)
     k = min(n_points, UNIQUE_ROWS)
     xyz = rng.uniform(-50, 50, (k, 3))
     rows = np.column_stack([xyz, rng.integers(-2048, 2048, k), rng.integers(0, 256, (k, 3))])
-    import io
-    buf = io.StringIO()
-    _format_rows("%.6f %.6f %.6f %d %d %d %d\n", rows, buf)
-    block = buf.getvalue().encode()
+    block = format_rows(rows, (6, 6, 6, 0, 0, 0, 0))
     with open(path, "wb") as f:
         f.write(f"{n_points}\n".encode())
         full, rest = divmod(n_points, k)

@@ -179,3 +179,21 @@ def test_progress_reports_fractions(tmp_path, monkeypatch):
     np.testing.assert_array_equal(s.positions[-1], [19999.5, 2, 3])
     assert len(seen) > 20 and seen[-1] == 1.0 and seen == sorted(seen)
     assert all(0 <= f <= 1 for f in seen)
+
+
+def test_format_rows_matches_printf():
+    from addon.formats.text import format_rows
+    rng = np.random.default_rng(5)
+    values = rng.normal(scale=100, size=(20000, 4))
+    values[::7] *= 1e5
+    values[::11] = np.round(values[::11])
+    values[5] = [9.9999995, 0.5, -0.25, 254.5]
+    decimals = (6, 6, 3, 0)
+    got = format_rows(values, decimals).decode().split()
+    fmt = "%.6f %.6f %.3f %.0f\n"
+    expected = (fmt * len(values) % tuple(values.ravel())).split()
+    # Only difference allowed: "-0" / "-0.000" is written without the sign.
+    assert [g for g, e in zip(got, expected) if g != e and g != e.lstrip("-")] == []
+    assert len(got) == len(expected)
+    # Out of the int64 range the writer falls back to printf.
+    assert format_rows(np.array([[1e300, np.nan]]), (2, 2)) == ("%.2f %.2f\n" % (1e300, np.nan)).encode()
