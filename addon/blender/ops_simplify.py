@@ -1,12 +1,246 @@
-"""Simplify sub-panel of the ScanReel sidebar, its settings and operators (filled by the Simplify issue)."""
+"""Simplify sub-panel of the ScanReel sidebar: settings and the edge-collapse operator.
+
+The operator reads the active mesh as arrays, runs :mod:`addon.core.simplify` and swaps in a new
+mesh datablock built from the result, carrying every point attribute (``Col``, ``intensity``,
+...) through ``birth_vertex``. Nothing is changed until the result is complete, so an error or
+a cancel leaves the mesh as it was; the swap is one undo step. Run from the UI it is modal: a
+timer runs the core in short steps, shows progress in the status bar and stops on Esc. In
+background mode (scripts, tests) ``invoke`` is never called and ``execute`` runs it at once.
+"""
+
+import time
 
 import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from .panels import ScanReelPanelMixin
 
+METHOD_ITEMS = (
+    ('QUADRIC', "Quadric", "Garland-Heckbert quadric error with optimal placement and colour "
+     "weighting: best quality"),
+    ('MELAX', "Melax", "Edge length times curvature (Melax 1998), collapsing onto an endpoint"),
+    ('RANDOM', "Random", "Random vertex into a random neighbour, the seed paper's method: fastest, "
+     "poorest"),
+)
+TARGET_ITEMS = (
+    ('RATIO', "Ratio", "Keep a fraction of the faces"),
+    ('COUNT', "Count", "Keep a number of faces"),
+    ('ERROR', "Error Only", "Simplify as far as the maximum error allows"),
+)
 
-class SimplifySettings(bpy.types.PropertyGroup):
+#: seconds of work per timer tick: short enough for the UI to stay responsive
+TICK_SECONDS = 0.1
+
+
+def _options(owner):
+    """Plain keyword arguments for the core from settings or operator properties."""
+    kwargs = {"method": owner.method.lower(), "keep_boundary": owner.keep_boundary,
+              "seed": owner.seed}
+    if owner.target_mode == 'RATIO':
+        kwargs["target_ratio"] = owner.target_ratio
+    elif owner.target_mode == 'COUNT':
+        kwargs["target_count"] = owner.target_count
+    if owner.use_max_error or owner.target_mode == 'ERROR':
+        kwargs["max_error"] = owner.max_error
+    if owner.use_colors:
+        kwargs["color_weight"] = owner.color_weight
+    return kwargs
+
+
+class _SimplifyProps:
+    """Properties shared by the scene settings and the operator (same names)."""
+
+    method: EnumProperty(name="Method", description="How the edges to collapse are chosen",
+                         items=METHOD_ITEMS, default='QUADRIC')
+    target_mode: EnumProperty(name="Target", description="What decides when to stop",
+                              items=TARGET_ITEMS, default='RATIO')
+    target_ratio: FloatProperty(name="Ratio", description="Fraction of the faces to keep",
+                                default=0.1, min=0.0, max=1.0, soft_min=0.001, subtype='FACTOR')
+    target_count: IntProperty(name="Faces", description="Number of faces to keep",
+                              default=100_000, min=0, soft_max=10_000_000)
+    use_max_error: BoolProperty(name="Limit Error", description="Never collapse an edge whose "
+                                "error exceeds the maximum error", default=False)
+    max_error: FloatProperty(name="Max Error", description="Largest quadric error a collapse may "
+                             "make (distance to the original surface, object units)",
+                             default=0.001, min=0.0, soft_max=1.0, precision=5,
+                             subtype='DISTANCE', unit='LENGTH')
+    keep_boundary: BoolProperty(name="Keep Boundary", description="Keep open borders in place so "
+                                "holes neither grow nor close", default=True)
+    use_colors: BoolProperty(name="Weigh Colours", description="Avoid collapsing across colour "
+                             "changes of the Col attribute (quadric only)", default=True)
+    color_weight: FloatProperty(name="Colour Weight", description="Cost of a full colour change, "
+                                "in units of the object size", default=1.0, min=0.0,
+                                soft_max=10.0)
+    seed: IntProperty(name="Seed", description="Random seed of the random method", default=0,
+                      min=0)
+
+
+class SimplifySettings(_SimplifyProps, bpy.types.PropertyGroup):
     __slots__ = ()
+
+
+def _read_mesh(obj):
+    """Arrays of the object's mesh: positions, triangles, was_triangulated, point attributes."""
+    from .mesh_bridge import get_point_attribute, mesh_positions, mesh_triangles
+
+    mesh = obj.data
+    if len(mesh.vertices) == 0:
+        raise ValueError(f"{obj.name}: the mesh is empty, it has no faces to simplify")
+    positions = mesh_positions(mesh)
+    triangles, triangulated = mesh_triangles(mesh)
+    attributes = {}
+    for attr in mesh.attributes:
+        name = attr.name
+        if attr.domain != 'POINT' or name == "position" or name.startswith("."):
+            continue
+        values = get_point_attribute(mesh, name)
+        if values is not None:
+            attributes[name] = values
+    return positions, triangles, triangulated, attributes
+
+
+def _prepare(op, context):
+    """Read the mesh and build the resumable core job on ``op`` (raises ValueError)."""
+    from ..core.simplify import Simplifier
+    from .mesh_bridge import COLOR_ATTRIBUTE
+
+    obj = context.active_object
+    positions, triangles, triangulated, attributes = _read_mesh(obj)
+    kwargs = _options(op)
+    colors = attributes.get(COLOR_ATTRIBUTE)
+    weigh = {"colors": colors} if colors is not None and "color_weight" in kwargs else None
+    op._simplifier = Simplifier(positions, triangles, attributes=weigh, what=obj.name, **kwargs)
+    op._object_name = obj.name
+    op._attributes = attributes
+    op._triangulated = triangulated
+    op._n_before = len(triangles)
+    op._started = time.perf_counter()
+
+
+def _apply(op, context):
+    """Swap the simplified mesh into the object (one datablock, materials kept)."""
+    from .mesh_bridge import DataTransaction, new_mesh
+
+    obj = bpy.data.objects[op._object_name]
+    positions, triangles, birth = op._simplifier.result()
+    old = obj.data
+    with DataTransaction() as tx:
+        attributes = {name: values[birth] for name, values in op._attributes.items()}
+        mesh = tx.add(new_mesh(old.name, positions, triangles, attributes))
+        for material in old.materials:
+            mesh.materials.append(material)
+        for key in old.keys():
+            mesh[key] = old[key]
+        obj.data = mesh
+    name = old.name
+    if old.users == 0:
+        bpy.data.meshes.remove(old)  # no orphan left behind; Undo restores it
+        mesh.name = name
+    seconds = time.perf_counter() - op._started
+    note = f" ({op._simplifier.n_dropped} degenerate faces dropped)" if op._simplifier.n_dropped else ""
+    if op._triangulated:
+        note += " (polygons were triangulated first)"
+    op.report({'INFO'}, f"{obj.name}: {op._n_before:,} -> {len(triangles):,} faces in "
+                        f"{seconds:.2f} s{note}")
+
+
+def _status(context, text):
+    workspace = getattr(context, "workspace", None)
+    if workspace is not None:
+        workspace.status_text_set(text)
+
+
+def _tick(op, context):
+    """One timer step of the modal run: work for about TICK_SECONDS, show progress."""
+    job = op._simplifier
+    stop = time.perf_counter() + TICK_SECONDS
+    job.step(20_000)
+    while not job.done and time.perf_counter() < stop:
+        job.step(20_000)
+    context.window_manager.progress_update(job.fraction)
+    _status(context, f"Simplifying {op._object_name}: {100 * job.fraction:.0f} %, "
+                     f"{job.n_faces:,} faces (Esc to cancel)")
+    return job.done
+
+
+def _end(op, context):
+    wm = context.window_manager
+    if getattr(op, "_timer", None) is not None:
+        wm.event_timer_remove(op._timer)
+        op._timer = None
+    wm.progress_end()
+    _status(context, None)
+
+
+class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
+    """Reduce the faces of the active mesh by edge collapse, keeping its colours and attributes"""
+
+    bl_idname = "object.scanreel_simplify"
+    bl_label = "Simplify Mesh"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if obj is None or obj.type != 'MESH':
+            cls.poll_message_set("No active mesh object")
+            return False
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        return True
+
+    def execute(self, context):
+        from ..core.simplify import SimplifyCancelled
+
+        try:
+            _prepare(self, context)
+            job = self._simplifier
+            wm = context.window_manager
+            wm.progress_begin(0.0, 1.0)
+            try:
+                while not job.step():
+                    wm.progress_update(job.fraction)
+            finally:
+                wm.progress_end()
+            _apply(self, context)
+        except (ValueError, SimplifyCancelled) as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        return {'FINISHED'}
+
+    def invoke(self, context, event):
+        if bpy.app.background:
+            return self.execute(context)
+        try:
+            _prepare(self, context)
+        except ValueError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        wm = context.window_manager
+        wm.progress_begin(0.0, 1.0)
+        self._timer = wm.event_timer_add(0.01, window=context.window)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        if event.type in {'ESC', 'RIGHTMOUSE'}:
+            _end(self, context)
+            self.report({'WARNING'}, f"{self._object_name}: simplification cancelled, "
+                                     "mesh unchanged")
+            return {'CANCELLED'}
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        try:
+            if not _tick(self, context):
+                return {'RUNNING_MODAL'}
+            _end(self, context)
+            _apply(self, context)
+        except ValueError as exc:
+            _end(self, context)
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        return {'FINISHED'}
 
 
 class VIEW3D_PT_scanreel_simplify(ScanReelPanelMixin, bpy.types.Panel):
@@ -14,7 +248,32 @@ class VIEW3D_PT_scanreel_simplify(ScanReelPanelMixin, bpy.types.Panel):
     bl_parent_id = "VIEW3D_PT_scanreel"
 
     def draw(self, context):
-        self.layout.label(text="Simplify")
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.scanreel.simplify
+        layout.prop(settings, "method")
+        layout.prop(settings, "target_mode")
+        if settings.target_mode == 'RATIO':
+            layout.prop(settings, "target_ratio")
+        elif settings.target_mode == 'COUNT':
+            layout.prop(settings, "target_count")
+        if settings.target_mode != 'ERROR':
+            layout.prop(settings, "use_max_error")
+        col = layout.column()
+        col.active = settings.use_max_error or settings.target_mode == 'ERROR'
+        col.prop(settings, "max_error")
+        layout.prop(settings, "keep_boundary")
+        if settings.method == 'QUADRIC':
+            layout.prop(settings, "use_colors")
+            col = layout.column()
+            col.active = settings.use_colors
+            col.prop(settings, "color_weight")
+        elif settings.method == 'RANDOM':
+            layout.prop(settings, "seed")
+        op = layout.operator(OBJECT_OT_scanreel_simplify.bl_idname, icon='MOD_DECIM')
+        for name in _SimplifyProps.__annotations__:
+            setattr(op, name, getattr(settings, name))
 
 
-classes = (SimplifySettings, VIEW3D_PT_scanreel_simplify)
+classes = (SimplifySettings, OBJECT_OT_scanreel_simplify, VIEW3D_PT_scanreel_simplify)

@@ -1,0 +1,225 @@
+"""The Simplify operator and panel on the real bpy module: attributes kept, errors leave the mesh
+as it was, the modal path works step by step, Undo-friendly datablock swap."""
+
+import types
+
+import numpy as np
+import pytest
+
+
+def grid(k):
+    x, y = np.meshgrid(np.linspace(0, 1, k), np.linspace(0, 1, k), indexing="xy")
+    z = 0.08 * np.sin(2.5 * np.pi * x) * np.cos(2.0 * np.pi * y)
+    positions = np.c_[x.ravel(), y.ravel(), z.ravel()]
+    idx = np.arange(k * k).reshape(k, k)
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    return positions, np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32)
+
+
+def scan_mesh(bpy, k=31, name="scan"):
+    """A meshed scan object with Col, intensity and the importer's custom properties."""
+    from addon.blender.mesh_bridge import new_mesh, new_object
+
+    positions, triangles = grid(k)
+    colors = np.where((positions[:, 0] < 0.5)[:, None], [[220, 40, 40]], [[40, 40, 220]])
+    intensity = (positions[:, 1] / positions[:, 1].max()).astype(np.float32)
+    mesh = new_mesh(name, positions, triangles,
+                    {"Col": colors.astype(np.uint8), "intensity": intensity,
+                     "grid_index": np.arange(len(positions), dtype=np.int32)})
+    mat = bpy.data.materials.new("scan_mat")
+    mesh.materials.append(mat)
+    obj = new_object(name, mesh)
+    obj["scanreel_offset"] = (500.0, -200.0, 10.0)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    return obj, positions, triangles, colors, intensity
+
+
+def snapshot(mesh):
+    from addon.blender.mesh_bridge import mesh_positions, mesh_triangles
+    return mesh.name, mesh_positions(mesh).copy(), mesh_triangles(mesh)[0].copy()
+
+
+@pytest.mark.smoke
+def test_registered(clean_scene):
+    bpy = clean_scene
+    assert hasattr(bpy.types, "OBJECT_OT_scanreel_simplify")
+    assert bpy.types.VIEW3D_PT_scanreel_simplify.bl_parent_id == "VIEW3D_PT_scanreel"
+    settings = bpy.context.scene.scanreel.simplify
+    assert settings.method == 'QUADRIC' and settings.target_ratio == pytest.approx(0.1)
+    items = {i.identifier for i in settings.bl_rna.properties["method"].enum_items}
+    assert items == {'QUADRIC', 'MELAX', 'RANDOM'}
+
+
+@pytest.mark.smoke
+def test_simplify_keeps_attributes_and_properties(clean_scene):
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import get_point_attribute, mesh_positions, mesh_triangles
+
+    obj, positions, triangles, colors, intensity = scan_mesh(bpy)
+    n_meshes = len(bpy.data.meshes)
+    result = bpy.ops.object.scanreel_simplify(method='QUADRIC', target_mode='RATIO',
+                                              target_ratio=0.1)
+    assert result == {'FINISHED'}
+    mesh = obj.data
+    assert mesh.name == "scan" and len(bpy.data.meshes) == n_meshes  # swapped, no orphan
+    out_t, _ = mesh_triangles(mesh)
+    assert abs(len(out_t) - round(0.1 * len(triangles))) <= 1
+    assert not mesh.validate()
+    # attributes follow birth_vertex: every vertex carries the values of an input vertex
+    birth = get_point_attribute(mesh, "grid_index")
+    out_p = mesh_positions(mesh)
+    np.testing.assert_array_equal(get_point_attribute(mesh, "Col"), colors[birth].astype(np.uint8))
+    np.testing.assert_allclose(get_point_attribute(mesh, "intensity"), intensity[birth])
+    assert np.abs(out_p - positions[birth]).max() < 0.1
+    assert mesh.color_attributes.active_color.name == "Col"
+    assert tuple(obj["scanreel_offset"]) == (500.0, -200.0, 10.0)
+    assert mesh.materials[0].name == "scan_mat"
+
+
+@pytest.mark.parametrize("method", ['MELAX', 'RANDOM'])
+def test_other_methods_and_count(clean_scene, method):
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import mesh_triangles
+
+    obj, *_ = scan_mesh(bpy, k=21)
+    assert bpy.ops.object.scanreel_simplify(method=method, target_mode='COUNT',
+                                            target_count=200, seed=2) == {'FINISHED'}
+    assert len(mesh_triangles(obj.data)[0]) <= 260
+    assert not obj.data.validate()
+
+
+def test_quads_are_triangulated_first(clean_scene):
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import mesh_triangles
+
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=20, y_subdivisions=20)
+    obj = bpy.context.active_object
+    n_quads = len(obj.data.polygons)
+    assert bpy.ops.object.scanreel_simplify(target_mode='COUNT', target_count=n_quads // 2) \
+        == {'FINISHED'}
+    tris, was_triangulated = mesh_triangles(obj.data)
+    assert not was_triangulated and len(tris) <= n_quads // 2 + 1
+
+
+@pytest.mark.parametrize("setup, kwargs, match", [
+    ("empty", {}, "no faces"),
+    ("points", {}, "no faces"),
+    ("grid", {"target_mode": 'COUNT', "target_count": 10_000_000}, "above the mesh's"),
+])
+def test_bad_input_leaves_mesh_unchanged(clean_scene, setup, kwargs, match, capsys):
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import new_mesh, new_object
+
+    if setup == "grid":
+        obj = scan_mesh(bpy, k=9)[0]
+    else:
+        mesh = (bpy.data.meshes.new("pts") if setup == "empty"
+                else new_mesh("pts", np.random.default_rng(0).random((50, 3))))
+        obj = new_object("pts", mesh)
+        bpy.context.view_layer.objects.active = obj
+    before = snapshot(obj.data) if setup != "empty" else None
+    n_meshes = len(bpy.data.meshes)
+    with pytest.raises(RuntimeError, match=match):
+        bpy.ops.object.scanreel_simplify(**kwargs)
+    assert len(bpy.data.meshes) == n_meshes
+    if before is None:
+        assert len(obj.data.vertices) == 0
+        return
+    after = snapshot(obj.data)
+    assert before[0] == after[0]
+    np.testing.assert_array_equal(before[1], after[1])
+    np.testing.assert_array_equal(before[2], after[2])
+
+
+def test_degenerate_faces_are_dropped(clean_scene):
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import new_mesh, new_object
+
+    positions, triangles = grid(11)
+    # zero-area faces: three collinear points along the first row
+    triangles = np.vstack([triangles, [[0, 1, 2]]]).astype(np.int32)
+    obj = new_object("deg", new_mesh("deg", positions, triangles))
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.object.scanreel_simplify(target_ratio=0.2) == {'FINISHED'}
+    assert not obj.data.validate()
+
+
+def test_poll_message(clean_scene):
+    bpy = clean_scene
+    with pytest.raises(RuntimeError, match="No active mesh"):
+        bpy.ops.object.scanreel_simplify()
+
+
+def test_modal_steps_then_finishes_and_cancel_keeps_mesh(clean_scene):
+    """No event loop in background mode, so drive modal() by hand as the timer would."""
+    bpy = clean_scene
+    from addon.blender import ops_simplify
+    from addon.blender.mesh_bridge import mesh_triangles
+
+    Op = ops_simplify.OBJECT_OT_scanreel_simplify
+    obj, positions, triangles, *_ = scan_mesh(bpy, k=61)
+    reports = []
+
+    def fake_op(**options):
+        props = dict(method='QUADRIC', target_mode='RATIO', target_ratio=0.05, target_count=0,
+                     use_max_error=False, max_error=0.001, keep_boundary=True, use_colors=True,
+                     color_weight=1.0, seed=0)
+        props.update(options)
+        op = types.SimpleNamespace(**props, _timer=None)
+        op.report = lambda kind, text: reports.append((kind, text))
+        return op
+
+    old_tick = ops_simplify.TICK_SECONDS
+    ops_simplify.TICK_SECONDS = 0.0  # one core step per timer event
+    try:
+        op = fake_op()
+        ops_simplify._prepare(op, bpy.context)
+        op._simplifier.step(50)  # part done: a cancel now must leave the mesh untouched
+        before = snapshot(obj.data)
+        assert Op.modal(op, bpy.context, types.SimpleNamespace(type='ESC')) == {'CANCELLED'}
+        after = snapshot(obj.data)
+        np.testing.assert_array_equal(before[2], after[2])
+        assert "cancelled" in reports[-1][1]
+
+        op = fake_op()
+        ops_simplify._prepare(op, bpy.context)
+        assert Op.modal(op, bpy.context, types.SimpleNamespace(type='MOUSEMOVE')) == {'PASS_THROUGH'}
+        results = []
+        for _ in range(10_000):
+            r = Op.modal(op, bpy.context, types.SimpleNamespace(type='TIMER'))
+            results.append(r)
+            if r != {'RUNNING_MODAL'}:
+                break
+        assert results[-1] == {'FINISHED'} and len(results) > 1
+    finally:
+        ops_simplify.TICK_SECONDS = old_tick
+    assert abs(len(mesh_triangles(obj.data)[0]) - round(0.05 * len(triangles))) <= 1
+    assert reports[-1][0] == {'INFO'}
+
+
+def test_panel_draw(clean_scene):
+    bpy = clean_scene
+
+    class Recorder:
+        def __init__(self, calls=None):
+            self.calls = [] if calls is None else calls
+
+        def __getattr__(self, name):
+            def call(*a, **k):
+                self.calls.append((name, a, k))
+                if name in {"row", "column", "box"}:
+                    return Recorder(self.calls)
+                return types.SimpleNamespace()
+            return call
+
+        def __setattr__(self, name, value):
+            object.__setattr__(self, name, value)
+
+    rec = Recorder()
+    bpy.types.VIEW3D_PT_scanreel_simplify.draw(types.SimpleNamespace(layout=rec), bpy.context)
+    props = [a[1] for name, a, k in rec.calls if name == "prop"]
+    assert {"method", "target_mode", "target_ratio", "max_error", "keep_boundary"} <= set(props)
+    ops = [a[0] for name, a, k in rec.calls if name == "operator"]
+    assert ops == ["object.scanreel_simplify"]
