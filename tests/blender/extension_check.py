@@ -20,6 +20,8 @@ module_name = "bl_ext.user_default.scanreel"
 result["enabled"] = module_name in {m.module for m in bpy.context.preferences.addons}
 result["module_file"] = sys.modules[module_name].__file__ if module_name in sys.modules else None
 
+# No default cube in the counts below (read_factory_settings would also disable the extension).
+bpy.data.batch_remove(list(bpy.data.objects) + list(bpy.data.meshes))
 op_class = getattr(bpy.types, "IMPORT_SCENE_OT_scanreel_points", None)
 result["op_module"] = op_class.__module__ if op_class else None
 result["import_result"] = sorted(bpy.ops.import_scene.scanreel_points(filepath=pts_path))
