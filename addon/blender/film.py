@@ -157,14 +157,14 @@ def scene_bounds(objects) -> tuple[np.ndarray, np.ndarray]:
     return allc.min(0), allc.max(0)
 
 
-def estimate_point_spacing(positions: np.ndarray, n_sample: int = 1000, seed: int = 0) -> float:
+def estimate_point_spacing(positions: np.ndarray, n_sample: int = 400, seed: int = 0) -> float:
     """Median nearest-neighbour distance of a scan's points, without a k-d tree.
 
     A uniform cell hash sized for about 8 points per occupied cell (the size comes from the
     occupancy of a sub-sample: scans are surfaces, so points per cell grow with its area) is
-    built over the points near ``n_sample`` random query points; each query's nearest
-    neighbour is searched in its 27 surrounding cells. Exact for every query whose neighbour
-    lies within one cell, which the cell size makes the rule.
+    built over the points (one argsort of the cell keys), and each of ``n_sample`` random
+    query points looks for its nearest neighbour in its 27 surrounding cells. Exact for every
+    query whose neighbour lies within one cell, which the cell size makes the rule.
 
     Parameters
     ----------
@@ -190,7 +190,7 @@ def estimate_point_spacing(positions: np.ndarray, n_sample: int = 1000, seed: in
     cell = extent / 64
     for _ in range(4):
         occupied = len(np.unique(np.floor((sub - lo) / cell).astype(np.int64) @ np.array([1 << 42, 1 << 21, 1])))
-        cell = max(cell * math.sqrt(8.0 * occupied / n), extent * 1e-7)
+        cell = max(cell * math.sqrt(8.0 * occupied / n), extent * 1e-6)   # keys fit in int64
     dims = np.floor(extent / cell).astype(np.int64) + 3
     def keys_of(cells):
         return ((cells[..., 0] + 1) * dims + cells[..., 1] + 1) * dims + cells[..., 2] + 1
@@ -200,16 +200,14 @@ def estimate_point_spacing(positions: np.ndarray, n_sample: int = 1000, seed: in
     pick = rng.choice(n, m, replace=False)
     around = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(27, 3)
     wanted = keys_of(cells_all[pick][:, None, :] + around[None])          # (m, 27)
-    near = np.isin(keys_all, wanted)
-    cand, cand_keys = positions[near], keys_all[near]
-    order = np.argsort(cand_keys, kind="stable")
-    cand, cand_keys = cand[order], cand_keys[order]
-    starts = np.searchsorted(cand_keys, wanted, "left")
-    stops = np.searchsorted(cand_keys, wanted, "right")
+    order = np.argsort(keys_all)
+    sorted_keys = keys_all[order]
+    starts = np.searchsorted(sorted_keys, wanted, "left")
+    stops = np.searchsorted(sorted_keys, wanted, "right")
     nearest = np.full(m, np.nan)
     for i in range(m):
-        idx = np.concatenate([np.arange(a, b) for a, b in zip(starts[i], stops[i]) if b > a])
-        d = np.sqrt(((cand[idx] - positions[pick[i]]) ** 2).sum(1))
+        idx = order[np.concatenate([np.arange(a, b) for a, b in zip(starts[i], stops[i]) if b > a])]
+        d = np.sqrt(((positions[idx] - positions[pick[i]]) ** 2).sum(1))
         d = d[d > 0]                          # itself (and exact duplicates)
         if len(d):
             nearest[i] = d.min()

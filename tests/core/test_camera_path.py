@@ -249,3 +249,11 @@ def test_demo_paths_fit_in_the_theatre(name):
     above_seats = (np.abs(x) < 5.5) & (y > 9) & (y < 18.5) & (z > 1.2) & (z < 8.8)
     assert np.all(in_aisle | above_seats), name
     assert np.einsum("ij,ij->i", s.rotations[1:], s.rotations[:-1]).min() > 0.98
+
+
+def test_demo_paths_keep_clear_of_the_theatre():
+    demo = pytest.importorskip("addon.core.demo")
+    locations = np.concatenate([cp.sample_path(cp.read_path(p)).locations
+                                for p in sorted((ROOT / "camera_paths").glob("*.json"))])
+    # Half a metre from any surface: well beyond the near clip, no wall fills the frame.
+    assert demo.clearance(locations).min() > 0.5
