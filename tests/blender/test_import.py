@@ -226,3 +226,16 @@ def test_operator_reports_bad_input_and_changes_nothing(clean_scene, tmp_path, n
         bpy.ops.import_scene.scanreel_points(filepath=str(path))
     assert datablock_counts(bpy) == before
     assert "scanreel_offset" not in bpy.context.scene
+
+
+def test_drag_and_drop_invoke_imports_without_a_browser(clean_scene, tmp_path):
+    """A FileHandler drop invokes the operator with directory + files already set."""
+    bpy = clean_scene
+    (tmp_path / "a.pts").write_text(PTS)
+    (tmp_path / "b.xyz").write_text("1 2 3\n4 5 6\n")
+    res = bpy.ops.import_scene.scanreel_points('INVOKE_DEFAULT', directory=str(tmp_path),
+                                               files=[{"name": "a.pts"}, {"name": "b.xyz"}])
+    assert res == {'FINISHED'}
+    assert {"a", "b"} <= set(bpy.data.objects.keys())
+    # Both files share one offset so they line up.
+    assert list(bpy.data.objects["a"]["scanreel_offset"]) == list(bpy.data.objects["b"]["scanreel_offset"])
