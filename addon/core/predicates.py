@@ -1,0 +1,292 @@
+"""Robust geometric predicates on float64 coordinates: ``orient2d`` and ``in_circle``.
+
+Both return a float whose *sign* is exact for the given doubles (the value itself is an
+approximation of the determinant). Each first evaluates the determinant in plain floating
+point and accepts the result when its magnitude exceeds a forward error bound (Shewchuk's
+stage-A bounds); only the rare uncertain cases (cocircular grid points, nearly collinear
+triples, big survey coordinates with tiny spacing) fall back to exact expansion arithmetic
+(error-free ``two_sum`` / ``two_product`` transformations, Shewchuk's ``grow_expansion`` and
+``scale_expansion`` with zero elimination). No rescaling is applied: the predicates are exact
+on the caller's doubles, which is what the Delaunay tests check with rational arithmetic.
+
+All functions are numba ``@njit`` kernels, callable from Python and from other kernels
+(``addon.core.delaunay`` calls them in its insertion loop; LLVM inlines them, numba's IR-level
+inline="always" measured slower).
+
+References
+----------
+J. R. Shewchuk, "Adaptive Precision Floating-Point Arithmetic and Fast Robust Geometric
+Predicates", Discrete & Computational Geometry 18 (1997) 305-363.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_EPS = 2.0 ** -53                       # half an ulp of 1.0: the unit roundoff
+_SPLITTER = 2.0 ** 27 + 1.0             # splits a double into two 26-bit halves
+CCW_ERRBOUND_A = (3.0 + 16.0 * _EPS) * _EPS
+ICC_ERRBOUND_A = (10.0 + 96.0 * _EPS) * _EPS
+
+
+# --- error-free transformations -------------------------------------------------------------
+# An "expansion" is a float64 array e[0:n] of non-overlapping components in increasing
+# magnitude whose exact sum is the represented number; its sign is the sign of e[n-1].
+
+@njit(cache=True)
+def _two_sum(a, b):
+    x = a + b
+    bv = x - a
+    av = x - bv
+    return x, (a - av) + (b - bv)
+
+
+@njit(cache=True)
+def _two_diff(a, b):
+    x = a - b
+    bv = a - x
+    av = x + bv
+    return x, (a - av) + (bv - b)
+
+
+@njit(cache=True)
+def _fast_two_sum(a, b):
+    # requires |a| >= |b|
+    x = a + b
+    return x, b - (x - a)
+
+
+@njit(cache=True)
+def _split(a):
+    c = _SPLITTER * a
+    hi = c - (c - a)
+    return hi, a - hi
+
+
+@njit(cache=True)
+def _two_product(a, b):
+    x = a * b
+    ahi, alo = _split(a)
+    bhi, blo = _split(b)
+    err = x - ahi * bhi
+    err -= alo * bhi
+    err -= ahi * blo
+    return x, alo * blo - err
+
+
+@njit(cache=True)
+def _grow(e, n, b):
+    """e[0:n] += b in place (zero-eliminating grow_expansion); returns the new length.
+
+    Writing h[k] with k <= i before reading e[i + 1] makes the in-place update safe.
+    """
+    q = b
+    k = 0
+    for i in range(n):
+        q, h = _two_sum(q, e[i])
+        if h != 0.0:
+            e[k] = h
+            k += 1
+    if q != 0.0 or k == 0:
+        e[k] = q
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _add_into(e, n, f, m):
+    """e[0:n] += f[0:m] in place; e must have room for n + m components."""
+    for j in range(m):
+        n = _grow(e, n, f[j])
+    return n
+
+
+@njit(cache=True)
+def _scale(e, n, b, h):
+    """h = e[0:n] * b (zero-eliminating scale_expansion); returns the length of h."""
+    q, hh = _two_product(e[0], b)
+    k = 0
+    if hh != 0.0:
+        h[k] = hh
+        k += 1
+    for i in range(1, n):
+        p1, p0 = _two_product(e[i], b)
+        s, hh = _two_sum(q, p0)
+        if hh != 0.0:
+            h[k] = hh
+            k += 1
+        q, hh = _fast_two_sum(p1, s)
+        if hh != 0.0:
+            h[k] = hh
+            k += 1
+    if q != 0.0 or k == 0:
+        h[k] = q
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _mul(e, n, f, m, out, tmp):
+    """out = e[0:n] * f[0:m]; tmp needs 2n slots, out 2nm; returns the length of out."""
+    k = 0
+    for j in range(m):
+        t = _scale(e, n, f[j], tmp)
+        if k == 0:
+            out[:t] = tmp[:t]
+            k = t
+        else:
+            k = _add_into(out, k, tmp, t)
+    return k
+
+
+@njit(cache=True)
+def _diff_expansion(a, b, out):
+    """out = a - b exactly as an expansion of 1 or 2 components; returns its length."""
+    x, y = _two_diff(a, b)
+    if y == 0.0:
+        out[0] = x
+        return 1
+    out[0] = y
+    out[1] = x
+    return 2
+
+
+@njit(cache=True)
+def _negate(e, n):
+    for i in range(n):
+        e[i] = -e[i]
+
+
+# --- exact fallbacks ----------------------------------------------------------------------------
+
+@njit(cache=True)
+def _cross_exact(ux, nux, uy, nuy, vx, nvx, vy, nvy, out, t1, t2):
+    """out = ux * vy - uy * vx for expansions; returns the length of out."""
+    k = _mul(ux, nux, vy, nvy, out, t2)
+    m = _mul(uy, nuy, vx, nvx, t1, t2)
+    _negate(t1, m)
+    return _add_into(out, k, t1, m)
+
+
+@njit(cache=True)
+def orient2d_exact(ax, ay, bx, by, cx, cy):
+    """Exact sign of orient2d as -1.0, 0.0 or 1.0 (see :func:`orient2d`)."""
+    acx = np.empty(2)
+    acy = np.empty(2)
+    bcx = np.empty(2)
+    bcy = np.empty(2)
+    nacx = _diff_expansion(ax, cx, acx)
+    nacy = _diff_expansion(ay, cy, acy)
+    nbcx = _diff_expansion(bx, cx, bcx)
+    nbcy = _diff_expansion(by, cy, bcy)
+    out = np.empty(32)
+    t1 = np.empty(16)
+    t2 = np.empty(8)
+    k = _cross_exact(acx, nacx, acy, nacy, bcx, nbcx, bcy, nbcy, out, t1, t2)
+    return np.sign(out[k - 1])
+
+
+@njit(cache=True)
+def in_circle_exact(ax, ay, bx, by, cx, cy, dx, dy):
+    """Exact sign of in_circle as -1.0, 0.0 or 1.0 (see :func:`in_circle`)."""
+    d = np.empty((6, 2))
+    nd = np.empty(6, np.int64)
+    nd[0] = _diff_expansion(ax, dx, d[0])
+    nd[1] = _diff_expansion(ay, dy, d[1])
+    nd[2] = _diff_expansion(bx, dx, d[2])
+    nd[3] = _diff_expansion(by, dy, d[3])
+    nd[4] = _diff_expansion(cx, dx, d[4])
+    nd[5] = _diff_expansion(cy, dy, d[5])
+    # Component counts: difference <= 2, product of two <= 8, lift / cross <= 16,
+    # lift * cross <= 512, the total <= 1536.
+    total = np.empty(1536)
+    cross = np.empty(16)
+    lift = np.empty(16)
+    sq = np.empty(8)
+    term = np.empty(512)
+    t1 = np.empty(16)
+    t2 = np.empty(32)
+    k_total = 0
+    for r in range(3):
+        # rows (a, b, c): term_r = lift(r) * cross(r+1, r+2)
+        i = 2 * r
+        j = 2 * ((r + 1) % 3)
+        m = 2 * ((r + 2) % 3)
+        nc = _cross_exact(d[j], nd[j], d[j + 1], nd[j + 1], d[m], nd[m], d[m + 1], nd[m + 1],
+                          cross, t1, t2)
+        nl = _mul(d[i], nd[i], d[i], nd[i], lift, t2)
+        ns = _mul(d[i + 1], nd[i + 1], d[i + 1], nd[i + 1], sq, t2)
+        nl = _add_into(lift, nl, sq, ns)
+        nt = _mul(lift, nl, cross, nc, term, t2)
+        if k_total == 0:
+            total[:nt] = term[:nt]
+            k_total = nt
+        else:
+            k_total = _add_into(total, k_total, term, nt)
+    return np.sign(total[k_total - 1])
+
+
+# --- filtered predicates ------------------------------------------------------------------------
+
+@njit(cache=True)
+def orient2d(ax, ay, bx, by, cx, cy):
+    """Orientation of the triangle (a, b, c).
+
+    Returns
+    -------
+    float
+        Positive when a, b, c turn counter-clockwise, negative when clockwise, 0.0 when
+        exactly collinear. The sign is exact; the magnitude approximates twice the area.
+    """
+    detleft = (ax - cx) * (by - cy)
+    detright = (ay - cy) * (bx - cx)
+    det = detleft - detright
+    if detleft > 0.0:
+        if detright <= 0.0:
+            return det
+        detsum = detleft + detright
+    elif detleft < 0.0:
+        if detright >= 0.0:
+            return det
+        detsum = -detleft - detright
+    else:
+        return det
+    if det >= CCW_ERRBOUND_A * detsum or -det >= CCW_ERRBOUND_A * detsum:
+        return det
+    return orient2d_exact(ax, ay, bx, by, cx, cy)
+
+
+@njit(cache=True)
+def in_circle(ax, ay, bx, by, cx, cy, dx, dy):
+    """Position of d against the circle through a, b, c (given counter-clockwise).
+
+    Returns
+    -------
+    float
+        Positive when d lies strictly inside the circle, negative when outside, 0.0 when
+        the four points are exactly cocircular. The sign is exact (it flips if a, b, c are
+        clockwise).
+    """
+    adx = ax - dx
+    bdx = bx - dx
+    cdx = cx - dx
+    ady = ay - dy
+    bdy = by - dy
+    cdy = cy - dy
+    bdxcdy = bdx * cdy
+    cdxbdy = cdx * bdy
+    alift = adx * adx + ady * ady
+    cdxady = cdx * ady
+    adxcdy = adx * cdy
+    blift = bdx * bdx + bdy * bdy
+    adxbdy = adx * bdy
+    bdxady = bdx * ady
+    clift = cdx * cdx + cdy * cdy
+    det = (alift * (bdxcdy - cdxbdy) + blift * (cdxady - adxcdy) + clift * (adxbdy - bdxady))
+    permanent = ((abs(bdxcdy) + abs(cdxbdy)) * alift + (abs(cdxady) + abs(adxcdy)) * blift
+                 + (abs(adxbdy) + abs(bdxady)) * clift)
+    bound = ICC_ERRBOUND_A * permanent
+    if det > bound or -det > bound:
+        return det
+    return in_circle_exact(ax, ay, bx, by, cx, cy, dx, dy)
