@@ -141,10 +141,13 @@ def test_bunny_counts_and_grid(bunny):
 def test_bunny_scans_overlap_after_registration(bunny):
     from scipy.spatial import cKDTree
 
+    trees = [cKDTree(bunny.positions[s.slice]) for s in bunny.scans]
     medians = []
     for k, scan in enumerate(bunny.scans):
-        others = np.concatenate([bunny.positions[s.slice] for j, s in enumerate(bunny.scans) if j != k])
-        d, _ = cKDTree(others).query(bunny.positions[scan.slice][::4])
+        queries = bunny.positions[scan.slice][::4]
+        # Far points (other side of the bunny) only need to be known as far: cap the search.
+        d = np.min([tree.query(queries, distance_upper_bound=5e-3)[0]
+                    for j, tree in enumerate(trees) if j != k], axis=0)
         medians.append(np.median(d))
     assert max(medians) < 1e-3, medians
     # The other reading of the quaternion (R p + t) leaves scans far apart: the test can fail.
