@@ -249,3 +249,35 @@ def test_filters(tmp_path):
                                                int((np.linalg.norm(pos[6000:] - 10, axis=1) <= 5).sum())]
     with pytest.raises(ValueError, match="every_nth"):
         read(tmp_path / "f.ply", every_nth=0)
+
+
+def test_e57_two_rotated_stations(tmp_path):
+    """Poses, grids and attributes of several scans survive (written with pye57 via e57_write)."""
+    pytest.importorskip("pye57")
+    from addon.core.scanset import transform_points
+    from addon.formats.e57_write import write_e57
+
+    rng = np.random.default_rng(4)
+    parts, scans, cursor = [], [], 0
+    for k, angle in enumerate((0.3, -1.2)):
+        c, s_ = np.cos(angle), np.sin(angle)
+        pose = np.eye(4)
+        pose[:3, :3] = [[c, -s_, 0], [s_, c, 0], [0, 0, 1]]
+        pose[:3, 3] = [5.0 * k, -2.0, 1.5]
+        cells = np.sort(rng.choice(12 * 20, 150, replace=False))
+        parts.append(transform_points(pose, rng.uniform(-3, 3, (150, 3))))
+        scans.append(Scan(f"st{k}", pose, pose[:3, 3].copy(), cursor, cursor + 150, (12, 20), cells))
+        cursor += 150
+    src = ScanSet(np.concatenate(parts), rng.integers(0, 256, (300, 3)).astype(np.uint8),
+                  rng.random(300).astype(np.float32), None, scans, "mem")
+    write_e57(tmp_path / "two.e57", src)
+    back = read(tmp_path / "two.e57")
+    assert [s.name for s in back.scans] == ["st0", "st1"]
+    for a, b in zip(src.scans, back.scans):
+        np.testing.assert_allclose(b.pose, a.pose, atol=1e-9)
+        assert b.grid_shape == (12, 20)
+        oa, ob = np.argsort(a.grid_index), np.argsort(b.grid_index)
+        np.testing.assert_array_equal(b.grid_index[ob], a.grid_index[oa])
+        np.testing.assert_allclose(back.positions[b.slice][ob], src.positions[a.slice][oa], atol=1e-5)
+        np.testing.assert_array_equal(back.colors[b.slice][ob], src.colors[a.slice][oa])
+        np.testing.assert_allclose(back.intensity[b.slice][ob], src.intensity[a.slice][oa], atol=1e-4)
