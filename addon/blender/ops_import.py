@@ -28,8 +28,9 @@ EXTENSIONS = (".pts", ".ptx", ".e57", ".ply", ".conf", ".las", ".laz", ".xyz", "
 FILTER_GLOB = ";".join("*" + e for e in EXTENSIONS)
 POINTS_GROUP = "ScanReel Points"
 POINTS_MATERIAL = "ScanReel Point Colour"
-#: Offsets are reused across imports while points stay this close to them (float32 keeps ~1 mm).
-OFFSET_REUSE_RANGE = 1.0e4
+#: Offsets are reused across imports while points stay this close to them: float32 steps are
+#: 0.24 mm below 2048 m, so reused offsets never cost more than a quarter millimetre.
+OFFSET_REUSE_RANGE = 2048.0
 
 SUBSAMPLE_ITEMS = (
     ('NONE', "All Points", "Keep every point"),

@@ -10,8 +10,9 @@ temporary folder, then times in fresh subprocesses, side by side in the same run
 
 * the raw bytes (``f.read()`` in 16 MiB chunks), the ceiling;
 * ``pandas.read_csv(engine='c')``, the peer to match;
-* ``addon.formats.read`` (our chunked numba parser), with its peak RSS growth against the size of
-  the arrays it returns;
+* ``addon.formats.read`` (our chunked numba parser), with its peak RSS growth (VmHWM after the
+  read minus VmRSS before it, the high-water mark reset through ``/proc/self/clear_refs``)
+  against the size of the arrays it returns (pandas measured the same way);
 * Blender (bpy module): the bare attribute-API floor (one ``foreach_set`` each for ``position``,
   ``Col`` and ``intensity`` on a fresh vertex-only mesh) against ``create_scan_objects`` on the same
   arrays (recentring, custom properties, empty, linking).
@@ -60,15 +61,25 @@ def make_pts(path: Path, n_points: int) -> int:
 
 
 CHILD = textwrap.dedent(r"""
-    import json, resource, sys, time
+    import json, sys, time
     sys.path.insert(0, {root!r})
     kind, path = sys.argv[1], sys.argv[2]
 
-    def rss_mb():
+    def status_mb(key):
         with open("/proc/self/status") as f:
             for line in f:
-                if line.startswith("VmRSS:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1]) / 1024
+
+    def rss_mb():
+        # Reset the high-water mark to the current RSS, so the peak measured afterwards belongs
+        # to the read alone (not to imports or the numba cache load before it).
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return status_mb("VmRSS")
+
+    def peak_mb():
+        return status_mb("VmHWM")
     out = {{}}
     if kind == "bytes":
         t = time.perf_counter()
@@ -82,7 +93,7 @@ CHILD = textwrap.dedent(r"""
         t = time.perf_counter()
         df = pd.read_csv(path, sep=" ", header=None, skiprows=1, engine="c")
         out["seconds"] = time.perf_counter() - t
-        out["peak_growth_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - base
+        out["peak_growth_mb"] = peak_mb() - base
         out["result_mb"] = df.memory_usage(deep=True).sum() / 2**20
     elif kind == "ours":
         import numpy as np
@@ -97,7 +108,7 @@ CHILD = textwrap.dedent(r"""
         t = time.perf_counter()
         s = read(path)
         out["seconds"] = time.perf_counter() - t
-        out["peak_growth_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 - base
+        out["peak_growth_mb"] = peak_mb() - base
         out["result_mb"] = sum(a.nbytes for a in (s.positions, s.colors, s.intensity)) / 2**20
         out["n_points"] = s.n_points
     elif kind == "blender":
