@@ -180,6 +180,11 @@ def test_e57_and_bunny_conf_import(clean_scene, shared_data):
     (obj,) = bpy.data.objects["pumpAVisualReferenceImage"].children
     assert len(obj.data.vertices) == 155201
     assert list(obj["scanreel_grid_shape"]) == [1074, 345]
+    bpy.ops.import_scene.scanreel_points(filepath=str(shared_data / "stanford-bunny-range" / "bun.conf"))
+    stations = bpy.data.objects["bun"].children
+    assert len(stations) == 10
+    assert sum(len(o.data.vertices) for o in stations) == 362272
+    assert all(list(o["scanreel_grid_shape"]) == [400, 512] for o in stations)
     bpy.ops.import_scene.scanreel_points(filepath=str(shared_data / "las-autzen" / "autzen_trim.laz"))
     (las,) = bpy.data.objects["autzen_trim"].children
     assert len(las.data.vertices) == 110000
@@ -239,3 +244,18 @@ def test_drag_and_drop_invoke_imports_without_a_browser(clean_scene, tmp_path):
     assert {"a", "b"} <= set(bpy.data.objects.keys())
     # Both files share one offset so they line up.
     assert list(bpy.data.objects["a"]["scanreel_offset"]) == list(bpy.data.objects["b"]["scanreel_offset"])
+
+
+def test_export_several_stations_into_one_file(clean_scene, shared_data, tmp_path):
+    bpy = clean_scene
+    path = shared_data / "ptx-libptx" / "points.ptx"
+    bpy.ops.import_scene.scanreel_points(filepath=str(path))
+    stations = bpy.data.objects["points"].children
+    for obj in stations:
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = stations[0]
+    assert bpy.ops.export_scene.scanreel_points(filepath=str(tmp_path / "both.pts"), file_format='PTS') == {'FINISHED'}
+    back, ref = read(tmp_path / "both.pts"), read(path)
+    assert back.n_points == ref.n_points == 763
+    key = lambda p: np.lexsort(p.T)  # noqa: E731  (selection order is not file order)
+    np.testing.assert_allclose(back.positions[key(back.positions)], ref.positions[key(ref.positions)], atol=1e-5)
