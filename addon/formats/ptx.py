@@ -109,6 +109,16 @@ class _StationSink:
             rgb = rgb.astype(np.uint8)
         self.parts.append((registered, grid_index, intensity, rgb))
 
+    def joined(self, n_values):
+        """(positions (k, 3), grid_index (k,), intensity (k,) or None, colors (k, 3) or None)."""
+        def join(k, empty):
+            return np.concatenate([part[k] for part in self.parts]) if self.parts else empty
+
+        has_intensity, has_rgb = n_values in (4, 7), n_values in (6, 7)
+        return (join(0, np.empty((0, 3))), join(1, np.empty(0, np.int64)),
+                join(2, np.empty(0, np.float32)) if has_intensity else None,
+                join(3, np.empty((0, 3), np.uint8)) if has_rgb else None)
+
 
 def _read_header(text: NumericText, station: int):
     """The 10 header lines of one station, or None at a clean end of file."""
@@ -178,19 +188,13 @@ def read_ptx(path, *, max_range=None, progress=None, **_ignored) -> ScanSet:
                 raise ScanFormatError(path, f"station {station} is truncated: header (line {header_line}) "
                                       f"says {n_cols} x {n_rows} = {n_cells} points, found "
                                       f"{station_sink.count}", line=text.line)
-            local_parts = station_sink.parts
-            join = lambda k: np.concatenate([part[k] for part in local_parts]) if local_parts else None  # noqa: E731
-            registered = join(0) if local_parts else np.empty((0, 3))
-            grid_index = join(1) if local_parts else np.empty(0, np.int64)
+            registered, grid_index, intensity, rgb = station_sink.joined(n_values)
+            start = sum(len(p) for p in positions)
             positions.append(registered)
-            intensities.append(join(2) if n_values in (4, 7) and local_parts else
-                               (np.empty(0, np.float32) if n_values in (4, 7) else None))
-            colors.append(join(3) if n_values in (6, 7) and local_parts else
-                          (np.empty((0, 3)) if n_values in (6, 7) else None))
-            local = registered
-            start = sum(len(p) for p in positions[:-1])
+            intensities.append(intensity)
+            colors.append(rgb)
             scans.append(Scan(f"{Path(path).stem}_{station}", pose, position, start,
-                              start + len(local), (n_rows, n_cols), grid_index))
+                              start + len(registered), (n_rows, n_cols), grid_index))
             axes.append(axis_rows)
             station += 1
     if not scans:
