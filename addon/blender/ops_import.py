@@ -383,7 +383,6 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
                 setattr(self, key, getattr(settings, key))
 
     def execute(self, context):
-        from ..core.scanset import concatenate  # noqa: F401  (keeps the import cost here)
         from ..formats import read
 
         if self.use_scene_settings:

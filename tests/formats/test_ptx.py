@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from addon.core.scanset import Scan, ScanSet, transform_points
-from addon.formats import ScanFormatError, read, write
+from addon.formats import ScanFormatError, read
 from addon.formats.ptx import read_ptx, write_ptx
 
 # One 2 x 3 station (3 columns of 2 rows), rotated 90 degrees about z and moved by (10, 20, 1).
