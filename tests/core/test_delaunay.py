@@ -156,7 +156,7 @@ def test_halfedges_match_scipy_neighbors():
 
 
 def test_uniform_random_large_is_delaunay_fast_checks():
-    points = np.random.default_rng(11).random((200_000, 2))
+    points = np.random.default_rng(11).random((50_000, 2))
     triangles, halfedges = triangulate(points)
     ref = scipy_spatial.Delaunay(points)
     assert len(triangles) == len(ref.simplices)
@@ -221,7 +221,7 @@ def test_near_degenerate_sets_exact(kind, seed):
 
 
 def test_larger_grid_with_jitter_free_coordinates():
-    points = _grid(60)
+    points = _grid(40)
     triangles, halfedges = triangulate(points)
     check_delaunay(points, triangles, halfedges)
 

@@ -1,0 +1,404 @@
+"""Triangulate laser scans in full 3D: each station meshed in its own angular domain.
+
+A terrestrial scanner sees the world as a range image: every point is a beam direction
+(azimuth, elevation) about the scanner origin plus a range. Neighbouring beams hit
+neighbouring surface points unless the beam jumps over a depth discontinuity, so the scan is
+triangulated where it is a 2D manifold, in the angular domain, and the triangles are then
+used with the 3D points. Structured scans (PTX, E57 grids) are meshed straight from their
+row/column grid in O(n) with numpy; unstructured ones by :func:`addon.core.delaunay.triangulate`
+on their beam directions (azimuth and elevation about the origin, in the station frame given
+by its pose), mapped to the plane by a stereographic projection from the least-seen direction
+so that the planar Delaunay triangulation is the spherical one (no seam at +-180 degrees, no
+stretching at the zenith). The seed paper's 2.5D XY projection (terrain) and a best-fit plane
+are offered for data without a scanner position.
+
+Triangles that the scanner did not actually see as surface are removed:
+
+* *depth discontinuities*: an edge longer than ``max_edge_factor * range * angular_step``
+  (range: the nearer end point; angular step: the station's median beam spacing) joins two
+  surfaces, one behind the other; with it go edges whose beams are more than
+  ``MAX_BEAM_ANGLE_STEPS`` steps apart (angular gaps and the rim of the scanned region);
+* *grazing triangles*: the angle between the triangle normal and the beam exceeds
+  ``max_incidence_deg``.
+
+Holes therefore stay only where the scanner saw nothing (sky, shadows, lost returns). All
+stations go into one triangle list over the scan set's points; colours and intensity follow
+through ``birth_vertex`` (``colors[birth_vertex]``). Overlapping stations are not zipped
+together: where two stations see the same wall, both layers are kept.
+
+Data form: ``positions`` (n, 3) float64 in the common frame, ``triangles`` (m, 3) int32
+oriented so that normals face the scanner (XY: +Z up).
+
+References
+----------
+G. Turk, M. Levoy, "Zippered polygon meshes from range images" (SIGGRAPH 1994): range-image
+triangulation with an edge-length test. B. Curless, M. Levoy (1996): the grazing-angle
+rejection of range samples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .delaunay import triangulate
+from .scanset import Scan, ScanSet
+
+PROJECTIONS = ("auto", "spherical", "plane", "xy")
+#: Edges between beams more than this many angular steps apart are dropped with the edge
+#: filter: neighbouring beams are 1 step apart (grid diagonals 1.4); longer edges only appear
+#: where a Delaunay triangulation bridges an angular gap or the rim of the scanned region.
+MAX_BEAM_ANGLE_STEPS = 4.0
+_TRIANGLE_CHUNK = 1 << 21          # triangles per filtering block (bounded temporaries)
+
+
+def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: float | None = 8.0,
+                  max_incidence_deg: float | None = 85.0, use_grid: bool = True,
+                  max_edge_length: float | None = None, progress=None):
+    """Triangulate every station of a scan set and merge them into one mesh.
+
+    Parameters
+    ----------
+    scan_set : ScanSet
+        Not modified. A scan set without stations is treated as one station with an
+        identity pose at the origin.
+    projection : {"auto", "spherical", "plane", "xy"}
+        Domain in which unstructured stations are triangulated. "spherical": the beam
+        directions (azimuth, elevation) about the station origin in its local frame (from
+        ``Scan.pose``), Delaunay on the sphere of directions;
+        "plane": the least-squares plane of the station's points; "xy": the common XY plane
+        (terrain, as in the seed paper). "auto" uses the grid for structured stations (when
+        ``use_grid``), "spherical" when the station origin lies inside the bounding box of
+        its points (a terrestrial scanner), otherwise "xy" (aerial and unregistered data).
+    max_edge_factor : float or None
+        Drop triangles with an edge longer than this many times range x angular step
+        (grid and spherical only). None or 0 disables.
+    max_incidence_deg : float or None
+        Drop triangles seen at a larger angle between normal and beam (grid and spherical
+        only). None or >= 90 disables.
+    use_grid : bool
+        Mesh structured stations (``Scan.grid_shape``) from their row/column grid.
+    max_edge_length : float or None
+        Absolute edge length limit in file units, for every projection. None disables.
+    progress : callable or None
+        ``progress(fraction)`` with 0 < fraction <= 1 as stations are done.
+
+    Returns
+    -------
+    positions : (n', 3) float64
+        The vertices used by the triangles, in the common frame.
+    triangles : (m, 3) int32
+        Indices into ``positions``; normals face the scanner (or +Z for "xy").
+    birth_vertex : (n',) int32
+        Index in ``scan_set.positions`` of each output vertex.
+
+    Raises
+    ------
+    ValueError
+        Unknown projection, bad positions, or when no station gives a single triangle
+        (the message says why for each station).
+    """
+    if projection not in PROJECTIONS:
+        raise ValueError(f"mesh_scan_set: unknown projection {projection!r}; use one of {PROJECTIONS}")
+    positions = np.asarray(scan_set.positions, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f"{scan_set.source or 'scan'}: positions must be (n, 3), got {positions.shape}")
+    if not np.isfinite(positions).all():
+        bad = int(np.flatnonzero(~np.isfinite(positions).all(axis=1))[0])
+        raise ValueError(f"{scan_set.source or 'scan'}: NaN or infinite coordinates (first at point {bad})")
+    scans = scan_set.scans or [Scan("points", np.eye(4), np.zeros(3), 0, len(positions))]
+    total = max(1, sum(s.n_points for s in scans))
+    parts, problems = [], []
+    done = 0
+    for scan in scans:
+        try:
+            local = mesh_station(positions[scan.start:scan.stop], scan, projection, max_edge_factor,
+                                 max_incidence_deg, use_grid, max_edge_length)
+        except ValueError as exc:
+            problems.append(f"station {scan.name!r}: {exc}")
+            local = np.zeros((0, 3), np.int64)
+        else:
+            if len(local) == 0:
+                problems.append(f"station {scan.name!r}: every triangle was filtered out")
+        parts.append(local + scan.start)
+        done += scan.n_points
+        if progress is not None:
+            progress(done / total)
+    triangles = np.concatenate(parts) if parts else np.zeros((0, 3), np.int64)
+    if len(triangles) == 0:
+        where = scan_set.source or "scan"
+        raise ValueError(f"{where}: no triangles: " + "; ".join(problems))
+    used, inverse = np.unique(triangles, return_inverse=True)
+    return (positions[used], inverse.reshape(-1, 3).astype(np.int32), used.astype(np.int32))
+
+
+def mesh_station(points: np.ndarray, scan: Scan, projection: str = "auto",
+                 max_edge_factor: float | None = 8.0, max_incidence_deg: float | None = 85.0,
+                 use_grid: bool = True, max_edge_length: float | None = None) -> np.ndarray:
+    """Triangles of one station, as (m, 3) int64 indices into ``points`` (its (k, 3) slice).
+
+    See :func:`mesh_scan_set` for the options. Raises ValueError when the station cannot be
+    triangulated (fewer than 3 points, all collinear in the chosen domain).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) < 3:
+        raise ValueError(f"{len(points)} points, need at least 3")
+    origin = np.asarray(scan.origin, dtype=np.float64)
+    rotation = np.asarray(scan.pose, dtype=np.float64)[:3, :3]
+    structured = use_grid and scan.grid_shape is not None and scan.grid_index is not None
+    method = projection
+    if projection == "auto":
+        if structured:
+            method = "grid"
+        else:
+            low, high = points.min(axis=0), points.max(axis=0)
+            pad = 0.1 * (high - low)
+            inside = bool(((origin >= low - pad) & (origin <= high + pad)).all())
+            method = "spherical" if inside else "xy"
+    elif projection == "spherical" and structured:
+        method = "grid"
+
+    beams = points - origin
+    ranges = np.sqrt(np.einsum("ij,ij->i", beams, beams))
+    if method == "grid":
+        triangles = grid_triangles(scan.grid_shape, scan.grid_index, points, beams @ rotation)
+    elif method == "spherical":
+        triangles = _spherical_triangles(beams @ rotation, ranges)
+    elif method == "plane":
+        triangles = _plane_triangles(points, origin)
+    else:
+        triangles = _triangulate_2d(points[:, :2])
+    scanner_based = method in ("grid", "spherical")
+    triangles = filter_triangles(points, triangles, origin if scanner_based else None, ranges,
+                                 max_edge_factor if scanner_based else None,
+                                 max_incidence_deg if scanner_based else None, max_edge_length)
+    if scanner_based:
+        triangles = _face_scanner(points, triangles, origin)
+    return triangles
+
+
+# --- domains -------------------------------------------------------------------------------------
+
+def _triangulate_2d(uv: np.ndarray) -> np.ndarray:
+    triangles, _ = triangulate(uv)
+    return triangles.astype(np.int64)
+
+
+def _plane_triangles(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    centre = points.mean(axis=0)
+    # principal axes of the station's points: the normal is the least-variance direction
+    _, _, axes = np.linalg.svd(np.cov((points - centre).T))
+    u, v = axes[0], axes[1]
+    w = np.cross(u, v)                     # right-handed, so CCW in (u, v) means normal w
+    if np.dot(w, origin - centre) < 0:      # look at the plane from the scanner's side
+        v = -v
+        w = -w
+    uv = np.column_stack([(points - centre) @ u, (points - centre) @ v])
+    return _triangulate_2d(uv)             # CCW in (u, v) = normal along w = u x v
+
+
+def _spherical_triangles(local: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+    """Spherical Delaunay triangulation of the beam directions, through a plane.
+
+    The unit beam directions are mapped to the plane by a stereographic projection from the
+    direction the scanner saw least of (normally the nadir under the tripod). The projection
+    is conformal and maps circles to circles, so the plane's Delaunay triangulation *is* the
+    Delaunay triangulation on the sphere of directions: unlike raw (azimuth, elevation) it
+    has no seam at +-180 degrees and no stretching at the zenith. Triangles bridging angular
+    gaps (the projection's convex hull spans them) are long in 3D and the edge filter drops
+    them.
+    """
+    valid = np.flatnonzero(ranges > 0)      # a point at the origin has no direction
+    directions = local[valid] / ranges[valid, None]
+    pole = _emptiest_direction(directions)
+    e1 = np.cross(pole, [1.0, 0.0, 0.0] if abs(pole[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(pole, e1)
+    denominator = 1.0 - directions @ pole
+    ok = denominator > 1e-12                # a beam exactly at the pole cannot be projected
+    valid, directions, denominator = valid[ok], directions[ok], denominator[ok]
+    uv = np.column_stack([directions @ e1, directions @ e2]) / denominator[:, None]
+    return valid[_triangulate_2d(uv)]
+
+
+def _emptiest_direction(directions: np.ndarray) -> np.ndarray:
+    """Of the six local axes and the anti-mean direction, the one farthest from any beam."""
+    sample = directions[:: max(1, len(directions) // 2_000_000)]
+    candidates = [np.array(c, float) for c in
+                  ((0, 0, -1), (0, 0, 1), (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0))]
+    mean = sample.mean(axis=0)
+    if np.linalg.norm(mean) > 1e-6:
+        candidates.append(-mean / np.linalg.norm(mean))
+    nearest = [float((sample @ c).max()) for c in candidates]   # cosine to the closest beam
+    return candidates[int(np.argmin(nearest))]
+
+
+def grid_triangles(grid_shape, grid_index: np.ndarray, points: np.ndarray,
+                   local: np.ndarray | None = None) -> np.ndarray:
+    """Triangles straight from a structured scan's row/column grid (vectorised, O(n)).
+
+    Parameters
+    ----------
+    grid_shape : (rows, columns)
+    grid_index : (k,) int
+        Cell ``row * columns + column`` of each point (cells without a return are absent).
+    points : (k, 3) float64
+        The station's points (any frame): used to pick the shorter diagonal of each quad.
+    local : (k, 3) float64 or None
+        Beam vectors in the station frame. When given and the columns cover a full turn,
+        the last column is joined to the first.
+
+    Returns
+    -------
+    (m, 3) int64
+        Indices into ``points``; quads with 4 returns give 2 triangles (split along the
+        shorter 3D diagonal), quads with 3 give one. Orientation is not normalised.
+    """
+    rows, cols = (int(v) for v in grid_shape)
+    grid_index = np.asarray(grid_index, dtype=np.int64)
+    if len(grid_index) != len(points):
+        raise ValueError(f"grid_index has {len(grid_index)} cells for {len(points)} points")
+    if len(grid_index) and (grid_index.min() < 0 or grid_index.max() >= rows * cols):
+        raise ValueError(f"grid_index outside the {rows} x {cols} grid")
+    image = np.full(rows * cols, -1, np.int64)
+    image[grid_index] = np.arange(len(grid_index))
+    image = image.reshape(rows, cols)
+    if local is not None and cols > 2 and _columns_wrap(image, local):
+        image = np.hstack([image, image[:, :1]])
+    if image.shape[0] < 2 or image.shape[1] < 2:
+        return np.zeros((0, 3), np.int64)
+    a = image[:-1, :-1].ravel()
+    b = image[:-1, 1:].ravel()
+    c = image[1:, :-1].ravel()
+    d = image[1:, 1:].ravel()
+    present = (a >= 0).astype(np.int8) + (b >= 0) + (c >= 0) + (d >= 0)
+    out = []
+    full = np.flatnonzero(present == 4)
+    if len(full):
+        fa, fb, fc, fd = a[full], b[full], c[full], d[full]
+        ad = _sq_dist(points, fa, fd) <= _sq_dist(points, fb, fc)
+        # quad   c---d     split a-d: (a, b, d) (a, d, c);  split b-c: (a, b, c) (b, d, c)
+        #        |   |
+        #        a---b
+        out.append(np.where(ad[:, None], np.column_stack([fa, fb, fd]), np.column_stack([fa, fb, fc])))
+        out.append(np.where(ad[:, None], np.column_stack([fa, fd, fc]), np.column_stack([fb, fd, fc])))
+    three = np.flatnonzero(present == 3)
+    if len(three):
+        ta, tb, tc, td = a[three], b[three], c[three], d[three]
+        # the corner missing decides which triangle is left: missing a -> (b, d, c), etc.
+        tri = np.column_stack([ta, tb, td])                         # missing c
+        tri = np.where((td < 0)[:, None], np.column_stack([ta, tb, tc]), tri)
+        tri = np.where((tb < 0)[:, None], np.column_stack([ta, td, tc]), tri)
+        tri = np.where((ta < 0)[:, None], np.column_stack([tb, td, tc]), tri)
+        out.append(tri)
+    if not out:
+        return np.zeros((0, 3), np.int64)
+    return np.concatenate(out)
+
+
+def _columns_wrap(image: np.ndarray, local: np.ndarray) -> bool:
+    """Do the columns cover a full turn (the last one next to the first)?"""
+    rows, cols = image.shape
+    # mean azimuth of a few columns from the points that exist in them
+    def column_azimuth(j):
+        idx = image[:, j][image[:, j] >= 0]
+        if len(idx) == 0:
+            return None
+        v = local[idx]
+        return math.atan2(float(v[:, 1].sum()), float(v[:, 0].sum()))
+
+    first, second, last = column_azimuth(0), column_azimuth(1), column_azimuth(cols - 1)
+    if first is None or second is None or last is None:
+        return False
+    step = abs(math.remainder(second - first, 2 * math.pi))
+    gap = abs(math.remainder(first - last, 2 * math.pi))
+    return step > 0 and abs(step * cols - 2 * math.pi) < 1.5 * step and gap < 1.5 * step
+
+
+def _sq_dist(points, i, j):
+    diff = points[i] - points[j]
+    return np.einsum("ij,ij->i", diff, diff)
+
+
+# --- filters ---------------------------------------------------------------------------------------
+
+def angular_step(beams: np.ndarray, triangles: np.ndarray, sample: int = 200_000) -> float:
+    """The station's beam spacing: median angle between the beams of triangle edges (radians).
+
+    Most edges of a range-image triangulation join neighbouring beams, so the median is the
+    angular step even where a few edges span gaps. ``beams`` (k, 3) are origin -> point.
+    """
+    if len(triangles) == 0:
+        return 0.0
+    pick = triangles[:: max(1, len(triangles) // sample)]
+    i = pick[:, [0, 1, 2]].ravel()
+    j = pick[:, [1, 2, 0]].ravel()
+    u = beams[i] / np.linalg.norm(beams[i], axis=1, keepdims=True)
+    v = beams[j] / np.linalg.norm(beams[j], axis=1, keepdims=True)
+    chord = np.linalg.norm(u - v, axis=1)
+    return float(np.median(2.0 * np.arcsin(np.clip(0.5 * chord, 0.0, 1.0))))
+
+
+def filter_triangles(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray | None,
+                     ranges: np.ndarray | None, max_edge_factor: float | None,
+                     max_incidence_deg: float | None, max_edge_length: float | None) -> np.ndarray:
+    """Keep the triangles the scanner saw as surface (see the module docstring).
+
+    points : (k, 3) float64; triangles : (m, 3) int; origin : (3,) scanner position or None
+    (then only ``max_edge_length`` applies); ranges : (k,) distance of each point to origin.
+    Returns the kept rows of ``triangles``, in order. Degenerate triangles are always dropped.
+    """
+    triangles = np.asarray(triangles, dtype=np.int64)
+    if len(triangles) == 0:
+        return triangles
+    use_edge = origin is not None and max_edge_factor is not None and max_edge_factor > 0
+    use_incidence = origin is not None and max_incidence_deg is not None and max_incidence_deg < 90
+    limit_factor = chord_limit = 0.0
+    if use_edge:
+        step = angular_step(points - origin, triangles)
+        limit_factor = max_edge_factor * step
+        chord_limit = 2.0 * math.sin(min(math.pi, MAX_BEAM_ANGLE_STEPS * step) / 2.0)
+    cos_limit = math.cos(math.radians(max_incidence_deg)) if use_incidence else 0.0
+    keep = np.empty(len(triangles), bool)
+    for start in range(0, len(triangles), _TRIANGLE_CHUNK):
+        tri = triangles[start:start + _TRIANGLE_CHUNK]
+        p0, p1, p2 = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
+        e01, e12, e20 = p1 - p0, p2 - p1, p0 - p2
+        normal = np.cross(e01, -e20)
+        area2 = np.einsum("ij,ij->i", normal, normal)
+        ok = area2 > 0
+        lengths = None
+        if use_edge or max_edge_length is not None:
+            lengths = np.sqrt(np.stack([np.einsum("ij,ij->i", e, e) for e in (e01, e12, e20)], axis=1))
+        if use_edge:
+            r = ranges[tri]
+            nearer = np.minimum(r, r[:, [1, 2, 0]])     # per edge: the nearer end point
+            ok &= (lengths <= limit_factor * nearer).all(axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                units = [(p - origin) / r[:, k, None] for k, p in enumerate((p0, p1, p2))]
+            chords = np.stack([np.linalg.norm(units[k] - units[(k + 1) % 3], axis=1) for k in range(3)], axis=1)
+            ok &= (chords <= chord_limit).all(axis=1)
+        if max_edge_length is not None:
+            ok &= (lengths <= max_edge_length).all(axis=1)
+        if use_incidence:
+            beam = (p0 + p1 + p2) / 3.0 - origin
+            dot = np.abs(np.einsum("ij,ij->i", normal, beam))
+            beam_sq = np.einsum("ij,ij->i", beam, beam)
+            ok &= dot >= cos_limit * np.sqrt(area2 * beam_sq)
+        keep[start:start + len(tri)] = ok
+    return triangles[keep]
+
+
+def _face_scanner(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Reorder corners so every normal points towards the scanner (the side it saw)."""
+    if len(triangles) == 0:
+        return triangles
+    triangles = triangles.copy()
+    for start in range(0, len(triangles), _TRIANGLE_CHUNK):
+        tri = triangles[start:start + _TRIANGLE_CHUNK]
+        p0 = points[tri[:, 0]]
+        normal = np.cross(points[tri[:, 1]] - p0, points[tri[:, 2]] - p0)
+        away = np.einsum("ij,ij->i", normal, p0 - origin) > 0
+        tri[away] = tri[away][:, [0, 2, 1]]
+    return triangles
