@@ -1,12 +1,221 @@
-"""Mesh sub-panel of the ScanReel sidebar, its settings and operators (filled by the Mesh issue)."""
+"""Mesh sub-panel of the ScanReel sidebar: settings and the triangulate operator.
+
+``object.scanreel_triangulate`` turns the active scan object (a vertex-only mesh made by the
+importer, see the object contract in ``ops_import``) or its selected vertices into a triangle
+mesh with :func:`addon.core.scanmesh.mesh_scan_set`. The station pose, origin and grid come
+from the object's ``scanreel_*`` custom properties and ``grid_index`` attribute; ``Col``,
+``intensity`` and the other point attributes follow the kept vertices through
+``birth_vertex``. The result is a new object beside the scan; the scan is hidden, kept or
+removed as asked. Everything is built inside a :class:`DataTransaction`, so an error leaves
+the scene exactly as it was.
+"""
+
+import math
+import time
 
 import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from .panels import ScanReelPanelMixin
 
+PROJECTION_ITEMS = (
+    ('AUTO', "Auto", "Grid for structured scans, scanner directions when the station origin is "
+     "among the points, otherwise XY"),
+    ('SPHERICAL', "Scanner", "Beam directions (azimuth, elevation) about the station origin: full "
+     "3D for terrestrial scans"),
+    ('PLANE', "Best-Fit Plane", "The least-squares plane of the points: walls, facades, objects "
+     "scanned from one side"),
+    ('XY', "XY (Terrain)", "Ground plan, 2.5D as in the seed paper: terrain and aerial data"),
+)
+SOURCE_ITEMS = (
+    ('HIDE', "Hide Scan", "Keep the scan object but hide it in the viewport and render"),
+    ('KEEP', "Keep Scan", "Keep the scan object visible"),
+    ('REPLACE', "Replace Scan", "Delete the scan object once the mesh is made"),
+)
+#: point attributes that are not carried to the mesh
+_SKIPPED_ATTRIBUTES = {"position", "grid_index", "station"}
 
-class MeshSettings(bpy.types.PropertyGroup):
+
+class _TriangulateProps:
+    """Properties shared by the scene settings and the operator (same names)."""
+
+    projection: EnumProperty(name="Projection", description="Domain in which the points are "
+                             "triangulated", items=PROJECTION_ITEMS, default='AUTO')
+    use_grid: BoolProperty(name="Use Scan Grid", description="Mesh structured scans (PTX, E57) "
+                           "straight from their row and column grid", default=True)
+    max_edge_factor: FloatProperty(name="Max Edge Factor", description="Drop triangles with an "
+                                   "edge longer than this many times range times angular step "
+                                   "(depth jumps); 0 keeps all", default=8.0, min=0.0,
+                                   soft_max=50.0)
+    max_incidence: FloatProperty(name="Max Incidence", description="Drop triangles the beam meets "
+                                 "at a grazing angle larger than this (90 degrees keeps all)",
+                                 default=math.radians(85.0), min=0.0, max=math.radians(90.0),
+                                 subtype='ANGLE')
+    use_max_edge_length: BoolProperty(name="Limit Edge Length", description="Also drop triangles "
+                                      "with an edge longer than a fixed length", default=False)
+    max_edge_length: FloatProperty(name="Max Edge Length", description="Longest edge kept, in "
+                                   "scene units", default=0.1, min=0.0, soft_max=10.0,
+                                   subtype='DISTANCE', unit='LENGTH')
+    only_selected: BoolProperty(name="Selected Vertices Only", description="Mesh only the "
+                                "vertices selected in Edit Mode (all if none is selected)",
+                                default=False)
+    source: EnumProperty(name="Scan Object", description="What happens to the scan object",
+                         items=SOURCE_ITEMS, default='HIDE')
+
+
+class MeshSettings(_TriangulateProps, bpy.types.PropertyGroup):
     __slots__ = ()
+
+
+def _options(owner):
+    """Plain keyword arguments for :func:`mesh_scan_set` from settings or operator properties."""
+    return {
+        "projection": owner.projection.lower(),
+        "use_grid": owner.use_grid,
+        "max_edge_factor": owner.max_edge_factor or None,
+        "max_incidence_deg": math.degrees(owner.max_incidence),
+        "max_edge_length": owner.max_edge_length if owner.use_max_edge_length else None,
+    }
+
+
+def scan_set_from_object(obj, only_selected=False):
+    """The object's points as a one-station ScanSet in the common frame, plus its attributes.
+
+    Returns
+    -------
+    scan_set : ScanSet
+    attributes : dict of name -> (k,) or (k, 3) array
+        Point attributes of the vertices in ``scan_set`` (in its order).
+    kept : (k,) int64
+        Vertex index in ``obj.data`` of each point of ``scan_set``.
+    notes : list of str
+    """
+    import numpy as np
+
+    from ..core.scanset import Scan, ScanSet
+    from .mesh_bridge import COLOR_ATTRIBUTE, get_point_attribute, mesh_positions
+
+    mesh = obj.data
+    n = len(mesh.vertices)
+    if n < 3:
+        raise ValueError(f"{obj.name}: {n} vertices, need at least 3 to triangulate")
+    notes = []
+    offset = np.asarray(obj.get("scanreel_offset", (0.0, 0.0, 0.0)), np.float64)
+    matrix = np.array(obj.matrix_world, np.float64)
+    local = mesh_positions(mesh)
+    positions = local @ matrix[:3, :3].T + matrix[:3, 3] + offset
+    pose = np.asarray(obj.get("scanreel_pose", np.eye(4).ravel()), np.float64).reshape(4, 4)
+    origin = np.asarray(obj.get("scanreel_origin", pose[:3, 3]), np.float64)
+    if not np.allclose(matrix, np.eye(4)):
+        # the object was moved after import: move the station with it
+        pose = matrix @ pose
+        origin = matrix[:3, :3] @ origin + matrix[:3, 3]
+        notes.append("object transform applied")
+    attributes = {}
+    for attr in mesh.attributes:
+        if attr.domain != 'POINT' or attr.name in _SKIPPED_ATTRIBUTES or attr.name.startswith("."):
+            continue
+        values = get_point_attribute(mesh, attr.name)
+        if values is not None:
+            attributes[attr.name] = values
+    grid_shape = obj.get("scanreel_grid_shape")
+    grid_index = get_point_attribute(mesh, "grid_index")
+    station = get_point_attribute(mesh, "station")
+    if station is not None and len(np.unique(station)) > 1:
+        notes.append("merged stations share the first station's pose")
+    if grid_shape is None or grid_index is None:
+        grid_shape = grid_index = None
+    else:
+        grid_shape = (int(grid_shape[0]), int(grid_shape[1]))
+    scan = Scan(str(obj.get("scanreel_station", obj.name)), pose, origin, 0, n, grid_shape,
+                None if grid_index is None else grid_index.astype(np.int64))
+    scan_set = ScanSet(positions, attributes.get(COLOR_ATTRIBUTE), attributes.get("intensity"),
+                       None, [scan], str(obj.get("scanreel_source", obj.name)))
+    kept = np.arange(n)
+    if only_selected:
+        selected = np.zeros(n, bool)
+        mesh.vertices.foreach_get("select", selected)
+        if selected.any():
+            kept = np.flatnonzero(selected)
+            scan_set = scan_set.subset(selected)
+            attributes = {k: v[selected] for k, v in attributes.items()}
+            notes.append(f"{len(kept):,} selected vertices")
+    return scan_set, attributes, kept, notes
+
+
+class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
+    """Triangulate the active scan object into a mesh that keeps its colours and intensity"""
+
+    bl_idname = "object.scanreel_triangulate"
+    bl_label = "Triangulate Scan"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if obj is None or obj.type != 'MESH':
+            cls.poll_message_set("No active mesh object (import a scan first)")
+            return False
+        if context.mode != 'OBJECT':
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        return True
+
+    def execute(self, context):
+        import numpy as np
+
+        from ..core.scanmesh import mesh_scan_set
+        from .mesh_bridge import DataTransaction, new_mesh
+
+        started = time.perf_counter()
+        source = context.active_object
+        wm = context.window_manager
+        wm.progress_begin(0.0, 1.0)
+        try:
+            scan_set, attributes, _, notes = scan_set_from_object(source, self.only_selected)
+            positions, triangles, birth = mesh_scan_set(
+                scan_set, progress=lambda f: wm.progress_update(0.8 * f), **_options(self))
+            wm.progress_update(0.8)
+            offset = np.asarray(source.get("scanreel_offset", (0.0, 0.0, 0.0)), np.float64)
+            with DataTransaction() as tx:
+                mesh = tx.add(new_mesh(source.name + "_mesh", positions - offset, triangles,
+                                       {k: v[birth] for k, v in attributes.items()}))
+                for material in source.data.materials:
+                    mesh.materials.append(material)
+                result = tx.add(bpy.data.objects.new(source.name + "_mesh", mesh))
+                for key in ("scanreel_offset", "scanreel_source", "scanreel_station",
+                            "scanreel_pose", "scanreel_origin"):
+                    if key in source:
+                        result[key] = source[key]
+                result["scanreel_offset"] = [float(v) for v in offset]
+                collections = list(source.users_collection) or [context.scene.collection]
+                for collection in collections:
+                    collection.objects.link(result)
+                result.parent = source.parent
+                result.matrix_world = ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))
+        except ValueError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        finally:
+            wm.progress_end()
+        source_name = source.name
+        if self.source == 'REPLACE':
+            old_mesh = source.data
+            bpy.data.objects.remove(source)
+            if old_mesh.users == 0:
+                bpy.data.meshes.remove(old_mesh)
+        else:
+            if self.source == 'HIDE':
+                source.hide_set(True)
+                source.hide_render = True
+            source.select_set(False)
+        result.select_set(True)
+        context.view_layer.objects.active = result
+        seconds = time.perf_counter() - started
+        note = f" ({', '.join(notes)})" if notes else ""
+        self.report({'INFO'}, f"{source_name}: {scan_set.n_points:,} points -> {len(positions):,} "
+                              f"vertices, {len(triangles):,} triangles in {seconds:.2f} s{note}")
+        return {'FINISHED'}
 
 
 class VIEW3D_PT_scanreel_mesh(ScanReelPanelMixin, bpy.types.Panel):
@@ -14,7 +223,25 @@ class VIEW3D_PT_scanreel_mesh(ScanReelPanelMixin, bpy.types.Panel):
     bl_parent_id = "VIEW3D_PT_scanreel"
 
     def draw(self, context):
-        self.layout.label(text="Mesh")
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        settings = context.scene.scanreel.mesh
+        layout.prop(settings, "projection")
+        layout.prop(settings, "use_grid")
+        col = layout.column()
+        col.active = settings.projection in {'AUTO', 'SPHERICAL'}
+        col.prop(settings, "max_edge_factor")
+        col.prop(settings, "max_incidence")
+        layout.prop(settings, "use_max_edge_length")
+        col = layout.column()
+        col.active = settings.use_max_edge_length
+        col.prop(settings, "max_edge_length")
+        layout.prop(settings, "only_selected")
+        layout.prop(settings, "source")
+        op = layout.operator(OBJECT_OT_scanreel_triangulate.bl_idname, icon='MOD_TRIANGULATE')
+        for name in _TriangulateProps.__annotations__:
+            setattr(op, name, getattr(settings, name))
 
 
-classes = (MeshSettings, VIEW3D_PT_scanreel_mesh)
+classes = (MeshSettings, OBJECT_OT_scanreel_triangulate, VIEW3D_PT_scanreel_mesh)
