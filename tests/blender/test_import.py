@@ -259,3 +259,37 @@ def test_export_several_stations_into_one_file(clean_scene, shared_data, tmp_pat
     assert back.n_points == ref.n_points == 763
     key = lambda p: np.lexsort(p.T)  # noqa: E731  (selection order is not file order)
     np.testing.assert_allclose(back.positions[key(back.positions)], ref.positions[key(ref.positions)], atol=1e-5)
+
+
+def test_points_render_in_cycles_with_their_colour(clean_scene, tmp_path):
+    """Straight from the cloud, as the paper's film: red points must render red."""
+    bpy = clean_scene
+    from addon.blender.ops_import import create_scan_objects
+    from addon.core.scanset import Scan, ScanSet
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 60), np.linspace(-1, 1, 60)), -1).reshape(-1, 2)
+    colors = np.zeros((len(grid), 3), np.uint8)
+    colors[:, 0] = 230
+    colors[:, 2] = 20
+    s = ScanSet(np.column_stack([grid, np.zeros(len(grid))]), colors, None, None,
+                [Scan("a", np.eye(4), np.zeros(3), 0, len(grid))], "mem")
+    create_scan_objects(bpy.context, s, "cloud", as_points=True)
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.location = (0, 0, 3)
+    scene.camera = cam
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", 'SUN'))
+    scene.collection.objects.link(sun)
+    sun.data.energy = 3
+    scene.render.engine = 'CYCLES'
+    scene.cycles.samples = 4
+    scene.cycles.device = 'CPU'
+    scene.cycles.seed = 1
+    scene.render.resolution_x = scene.render.resolution_y = 32
+    scene.render.filepath = str(tmp_path / "points.png")
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(tmp_path / "points.png"))
+    pixels = np.empty(32 * 32 * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    mean = pixels.reshape(-1, 4)[:, :3].mean(axis=0)
+    assert mean[0] > 0.2 and mean[0] > 4 * mean[1] and mean[0] > 4 * mean[2], mean
