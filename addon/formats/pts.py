@@ -3,7 +3,8 @@
 Each block starts with a line holding its point count, then that many point lines. Intensity is
 Leica's -2048..2047 (other writers use 0..1 or 0..255; the range decides, see
 :func:`addon.formats.ptx._intensity_to_unit`). A file without count lines (first line already has
-3+ values) is read to its end as one block. Every block becomes one :class:`Scan` with identity
+3+ values) is read to its end as one block. Leading ``#`` or ``//`` comment lines (CloudCompare's
+``//X Y Z R G B``) are skipped. Every block becomes one :class:`Scan` with identity
 pose (PTS is already registered).
 
 Parsing goes through :class:`addon.formats.text.NumericText`: the count line lets us preallocate
@@ -126,6 +127,7 @@ def read_pts(path, *, progress=None, **_ignored) -> ScanSet:
         if text.at_end():
             raise ScanFormatError(path, "empty file: no PTS points")
         last_count = None
+        text.skip_comment_lines()
         while not text.at_end():
             count_line = text.line + 1
             first = text.read_line(0, what="count")

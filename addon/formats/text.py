@@ -248,6 +248,8 @@ class NumericText:
         if start == 0 and _looks_binary(self.buf[:min(self.end, 4096)].tobytes()):
             self.close()
             raise ScanFormatError(self.path, f"this is a binary file, not ASCII {format_name} text")
+        if start == 0 and self.buf[:3].tobytes() == b"\xef\xbb\xbf":
+            self.pos = 3  # UTF-8 byte-order mark written by some Windows tools
 
     def close(self):
         self.file.close()
@@ -291,6 +293,28 @@ class NumericText:
                 return False
             if not self._fill():
                 return True
+
+    def skip_comment_lines(self) -> int:
+        """Skip lines starting with ``#`` or ``//`` (CloudCompare writes ``//X Y Z ...`` headers).
+
+        Returns the number of lines skipped.
+        """
+        skipped = 0
+        while not self.at_end():
+            head = self.buf[self.pos:self.pos + 2].tobytes()
+            if not (head.startswith(b"#") or head == b"//"):
+                break
+            while True:
+                newline = np.flatnonzero(self.buf[self.pos:self.end] == 10)
+                if len(newline):
+                    self.pos += int(newline[0]) + 1
+                    break
+                self.pos = self.end
+                if not self._fill():
+                    break
+            self.line += 1
+            skipped += 1
+        return skipped
 
     def _bad_line_text(self, pos) -> str:
         stop = pos

@@ -124,10 +124,11 @@ def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None, progress
         raise ScanFormatError(path, "empty file: no points")
     if _looks_binary(head[:4096]):
         raise ScanFormatError(path, "this is a binary file, not an ASCII point table")
-    text_lines = head.decode("latin-1").splitlines(True)
+    bom = 3 if head.startswith(b"\xef\xbb\xbf") else 0
+    text_lines = head[bom:].decode("latin-1").splitlines(True)
     if len(head) == 1 << 16 and len(text_lines) > 1:
         text_lines = text_lines[:-1]  # the last line may be cut
-    skip_bytes = 0
+    skip_bytes = bom
     skip_lines = 0
     header_names = None
     data_lines = []

@@ -197,3 +197,19 @@ def test_format_rows_matches_printf():
     assert len(got) == len(expected)
     # Out of the int64 range the writer falls back to printf.
     assert format_rows(np.array([[1e300, np.nan]]), (2, 2)) == ("%.2f %.2f\n" % (1e300, np.nan)).encode()
+
+
+def test_utf8_byte_order_mark_is_skipped(tmp_path):
+    s = read(put(tmp_path, "bom.pts", b"\xef\xbb\xbf2\n1 2 3\n4 5 6\n", mode="wb"))
+    assert s.n_points == 2
+    s = read(put(tmp_path, "bom.xyz", b"\xef\xbb\xbf1 2 3\n4 5 6\n", mode="wb"))
+    np.testing.assert_array_equal(s.positions, [[1, 2, 3], [4, 5, 6]])
+    s = read(put(tmp_path, "bom.csv", b"\xef\xbb\xbfx,y,z\n1,2,3\n", mode="wb"))
+    np.testing.assert_array_equal(s.positions, [[1, 2, 3]])
+
+
+def test_pts_leading_comment_lines(tmp_path):
+    s = read(put(tmp_path, "cc.pts", "//X Y Z R G B\n# more\n2\n1 2 3 10 20 30\n4 5 6 40 50 60\n"))
+    assert s.n_points == 2 and s.colors[1].tolist() == [40, 50, 60]
+    with pytest.raises(ScanFormatError, match="line 4"):
+        read(put(tmp_path, "cc2.pts", "//X Y Z\n2\n1 2 3\n4 5 x\n"))
