@@ -27,7 +27,7 @@ except ImportError:  # pragma: no cover - Blender without the numba wheel: same 
         return lambda f: f
 
 #: weight of a boundary plane relative to the squared length of its edge
-BOUNDARY_WEIGHT = 1000.0
+BOUNDARY_WEIGHT = 10.0
 
 
 @njit(cache=True)

@@ -17,8 +17,8 @@ checked again against the current mesh before it is applied:
   becomes degenerate (no normal flips, no fold-overs);
 * constraints: locked vertices never move, vertices on non-manifold edges or fans are locked
   (the non-manifold part is left alone), and with ``keep_boundary`` a border vertex moves
-  only along the border (quadric: border planes keep it on the line; Melax/random: border
-  vertices are kept, so holes neither grow nor close);
+  only along the border (quadric: border planes keep it near the border line; Melax and
+  random: it lands on its border neighbour), so holes neither grow nor close;
 * ``max_error``: no collapse whose quadric error exceeds it.
 
 Costs, one function per method with the same shape (``a, b -> cost, keep, remove, p``):
@@ -28,7 +28,8 @@ Costs, one function per method with the same shape (``a, b -> cost, keep, remove
   ``color_weight^2 * W * |c_a - c_b|^2`` (W = the quadric's plane weight), so edges across a
   colour border are collapsed last and the scan colours do not smear.
 * ``melax``: ``|a - b| * max_f min_n (1 - n_f . n_n) / 2`` over the faces f around the removed
-  vertex and the faces n on the edge, collapsing into the other endpoint (Melax 1998).
+  vertex and the faces n on the edge, collapsing into the other endpoint (Melax 1998); along a
+  border the bend of the border counts as curvature too.
 * ``random``: the seed paper's method: visit vertices in random order and collapse each into a
   random neighbour (the next neighbour when a check fails).
 
@@ -57,7 +58,7 @@ METHODS = ("quadric", "melax", "random")
 _QUADRIC, _MELAX, _RANDOM = 0, 1, 2
 
 #: largest turn of a face normal a collapse may cause (degrees)
-MAX_FLIP_ANGLE = 75.0
+MAX_FLIP_ANGLE = 89.0
 
 _INF = np.inf
 
@@ -224,16 +225,12 @@ def _roles(a, b, shared, locked, bnd, keep_boundary, method):
     ma = not locked[a]
     mb = not locked[b]
     if keep_boundary:
-        if method == 0:
-            if bnd[a] and not on_border:
-                ma = False
-            if bnd[b] and not on_border:
-                mb = False
-        else:
-            if bnd[a]:
-                ma = False
-            if bnd[b]:
-                mb = False
+        # a border vertex may only travel along the border (for Melax and random it lands on
+        # its border neighbour, so the border keeps its own vertices)
+        if bnd[a] and not on_border:
+            ma = False
+        if bnd[b] and not on_border:
+            mb = False
     if ma and mb:
         return 1
     if ma:
@@ -295,6 +292,22 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
     best = _INF
     keep = -1
     elen = math.sqrt((P[b, 0] - P[a, 0]) ** 2 + (P[b, 1] - P[a, 1]) ** 2 + (P[b, 2] - P[a, 2]) ** 2)
+    # unit normals of the (one or two) faces on the edge
+    s1x = s1y = s1z = s2x = s2y = s2z = 0.0
+    n_on = 0
+    for i in range(tstart[a], tstart[a] + tcount[a]):
+        s = R[i]
+        if tdead[s] or not _has(T, s, b):
+            continue
+        sx, sy, sz = _normal(P, T, s, -1, 0.0, 0.0, 0.0)
+        sl = math.sqrt(sx * sx + sy * sy + sz * sz)
+        if sl == 0.0:
+            continue
+        if n_on == 0:
+            s1x, s1y, s1z = sx / sl, sy / sl, sz / sl
+        else:
+            s2x, s2y, s2z = sx / sl, sy / sl, sz / sl
+        n_on += 1
     for d in range(2):
         r = a if d == 0 else b
         k = b if d == 0 else a
@@ -309,23 +322,33 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
                 continue
             fx, fy, fz = _normal(P, T, f, -1, 0.0, 0.0, 0.0)
             fl = math.sqrt(fx * fx + fy * fy + fz * fz)
-            if fl == 0.0:
+            if fl == 0.0 or n_on == 0:
                 continue
-            lowest = 1.0
-            for j in range(tstart[r], tstart[r] + tcount[r]):
-                s = R[j]
-                if tdead[s] or not _has(T, s, k):
-                    continue
-                sx, sy, sz = _normal(P, T, s, -1, 0.0, 0.0, 0.0)
-                sl = math.sqrt(sx * sx + sy * sy + sz * sz)
-                if sl == 0.0:
-                    continue
-                dot = (fx * sx + fy * sy + fz * sz) / (fl * sl)
-                val = 0.5 * (1.0 - dot)
+            lowest = 0.5 * (1.0 - (fx * s1x + fy * s1y + fz * s1z) / fl)
+            if n_on > 1:
+                val = 0.5 * (1.0 - (fx * s2x + fy * s2y + fz * s2z) / fl)
                 if val < lowest:
                     lowest = val
             if lowest > curv:
                 curv = lowest
+        if shared == 1:
+            # along a border the border's own bend counts as curvature: a straight border
+            # vertex is free to go, a corner is not (Melax treats borders as sharp)
+            ex, ey, ez = (P[k, 0] - P[r, 0]) / elen, (P[k, 1] - P[r, 1]) / elen, (P[k, 2] - P[r, 2]) / elen
+            for i in range(tstart[r], tstart[r] + tcount[r]):
+                f = R[i]
+                if tdead[f]:
+                    continue
+                for c in range(3):
+                    o = T[f, c]
+                    if o == r or o == k or _shared(r, o, T, tdead, R, tstart, tcount) != 1:
+                        continue
+                    ox, oy, oz = P[r, 0] - P[o, 0], P[r, 1] - P[o, 1], P[r, 2] - P[o, 2]
+                    ol = math.sqrt(ox * ox + oy * oy + oz * oz)
+                    if ol > 0.0:
+                        bend = 0.5 * (1.0 - (ox * ex + oy * ey + oz * ez) / ol)
+                        if bend > curv:
+                            curv = bend
         # a tiny length term orders collapses on flat parts (curvature 0) shortest first
         cost = elen * curv + 1e-6 * elen
         if cost < best:

@@ -201,12 +201,11 @@ def test_border_is_kept(method):
     on_outer = (np.abs(x) < tol) | (np.abs(x - 1) < tol) | (np.abs(y) < tol) | (np.abs(y - 1) < tol)
     in_hole_box = (np.abs(x - 0.5) <= 0.2 + tol) & (np.abs(y - 0.5) <= 0.2 + tol)
     assert (on_outer | in_hole_box).all()
-    # original border vertices that survive sit exactly where they were (Melax/random keep
-    # them all; the quadric slides them only along straight border lines)
+    # original border vertices that survive sit exactly where they were (Melax/random move a
+    # border vertex only onto its border neighbour; the quadric slides them along the border)
     in_border = np.unique(meshutil.edge_use_counts(T)[0][meshutil.edge_use_counts(T)[1] == 1])
     kept = np.isin(birth, in_border)
     if method != "quadric":
-        assert kept.sum() == len(in_border)
         np.testing.assert_array_equal(out_p[kept], P[birth[kept]])
 
 

@@ -1,0 +1,202 @@
+"""Benchmark: edge-collapse simplification, quality and time, side by side with the peers.
+
+Run as a plain script (never in CI):
+
+    .venv/bin/python tests/bench/bench_simplify.py            # all cases
+    .venv/bin/python tests/bench/bench_simplify.py --quick    # bunny and scan only
+
+Cases: the Stanford bunny (shared/data/stanford-bunny-mesh/bun_zipper.ply), the real pump scan
+(shared/data/e57-pump) grid-meshed here (``addon/core/scanmesh.py`` is used instead when it
+exists), and a 2 M-face bumpy torus; each to 10 % and 1 % of the faces. For every result: the
+symmetric Hausdorff and RMS distance to the input as a fraction of the bounding-box diagonal
+(``addon.core.mesh_distance``, the same sampling for every tool), faces and seconds. Peers:
+pymeshlab's quadric edge collapse, fast-simplification (FQMS) and Blender's Decimate modifier
+(bpy). Ratios are ours / peer in the same run. Numba compilation is warmed up first.
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+DATA = ROOT.parent / "shared" / "data"
+
+from addon.core.mesh_distance import mesh_distance  # noqa: E402
+from addon.core.simplify import simplify  # noqa: E402
+
+
+def read_ascii_ply(path):
+    with open(path, "rb") as f:
+        n_vertices = n_faces = 0
+        while True:
+            line = f.readline().decode().strip()
+            if line.startswith("element vertex"):
+                n_vertices = int(line.split()[2])
+            elif line.startswith("element face"):
+                n_faces = int(line.split()[2])
+            elif line == "end_header":
+                break
+        verts = np.loadtxt(f, max_rows=n_vertices)[:, :3]
+        faces = np.loadtxt(f, max_rows=n_faces, dtype=np.int64)[:, 1:4]
+    return verts, faces.astype(np.int32)
+
+
+def bunny():
+    return read_ascii_ply(DATA / "stanford-bunny-mesh" / "bun_zipper.ply")
+
+
+def pump_scan():
+    """The pump E57 scan meshed over its scanner grid (neighbouring cells, no long edges)."""
+    from addon.formats import read
+
+    scans = read(DATA / "e57-pump" / "pumpAVisualReferenceImage.e57")
+    scan = scans.scans[0]
+    positions = scans.positions[scan.start:scan.stop]
+    try:
+        from addon.core import scanmesh  # the Delaunay issue's mesher, when it has landed
+        return scanmesh.mesh_scan(scans)[:2]
+    except (ImportError, AttributeError):
+        pass
+    rows, cols = scan.grid_shape
+    lookup = np.full(rows * cols, -1, np.int64)
+    lookup[scan.grid_index] = np.arange(len(positions))
+    grid = lookup.reshape(rows, cols)
+    a, b = grid[:-1, :-1].ravel(), grid[:-1, 1:].ravel()
+    c, d = grid[1:, :-1].ravel(), grid[1:, 1:].ravel()
+    tris = np.r_[np.c_[a, b, d], np.c_[a, d, c]]
+    tris = tris[(tris >= 0).all(axis=1)]
+    p = positions[tris]
+    longest = np.max([np.linalg.norm(p[:, i] - p[:, (i + 1) % 3], axis=1) for i in range(3)], axis=0)
+    tris = tris[longest < 5 * np.median(longest)]  # depth jumps are not surface
+    used, inverse = np.unique(tris.ravel(), return_inverse=True)
+    return positions[used], inverse.reshape(-1, 3).astype(np.int32)
+
+
+def torus(nu=1000, nv=1000, R=1.0, r=0.3):
+    u = np.linspace(0, 2 * np.pi, nu, endpoint=False)
+    v = np.linspace(0, 2 * np.pi, nv, endpoint=False)
+    U, V = np.meshgrid(u, v, indexing="ij")
+    rr = r * (1 + 0.1 * np.sin(5 * U) * np.cos(3 * V))
+    P = np.c_[((R + rr * np.cos(V)) * np.cos(U)).ravel(), ((R + rr * np.cos(V)) * np.sin(U)).ravel(),
+              (rr * np.sin(V)).ravel()]
+    i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    T = np.r_[np.c_[a.ravel(), b.ravel(), c.ravel()], np.c_[a.ravel(), c.ravel(), d.ravel()]]
+    return P, T.astype(np.int32)
+
+
+# ------------------------------------------------------------------ tools
+
+def ours(method):
+    def run(P, T, ratio):
+        out = simplify(P, T, target_ratio=ratio, method=method)
+        return out[0], out[1]
+    return run
+
+
+def fqms(P, T, ratio):
+    import fast_simplification
+    return fast_simplification.simplify(P.astype(np.float32), T, target_reduction=1 - ratio)
+
+
+def meshlab(P, T, ratio):
+    import pymeshlab
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(P, T))
+    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(round(ratio * len(T))))
+    m = ms.current_mesh()
+    return m.vertex_matrix(), m.face_matrix()
+
+
+def blender_decimate(P, T, ratio):
+    import bpy
+    from addon.blender.mesh_bridge import mesh_positions, mesh_triangles, new_mesh
+
+    mesh = new_mesh("bench", P, T)
+    obj = bpy.data.objects.new("bench", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    mod = obj.modifiers.new("Decimate", 'DECIMATE')
+    mod.ratio = ratio
+    try:
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        evaluated = obj.evaluated_get(depsgraph)
+        out = evaluated.to_mesh()
+        result = mesh_positions(out), mesh_triangles(out)[0]
+        evaluated.to_mesh_clear()
+    finally:
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+    return result
+
+
+def timed(fn, P, T, ratio):
+    t = time.perf_counter()
+    p, t2 = fn(P, T, ratio)
+    return p, t2, time.perf_counter() - t
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true", help="skip the 2 M-face case")
+    parser.add_argument("--samples", type=int, default=200_000)
+    parser.add_argument("--no-blender", action="store_true")
+    parser.add_argument("--methods", default="quadric,melax,random")
+    args = parser.parse_args()
+
+    tools = [(f"ours-{m}", ours(m)) for m in args.methods.split(",")]
+    tools += [("fast-simplification", fqms), ("pymeshlab", meshlab)]
+    if not args.no_blender:
+        import bpy  # noqa: F401  (imported once, before timing)
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        tools.append(("blender-decimate", blender_decimate))
+
+    # warm up numba (compilation is cached on disk, but the first load still costs a little)
+    wp, wt = torus(40, 20)
+    for m in args.methods.split(","):
+        simplify(wp, wt, target_ratio=0.5, method=m)
+    mesh_distance(wp, wt, wp, wt, n_samples=1000)
+
+    cases = [("bunny", bunny), ("pump-scan", pump_scan)]
+    if not args.quick:
+        cases.append(("torus-2M", torus))
+    print(f"{'case':<12}{'ratio':>6} {'tool':<22}{'faces':>9}{'seconds':>9}{'RMS/diag':>11}"
+          f"{'Hausdorff/diag':>15}")
+    for name, make in cases:
+        P, T = make()
+        print(f"# {name}: {len(P):,} vertices, {len(T):,} faces")
+        for ratio in (0.1, 0.01):
+            rows = {}
+            for tool, fn in tools:
+                if tool == "ours-melax" and len(T) > 1_000_000:
+                    continue  # Melax re-queues whole rings; quadric is the method for big meshes
+                if tool == "ours-random" and len(T) > 1_000_000:
+                    continue
+                p, t2, seconds = timed(fn, P, T, ratio)
+                d = mesh_distance(P, T, p, t2, n_samples=args.samples)
+                rows[tool] = (seconds, d["rms"], d["hausdorff"])
+                print(f"{name:<12}{ratio:>6} {tool:<22}{len(t2):>9,}{seconds:>9.2f}"
+                      f"{d['rms']:>11.3e}{d['hausdorff']:>15.3e}", flush=True)
+            q = rows.get("ours-quadric")
+            if q:
+                for tool in ("fast-simplification", "pymeshlab", "blender-decimate"):
+                    if tool in rows:
+                        s, rms, h = rows[tool]
+                        print(f"{'':<12}{'':>6} quadric/{tool}: time x{q[0] / s:.2f}, "
+                              f"RMS x{q[1] / rms:.3f}, Hausdorff x{q[2] / h:.3f}")
+                peers = [rows[t][1] for t in ("pymeshlab", "blender-decimate") if t in rows]
+                if peers:
+                    print(f"{'':<12}{'':>6} goal RMS <= best of pymeshlab/Blender "
+                          f"({min(peers):.3e}): {'MET' if q[1] <= min(peers) else 'NOT MET'}")
+            if "ours-melax" in rows and "ours-random" in rows:
+                ratio_mr = rows["ours-melax"][1] / rows["ours-random"][1]
+                print(f"{'':<12}{'':>6} melax/random RMS x{ratio_mr:.3f} (goal <= 0.5: "
+                      f"{'MET' if ratio_mr <= 0.5 else 'NOT MET'})")
+
+
+if __name__ == "__main__":
+    main()
