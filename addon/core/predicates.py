@@ -6,7 +6,9 @@ point and accepts the result when its magnitude exceeds a forward error bound (S
 stage-A bounds); only the rare uncertain cases (cocircular grid points, nearly collinear
 triples, big survey coordinates with tiny spacing) fall back to exact expansion arithmetic
 (error-free ``two_sum`` / ``two_product`` transformations, Shewchuk's ``grow_expansion`` and
-``scale_expansion`` with zero elimination). No rescaling is applied: the predicates are exact
+``scale_expansion`` with zero elimination, the linear-time ``fast_expansion_sum``). As with
+Shewchuk's code the result is exact unless intermediate products underflow (differences
+below about 1e-75) or overflow (coordinates above about 1e75). No rescaling is applied: the predicates are exact
 on the caller's doubles, which is what the Delaunay tests check with rational arithmetic.
 
 All functions are numba ``@njit`` kernels, callable from Python and from other kernels
@@ -158,6 +160,182 @@ def _negate(e, n):
         e[i] = -e[i]
 
 
+@njit(cache=True)
+def _sum(e, n, f, m, h):
+    """h = e[0:n] + f[0:m] in linear time (Shewchuk's fast_expansion_sum_zeroelim).
+
+    e and f are non-overlapping expansions (as every routine here produces); h must not
+    alias either. Returns the length of h.
+    """
+    i = 0
+    j = 0
+    enow = e[0]
+    fnow = f[0]
+    if (fnow > enow) == (fnow > -enow):
+        q = enow
+        i += 1
+        if i < n:
+            enow = e[i]
+    else:
+        q = fnow
+        j += 1
+        if j < m:
+            fnow = f[j]
+    k = 0
+    while i < n and j < m:
+        if (fnow > enow) == (fnow > -enow):
+            q, hh = _two_sum(q, enow)
+            i += 1
+            if i < n:
+                enow = e[i]
+        else:
+            q, hh = _two_sum(q, fnow)
+            j += 1
+            if j < m:
+                fnow = f[j]
+        if hh != 0.0:
+            h[k] = hh
+            k += 1
+    while i < n:
+        q, hh = _two_sum(q, e[i])
+        i += 1
+        if hh != 0.0:
+            h[k] = hh
+            k += 1
+    while j < m:
+        q, hh = _two_sum(q, f[j])
+        j += 1
+        if hh != 0.0:
+            h[k] = hh
+            k += 1
+    if q != 0.0 or k == 0:
+        h[k] = q
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _two_two_diff_sign(a1, a0, b1, b0):
+    """Exact sign of (a1 + a0) - (b1 + b0) for two-component expansions (Two_Two_Diff)."""
+    # Two_One_Diff(a1, a0, b0) -> (j, z, x0); Two_One_Diff(j, z, b1) -> (x3, x2, x1)
+    i, x0 = _two_diff(a0, b0)
+    j, z = _two_sum(a1, i)
+    i, x1 = _two_diff(z, b1)
+    x3, x2 = _two_sum(j, i)
+    for x in (x3, x2, x1, x0):
+        if x != 0.0:
+            return 1.0 if x > 0.0 else -1.0
+    return 0.0
+
+
+@njit(cache=True)
+def _sum_at(w, eo, n, fo, m, ho):
+    """w[ho:] = w[eo:eo+n] + w[fo:fo+m] (as :func:`_sum`, on offsets into one array)."""
+    i = 0
+    j = 0
+    enow = w[eo]
+    fnow = w[fo]
+    if (fnow > enow) == (fnow > -enow):
+        q = enow
+        i += 1
+        if i < n:
+            enow = w[eo + i]
+    else:
+        q = fnow
+        j += 1
+        if j < m:
+            fnow = w[fo + j]
+    k = 0
+    while i < n and j < m:
+        if (fnow > enow) == (fnow > -enow):
+            q, hh = _two_sum(q, enow)
+            i += 1
+            if i < n:
+                enow = w[eo + i]
+        else:
+            q, hh = _two_sum(q, fnow)
+            j += 1
+            if j < m:
+                fnow = w[fo + j]
+        if hh != 0.0:
+            w[ho + k] = hh
+            k += 1
+    while i < n:
+        q, hh = _two_sum(q, w[eo + i])
+        i += 1
+        if hh != 0.0:
+            w[ho + k] = hh
+            k += 1
+    while j < m:
+        q, hh = _two_sum(q, w[fo + j])
+        j += 1
+        if hh != 0.0:
+            w[ho + k] = hh
+            k += 1
+    if q != 0.0 or k == 0:
+        w[ho + k] = q
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _scale_at(w, eo, n, b, ho):
+    """w[ho:] = w[eo:eo+n] * b (as :func:`_scale`, on offsets into one array)."""
+    q, hh = _two_product(w[eo], b)
+    k = 0
+    if hh != 0.0:
+        w[ho] = hh
+        k = 1
+    for i in range(1, n):
+        p1, p0 = _two_product(w[eo + i], b)
+        t, hh = _two_sum(q, p0)
+        if hh != 0.0:
+            w[ho + k] = hh
+            k += 1
+        q, hh = _fast_two_sum(p1, t)
+        if hh != 0.0:
+            w[ho + k] = hh
+            k += 1
+    if q != 0.0 or k == 0:
+        w[ho + k] = q
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _lifted_term(w, ux, uy, vx, vy, wx, wy, out):
+    """w[out:] = (ux^2 + uy^2) * (vx * wy - wx * vy) exactly; returns its length (<= 32)."""
+    # scratch layout in w: 0..1 pa, 2..3 pb, 4..7 bc, 8..15 t8, 16..31 xx, 32..47 yy
+    w[1], w[0] = _two_product(vx, wy)
+    p1, p0 = _two_product(wx, vy)
+    w[3] = -p1
+    w[2] = -p0
+    nbc = _sum_at(w, 0, 2, 2, 2, 4)
+    n8 = _scale_at(w, 4, nbc, ux, 8)
+    nx = _scale_at(w, 8, n8, ux, 16)
+    n8 = _scale_at(w, 4, nbc, uy, 8)
+    ny = _scale_at(w, 8, n8, uy, 32)
+    return _sum_at(w, 16, nx, 32, ny, out)
+
+
+@njit(cache=True)
+def _in_circle_exact_differences(adx, ady, bdx, bdy, cdx, cdy):
+    """Exact sign of the in-circle determinant when the six differences are exact doubles.
+
+    Shewchuk's stage B: products are two-component expansions, the 3 x 3 determinant is at
+    most 96 components, summed in linear time. Grids and survey coordinates with small
+    spacing (Sterbenz: nearby doubles subtract exactly) almost always end here. One scratch
+    array, addressed by offsets, keeps it to a single allocation.
+    """
+    w = np.empty(352)
+    na = _lifted_term(w, adx, ady, bdx, bdy, cdx, cdy, 48)       # 48..79
+    nb = _lifted_term(w, bdx, bdy, cdx, cdy, adx, ady, 80)       # 80..111
+    nc = _lifted_term(w, cdx, cdy, adx, ady, bdx, bdy, 112)      # 112..143
+    nab = _sum_at(w, 48, na, 80, nb, 144)                        # 144..207
+    k = _sum_at(w, 144, nab, 112, nc, 208)                       # 208..303
+    return np.sign(w[208 + k - 1])
+
+
 # --- exact fallbacks ----------------------------------------------------------------------------
 
 @njit(cache=True)
@@ -172,6 +350,19 @@ def _cross_exact(ux, nux, uy, nuy, vx, nvx, vy, nvy, out, t1, t2):
 @njit(cache=True)
 def orient2d_exact(ax, ay, bx, by, cx, cy):
     """Exact sign of orient2d as -1.0, 0.0 or 1.0 (see :func:`orient2d`)."""
+    acx, acx_t = _two_diff(ax, cx)
+    acy, acy_t = _two_diff(ay, cy)
+    bcx, bcx_t = _two_diff(bx, cx)
+    bcy, bcy_t = _two_diff(by, cy)
+    if acx_t == 0.0 and acy_t == 0.0 and bcx_t == 0.0 and bcy_t == 0.0:
+        l1, l0 = _two_product(acx, bcy)
+        r1, r0 = _two_product(acy, bcx)
+        return _two_two_diff_sign(l1, l0, r1, r0)
+    return _orient2d_exact_general(ax, ay, bx, by, cx, cy)
+
+
+@njit(cache=True)
+def _orient2d_exact_general(ax, ay, bx, by, cx, cy):
     acx = np.empty(2)
     acy = np.empty(2)
     bcx = np.empty(2)
@@ -190,6 +381,21 @@ def orient2d_exact(ax, ay, bx, by, cx, cy):
 @njit(cache=True)
 def in_circle_exact(ax, ay, bx, by, cx, cy, dx, dy):
     """Exact sign of in_circle as -1.0, 0.0 or 1.0 (see :func:`in_circle`)."""
+    adx, adx_t = _two_diff(ax, dx)
+    ady, ady_t = _two_diff(ay, dy)
+    bdx, bdx_t = _two_diff(bx, dx)
+    bdy, bdy_t = _two_diff(by, dy)
+    cdx, cdx_t = _two_diff(cx, dx)
+    cdy, cdy_t = _two_diff(cy, dy)
+    if (adx_t == 0.0 and ady_t == 0.0 and bdx_t == 0.0 and bdy_t == 0.0 and cdx_t == 0.0
+            and cdy_t == 0.0):
+        return _in_circle_exact_differences(adx, ady, bdx, bdy, cdx, cdy)
+    return _in_circle_exact_general(ax, ay, bx, by, cx, cy, dx, dy)
+
+
+@njit(cache=True)
+def _in_circle_exact_general(ax, ay, bx, by, cx, cy, dx, dy):
+    """in_circle_exact for any input: differences as two-component expansions (slow, rare)."""
     d = np.empty((6, 2))
     nd = np.empty(6, np.int64)
     nd[0] = _diff_expansion(ax, dx, d[0])

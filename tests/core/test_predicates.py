@@ -29,7 +29,10 @@ def sign(x):
     return int(x > 0) - int(x < 0)
 
 
-coords = st.floats(min_value=-1e9, max_value=1e9, allow_nan=False, allow_infinity=False)
+# Like Shewchuk's, the predicates are exact unless products of tiny differences underflow
+# (below ~1e-300), so coordinates are kept to 0 or magnitudes above 1e-30.
+coords = st.floats(min_value=-1e9, max_value=1e9, allow_nan=False, allow_infinity=False).filter(
+    lambda x: x == 0 or abs(x) > 1e-30)
 point = st.tuples(coords, coords)
 
 
