@@ -482,7 +482,8 @@ def configure_render(scene, options: FilmOptions, fps: float = 24.0) -> None:
         c = scene.cycles
         c.device = 'CPU'
         c.samples = options.samples
-        c.use_adaptive_sampling = True
+        # Adaptive sampling's filter passes cost more than they save at low sample counts.
+        c.use_adaptive_sampling = options.samples >= 64
         c.seed = options.seed
         c.use_animated_seed = False
         c.max_bounces = options.max_bounces
@@ -1126,8 +1127,20 @@ def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float
             objects.extend(_scan_objects(scan_set, p, progress))
             progress(f"created point objects ({time.perf_counter() - t0:.1f} s)")
         if options.mode in ("mesh", "both"):
+            if options.mode == "both" and not _meshing_available():
+                progress(f"{p.name}: meshing (addon.core.scanmesh) is not available in this build; "
+                         "showing the points only")
+                continue
             objects.append(mesh_scans(scan_set, p.stem, target_ratio, progress=progress))
     return objects
+
+
+def _meshing_available() -> bool:
+    try:
+        from ..core import scanmesh  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def mesh_scans(scan_set, name: str, target_ratio: float = 0.25, progress=print):
@@ -1195,9 +1208,21 @@ def build_demo_scene(options: FilmOptions, n_points: int | None = None, cache_di
     except ImportError:
         raise FilmError("the demo site (addon.core.demo) is not available in this build; "
                         "pass --input with a scan, mesh or .blend") from None
+    if options.mode != "points":
+        if not _meshing_available():
+            progress("meshing (addon.core.scanmesh) is not available in this build: "
+                     "the demo film shows the scan points instead")
+            options.mode = "points"
     t0 = time.perf_counter()
     kwargs = {} if n_points is None else {"n_points": n_points}
-    scan_path = Path(demo.default_scan_path(cache_dir=cache_dir, **kwargs))
+    last = [-1.0]
+
+    def scan_progress(fraction, message=""):
+        if fraction - last[0] >= 0.25 or fraction >= 1.0:
+            last[0] = fraction
+            progress(f"  scanning the demo theatre: {100 * fraction:.0f} % {message}".rstrip())
+
+    scan_path = Path(demo.default_scan_path(cache_dir=cache_dir, progress=scan_progress, **kwargs))
     progress(f"demo scan: {scan_path} ({time.perf_counter() - t0:.1f} s)")
     return load_inputs([scan_path], options, progress, target_ratio)
 

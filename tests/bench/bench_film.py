@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=2)
+    ap.add_argument("--frames", type=int, default=1)
     ap.add_argument("--quality", default="film", choices=("preview", "film", "final"))
     ap.add_argument("--format", default="png", choices=("png", "exr"))
     ap.add_argument("--mode", default="points", choices=("points", "mesh", "both"))
@@ -58,11 +58,9 @@ def main():
     frames = list(range(start, start + args.frames))
     n_points = sum(len(o.data.vertices) for o in film.film_objects(scene)[0])
 
-    # Warm-up (BVH build, kernel load), so peer and ours both run warm with persistent data.
-    scene.render.filepath = str(work / "warmup.png")
-    t0 = time.perf_counter()
-    bpy.ops.render.render(write_still=True)
-    t_warm = time.perf_counter() - t0
+    # Both loops rebuild the render data every frame (no persistent data), so neither profits
+    # from running second.
+    scene.render.use_persistent_data = False
 
     # Peer: Blender's animation loop, same scene and frames.
     scene.frame_start, scene.frame_end = frames[0], frames[-1]
@@ -86,7 +84,6 @@ def main():
           f"{n_points:,} points, {len(frames)} frames, bpy {bpy.app.version_string}")
     print(f"  input (demo scan read + objects, not film work): {t_load:8.2f} s")
     print(f"  scene build (materials, points, lights, camera keys): {t_build:8.3f} s")
-    print(f"  first render (BVH build, not counted):        {t_warm:8.2f} s")
     print(f"  render (ours, sum of frames):                 {render:8.2f} s  ({render / len(frames):.2f} s/frame)")
     print(f"  frame I/O (rename, EXR header) + contact sheet: {io:8.3f} s")
     print(f"  other loop overhead (frame_set, claims):      {loop_overhead:8.3f} s")

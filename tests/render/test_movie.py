@@ -119,6 +119,31 @@ def test_missing_input_is_one_clear_line(tmp_path):
     assert r.stderr.strip().splitlines()[-1] == f"movie.py: error: {tmp_path / 'nope.ply'}: input not found"
 
 
+def load_movie_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("scanreel_movie", MOVIE)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_defaults_and_dashdash_parsing():
+    pytest.importorskip("bpy")
+    movie = load_movie_module()
+    assert movie.script_args(["movie.py", "--samples", "3"]) == ["--samples", "3"]
+    assert movie.script_args(["blender", "-b", "-P", "movie.py", "--", "--samples", "3"]) == ["--samples", "3"]
+    demo = movie.options_from_args(movie.build_parser().parse_args([]))
+    assert (demo.resolution, demo.samples, demo.mode, demo.format, demo.engine) == \
+        ((320, 180), 8, "mesh", "png", "CYCLES")
+    assert demo.output == ROOT / "out" / "film"
+    args = movie.build_parser().parse_args(["--input", "a.ptx", "--frames", "5-9", "--engine", "eevee",
+                                            "--resolution", "640x360", "--denoise", "--format", "EXR"])
+    opts = movie.options_from_args(args)
+    assert (opts.frames, opts.engine, opts.resolution, opts.denoise, opts.format, opts.mode, opts.samples) == \
+        ((5, 9), "EEVEE", (640, 360), True, "exr", "both", 64)
+
+
 # --------------------------------------------------------------------------- PNG frames
 
 @pytest.mark.smoke
@@ -162,6 +187,49 @@ def test_frames_chunk_and_points_mode(tmp_path, blend_points):
     assert px.mean() > 0.02 and px.std() > 0.01
 
 
+def test_workbench_preview(tmp_path, room_ply):
+    path = write_path(tmp_path / "wb.json", n_frames=2)
+    out = tmp_path / "film"
+    check(run_movie(["--input", room_ply, "--path", path, "--output", out, "--engine", "WORKBENCH",
+                     "--resolution", "48x27", "--no-contact-sheet"]))
+    for f in (1, 2):
+        px = png_pixels(out / "wb" / f"frame_{f:04d}.png")
+        assert px.mean() > 0.02 and px.std() > 0.01
+
+
+def test_scan_file_through_the_importer(tmp_path):
+    """A PTS scan goes through addon.formats.read and the importer's objects, rendered as points."""
+    from conftest import room_geometry
+
+    pos, _, cols = room_geometry(n=60)
+    rng = np.random.default_rng(2)
+    pts = tmp_path / "room.pts"
+    rows = [f"{p[0]:.4f} {p[1]:.4f} {p[2]:.4f} {rng.integers(-1500, 1500)} {c[0]} {c[1]} {c[2]}"
+            for p, c in zip(pos, cols)]
+    pts.write_text(f"{len(rows)}\n" + "\n".join(rows) + "\n")
+    path = write_path(tmp_path / "scan.json", n_frames=2)
+    out = tmp_path / "film"
+    r = check(run_movie(["--input", pts, "--path", path, "--output", out, "--mode", "points",
+                         "--no-contact-sheet"] + TINY))
+    assert re.search(r"read room\.pts: [\d,]+ points", r.stdout)
+    for f in (1, 2):
+        px = png_pixels(out / "scan" / f"frame_{f:04d}.png")
+        assert px.mean() > 0.02 and px.std() > 0.01
+
+
+def test_demo_chain_scan_mesh_simplify_render(tmp_path):
+    """The default pipeline on a small demo scan: simulate -> PTX -> import -> mesh -> simplify -> render."""
+    pytest.importorskip("addon.core.scanmesh")
+    out = tmp_path / "film"
+    r = check(run_movie(["--demo-points", "20000", "--path", ROOT / "camera_paths" / "aisle_walk.json",
+                         "--frames", "1-2", "--frame-step", "1", "--output", out, "--no-contact-sheet"] + TINY,
+                        env={"SCANREEL_CACHE": str(tmp_path / "cache")}, timeout=300))
+    assert "demo scan:" in r.stdout and "meshed theatre" in r.stdout and "simplified theatre" in r.stdout
+    for f in (1, 2):
+        px = png_pixels(out / "aisle_walk" / f"frame_{f:04d}.png")
+        assert px.mean() > 0.02 and px.std() > 0.01
+
+
 # --------------------------------------------------------------------------- EXR
 
 def expected_matrices(path_file, frame, width, height):
@@ -176,6 +244,7 @@ def expected_matrices(path_file, frame, width, height):
     return w2c, s.lens[0]
 
 
+@pytest.mark.smoke
 def test_exr_passes_and_camera_header(tmp_path, room_ply):
     OpenEXR = pytest.importorskip("OpenEXR")
     path = write_path(tmp_path / "exr.json", n_frames=2)
