@@ -360,7 +360,12 @@ def _insert_range(xy, start, stop, triangles, halfedges, state, merged_into):
 
 @njit(cache=True)
 def _compact(triangles, halfedges, n_tri, order):
-    """Drop ghost triangles; renumber vertices through ``order`` and twins to the kept set."""
+    """Drop ghost triangles in place; renumber vertices through ``order``, twins to the kept set.
+
+    Kept triangle t moves to slot new_id[t] <= t, so writing front to back never overwrites
+    an entry still to be read. Returns the number of kept triangles m: the result is
+    ``triangles[:3m]`` and ``halfedges[:3m]``.
+    """
     new_id = np.empty(n_tri, np.int32)
     m = 0
     for t in range(n_tri):
@@ -369,18 +374,16 @@ def _compact(triangles, halfedges, n_tri, order):
         else:
             new_id[t] = m
             m += 1
-    out_tri = np.empty((m, 3), np.int32)
-    out_he = np.empty(3 * m, np.int32)
     for t in range(n_tri):
         s = new_id[t]
         if s < 0:
             continue
         for k in range(3):
-            out_tri[s, k] = order[triangles[3 * t + k]]
+            triangles[3 * s + k] = order[triangles[3 * t + k]]
             f = halfedges[3 * t + k]
             g = new_id[f // 3]
-            out_he[3 * s + k] = -1 if g < 0 else 3 * g + f % 3
-    return out_tri, out_he
+            halfedges[3 * s + k] = -1 if g < 0 else 3 * g + f % 3
+    return m
 
 
 # --- public API -------------------------------------------------------------------------------------
@@ -462,7 +465,12 @@ def triangulate(points, *, return_index_map: bool = False, progress=None):
         if progress is not None:
             progress(stop / n)
     del xy
-    out_tri, out_he = _compact(triangles, halfedges, int(state[0]), order)
+    m = _compact(triangles, halfedges, int(state[0]), order)
+    # Shrink in place (realloc) rather than copy: no second set of arrays at the peak.
+    triangles.resize(3 * m, refcheck=False)
+    halfedges.resize(3 * m, refcheck=False)
+    out_tri = triangles.reshape(m, 3)
+    out_he = halfedges
     if not return_index_map:
         return out_tri, out_he
     index_map = np.arange(n, dtype=np.int32)
