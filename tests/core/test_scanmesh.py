@@ -99,7 +99,6 @@ def test_grid_room_full_turn_is_closed_except_elevation_limits():
     assert len(triangles) == 2 * (rows - 1) * cols            # every quad, seam included
     boundary = _boundary_edges(triangles)
     assert len(boundary) == 2 * cols                          # only the top and bottom rows
-    rows_of = birth // cols if False else None  # noqa: F841 (grid rows checked below)
     cell = scan_set.scans[0].grid_index[birth]
     edge_rows = {int(cell[v] // cols) for e in boundary for v in e}
     assert edge_rows == {0, rows - 1}
@@ -257,9 +256,12 @@ def test_stations_merge_with_attributes_following_birth():
     from_first = birth[triangles] < n_first
     assert (from_first.all(axis=1) | (~from_first).all(axis=1)).all()   # no cross-station triangle
     assert from_first.all(axis=1).any() and (~from_first).all(axis=1).any()
-    colors = both.colors[birth]
-    assert (colors == both.colors[birth]).all() and len(colors) == len(positions)
-    assert np.array_equal(both.intensity[birth], both.intensity[birth])
+    # attributes follow through birth_vertex back to each station's own arrays
+    assert (positions == both.positions[birth]).all()
+    mine = birth < n_first
+    assert (both.colors[birth[mine]] == first.colors[birth[mine]]).all()
+    assert (both.intensity[birth[~mine]] == second.intensity[birth[~mine] - n_first]).all()
+    assert (positions[~mine] == second.positions[birth[~mine] - n_first]).all()
 
 
 def test_progress_and_bad_input():
