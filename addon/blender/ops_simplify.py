@@ -137,7 +137,8 @@ def _apply(op, context):
         bpy.data.meshes.remove(old)  # no orphan left behind; Undo restores it
         mesh.name = name
     seconds = time.perf_counter() - op._started
-    note = f" ({op._simplifier.n_dropped} degenerate faces dropped)" if op._simplifier.n_dropped else ""
+    dropped = op._simplifier.n_dropped
+    note = f" ({dropped} degenerate faces dropped)" if dropped else ""
     if op._triangulated:
         note += " (polygons were triangulated first)"
     op.report({'INFO'}, f"{obj.name}: {op._n_before:,} -> {len(triangles):,} faces in "

@@ -70,7 +70,8 @@ def pump_scan():
     tris = np.r_[np.c_[a, b, d], np.c_[a, d, c]]
     tris = tris[(tris >= 0).all(axis=1)]
     p = positions[tris]
-    longest = np.max([np.linalg.norm(p[:, i] - p[:, (i + 1) % 3], axis=1) for i in range(3)], axis=0)
+    longest = np.max([np.linalg.norm(p[:, i] - p[:, (i + 1) % 3], axis=1) for i in range(3)],
+                     axis=0)
     tris = tris[longest < 5 * np.median(longest)]  # depth jumps are not surface
     used, inverse = np.unique(tris.ravel(), return_inverse=True)
     return positions[used], inverse.reshape(-1, 3).astype(np.int32)
@@ -81,7 +82,8 @@ def torus(nu=1000, nv=1000, R=1.0, r=0.3):
     v = np.linspace(0, 2 * np.pi, nv, endpoint=False)
     U, V = np.meshgrid(u, v, indexing="ij")
     rr = r * (1 + 0.1 * np.sin(5 * U) * np.cos(3 * V))
-    P = np.c_[((R + rr * np.cos(V)) * np.cos(U)).ravel(), ((R + rr * np.cos(V)) * np.sin(U)).ravel(),
+    P = np.c_[((R + rr * np.cos(V)) * np.cos(U)).ravel(),
+              ((R + rr * np.cos(V)) * np.sin(U)).ravel(),
               (rr * np.sin(V)).ravel()]
     i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
     a, b = i * nv + j, ((i + 1) % nu) * nv + j

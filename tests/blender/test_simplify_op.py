@@ -185,7 +185,8 @@ def test_modal_steps_then_finishes_and_cancel_keeps_mesh(clean_scene):
 
         op = fake_op()
         ops_simplify._prepare(op, bpy.context)
-        assert Op.modal(op, bpy.context, types.SimpleNamespace(type='MOUSEMOVE')) == {'PASS_THROUGH'}
+        move = types.SimpleNamespace(type='MOUSEMOVE')
+        assert Op.modal(op, bpy.context, move) == {'PASS_THROUGH'}
         results = []
         for _ in range(10_000):
             r = Op.modal(op, bpy.context, types.SimpleNamespace(type='TIMER'))

@@ -38,7 +38,8 @@ def torus(nu=48, nv=24, R=1.0, r=0.35):
     v = np.linspace(0, 2 * np.pi, nv, endpoint=False)
     U, V = np.meshgrid(u, v, indexing="ij")
     rr = r * (1 + 0.15 * np.sin(3 * U))
-    P = np.c_[((R + rr * np.cos(V)) * np.cos(U)).ravel(), ((R + rr * np.cos(V)) * np.sin(U)).ravel(),
+    P = np.c_[((R + rr * np.cos(V)) * np.cos(U)).ravel(),
+              ((R + rr * np.cos(V)) * np.sin(U)).ravel(),
               (rr * np.sin(V)).ravel()]
     i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
     a, b = i * nv + j, ((i + 1) % nu) * nv + j
@@ -276,7 +277,8 @@ def test_quadric_beats_melax_beats_random_on_a_smooth_surface():
     for seed in range(3):
         for method in METHODS:
             out_p, out_t, _ = simplify(P, T, target_ratio=0.1, method=method, seed=seed)
-            errors[method].append(mesh_distance(P, T, out_p, out_t, n_samples=20_000, seed=seed)["rms"])
+            d = mesh_distance(P, T, out_p, out_t, n_samples=20_000, seed=seed)
+            errors[method].append(d["rms"])
     mean = {m: float(np.mean(v)) for m, v in errors.items()}
     assert mean["quadric"] < 0.8 * mean["melax"]
     assert mean["melax"] < 0.5 * mean["random"]  # the goal: Melax at most half of random
