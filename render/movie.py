@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=_frames, metavar="A-B",
                    help="render only these frames (inclusive), e.g. to share a film between machines")
     p.add_argument("--quality", choices=("preview", "film", "final"),
-                   help="preset for resolution/samples/denoise: preview 320x180 8 spp every 3rd frame, film "
+                   help="preset for resolution/samples/denoise: preview 320x180 8 spp every 4th frame, film "
                         "1280x720 64 spp, final 1920x1080 128 spp denoised (default: preview with "
                         "no arguments, else film)")
     p.add_argument("--resolution", type=_resolution, metavar="WxH")
@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="Cycles sampling seed")
     p.add_argument("--bounces", type=int, metavar="N", help="Cycles max light bounces (default from --quality)")
     p.add_argument("--frame-step", type=_positive_int, metavar="N",
-                   help="render every N-th frame (default from --quality: preview 3, else 1)")
+                   help="render every N-th frame (default from --quality: preview 4, else 1)")
     p.add_argument("--demo-points", type=_positive_int, metavar="N",
                    help="points in the demo scan (default: the demo site's own)")
     p.add_argument("--simplify-ratio", type=float, default=0.25,

@@ -54,7 +54,7 @@ MODES = ("points", "mesh", "both")
 FRAME_EXT = {"png": ".png", "exr": ".exr", "mp4": ".png"}
 QUALITY = {
     # resolution, samples, denoise, max light bounces, frame step
-    "preview": ((320, 180), 8, False, 3, 3),
+    "preview": ((320, 180), 8, False, 3, 4),
     "film": ((1280, 720), 64, False, 6, 1),
     "final": ((1920, 1080), 128, True, 8, 1),
 }

@@ -6,7 +6,6 @@ resumes; two processes share one frame range without rendering a frame twice.
 """
 
 import json
-import math
 import re
 import signal
 import subprocess
