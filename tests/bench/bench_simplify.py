@@ -6,8 +6,8 @@ Run as a plain script (never in CI):
     .venv/bin/python tests/bench/bench_simplify.py --quick    # bunny and scan only
 
 Cases: the Stanford bunny (shared/data/stanford-bunny-mesh/bun_zipper.ply), the real pump scan
-(shared/data/e57-pump) grid-meshed here (``addon/core/scanmesh.py`` is used instead when it
-exists), and a 2 M-face bumpy torus; each to 10 % and 1 % of the faces. For every result: the
+(shared/data/e57-pump) meshed by ``addon.core.scanmesh.mesh_scan_set`` (grid-meshed here
+when that module is missing), and a 2 M-face bumpy torus; each to 10 % and 1 % of the faces. For every result: the
 symmetric Hausdorff and RMS distance to the input as a fraction of the bounding-box diagonal
 (``addon.core.mesh_distance``, the same sampling for every tool), faces and seconds. Peers:
 pymeshlab's quadric edge collapse, fast-simplification (FQMS) and Blender's Decimate modifier
@@ -58,9 +58,10 @@ def pump_scan():
     positions = scans.positions[scan.start:scan.stop]
     try:
         from addon.core import scanmesh  # the Delaunay issue's mesher, when it has landed
-        return scanmesh.mesh_scan(scans)[:2]
-    except (ImportError, AttributeError):
-        pass
+    except ImportError:
+        scanmesh = None
+    if scanmesh is not None:
+        return scanmesh.mesh_scan_set(scans)[:2]
     rows, cols = scan.grid_shape
     lookup = np.full(rows * cols, -1, np.int64)
     lookup[scan.grid_index] = np.arange(len(positions))
