@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from .delaunay import triangulate
 from .scanset import Scan, ScanSet
@@ -50,7 +51,6 @@ PROJECTIONS = ("auto", "spherical", "plane", "xy")
 #: filter: neighbouring beams are 1 step apart (grid diagonals 1.4); longer edges only appear
 #: where a Delaunay triangulation bridges an angular gap or the rim of the scanned region.
 MAX_BEAM_ANGLE_STEPS = 4.0
-_TRIANGLE_CHUNK = 1 << 21          # triangles per filtering block (bounded temporaries)
 
 
 def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: float | None = 8.0,
@@ -129,8 +129,12 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
     if len(triangles) == 0:
         where = scan_set.source or "scan"
         raise ValueError(f"{where}: no triangles: " + "; ".join(problems))
-    used, inverse = np.unique(triangles, return_inverse=True)
-    return (positions[used], inverse.reshape(-1, 3).astype(np.int32), used.astype(np.int32))
+    # keep the used points, in input order (O(n), no sort)
+    used_mask = np.zeros(len(positions), bool)
+    used_mask[triangles.ravel()] = True
+    used = np.flatnonzero(used_mask).astype(np.int32)
+    new_index = np.cumsum(used_mask, dtype=np.int64).astype(np.int32) - 1
+    return positions[used], new_index[triangles], used
 
 
 def mesh_station(points: np.ndarray, scan: Scan, projection: str = "auto",
@@ -159,23 +163,21 @@ def mesh_station(points: np.ndarray, scan: Scan, projection: str = "auto",
     elif projection == "spherical" and structured:
         method = "grid"
 
-    beams = points - origin
-    ranges = np.sqrt(np.einsum("ij,ij->i", beams, beams))
     if method == "grid":
-        triangles = grid_triangles(scan.grid_shape, scan.grid_index, points, beams @ rotation)
+        triangles = grid_triangles(scan.grid_shape, scan.grid_index, points, origin, rotation)
     elif method == "spherical":
+        beams = points - origin
+        ranges = np.sqrt(np.einsum("ij,ij->i", beams, beams))
         triangles = _spherical_triangles(beams @ rotation, ranges)
     elif method == "plane":
         triangles = _plane_triangles(points, origin)
     else:
         triangles = _triangulate_2d(points[:, :2])
     scanner_based = method in ("grid", "spherical")
-    triangles = filter_triangles(points, triangles, origin if scanner_based else None, ranges,
-                                 max_edge_factor if scanner_based else None,
-                                 max_incidence_deg if scanner_based else None, max_edge_length)
-    if scanner_based:
-        triangles = _face_scanner(points, triangles, origin)
-    return triangles
+    return filter_triangles(points, triangles, origin if scanner_based else None,
+                            max_edge_factor if scanner_based else None,
+                            max_incidence_deg if scanner_based else None, max_edge_length,
+                            face_origin=scanner_based)
 
 
 # --- domains -------------------------------------------------------------------------------------
@@ -235,7 +237,7 @@ def _emptiest_direction(directions: np.ndarray) -> np.ndarray:
 
 
 def grid_triangles(grid_shape, grid_index: np.ndarray, points: np.ndarray,
-                   local: np.ndarray | None = None) -> np.ndarray:
+                   origin: np.ndarray | None = None, rotation: np.ndarray | None = None) -> np.ndarray:
     """Triangles straight from a structured scan's row/column grid (vectorised, O(n)).
 
     Parameters
@@ -245,9 +247,9 @@ def grid_triangles(grid_shape, grid_index: np.ndarray, points: np.ndarray,
         Cell ``row * columns + column`` of each point (cells without a return are absent).
     points : (k, 3) float64
         The station's points (any frame): used to pick the shorter diagonal of each quad.
-    local : (k, 3) float64 or None
-        Beam vectors in the station frame. When given and the columns cover a full turn,
-        the last column is joined to the first.
+    origin, rotation : (3,), (3, 3) float64 or None
+        Station origin and local -> common rotation. When given and the columns cover a
+        full turn of azimuth, the last column is joined to the first.
 
     Returns
     -------
@@ -261,51 +263,68 @@ def grid_triangles(grid_shape, grid_index: np.ndarray, points: np.ndarray,
         raise ValueError(f"grid_index has {len(grid_index)} cells for {len(points)} points")
     if len(grid_index) and (grid_index.min() < 0 or grid_index.max() >= rows * cols):
         raise ValueError(f"grid_index outside the {rows} x {cols} grid")
-    image = np.full(rows * cols, -1, np.int64)
-    image[grid_index] = np.arange(len(grid_index))
+    image = np.full(rows * cols, -1, np.int32)
+    image[grid_index] = np.arange(len(grid_index), dtype=np.int32)
     image = image.reshape(rows, cols)
-    if local is not None and cols > 2 and _columns_wrap(image, local):
+    if origin is not None and rotation is not None and cols > 2 and \
+            _columns_wrap(image, points, origin, rotation):
         image = np.hstack([image, image[:, :1]])
     if image.shape[0] < 2 or image.shape[1] < 2:
         return np.zeros((0, 3), np.int64)
-    a = image[:-1, :-1].ravel()
-    b = image[:-1, 1:].ravel()
-    c = image[1:, :-1].ravel()
-    d = image[1:, 1:].ravel()
-    present = (a >= 0).astype(np.int8) + (b >= 0) + (c >= 0) + (d >= 0)
     out = []
-    full = np.flatnonzero(present == 4)
-    if len(full):
-        fa, fb, fc, fd = a[full], b[full], c[full], d[full]
-        ad = _sq_dist(points, fa, fd) <= _sq_dist(points, fb, fc)
-        # quad   c---d     split a-d: (a, b, d) (a, d, c);  split b-c: (a, b, c) (b, d, c)
-        #        |   |
-        #        a---b
-        out.append(np.where(ad[:, None], np.column_stack([fa, fb, fd]), np.column_stack([fa, fb, fc])))
-        out.append(np.where(ad[:, None], np.column_stack([fa, fd, fc]), np.column_stack([fb, fd, fc])))
-    three = np.flatnonzero(present == 3)
-    if len(three):
-        ta, tb, tc, td = a[three], b[three], c[three], d[three]
-        # the corner missing decides which triangle is left: missing a -> (b, d, c), etc.
-        tri = np.column_stack([ta, tb, td])                         # missing c
-        tri = np.where((td < 0)[:, None], np.column_stack([ta, tb, tc]), tri)
-        tri = np.where((tb < 0)[:, None], np.column_stack([ta, td, tc]), tri)
-        tri = np.where((ta < 0)[:, None], np.column_stack([tb, td, tc]), tri)
-        out.append(tri)
+    # blocks of rows keep the temporaries small on 10^7-point scans
+    block = max(1, (1 << 20) // image.shape[1])
+    for r0 in range(0, image.shape[0] - 1, block):
+        sub = image[r0:r0 + block + 1]
+        out.extend(_quad_triangles(sub[:-1, :-1].ravel(), sub[:-1, 1:].ravel(),
+                                   sub[1:, :-1].ravel(), sub[1:, 1:].ravel(), points))
+    out = [t for t in out if len(t)]
     if not out:
         return np.zeros((0, 3), np.int64)
-    return np.concatenate(out)
+    return np.concatenate(out).astype(np.int64)
 
 
-def _columns_wrap(image: np.ndarray, local: np.ndarray) -> bool:
+def _quad_triangles(a, b, c, d, points):
+    """Triangles of the quads with corners a (row, col), b (row, col+1), c (row+1, col), d.
+
+    ::
+
+        c---d     4 returns, split a-d: (a, b, d) (a, d, c); split b-c: (a, b, c) (b, d, c)
+        |   |     3 returns: the triangle of the three present corners
+        a---b
+    """
+    present = (a >= 0).astype(np.int8) + (b >= 0) + (c >= 0) + (d >= 0)
+    full = np.flatnonzero(present == 4)
+    fa, fb, fc, fd = a[full], b[full], c[full], d[full]
+    ad = _sq_dist(points, fa, fd) <= _sq_dist(points, fb, fc)
+    first = np.empty((len(full), 3), np.int32)
+    first[:, 0] = fa
+    first[:, 1] = fb
+    first[:, 2] = np.where(ad, fd, fc)
+    second = np.empty((len(full), 3), np.int32)
+    second[:, 0] = np.where(ad, fa, fb)
+    second[:, 1] = fd
+    second[:, 2] = fc
+    three = np.flatnonzero(present == 3)
+    ta, tb, tc, td = a[three], b[three], c[three], d[three]
+    tri = np.empty((len(three), 3), np.int32)
+    # missing a -> (b, d, c); b -> (a, d, c); c -> (a, b, d); d -> (a, b, c)
+    tri[:, 0] = np.where(ta < 0, tb, ta)
+    tri[:, 1] = np.where(ta < 0, td, np.where(tb < 0, td, tb))
+    tri[:, 2] = np.where(td < 0, tc, np.where(tc < 0, td, tc))
+    return first, second, tri
+
+
+def _columns_wrap(image: np.ndarray, points: np.ndarray, origin: np.ndarray,
+                  rotation: np.ndarray) -> bool:
     """Do the columns cover a full turn (the last one next to the first)?"""
     rows, cols = image.shape
-    # mean azimuth of a few columns from the points that exist in them
+
     def column_azimuth(j):
         idx = image[:, j][image[:, j] >= 0]
         if len(idx) == 0:
             return None
-        v = local[idx]
+        v = (points[idx] - origin) @ rotation        # beams in the station frame
         return math.atan2(float(v[:, 1].sum()), float(v[:, 0].sum()))
 
     first, second, last = column_azimuth(0), column_azimuth(1), column_azimuth(cols - 1)
@@ -341,17 +360,31 @@ def angular_step(beams: np.ndarray, triangles: np.ndarray, sample: int = 200_000
 
 
 def filter_triangles(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray | None,
-                     ranges: np.ndarray | None, max_edge_factor: float | None,
-                     max_incidence_deg: float | None, max_edge_length: float | None) -> np.ndarray:
+                     max_edge_factor: float | None, max_incidence_deg: float | None,
+                     max_edge_length: float | None, face_origin: bool = False) -> np.ndarray:
     """Keep the triangles the scanner saw as surface (see the module docstring).
 
-    points : (k, 3) float64; triangles : (m, 3) int; origin : (3,) scanner position or None
-    (then only ``max_edge_length`` applies); ranges : (k,) distance of each point to origin.
-    Returns the kept rows of ``triangles``, in order. Degenerate triangles are always dropped.
+    Parameters
+    ----------
+    points : (k, 3) float64
+    triangles : (m, 3) int
+    origin : (3,) float64 or None
+        Scanner position; None applies ``max_edge_length`` only.
+    max_edge_factor, max_incidence_deg, max_edge_length : float or None
+        As in :func:`mesh_scan_set`.
+    face_origin : bool
+        Also reorder corners so every kept normal points towards ``origin``.
+
+    Returns
+    -------
+    (m', 3) int64
+        The kept rows of ``triangles``, in order (a new array). Degenerate triangles are
+        always dropped.
     """
-    triangles = np.asarray(triangles, dtype=np.int64)
+    triangles = np.array(triangles, dtype=np.int64, copy=True).reshape(-1, 3)
     if len(triangles) == 0:
         return triangles
+    points = np.ascontiguousarray(points, dtype=np.float64)
     use_edge = origin is not None and max_edge_factor is not None and max_edge_factor > 0
     use_incidence = origin is not None and max_incidence_deg is not None and max_incidence_deg < 90
     limit_factor = chord_limit = 0.0
@@ -360,45 +393,65 @@ def filter_triangles(points: np.ndarray, triangles: np.ndarray, origin: np.ndarr
         limit_factor = max_edge_factor * step
         chord_limit = 2.0 * math.sin(min(math.pi, MAX_BEAM_ANGLE_STEPS * step) / 2.0)
     cos_limit = math.cos(math.radians(max_incidence_deg)) if use_incidence else 0.0
-    keep = np.empty(len(triangles), bool)
-    for start in range(0, len(triangles), _TRIANGLE_CHUNK):
-        tri = triangles[start:start + _TRIANGLE_CHUNK]
-        p0, p1, p2 = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
-        e01, e12, e20 = p1 - p0, p2 - p1, p0 - p2
-        normal = np.cross(e01, -e20)
-        area2 = np.einsum("ij,ij->i", normal, normal)
-        ok = area2 > 0
-        lengths = None
-        if use_edge or max_edge_length is not None:
-            lengths = np.sqrt(np.stack([np.einsum("ij,ij->i", e, e) for e in (e01, e12, e20)], axis=1))
-        if use_edge:
-            r = ranges[tri]
-            nearer = np.minimum(r, r[:, [1, 2, 0]])     # per edge: the nearer end point
-            ok &= (lengths <= limit_factor * nearer).all(axis=1)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                units = [(p - origin) / r[:, k, None] for k, p in enumerate((p0, p1, p2))]
-            chords = np.stack([np.linalg.norm(units[k] - units[(k + 1) % 3], axis=1) for k in range(3)], axis=1)
-            ok &= (chords <= chord_limit).all(axis=1)
-        if max_edge_length is not None:
-            ok &= (lengths <= max_edge_length).all(axis=1)
-        if use_incidence:
-            beam = (p0 + p1 + p2) / 3.0 - origin
-            dot = np.abs(np.einsum("ij,ij->i", normal, beam))
-            beam_sq = np.einsum("ij,ij->i", beam, beam)
-            ok &= dot >= cos_limit * np.sqrt(area2 * beam_sq)
-        keep[start:start + len(tri)] = ok
+    o = np.zeros(3) if origin is None else np.asarray(origin, dtype=np.float64)
+    keep = _filter_kernel(points, o, triangles, use_edge, limit_factor, chord_limit, use_incidence,
+                          cos_limit, -1.0 if max_edge_length is None else float(max_edge_length),
+                          face_origin and origin is not None)
     return triangles[keep]
 
 
-def _face_scanner(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """Reorder corners so every normal points towards the scanner (the side it saw)."""
-    if len(triangles) == 0:
-        return triangles
-    triangles = triangles.copy()
-    for start in range(0, len(triangles), _TRIANGLE_CHUNK):
-        tri = triangles[start:start + _TRIANGLE_CHUNK]
-        p0 = points[tri[:, 0]]
-        normal = np.cross(points[tri[:, 1]] - p0, points[tri[:, 2]] - p0)
-        away = np.einsum("ij,ij->i", normal, p0 - origin) > 0
-        tri[away] = tri[away][:, [0, 2, 1]]
-    return triangles
+@njit(cache=True)
+def _filter_kernel(points, origin, triangles, use_edge, limit_factor, chord_limit, use_incidence,
+                   cos_limit, max_length, face_origin):
+    """One pass over the triangles: the tests of :func:`filter_triangles`, no temporaries.
+
+    Reorders the corners of ``triangles`` in place when ``face_origin``; returns keep (m,) bool.
+    """
+    m = len(triangles)
+    keep = np.empty(m, np.bool_)
+    p = np.empty((3, 3))
+    u = np.empty((3, 3))
+    r = np.empty(3)
+    for t in range(m):
+        for c in range(3):
+            v = triangles[t, c]
+            rr = 0.0
+            for d in range(3):
+                p[c, d] = points[v, d]
+                u[c, d] = points[v, d] - origin[d]
+                rr += u[c, d] * u[c, d]
+            r[c] = math.sqrt(rr)
+        ax, ay, az = p[1, 0] - p[0, 0], p[1, 1] - p[0, 1], p[1, 2] - p[0, 2]
+        bx, by, bz = p[2, 0] - p[0, 0], p[2, 1] - p[0, 1], p[2, 2] - p[0, 2]
+        nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+        area2 = nx * nx + ny * ny + nz * nz
+        ok = area2 > 0.0
+        if ok and (use_edge or max_length >= 0.0):
+            for c in range(3):
+                c2 = (c + 1) % 3
+                length = math.sqrt((p[c2, 0] - p[c, 0]) ** 2 + (p[c2, 1] - p[c, 1]) ** 2
+                                   + (p[c2, 2] - p[c, 2]) ** 2)
+                if max_length >= 0.0 and length > max_length:
+                    ok = False
+                if use_edge:
+                    if length > limit_factor * min(r[c], r[c2]):
+                        ok = False
+                    elif r[c] > 0.0 and r[c2] > 0.0:
+                        chord = math.sqrt((u[c2, 0] / r[c2] - u[c, 0] / r[c]) ** 2
+                                          + (u[c2, 1] / r[c2] - u[c, 1] / r[c]) ** 2
+                                          + (u[c2, 2] / r[c2] - u[c, 2] / r[c]) ** 2)
+                        if chord > chord_limit:
+                            ok = False
+        if ok and use_incidence:
+            cx = (u[0, 0] + u[1, 0] + u[2, 0]) / 3.0
+            cy = (u[0, 1] + u[1, 1] + u[2, 1]) / 3.0
+            cz = (u[0, 2] + u[1, 2] + u[2, 2]) / 3.0
+            dot = abs(nx * cx + ny * cy + nz * cz)
+            if dot < cos_limit * math.sqrt(area2 * (cx * cx + cy * cy + cz * cz)):
+                ok = False
+        if ok and face_origin and nx * u[0, 0] + ny * u[0, 1] + nz * u[0, 2] > 0.0:
+            v = triangles[t, 1]
+            triangles[t, 1] = triangles[t, 2]
+            triangles[t, 2] = v
+        keep[t] = ok
+    return keep
