@@ -404,9 +404,9 @@ def triangulate(points, *, return_index_map: bool = False, progress=None):
     Returns
     -------
     triangles : (m, 3) int32
-        Indices into ``points``, counter-clockwise (positive orient2d). For unique points
-        in general position m = 2n - h - 2 (h: hull vertices, collinear hull points
-        included, as every input point is a vertex).
+        Indices into ``points``, counter-clockwise (positive orient2d), none degenerate.
+        m = 2n - h - 2 for n distinct points, h of them on the hull boundary (collinear
+        boundary points included: every distinct input point is a vertex).
     halfedges : (3m,) int32
         Twin of half-edge ``e`` (from ``triangles.flat[e]`` to the next corner of triangle
         ``e // 3``), or -1 on the convex hull.

@@ -12,8 +12,8 @@ below about 1e-75) or overflow (coordinates above about 1e75). No rescaling is a
 on the caller's doubles, which is what the Delaunay tests check with rational arithmetic.
 
 All functions are numba ``@njit`` kernels, callable from Python and from other kernels
-(``addon.core.delaunay`` calls them in its insertion loop; LLVM inlines them, numba's IR-level
-inline="always" measured slower).
+(``addon.core.delaunay`` calls them in its insertion loop; numba's IR-level inline="always"
+measured no faster there, and slower on the whole kernel).
 
 References
 ----------
