@@ -11,6 +11,11 @@ OPERATORS = [
     "EXPORT_SCENE_OT_scanreel_points",
     "OBJECT_OT_scanreel_triangulate",
     "OBJECT_OT_scanreel_simplify",
+    "OBJECT_OT_scanreel_camera_path_load",
+    "OBJECT_OT_scanreel_camera_path_export",
+    "RENDER_OT_scanreel_film_setup",
+    "RENDER_OT_scanreel_film_render",
+    "IMPORT_SCENE_FH_scanreel_points",
 ]
 PANELS = [
     "VIEW3D_PT_scanreel",
