@@ -12,7 +12,7 @@ BLENDER_EXT = $(shell $(PY) -c "import bpy, os; print(os.path.join(bpy.utils.sys
 .PHONY: film test test-core test-blender test-42 system venv venv42 venv-bench wheels extension bench clean
 
 film: system venv
-	$(PY) render/movie.py
+	$(PY) render/movie.py --format mp4
 
 test: system venv venv42 wheels
 	$(PY) -m pytest -q --no-bpy tests/core tests/formats

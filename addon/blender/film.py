@@ -925,7 +925,8 @@ def contact_sheet(paths, out_path: Path, columns: int = 6, thumb_width: int = 16
 
 def encode_mp4(frame_paths, out_path: Path, fps: float = 24.0) -> Path:
     """Assemble PNG frames into an H.264 MP4 with Blender's FFMPEG (through a temporary
-    sequencer scene, removed afterwards)."""
+    sequencer scene, removed afterwards). Frames may come from several folders (the shots of a
+    film): each run of frames from one folder becomes one image strip, played one after another."""
     frame_paths = [Path(p) for p in frame_paths]
     if not frame_paths:
         raise FilmError("no frames to encode")
@@ -940,13 +941,22 @@ def encode_mp4(frame_paths, out_path: Path, fps: float = 24.0) -> Path:
     try:
         se = sc.sequence_editor_create()
         strips = se.strips if hasattr(se, "strips") else se.sequences
-        try:
-            strip = strips.new_image("frames", str(frame_paths[0]), 1, 1, fit_method='FIT')
-        except TypeError:
-            strip = strips.new_image("frames", str(frame_paths[0]), 1, 1)
-        for p in frame_paths[1:]:
-            strip.elements.append(p.name)
-        strip.directory = str(frame_paths[0].parent) + os.sep
+        runs = []                       # consecutive frames that share a folder
+        for p in frame_paths:
+            if runs and runs[-1][0].parent == p.parent:
+                runs[-1].append(p)
+            else:
+                runs.append([p])
+        start = 1
+        for k, run in enumerate(runs):
+            try:
+                strip = strips.new_image(f"frames{k}", str(run[0]), 1, start, fit_method='FIT')
+            except TypeError:
+                strip = strips.new_image(f"frames{k}", str(run[0]), 1, start)
+            for p in run[1:]:
+                strip.elements.append(p.name)
+            strip.directory = str(run[0].parent) + os.sep
+            start += len(run)
         sc.frame_start, sc.frame_end = 1, len(frame_paths)
         r = sc.render
         # H.264 (yuv420p) needs even sizes: round down and let the strip fit.
@@ -1243,6 +1253,23 @@ class FilmResult:
         return sum(r.io_seconds for r in self.reports)
 
 
+def _encode_whole_film(reports, camera_paths, step: int, out_path: Path, progress=print) -> Path | None:
+    """Join the shots' frames, in path order, into one MP4 once every shot's movie exists."""
+    if not all(r.movie for r in reports):
+        progress(f"{out_path.name}: not written, some shots are incomplete")
+        return None
+    rates = {p.fps for p in camera_paths}
+    if len(rates) > 1:
+        progress(f"{out_path.name}: not written, the shots have different frame rates {sorted(rates)}")
+        return None
+    frames = []
+    for report, path in zip(reports, camera_paths):
+        first, last = path.frame_range
+        frames += [frame_path(report.out_dir, f, "mp4") for f in range(first, last + 1, step)]
+    progress(f"encoding {out_path.name} ({len(frames)} frames from {len(reports)} shots)")
+    return encode_mp4(frames, out_path, rates.pop() / step)
+
+
 def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_points=None,
              target_ratio: float = 0.25) -> FilmResult:
     """The whole film: load inputs (or the demo site), dress the scene, render every shot.
@@ -1286,6 +1313,9 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
         report = render_shot(scene, path, options, Path(options.output) / pf.stem, progress)
         write_json(report.out_dir / "film.json", film_metadata(report, path, options))
         reports.append(report)
+    if options.format == "mp4" and len(reports) > 1:
+        _encode_whole_film(reports, [path for _, path in paths], options.frame_step,
+                           Path(options.output) / "film.mp4", progress)
     total = time.perf_counter() - t_all
     n_rendered = sum(len(r.rendered) for r in reports)
     n_skipped = sum(len(r.skipped) for r in reports)

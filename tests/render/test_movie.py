@@ -302,6 +302,21 @@ def test_mp4(tmp_path, room_ply):
     assert not list((out / "mov").glob(".mp4-*"))
 
 
+def test_mp4_joins_the_shots_into_one_film(tmp_path, room_ply, blender):
+    first = write_path(tmp_path / "first.json", n_frames=3)
+    second = write_path(tmp_path / "second.json", n_frames=2)
+    out = tmp_path / "film"
+    r = check(run_movie(["--input", room_ply, "--path", first, second, "--output", out,
+                         "--format", "mp4"] + TINY))
+    assert (out / "first" / "first.mp4").is_file() and (out / "second" / "second.mp4").is_file()
+    assert "encoding film.mp4 (5 frames from 2 shots)" in r.stdout
+    clip = blender.data.movieclips.load(str(out / "film.mp4"))
+    try:
+        assert clip.frame_duration == 5 and tuple(clip.size) == (48, 26)   # H.264 needs even sizes
+    finally:
+        blender.data.movieclips.remove(clip)
+
+
 # --------------------------------------------------------------------------- resume and sharing
 
 def _start(args):
