@@ -336,6 +336,42 @@ def _in_circle_exact_differences(adx, ady, bdx, bdy, cdx, cdy):
     return np.sign(w[208 + k - 1])
 
 
+@njit(cache=True)
+def _in_circle_short(adx, ady, bdx, bdy, cdx, cdy):
+    """Exact sign of the in-circle determinant when plain floats compute it without error.
+
+    The six (exact) differences are checked to have at most 26 significant bits (Dekker's
+    split leaves no low half), so their pairwise products are exact doubles; every later
+    sum and product is checked with an error-free transformation to have no rounding error.
+    Then the float determinant *is* the exact one. Integer and dyadic grids (every cell
+    exactly cocircular, the common case behind the filter's failures) end here with about
+    150 flops and no allocation. Returns 2.0 when any step rounds: the caller then takes the
+    expansion path.
+    """
+    for v in (adx, ady, bdx, bdy, cdx, cdy):
+        if _split(v)[1] != 0.0:
+            return 2.0
+    # 26 + 26 significant bits: these products are exact
+    c1, t1 = _two_diff(bdx * cdy, cdx * bdy)
+    c2, t2 = _two_diff(cdx * ady, adx * cdy)
+    c3, t3 = _two_diff(adx * bdy, bdx * ady)
+    l1, u1 = _two_sum(adx * adx, ady * ady)
+    l2, u2 = _two_sum(bdx * bdx, bdy * bdy)
+    l3, u3 = _two_sum(cdx * cdx, cdy * cdy)
+    if t1 != 0.0 or t2 != 0.0 or t3 != 0.0 or u1 != 0.0 or u2 != 0.0 or u3 != 0.0:
+        return 2.0
+    p1, q1 = _two_product(l1, c1)
+    p2, q2 = _two_product(l2, c2)
+    p3, q3 = _two_product(l3, c3)
+    if q1 != 0.0 or q2 != 0.0 or q3 != 0.0:
+        return 2.0
+    s12, r1 = _two_sum(p1, p2)
+    det, r2 = _two_sum(s12, p3)
+    if r1 != 0.0 or r2 != 0.0:
+        return 2.0
+    return np.sign(det)
+
+
 # --- exact fallbacks ----------------------------------------------------------------------------
 
 @njit(cache=True)
@@ -389,6 +425,9 @@ def in_circle_exact(ax, ay, bx, by, cx, cy, dx, dy):
     cdy, cdy_t = _two_diff(cy, dy)
     if (adx_t == 0.0 and ady_t == 0.0 and bdx_t == 0.0 and bdy_t == 0.0 and cdx_t == 0.0
             and cdy_t == 0.0):
+        s = _in_circle_short(adx, ady, bdx, bdy, cdx, cdy)
+        if s != 2.0:
+            return s
         return _in_circle_exact_differences(adx, ady, bdx, bdy, cdx, cdy)
     return _in_circle_exact_general(ax, ay, bx, by, cx, cy, dx, dy)
 

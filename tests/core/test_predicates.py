@@ -100,3 +100,27 @@ def test_tiny_and_huge_scales(scale):
         a, b, c, d = (tuple(p) for p in pts)
         assert sign(orient2d(*a, *b, *c)) == exact_orient(a, b, c)
         assert sign(in_circle(*a, *b, *c, *d)) == exact_in_circle(a, b, c, d)
+
+
+def test_short_in_circle_path_is_exact_or_declines():
+    # The allocation-free path for short differences must either give the exact sign or
+    # decline (2.0); integer grids must be decided there, wide significands must decline.
+    from addon.core.predicates import _in_circle_short
+
+    rng = np.random.default_rng(5)
+    decided = declined = 0
+    for bits in (3, 12, 20, 26, 27, 40):
+        for _ in range(150):
+            pts = rng.integers(-(1 << bits), 1 << bits, size=(4, 2)).astype(float)
+            a, b, c, d = (tuple(p) for p in pts)
+            s = _in_circle_short(a[0] - d[0], a[1] - d[1], b[0] - d[0], b[1] - d[1],
+                                 c[0] - d[0], c[1] - d[1])
+            if s == 2.0:
+                declined += 1
+            else:
+                decided += 1
+                assert sign(s) == exact_in_circle(a, b, c, d)
+            assert sign(in_circle(*a, *b, *c, *d)) == exact_in_circle(a, b, c, d)
+    assert decided > 0 and declined > 0
+    # every cell of an integer grid is decided (as exactly cocircular) without expansions
+    assert _in_circle_short(1.0, 0.0, 1.0, 1.0, 0.0, 1.0) == 0.0
