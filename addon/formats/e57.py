@@ -64,7 +64,9 @@ def read_e57(path, *, scans=None, **_ignored) -> ScanSet:
         e57 = pye57.E57(path)
         count = e57.scan_count
     except Exception as exc:
-        raise ScanFormatError(path, f"not a readable E57 file ({exc})") from None
+        # libE57 appends pages of debug context; its first line is the reason.
+        reason = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), type(exc).__name__)
+        raise ScanFormatError(path, f"not a readable E57 file: {reason}") from None
     indices = range(count) if scans is None else scans
     positions, colors, intensities, records = [], [], [], []
     cursor = 0

@@ -220,8 +220,9 @@ def test_unreadable_e57(tmp_path, shared_data):
         read(tmp_path / "bad.e57")
     data = (shared_data / "e57-pump" / "pumpAVisualReferenceImage.e57").read_bytes()
     (tmp_path / "cut.e57").write_bytes(data[:100000])
-    with pytest.raises(ScanFormatError, match="cut.e57"):
+    with pytest.raises(ScanFormatError, match="cut.e57") as err:
         read(tmp_path / "cut.e57")
+    assert "\n" not in str(err.value)  # one line, not libE57's pages of debug context
 
 
 def test_filters(tmp_path):
