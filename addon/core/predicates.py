@@ -391,6 +391,11 @@ def orient2d_exact(ax, ay, bx, by, cx, cy):
     bcx, bcx_t = _two_diff(bx, cx)
     bcy, bcy_t = _two_diff(by, cy)
     if acx_t == 0.0 and acy_t == 0.0 and bcx_t == 0.0 and bcy_t == 0.0:
+        if (_split(acx)[1] == 0.0 and _split(acy)[1] == 0.0 and _split(bcx)[1] == 0.0
+                and _split(bcy)[1] == 0.0):
+            # at most 26 significant bits each: both products are exact, and a rounded
+            # difference of two doubles has the sign of the exact one
+            return np.sign(acx * bcy - acy * bcx)
         l1, l0 = _two_product(acx, bcy)
         r1, r0 = _two_product(acy, bcx)
         return _two_two_diff_sign(l1, l0, r1, r0)

@@ -121,6 +121,7 @@ def test_short_in_circle_path_is_exact_or_declines():
                 decided += 1
                 assert sign(s) == exact_in_circle(a, b, c, d)
             assert sign(in_circle(*a, *b, *c, *d)) == exact_in_circle(a, b, c, d)
+            assert sign(orient2d_exact(*a, *b, *c)) == exact_orient(a, b, c)
     assert decided > 0 and declined > 0
     # every cell of an integer grid is decided (as exactly cocircular) without expansions
     assert _in_circle_short(1.0, 0.0, 1.0, 1.0, 0.0, 1.0) == 0.0
