@@ -995,30 +995,45 @@ def encode_mp4(frame_paths, out_path: Path, fps: float = 24.0) -> Path:
 
 # --------------------------------------------------------------------------- one shot
 
-def render_shot(scene, path: cpath.CameraPath, options: FilmOptions, out_dir: Path,
-                progress=print) -> FilmReport:
-    """Render one camera path's frames (within ``options.frames``), then the contact sheet and
-    (for ``mp4``, once every frame of the path exists) the movie."""
+def shot_frames(path: cpath.CameraPath, options: FilmOptions) -> list[int]:
+    """The frames of ``path`` to render: every ``frame_step``-th from its first frame, within
+    ``options.frames``."""
     start, end = path.frame_range
     if options.frames is not None:
         start, end = max(start, options.frames[0]), min(end, options.frames[1])
         if end < start:
             raise FilmError(f"--frames {options.frames[0]}-{options.frames[1]} is outside the path's "
                             f"frames {path.frame_range[0]}-{path.frame_range[1]}")
-    step = options.frame_step
-    report = render_frames(scene, out_dir, range(start, end + 1, step), options.format, progress)
-    t0 = time.perf_counter()
+    # Stay on the path's own frame grid so chunks and the movie agree on which frames exist.
+    first = path.frame_range[0]
+    return [f for f in range(first, end + 1, options.frame_step) if f >= start]
+
+
+def finish_shot(path: cpath.CameraPath, options: FilmOptions, out_dir: Path, rendered_any: bool,
+                progress=print) -> tuple[Path | None, Path | None]:
+    """After a shot's frames: the contact sheet (when something new was rendered) and, for
+    ``mp4``, the movie once every frame of the path exists. Returns (contact sheet, movie)."""
     first, last = path.frame_range
+    step = options.frame_step
     all_frames = [frame_path(out_dir, f, options.format) for f in range(first, last + 1, step)]
-    if options.contact_sheet and report.rendered:
-        report.contact_sheet = contact_sheet(all_frames, out_dir / "contact_sheet.png")
+    sheet = movie = None
+    if options.contact_sheet and rendered_any:
+        sheet = contact_sheet(all_frames, out_dir / "contact_sheet.png")
     if options.format == "mp4" and all(is_complete(p) for p in all_frames):
         movie = out_dir / f"{out_dir.name}.mp4"
-        if report.rendered or not movie.is_file():
+        if rendered_any or not movie.is_file():
             progress(f"encoding {movie.name} ({len(all_frames)} frames, FFMPEG H.264)")
-            report.movie = encode_mp4(all_frames, movie, path.fps / step)
-        else:
-            report.movie = movie
+            encode_mp4(all_frames, movie, path.fps / step)
+    return sheet, movie
+
+
+def render_shot(scene, path: cpath.CameraPath, options: FilmOptions, out_dir: Path,
+                progress=print) -> FilmReport:
+    """Render one camera path's frames (within ``options.frames``), then the contact sheet and
+    (for ``mp4``, once every frame of the path exists) the movie."""
+    report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress)
+    t0 = time.perf_counter()
+    report.contact_sheet, report.movie = finish_shot(path, options, out_dir, bool(report.rendered), progress)
     report.io_seconds += time.perf_counter() - t0
     rendered = report.seconds.values()
     mean = (sum(rendered) / len(report.seconds)) if report.seconds else 0.0

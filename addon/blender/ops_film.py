@@ -193,11 +193,13 @@ class RENDER_OT_scanreel_film_setup(bpy.types.Operator):
 
 
 class RENDER_OT_scanreel_film_render(bpy.types.Operator):
-    """Render the film's frames (resumable: finished frames are skipped)"""
+    """Render the film's frames (resumable: finished frames are skipped; Esc stops between frames)"""
 
     bl_idname = "render.scanreel_film_render"
     bl_label = "Render Film"
     bl_options = {'REGISTER'}
+
+    _timer = None
 
     @classmethod
     def poll(cls, context):
@@ -206,7 +208,8 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
             return False
         return True
 
-    def execute(self, context):
+    def _plan(self, context):
+        """Read the settings into (path, options, out_dir, frames); raises ValueError."""
         from pathlib import Path
 
         from ..core import camera_path as cpath
@@ -215,19 +218,25 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
         scene = context.scene
         settings = scene.scanreel.film
         options = options_from_settings(settings, scene)
+        options.validate()
+        if settings.camera_path:
+            path = cpath.read_path(bpy.path.abspath(settings.camera_path))
+        else:
+            path = cpath.CameraPath(keyframes=[], frame_start=scene.frame_start, frame_end=scene.frame_end,
+                                    fps=scene.render.fps / scene.render.fps_base)
+        film.configure_render(scene, options, path.fps)
+        return path, options, Path(options.output), film.shot_frames(path, options)
+
+    def execute(self, context):
+        """Synchronous: scripts and background mode (where modal operators never run)."""
+        from . import film
+
         try:
-            options.validate()
-            if settings.camera_path:
-                path = cpath.read_path(bpy.path.abspath(settings.camera_path))
-            else:
-                path = cpath.CameraPath(keyframes=[], frame_start=scene.frame_start, frame_end=scene.frame_end,
-                                        fps=scene.render.fps / scene.render.fps_base)
-            film.configure_render(scene, options, path.fps)
+            path, options, out_dir, _ = self._plan(context)
             wm = context.window_manager
-            start, end = path.frame_range
-            wm.progress_begin(start, end)
+            wm.progress_begin(*path.frame_range)
             try:
-                report = film.render_shot(scene, path, options, Path(options.output),
+                report = film.render_shot(context.scene, path, options, out_dir,
                                           progress=lambda s: (print(s), self.report({'INFO'}, s)))
             finally:
                 wm.progress_end()
@@ -237,6 +246,65 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
         self.report({'INFO'}, f"{len(report.rendered)} frames rendered, {len(report.skipped)} skipped "
                               f"into {options.output}")
         return {'FINISHED'}
+
+    def invoke(self, context, event):
+        """From the UI: one frame per timer tick, so the progress bar moves and Esc can stop it."""
+        if bpy.app.background:
+            return self.execute(context)
+        try:
+            self._path, self._options, self._out_dir, frames = self._plan(context)
+        except ValueError as exc:
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self._todo = list(frames)
+        self._n_frames = len(frames)
+        self._rendered = []
+        wm = context.window_manager
+        wm.progress_begin(0, max(1, self._n_frames))
+        self._timer = wm.event_timer_add(0.05, window=context.window)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        from . import film
+
+        if event.type == 'ESC':
+            self._end(context)
+            self.report({'WARNING'}, f"film stopped: {len(self._rendered)} frames rendered, "
+                                     f"{len(self._todo)} left (Render Film again resumes)")
+            return {'CANCELLED'}
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        frame = self._todo.pop(0)
+        try:
+            report = film.render_frames(context.scene, self._out_dir, [frame], self._options.format,
+                                        progress=print)
+            self._rendered += report.rendered
+            done = self._n_frames - len(self._todo)
+            context.window_manager.progress_update(done)
+            if context.workspace is not None:
+                context.workspace.status_text_set(f"ScanReel film: frame {frame} ({done}/{self._n_frames}), "
+                                                  "Esc to stop")
+            if self._todo:
+                return {'RUNNING_MODAL'}
+            film.finish_shot(self._path, self._options, self._out_dir, bool(self._rendered), progress=print)
+        except ValueError as exc:
+            self._end(context)
+            self.report({'ERROR'}, str(exc))
+            return {'CANCELLED'}
+        self._end(context)
+        self.report({'INFO'}, f"{len(self._rendered)} frames rendered, "
+                              f"{self._n_frames - len(self._rendered)} skipped into {self._out_dir}")
+        return {'FINISHED'}
+
+    def _end(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
 
 
 class VIEW3D_PT_scanreel_film(ScanReelPanelMixin, bpy.types.Panel):

@@ -320,3 +320,48 @@ def test_setup_and_render_operators(clean_scene, path_file, tmp_path):
     assert bpy.ops.render.scanreel_film_render() == {'FINISHED'}
     frames = sorted(p.name for p in (tmp_path / "frames").glob("frame_*.png"))
     assert frames == ["frame_0001.png", "frame_0002.png"]
+
+
+def test_render_operator_modal_renders_a_frame_per_tick_and_stops_on_esc(clean_scene, path_file, tmp_path):
+    """modal() never runs headless (no event loop), so drive it by hand as Blender would."""
+    bpy = clean_scene
+    scan_points(bpy)
+    settings = bpy.context.scene.scanreel.film
+    settings.resolution_x, settings.resolution_y, settings.samples = 32, 18, 2
+    settings.output = str(tmp_path / "frames")
+    settings.sun_strength = 0.0
+    short = tmp_path / "short.json"
+    short.write_text(json.dumps(path_doc(frame_end=3)))
+    settings.camera_path = str(short)
+    assert bpy.ops.render.scanreel_film_setup() == {'FINISHED'}
+    op_class = bpy.types.RENDER_OT_scanreel_film_render
+    messages = []
+
+    class FakeOperator:
+        _timer = None
+        _plan = op_class._plan
+        _end = op_class._end
+
+        def report(self, kind, text):
+            messages.append((kind, text))
+
+    def start():
+        op = FakeOperator()
+        op._path, op._options, op._out_dir, frames = op._plan(bpy.context)
+        op._todo, op._n_frames, op._rendered = list(frames), len(frames), []
+        return op
+
+    tick = types.SimpleNamespace(type='TIMER')
+    op = start()
+    assert op_class.modal(op, bpy.context, tick) == {'RUNNING_MODAL'}
+    assert op_class.modal(op, bpy.context, types.SimpleNamespace(type='ESC')) == {'CANCELLED'}
+    assert sorted(p.name for p in (tmp_path / "frames").glob("frame_*.png")) == ["frame_0001.png"]
+    assert "2 left" in messages[-1][1]
+
+    op = start()                                   # resumes: frame 1 is skipped, 2 and 3 rendered
+    results = [op_class.modal(op, bpy.context, tick) for _ in range(3)]
+    assert results == [{'RUNNING_MODAL'}, {'RUNNING_MODAL'}, {'FINISHED'}]
+    assert sorted(p.name for p in (tmp_path / "frames").glob("frame_*.png")) == [
+        "frame_0001.png", "frame_0002.png", "frame_0003.png"]
+    assert (tmp_path / "frames" / "contact_sheet.png").is_file()
+    assert messages[-1] == ({'INFO'}, f"2 frames rendered, 1 skipped into {tmp_path / 'frames'}")
