@@ -26,11 +26,46 @@ except ImportError:  # pragma: no cover - Blender without the numba wheel: same 
             return args[0]
         return lambda f: f
 
+try:
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def borrow(typingctx, arr):
+        """The same array without its reference count (meminfo NULL).
+
+        numba increfs and decrefs (atomically) every array argument of every call; the small
+        helpers here take up to 20 arrays and run millions of times, which made those atomic
+        counts more than half of the run time. The kernels call this on their arguments once at
+        entry and hand the borrowed views to the helpers, whose counting then is a NULL check.
+        The caller keeps the real arrays alive for the whole call; a borrowed view must never
+        be returned or stored.
+        """
+        if not isinstance(arr, types.Array):
+            return None
+
+        def codegen(context, builder, sig, args):
+            src = context.make_array(sig.args[0])(context, builder, value=args[0])
+            out = context.make_array(sig.return_type)(context, builder)
+            out.meminfo = cgutils.get_null_value(out.meminfo.type)
+            out.parent = cgutils.get_null_value(out.parent.type)
+            out.nitems = src.nitems
+            out.itemsize = src.itemsize
+            out.data = src.data
+            out.shape = src.shape
+            out.strides = src.strides
+            return out._getvalue()
+
+        return arr(arr), codegen
+except ImportError:  # pragma: no cover - pure-Python fallback (see njit above)
+    def borrow(arr):
+        return arr
+
 #: weight of a boundary plane relative to the squared length of its edge
 BOUNDARY_WEIGHT = 10.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def add_plane(Q, W, i, a, b, c, d, w):
     """Add ``w`` times the plane ``a x + b y + c z + d = 0`` (unit normal) to quadric ``i``."""
     Q[i, 0] += w * a * a
@@ -46,7 +81,7 @@ def add_plane(Q, W, i, a, b, c, d, w):
     W[i] += w
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def face_quadrics(P, T, Q, W):
     """Accumulate the area-weighted plane of every triangle into its three vertices.
 
@@ -54,6 +89,7 @@ def face_quadrics(P, T, Q, W):
     W : (n,) float64 are updated in place (W sums the plane weights). Zero-area triangles
     have no plane and add nothing.
     """
+    P, T, Q, W = borrow(P), borrow(T), borrow(Q), borrow(W)
     for t in range(T.shape[0]):
         i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
         ux = P[i1, 0] - P[i0, 0]
@@ -78,11 +114,12 @@ def face_quadrics(P, T, Q, W):
         add_plane(Q, W, i2, nx, ny, nz, d, w)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def boundary_quadrics(P, T, edge_tri, edge_a, edge_b, Q, W, weight):
     """Add, for every boundary edge ``a -> b`` of triangle ``edge_tri``, the plane through the
     edge perpendicular to the triangle, weighted by ``weight * |b - a|^2``, to ``a`` and ``b``.
     """
+    P, T, Q, W = borrow(P), borrow(T), borrow(Q), borrow(W)
     for k in range(edge_tri.shape[0]):
         t, a, b = edge_tri[k], edge_a[k], edge_b[k]
         i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
@@ -114,7 +151,7 @@ def boundary_quadrics(P, T, edge_tri, edge_a, edge_b, Q, W, weight):
         add_plane(Q, W, b, mx, my, mz, d, w)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quadric_error(q, x, y, z):
     """Error ``p^T Q p`` of the point (x, y, z) for one quadric row ``q`` (10 floats)."""
     return (q[0] * x * x + 2.0 * q[1] * x * y + 2.0 * q[2] * x * z + 2.0 * q[3] * x
@@ -122,7 +159,7 @@ def quadric_error(q, x, y, z):
             + q[7] * z * z + 2.0 * q[8] * z + q[9])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def optimal_point(q, out):
     """Minimiser of quadric ``q``: solve ``A p = -b`` into ``out`` (3,).
 

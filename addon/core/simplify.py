@@ -51,7 +51,7 @@ import math
 import numpy as np
 
 from . import mesh as meshutil
-from .quadric import (BOUNDARY_WEIGHT, add_plane, boundary_quadrics, face_quadrics, njit,
+from .quadric import (BOUNDARY_WEIGHT, borrow, boundary_quadrics, face_quadrics, njit,
                       optimal_point, quadric_error)
 
 METHODS = ("quadric", "melax", "random")
@@ -62,6 +62,15 @@ MAX_FLIP_ANGLE = 89.0
 
 _INF = np.inf
 
+#: the quadric method runs passes (see ``_pass_candidates``) while more faces than this are
+#: left, and more than ``PASS_UNTIL`` times the target; the exact heap does the rest
+PASS_SWITCH_FACES = 100_000
+PASS_UNTIL = 1.5
+#: a pass accepts proposals up to ``PASS_ERROR_FACTOR`` times the cost of the proposal at
+#: ``PASS_SHARE`` of the sorted list (each collapse blocks several neighbouring proposals)
+PASS_SHARE = 0.5
+PASS_ERROR_FACTOR = 1.5
+
 
 class SimplifyCancelled(Exception):
     """Raised when the ``progress`` callback asks to stop; the input is left untouched."""
@@ -69,7 +78,7 @@ class SimplifyCancelled(Exception):
 
 # --------------------------------------------------------------------------- small kernels
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _build_refs(T, n):
     """CSR vertex -> triangles: ``R[tstart[v]:tstart[v] + tcount[v]]`` (counting sort)."""
     m = T.shape[0]
@@ -93,12 +102,26 @@ def _build_refs(T, n):
     return R, tstart, tcount, acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
+def _face_normals(P, T):
+    """Unnormalised face normals (twice the area vector), (m, 3) float64."""
+    N = np.empty((T.shape[0], 3))
+    for t in range(T.shape[0]):
+        i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
+        ux, uy, uz = P[i1, 0] - P[i0, 0], P[i1, 1] - P[i0, 1], P[i1, 2] - P[i0, 2]
+        wx, wy, wz = P[i2, 0] - P[i0, 0], P[i2, 1] - P[i0, 1], P[i2, 2] - P[i0, 2]
+        N[t, 0] = uy * wz - uz * wy
+        N[t, 1] = uz * wx - ux * wz
+        N[t, 2] = ux * wy - uy * wx
+    return N
+
+
+@njit(cache=True, error_model="numpy")
 def _has(T, t, v):
     return T[t, 0] == v or T[t, 1] == v or T[t, 2] == v
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _topology(T, n, R, tstart, tcount):
     """Boundary and non-manifold classification.
 
@@ -106,6 +129,7 @@ def _topology(T, n, R, tstart, tcount):
     inconsistently oriented edge, or a vertex whose faces form several fans) and the directed
     boundary edges ``(edge_tri, edge_a, edge_b)``.
     """
+    T, R, tstart, tcount = borrow(T), borrow(R), borrow(tstart), borrow(tcount)
     m = T.shape[0]
     n_boundary = np.zeros(n, np.int64)
     bad = np.zeros(n, np.bool_)
@@ -168,7 +192,7 @@ def _topology(T, n, R, tstart, tcount):
     return n_boundary > 0, bad, edge_tri, edge_a, edge_b
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ring(v, T, tdead, R, tstart, tcount, mark, stamp, buf):
     """Distinct neighbours of ``v`` into ``buf``; returns their count. ``stamp`` must be new."""
     k = 0
@@ -185,7 +209,7 @@ def _ring(v, T, tdead, R, tstart, tcount, mark, stamp, buf):
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _shared(a, b, T, tdead, R, tstart, tcount):
     """Number of live faces holding both ``a`` and ``b`` (0: no edge, 1: border, 2: inside)."""
     s = 0
@@ -196,7 +220,7 @@ def _shared(a, b, T, tdead, R, tstart, tcount):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _normal(P, T, t, v, px, py, pz):
     """Unnormalised normal of face ``t`` with vertex ``v`` placed at (px, py, pz)."""
     i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
@@ -214,7 +238,7 @@ def _normal(P, T, t, v, px, py, pz):
     return uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _roles(a, b, shared, locked, bnd, keep_boundary, method):
     """Which endpoint may go: 0 neither, 1 either (free placement), 2 only ``a``, 3 only ``b``."""
     if shared == 0 or shared > 2:
@@ -240,7 +264,7 @@ def _roles(a, b, shared, locked, bnd, keep_boundary, method):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, locked, bnd,
                keep_boundary, qbuf, pbuf):
     """Cost of collapsing edge (a, b). Returns ``(cost, keep, remove)``; the new position of
@@ -360,7 +384,7 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
     return best, keep, (b if keep == a else a)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _can_collapse(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2, stamp2,
                   buf, buf2, mark, stamp, min_cos, max_err2, qbuf):
     """Checks a collapse of ``r`` into ``k`` placed at (px, py, pz) against the current mesh."""
@@ -439,7 +463,7 @@ def _can_collapse(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, ma
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _compact_refs(R, tstart, tcount, vdead, tdead, extra):
     """Rewrite the vertex -> face lists without dead faces; returns the new array and fill."""
     total = 0
@@ -468,7 +492,7 @@ def _compact_refs(R, tstart, tcount, vdead, tdead, extra):
     return R2, used
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _collapse(r, k, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R, tstart, tcount,
               state):
     """Move ``k`` to p, merge ``r`` into it and drop the faces on the edge.
@@ -551,7 +575,7 @@ def _collapse(r, k, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R
 # ``slot`` (E), and free pool rows are kept on a stack (F). The heap and pool have the same
 # capacity, so a free row exists whenever the heap has room.
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sift_down(H, i, size):
     key = H[i, 0]
     slot = H[i, 1]
@@ -574,7 +598,7 @@ def _sift_down(H, i, size):
     H[i, 1] = slot
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sift_up(H, i):
     key = H[i, 0]
     slot = H[i, 1]
@@ -589,7 +613,7 @@ def _sift_up(H, i):
     H[i, 1] = slot
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _new_heap(cap):
     cap = max(cap, 16)
     H = np.empty((cap, 2), np.float64)
@@ -598,14 +622,14 @@ def _new_heap(cap):
     return H, E, F
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _stale(E, slot, version, vdead):
     a = E[slot, 0]
     b = E[slot, 1]
     return vdead[a] or vdead[b] or version[a] != E[slot, 2] or version[b] != E[slot, 3]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _push(H, E, F, state, a, b, cost, version, vdead):
     """Push edge (a, b); drops stale entries or grows the heap when full. Returns (H, E, F)."""
     size = state[1]
@@ -649,10 +673,15 @@ def _push(H, E, F, state, a, b, cost, version, vdead):
     return H, E, F
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, version, R, tstart,
                tcount, locked, bnd, keep_boundary, mark, buf, qbuf, pbuf):
     """(Re)build the heap from every live edge (each once, from its lower endpoint)."""
+    P, Q, W, C = borrow(P), borrow(Q), borrow(W), borrow(C)
+    T, tdead, vdead, version = borrow(T), borrow(tdead), borrow(vdead), borrow(version)
+    tstart, tcount, locked, bnd = borrow(tstart), borrow(tcount), borrow(locked), borrow(bnd)
+    state, mark, buf, qbuf = borrow(state), borrow(mark), borrow(buf), borrow(qbuf)
+    pbuf, R = borrow(pbuf), borrow(R)
     n = P.shape[0]
     # everything in the heap is dropped: all pool rows become free
     cap = H.shape[0]
@@ -697,13 +726,21 @@ def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, ve
     return H, E, F
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdead, version, moved, R,
                 tstart, tcount, locked, bnd, keep_boundary, H, E, F, state, mark, mark2, buf, buf2,
                 buf3, qbuf, pbuf, min_cos, max_err2):
     """Pop up to ``budget`` heap entries. ``state``: [refs fill, heap size, live faces, stamp,
     collapses, collapses at the last heap build, finished flag, free pool rows].
     Returns (R, H, E, F)."""
+    Rown = R  # reallocated by _collapse and returned: never borrowed
+    R = borrow(Rown)
+    P, Q, W, C = borrow(P), borrow(Q), borrow(W), borrow(C)
+    T, tdead, vdead, version = borrow(T), borrow(tdead), borrow(vdead), borrow(version)
+    tstart, tcount, locked, bnd = borrow(tstart), borrow(tcount), borrow(locked), borrow(bnd)
+    state, mark, buf, qbuf = borrow(state), borrow(mark), borrow(buf), borrow(qbuf)
+    pbuf, N0, moved, mark2 = borrow(pbuf), borrow(N0), borrow(moved), borrow(mark2)
+    buf2, buf3 = borrow(buf2), borrow(buf3)
     steps = 0
     while steps < budget:
         if state[2] <= target:
@@ -742,8 +779,9 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
                              mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
                              qbuf):
             continue
-        R = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R,
-                      tstart, tcount, state)
+        Rown = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
+                      moved, Rown, tstart, tcount, state)
+        R = borrow(Rown)
         # re-queue the edges whose cost changed: around k (quadric), and for Melax also the
         # edges around k's neighbours, whose face normals moved
         state[3] += 1
@@ -771,16 +809,24 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
                                               pbuf)
                     if cost < _INF:
                         H, E, F = _push(H, E, F, state, w, x, cost, version, vdead)
-    return R, H, E, F
+    return Rown, H, E, F
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _random_steps(order, picks, pos, budget, target, P, Q, W, T, N0, tdead, vdead, version, moved, R,
                   tstart, tcount, locked, bnd, keep_boundary, state, mark, mark2, buf, buf2,
                   buf3, qbuf, min_cos, max_err2):
     """The seed paper's loop: for vertices ``order[pos:pos + budget]``, collapse each into a
     random neighbour (``picks`` in [0, 1) chooses where to start in its ring).
     Returns (R, new pos)."""
+    Rown = R  # reallocated by _collapse and returned: never borrowed
+    R = borrow(Rown)
+    P, Q, W, T = borrow(P), borrow(Q), borrow(W), borrow(T)
+    tdead, vdead, version, tstart = borrow(tdead), borrow(vdead), borrow(version), borrow(tstart)
+    tcount, locked, bnd, state = borrow(tcount), borrow(locked), borrow(bnd), borrow(state)
+    mark, buf, qbuf, N0 = borrow(mark), borrow(buf), borrow(qbuf), borrow(N0)
+    moved, mark2, buf2, buf3 = borrow(moved), borrow(mark2), borrow(buf2), borrow(buf3)
+    order, picks = borrow(order), borrow(picks)
     end = min(pos + budget, order.shape[0])
     i = pos
     while i < end:
@@ -809,10 +855,112 @@ def _random_steps(order, picks, pos, budget, target, P, Q, W, T, N0, tdead, vdea
             if _can_collapse(u, v, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2,
                              state[3], buf2, buf3, mark, state[3] - 1, min_cos, max_err2,
                              qbuf):
-                R = _collapse(u, v, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R,
-                              tstart, tcount, state)
+                Rown = _collapse(u, v, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
+                              moved, Rown, tstart, tcount, state)
+                R = borrow(Rown)
                 break
-    return R, i
+    return Rown, i
+
+
+# --------------------------------------------------------------------------- passes
+#
+# A global heap pays ~10 pops per collapse (every collapse leaves the old entries of both
+# endpoints stale) and each pop walks a multi-megabyte heap: on 2 M faces that is memory bound
+# and several times slower than fast-simplification. For the bulk of a big reduction the
+# quadric method therefore runs passes (meshoptimizer's scheme): every live vertex proposes its
+# cheapest edge, the proposals are sorted once, and the pass applies them cheapest first,
+# skipping any whose endpoint already changed in this pass, up to an error goal. An edge whose
+# endpoints are both untouched has exactly the cost it was sorted by (its two quadrics did not
+# change) and every other check runs on the live mesh, so a pass differs from the heap only in
+# not seeing the new, cheaper-than-later edges around a kept vertex until the next pass. The
+# last part of the reduction, where order matters most, still runs on the exact heap.
+
+@njit(cache=True, error_model="numpy")
+def _pass_candidates(method, P, Q, W, C, color_w2, T, tdead, vdead, R, tstart, tcount, locked,
+                     bnd, keep_boundary, state, mark, buf, qbuf, pbuf, best, other, ccost, ca,
+                     cb):
+    """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``; returns the count.
+
+    ``best`` (n,) float64 and ``other`` (n,) int64 are scratch."""
+    P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
+                                   borrow(tdead), borrow(vdead))
+    R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
+                                      borrow(locked), borrow(bnd))
+    state, mark, buf, qbuf, pbuf = (borrow(state), borrow(mark), borrow(buf), borrow(qbuf),
+                                    borrow(pbuf))
+    n = P.shape[0]
+    for v in range(n):
+        best[v] = _INF
+        other[v] = -1
+    for v in range(n):
+        if vdead[v] or tcount[v] == 0:
+            continue
+        state[3] += 1
+        nv = _ring(v, T, tdead, R, tstart, tcount, mark, state[3], buf)
+        for i in range(nv):
+            w = buf[i]
+            if w < v:
+                continue  # each edge once, from its lower endpoint
+            cost, keep, remove = _edge_cost(v, w, method, P, Q, W, C, color_w2, T, tdead, R,
+                                            tstart, tcount, locked, bnd, keep_boundary, qbuf,
+                                            pbuf)
+            if cost < best[v]:
+                best[v] = cost
+                other[v] = w
+            if cost < best[w]:
+                best[w] = cost
+                other[w] = v
+    k = 0
+    for v in range(n):
+        w = other[v]
+        if w < 0 or (w < v and other[w] == v):
+            continue  # no edge, or the same edge already proposed by w
+        ccost[k] = best[v]
+        ca[k] = v
+        cb[k] = w
+        k += 1
+    return k
+
+
+@njit(cache=True, error_model="numpy")
+def _pass_apply(order, ccost, ca, cb, error_goal, goal, target, method, P, Q, W, C, color_w2, T,
+                N0, tdead, vdead, version, moved, R, tstart, tcount, locked, bnd, keep_boundary,
+                state, mark, mark2, touched, pass_id, buf, buf2, qbuf, pbuf, min_cos, max_err2):
+    """Apply the sorted proposals ``order`` of one pass; returns (R, collapses made)."""
+    Rown = R  # reallocated by _collapse and returned: never borrowed
+    R = borrow(Rown)
+    P, Q, W, C = borrow(P), borrow(Q), borrow(W), borrow(C)
+    T, tdead, vdead, version = borrow(T), borrow(tdead), borrow(vdead), borrow(version)
+    tstart, tcount, locked, bnd = borrow(tstart), borrow(tcount), borrow(locked), borrow(bnd)
+    state, mark, buf, qbuf = borrow(state), borrow(mark), borrow(buf), borrow(qbuf)
+    pbuf, N0, moved, mark2 = borrow(pbuf), borrow(N0), borrow(moved), borrow(mark2)
+    buf2, touched, order, ccost = borrow(buf2), borrow(touched), borrow(order), borrow(ccost)
+    ca, cb = borrow(ca), borrow(cb)
+    made = 0
+    for j in range(order.shape[0]):
+        i = order[j]
+        if ccost[i] > error_goal or made >= goal or state[2] <= target:
+            break
+        a = ca[i]
+        b = cb[i]
+        if vdead[a] or vdead[b] or touched[a] == pass_id or touched[b] == pass_id:
+            continue
+        cost, keep, remove = _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart,
+                                        tcount, locked, bnd, keep_boundary, qbuf, pbuf)
+        if cost == _INF:
+            continue
+        px, py, pz = pbuf[0], pbuf[1], pbuf[2]
+        state[3] += 2
+        if not _can_collapse(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
+                             mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
+                             qbuf):
+            continue
+        Rown = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
+                      moved, Rown, tstart, tcount, state)
+        R = borrow(Rown)
+        touched[keep] = pass_id
+        made += 1
+    return Rown, made
 
 
 # --------------------------------------------------------------------------- driver
@@ -904,7 +1052,7 @@ class Simplifier:
             self.C = np.zeros((n, 3))
 
         self.tdead = np.zeros(m, bool)
-        self.N0 = meshutil.triangle_normals(self.P, self.T)
+        self.N0 = _face_normals(self.P, self.T)
         self.vdead = np.zeros(n, bool)
         self.version = np.zeros(n, np.int64)
         self.moved = np.zeros(n, bool)
@@ -923,18 +1071,65 @@ class Simplifier:
         self.state = np.array([used, 0, m, 0, 0, 0, 0, 0], np.int64)
         self.rng = np.random.default_rng(seed)
         self.H, self.E, self.F = _new_heap(16)
+        self.passes = False
         if self.method == _RANDOM:
             self._new_sweep()
         elif target < m:
-            self.H, self.E, self.F = _new_heap(3 * m // 2 + 16)
-            self.H, self.E, self.F = _fill_heap(self.H, self.E, self.F, self.state, self.method,
-                                                self.P, self.Q, self.W, self.C, self.color_w2,
-                                                self.T, self.tdead, self.vdead, self.version,
-                                                self.R, self.tstart, self.tcount, self.locked,
-                                                self.bnd, self.keep_boundary, self.mark,
-                                                self.buf, self.qbuf, self.pbuf)
+            self.switch = max(PASS_SWITCH_FACES, PASS_UNTIL * target)
+            self.passes = self.method == _QUADRIC and m > self.switch
+            if self.passes:
+                self.best = np.empty(n)
+                self.other = np.empty(n, np.int64)
+                self.ccost = np.empty(n)
+                self.ca = np.empty(n, np.int64)
+                self.cb = np.empty(n, np.int64)
+                self.touched = np.zeros(n, np.int64)
+                self.pass_id = 0
+            else:
+                self._start_heap()
         if target >= m:
             self.state[6] = 1
+
+    def _start_heap(self):
+        self.passes = False
+        self.H, self.E, self.F = _new_heap(3 * self.n_faces // 2 + 16)
+        self.H, self.E, self.F = _fill_heap(self.H, self.E, self.F, self.state, self.method,
+                                            self.P, self.Q, self.W, self.C, self.color_w2,
+                                            self.T, self.tdead, self.vdead, self.version,
+                                            self.R, self.tstart, self.tcount, self.locked,
+                                            self.bnd, self.keep_boundary, self.mark,
+                                            self.buf, self.qbuf, self.pbuf)
+        self.state[5] = self.state[4]
+
+    def _one_pass(self):
+        """One pass of proposals (see ``_pass_candidates``); hands over to the heap once the
+        mesh is small enough or a pass gets nowhere."""
+        s = self
+        count = _pass_candidates(s.method, s.P, s.Q, s.W, s.C, s.color_w2, s.T, s.tdead,
+                                 s.vdead, s.R, s.tstart, s.tcount, s.locked, s.bnd,
+                                 s.keep_boundary, s.state, s.mark, s.buf, s.qbuf, s.pbuf, s.best,
+                                 s.other, s.ccost, s.ca, s.cb)
+        # collapses still wanted (an interior collapse removes two faces), leaving the last
+        # part to the heap
+        goal = int(math.ceil((s.n_faces - s.switch) / 2.0))
+        made = 0
+        if count and goal > 0:
+            costs = s.ccost[:count]
+            order = np.argsort(costs, kind="stable")
+            at = min(goal, max(1, int(count * PASS_SHARE))) - 1
+            error_goal = PASS_ERROR_FACTOR * costs[order[at]]
+            s.pass_id += 1
+            s.R, made = _pass_apply(order, costs, s.ca[:count], s.cb[:count], error_goal, goal,
+                                    s.target, s.method, s.P, s.Q, s.W, s.C, s.color_w2, s.T,
+                                    s.N0, s.tdead, s.vdead, s.version, s.moved, s.R, s.tstart,
+                                    s.tcount, s.locked, s.bnd, s.keep_boundary, s.state, s.mark,
+                                    s.mark2, s.touched, s.pass_id, s.buf, s.buf2, s.qbuf,
+                                    s.pbuf, s.min_cos, s.max_err2)
+        if s.n_faces <= s.target:
+            s.state[6] = 1
+        elif made == 0 or s.n_faces <= s.switch:
+            s.best = s.other = s.ccost = s.ca = s.cb = s.touched = None
+            s._start_heap()
 
     def _new_sweep(self):
         self.order = self.rng.permutation(len(self.P)).astype(np.int64)
@@ -964,7 +1159,9 @@ class Simplifier:
         if self.done:
             return True
         s = self
-        if s.method == _RANDOM:
+        if s.passes:
+            s._one_pass()
+        elif s.method == _RANDOM:
             s.R, s.pos = _random_steps(s.order, s.picks, s.pos, budget, s.target, s.P, s.Q, s.W,
                                        s.T, s.N0, s.tdead, s.vdead, s.version, s.moved, s.R, s.tstart,
                                        s.tcount, s.locked, s.bnd, s.keep_boundary, s.state,

@@ -389,3 +389,57 @@ def test_target_equal_to_count_changes_nothing():
     out_p, out_t, birth = simplify(P, T, target_count=len(T))
     np.testing.assert_array_equal(out_t, T)
     np.testing.assert_array_equal(out_p, P)
+
+
+# ---------------------------------------------------------------- passes (big meshes)
+
+@pytest.mark.parametrize("until", [1.5, 1.0])
+def test_passes_keep_the_invariants_and_the_quality_of_the_heap(monkeypatch, until):
+    """Big meshes run the bulk of a quadric reduction in passes; force them on a small one
+    (``until`` 1.0: passes all the way to the target, no heap at all)."""
+    import addon.core.simplify as simplify_module
+
+    P, T = grid(61, bumps)
+    heap_p, heap_t, _ = simplify(P, T, target_ratio=0.05)
+    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+    monkeypatch.setattr(simplify_module, "PASS_UNTIL", until)
+    s = Simplifier(P, T, target_ratio=0.05)
+    assert s.passes
+    n_passes = 0
+    while s.passes and not s.step():
+        n_passes += 1
+    assert n_passes >= 2
+    while not s.step():
+        pass
+    out_p, out_t, birth = s.result()
+    check_invariants(P, T, out_p, out_t, birth, up=(0, 0, 1))
+    assert len(out_t) <= round(0.05 * len(T)) + 1
+    rms_heap = mesh_distance(P, T, heap_p, heap_t, n_samples=20_000)["rms"]
+    rms_pass = mesh_distance(P, T, out_p, out_t, n_samples=20_000)["rms"]
+    assert rms_pass < 1.5 * rms_heap
+    # deterministic too
+    again = simplify_module.simplify(P, T, target_ratio=0.05)
+    assert np.array_equal(again[1], out_t) and np.array_equal(again[0], out_p)
+
+
+def test_passes_respect_locked_vertices_and_borders(monkeypatch):
+    import addon.core.simplify as simplify_module
+
+    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+    P, T = grid(41, bumps)
+    locked = np.zeros(len(P), bool)
+    locked[::7] = True
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.1, locked=locked)
+    check_invariants(P, T, out_p, out_t, birth, up=(0, 0, 1))
+    kept = np.flatnonzero(locked)
+    assert np.isin(kept, birth).all()
+    where = np.searchsorted(birth, kept)
+    assert np.array_equal(out_p[where], P[kept])
+    # the border stays one loop on the square's outline (a hair of quadric drift, as in
+    # test_border_is_kept)
+    assert boundary_loops(out_t) == 1
+    edges, counts = meshutil.edge_use_counts(out_t)
+    x, y = out_p[np.unique(edges[counts == 1])].T[:2]
+    tol = 2e-3
+    assert ((np.abs(x) < tol) | (np.abs(x - 1) < tol) | (np.abs(y) < tol)
+            | (np.abs(y - 1) < tol)).all()
