@@ -30,6 +30,9 @@ _EPS = 2.0 ** -53                       # half an ulp of 1.0: the unit roundoff
 _SPLITTER = 2.0 ** 27 + 1.0             # splits a double into two 26-bit halves
 CCW_ERRBOUND_A = (3.0 + 16.0 * _EPS) * _EPS
 ICC_ERRBOUND_A = (10.0 + 96.0 * _EPS) * _EPS
+CCW_ERRBOUND_B = (2.0 + 12.0 * _EPS) * _EPS
+CCW_ERRBOUND_C = (9.0 + 64.0 * _EPS) * _EPS * _EPS
+RESULT_ERRBOUND = (3.0 + 8.0 * _EPS) * _EPS
 
 
 # --- error-free transformations -------------------------------------------------------------
@@ -503,6 +506,43 @@ def orient2d(ax, ay, bx, by, cx, cy):
     else:
         return det
     if det >= CCW_ERRBOUND_A * detsum or -det >= CCW_ERRBOUND_A * detsum:
+        return det
+    return _orient2d_adapt(ax, ay, bx, by, cx, cy, detsum)
+
+
+@njit(cache=True)
+def _orient2d_adapt(ax, ay, bx, by, cx, cy, detsum):
+    """Shewchuk's orient2dadapt stages B and C (scalars only), then the exact sign.
+
+    Stage B takes the rounded differences' products exactly (four components); stage C adds
+    the first-order effect of the differences' rounding tails. Nearly collinear points off
+    a grid (scan lines, rounded parametric lines) are decided here without the allocating
+    expansion path.
+    """
+    acx = ax - cx
+    bcx = bx - cx
+    acy = ay - cy
+    bcy = by - cy
+    dl, dlt = _two_product(acx, bcy)
+    dr, drt = _two_product(acy, bcx)
+    # Two_Two_Diff(dl, dlt, dr, drt) -> x3 x2 x1 x0, the exact value of dl + dlt - dr - drt
+    i, x0 = _two_diff(dlt, drt)
+    j, z = _two_sum(dl, i)
+    i, x1 = _two_diff(z, dr)
+    x3, x2 = _two_sum(j, i)
+    det = ((x0 + x1) + x2) + x3
+    errbound = CCW_ERRBOUND_B * detsum
+    if det >= errbound or -det >= errbound:
+        return det
+    acxt = _two_diff(ax, cx)[1]
+    bcxt = _two_diff(bx, cx)[1]
+    acyt = _two_diff(ay, cy)[1]
+    bcyt = _two_diff(by, cy)[1]
+    if acxt == 0.0 and acyt == 0.0 and bcxt == 0.0 and bcyt == 0.0:
+        return det          # exact differences: x3..x0 is the exact determinant
+    errbound = CCW_ERRBOUND_C * detsum + RESULT_ERRBOUND * abs(det)
+    det += (acx * bcyt + bcy * acxt) - (acy * bcxt + bcx * acyt)
+    if det >= errbound or -det >= errbound:
         return det
     return orient2d_exact(ax, ay, bx, by, cx, cy)
 

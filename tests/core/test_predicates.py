@@ -125,3 +125,19 @@ def test_short_in_circle_path_is_exact_or_declines():
     assert decided > 0 and declined > 0
     # every cell of an integer grid is decided (as exactly cocircular) without expansions
     assert _in_circle_short(1.0, 0.0, 1.0, 1.0, 0.0, 1.0) == 0.0
+
+
+def test_orient2d_rounded_line_points():
+    # Points of y = 0.5 x + 0.25 rounded to doubles: differences are inexact and nearly
+    # all triples are within rounding of collinear (orient2d's stages B/C and the exact
+    # fallback decide them).
+    rng = np.random.default_rng(6)
+    t = rng.random((400, 3)) * np.array([1.0, 1e3, 1e-3])[rng.integers(0, 3, (400, 1))]
+    near = 0
+    for a0, b0, c0 in t:
+        a, b, c = ((x, 0.5 * x + 0.25) for x in (a0, b0, c0))
+        a, b, c = tuple(a), tuple(b), tuple(c)
+        naive = (a[0] - c[0]) * (b[1] - c[1]) - (a[1] - c[1]) * (b[0] - c[0])
+        near += sign(naive) != exact_orient(a, b, c)
+        assert sign(orient2d(*a, *b, *c)) == exact_orient(a, b, c)
+    assert near > 0
