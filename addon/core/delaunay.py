@@ -71,9 +71,14 @@ def _brio_hilbert_keys(points, n_rounds, bits):
     """
     n = len(points)
     keys = np.empty(n, np.uint64)
-    x0 = points[:, 0].min()
-    y0 = points[:, 1].min()
-    span = max(points[:, 0].max() - x0, points[:, 1].max() - y0)
+    x0 = x1 = points[0, 0]
+    y0 = y1 = points[0, 1]
+    for i in range(1, n):       # explicit loops compile faster than column reductions
+        x0 = min(x0, points[i, 0])
+        x1 = max(x1, points[i, 0])
+        y0 = min(y0, points[i, 1])
+        y1 = max(y1, points[i, 1])
+    span = max(x1 - x0, y1 - y0)
     side = 1 << bits
     scale = (side - 1) / span if span > 0 else 0.0
     for i in range(n):
@@ -223,7 +228,8 @@ def _legalize(xy, triangles, halfedges, stack, a):
         _link(halfedges, ar, bl)
         if top + 2 > len(stack):
             bigger = np.empty(2 * len(stack), np.int32)
-            bigger[:top] = stack[:top]
+            for i in range(top):    # a loop, not a slice copy: compiles much faster
+                bigger[i] = stack[i]
             stack = bigger
         stack[top] = br
         stack[top + 1] = a

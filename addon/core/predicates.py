@@ -6,7 +6,17 @@ point and accepts the result when its magnitude exceeds a forward error bound (S
 stage-A bounds); only the rare uncertain cases (cocircular grid points, nearly collinear
 triples, big survey coordinates with tiny spacing) fall back to exact expansion arithmetic
 (error-free ``two_sum`` / ``two_product`` transformations, Shewchuk's ``grow_expansion`` and
-``scale_expansion`` with zero elimination, the linear-time ``fast_expansion_sum``). As with
+``scale_expansion`` with zero elimination, the linear-time ``fast_expansion_sum``).
+
+Before the expansions, two cheap exact stages take the common uncertain cases:
+
+* *short differences* (integer and dyadic grids, where every cell is exactly cocircular and
+  walks run along grid lines): when the differences are exact and have at most 26
+  significant bits, their products are exact, and the rest of the determinant is checked
+  with error-free transformations; no allocation, about 150 flops;
+* orient2d's adaptive stages B and C (Shewchuk's ``orient2dadapt``), scalars only.
+
+As with
 Shewchuk's code the result is exact unless intermediate products underflow (differences
 below about 1e-75) or overflow (coordinates above about 1e75). No rescaling is applied: the predicates are exact
 on the caller's doubles, which is what the Delaunay tests check with rational arithmetic.
@@ -33,6 +43,12 @@ ICC_ERRBOUND_A = (10.0 + 96.0 * _EPS) * _EPS
 CCW_ERRBOUND_B = (2.0 + 12.0 * _EPS) * _EPS
 CCW_ERRBOUND_C = (9.0 + 64.0 * _EPS) * _EPS * _EPS
 RESULT_ERRBOUND = (3.0 + 8.0 * _EPS) * _EPS
+
+
+@njit(cache=True)
+def _sgn(x):
+    # a scalar branch: np.sign would pull numba's ufunc machinery into every compile
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
 # --- error-free transformations -------------------------------------------------------------
@@ -138,7 +154,8 @@ def _mul(e, n, f, m, out, tmp):
     for j in range(m):
         t = _scale(e, n, f[j], tmp)
         if k == 0:
-            out[:t] = tmp[:t]
+            for i in range(t):         # a loop, not a slice copy: compiles in a fraction
+                out[i] = tmp[i]
             k = t
         else:
             k = _add_into(out, k, tmp, t)
@@ -336,7 +353,7 @@ def _in_circle_exact_differences(adx, ady, bdx, bdy, cdx, cdy):
     nc = _lifted_term(w, cdx, cdy, adx, ady, bdx, bdy, 112)      # 112..143
     nab = _sum_at(w, 48, na, 80, nb, 144)                        # 144..207
     k = _sum_at(w, 144, nab, 112, nc, 208)                       # 208..303
-    return np.sign(w[208 + k - 1])
+    return _sgn(w[208 + k - 1])
 
 
 @njit(cache=True)
@@ -372,7 +389,7 @@ def _in_circle_short(adx, ady, bdx, bdy, cdx, cdy):
     det, r2 = _two_sum(s12, p3)
     if r1 != 0.0 or r2 != 0.0:
         return 2.0
-    return np.sign(det)
+    return _sgn(det)
 
 
 # --- exact fallbacks ----------------------------------------------------------------------------
@@ -398,7 +415,7 @@ def orient2d_exact(ax, ay, bx, by, cx, cy):
                 and _split(bcy)[1] == 0.0):
             # at most 26 significant bits each: both products are exact, and a rounded
             # difference of two doubles has the sign of the exact one
-            return np.sign(acx * bcy - acy * bcx)
+            return _sgn(acx * bcy - acy * bcx)
         l1, l0 = _two_product(acx, bcy)
         r1, r0 = _two_product(acy, bcx)
         return _two_two_diff_sign(l1, l0, r1, r0)
@@ -419,7 +436,7 @@ def _orient2d_exact_general(ax, ay, bx, by, cx, cy):
     t1 = np.empty(16)
     t2 = np.empty(8)
     k = _cross_exact(acx, nacx, acy, nacy, bcx, nbcx, bcy, nbcy, out, t1, t2)
-    return np.sign(out[k - 1])
+    return _sgn(out[k - 1])
 
 
 @njit(cache=True)
@@ -473,11 +490,12 @@ def _in_circle_exact_general(ax, ay, bx, by, cx, cy, dx, dy):
         nl = _add_into(lift, nl, sq, ns)
         nt = _mul(lift, nl, cross, nc, term, t2)
         if k_total == 0:
-            total[:nt] = term[:nt]
+            for i in range(nt):
+                total[i] = term[i]
             k_total = nt
         else:
             k_total = _add_into(total, k_total, term, nt)
-    return np.sign(total[k_total - 1])
+    return _sgn(total[k_total - 1])
 
 
 # --- filtered predicates ------------------------------------------------------------------------
