@@ -2,146 +2,26 @@
 
 Both meshes are ``positions`` (n, 3) float64 plus ``triangles`` (m, 3) int. Points are sampled
 on one surface (its vertices plus area-weighted random points) and their exact distance to the
-other surface is found with a uniform grid of triangle bounding boxes searched in growing
-shells, so no KD-tree (and no scipy, which Blender lacks) is needed. This is what Metro
-(Cignoni, Rocchini, Scopigno 1998) measures; the point-to-triangle distance follows Eberly,
-"Distance between point and triangle in 3D" (region tests on the barycentric plane).
+other surface is found with the uniform-grid search of :mod:`addon.core.accuracy` (triangle
+bounding boxes in growing shells of cells, Ericson's exact point-to-triangle distance), so no
+KD-tree (and no scipy, which Blender lacks) is needed. This is what Metro (Cignoni, Rocchini,
+Scopigno 1998) measures.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .quadric import njit
-
-
-@njit(cache=True)
-def _point_triangle_d2(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
-    """Squared distance from p to triangle abc (Ericson, Real-Time Collision Detection 5.1.5)."""
-    abx, aby, abz = bx - ax, by - ay, bz - az
-    acx, acy, acz = cx - ax, cy - ay, cz - az
-    apx, apy, apz = px - ax, py - ay, pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
-    if d1 <= 0.0 and d2 <= 0.0:
-        return apx * apx + apy * apy + apz * apz
-    bpx, bpy, bpz = px - bx, py - by, pz - bz
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
-    if d3 >= 0.0 and d4 <= d3:
-        return bpx * bpx + bpy * bpy + bpz * bpz
-    vc = d1 * d4 - d3 * d2
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
-        v = d1 / (d1 - d3)
-        qx, qy, qz = ax + v * abx - px, ay + v * aby - py, az + v * abz - pz
-        return qx * qx + qy * qy + qz * qz
-    cpx, cpy, cpz = px - cx, py - cy, pz - cz
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
-    if d6 >= 0.0 and d5 <= d6:
-        return cpx * cpx + cpy * cpy + cpz * cpz
-    vb = d5 * d2 - d1 * d6
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
-        w = d2 / (d2 - d6)
-        qx, qy, qz = ax + w * acx - px, ay + w * acy - py, az + w * acz - pz
-        return qx * qx + qy * qy + qz * qz
-    va = d3 * d6 - d5 * d4
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
-        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        qx = bx + w * (cx - bx) - px
-        qy = by + w * (cy - by) - py
-        qz = bz + w * (cz - bz) - pz
-        return qx * qx + qy * qy + qz * qz
-    denom = va + vb + vc
-    if denom == 0.0:  # zero-area triangle not caught above: nearest corner is close enough
-        return min(apx * apx + apy * apy + apz * apz, bpx * bpx + bpy * bpy + bpz * bpz,
-                   cpx * cpx + cpy * cpy + cpz * cpz)
-    v = vb / denom
-    w = vc / denom
-    qx = ax + abx * v + acx * w - px
-    qy = ay + aby * v + acy * w - py
-    qz = az + abz * v + acz * w - pz
-    return qx * qx + qy * qy + qz * qz
-
-
-@njit(cache=True)
-def _build_grid(P, T, lo, cell, dims):
-    """Bucket every triangle into the cells its bounding box overlaps (CSR: start, items)."""
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    counts = np.zeros(nx * ny * nz + 1, np.int64)
-    m = T.shape[0]
-    box = np.empty((m, 6), np.int64)
-    for t in range(m):
-        for ax in range(3):
-            a = P[T[t, 0], ax]
-            b = P[T[t, 1], ax]
-            c = P[T[t, 2], ax]
-            mn = min(a, min(b, c))
-            mx = max(a, max(b, c))
-            hi = dims[ax] - 1
-            box[t, ax] = min(hi, max(0, int((mn - lo[ax]) / cell)))
-            box[t, 3 + ax] = min(hi, max(0, int((mx - lo[ax]) / cell)))
-        for i in range(box[t, 0], box[t, 3] + 1):
-            for j in range(box[t, 1], box[t, 4] + 1):
-                for k in range(box[t, 2], box[t, 5] + 1):
-                    counts[(i * ny + j) * nz + k + 1] += 1
-    for c in range(1, counts.shape[0]):
-        counts[c] += counts[c - 1]
-    items = np.empty(counts[-1], np.int64)
-    fill = counts[:-1].copy()
-    for t in range(m):
-        for i in range(box[t, 0], box[t, 3] + 1):
-            for j in range(box[t, 1], box[t, 4] + 1):
-                for k in range(box[t, 2], box[t, 5] + 1):
-                    c = (i * ny + j) * nz + k
-                    items[fill[c]] = t
-                    fill[c] += 1
-    return counts, items
-
-
-@njit(cache=True)
-def _query(Q, P, T, lo, cell, dims, start, items, out):
-    """Squared distance from every query point to the nearest triangle, into ``out``."""
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    seen = np.full(T.shape[0], -1, np.int64)
-    for q in range(Q.shape[0]):
-        px, py, pz = Q[q, 0], Q[q, 1], Q[q, 2]
-        ci = min(nx - 1, max(0, int((px - lo[0]) / cell)))
-        cj = min(ny - 1, max(0, int((py - lo[1]) / cell)))
-        ck = min(nz - 1, max(0, int((pz - lo[2]) / cell)))
-        best = np.inf
-        ring = 0
-        while True:
-            # every cell in shell `ring` (Chebyshev distance) around the point's cell
-            for i in range(max(0, ci - ring), min(nx, ci + ring + 1)):
-                for j in range(max(0, cj - ring), min(ny, cj + ring + 1)):
-                    for k in range(max(0, ck - ring), min(nz, ck + ring + 1)):
-                        if max(abs(i - ci), max(abs(j - cj), abs(k - ck))) != ring:
-                            continue
-                        c = (i * ny + j) * nz + k
-                        for s in range(start[c], start[c + 1]):
-                            t = items[s]
-                            if seen[t] == q:
-                                continue
-                            seen[t] = q
-                            a, b, d = T[t, 0], T[t, 1], T[t, 2]
-                            d2 = _point_triangle_d2(px, py, pz, P[a, 0], P[a, 1], P[a, 2],
-                                                    P[b, 0], P[b, 1], P[b, 2],
-                                                    P[d, 0], P[d, 1], P[d, 2])
-                            if d2 < best:
-                                best = d2
-            # cells beyond this shell are at least `ring * cell` away from the point
-            reach = ring * cell
-            if best <= reach * reach:
-                break
-            if ring > nx and ring > ny and ring > nz:
-                break
-            ring += 1
-        out[q] = best
+from .accuracy import point_distances
+from .scanner import build_grid
 
 
 def point_mesh_distance(points, positions, triangles) -> np.ndarray:
     """Distance from each point to the nearest point of a triangle mesh.
+
+    The search is :func:`addon.core.accuracy.point_distances` (uniform grid of triangle
+    bounding boxes, shells of cells, exact point-to-triangle distance, numba-parallel over the
+    points): one kernel for both the reconstruction accuracy and the simplification error.
 
     Parameters
     ----------
@@ -153,26 +33,22 @@ def point_mesh_distance(points, positions, triangles) -> np.ndarray:
     -------
     (k,) float64 distances.
     """
-    P = np.ascontiguousarray(positions, dtype=np.float64)
     T = np.ascontiguousarray(triangles, dtype=np.int64).reshape(-1, 3)
-    Qp = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     if len(T) == 0:
         raise ValueError("point_mesh_distance: the mesh has no triangles")
-    used = P[np.unique(T)]
-    lo = np.minimum(used.min(axis=0), Qp.min(axis=0) if len(Qp) else used.min(axis=0))
-    hi = np.maximum(used.max(axis=0), Qp.max(axis=0) if len(Qp) else used.max(axis=0))
-    extent = float((hi - lo).max()) or 1.0
-    # about two triangles per cell on a surface: cell ~ 1.5 x the mean edge length
+    P = np.ascontiguousarray(positions, dtype=np.float64)
+    # cells of about 1.5 mean edge lengths (build_grid's default sizes cells by the box
+    # volume, which on a flat or thin mesh makes them tiny and far points search thousands of
+    # shells); build_grid takes the size as cells per triangle, so convert
+    corners = P[T.ravel()]
+    size = corners.max(axis=0) - corners.min(axis=0)
+    volume = float(np.prod(np.maximum(size, 1e-9 * size.max())))
     edges = np.linalg.norm(P[T[:, 1]] - P[T[:, 0]], axis=1)
-    cell = max(float(edges.mean()) * 1.5, extent / 512.0, 1e-12)
-    dims = np.maximum(1, np.ceil((hi - lo) / cell).astype(np.int64) + 1)
-    while int(np.prod(dims)) > 64_000_000:  # keep the cell table bounded on thin, long meshes
-        cell *= 2.0
-        dims = np.maximum(1, np.ceil((hi - lo) / cell).astype(np.int64) + 1)
-    start, items = _build_grid(P, T, lo, cell, dims)
-    out = np.empty(len(Qp))
-    _query(Qp, P, T, lo, cell, dims, start, items, out)
-    return np.sqrt(out)
+    cell = max(float(edges.mean()) * 1.5, float(size.max()) / 512.0, 1e-12)
+    cell = max(cell, (volume / 64_000_000) ** (1.0 / 3.0))  # keep the cell table bounded
+    grid = build_grid(P, T, cells_per_triangle=volume / (len(T) * cell ** 3))
+    return point_distances(np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3),
+                           grid=grid)
 
 
 def sample_surface(positions, triangles, n_samples: int, seed: int = 0) -> np.ndarray:

@@ -4,6 +4,8 @@ Run as a plain script (never in CI):
 
     .venv/bin/python tests/bench/bench_simplify.py            # all cases
     .venv/bin/python tests/bench/bench_simplify.py --quick    # bunny and scan only
+    .venv/bin/python tests/bench/bench_simplify.py --cases torus-2M --ratios 0.1 \
+        --peers fast-simplification --methods quadric      # the speed goal only
 
 Cases: the Stanford bunny (shared/data/stanford-bunny-mesh/bun_zipper.ply), the real pump scan
 (shared/data/e57-pump) meshed by ``addon.core.scanmesh.mesh_scan_set`` (grid-meshed here
@@ -149,11 +151,18 @@ def main():
     parser.add_argument("--samples", type=int, default=200_000)
     parser.add_argument("--no-blender", action="store_true")
     parser.add_argument("--methods", default="quadric,melax,random")
+    parser.add_argument("--cases", default="bunny,pump-scan,torus-2M",
+                        help="comma-separated subset of the cases")
+    parser.add_argument("--ratios", default="0.1,0.01")
+    parser.add_argument("--peers", default="fast-simplification,pymeshlab,blender-decimate",
+                        help="comma-separated subset of the peers")
     args = parser.parse_args()
 
     tools = [(f"ours-{m}", ours(m)) for m in args.methods.split(",")]
-    tools += [("fast-simplification", fqms), ("pymeshlab", meshlab)]
-    if not args.no_blender:
+    peers = args.peers.split(",")
+    tools += [(name, fn) for name, fn in (("fast-simplification", fqms), ("pymeshlab", meshlab))
+              if name in peers]
+    if not args.no_blender and "blender-decimate" in peers:
         import bpy  # noqa: F401  (imported once, before timing)
         bpy.ops.wm.read_factory_settings(use_empty=True)
         tools.append(("blender-decimate", blender_decimate))
@@ -167,12 +176,13 @@ def main():
     cases = [("bunny", bunny), ("pump-scan", pump_scan)]
     if not args.quick:
         cases.append(("torus-2M", torus))
+    cases = [c for c in cases if c[0] in args.cases.split(",")]
     print(f"{'case':<12}{'ratio':>6} {'tool':<22}{'faces':>9}{'seconds':>9}{'RMS/diag':>11}"
           f"{'Hausdorff/diag':>15}")
     for name, make in cases:
         P, T = make()
         print(f"# {name}: {len(P):,} vertices, {len(T):,} faces")
-        for ratio in (0.1, 0.01):
+        for ratio in (float(r) for r in args.ratios.split(",")):
             rows = {}
             for tool, fn in tools:
                 if tool == "ours-melax" and len(T) > 1_000_000:

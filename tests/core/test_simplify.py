@@ -443,3 +443,18 @@ def test_passes_respect_locked_vertices_and_borders(monkeypatch):
     tol = 2e-3
     assert ((np.abs(x) < tol) | (np.abs(x - 1) < tol) | (np.abs(y) < tol)
             | (np.abs(y - 1) < tol)).all()
+
+
+def test_mesh_distance_exact_cases():
+    """Metro-style distance (the accuracy module's grid kernel) on cases with known answers."""
+    from addon.core.mesh_distance import point_mesh_distance
+
+    P, T = grid(5)
+    d = point_mesh_distance(np.array([[0.5, 0.5, 1.0], [2.0, 0.5, 0.0], [0.3, 0.7, -0.25],
+                                      [-1.0, -1.0, 0.0]]), P, T)
+    np.testing.assert_allclose(d, [1.0, 1.0, 0.25, np.sqrt(2.0)], atol=1e-12)
+    lifted = P + [0.0, 0.0, 0.25]
+    r = mesh_distance(P, T, lifted, T, n_samples=2000)
+    np.testing.assert_allclose([r["hausdorff"], r["rms"]], 0.25 / np.sqrt(2.0), rtol=1e-9)
+    with pytest.raises(ValueError, match="no triangles"):
+        point_mesh_distance(P, P, np.zeros((0, 3), np.int32))
