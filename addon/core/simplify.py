@@ -68,8 +68,10 @@ PASS_SWITCH_FACES = 100_000
 PASS_UNTIL = 1.5
 #: a pass accepts proposals up to ``PASS_ERROR_FACTOR`` times the cost of the proposal at
 #: ``PASS_SHARE`` of the sorted list (each collapse blocks several neighbouring proposals)
-PASS_SHARE = 0.5
+PASS_SHARE = 1.0
 PASS_ERROR_FACTOR = 1.5
+#: no pass for fewer collapses than this share of the proposals (the heap does them)
+PASS_MIN_SHARE = 0.15
 
 
 class SimplifyCancelled(Exception):
@@ -1105,13 +1107,19 @@ class Simplifier:
         """One pass of proposals (see ``_pass_candidates``); hands over to the heap once the
         mesh is small enough or a pass gets nowhere."""
         s = self
+        # collapses still wanted (an interior collapse removes two faces), leaving the last
+        # part to the heap
+        goal = int(math.ceil((s.n_faces - s.switch) / 2.0))
+        if goal < PASS_MIN_SHARE * s.n_faces / 2.0:
+            # a pass costs as much as proposing for the whole mesh (about one vertex per two
+            # faces): for only a few more collapses the heap is cheaper
+            s.best = s.other = s.ccost = s.ca = s.cb = s.touched = None
+            s._start_heap()
+            return
         count = _pass_candidates(s.method, s.P, s.Q, s.W, s.C, s.color_w2, s.T, s.tdead,
                                  s.vdead, s.R, s.tstart, s.tcount, s.locked, s.bnd,
                                  s.keep_boundary, s.state, s.mark, s.buf, s.qbuf, s.pbuf, s.best,
                                  s.other, s.ccost, s.ca, s.cb)
-        # collapses still wanted (an interior collapse removes two faces), leaving the last
-        # part to the heap
-        goal = int(math.ceil((s.n_faces - s.switch) / 2.0))
         made = 0
         if count and goal > 0:
             costs = s.ccost[:count]

@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
 from addon.core.mesh_distance import mesh_distance  # noqa: E402
+import addon.core.simplify as simplify_module  # noqa: E402
 from addon.core.simplify import simplify  # noqa: E402
 
 
@@ -171,6 +172,10 @@ def main():
     wp, wt = torus(40, 20)
     for m in args.methods.split(","):
         simplify(wp, wt, target_ratio=0.5, method=m)
+    # and the pass path big meshes take (forced on the small mesh)
+    switch, simplify_module.PASS_SWITCH_FACES = simplify_module.PASS_SWITCH_FACES, 0
+    simplify(wp, wt, target_ratio=0.1)
+    simplify_module.PASS_SWITCH_FACES = switch
     mesh_distance(wp, wt, wp, wt, n_samples=1000)
 
     cases = [("bunny", bunny), ("pump-scan", pump_scan)]
