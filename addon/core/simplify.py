@@ -35,8 +35,11 @@ Costs, one function per method with the same shape (``a, b -> cost, keep, remove
 
 The heap loop is a numba kernel over flat arrays (one sequential priority queue cannot be
 vectorised; a pass-based numpy driver was an order of magnitude off the speed goal of 2 M faces
-in about the time of fast-simplification). Positions are rescaled to a unit box inside, as
-meshoptimizer does, so thresholds do not depend on units.
+in about the time of fast-simplification). On big meshes the quadric method first runs
+numba passes (every vertex proposes its cheapest edge, proposals applied cheapest first, see
+``_pass_candidates``) and keeps the heap for the last part, where order matters most.
+Positions are rescaled to a unit box inside, as meshoptimizer does, so thresholds do not
+depend on units.
 
 References: M. Garland, P. Heckbert, "Surface simplification using quadric error metrics",
 SIGGRAPH 1997; S. Melax, "A simple, fast and effective polygon reduction algorithm", Game
