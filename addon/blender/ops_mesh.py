@@ -16,7 +16,7 @@ import time
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
-from .panels import ScanReelPanelMixin
+from .panels import ScanReelPanelMixin, poll_active_mesh
 
 PROJECTION_ITEMS = (
     ('AUTO', "Auto", "Grid for structured scans, scanner directions when the station origin is "
@@ -152,14 +152,7 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        if obj is None or obj.type != 'MESH':
-            cls.poll_message_set("No active mesh object (import a scan first)")
-            return False
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Switch to Object Mode first")
-            return False
-        return True
+        return poll_active_mesh(cls, context, "import a scan first")
 
     def execute(self, context):
         import numpy as np

@@ -13,7 +13,7 @@ import time
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
-from .panels import ScanReelPanelMixin
+from .panels import ScanReelPanelMixin, poll_active_mesh
 
 METHOD_ITEMS = (
     ('QUADRIC', "Quadric", "Garland-Heckbert quadric error with optimal placement and colour "
@@ -182,14 +182,7 @@ class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        if obj is None or obj.type != 'MESH':
-            cls.poll_message_set("No active mesh object")
-            return False
-        if context.mode != 'OBJECT':
-            cls.poll_message_set("Switch to Object Mode first")
-            return False
-        return True
+        return poll_active_mesh(cls, context)
 
     def execute(self, context):
         from ..core.simplify import SimplifyCancelled

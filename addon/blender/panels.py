@@ -7,6 +7,21 @@ The sub-panels (Import, Mesh, Simplify, Film) live beside their operators in ``o
 import bpy
 
 
+def poll_active_mesh(cls, context, missing_hint: str = "") -> bool:
+    """Shared ``poll`` of the operators that work on the active mesh object in Object Mode.
+
+    Sets the poll message Blender shows on the greyed-out button (``cls.poll_message_set``).
+    """
+    obj = context.active_object
+    if obj is None or obj.type != 'MESH':
+        cls.poll_message_set("No active mesh object" + (f" ({missing_hint})" if missing_hint else ""))
+        return False
+    if context.mode != 'OBJECT':
+        cls.poll_message_set("Switch to Object Mode first")
+        return False
+    return True
+
+
 class ScanReelPanelMixin:
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
