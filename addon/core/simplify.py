@@ -75,6 +75,12 @@ PASS_SHARE = 1.0
 PASS_ERROR_FACTOR = 1.5
 #: no pass for fewer collapses than this share of the proposals (the heap does them)
 PASS_MIN_SHARE = 0.15
+#: the first pass (the biggest, on the finest mesh) applies its proposals by cost rounded to
+#: this many steps per doubling, and in vertex order within a step: strict cost order jumps
+#: around memory (a cache miss per face read), vertex order follows the input's locality.
+#: Later passes keep strict cost order: rounding there too was faster still but raised the
+#: 2 M torus's Hausdorff distance by 12 % (0 turns rounding off)
+PASS_STEPS_PER_OCTAVE = 1
 
 
 class SimplifyCancelled(Exception):
@@ -882,17 +888,20 @@ def _random_steps(order, picks, pos, budget, target, P, Q, W, T, N0, tdead, vdea
 
 @njit(cache=True, error_model="numpy")
 def _pass_candidates(method, P, Q, W, C, color_w2, T, tdead, vdead, R, tstart, tcount, locked,
-                     bnd, keep_boundary, state, mark, buf, qbuf, pbuf, best, other, ccost, ca,
-                     cb):
-    """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``; returns the count.
+                     bnd, keep_boundary, state, mark, buf, qbuf, pbuf, best, other, bkeep,
+                     bpos, ccost, ca, cb, ckeep, cpos):
+    """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``, with the vertex
+    it keeps and that vertex's new position in ``ckeep, cpos``; returns the count.
 
-    ``best`` (n,) float64 and ``other`` (n,) int64 are scratch."""
+    ``best`` (n,) float64, ``other`` and ``bkeep`` (n,) int64 and ``bpos`` (n, 3) are scratch."""
     P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
                                    borrow(tdead), borrow(vdead))
     R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
                                       borrow(locked), borrow(bnd))
     state, mark, buf, qbuf, pbuf = (borrow(state), borrow(mark), borrow(buf), borrow(qbuf),
                                     borrow(pbuf))
+    best, other, bkeep, bpos = borrow(best), borrow(other), borrow(bkeep), borrow(bpos)
+    ccost, ca, cb, ckeep, cpos = borrow(ccost), borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
     n = P.shape[0]
     for v in range(n):
         best[v] = _INF
@@ -912,9 +921,13 @@ def _pass_candidates(method, P, Q, W, C, color_w2, T, tdead, vdead, R, tstart, t
             if cost < best[v]:
                 best[v] = cost
                 other[v] = w
+                bkeep[v] = keep
+                bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
             if cost < best[w]:
                 best[w] = cost
                 other[w] = v
+                bkeep[w] = keep
+                bpos[w, 0], bpos[w, 1], bpos[w, 2] = pbuf[0], pbuf[1], pbuf[2]
     k = 0
     for v in range(n):
         w = other[v]
@@ -923,13 +936,15 @@ def _pass_candidates(method, P, Q, W, C, color_w2, T, tdead, vdead, R, tstart, t
         ccost[k] = best[v]
         ca[k] = v
         cb[k] = w
+        ckeep[k] = bkeep[v]
+        cpos[k, 0], cpos[k, 1], cpos[k, 2] = bpos[v, 0], bpos[v, 1], bpos[v, 2]
         k += 1
     return k
 
 
 @njit(cache=True, error_model="numpy")
-def _pass_apply(order, ccost, ca, cb, error_goal, goal, target, method, P, Q, W, C, color_w2, T,
-                N0, tdead, vdead, version, moved, R, tstart, tcount, locked, bnd, keep_boundary,
+def _pass_apply(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, target, method, P, Q, W, C,
+                color_w2, T, N0, tdead, vdead, version, moved, R, tstart, tcount, locked, bnd, keep_boundary,
                 state, mark, mark2, touched, pass_id, buf, buf2, qbuf, pbuf, min_cos, max_err2):
     """Apply the sorted proposals ``order`` of one pass; returns (R, collapses made)."""
     Rown = R  # reallocated by _collapse and returned: never borrowed
@@ -940,7 +955,7 @@ def _pass_apply(order, ccost, ca, cb, error_goal, goal, target, method, P, Q, W,
     state, mark, buf, qbuf = borrow(state), borrow(mark), borrow(buf), borrow(qbuf)
     pbuf, N0, moved, mark2 = borrow(pbuf), borrow(N0), borrow(moved), borrow(mark2)
     buf2, touched, order, ccost = borrow(buf2), borrow(touched), borrow(order), borrow(ccost)
-    ca, cb = borrow(ca), borrow(cb)
+    ca, cb, ckeep, cpos = borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
     made = 0
     for j in range(order.shape[0]):
         i = order[j]
@@ -950,11 +965,11 @@ def _pass_apply(order, ccost, ca, cb, error_goal, goal, target, method, P, Q, W,
         b = cb[i]
         if vdead[a] or vdead[b] or touched[a] == pass_id or touched[b] == pass_id:
             continue
-        cost, keep, remove = _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart,
-                                        tcount, locked, bnd, keep_boundary, qbuf, pbuf)
-        if cost == _INF:
-            continue
-        px, py, pz = pbuf[0], pbuf[1], pbuf[2]
+        # both ends are untouched in this pass, so their quadrics, positions, border flags and
+        # shared faces are those the proposal saw: its cost, kept vertex and position still hold
+        keep = ckeep[i]
+        remove = b if keep == a else a
+        px, py, pz = cpos[i, 0], cpos[i, 1], cpos[i, 2]
         state[3] += 2
         if not _can_collapse(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
                              mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
@@ -1088,6 +1103,10 @@ class Simplifier:
                 self.ccost = np.empty(n)
                 self.ca = np.empty(n, np.int64)
                 self.cb = np.empty(n, np.int64)
+                self.bkeep = np.empty(n, np.int64)
+                self.bpos = np.empty((n, 3))
+                self.ckeep = np.empty(n, np.int64)
+                self.cpos = np.empty((n, 3))
                 self.touched = np.zeros(n, np.int64)
                 self.pass_id = 0
             else:
@@ -1117,20 +1136,28 @@ class Simplifier:
             # a pass costs as much as proposing for the whole mesh (about one vertex per two
             # faces): for only a few more collapses the heap is cheaper
             s.best = s.other = s.ccost = s.ca = s.cb = s.touched = None
+            s.bkeep = s.bpos = s.ckeep = s.cpos = None
             s._start_heap()
             return
         count = _pass_candidates(s.method, s.P, s.Q, s.W, s.C, s.color_w2, s.T, s.tdead,
                                  s.vdead, s.R, s.tstart, s.tcount, s.locked, s.bnd,
                                  s.keep_boundary, s.state, s.mark, s.buf, s.qbuf, s.pbuf, s.best,
-                                 s.other, s.ccost, s.ca, s.cb)
+                                 s.other, s.bkeep, s.bpos, s.ccost, s.ca, s.cb, s.ckeep,
+                                 s.cpos)
         made = 0
         if count and goal > 0:
             costs = s.ccost[:count]
             order = np.argsort(costs, kind="stable")
             at = min(goal, max(1, int(count * PASS_SHARE))) - 1
             error_goal = PASS_ERROR_FACTOR * costs[order[at]]
+            if PASS_STEPS_PER_OCTAVE and s.pass_id == 0:
+                sel = np.flatnonzero(costs <= error_goal)
+                step = np.floor(np.log2(np.maximum(costs[sel], 1e-300)) * PASS_STEPS_PER_OCTAVE)
+                step = (step - step.min()).astype(np.int64) if len(sel) else step.astype(np.int64)
+                order = sel[np.argsort(step * len(s.P) + s.ca[sel], kind="stable")]
             s.pass_id += 1
-            s.R, made = _pass_apply(order, costs, s.ca[:count], s.cb[:count], error_goal, goal,
+            s.R, made = _pass_apply(order, costs, s.ca[:count], s.cb[:count], s.ckeep[:count],
+                                    s.cpos[:count], error_goal, goal,
                                     s.target, s.method, s.P, s.Q, s.W, s.C, s.color_w2, s.T,
                                     s.N0, s.tdead, s.vdead, s.version, s.moved, s.R, s.tstart,
                                     s.tcount, s.locked, s.bnd, s.keep_boundary, s.state, s.mark,
@@ -1140,6 +1167,7 @@ class Simplifier:
             s.state[6] = 1
         elif made == 0 or s.n_faces <= s.switch:
             s.best = s.other = s.ccost = s.ca = s.cb = s.touched = None
+            s.bkeep = s.bpos = s.ckeep = s.cpos = None
             s._start_heap()
 
     def _new_sweep(self):
