@@ -1,0 +1,321 @@
+"""Border loops of a triangle mesh and closing of small holes, on flat arrays.
+
+A mesh is ``positions`` (n, 3) float64 plus ``triangles`` (m, 3) int32, counter-clockwise seen
+from the side the normal points to (see :mod:`addon.core.mesh`). Meshed laser scans are riddled
+with tiny holes (scanner dropouts); a simplifier that keeps every border spends most of its
+faces on their rims, so :func:`close_small_holes` fills the small ones first.
+
+A *border half-edge* is a directed edge ``a -> b`` of some face whose reverse ``b -> a`` is in no
+face. Border half-edges chain into closed loops; a loop is listed in *hole order*, the reverse of
+its half-edges, so that a new triangle ``(l[i], l[i + 1], x)`` is oriented like its neighbours::
+
+        face above
+      a ---------> b     a -> b is a border half-edge of the face above; the filling
+        \\  hole  /       triangle (b, a, x) runs b -> a. Hole order: ..., b, a, x, ...
+          \\    /
+            x
+
+Holes are filled by ear clipping (Meisters 1975; Eberly, "Triangulation by Ear Clipping", 2002)
+in the plane of the loop's area vector (as Blender's ``BLI_polyfill_calc`` projects a polygon
+onto its normal), cutting the ear with the smallest largest angle in 3D first. No vertex is
+added. All loops of one length are clipped together, one vectorised step per ear; Liepa's
+(2003) dynamic programming would find better fills of big holes, but these holes are small.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import mesh as meshutil
+
+
+def _border_halfedges(triangles: np.ndarray, n_vertices: int):
+    """Border half-edges and the sorted undirected edge keys of a mesh.
+
+    Returns
+    -------
+    tails, heads : (b,) int64, border half-edge ``tails[i] -> heads[i]``.
+    codes : (3m,) int64, sorted ``(min * n + max) * 2 + (tail > head)`` of every face
+        half-edge, for membership tests (:func:`_has_edge`).
+    """
+    t = triangles.astype(np.int64)
+    proper = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 2] != t[:, 0])
+    if not proper.all():
+        t = t[proper]
+    # one sort (not argsort: faster) of undirected key * 2 + direction bit puts the uses of an
+    # edge next to each other, a -> b (bit 0) before b -> a (bit 1); half-edge order is lost,
+    # which is fine: only the edges are needed
+    codes = np.empty(3 * len(t), np.int64)
+    for side, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
+        tails, heads = t[:, i], t[:, j]
+        code = codes[side * len(t):(side + 1) * len(t)]
+        np.minimum(tails, heads, out=code)
+        code *= n_vertices
+        code += np.maximum(tails, heads)
+        code *= 2
+        code += tails > heads
+    codes.sort()
+    if len(codes) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), codes
+    # where a run of a -> b uses meets the b -> a uses the codes step by exactly 1 from an even
+    # one; both entries there have a reverse, and on a manifold mesh that is every other entry
+    junction = (np.diff(codes) == 1) & (codes[:-1] & 1 == 0)
+    paired = np.zeros(len(codes), bool)
+    paired[:-1] = junction
+    paired[1:] |= junction
+    # the rest are border, unless they repeat a paired edge (an edge used more than twice)
+    rest = np.flatnonzero(~paired)
+    rest_keys = codes[rest] >> 1
+    two_way = codes[:-1][junction] >> 1                     # sorted
+    pos = np.minimum(np.searchsorted(two_way, rest_keys), max(len(two_way) - 1, 0))
+    unpaired = two_way[pos] != rest_keys if len(two_way) else np.ones(len(rest), bool)
+    border = codes[rest[unpaired]]
+    keys, flipped = border >> 1, (border & 1).astype(bool)
+    a, b = keys // n_vertices, keys % n_vertices
+    return np.where(flipped, b, a), np.where(flipped, a, b), codes
+
+
+def _has_edge(codes, a, b, n_vertices):
+    """(…) bool: True where the undirected edge a - b is used by a face (codes from
+    :func:`_border_halfedges`)."""
+    key = (np.minimum(a, b) * n_vertices + np.maximum(a, b)) * 2
+    pos = np.minimum(np.searchsorted(codes, key), len(codes) - 1)
+    return (codes[pos] >> 1) == (key >> 1)
+
+
+def _walk_loops(tails: np.ndarray, heads: np.ndarray, n_vertices: int):
+    """Chain border half-edges into closed loops.
+
+    Returns
+    -------
+    loop_vertices : (s,) int64, the tails of every loop's half-edges in border order, loop after
+        loop (reverse each loop for hole order).
+    loop_sizes : (l,) int64
+    """
+    n_out = np.bincount(tails, minlength=n_vertices)
+    n_in = np.bincount(heads, minlength=n_vertices)
+    # a vertex where two border loops touch (bow tie) has no single next edge: skip its loops
+    bad = (n_out > 1) | (n_in > 1)
+    out_edge = np.full(n_vertices, -1, np.int64)
+    good = ~(bad[tails] | bad[heads])
+    out_edge[tails[good]] = np.flatnonzero(good)
+    succ = out_edge[heads]
+    succ[~good] = -1
+    # plain walk on lists: border edges are few compared with faces
+    succ_list, good_list = succ.tolist(), good.tolist()
+    seen = [False] * len(succ_list)
+    order, sizes = [], []
+    for start in range(len(succ_list)):
+        if seen[start] or not good_list[start]:
+            continue
+        cycle, e = [], start
+        while e >= 0 and not seen[e]:
+            seen[e] = True
+            cycle.append(e)
+            e = succ_list[e]
+        if e == start:  # closed; otherwise a chain ending at a skipped vertex
+            order.extend(cycle)
+            sizes.append(len(cycle))
+    return tails[np.asarray(order, np.int64)], np.asarray(sizes, np.int64)
+
+
+def boundary_loops(triangles: np.ndarray, n_vertices: int) -> list[np.ndarray]:
+    """Closed border loops of a triangle mesh.
+
+    Parameters
+    ----------
+    triangles : (m, 3) int
+        Vertex indices, counter-clockwise. Faces that repeat a vertex are ignored.
+    n_vertices : int
+
+    Returns
+    -------
+    loops : list of (k,) int64
+        One array per closed loop, its vertices in hole order (the reverse of the border
+        half-edges), so a triangle ``(l[i], l[(i + 1) % k], x)`` filling it is oriented like its
+        neighbours. Loops through a vertex with more than one outgoing (or incoming) border
+        half-edge (a bow tie, non-manifold) are left out: they cannot be ordered unambiguously.
+        Loops come in the order of their first border half-edge in sorted edge order.
+    """
+    triangles = meshutil.check_triangles(triangles, n_vertices, "boundary_loops")
+    tails, heads, _ = _border_halfedges(triangles, n_vertices)
+    vertices, sizes = _walk_loops(tails, heads, n_vertices)
+    if len(sizes) == 0:
+        return []
+    return [loop[::-1].copy() for loop in np.split(vertices, np.cumsum(sizes)[:-1])]
+
+
+def _plane_coordinates(points: np.ndarray):
+    """2D coordinates of loops in the plane of their area vector.
+
+    points : (L, k, 3) float64, loops in hole order. Returns ``uv`` (L, k, 2), each loop centred
+    and scaled to a unit size, counter-clockwise seen from its area vector, and ``flat`` (L,)
+    bool, True where the area vector vanishes (no plane to fill in).
+    """
+    rel = points - points.mean(axis=1, keepdims=True)
+    size = np.abs(rel).max(axis=(1, 2))
+    rel /= np.where(size > 0, size, 1.0)[:, None, None]
+    normal = np.cross(rel, np.roll(rel, -1, axis=1)).sum(axis=1)  # twice the area vector
+    length = np.linalg.norm(normal, axis=1)
+    flat = length <= 1e-12
+    normal /= np.where(flat, 1.0, length)[:, None]
+    # u along the axis the normal leans least on; v = normal x u makes (u, v, normal) right-handed
+    axis = np.eye(3)[np.argmin(np.abs(normal), axis=1)]
+    u = np.cross(normal, axis)
+    u /= np.maximum(np.linalg.norm(u, axis=1), 1e-300)[:, None]
+    v = np.cross(normal, u)
+    return np.stack([np.einsum("lkd,ld->lk", rel, u), np.einsum("lkd,ld->lk", rel, v)], -1), flat
+
+
+def _cross2(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _cos_largest_angle(p, q, r):
+    """Cosine of the largest angle of triangles (..., 3) p, q, r: larger is better shaped."""
+    sides = np.stack([((q - r) ** 2).sum(-1), ((r - p) ** 2).sum(-1), ((p - q) ** 2).sum(-1)], -1)
+    sides.sort(axis=-1)
+    s0, s1, s2 = sides[..., 0], sides[..., 1], sides[..., 2]
+    # law of cosines at the corner facing the longest side
+    return (s0 + s1 - s2) / np.maximum(2 * np.sqrt(s0 * s1), 1e-300)
+
+
+def _clip_ears(positions, loops, uv, codes, n_vertices):
+    """One ear-clipping step for loops of one length k > 3.
+
+    loops : (L, k) int64 hole order, uv : (L, k, 2). Returns the ear triangles (L, 3), which
+    rows had a valid ear (L,) bool, and the loops and uv with the ear's tip removed.
+    """
+    L, k = loops.shape
+    prev, nxt = np.roll(loops, 1, axis=1), np.roll(loops, -1, axis=1)
+    a, b, c = np.roll(uv, 1, axis=1), uv, np.roll(uv, -1, axis=1)
+    # convex corners only: counter-clockwise in the loop's plane, not (nearly) straight
+    valid = _cross2(b - a, c - a) > 1e-12
+    # no other corner of the loop may lie inside or on the ear (inclusive test), else the cut
+    # would cross the rest of the hole
+    p = uv[:, None, :, :]                                      # (L, 1, k, 2) every corner
+    A, B, C = a[:, :, None], b[:, :, None], c[:, :, None]      # (L, k, 1, 2) every ear
+    inside = ((_cross2(B - A, p - A) >= 0) & (_cross2(C - B, p - B) >= 0)
+              & (_cross2(A - C, p - C) >= 0))
+    idx = np.arange(k)
+    own = (idx[None, :] == idx[:, None]) | (idx[None, :] == (idx[:, None] - 1) % k) \
+        | (idx[None, :] == (idx[:, None] + 1) % k)             # (k ears, k corners)
+    valid &= ~(inside & ~own).any(axis=2)
+    # the new edge prev -> next must not be in the mesh already (it would be used three times)
+    valid &= ~_has_edge(codes, prev, nxt, n_vertices)
+    # best shape: smallest largest angle. A quad's ear fixes its other half too, so there score
+    # the worse of the two: cutting along the wrong diagonal of a bent quad leaves a sliver
+    score = _cos_largest_angle(positions[prev], positions[loops], positions[nxt])
+    if k == 4:
+        opposite = np.roll(loops, 2, axis=1)
+        valid &= _cross2(c - a, np.roll(uv, 2, axis=1) - a) > 1e-12
+        score = np.minimum(score, _cos_largest_angle(positions[nxt], positions[opposite],
+                                                     positions[prev]))
+    best = np.argmax(np.where(valid, score, -np.inf), axis=1)
+    rows = np.arange(L)
+    ok = valid[rows, best]
+    ears = np.stack([prev[rows, best], loops[rows, best], nxt[rows, best]], -1)
+    keep = np.ones((L, k), bool)
+    keep[rows, best] = False
+    return ears, ok, loops[keep].reshape(L, k - 1), uv[keep].reshape(L, k - 1, 2)
+
+
+def close_small_holes(positions: np.ndarray, triangles: np.ndarray, max_edges: int):
+    """Close every hole bounded by at most ``max_edges`` border edges, adding faces only.
+
+    Parameters
+    ----------
+    positions : (n, 3) float
+    triangles : (m, 3) int
+        Counter-clockwise vertex indices. Faces that repeat a vertex are ignored when finding
+        borders (the simplifier drops them first).
+    max_edges : int
+        Largest hole to close, in border edges; below 3 nothing is closed.
+
+    Returns
+    -------
+    triangles : (m', 3) int32
+        A new array: the input faces first, unchanged and in order, then the new ones, grouped by
+        hole and oriented like their neighbours. No vertex is added.
+    n_closed : int
+        Number of holes closed.
+
+    Notes
+    -----
+    A loop is left open when it outlines a whole fragment (a lone triangle or strip, every face
+    at its vertices lying on it: filling it would make a flat double-sided pillow), when it
+    passes a bow-tie border vertex, when it has no plane (zero area vector), or when ear
+    clipping runs out of ears: convex in the loop's plane, no other corner inside, new edge not
+    already in the mesh. So a manifold, consistently oriented mesh stays so. The inputs are not
+    modified.
+
+    Raises
+    ------
+    ValueError
+        On a bad shape, NaN or infinite positions, or an index out of range.
+    """
+    positions = meshutil.check_positions(positions, "close_small_holes")
+    n = len(positions)
+    triangles = meshutil.check_triangles(triangles, n, "close_small_holes")
+    max_edges = int(max_edges)
+    if max_edges < 3 or len(triangles) == 0:
+        return triangles.copy(), 0
+    tails, heads, codes = _border_halfedges(triangles, n)
+    if len(tails) == 0:  # closed mesh
+        return triangles.copy(), 0
+    vertices, sizes = _walk_loops(tails, heads, n)
+    offsets = np.r_[0, np.cumsum(sizes)[:-1]]
+
+    # a loop that is a whole fragment's outline (a lone triangle, a lone strip: every face at
+    # its vertices has all its corners on it) would become a flat double-sided pillow; a hole
+    # has faces reaching off the loop. Loops share no vertex (each vertex has at most one
+    # outgoing border half-edge), so a vertex names its loop.
+    wanted = np.flatnonzero((sizes >= 3) & (sizes <= max_edges))
+    loop_of_vertex = np.full(n, -1, np.int64)
+    for k in np.unique(sizes[wanted]):
+        ids = wanted[sizes[wanted] == k]
+        loop_of_vertex[vertices[offsets[ids, None] + np.arange(k)]] = ids[:, None]
+    corner_loops = loop_of_vertex[triangles]
+    touching = corner_loops.max(axis=1) >= 0
+    mixed = touching & ((corner_loops[:, 0] != corner_loops[:, 1])
+                        | (corner_loops[:, 1] != corner_loops[:, 2]))
+    attached = np.zeros(len(sizes), bool)
+    attached[corner_loops[mixed][corner_loops[mixed] >= 0]] = True
+    fragment = ~attached
+
+    failed = fragment.copy()
+    new_faces, new_loops = [], []
+    group = np.zeros((0, max_edges), np.int64)    # loops being clipped, all of length k
+    group_uv = np.zeros((0, max_edges, 2))
+    group_ids = np.zeros(0, np.int64)
+    for k in range(max_edges, 2, -1):
+        ids = wanted[(sizes[wanted] == k) & ~fragment[wanted]]
+        if len(ids):
+            fresh = vertices[offsets[ids, None] + np.arange(k)][:, ::-1]  # hole order
+            uv, flat = _plane_coordinates(positions[fresh])
+            failed[ids[flat]] = True
+            group = np.concatenate([group, fresh[~flat]])
+            group_uv = np.concatenate([group_uv, uv[~flat]])
+            group_ids = np.concatenate([group_ids, ids[~flat]])
+        if len(group) == 0:
+            group, group_uv = group[:, :k - 1], group_uv[:, :k - 1]
+            continue
+        if k == 3:  # the last triangle of each hole: all its edges are already the loop's
+            new_faces.append(group)
+            new_loops.append(group_ids)
+            break
+        ears, ok, group, group_uv = _clip_ears(positions, group, group_uv, codes, n)
+        failed[group_ids[~ok]] = True
+        new_faces.append(ears[ok])
+        new_loops.append(group_ids[ok])
+        group, group_uv, group_ids = group[ok], group_uv[ok], group_ids[ok]
+
+    if not new_faces:
+        return triangles.copy(), 0
+    faces = np.concatenate(new_faces)
+    loops = np.concatenate(new_loops)
+    keep = ~failed[loops]
+    order = np.argsort(loops[keep], kind="stable")  # group each hole's faces together
+    added = faces[keep][order].astype(np.int32)
+    n_closed = len(np.unique(loops[keep]))
+    return np.concatenate([triangles, added]), n_closed
