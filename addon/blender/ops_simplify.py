@@ -36,6 +36,7 @@ def _options(owner):
     """Plain keyword arguments for the core from settings or operator properties."""
     kwargs = {"method": owner.method.lower(), "keep_boundary": owner.keep_boundary,
               "seed": owner.seed}
+    kwargs["close_holes"] = owner.close_holes
     if owner.target_mode == 'RATIO':
         kwargs["target_ratio"] = owner.target_ratio
     elif owner.target_mode == 'COUNT':
@@ -66,6 +67,9 @@ class _SimplifyProps:
                              subtype='DISTANCE', unit='LENGTH')
     keep_boundary: BoolProperty(name="Keep Boundary", description="Keep open borders in place so "
                                 "holes neither grow nor close", default=True)
+    close_holes: IntProperty(name="Close Holes", description="Before simplifying, close holes "
+                             "with at most this many border edges (scanner dropouts); 0 keeps "
+                             "every hole", default=0, min=0, soft_max=64)
     use_colors: BoolProperty(name="Weigh Colours", description="Avoid collapsing across colour "
                              "changes of the Col attribute (quadric only)", default=True)
     color_weight: FloatProperty(name="Colour Weight", description="Cost of a full colour change, "
@@ -139,6 +143,9 @@ def _apply(op, context):
     seconds = time.perf_counter() - op._started
     dropped = op._simplifier.n_dropped
     note = f" ({dropped} degenerate faces dropped)" if dropped else ""
+    closed = op._simplifier.n_closed
+    if closed:
+        note += f" ({closed} holes closed)"
     if op._triangulated:
         note += " (polygons were triangulated first)"
     op.report({'INFO'}, f"{obj.name}: {op._n_before:,} -> {len(triangles):,} faces in "
@@ -258,6 +265,7 @@ class VIEW3D_PT_scanreel_simplify(ScanReelPanelMixin, bpy.types.Panel):
         col.active = settings.use_max_error or settings.target_mode == 'ERROR'
         col.prop(settings, "max_error")
         layout.prop(settings, "keep_boundary")
+        layout.prop(settings, "close_holes")
         if settings.method == 'QUADRIC':
             layout.prop(settings, "use_colors")
             col = layout.column()

@@ -146,6 +146,80 @@ def test_degenerate_faces_are_dropped(clean_scene):
     assert not obj.data.validate()
 
 
+def holey_scan(bpy, k=31):
+    """The scan object with five small holes (every face around five interior vertices, 6 border
+    edges each) and one big hole (4 x 4 cells, 16 edges)."""
+    from addon.blender.mesh_bridge import new_mesh, new_object
+
+    positions, triangles = grid(k)
+    centres = [5 * k + 5, 5 * k + 20, 15 * k + 5, 24 * k + 24, 24 * k + 8]
+    drop = np.isin(triangles, centres).any(axis=1)
+    # cells (rows 12..15, columns 17..20): a is row * k + column, the first corner of both faces
+    first = triangles[:, 0]
+    drop |= (first // k >= 12) & (first // k <= 15) & (first % k >= 17) & (first % k <= 20)
+    triangles = triangles[~drop]
+    colors = np.where((positions[:, 0] < 0.5)[:, None], [[220, 40, 40]], [[40, 40, 220]])
+    mesh = new_mesh("holey", positions, triangles,
+                    {"Col": colors.astype(np.uint8),
+                     "grid_index": np.arange(len(positions), dtype=np.int32)})
+    obj = new_object("holey", mesh)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    return obj, colors
+
+
+def border_edges(mesh):
+    from addon.blender.mesh_bridge import mesh_triangles
+    t = mesh_triangles(mesh)[0].astype(np.int64)
+    a, b = t.ravel(), t[:, [1, 2, 0]].ravel()
+    _, counts = np.unique(np.minimum(a, b) * len(mesh.vertices) + np.maximum(a, b),
+                          return_counts=True)
+    assert counts.max() <= 2
+    return int((counts == 1).sum())
+
+
+def test_close_holes_before_simplifying(clean_scene):
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import get_point_attribute
+
+    borders = {}
+    for close in (0, 8):
+        obj, colors = holey_scan(bpy)
+        assert border_edges(obj.data) == 4 * 30 + 5 * 6 + 16
+        assert bpy.ops.object.scanreel_simplify(target_mode='RATIO', target_ratio=0.3,
+                                                close_holes=close) == {'FINISHED'}
+        mesh = obj.data
+        assert not mesh.validate()
+        birth = get_point_attribute(mesh, "grid_index")
+        np.testing.assert_array_equal(get_point_attribute(mesh, "Col"),
+                                      colors[birth].astype(np.uint8))
+        assert mesh.color_attributes.active_color.name == "Col"
+        borders[close] = border_edges(mesh)
+        bpy.data.objects.remove(obj)
+    # the five small holes are gone, the big one (16 edges) and the outline stay
+    assert borders[8] < borders[0]
+    assert borders[0] - borders[8] >= 5 * 3
+
+
+def test_close_holes_report(clean_scene):
+    bpy = clean_scene
+    from addon.blender import ops_simplify
+
+    holey_scan(bpy)
+    reports = []
+    op = types.SimpleNamespace(method='QUADRIC', target_mode='RATIO', target_ratio=0.5,
+                               target_count=0, use_max_error=False, max_error=0.001,
+                               keep_boundary=True, close_holes=8, use_colors=True,
+                               color_weight=1.0, seed=0, _timer=None)
+    op.report = lambda kind, text: reports.append((kind, text))
+    ops_simplify._prepare(op, bpy.context)
+    while not op._simplifier.step():
+        pass
+    ops_simplify._apply(op, bpy.context)
+    assert op._simplifier.n_closed == 5
+    assert reports[-1][0] == {'INFO'} and "(5 holes closed)" in reports[-1][1]
+
+
 def test_poll_message(clean_scene):
     bpy = clean_scene
     with pytest.raises(RuntimeError, match="No active mesh"):
@@ -164,8 +238,8 @@ def test_modal_steps_then_finishes_and_cancel_keeps_mesh(clean_scene):
 
     def fake_op(**options):
         props = dict(method='QUADRIC', target_mode='RATIO', target_ratio=0.05, target_count=0,
-                     use_max_error=False, max_error=0.001, keep_boundary=True, use_colors=True,
-                     color_weight=1.0, seed=0)
+                     use_max_error=False, max_error=0.001, keep_boundary=True, close_holes=0,
+                     use_colors=True, color_weight=1.0, seed=0)
         props.update(options)
         op = types.SimpleNamespace(**props, _timer=None)
         op.report = lambda kind, text: reports.append((kind, text))
@@ -221,6 +295,8 @@ def test_panel_draw(clean_scene):
     rec = Recorder()
     bpy.types.VIEW3D_PT_scanreel_simplify.draw(types.SimpleNamespace(layout=rec), bpy.context)
     props = [a[1] for name, a, k in rec.calls if name == "prop"]
-    assert {"method", "target_mode", "target_ratio", "max_error", "keep_boundary"} <= set(props)
+    assert {"method", "target_mode", "target_ratio", "max_error", "keep_boundary",
+            "close_holes"} <= set(props)
+    assert props.index("close_holes") == props.index("keep_boundary") + 1
     ops = [a[0] for name, a, k in rec.calls if name == "operator"]
     assert ops == ["object.scanreel_simplify"]
