@@ -19,12 +19,17 @@ from __future__ import annotations
 import numpy as np
 
 try:
-    from numba import njit
+    from numba import get_num_threads, njit, prange
 except ImportError:  # pragma: no cover - Blender without the numba wheel: same code, slower
     def njit(*args, **kwargs):
         if args and callable(args[0]):
             return args[0]
         return lambda f: f
+
+    prange = range
+
+    def get_num_threads():
+        return 1
 
 try:
     from numba.core import cgutils, types
@@ -172,8 +177,12 @@ def optimal_point(q, out):
     c02 = a01 * a12 - a02 * a11
     det = a00 * c00 + a01 * c01 + a02 * c02
     scale = a00 + a11 + a22
-    # relative test: det is cubic in the weights, so compare with the cube of the trace
-    if scale <= 0.0 or abs(det) <= 1e-9 * scale * scale * scale:
+    # relative test: det is cubic in the weights, so compare with the cube of the trace. The
+    # bound sits just above rounding: a finely tessellated smooth surface has faces within an
+    # angle t of each other around a vertex, det / trace^3 ~ t^4, about 1e-9 on a 1000 x 1000
+    # torus, and falling back to the endpoints there cost 30 % RMS. A solution from a nearly
+    # singular system that lands far from the edge is rejected by the caller.
+    if scale <= 0.0 or abs(det) <= 1e-13 * scale * scale * scale:
         return False
     c11 = a00 * a22 - a02 * a02
     c12 = a01 * a02 - a00 * a12

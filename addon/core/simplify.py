@@ -54,8 +54,9 @@ import math
 import numpy as np
 
 from . import mesh as meshutil
-from .quadric import (BOUNDARY_WEIGHT, borrow, boundary_quadrics, face_quadrics, njit,
-                      optimal_point, quadric_error)
+from .holes import close_small_holes
+from .quadric import (BOUNDARY_WEIGHT, borrow, boundary_quadrics, face_quadrics,
+                      get_num_threads, njit, optimal_point, prange, quadric_error)
 
 METHODS = ("quadric", "melax", "random")
 _QUADRIC, _MELAX, _RANDOM = 0, 1, 2
@@ -81,6 +82,7 @@ PASS_MIN_SHARE = 0.15
 #: Later passes keep strict cost order: rounding there too was faster still but raised the
 #: 2 M torus's Hausdorff distance by 12 % (0 turns rounding off)
 PASS_STEPS_PER_OCTAVE = 1
+PASS_STEPS_LATER = 0
 
 
 class SimplifyCancelled(Exception):
@@ -886,49 +888,81 @@ def _random_steps(order, picks, pos, budget, target, P, Q, W, T, N0, tdead, vdea
 # not seeing the new, cheaper-than-later edges around a kept vertex until the next pass. The
 # last part of the reduction, where order matters most, still runs on the exact heap.
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", parallel=True)
 def _pass_candidates(method, P, Q, W, C, color_w2, T, tdead, vdead, R, tstart, tcount, locked,
-                     bnd, keep_boundary, state, mark, buf, qbuf, pbuf, best, other, bkeep,
-                     bpos, ccost, ca, cb, ckeep, cpos):
+                     bnd, keep_boundary, best, other, bkeep, bpos, low_cost, low_from, ccost,
+                     ca, cb, ckeep, cpos):
     """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``, with the vertex
     it keeps and that vertex's new position in ``ckeep, cpos``; returns the count.
 
-    ``best`` (n,) float64, ``other`` and ``bkeep`` (n,) int64 and ``bpos`` (n, 3) are scratch."""
+    The edge costs are the bulk of a pass and independent, so they run on all threads: the
+    vertices are cut into one contiguous block per thread and every edge is costed once, by
+    the block of its lower endpoint. That endpoint keeps its cheapest (upper) edge in ``best,
+    other, bkeep, bpos`` ((n,) float64, (n,) int64, (n,) int64, (n, 3) float64); the cheapest
+    edge seen from below is kept per block in ``low_cost, low_from`` ((blocks, n) float64 and
+    int64, no two threads write the same row) and merged afterwards. Ties go to the lower
+    vertex, as a sequential scan would, so the result does not depend on the thread count.
+    """
     P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
                                    borrow(tdead), borrow(vdead))
     R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
                                       borrow(locked), borrow(bnd))
-    state, mark, buf, qbuf, pbuf = (borrow(state), borrow(mark), borrow(buf), borrow(qbuf),
-                                    borrow(pbuf))
     best, other, bkeep, bpos = borrow(best), borrow(other), borrow(bkeep), borrow(bpos)
+    low_cost, low_from = borrow(low_cost), borrow(low_from)
     ccost, ca, cb, ckeep, cpos = borrow(ccost), borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
     n = P.shape[0]
-    for v in range(n):
-        best[v] = _INF
-        other[v] = -1
-    for v in range(n):
+    blocks = low_cost.shape[0]
+    for block in prange(blocks):
+        lo = block * n // blocks
+        hi = (block + 1) * n // blocks
+        mark = np.full(n, -1, np.int64)
+        buf = np.empty(n + 1, np.int64)
+        qbuf = np.empty(10)
+        pbuf = np.empty(3)
+        lc = low_cost[block]
+        lf = low_from[block]
+        for v in range(n):
+            lc[v] = _INF
+            lf[v] = -1
+        for v in range(lo, hi):
+            best[v] = _INF
+            other[v] = -1
+            if vdead[v] or tcount[v] == 0:
+                continue
+            nv = _ring(v, T, tdead, R, tstart, tcount, mark, v, buf)
+            for i in range(nv):
+                w = buf[i]
+                if w < v:
+                    continue  # each edge once, from its lower endpoint
+                cost, keep, remove = _edge_cost(v, w, method, P, Q, W, C, color_w2, T, tdead,
+                                                R, tstart, tcount, locked, bnd, keep_boundary,
+                                                qbuf, pbuf)
+                if cost < best[v]:
+                    best[v] = cost
+                    other[v] = w
+                    bkeep[v] = keep
+                    bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
+                if cost < lc[w]:
+                    lc[w] = cost
+                    lf[w] = v
+    # merge: the cheapest edge from below (blocks in vertex order, so ties keep the lowest v),
+    # then the vertex's own upper edges, which lose ties to it
+    for v in prange(n):
         if vdead[v] or tcount[v] == 0:
+            other[v] = -1
             continue
-        state[3] += 1
-        nv = _ring(v, T, tdead, R, tstart, tcount, mark, state[3], buf)
-        for i in range(nv):
-            w = buf[i]
-            if w < v:
-                continue  # each edge once, from its lower endpoint
-            cost, keep, remove = _edge_cost(v, w, method, P, Q, W, C, color_w2, T, tdead, R,
-                                            tstart, tcount, locked, bnd, keep_boundary, qbuf,
-                                            pbuf)
-            if cost < best[v]:
-                best[v] = cost
-                other[v] = w
-                bkeep[v] = keep
-                bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
-            if cost < best[w]:
-                best[w] = cost
-                other[w] = v
-                bkeep[w] = keep
-                bpos[w, 0], bpos[w, 1], bpos[w, 2] = pbuf[0], pbuf[1], pbuf[2]
+        cost = _INF
+        frm = -1
+        for block in range(blocks):
+            if low_cost[block, v] < cost:
+                cost = low_cost[block, v]
+                frm = low_from[block, v]
+        if frm >= 0 and cost <= best[v]:
+            best[v] = cost
+            other[v] = frm
+            bkeep[v] = -2  # from below: keep and position are not at v
     k = 0
+    redo = 0
     for v in range(n):
         w = other[v]
         if w < 0 or (w < v and other[w] == v):
@@ -937,8 +971,25 @@ def _pass_candidates(method, P, Q, W, C, color_w2, T, tdead, vdead, R, tstart, t
         ca[k] = v
         cb[k] = w
         ckeep[k] = bkeep[v]
-        cpos[k, 0], cpos[k, 1], cpos[k, 2] = bpos[v, 0], bpos[v, 1], bpos[v, 2]
+        if bkeep[v] == -2:
+            # an edge from below that its lower endpoint did not propose: costed again
+            # below so that the proposal carries its keep and position; low_from's first
+            # row is free now and lists these proposals
+            low_from[0, redo] = k
+            redo += 1
+        else:
+            cpos[k, 0], cpos[k, 1], cpos[k, 2] = bpos[v, 0], bpos[v, 1], bpos[v, 2]
         k += 1
+    for block in prange(blocks):
+        qbuf = np.empty(10)
+        pbuf = np.empty(3)
+        for j in range(block * redo // blocks, (block + 1) * redo // blocks):
+            i = low_from[0, j]
+            cost, keep, remove = _edge_cost(cb[i], ca[i], method, P, Q, W, C, color_w2, T,
+                                            tdead, R, tstart, tcount, locked, bnd,
+                                            keep_boundary, qbuf, pbuf)
+            ckeep[i] = keep
+            cpos[i, 0], cpos[i, 1], cpos[i, 2] = pbuf[0], pbuf[1], pbuf[2]
     return k
 
 
@@ -994,7 +1045,7 @@ class Simplifier:
 
     def __init__(self, positions, triangles, *, target_ratio=None, target_count=None,
                  max_error=None, method="quadric", attributes=None, color_weight=1.0,
-                 keep_boundary=True, locked=None, seed=0, what="mesh"):
+                 keep_boundary=True, close_holes=0, locked=None, seed=0, what="mesh"):
         if method not in METHODS:
             raise ValueError(f"{what}: unknown simplification method {method!r}, "
                              f"expected one of {', '.join(METHODS)}")
@@ -1010,6 +1061,9 @@ class Simplifier:
         # faces that repeat a vertex carry no surface; they are dropped, not simplified
         self.n_dropped = int(repeated.sum())
         triangles = triangles[~repeated]
+        self.n_closed = 0
+        if close_holes:
+            triangles, self.n_closed = close_small_holes(positions, triangles, int(close_holes))
         m = len(triangles)
         if m == 0:
             raise ValueError(f"{what}: all {self.n_dropped} faces are degenerate "
@@ -1108,6 +1162,9 @@ class Simplifier:
                 self.ckeep = np.empty(n, np.int64)
                 self.cpos = np.empty((n, 3))
                 self.touched = np.zeros(n, np.int64)
+                blocks = max(1, min(get_num_threads(), 8))
+                self.low_cost = np.empty((blocks, n))
+                self.low_from = np.empty((blocks, n), np.int64)
                 self.pass_id = 0
             else:
                 self._start_heap()
@@ -1135,24 +1192,24 @@ class Simplifier:
         if goal < PASS_MIN_SHARE * s.n_faces / 2.0:
             # a pass costs as much as proposing for the whole mesh (about one vertex per two
             # faces): for only a few more collapses the heap is cheaper
-            s.best = s.other = s.ccost = s.ca = s.cb = s.touched = None
+            s.best = s.other = s.ccost = s.ca = s.cb = s.touched = s.low_cost = s.low_from = None
             s.bkeep = s.bpos = s.ckeep = s.cpos = None
             s._start_heap()
             return
         count = _pass_candidates(s.method, s.P, s.Q, s.W, s.C, s.color_w2, s.T, s.tdead,
                                  s.vdead, s.R, s.tstart, s.tcount, s.locked, s.bnd,
-                                 s.keep_boundary, s.state, s.mark, s.buf, s.qbuf, s.pbuf, s.best,
-                                 s.other, s.bkeep, s.bpos, s.ccost, s.ca, s.cb, s.ckeep,
-                                 s.cpos)
+                                 s.keep_boundary, s.best, s.other, s.bkeep, s.bpos,
+                                 s.low_cost, s.low_from, s.ccost, s.ca, s.cb, s.ckeep, s.cpos)
         made = 0
         if count and goal > 0:
             costs = s.ccost[:count]
             order = np.argsort(costs, kind="stable")
             at = min(goal, max(1, int(count * PASS_SHARE))) - 1
             error_goal = PASS_ERROR_FACTOR * costs[order[at]]
-            if PASS_STEPS_PER_OCTAVE and s.pass_id == 0:
+            steps = PASS_STEPS_PER_OCTAVE if s.pass_id == 0 else PASS_STEPS_LATER
+            if steps:
                 sel = np.flatnonzero(costs <= error_goal)
-                step = np.floor(np.log2(np.maximum(costs[sel], 1e-300)) * PASS_STEPS_PER_OCTAVE)
+                step = np.floor(np.log2(np.maximum(costs[sel], 1e-300)) * steps)
                 step = (step - step.min()).astype(np.int64) if len(sel) else step.astype(np.int64)
                 order = sel[np.argsort(step * len(s.P) + s.ca[sel], kind="stable")]
             s.pass_id += 1
@@ -1166,7 +1223,7 @@ class Simplifier:
         if s.n_faces <= s.target:
             s.state[6] = 1
         elif made == 0 or s.n_faces <= s.switch:
-            s.best = s.other = s.ccost = s.ca = s.cb = s.touched = None
+            s.best = s.other = s.ccost = s.ca = s.cb = s.touched = s.low_cost = s.low_from = None
             s.bkeep = s.bpos = s.ckeep = s.cpos = None
             s._start_heap()
 
@@ -1233,7 +1290,7 @@ class Simplifier:
 
 def simplify(positions, triangles, *, target_ratio=None, target_count=None, max_error=None,
              method="quadric", attributes=None, color_weight=1.0, keep_boundary=True,
-             locked=None, seed=0, progress=None, what="mesh"):
+             close_holes=0, locked=None, seed=0, progress=None, what="mesh"):
     """Simplify a triangle mesh by edge collapse.
 
     Parameters
@@ -1258,6 +1315,10 @@ def simplify(positions, triangles, *, target_ratio=None, target_count=None, max_
         Weight of a full colour difference, in units of the bounding box size.
     keep_boundary : bool
         Keep open borders in place (holes neither grow nor close).
+    close_holes : int
+        First close every hole of at most this many border edges
+        (:func:`addon.core.holes.close_small_holes`; scanner dropouts), 0 keeps every hole. The
+        closing faces only join existing vertices, so ``birth_vertex`` is unaffected.
     locked : (n,) bool, optional
         Vertices that must neither move nor disappear.
     seed : int
@@ -1284,8 +1345,8 @@ def simplify(positions, triangles, *, target_ratio=None, target_count=None, max_
     """
     s = Simplifier(positions, triangles, target_ratio=target_ratio, target_count=target_count,
                    max_error=max_error, method=method, attributes=attributes,
-                   color_weight=color_weight, keep_boundary=keep_boundary, locked=locked,
-                   seed=seed, what=what)
+                   color_weight=color_weight, keep_boundary=keep_boundary,
+                   close_holes=close_holes, locked=locked, seed=seed, what=what)
     budget = max(50_000, s.m0 // 20)
     while not s.step(budget):
         if progress is not None and progress(s.fraction):

@@ -422,6 +422,48 @@ def test_passes_keep_the_invariants_and_the_quality_of_the_heap(monkeypatch, unt
     assert np.array_equal(again[1], out_t) and np.array_equal(again[0], out_p)
 
 
+def test_close_holes_fills_small_holes_first():
+    """``close_holes`` closes the small holes before simplifying; the others stay open."""
+    P, T = grid(22, bumps)
+    # a 4-edge hole: the two faces of the cell in the middle
+    centre = np.flatnonzero((np.abs(P[T].mean(axis=1)[:, :2] - 0.5) < 0.03).all(axis=1))
+    assert len(centre) == 2
+    T = np.delete(T, centre, axis=0)
+    assert boundary_loops(T) == 2
+    kept = Simplifier(P, T, target_ratio=0.3)
+    assert kept.n_closed == 0
+    s = Simplifier(P, T, target_ratio=0.3, close_holes=4)
+    assert s.n_closed == 1 and s.m0 == len(T) + 2
+    while not s.step():
+        pass
+    out_p, out_t, birth = s.result()
+    assert boundary_loops(out_t) == 1
+    assert len(out_t) <= round(0.3 * (len(T) + 2))
+    # too small a limit leaves it open
+    out = simplify(P, T, target_ratio=0.3, close_holes=3)
+    assert boundary_loops(out[1]) == 2
+
+
+def test_passes_do_not_depend_on_the_thread_count(monkeypatch):
+    """The pass proposals are costed in one block of vertices per thread; any number of
+    blocks (more than the threads, too) must give the very same mesh."""
+    import addon.core.simplify as simplify_module
+
+    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+    P, T = grid(41, bumps)
+    results = []
+    for blocks in (1, 2, 5):
+        monkeypatch.setattr(simplify_module, "get_num_threads", lambda blocks=blocks: blocks)
+        s = Simplifier(P, T, target_ratio=0.1)
+        assert s.low_cost.shape == (blocks, len(P))
+        while not s.step():
+            pass
+        results.append(s.result())
+    for out in results[1:]:
+        for a, b in zip(results[0], out):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_passes_respect_locked_vertices_and_borders(monkeypatch):
     import addon.core.simplify as simplify_module
 
