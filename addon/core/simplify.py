@@ -37,7 +37,10 @@ The heap loop is a numba kernel over flat arrays (one sequential priority queue 
 vectorised; a pass-based numpy driver was an order of magnitude off the speed goal of 2 M faces
 in about the time of fast-simplification). On big meshes the quadric method first runs
 numba passes (every vertex proposes its cheapest edge, proposals applied cheapest first, see
-``_pass_candidates``) and keeps the heap for the last part, where order matters most.
+``_pass_candidates``) and keeps the heap for the last part, where order matters most. The
+passes use every core: the proposals are costed in one block of vertices per thread, and
+applied in ranges of vertices whose collapses cannot touch each other
+(``_pass_apply_blocks``); the heap is sequential.
 Positions are rescaled to a unit box inside, as meshoptimizer does, so thresholds do not
 depend on units.
 
@@ -69,20 +72,23 @@ _INF = np.inf
 #: the quadric method runs passes (see ``_pass_candidates``) while more faces than this are
 #: left, and more than ``PASS_UNTIL`` times the target; the exact heap does the rest
 PASS_SWITCH_FACES = 100_000
-PASS_UNTIL = 1.5
+PASS_UNTIL = 1.25
 #: a pass accepts proposals up to ``PASS_ERROR_FACTOR`` times the cost of the proposal at
 #: ``PASS_SHARE`` of the sorted list (each collapse blocks several neighbouring proposals)
 PASS_SHARE = 1.0
 PASS_ERROR_FACTOR = 1.5
 #: no pass for fewer collapses than this share of the proposals (the heap does them)
 PASS_MIN_SHARE = 0.15
-#: the first pass (the biggest, on the finest mesh) applies its proposals by cost rounded to
-#: this many steps per doubling, and in vertex order within a step: strict cost order jumps
-#: around memory (a cache miss per face read), vertex order follows the input's locality.
-#: Later passes keep strict cost order: rounding there too was faster still but raised the
-#: 2 M torus's Hausdorff distance by 12 % (0 turns rounding off)
+#: passes apply their proposals by cost rounded to this many steps per doubling (first pass,
+#: later passes), and in vertex order within a step: strict cost order jumps around memory (a
+#: cache miss per face read), vertex order follows the input's locality. On the 2 M torus to
+#: 10 % two steps in the later passes cut 0.4 s for +0.2 % RMS; one step there too raised the
+#: Hausdorff distance by 12 % (0 turns rounding off)
 PASS_STEPS_PER_OCTAVE = 1
-PASS_STEPS_LATER = 0
+PASS_STEPS_LATER = 2
+#: passes apply their proposals in this many ranges of vertices at once (see
+#: ``_pass_apply_blocks``); fixed, not the thread count, so results match on every machine
+PASS_BLOCKS = 8
 
 
 class SimplifyCancelled(Exception):
@@ -686,15 +692,59 @@ def _push(H, E, F, state, a, b, cost, version, vdead):
     return H, E, F
 
 
+@njit(cache=True, error_model="numpy", parallel=True)
+def _all_edge_costs(method, P, Q, W, C, color_w2, T, tdead, vdead, R, tstart, tcount, locked,
+                    bnd, keep_boundary, blocks):
+    """Cost of every live edge, each once from its lower endpoint, on all threads.
+
+    Returns ``(start, cost, other)``: the edges of vertex v are ``(v, other[j])`` for j in
+    ``start[v]:start[v + 1]`` with ``other[j] >= 0`` ((n + 1,) int64, (s,) float64 and int64;
+    a vertex gets as many slots as it could have neighbours, twice its faces)."""
+    P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
+                                   borrow(tdead), borrow(vdead))
+    R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
+                                      borrow(locked), borrow(bnd))
+    n = P.shape[0]
+    start = np.empty(n + 1, np.int64)
+    acc = 0
+    for v in range(n):
+        start[v] = acc
+        if not vdead[v]:
+            acc += 2 * tcount[v]
+    start[n] = acc
+    cost = np.empty(acc)
+    other = np.full(acc, -1, np.int64)
+    for block in prange(blocks):
+        mark = np.full(n, -1, np.int64)
+        buf = np.empty(n + 1, np.int64)
+        qbuf = np.empty(10)
+        pbuf = np.empty(3)
+        for v in range(block * n // blocks, (block + 1) * n // blocks):
+            if vdead[v] or tcount[v] == 0:
+                continue
+            j = start[v]
+            nv = _ring(v, T, tdead, R, tstart, tcount, mark, v, buf)
+            for i in range(nv):
+                w = buf[i]
+                if w < v:
+                    continue
+                c, keep, remove = _edge_cost(v, w, method, P, Q, W, C, color_w2, T, tdead, R,
+                                             tstart, tcount, locked, bnd, keep_boundary, qbuf,
+                                             pbuf)
+                if c < _INF:
+                    cost[j] = c
+                    other[j] = w
+                    j += 1
+    return start, cost, other
+
+
 @njit(cache=True, error_model="numpy")
 def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, version, R, tstart,
-               tcount, locked, bnd, keep_boundary, mark, buf, qbuf, pbuf):
-    """(Re)build the heap from every live edge (each once, from its lower endpoint)."""
-    P, Q, W, C = borrow(P), borrow(Q), borrow(W), borrow(C)
-    T, tdead, vdead, version = borrow(T), borrow(tdead), borrow(vdead), borrow(version)
-    tstart, tcount, locked, bnd = borrow(tstart), borrow(tcount), borrow(locked), borrow(bnd)
-    state, mark, buf, qbuf = borrow(state), borrow(mark), borrow(buf), borrow(qbuf)
-    pbuf, R = borrow(pbuf), borrow(R)
+               tcount, locked, bnd, keep_boundary, blocks):
+    """(Re)build the heap from every live edge (costed by :func:`_all_edge_costs` in
+    ``blocks`` blocks of vertices)."""
+    start, costs, others = _all_edge_costs(method, P, Q, W, C, color_w2, T, tdead, vdead, R,
+                                           tstart, tcount, locked, bnd, keep_boundary, blocks)
     n = P.shape[0]
     # everything in the heap is dropped: all pool rows become free
     cap = H.shape[0]
@@ -703,18 +753,10 @@ def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, ve
     state[7] = cap
     size = 0
     for v in range(n):
-        if vdead[v] or tcount[v] == 0:
-            continue
-        state[3] += 1
-        nv = _ring(v, T, tdead, R, tstart, tcount, mark, state[3], buf)
-        for i in range(nv):
-            w = buf[i]
-            if w < v:
-                continue
-            cost, keep, remove = _edge_cost(v, w, method, P, Q, W, C, color_w2, T, tdead, R,
-                                            tstart, tcount, locked, bnd, keep_boundary, qbuf, pbuf)
-            if cost == _INF:
-                continue
+        for j in range(start[v], start[v + 1]):
+            w = others[j]
+            if w < 0:
+                break
             if size >= H.shape[0]:
                 H2, E2, F2 = _new_heap(2 * H.shape[0])
                 H2[:size] = H[:size]
@@ -722,15 +764,15 @@ def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, ve
                 H, E, F = H2, E2, F2
                 # rows [0, size) are taken: free only the new ones
                 state[7] = H.shape[0] - size
-                for j in range(state[7]):
-                    F[j] = H.shape[0] - 1 - j
+                for k in range(state[7]):
+                    F[k] = H.shape[0] - 1 - k
             state[7] -= 1
             slot = F[state[7]]
             E[slot, 0] = v
             E[slot, 1] = w
             E[slot, 2] = version[v]
             E[slot, 3] = version[w]
-            H[size, 0] = cost
+            H[size, 0] = costs[j]
             H[size, 1] = slot
             size += 1
     for i in range((size - 2) // 4, -1, -1):
@@ -742,7 +784,7 @@ def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, ve
 @njit(cache=True, error_model="numpy")
 def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdead, version, moved, R,
                 tstart, tcount, locked, bnd, keep_boundary, H, E, F, state, mark, mark2, buf, buf2,
-                buf3, qbuf, pbuf, min_cos, max_err2):
+                buf3, qbuf, pbuf, min_cos, max_err2, blocks):
     """Pop up to ``budget`` heap entries. ``state``: [refs fill, heap size, live faces, stamp,
     collapses, collapses at the last heap build, finished flag, free pool rows].
     Returns (R, H, E, F)."""
@@ -766,8 +808,7 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
                 break
             state[5] = state[4]
             H, E, F = _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead,
-                                version, R, tstart, tcount, locked, bnd, keep_boundary, mark,
-                                buf, qbuf, pbuf)
+                                version, R, tstart, tcount, locked, bnd, keep_boundary, blocks)
             continue
         steps += 1
         slot = int(H[0, 1])
@@ -1034,6 +1075,131 @@ def _pass_apply(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, target, met
     return Rown, made
 
 
+@njit(cache=True, error_model="numpy")
+def _inside(a, b, lo, hi, T, tdead, R, tstart, tcount):
+    """True when every live face around ``a`` and ``b`` has all its vertices in [lo, hi)."""
+    for d in range(2):
+        v = a if d == 0 else b
+        for i in range(tstart[v], tstart[v] + tcount[v]):
+            t = R[i]
+            if tdead[t]:
+                continue
+            for c in range(3):
+                x = T[t, c]
+                if x < lo or x >= hi:
+                    return False
+    return True
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _pass_apply_blocks(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, P, Q, W, T, N0, tdead,
+                       vdead, version, moved, R, tstart, tcount, bnd, state, mark, mark2, touched,
+                       pass_id, min_cos, max_err2, blocks):
+    """Apply the proposals ``order`` of one pass on all threads; returns (R, made, deferred).
+
+    The vertices are cut into ``blocks`` ranges of indices (scans and most meshes number their
+    vertices along the surface, so a range is a patch). A block applies, in the pass's order,
+    the proposals whose every face around both ends lies inside its range: no other block
+    reads or writes those faces and vertices, so the blocks run at the same time without
+    locks. Each block appends face lists to its own stretch of ``R`` and stamps ``mark`` only
+    at its own vertices. The others (across a seam, or when a block's share ``goal`` is spent)
+    come back as ``deferred``, in order, for :func:`_pass_apply`. ``blocks`` is fixed (not the
+    thread count), so the result is the same on every machine."""
+    n = P.shape[0]
+    # the proposals below the error goal, dealt to the block of their first vertex in order
+    count = np.zeros(blocks + 1, np.int64)
+    k = 0
+    for j in range(order.shape[0]):
+        i = order[j]
+        if ccost[i] <= error_goal:
+            count[ca[i] * blocks // n + 1] += 1
+            k += 1
+    for b in range(blocks):
+        count[b + 1] += count[b]
+    listed = np.empty(k, np.int64)
+    fill = count[:blocks].copy()
+    need = np.zeros(blocks + 1, np.int64)
+    for j in range(order.shape[0]):
+        i = order[j]
+        if ccost[i] <= error_goal:
+            b = ca[i] * blocks // n
+            listed[fill[b]] = j
+            fill[b] += 1
+            need[b + 1] += tcount[ca[i]] + tcount[cb[i]]
+    for b in range(blocks):
+        need[b + 1] += need[b]
+    # room in R for every block's appends, compacting first when short
+    if state[0] + need[blocks] > R.shape[0]:
+        R, state[0] = _compact_refs(R, tstart, tcount, vdead, tdead, need[blocks])
+    base = state[0]
+    quota = np.empty(blocks, np.int64)
+    for b in range(blocks):
+        quota[b] = goal * (count[b + 1] - count[b]) // max(k, 1)
+    bstate = np.zeros((blocks, 8), np.int64)
+    deferred_count = np.zeros(blocks, np.int64)
+    deferred = np.empty(k, np.int64)
+    stamp0 = state[3]
+    for b in prange(blocks):
+        lo = b * n // blocks
+        hi = (b + 1) * n // blocks
+        st = bstate[b]
+        st[0] = base + need[b]
+        st[3] = stamp0
+        end = base + need[b + 1]
+        buf = np.empty(hi - lo + 1, np.int64)
+        buf2 = np.empty(hi - lo + 1, np.int64)
+        qbuf = np.empty(10)
+        made = 0
+        nd = 0
+        for j in range(count[b], count[b + 1]):
+            i = order[listed[j]]
+            if made >= quota[b]:
+                break  # the block's share is done; the next pass sees the rest
+            a = ca[i]
+            o = cb[i]
+            if o < lo or o >= hi or not _inside(a, o, lo, hi, T, tdead, R, tstart, tcount):
+                deferred[count[b] + nd] = listed[j]
+                nd += 1
+                continue
+            if vdead[a] or vdead[o] or touched[a] == pass_id or touched[o] == pass_id:
+                continue
+            keep = ckeep[i]
+            remove = o if keep == a else a
+            if st[0] + tcount[keep] + tcount[remove] > end:
+                deferred[count[b] + nd] = listed[j]
+                nd += 1
+                continue
+            st[3] += 2
+            if not _can_collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T,
+                                 N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
+                                 st[3] - 1, min_cos, max_err2, qbuf):
+                continue
+            _collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead,
+                      vdead, version, bnd, moved, R, tstart, tcount, st)
+            touched[keep] = pass_id
+            made += 1
+        deferred_count[b] = nd
+    made = 0
+    for b in range(blocks):
+        made += bstate[b, 4]
+        state[2] += bstate[b, 2]  # faces removed (counted down from 0)
+        state[4] += bstate[b, 4]
+        state[3] = max(state[3], bstate[b, 3])
+    state[0] = base + need[blocks] if made else state[0]
+    # deferred proposals in the pass's order (a merge of the blocks' ordered lists)
+    out = np.empty(k, np.int64)
+    nout = 0
+    for b in range(blocks):
+        for j in range(deferred_count[b]):
+            out[nout] = deferred[count[b] + j]
+            nout += 1
+    positions = np.sort(out[:nout])
+    result = np.empty(nout, np.int64)
+    for j in range(nout):
+        result[j] = order[positions[j]]
+    return R, made, result
+
+
 # --------------------------------------------------------------------------- driver
 
 class Simplifier:
@@ -1145,6 +1311,8 @@ class Simplifier:
         self.state = np.array([used, 0, m, 0, 0, 0, 0, 0], np.int64)
         self.rng = np.random.default_rng(seed)
         self.H, self.E, self.F = _new_heap(16)
+        # edge costs run in one block of vertices per thread (the result does not depend on it)
+        self.blocks = max(1, min(get_num_threads(), 8))
         self.passes = False
         if self.method == _RANDOM:
             self._new_sweep()
@@ -1162,9 +1330,8 @@ class Simplifier:
                 self.ckeep = np.empty(n, np.int64)
                 self.cpos = np.empty((n, 3))
                 self.touched = np.zeros(n, np.int64)
-                blocks = max(1, min(get_num_threads(), 8))
-                self.low_cost = np.empty((blocks, n))
-                self.low_from = np.empty((blocks, n), np.int64)
+                self.low_cost = np.empty((self.blocks, n))
+                self.low_from = np.empty((self.blocks, n), np.int64)
                 self.pass_id = 0
             else:
                 self._start_heap()
@@ -1178,8 +1345,7 @@ class Simplifier:
                                             self.P, self.Q, self.W, self.C, self.color_w2,
                                             self.T, self.tdead, self.vdead, self.version,
                                             self.R, self.tstart, self.tcount, self.locked,
-                                            self.bnd, self.keep_boundary, self.mark,
-                                            self.buf, self.qbuf, self.pbuf)
+                                            self.bnd, self.keep_boundary, self.blocks)
         self.state[5] = self.state[4]
 
     def _one_pass(self):
@@ -1213,13 +1379,21 @@ class Simplifier:
                 step = (step - step.min()).astype(np.int64) if len(sel) else step.astype(np.int64)
                 order = sel[np.argsort(step * len(s.P) + s.ca[sel], kind="stable")]
             s.pass_id += 1
-            s.R, made = _pass_apply(order, costs, s.ca[:count], s.cb[:count], s.ckeep[:count],
-                                    s.cpos[:count], error_goal, goal,
+            s.R, made, order = _pass_apply_blocks(order, costs, s.ca[:count], s.cb[:count],
+                                                  s.ckeep[:count], s.cpos[:count], error_goal,
+                                                  goal, s.P, s.Q, s.W, s.T, s.N0, s.tdead,
+                                                  s.vdead, s.version, s.moved, s.R, s.tstart,
+                                                  s.tcount, s.bnd, s.state, s.mark, s.mark2,
+                                                  s.touched, s.pass_id, s.min_cos, s.max_err2,
+                                                  PASS_BLOCKS)
+            s.R, late = _pass_apply(order, costs, s.ca[:count], s.cb[:count], s.ckeep[:count],
+                                    s.cpos[:count], error_goal, goal - made,
                                     s.target, s.method, s.P, s.Q, s.W, s.C, s.color_w2, s.T,
                                     s.N0, s.tdead, s.vdead, s.version, s.moved, s.R, s.tstart,
                                     s.tcount, s.locked, s.bnd, s.keep_boundary, s.state, s.mark,
                                     s.mark2, s.touched, s.pass_id, s.buf, s.buf2, s.qbuf,
                                     s.pbuf, s.min_cos, s.max_err2)
+            made += late
         if s.n_faces <= s.target:
             s.state[6] = 1
         elif made == 0 or s.n_faces <= s.switch:
@@ -1274,7 +1448,7 @@ class Simplifier:
                                              s.moved, s.R, s.tstart, s.tcount, s.locked, s.bnd,
                                              s.keep_boundary, s.H, s.E, s.F, s.state, s.mark,
                                              s.mark2, s.buf, s.buf2, s.buf3, s.qbuf, s.pbuf,
-                                             s.min_cos, s.max_err2)
+                                             s.min_cos, s.max_err2, s.blocks)
         return self.done
 
     def result(self):

@@ -464,6 +464,26 @@ def test_passes_do_not_depend_on_the_thread_count(monkeypatch):
             np.testing.assert_array_equal(a, b)
 
 
+def test_passes_on_shuffled_vertices(monkeypatch):
+    """Passes apply proposals in ranges of vertex indices at once and hand proposals across
+    ranges to a sequential step. With the vertices shuffled almost every proposal crosses
+    ranges: the result must still keep every invariant and about the same quality."""
+    import addon.core.simplify as simplify_module
+
+    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+    P, T = grid(61, bumps)
+    ordered = simplify(P, T, target_ratio=0.05)
+    perm = np.random.default_rng(3).permutation(len(P))
+    inverse = np.argsort(perm)
+    P2, T2 = P[perm], inverse[T].astype(np.int32)
+    out_p, out_t, birth = simplify(P2, T2, target_ratio=0.05)
+    check_invariants(P2, T2, out_p, out_t, birth, up=(0, 0, 1))
+    assert len(out_t) <= round(0.05 * len(T)) + 1
+    rms_ordered = mesh_distance(P, T, ordered[0], ordered[1], n_samples=20_000)["rms"]
+    rms_shuffled = mesh_distance(P, T, out_p, out_t, n_samples=20_000)["rms"]
+    assert rms_shuffled < 1.5 * rms_ordered
+
+
 def test_passes_respect_locked_vertices_and_borders(monkeypatch):
     import addon.core.simplify as simplify_module
 
