@@ -13,7 +13,11 @@ when that module is missing), and a 2 M-face bumpy torus; each to 10 % and 1 % o
 symmetric Hausdorff and RMS distance to the input as a fraction of the bounding-box diagonal
 (``addon.core.mesh_distance``, the same sampling for every tool), faces and seconds. Peers:
 pymeshlab's quadric edge collapse, fast-simplification (FQMS) and Blender's Decimate modifier
-(bpy). Ratios are ours / peer in the same run. Numba compilation is warmed up first.
+(bpy). On the scan, ours also runs with ``close_holes`` (``--close-holes``, 16 border edges):
+the scan has 336 holes, which ours keeps by default while the peers close most of them as they
+go. Ratios are ours / peer in the same run; on the 2 M-face case ours and
+fast-simplification are timed as the median of ``--repeat`` runs. Numba compilation is warmed
+up first.
 """
 
 import argparse
@@ -98,9 +102,11 @@ def torus(nu=1000, nv=1000, R=1.0, r=0.3):
 
 # ------------------------------------------------------------------ tools
 
-def ours(method):
+def ours(method, close_holes=0):
     def run(P, T, ratio):
-        out = simplify(P, T, target_ratio=ratio, method=method)
+        # the target is a share of the input's faces, also when holes add closing faces
+        out = simplify(P, T, target_count=int(round(ratio * len(T))), method=method,
+                       close_holes=close_holes)
         return out[0], out[1]
     return run
 
@@ -140,21 +146,30 @@ def blender_decimate(P, T, ratio):
     return result
 
 
-def timed(fn, P, T, ratio):
-    t = time.perf_counter()
-    p, t2 = fn(P, T, ratio)
-    return p, t2, time.perf_counter() - t
+def timed(fn, P, T, ratio, repeat=1):
+    """Result of ``fn`` and the median of ``repeat`` wall-clock times (this machine is shared,
+    single runs vary by 10-20 %)."""
+    seconds = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        p, t2 = fn(P, T, ratio)
+        seconds.append(time.perf_counter() - t)
+    return p, t2, float(np.median(seconds))
 
 
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="skip the 2 M-face case")
     parser.add_argument("--samples", type=int, default=200_000)
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="timed runs per tool on the 2 M-face case (median reported)")
     parser.add_argument("--no-blender", action="store_true")
     parser.add_argument("--methods", default="quadric,melax,random")
     parser.add_argument("--cases", default="bunny,pump-scan,torus-2M",
                         help="comma-separated subset of the cases")
     parser.add_argument("--ratios", default="0.1,0.01")
+    parser.add_argument("--close-holes", type=int, default=16,
+                        help="also run ours with close_holes=N on the scan (0: don't)")
     parser.add_argument("--peers", default="fast-simplification,pymeshlab,blender-decimate",
                         help="comma-separated subset of the peers")
     args = parser.parse_args()
@@ -187,33 +202,49 @@ def main():
     for name, make in cases:
         P, T = make()
         print(f"# {name}: {len(P):,} vertices, {len(T):,} faces")
+        case_tools = list(tools)
+        if name == "pump-scan" and args.close_holes:
+            # scans are full of dropout holes, which ours keeps by default; the peers close
+            # holes as they go (pump at 1 %: 336 border loops kept by ours, 73 left by Decimate)
+            methods = args.methods.split(",")
+            case_tools[len(methods):len(methods)] = [
+                (f"ours-{m}-holes{args.close_holes}", ours(m, args.close_holes)) for m in methods]
         for ratio in (float(r) for r in args.ratios.split(",")):
             rows = {}
-            for tool, fn in tools:
+            for tool, fn in case_tools:
                 if tool == "ours-melax" and len(T) > 1_000_000:
                     continue  # Melax re-queues whole rings; quadric is the method for big meshes
                 if tool == "ours-random" and len(T) > 1_000_000:
                     continue
-                p, t2, seconds = timed(fn, P, T, ratio)
+                slow_peer = tool in ("pymeshlab", "blender-decimate")
+                repeat = args.repeat if len(T) > 1_000_000 and not slow_peer else 1
+                p, t2, seconds = timed(fn, P, T, ratio, repeat)
                 d = mesh_distance(P, T, p, t2, n_samples=args.samples)
                 rows[tool] = (seconds, d["rms"], d["hausdorff"])
                 print(f"{name:<12}{ratio:>6} {tool:<22}{len(t2):>9,}{seconds:>9.2f}"
                       f"{d['rms']:>11.3e}{d['hausdorff']:>15.3e}", flush=True)
-            q = rows.get("ours-quadric")
-            if q:
-                for tool in ("fast-simplification", "pymeshlab", "blender-decimate"):
-                    if tool in rows:
-                        s, rms, h = rows[tool]
-                        print(f"{'':<12}{'':>6} quadric/{tool}: time x{q[0] / s:.2f}, "
-                              f"RMS x{q[1] / rms:.3f}, Hausdorff x{q[2] / h:.3f}")
-                peers = [rows[t][1] for t in ("pymeshlab", "blender-decimate") if t in rows]
-                if peers:
-                    print(f"{'':<12}{'':>6} goal RMS <= best of pymeshlab/Blender "
-                          f"({min(peers):.3e}): {'MET' if q[1] <= min(peers) else 'NOT MET'}")
-            if "ours-melax" in rows and "ours-random" in rows:
-                ratio_mr = rows["ours-melax"][1] / rows["ours-random"][1]
-                print(f"{'':<12}{'':>6} melax/random RMS x{ratio_mr:.3f} (goal <= 0.5: "
-                      f"{'MET' if ratio_mr <= 0.5 else 'NOT MET'})")
+            for suffix in ("", f"-holes{args.close_holes}"):
+                report(rows, suffix)
+
+
+def report(rows, suffix):
+    """Ratios to the peers and the issue's goals for one variant of ours (``suffix``)."""
+    q = rows.get("ours-quadric" + suffix)
+    if q:
+        for tool in ("fast-simplification", "pymeshlab", "blender-decimate"):
+            if tool in rows:
+                s, rms, h = rows[tool]
+                print(f"{'':<12}{'':>6} quadric{suffix}/{tool}: time x{q[0] / s:.2f}, "
+                      f"RMS x{q[1] / rms:.3f}, Hausdorff x{q[2] / h:.3f}")
+        peers = [rows[t][1] for t in ("pymeshlab", "blender-decimate") if t in rows]
+        if peers:
+            print(f"{'':<12}{'':>6} goal RMS{suffix} <= best of pymeshlab/Blender "
+                  f"({min(peers):.3e}): {'MET' if q[1] <= min(peers) else 'NOT MET'}")
+    melax, rand = rows.get("ours-melax" + suffix), rows.get("ours-random" + suffix)
+    if melax and rand:
+        ratio_mr = melax[1] / rand[1]
+        print(f"{'':<12}{'':>6} melax{suffix}/random{suffix} RMS x{ratio_mr:.3f} "
+              f"(goal <= 0.5: {'MET' if ratio_mr <= 0.5 else 'NOT MET'})")
 
 
 if __name__ == "__main__":
