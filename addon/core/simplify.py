@@ -35,7 +35,7 @@ Costs, one function per method with the same shape (``a, b -> cost, keep, remove
 
 The heap loop is a numba kernel over flat arrays (one sequential priority queue cannot be
 vectorised; a pass-based numpy driver was an order of magnitude off the speed goal of 2 M faces
-in about the time of fast-simplification). On big meshes the quadric method first runs
+in about the time of fast-simplification). On big meshes the quadric and Melax methods first run
 numba passes (every vertex proposes its cheapest edge, proposals applied cheapest first, see
 ``_pass_candidates``) and keeps the heap for the last part, where order matters most. The
 passes use every core: the proposals are costed in one block of vertices per thread, and
@@ -72,7 +72,7 @@ MAX_FLIP_ANGLE = 89.0
 
 _INF = np.inf
 
-#: the quadric method runs passes (see ``_pass_candidates``) while more faces than this are
+#: quadric and Melax run passes (see ``_pass_candidates``) while more faces than this are
 #: left, and more than ``PASS_UNTIL`` times the target; the exact heap does the rest
 PASS_SWITCH_FACES = 100_000
 PASS_UNTIL = 1.25
@@ -1324,7 +1324,7 @@ class Simplifier:
             self._new_sweep()
         elif target < m:
             self.switch = max(PASS_SWITCH_FACES, PASS_UNTIL * target)
-            self.passes = self.method == _QUADRIC and m > self.switch
+            self.passes = self.method in (_QUADRIC, _MELAX) and m > self.switch
             if self.passes:
                 self.best = np.empty(n)
                 self.other = np.empty(n, np.int64)

@@ -213,7 +213,7 @@ def main():
             rows = {}
             for tool, fn in case_tools:
                 if tool == "ours-melax" and len(T) > 1_000_000:
-                    continue  # Melax re-queues whole rings; quadric is the method for big meshes
+                    continue  # the issue times quadric on this case
                 if tool == "ours-random" and len(T) > 1_000_000:
                     continue
                 slow_peer = tool in ("pymeshlab", "blender-decimate")

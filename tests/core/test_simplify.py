@@ -464,6 +464,27 @@ def test_passes_do_not_depend_on_the_thread_count(monkeypatch):
             np.testing.assert_array_equal(a, b)
 
 
+def test_melax_passes_keep_the_invariants(monkeypatch):
+    """Melax runs passes on big meshes too (proposals carry the endpoint kept)."""
+    import addon.core.simplify as simplify_module
+
+    P, T = grid(41, bumps)
+    heap = simplify(P, T, target_ratio=0.1, method="melax")
+    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+    s = Simplifier(P, T, target_ratio=0.1, method="melax")
+    assert s.passes
+    while not s.step():
+        pass
+    out_p, out_t, birth = s.result()
+    check_invariants(P, T, out_p, out_t, birth, up=(0, 0, 1))
+    assert len(out_t) <= round(0.1 * len(T)) + 1
+    # Melax never moves a vertex: every output vertex sits where its birth vertex was
+    np.testing.assert_array_equal(out_p, P[birth])
+    rms_heap = mesh_distance(P, T, heap[0], heap[1], n_samples=20_000)["rms"]
+    rms_pass = mesh_distance(P, T, out_p, out_t, n_samples=20_000)["rms"]
+    assert rms_pass < 1.5 * rms_heap
+
+
 def test_passes_on_shuffled_vertices(monkeypatch):
     """Passes apply proposals in ranges of vertex indices at once and hand proposals across
     ranges to a sequential step. With the vertices shuffled almost every proposal crosses
