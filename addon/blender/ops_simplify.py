@@ -35,8 +35,7 @@ TICK_SECONDS = 0.1
 def _options(owner):
     """Plain keyword arguments for the core from settings or operator properties."""
     kwargs = {"method": owner.method.lower(), "keep_boundary": owner.keep_boundary,
-              "seed": owner.seed}
-    kwargs["close_holes"] = owner.close_holes
+              "close_holes": owner.close_holes, "seed": owner.seed}
     if owner.target_mode == 'RATIO':
         kwargs["target_ratio"] = owner.target_ratio
     elif owner.target_mode == 'COUNT':
