@@ -34,22 +34,7 @@ DATA = ROOT.parent / "shared" / "data"
 from addon.core.mesh_distance import mesh_distance  # noqa: E402
 import addon.core.simplify as simplify_module  # noqa: E402
 from addon.core.simplify import simplify  # noqa: E402
-
-
-def read_ascii_ply(path):
-    with open(path, "rb") as f:
-        n_vertices = n_faces = 0
-        while True:
-            line = f.readline().decode().strip()
-            if line.startswith("element vertex"):
-                n_vertices = int(line.split()[2])
-            elif line.startswith("element face"):
-                n_faces = int(line.split()[2])
-            elif line == "end_header":
-                break
-        verts = np.loadtxt(f, max_rows=n_vertices)[:, :3]
-        faces = np.loadtxt(f, max_rows=n_faces, dtype=np.int64)[:, 1:4]
-    return verts, faces.astype(np.int32)
+from tests.meshes import read_ascii_ply  # noqa: E402
 
 
 def bunny():

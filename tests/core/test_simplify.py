@@ -6,6 +6,7 @@ import pytest
 from addon.core import mesh as meshutil
 from addon.core.mesh_distance import mesh_distance
 from addon.core.simplify import METHODS, SimplifyCancelled, Simplifier, simplify
+from tests.meshes import read_ascii_ply
 
 
 # ---------------------------------------------------------------- fixtures built by hand
@@ -288,23 +289,6 @@ def test_max_error_is_monotonic():
     P, T = grid(31, bumps)
     counts = [len(simplify(P, T, max_error=e)[1]) for e in (1e-5, 1e-4, 1e-3, 1e-2)]
     assert counts == sorted(counts, reverse=True) and counts[0] > counts[-1]
-
-
-def read_ascii_ply(path):
-    """Tiny reader for the bunny's ASCII PLY (x y z first; faces as '3 i j k')."""
-    with open(path, "rb") as f:
-        n_vertices = n_faces = 0
-        while True:
-            line = f.readline().decode().strip()
-            if line.startswith("element vertex"):
-                n_vertices = int(line.split()[2])
-            elif line.startswith("element face"):
-                n_faces = int(line.split()[2])
-            elif line == "end_header":
-                break
-        verts = np.loadtxt(f, max_rows=n_vertices)[:, :3]
-        faces = np.loadtxt(f, max_rows=n_faces, dtype=np.int64)[:, 1:4]
-    return verts, faces.astype(np.int32)
 
 
 def test_stanford_bunny(shared_data):
