@@ -552,36 +552,26 @@ def _collapse(r, k, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R
             for c in range(3):
                 if T[t, c] == r:
                     T[t, c] = k
+    # k's new face list, appended at the end of R: its live faces, then r's
     need = tcount[k] + tcount[r]
+    r_faces = R
+    r_start, r_count = tstart[r], tcount[r]
     if state[0] + need > R.shape[0]:
-        vdead[r] = True  # r's list is merged below; compaction may drop it
-        save_start, save_count = tstart[r], tcount[r]
-        R_old = R
-        R, used = _compact_refs(R, tstart, tcount, vdead, tdead, need)
-        # r was skipped by the compaction: copy its live faces from the old array
-        state[0] = used
-        start = used
-        for i in range(tstart[k], tstart[k] + tcount[k]):
-            R[used] = R[i]
+        # full: compact first; r is skipped (marked dead), so its list is read from the old array
+        vdead[r] = True
+        R, state[0] = _compact_refs(R, tstart, tcount, vdead, tdead, need)
+    used = state[0]
+    start = used
+    for i in range(tstart[k], tstart[k] + tcount[k]):
+        t = R[i]
+        if not tdead[t]:
+            R[used] = t
             used += 1
-        for i in range(save_start, save_start + save_count):
-            t = R_old[i]
-            if not tdead[t]:
-                R[used] = t
-                used += 1
-    else:
-        used = state[0]
-        start = used
-        for i in range(tstart[k], tstart[k] + tcount[k]):
-            t = R[i]
-            if not tdead[t]:
-                R[used] = t
-                used += 1
-        for i in range(tstart[r], tstart[r] + tcount[r]):
-            t = R[i]
-            if not tdead[t]:
-                R[used] = t
-                used += 1
+    for i in range(r_start, r_start + r_count):
+        t = r_faces[i]
+        if not tdead[t]:
+            R[used] = t
+            used += 1
     tstart[k] = start
     tcount[k] = used - start
     state[0] = used
