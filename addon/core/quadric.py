@@ -87,6 +87,19 @@ def add_plane(Q, W, i, a, b, c, d, w):
 
 
 @njit(cache=True, error_model="numpy")
+def triangle_normal(P, T, t):
+    """Unnormalised normal of triangle ``t`` (twice its area vector), as three floats."""
+    i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
+    ux = P[i1, 0] - P[i0, 0]
+    uy = P[i1, 1] - P[i0, 1]
+    uz = P[i1, 2] - P[i0, 2]
+    vx = P[i2, 0] - P[i0, 0]
+    vy = P[i2, 1] - P[i0, 1]
+    vz = P[i2, 2] - P[i0, 2]
+    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
+@njit(cache=True, error_model="numpy")
 def face_quadrics(P, T, Q, W):
     """Accumulate the area-weighted plane of every triangle into its three vertices.
 
@@ -96,22 +109,14 @@ def face_quadrics(P, T, Q, W):
     """
     P, T, Q, W = borrow(P), borrow(T), borrow(Q), borrow(W)
     for t in range(T.shape[0]):
-        i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
-        ux = P[i1, 0] - P[i0, 0]
-        uy = P[i1, 1] - P[i0, 1]
-        uz = P[i1, 2] - P[i0, 2]
-        vx = P[i2, 0] - P[i0, 0]
-        vy = P[i2, 1] - P[i0, 1]
-        vz = P[i2, 2] - P[i0, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
+        nx, ny, nz = triangle_normal(P, T, t)
         length = np.sqrt(nx * nx + ny * ny + nz * nz)
         if length == 0.0:
             continue
         nx /= length
         ny /= length
         nz /= length
+        i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
         d = -(nx * P[i0, 0] + ny * P[i0, 1] + nz * P[i0, 2])
         w = 0.5 * length
         add_plane(Q, W, i0, nx, ny, nz, d, w)
@@ -127,16 +132,7 @@ def boundary_quadrics(P, T, edge_tri, edge_a, edge_b, Q, W, weight):
     P, T, Q, W = borrow(P), borrow(T), borrow(Q), borrow(W)
     for k in range(edge_tri.shape[0]):
         t, a, b = edge_tri[k], edge_a[k], edge_b[k]
-        i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
-        ux = P[i1, 0] - P[i0, 0]
-        uy = P[i1, 1] - P[i0, 1]
-        uz = P[i1, 2] - P[i0, 2]
-        vx = P[i2, 0] - P[i0, 0]
-        vy = P[i2, 1] - P[i0, 1]
-        vz = P[i2, 2] - P[i0, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
+        nx, ny, nz = triangle_normal(P, T, t)
         ex = P[b, 0] - P[a, 0]
         ey = P[b, 1] - P[a, 1]
         ez = P[b, 2] - P[a, 2]

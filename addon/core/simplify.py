@@ -59,7 +59,8 @@ import numpy as np
 from . import mesh as meshutil
 from .holes import close_small_holes
 from .quadric import (BOUNDARY_WEIGHT, borrow, boundary_quadrics, face_quadrics,
-                      get_num_threads, njit, optimal_point, prange, quadric_error)
+                      get_num_threads, njit, optimal_point, prange, quadric_error,
+                      triangle_normal)
 
 METHODS = ("quadric", "melax", "random")
 _QUADRIC, _MELAX, _RANDOM = 0, 1, 2
@@ -129,12 +130,7 @@ def _face_normals(P, T):
     """Unnormalised face normals (twice the area vector), (m, 3) float64."""
     N = np.empty((T.shape[0], 3))
     for t in range(T.shape[0]):
-        i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
-        ux, uy, uz = P[i1, 0] - P[i0, 0], P[i1, 1] - P[i0, 1], P[i1, 2] - P[i0, 2]
-        wx, wy, wz = P[i2, 0] - P[i0, 0], P[i2, 1] - P[i0, 1], P[i2, 2] - P[i0, 2]
-        N[t, 0] = uy * wz - uz * wy
-        N[t, 1] = uz * wx - ux * wz
-        N[t, 2] = ux * wy - uy * wx
+        N[t, 0], N[t, 1], N[t, 2] = triangle_normal(P, T, t)
     return N
 
 
