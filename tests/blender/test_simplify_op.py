@@ -1,5 +1,5 @@
 """The Simplify operator and panel on the real bpy module: attributes kept, errors leave the mesh
-as it was, the modal path works step by step, Undo-friendly datablock swap."""
+as it was, the modal path works step by step, Undo and Redo."""
 
 import types
 
@@ -300,3 +300,33 @@ def test_panel_draw(clean_scene):
     assert props.index("close_holes") == props.index("keep_boundary") + 1
     ops = [a[0] for name, a, k in rec.calls if name == "operator"]
     assert ops == ["object.scanreel_simplify"]
+
+
+@pytest.mark.smoke
+def test_undo_restores_the_mesh_and_redo_reapplies(clean_scene):
+    """Ctrl+Z after a simplify gives back the full mesh, with its attributes; Ctrl+Shift+Z the
+    simplified one. Background mode starts without an undo stack: ``ed.undo_push`` creates it,
+    and ``ed.undo`` needs a window and screen in the context. A button in the panel calls the
+    operator with an undo push; from Python that is the third positional argument."""
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import get_point_attribute
+
+    _, positions, triangles, colors, _ = scan_mesh(bpy)
+    name, before_p, before_t = snapshot(bpy.data.objects["scan"].data)
+    bpy.ops.ed.undo_push(message="scan added")
+    assert bpy.ops.object.scanreel_simplify('EXEC_DEFAULT', True, target_ratio=0.1) == {'FINISHED'}
+    _, after_p, after_t = snapshot(bpy.data.objects["scan"].data)
+    assert len(after_t) < len(before_t) // 5
+    window = bpy.context.window_manager.windows[0]
+    with bpy.context.temp_override(window=window, screen=window.screen):
+        assert bpy.ops.ed.undo() == {'FINISHED'}
+        mesh = bpy.data.objects["scan"].data  # undo reloads the datablocks: look them up again
+        got_name, got_p, got_t = snapshot(mesh)
+        assert got_name == name and len(bpy.data.meshes) == 1
+        np.testing.assert_array_equal(got_t, before_t)
+        np.testing.assert_allclose(got_p, before_p)
+        np.testing.assert_array_equal(get_point_attribute(mesh, "Col"), colors.astype(np.uint8))
+        assert bpy.ops.ed.redo() == {'FINISHED'}
+        _, redo_p, redo_t = snapshot(bpy.data.objects["scan"].data)
+        np.testing.assert_array_equal(redo_t, after_t)
+        np.testing.assert_allclose(redo_p, after_p)
