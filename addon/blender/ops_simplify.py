@@ -4,8 +4,11 @@ The operator reads the active mesh as arrays, runs :mod:`addon.core.simplify` an
 mesh datablock built from the result, carrying every point attribute (``Col``, ``intensity``,
 ...) through ``birth_vertex``. Nothing is changed until the result is complete, so an error or
 a cancel leaves the mesh as it was; the swap is one undo step. Run from the UI it is modal: a
-timer runs the core in short steps, shows progress in the status bar and stops on Esc. In
-background mode (scripts, tests) ``invoke`` is never called and ``execute`` runs it at once.
+timer runs the core in short steps, shows progress in the status bar and stops on Esc. On first
+use after an install numba has not compiled the core's kernels yet (about a minute): the modal
+run then first compiles them in a thread (:mod:`addon.core.warmup`) while the timer only updates
+the status bar, so Blender stays responsive and Esc works. In background mode (scripts, tests)
+``invoke`` is never called and ``execute`` runs it at once, compiling in the foreground.
 """
 
 import time
@@ -30,6 +33,12 @@ TARGET_ITEMS = (
 
 #: seconds of work per timer tick: short enough for the UI to stay responsive
 TICK_SECONDS = 0.1
+#: status bar text while the warm-up thread compiles the kernels (first use after install)
+PREPARING_TEXT = "Preparing the simplifier: compiling on first use, about a minute (Esc to cancel)"
+
+
+class WarmUpFailed(Exception):
+    """The warm-up thread raised: the kernels could not be compiled."""
 
 
 def _options(owner):
@@ -91,6 +100,10 @@ def _read_mesh(obj):
         raise ValueError(f"{obj.name}: the mesh is empty, it has no faces to simplify")
     positions = mesh_positions(mesh)
     triangles, triangulated = mesh_triangles(mesh)
+    if len(triangles) == 0:
+        # the core says so too, but only once the kernels are warm: a selected point cloud
+        # must not wait a minute for this on first use
+        raise ValueError(f"{obj.name}: the mesh has no faces to simplify")
     attributes = {}
     for attr in mesh.attributes:
         name = attr.name
@@ -102,22 +115,55 @@ def _read_mesh(obj):
     return positions, triangles, triangulated, attributes
 
 
-def _prepare(op, context):
-    """Read the mesh and build the resumable core job on ``op`` (raises ValueError)."""
-    from ..core.simplify import Simplifier
-    from .mesh_bridge import COLOR_ATTRIBUTE
-
+def _read(op, context):
+    """Read the active mesh into plain arrays on ``op`` (raises ValueError on an empty mesh)."""
     obj = context.active_object
     positions, triangles, triangulated, attributes = _read_mesh(obj)
-    kwargs = _options(op)
-    colors = attributes.get(COLOR_ATTRIBUTE)
-    weigh = {"colors": colors} if colors is not None and "color_weight" in kwargs else None
-    op._simplifier = Simplifier(positions, triangles, attributes=weigh, what=obj.name, **kwargs)
     op._object_name = obj.name
+    op._positions = positions
+    op._triangles = triangles
     op._attributes = attributes
     op._triangulated = triangulated
     op._n_before = len(triangles)
+
+
+def _build(op):
+    """Build the resumable core job from the arrays :func:`_read` stored (raises ValueError on
+    bad input or options). Runs numba kernels: compiles them when they are not warm."""
+    from ..core.simplify import Simplifier
+    from .mesh_bridge import COLOR_ATTRIBUTE
+
+    kwargs = _options(op)
+    colors = op._attributes.get(COLOR_ATTRIBUTE)
+    weigh = {"colors": colors} if colors is not None and "color_weight" in kwargs else None
+    op._simplifier = Simplifier(op._positions, op._triangles, attributes=weigh,
+                                what=op._object_name, **kwargs)
+    op._positions = op._triangles = None  # the simplifier holds its own copies
     op._started = time.perf_counter()
+
+
+def _prepare(op, context):
+    """Read the mesh and build the resumable core job on ``op`` (raises ValueError)."""
+    _read(op, context)
+    _build(op)
+
+
+def _start(op, context):
+    """Start of the modal run: the mesh is read at once (so an empty one fails now); the core
+    job is built now if the kernels are compiled, or else after the warm-up thread this starts.
+
+    Building the job before the warm-up would compile most kernels on the main thread, the
+    very freeze the warm-up avoids, so bad options on a cold start are reported once it is done.
+    """
+    from ..core import warmup
+
+    _read(op, context)
+    op._simplifier = None
+    op._warm_up = None
+    if warmup.is_warm():
+        _build(op)
+    else:
+        op._warm_up = warmup.start_warm_up()
 
 
 def _apply(op, context):
@@ -170,6 +216,25 @@ def _tick(op, context):
     return job.done
 
 
+def _wait_for_warm_up(op, context):
+    """One timer step while the kernels compile: True once the job could be built.
+
+    Only polls the thread and updates the status bar, so the UI stays responsive. Raises
+    ValueError from :func:`_build` on bad input, and :class:`WarmUpFailed` when the warm-up
+    raised.
+    """
+    job = op._warm_up
+    if not job.done:
+        _status(context, PREPARING_TEXT)
+        return False
+    if job.failed:
+        raise WarmUpFailed(f"{op._object_name}: the simplifier could not be prepared "
+                           f"({type(job.error).__name__}: {job.error})")
+    op._warm_up = None
+    _build(op)
+    return True
+
+
 def _end(op, context):
     wm = context.window_manager
     if getattr(op, "_timer", None) is not None:
@@ -213,7 +278,7 @@ class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
         if bpy.app.background:
             return self.execute(context)
         try:
-            _prepare(self, context)
+            _start(self, context)
         except ValueError as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}
@@ -225,6 +290,8 @@ class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
 
     def modal(self, context, event):
         if event.type in {'ESC', 'RIGHTMOUSE'}:
+            # a warm-up still running is left to finish in its thread (it only compiles, and
+            # the next run picks it up); the mesh has not been touched yet in any case
             _end(self, context)
             self.report({'WARNING'}, f"{self._object_name}: simplification cancelled, "
                                      "mesh unchanged")
@@ -232,11 +299,13 @@ class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
         try:
+            if getattr(self, "_simplifier", None) is None and not _wait_for_warm_up(self, context):
+                return {'RUNNING_MODAL'}
             if not _tick(self, context):
                 return {'RUNNING_MODAL'}
             _end(self, context)
             _apply(self, context)
-        except ValueError as exc:
+        except (ValueError, WarmUpFailed) as exc:
             _end(self, context)
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}

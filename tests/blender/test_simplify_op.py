@@ -1,6 +1,8 @@
 """The Simplify operator and panel on the real bpy module: attributes kept, errors leave the mesh
-as it was, the modal path works step by step, Undo and Redo."""
+as it was, the modal path works step by step (and first compiles the kernels in a thread when
+they are cold), Undo and Redo."""
 
+import threading
 import types
 
 import numpy as np
@@ -330,3 +332,133 @@ def test_undo_restores_the_mesh_and_redo_reapplies(clean_scene):
         _, redo_p, redo_t = snapshot(bpy.data.objects["scan"].data)
         np.testing.assert_array_equal(redo_t, after_t)
         np.testing.assert_allclose(redo_p, after_p)
+
+
+def modal_op(reports, **options):
+    """A stand-in for the operator instance (its properties and report) for driving modal()."""
+    props = dict(method='QUADRIC', target_mode='RATIO', target_ratio=0.05, target_count=0,
+                 use_max_error=False, max_error=0.001, keep_boundary=True, close_holes=0,
+                 use_colors=True, color_weight=1.0, seed=0)
+    props.update(options)
+    op = types.SimpleNamespace(**props, _timer=None)
+    op.report = lambda kind, text: reports.append((kind, text))
+    return op
+
+
+@pytest.fixture
+def cold_kernels(monkeypatch):
+    """The kernels count as not compiled, and the warm-up thread waits for ``gate`` before it
+    runs (the real warm-up, or ``fail`` when set), so a test sees the warm-up still running."""
+    from addon.blender import ops_simplify
+    from addon.core import warmup
+
+    real_warm_up = warmup.warm_up
+    state = types.SimpleNamespace(gate=threading.Event(), fail=None, statuses=[])
+
+    def gated_warm_up():
+        assert state.gate.wait(60)
+        if state.fail is not None:
+            raise state.fail
+        real_warm_up()
+
+    monkeypatch.setattr(warmup, "is_warm", lambda: False)
+    monkeypatch.setattr(warmup, "warm_up", gated_warm_up)
+    monkeypatch.setattr(warmup, "_shared", None)
+    monkeypatch.setattr(ops_simplify, "TICK_SECONDS", 0.0)
+    real_status = ops_simplify._status
+
+    def recording_status(context, text):
+        state.statuses.append(text)
+        real_status(context, text)
+
+    monkeypatch.setattr(ops_simplify, "_status", recording_status)
+    yield state
+    state.gate.set()  # never leave a thread blocked behind a test
+    if warmup._shared is not None:
+        warmup._shared.wait(600)
+
+
+def timer_ticks(op, context, n):
+    from addon.blender import ops_simplify
+    tick = types.SimpleNamespace(type='TIMER')
+    return [ops_simplify.OBJECT_OT_scanreel_simplify.modal(op, context, tick) for _ in range(n)]
+
+
+def test_modal_first_use_warms_up_in_a_thread_then_simplifies(clean_scene, cold_kernels):
+    bpy = clean_scene
+    from addon.blender import ops_simplify
+    from addon.blender.mesh_bridge import mesh_triangles
+
+    obj, positions, triangles, *_ = scan_mesh(bpy, k=61)
+    before = snapshot(obj.data)
+    reports = []
+    op = modal_op(reports)
+    ops_simplify._start(op, bpy.context)
+    assert op._simplifier is None and op._warm_up is not None  # nothing compiled on this thread
+    assert timer_ticks(op, bpy.context, 3) == [{'RUNNING_MODAL'}] * 3
+    assert cold_kernels.statuses == [ops_simplify.PREPARING_TEXT] * 3
+    assert op._simplifier is None and not reports
+    np.testing.assert_array_equal(snapshot(obj.data)[2], before[2])
+
+    cold_kernels.gate.set()
+    assert op._warm_up.wait(600)
+    results = timer_ticks(op, bpy.context, 1)
+    while results[-1] == {'RUNNING_MODAL'} and len(results) < 10_000:
+        results += timer_ticks(op, bpy.context, 1)
+    assert results[-1] == {'FINISHED'} and len(results) > 1
+    assert any(text.startswith("Simplifying scan") for text in cold_kernels.statuses)
+    assert abs(len(mesh_triangles(obj.data)[0]) - round(0.05 * len(triangles))) <= 1
+    assert not obj.data.validate()
+    assert reports[-1][0] == {'INFO'}
+
+
+def test_modal_esc_during_the_warm_up_keeps_mesh(clean_scene, cold_kernels):
+    bpy = clean_scene
+    from addon.blender import ops_simplify
+
+    obj, *_ = scan_mesh(bpy, k=31)
+    before = snapshot(obj.data)
+    n_meshes = len(bpy.data.meshes)
+    reports = []
+    op = modal_op(reports)
+    ops_simplify._start(op, bpy.context)
+    assert timer_ticks(op, bpy.context, 2) == [{'RUNNING_MODAL'}] * 2
+    esc = types.SimpleNamespace(type='ESC')
+    assert ops_simplify.OBJECT_OT_scanreel_simplify.modal(op, bpy.context, esc) == {'CANCELLED'}
+    assert reports[-1][0] == {'WARNING'} and "mesh unchanged" in reports[-1][1]
+    assert not op._warm_up.done  # cancelled while it ran; it may finish in the background
+    after = snapshot(obj.data)
+    assert after[0] == before[0] and len(bpy.data.meshes) == n_meshes
+    np.testing.assert_array_equal(after[1], before[1])
+    np.testing.assert_array_equal(after[2], before[2])
+
+
+def test_modal_warm_up_failure_is_an_error(clean_scene, cold_kernels):
+    bpy = clean_scene
+    from addon.blender import ops_simplify
+
+    obj, *_ = scan_mesh(bpy, k=21)
+    before = snapshot(obj.data)
+    cold_kernels.fail = RuntimeError("LLVM ran out of memory")
+    reports = []
+    op = modal_op(reports)
+    ops_simplify._start(op, bpy.context)
+    cold_kernels.gate.set()
+    assert op._warm_up.wait(60)
+    assert timer_ticks(op, bpy.context, 1) == [{'CANCELLED'}]
+    assert reports[-1][0] == {'ERROR'}
+    assert "could not be prepared" in reports[-1][1] and "out of memory" in reports[-1][1]
+    np.testing.assert_array_equal(snapshot(obj.data)[2], before[2])
+
+
+def test_modal_first_use_on_a_point_cloud_fails_at_once(clean_scene, cold_kernels):
+    bpy = clean_scene
+    from addon.blender import ops_simplify
+    from addon.blender.mesh_bridge import new_mesh, new_object
+    from addon.core import warmup
+
+    obj = new_object("pts", new_mesh("pts", np.random.default_rng(0).random((50, 3))))
+    bpy.context.view_layer.objects.active = obj
+    with pytest.raises(ValueError, match="no faces"):
+        ops_simplify._start(modal_op([]), bpy.context)
+    assert warmup._shared is None  # no minute of compiling before this error

@@ -1,0 +1,177 @@
+"""First-use compile of the simplifier's numba kernels, in the foreground or in a thread.
+
+:mod:`addon.core.simplify` runs ``@njit(cache=True)`` kernels. In a fresh install nothing is
+cached, so the first simplification compiles them (about half a minute for the heap path, and
+about twenty seconds more the first time a mesh of over ``simplify.PASS_SWITCH_FACES`` faces
+takes the pass path); later runs load them from numba's cache in under a second.
+:func:`warm_up` triggers all of those compiles at once by simplifying a small generated grid
+(``positions`` (n, 3) float64, ``triangles`` (m, 3) int32) with the real :class:`Simplifier`,
+so every kernel is compiled for exactly the argument types a real run passes. :class:`WarmUp`
+runs it in a daemon thread, so that the Blender operator can keep its UI alive meanwhile.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from . import simplify
+
+#: vertices along each side of the warm-up grid: 2 * 23 * 23 = 1058 faces, enough for a pass to
+#: run once the pass switch is lowered (see ``_pass_path_forced``), small enough to cost
+#: milliseconds once the kernels are cached
+GRID_SIDE = 24
+
+_warm = False
+# warm_up lowers and restores a module constant of simplify: two overlapping warm-ups could
+# restore each other's lowered value, so they run one at a time
+_warm_up_lock = threading.Lock()
+_shared_lock = threading.Lock()
+_shared = None
+
+
+def _warm_up_grid(k=GRID_SIDE):
+    """A bumpy k x k grid with per-vertex colours: ``positions`` (k*k, 3) float64,
+    ``triangles`` (2 (k-1)^2, 3) int32 counter-clockwise from +Z, ``colors`` (k*k, 3) uint8.
+
+    The bumps give the quadric and Melax costs real curvature to work on (a flat grid collapses
+    at zero cost and could skip branches); the open border makes the boundary kernels run.
+    """
+    x, y = np.meshgrid(np.linspace(0.0, 1.0, k), np.linspace(0.0, 1.0, k), indexing="xy")
+    z = 0.08 * np.sin(2.5 * np.pi * x) * np.cos(2.0 * np.pi * y)
+    positions = np.c_[x.ravel(), y.ravel(), z.ravel()]
+    idx = np.arange(k * k).reshape(k, k)
+    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+    c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    triangles = np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32)
+    colors = np.where((positions[:, 0] < 0.5)[:, None], [[220, 40, 40]], [[40, 40, 220]])
+    return positions, triangles, colors.astype(np.uint8)
+
+
+def _new_simplifier(positions, triangles, colors, method, force_passes):
+    """A :class:`simplify.Simplifier` to 10 % of the faces; with ``force_passes`` one that
+    starts with the pass stage although the grid is far below ``PASS_SWITCH_FACES``.
+
+    ``Simplifier.__init__`` reads ``simplify.PASS_SWITCH_FACES`` (a module global read by the
+    Python driver, never by a kernel) once, into ``self.switch``, and decides there whether to
+    run passes. So the constant only needs to be low while the object is built; it is put back
+    straight after, which keeps the window in which another thread could see it short.
+    """
+    kwargs = dict(target_ratio=0.1, method=method, attributes={"colors": colors},
+                  what="warm-up grid")
+    if not force_passes:
+        return simplify.Simplifier(positions, triangles, **kwargs)
+    saved = simplify.PASS_SWITCH_FACES
+    simplify.PASS_SWITCH_FACES = 0
+    try:
+        job = simplify.Simplifier(positions, triangles, **kwargs)
+    finally:
+        simplify.PASS_SWITCH_FACES = saved
+    if not job.passes:
+        # simplify.py decides differently now: the warm-up would silently miss the pass kernels
+        raise RuntimeError(f"warm-up: the {method} simplifier did not take the pass path with "
+                           "PASS_SWITCH_FACES lowered; update addon/core/warmup.py")
+    return job
+
+
+def warm_up():
+    """Compile (or load from numba's cache) every kernel the simplifier uses.
+
+    Runs the real simplifier on a small grid for each method (quadric, Melax, random) on the
+    heap path, and for quadric and Melax on the pass path too (which ends on the heap). Costs
+    about a minute when nothing is cached and well under a few seconds when it is. Safe to
+    call from any thread and more than once; :func:`is_warm` is True once a call has finished.
+
+    Raises
+    ------
+    RuntimeError
+        When the pass path could not be forced (``simplify.Simplifier`` changed how it decides).
+    Exception
+        Whatever numba raises when a kernel fails to compile.
+    """
+    global _warm
+    positions, triangles, colors = _warm_up_grid()
+    with _warm_up_lock:
+        for method in simplify.METHODS:
+            for force_passes in (False, True):
+                if force_passes and method == "random":
+                    continue  # random never runs passes
+                job = _new_simplifier(positions, triangles, colors, method, force_passes)
+                while not job.step(20_000):
+                    pass
+                job.result()
+    _warm = True
+
+
+def is_warm() -> bool:
+    """True once :func:`warm_up` has finished in this process (the kernels are compiled)."""
+    return _warm
+
+
+class WarmUp:
+    """``work`` (by default :func:`warm_up`) in a daemon thread, polled with :attr:`done`.
+
+    A daemon thread, so a warm-up still running when Blender quits does not hold it open. The
+    exception the work raised is kept in :attr:`error` for the caller to report or re-raise
+    (:meth:`raise_error`); the thread itself never touches bpy.
+
+    Parameters
+    ----------
+    work : callable() -> None, optional
+        What to run; :func:`warm_up` when omitted (looked up when the thread starts).
+    """
+
+    def __init__(self, work=None):
+        self._work = work
+        self.error = None
+        self._thread = threading.Thread(target=self._run, name="scanreel-warm-up", daemon=True)
+
+    def _run(self):
+        try:
+            (self._work or warm_up)()
+        except BaseException as exc:  # noqa: BLE001 - kept for the main thread to report
+            self.error = exc
+
+    def start(self) -> WarmUp:
+        """Start the thread (once); returns self."""
+        self._thread.start()
+        return self
+
+    @property
+    def started(self) -> bool:
+        return self._thread.ident is not None
+
+    @property
+    def done(self) -> bool:
+        """True once the work has finished, successfully or not."""
+        return self.started and not self._thread.is_alive()
+
+    @property
+    def failed(self) -> bool:
+        """True once the work has finished with an exception (see :attr:`error`)."""
+        return self.done and self.error is not None
+
+    def wait(self, timeout=None) -> bool:
+        """Block until done or ``timeout`` seconds passed; returns :attr:`done`."""
+        self._thread.join(timeout)
+        return self.done
+
+    def raise_error(self):
+        """Re-raise the work's exception, if it raised one."""
+        if self.error is not None:
+            raise self.error
+
+
+def start_warm_up() -> WarmUp:
+    """The warm-up thread of this process: the one already running, or a new one.
+
+    A cancelled operator leaves its warm-up running; the next one picks it up here instead of
+    compiling the same kernels twice. A finished one is returned as it is only when it
+    succeeded, so a failed warm-up is tried again on the next call.
+    """
+    global _shared
+    with _shared_lock:
+        if _shared is None or _shared.failed:
+            _shared = WarmUp().start()
+        return _shared

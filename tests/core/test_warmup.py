@@ -1,0 +1,150 @@
+"""First-use warm-up of the simplifier: it compiles every kernel the driver calls, forces the
+pass path without leaving the pass switch changed, and its thread reports done and failures."""
+
+import json
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+from addon.core import simplify, warmup
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# Run in a fresh interpreter: in this one other tests may have compiled the kernels already,
+# which would hide a warm-up that misses some. It shares numba's cache with the rest of the
+# suite, so it costs seconds once any test has compiled the kernels.
+FRESH_PROCESS_CHECK = r"""
+import inspect, json, re
+from numba.core.registry import CPUDispatcher
+from addon.core import simplify, warmup
+
+# the kernels the Python driver calls; helpers called only from inside kernels are compiled
+# into their callers (and, loaded from the cache, never get signatures of their own)
+source = inspect.getsource(simplify.Simplifier)
+kernels = {name: obj for name, obj in vars(simplify).items()
+           if isinstance(obj, CPUDispatcher) and re.search(r"\b%s\(" % name, source)}
+before = sorted(name for name, obj in kernels.items() if obj.signatures)
+was_warm = warmup.is_warm()
+warmup.warm_up()
+print(json.dumps({"kernels": sorted(kernels), "compiled_before": before,
+                  "missing_after": sorted(n for n, o in kernels.items() if not o.signatures),
+                  "was_warm": was_warm, "is_warm": warmup.is_warm(),
+                  "switch": simplify.PASS_SWITCH_FACES}))
+"""
+
+
+def test_warm_up_compiles_every_kernel_the_driver_calls():
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    run = subprocess.run([sys.executable, "-c", FRESH_PROCESS_CHECK], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    got = json.loads(run.stdout.strip().splitlines()[-1])
+    # the pass kernels and the random sweep are in the list, so each path is checked
+    assert {"_fill_heap", "_heap_steps", "_random_steps", "_pass_candidates",
+            "_pass_apply_blocks", "_pass_apply", "face_quadrics"} <= set(got["kernels"])
+    assert got["compiled_before"] == []
+    assert got["missing_after"] == []
+    assert not got["was_warm"] and got["is_warm"]
+    assert got["switch"] == simplify.PASS_SWITCH_FACES == 100_000
+
+
+def test_warm_up_runs_every_method_on_the_heap_and_the_pass_path(monkeypatch):
+    real = simplify.Simplifier
+    built = []
+
+    def recording(*args, **kwargs):
+        job = real(*args, **kwargs)
+        built.append((kwargs["method"], job.passes))
+        return job
+
+    monkeypatch.setattr(simplify, "Simplifier", recording)
+    monkeypatch.setattr(warmup, "_warm", False)
+    warmup.warm_up()
+    assert sorted(built) == [("melax", False), ("melax", True), ("quadric", False),
+                             ("quadric", True), ("random", False)]
+    assert warmup.is_warm()
+    assert simplify.PASS_SWITCH_FACES == 100_000
+
+
+def test_pass_switch_is_restored_when_the_warm_up_fails(monkeypatch):
+    real = simplify.Simplifier
+    saved = simplify.PASS_SWITCH_FACES
+
+    def failing_on_the_pass_path(*args, **kwargs):
+        if simplify.PASS_SWITCH_FACES != saved:
+            raise RuntimeError("kernel failed to compile")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(simplify, "Simplifier", failing_on_the_pass_path)
+    monkeypatch.setattr(warmup, "_warm", False)
+    with pytest.raises(RuntimeError, match="failed to compile"):
+        warmup.warm_up()
+    assert simplify.PASS_SWITCH_FACES == saved
+    assert not warmup.is_warm()
+
+
+def test_warm_up_refuses_to_miss_the_pass_path(monkeypatch):
+    # a driver that no longer switches on PASS_SWITCH_FACES alone (here: the target keeps the
+    # grid below the switch) must make the warm-up fail loudly, not skip the pass kernels
+    monkeypatch.setattr(simplify, "PASS_UNTIL", 1e9)
+    monkeypatch.setattr(warmup, "_warm", False)
+    with pytest.raises(RuntimeError, match="did not take the pass path"):
+        warmup.warm_up()
+    assert simplify.PASS_SWITCH_FACES == 100_000
+    assert not warmup.is_warm()
+
+
+def test_thread_reports_done():
+    gate = threading.Event()
+    job = warmup.WarmUp(gate.wait)
+    assert not job.started and not job.done
+    job.start()
+    assert job.started and not job.done and not job.wait(0.05)
+    gate.set()
+    assert job.wait(10)
+    assert job.done and not job.failed and job.error is None
+    job.raise_error()  # nothing to raise
+
+
+def test_thread_keeps_the_failure():
+    def broken():
+        raise ValueError("no compiler")
+
+    job = warmup.WarmUp(broken).start()
+    assert job.wait(10)
+    assert job.failed and isinstance(job.error, ValueError)
+    with pytest.raises(ValueError, match="no compiler"):
+        job.raise_error()
+
+
+def test_thread_runs_the_real_warm_up(monkeypatch):
+    monkeypatch.setattr(warmup, "_warm", False)
+    job = warmup.WarmUp().start()
+    assert job.wait(600)
+    assert not job.failed, job.error
+    assert warmup.is_warm()
+
+
+def test_one_shared_warm_up_and_a_new_one_after_a_failure(monkeypatch):
+    gate = threading.Event()
+    calls = []
+
+    def gated():
+        calls.append(1)
+        gate.wait()
+        if len(calls) == 1:
+            raise RuntimeError("first try fails")
+
+    monkeypatch.setattr(warmup, "warm_up", gated)
+    monkeypatch.setattr(warmup, "_shared", None)
+    first = warmup.start_warm_up()
+    assert warmup.start_warm_up() is first  # still running: reused, not compiled twice
+    gate.set()
+    assert first.wait(10) and first.failed
+    second = warmup.start_warm_up()
+    assert second is not first and second.wait(10) and not second.failed
+    assert warmup.start_warm_up() is second and len(calls) == 2
