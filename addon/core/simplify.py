@@ -21,6 +21,10 @@ checked again against the current mesh before it is applied:
   random: it lands on its border neighbour), so holes neither grow nor close;
 * ``max_error``: no collapse whose quadric error exceeds it.
 
+In the heap, a collapse that turns a face by more than ``TURN_ANGLE`` costs ``TURN_PENALTY``
+times its cost (applied lazily when it is popped: it goes back with the raised cost unless it
+is still the cheapest).
+
 Costs, one function per method with the same shape (``a, b -> cost, keep, remove, p``):
 
 * ``quadric``: ``Q_a + Q_b`` at the optimal point (a 3x3 solve), falling back to the best of
@@ -67,6 +71,15 @@ _QUADRIC, _MELAX, _RANDOM = 0, 1, 2
 
 #: Melax cost: edge length times (curvature + this), see ``_edge_cost``
 MELAX_CURVATURE_FLOOR = 0.25
+
+#: heap stage: a collapse that turns a face normal by more than ``TURN_ANGLE`` degrees costs
+#: ``TURN_PENALTY`` times as much (0: off), so that among nearly equal costs the collapses that
+#: keep the surface's orientation go first. Quadric skips it on border vertices, whose border
+#: planes already hold them. Measured (tests/bench/bench_simplify.py): bunny at 1 % 1.904e-3 ->
+#: 1.794e-3 RMS, pump scan at 10 % 1.967e-4 -> 1.957e-4, torus unchanged; 45 degrees or a
+#: factor of 4 gained less, and on border vertices it cost the pump scan at 1 % 19 %
+TURN_ANGLE = 30.0
+TURN_PENALTY = 2.0
 
 #: largest turn of a face normal a collapse may cause (degrees)
 MAX_FLIP_ANGLE = 89.0
@@ -403,6 +416,28 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
         return _INF, -1, -1
     pbuf[0], pbuf[1], pbuf[2] = P[keep, 0], P[keep, 1], P[keep, 2]
     return best, keep, (b if keep == a else a)
+
+
+@njit(cache=True, error_model="numpy")
+def _min_turn_cos(r, k, px, py, pz, P, T, tdead, R, tstart, tcount):
+    """Smallest cosine between a face normal before and after ``r`` collapses into ``k`` at
+    (px, py, pz), over the faces that stay (1: nothing turns)."""
+    worst = 1.0
+    for d in range(2):
+        v = r if d == 0 else k
+        other = k if d == 0 else r
+        for i in range(tstart[v], tstart[v] + tcount[v]):
+            t = R[i]
+            if tdead[t] or _has(T, t, other):
+                continue
+            ox, oy, oz = _normal(P, T, t, -1, 0.0, 0.0, 0.0)
+            nx, ny, nz = _normal(P, T, t, v, px, py, pz)
+            ln = math.sqrt((ox * ox + oy * oy + oz * oz) * (nx * nx + ny * ny + nz * nz))
+            if ln > 0.0:
+                c = (ox * nx + oy * ny + oz * nz) / ln
+                if c < worst:
+                    worst = c
+    return worst
 
 
 @njit(cache=True, error_model="numpy")
@@ -776,7 +811,7 @@ def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, ve
 @njit(cache=True, error_model="numpy")
 def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdead, version, moved, R,
                 tstart, tcount, locked, bnd, keep_boundary, H, E, F, state, mark, mark2, buf, buf2,
-                buf3, qbuf, pbuf, min_cos, max_err2, blocks):
+                buf3, qbuf, pbuf, min_cos, max_err2, blocks, turn_cos, turn_penalty):
     """Pop up to ``budget`` heap entries. ``state``: [refs fill, heap size, live faces, stamp,
     collapses, collapses at the last heap build, finished flag, free pool rows].
     Returns (R, H, E, F)."""
@@ -804,6 +839,7 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
             continue
         steps += 1
         slot = int(H[0, 1])
+        key = H[0, 0]
         size = state[1] - 1
         H[0, 0] = H[size, 0]
         H[0, 1] = H[size, 1]
@@ -825,6 +861,14 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
                              mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
                              qbuf):
             continue
+        if turn_penalty > 0.0 and not (method == 0 and (bnd[remove] or bnd[keep])):
+            # evaluated lazily: the penalty only raises a cost, so an entry whose true cost is
+            # above its key goes back with the true cost instead of collapsing now
+            if _min_turn_cos(remove, keep, px, py, pz, P, T, tdead, R, tstart, tcount) < turn_cos:
+                cost *= turn_penalty
+            if cost > key * (1.0 + 1e-9) + 1e-300:
+                H, E, F = _push(H, E, F, state, a, b, cost, version, vdead)
+                continue
         Rown = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
                       moved, Rown, tstart, tcount, state)
         R = borrow(Rown)
@@ -1440,7 +1484,8 @@ class Simplifier:
                                              s.moved, s.R, s.tstart, s.tcount, s.locked, s.bnd,
                                              s.keep_boundary, s.H, s.E, s.F, s.state, s.mark,
                                              s.mark2, s.buf, s.buf2, s.buf3, s.qbuf, s.pbuf,
-                                             s.min_cos, s.max_err2, s.blocks)
+                                             s.min_cos, s.max_err2, s.blocks,
+                                             math.cos(math.radians(TURN_ANGLE)), TURN_PENALTY)
         return self.done
 
     def result(self):
