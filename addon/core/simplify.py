@@ -31,9 +31,10 @@ Costs, one function per method with the same shape (``a, b -> cost, keep, remove
   the endpoints and the midpoint when that point is ill-defined; plus, when colours are given,
   ``color_weight^2 * W * |c_a - c_b|^2`` (W = the quadric's plane weight), so edges across a
   colour border are collapsed last and the scan colours do not smear.
-* ``melax``: ``|a - b| * (max_f min_n (1 - n_f . n_n) / 2 + MELAX_CURVATURE_FLOOR)`` over the
-  faces f around the removed vertex and the faces n on the edge, collapsing into the other
-  endpoint (Melax 1998); along a border the bend of the border counts as curvature too.
+* ``melax``: ``|a - b| * (sqrt(max_f min_n (1 - n_f . n_n) / 2) + MELAX_CURVATURE_FLOOR)``
+  over the faces f around the removed vertex and the faces n on the edge, collapsing into the
+  other endpoint (Melax 1998, with the square root: see ``_edge_cost``); along a border the
+  bend of the border counts as curvature too.
 * ``random``: the seed paper's method: visit vertices in random order and collapse each into a
   random neighbour (the next neighbour when a check fails).
 
@@ -69,7 +70,7 @@ from .quadric import (BOUNDARY_WEIGHT, borrow, boundary_quadrics, face_quadrics,
 METHODS = ("quadric", "melax", "random")
 _QUADRIC, _MELAX, _RANDOM = 0, 1, 2
 
-#: Melax cost: edge length times (curvature + this), see ``_edge_cost``
+#: Melax cost: edge length times (sin of half the bend + this), see ``_edge_cost``
 MELAX_CURVATURE_FLOOR = 0.25
 
 #: heap stage: a collapse that turns a face normal by more than ``TURN_ANGLE`` degrees costs
@@ -404,11 +405,15 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
                         bend = 0.5 * (1.0 - (ox * ex + oy * ey + oz * ez) / ol)
                         if bend > curv:
                             curv = bend
-        # a floor under the curvature: on flat and gently curved parts pure Melax costs all
-        # edges about the same (zero) and collapses them in any order, leaving uneven
-        # triangles; with the floor, short edges go first there. On the pump scan at 1 % this
-        # took Melax's RMS from 0.93 to 0.60 of random's (bunny at 1 %: 0.36 to 0.35)
-        cost = elen * (curv + MELAX_CURVATURE_FLOOR)
+        # Melax's curvature (1 - cos) / 2 is sin^2 of half the bend; a vertex moved a length
+        # L across a bend deviates from the surface by about L sin(bend / 2), so the square
+        # root makes the cost that distance (Melax/random RMS, pump scan at 1 %: 0.567 ->
+        # 0.545; at 10 % 0.342 -> 0.324; bunny at 10 % 0.252 -> 0.220).
+        # A floor under it: on flat and gently curved parts pure Melax costs all edges about
+        # the same (zero) and collapses them in any order, leaving uneven triangles; with the
+        # floor, short edges go first there (pump at 1 %: 0.93 -> 0.60 of random's when it came
+        # in; 0.1 and 0.5 with the square root gave 0.634 and 0.565)
+        cost = elen * (math.sqrt(curv) + MELAX_CURVATURE_FLOOR)
         if cost < best:
             best = cost
             keep = k
