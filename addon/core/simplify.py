@@ -86,6 +86,8 @@ TURN_PENALTY = 2.0
 MAX_FLIP_ANGLE = 89.0
 
 _INF = np.inf
+#: what ``_collapse_turn`` returns for a collapse that may not be made (below any cosine)
+_REJECTED = -2.0
 
 #: quadric and Melax run passes (see ``_pass_candidates``) while more faces than this are
 #: left, and more than ``PASS_UNTIL`` times the target; the exact heap does the rest
@@ -424,40 +426,21 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
 
 
 @njit(cache=True, error_model="numpy")
-def _min_turn_cos(r, k, px, py, pz, P, T, tdead, R, tstart, tcount):
-    """Smallest cosine between a face normal before and after ``r`` collapses into ``k`` at
-    (px, py, pz), over the faces that stay (1: nothing turns)."""
-    worst = 1.0
-    for d in range(2):
-        v = r if d == 0 else k
-        other = k if d == 0 else r
-        for i in range(tstart[v], tstart[v] + tcount[v]):
-            t = R[i]
-            if tdead[t] or _has(T, t, other):
-                continue
-            ox, oy, oz = _normal(P, T, t, -1, 0.0, 0.0, 0.0)
-            nx, ny, nz = _normal(P, T, t, v, px, py, pz)
-            ln = math.sqrt((ox * ox + oy * oy + oz * oz) * (nx * nx + ny * ny + nz * nz))
-            if ln > 0.0:
-                c = (ox * nx + oy * ny + oz * nz) / ln
-                if c < worst:
-                    worst = c
-    return worst
+def _collapse_turn(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2, stamp2,
+                   buf, buf2, mark, stamp, min_cos, max_err2, qbuf):
+    """Checks a collapse of ``r`` into ``k`` placed at (px, py, pz) against the current mesh.
 
-
-@njit(cache=True, error_model="numpy")
-def _can_collapse(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2, stamp2,
-                  buf, buf2, mark, stamp, min_cos, max_err2, qbuf):
-    """Checks a collapse of ``r`` into ``k`` placed at (px, py, pz) against the current mesh."""
+    Returns ``_REJECTED`` when it may not be made, else the smallest cosine between a face's
+    normal before and after it, over the faces that stay (1.0: nothing turns)."""
     shared = _shared(r, k, T, tdead, R, tstart, tcount)
     if shared == 0 or shared > 2:
-        return False
+        return _REJECTED
     if max_err2 < _INF:
         for j in range(10):
             qbuf[j] = Q[r, j] + Q[k, j]
         w = W[r] + W[k]
         if w > 0.0 and quadric_error(qbuf, px, py, pz) > max_err2 * w:
-            return False
+            return _REJECTED
     # link condition: common neighbours of r and k are exactly the faces' opposite vertices
     nr = _ring(r, T, tdead, R, tstart, tcount, mark, stamp, buf)
     for i in range(nr):
@@ -468,7 +451,7 @@ def _can_collapse(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, ma
         if mark2[buf2[i]] == stamp2:
             common += 1
     if common != shared:
-        return False
+        return _REJECTED
     if shared == 1:
         # a border face whose other two edges are border too is a lone triangle (or the tip of
         # a strip): collapsing it would delete the last face there
@@ -481,7 +464,7 @@ def _can_collapse(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, ma
                         c = T[t, j]
         if (_shared(r, c, T, tdead, R, tstart, tcount) == 1
                 and _shared(k, c, T, tdead, R, tstart, tcount) == 1):
-            return False
+            return _REJECTED
     # no two faces may end on the same vertices (a tetrahedron collapsing onto itself)
     for i in range(tstart[r], tstart[r] + tcount[r]):
         t = R[i]
@@ -498,8 +481,9 @@ def _can_collapse(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, ma
         for j in range(tstart[k], tstart[k] + tcount[k]):
             s = R[j]
             if not tdead[s] and not _has(T, s, r) and _has(T, s, a) and _has(T, s, b):
-                return False
+                return _REJECTED
     # no face around either end may flip, fold over or collapse to zero area
+    worst = 1.0
     for d in range(2):
         v = r if d == 0 else k
         other = k if d == 0 else r
@@ -514,14 +498,18 @@ def _can_collapse(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, ma
             if ol == 0.0:
                 continue  # was already degenerate: any placement is no worse
             if nl <= 1e-7 * ol:
-                return False
+                return _REJECTED
             if ox * nx + oy * ny + oz * nz < min_cos * ol * nl:
-                return False
+                return _REJECTED
             # and never face away from the input face this row started as: small turns
             # must not add up to a flip over many collapses
             if nx * N0[t, 0] + ny * N0[t, 1] + nz * N0[t, 2] <= 0.0:
-                return False
-    return True
+                return _REJECTED
+            turn = (ox * nx + oy * ny + oz * nz) / math.sqrt((ox * ox + oy * oy + oz * oz)
+                                                             * (nx * nx + ny * ny + nz * nz))
+            if turn < worst:
+                worst = turn
+    return worst
 
 
 @njit(cache=True, error_model="numpy")
@@ -862,14 +850,15 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
             continue
         px, py, pz = pbuf[0], pbuf[1], pbuf[2]
         state[3] += 2
-        if not _can_collapse(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
-                             mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
-                             qbuf):
+        turn = _collapse_turn(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
+                              mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
+                              qbuf)
+        if turn == _REJECTED:
             continue
         if turn_penalty > 0.0 and not (method == 0 and (bnd[remove] or bnd[keep])):
             # evaluated lazily: the penalty only raises a cost, so an entry whose true cost is
             # above its key goes back with the true cost instead of collapsing now
-            if _min_turn_cos(remove, keep, px, py, pz, P, T, tdead, R, tstart, tcount) < turn_cos:
+            if turn < turn_cos:
                 cost *= turn_penalty
             if cost > key * (1.0 + 1e-9) + 1e-300:
                 H, E, F = _push(H, E, F, state, a, b, cost, version, vdead)
@@ -947,9 +936,9 @@ def _random_steps(order, picks, pos, budget, target, P, Q, W, T, N0, tdead, vdea
             state[3] += 2
             px, py, pz = P[v, 0], P[v, 1], P[v, 2]
             # u's ring stays in buf while the checks use buf2 and buf3
-            if _can_collapse(u, v, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2,
-                             state[3], buf2, buf3, mark, state[3] - 1, min_cos, max_err2,
-                             qbuf):
+            if _collapse_turn(u, v, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2,
+                              state[3], buf2, buf3, mark, state[3] - 1, min_cos, max_err2,
+                              qbuf) != _REJECTED:
                 Rown = _collapse(u, v, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
                               moved, Rown, tstart, tcount, state)
                 R = borrow(Rown)
@@ -1104,9 +1093,9 @@ def _pass_apply(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, target, met
         remove = b if keep == a else a
         px, py, pz = cpos[i, 0], cpos[i, 1], cpos[i, 2]
         state[3] += 2
-        if not _can_collapse(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
-                             mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
-                             qbuf):
+        if _collapse_turn(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
+                          mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
+                          qbuf) == _REJECTED:
             continue
         Rown = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
                       moved, Rown, tstart, tcount, state)
@@ -1211,9 +1200,9 @@ def _pass_apply_blocks(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, P, Q
                 nd += 1
                 continue
             st[3] += 2
-            if not _can_collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T,
-                                 N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
-                                 st[3] - 1, min_cos, max_err2, qbuf):
+            if _collapse_turn(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T,
+                              N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
+                              st[3] - 1, min_cos, max_err2, qbuf) == _REJECTED:
                 continue
             _collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead,
                       vdead, version, bnd, moved, R, tstart, tcount, st)
