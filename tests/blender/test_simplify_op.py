@@ -238,19 +238,10 @@ def test_modal_steps_then_finishes_and_cancel_keeps_mesh(clean_scene):
     obj, positions, triangles, *_ = scan_mesh(bpy, k=61)
     reports = []
 
-    def fake_op(**options):
-        props = dict(method='QUADRIC', target_mode='RATIO', target_ratio=0.05, target_count=0,
-                     use_max_error=False, max_error=0.001, keep_boundary=True, close_holes=0,
-                     use_colors=True, color_weight=1.0, seed=0)
-        props.update(options)
-        op = types.SimpleNamespace(**props, _timer=None)
-        op.report = lambda kind, text: reports.append((kind, text))
-        return op
-
     old_tick = ops_simplify.TICK_SECONDS
     ops_simplify.TICK_SECONDS = 0.0  # one core step per timer event
     try:
-        op = fake_op()
+        op = modal_op(reports)
         ops_simplify._prepare(op, bpy.context)
         op._simplifier.step(50)  # part done: a cancel now must leave the mesh untouched
         before = snapshot(obj.data)
@@ -259,7 +250,7 @@ def test_modal_steps_then_finishes_and_cancel_keeps_mesh(clean_scene):
         np.testing.assert_array_equal(before[2], after[2])
         assert "cancelled" in reports[-1][1]
 
-        op = fake_op()
+        op = modal_op(reports)
         ops_simplify._prepare(op, bpy.context)
         move = types.SimpleNamespace(type='MOUSEMOVE')
         assert Op.modal(op, bpy.context, move) == {'PASS_THROUGH'}
