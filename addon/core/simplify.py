@@ -513,6 +513,18 @@ def _collapse_turn(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, m
 
 
 @njit(cache=True, error_model="numpy")
+def _copy_live(src, start, count, tdead, dst, used):
+    """Append the live faces of ``src[start:start + count]`` to ``dst`` from ``used`` on;
+    returns the new fill. ``dst`` may be ``src`` when the copy lands past the read range."""
+    for i in range(start, start + count):
+        t = src[i]
+        if not tdead[t]:
+            dst[used] = t
+            used += 1
+    return used
+
+
+@njit(cache=True, error_model="numpy")
 def _compact_refs(R, tstart, tcount, vdead, tdead, extra):
     """Rewrite the vertex -> face lists without dead faces; returns the new array and fill."""
     total = 0
@@ -531,11 +543,7 @@ def _compact_refs(R, tstart, tcount, vdead, tdead, extra):
             tcount[v] = 0
             continue
         start = used
-        for i in range(tstart[v], tstart[v] + tcount[v]):
-            t = R[i]
-            if not tdead[t]:
-                R2[used] = t
-                used += 1
+        used = _copy_live(R, tstart[v], tcount[v], tdead, R2, used)
         tstart[v] = start
         tcount[v] = used - start
     return R2, used
@@ -586,16 +594,8 @@ def _collapse(r, k, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd, moved, R
         R, state[0] = _compact_refs(R, tstart, tcount, vdead, tdead, need)
     used = state[0]
     start = used
-    for i in range(tstart[k], tstart[k] + tcount[k]):
-        t = R[i]
-        if not tdead[t]:
-            R[used] = t
-            used += 1
-    for i in range(r_start, r_start + r_count):
-        t = r_faces[i]
-        if not tdead[t]:
-            R[used] = t
-            used += 1
+    used = _copy_live(R, tstart[k], tcount[k], tdead, R, used)
+    used = _copy_live(r_faces, r_start, r_count, tdead, R, used)
     tstart[k] = start
     tcount[k] = used - start
     state[0] = used
