@@ -15,7 +15,8 @@ symmetric Hausdorff and RMS distance to the input as a fraction of the bounding-
 pymeshlab's quadric edge collapse, fast-simplification (FQMS) and Blender's Decimate modifier
 (bpy). On the scan, ours also runs with ``close_holes`` (``--close-holes``, 16 border edges):
 the scan has 336 holes, which ours keeps by default while the peers close most of them as they
-go. Ratios are ours / peer in the same run; on the 2 M-face case ours and
+go. pymeshlab with its border and topology preserved is the one peer that keeps them too; it
+stops far above a 1 % target, so ours is also run at the face count it reached. Ratios are ours / peer in the same run; on the 2 M-face case ours and
 fast-simplification are timed as the median of ``--repeat`` runs. Numba compilation is warmed
 up first.
 """
@@ -101,13 +102,23 @@ def fqms(P, T, ratio):
     return fast_simplification.simplify(P.astype(np.float32), T, target_reduction=1 - ratio)
 
 
-def meshlab(P, T, ratio):
+def meshlab(P, T, ratio, preserveboundary=False, preservetopology=False):
     import pymeshlab
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(P, T))
-    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(round(ratio * len(T))))
+    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(round(ratio * len(T))),
+                                                preserveboundary=preserveboundary,
+                                                preservetopology=preservetopology)
     m = ms.current_mesh()
     return m.vertex_matrix(), m.face_matrix()
+
+
+def meshlab_keep_holes(P, T, ratio):
+    """pymeshlab with its border and topology kept, the only peer setting that keeps holes as
+    ours does by default (it stops where no collapse keeps them, far above a 1 % target)."""
+    # (both options are always passed: pymeshlab keeps a filter's last options for the
+    # next call in the same process)
+    return meshlab(P, T, ratio, preserveboundary=True, preservetopology=True)
 
 
 def blender_decimate(P, T, ratio):
@@ -194,6 +205,8 @@ def main():
             methods = args.methods.split(",")
             case_tools[len(methods):len(methods)] = [
                 (f"ours-{m}-holes{args.close_holes}", ours(m, args.close_holes)) for m in methods]
+        if name == "pump-scan" and "pymeshlab" in peers:
+            case_tools.append(("pymeshlab-keep-holes", meshlab_keep_holes))
         for ratio in (float(r) for r in args.ratios.split(",")):
             rows = {}
             for tool, fn in case_tools:
@@ -208,8 +221,20 @@ def main():
                 rows[tool] = (seconds, d["rms"], d["hausdorff"])
                 print(f"{name:<12}{ratio:>6} {tool:<22}{len(t2):>9,}{seconds:>9.2f}"
                       f"{d['rms']:>11.3e}{d['hausdorff']:>15.3e}", flush=True)
+                if (tool == "pymeshlab-keep-holes" and "ours-quadric" in rows
+                        and len(t2) > round(ratio * len(T))):
+                    # it stops above the target: compare ours, holes kept too, at its count
+                    p, t2, seconds = timed(ours("quadric"), P, T, len(t2) / len(T))
+                    d = mesh_distance(P, T, p, t2, n_samples=args.samples)
+                    rows["ours-quadric-same-faces"] = (seconds, d["rms"], d["hausdorff"])
+                    print(f"{name:<12}{ratio:>6} {'ours-quadric-same-faces':<22}{len(t2):>9,}"
+                          f"{seconds:>9.2f}{d['rms']:>11.3e}{d['hausdorff']:>15.3e}", flush=True)
             for suffix in ("", f"-holes{args.close_holes}"):
                 report(rows, suffix)
+            if "ours-quadric-same-faces" in rows:
+                q, k = rows["ours-quadric-same-faces"], rows["pymeshlab-keep-holes"]
+                print(f"{'':<12}{'':>6} holes kept, same faces: quadric/pymeshlab-keep-holes "
+                      f"RMS x{q[1] / k[1]:.3f}, Hausdorff x{q[2] / k[2]:.3f}")
 
 
 def report(rows, suffix):
