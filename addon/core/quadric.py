@@ -66,8 +66,13 @@ except ImportError:  # pragma: no cover - pure-Python fallback (see njit above)
     def borrow(arr):
         return arr
 
-#: weight of a boundary plane relative to the squared length of its edge
-BOUNDARY_WEIGHT = 10.0
+#: weight of a boundary plane relative to the squared length of its edge. Scan borders are
+#: jagged (dropouts on the scanner grid) and every border vertex gathers the planes of two
+#: edges at an angle, so a heavy weight pins them and the face budget goes to the borders.
+#: Measured (tests/bench/bench_simplify.py, RMS): pump scan at 1 % 2.854e-3 (10) -> 2.430e-3
+#: (3), at 10 % 1.957e-4 -> 1.976e-4; bunny at 1 % 1.794e-3 -> 1.813e-3, at 10 % unchanged;
+#: 1 and 2 gave 2.418e-3 and 2.503e-3 at 1 % but 2.074e-4 and 2.000e-4 at 10 %
+BOUNDARY_WEIGHT = 3.0
 
 
 @njit(cache=True, error_model="numpy")

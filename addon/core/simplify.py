@@ -21,8 +21,8 @@ checked again against the current mesh before it is applied:
   random: it lands on its border neighbour), so holes neither grow nor close;
 * ``max_error``: no collapse whose quadric error exceeds it.
 
-In the heap, a collapse that turns a face by more than ``TURN_ANGLE`` costs ``TURN_PENALTY``
-times its cost (applied lazily when it is popped: it goes back with the raised cost unless it
+In the quadric heap, a collapse that turns a face by more than ``TURN_ANGLE`` costs
+``TURN_PENALTY`` times its cost (applied lazily when it is popped: it goes back with the raised cost unless it
 is still the cheapest).
 
 Costs, one function per method with the same shape (``a, b -> cost, keep, remove, p``):
@@ -34,7 +34,7 @@ Costs, one function per method with the same shape (``a, b -> cost, keep, remove
 * ``melax``: ``|a - b| * (sqrt(max_f min_n (1 - n_f . n_n) / 2) + MELAX_CURVATURE_FLOOR)``
   over the faces f around the removed vertex and the faces n on the edge, collapsing into the
   other endpoint (Melax 1998, with the square root: see ``_edge_cost``); along a border the
-  bend of the border counts as curvature too.
+  bend of the border counts as curvature too, at ``MELAX_BORDER_BEND`` of its weight.
 * ``random``: the seed paper's method: visit vertices in random order and collapse each into a
   random neighbour (the next neighbour when a check fails).
 
@@ -72,13 +72,17 @@ _QUADRIC, _MELAX, _RANDOM = 0, 1, 2
 
 #: Melax cost: edge length times (sin of half the bend + this), see ``_edge_cost``
 MELAX_CURVATURE_FLOOR = 0.25
+#: Melax: weight of a border's own bend against a bend of the surface, see ``_edge_cost``
+MELAX_BORDER_BEND = 0.5
 
-#: heap stage: a collapse that turns a face normal by more than ``TURN_ANGLE`` degrees costs
-#: ``TURN_PENALTY`` times as much (0: off), so that among nearly equal costs the collapses that
-#: keep the surface's orientation go first. Quadric skips it on border vertices, whose border
+#: quadric heap stage: a collapse that turns a face normal by more than ``TURN_ANGLE`` degrees
+#: costs ``TURN_PENALTY`` times as much (0: off), so that among nearly equal costs the
+#: collapses that keep the surface's orientation go first; not on border vertices, whose border
 #: planes already hold them. Measured (tests/bench/bench_simplify.py): bunny at 1 % 1.904e-3 ->
 #: 1.794e-3 RMS, pump scan at 10 % 1.967e-4 -> 1.957e-4, torus unchanged; 45 degrees or a
-#: factor of 4 gained less, and on border vertices it cost the pump scan at 1 % 19 %
+#: factor of 4 gained less, and on border vertices it cost the pump scan at 1 % 19 %. Melax
+#: does without: its cost is already the bend, and the penalty made it worse everywhere
+#: (Melax/random RMS, pump at 1 % 0.535 -> 0.545, bunny at 1 % 0.325 -> 0.336)
 TURN_ANGLE = 30.0
 TURN_PENALTY = 2.0
 
@@ -391,7 +395,14 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
                 curv = lowest
         if shared == 1:
             # along a border the border's own bend counts as curvature: a straight border
-            # vertex is free to go, a corner is not (Melax treats borders as sharp)
+            # vertex is free to go, a corner is not (Melax treats borders as sharp). It counts
+            # at MELAX_BORDER_BEND of a surface bend: a border vertex that goes shifts the edge
+            # of the surface within the surface, which moves only a strip along the border
+            # away from the input, while a bend across the surface moves the whole patch.
+            # Scan borders are jagged (dropouts on the scanner grid), so at full weight Melax
+            # kept them and spent the face budget there (Melax/random RMS, pump at 1 %: 0.535
+            # -> 0.409; at 10 % 0.315 -> 0.325; bunny at 1 % 0.325 -> 0.330; weights 0.25,
+            # 0.39, 0.63 gave 0.488, 0.435, 0.429 at 1 %)
             ex, ey, ez = (P[k, 0] - P[r, 0]) / elen, (P[k, 1] - P[r, 1]) / elen, (P[k, 2] - P[r, 2]) / elen
             for i in range(tstart[r], tstart[r] + tcount[r]):
                 f = R[i]
@@ -404,7 +415,8 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
                     ox, oy, oz = P[r, 0] - P[o, 0], P[r, 1] - P[o, 1], P[r, 2] - P[o, 2]
                     ol = math.sqrt(ox * ox + oy * oy + oz * oz)
                     if ol > 0.0:
-                        bend = 0.5 * (1.0 - (ox * ex + oy * ey + oz * ez) / ol)
+                        bend = (MELAX_BORDER_BEND ** 2
+                                * 0.5 * (1.0 - (ox * ex + oy * ey + oz * ez) / ol))
                         if bend > curv:
                             curv = bend
         # Melax's curvature (1 - cos) / 2 is sin^2 of half the bend; a vertex moved a length
@@ -855,7 +867,7 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
                               qbuf)
         if turn == _REJECTED:
             continue
-        if turn_penalty > 0.0 and not (method == 0 and (bnd[remove] or bnd[keep])):
+        if method == 0 and turn_penalty > 0.0 and not (bnd[remove] or bnd[keep]):
             # evaluated lazily: the penalty only raises a cost, so an entry whose true cost is
             # above its key goes back with the true cost instead of collapsing now
             if turn < turn_cos:
