@@ -303,6 +303,27 @@ def test_stanford_bunny(shared_data):
     assert d["rms"] < 4e-4 and d["hausdorff"] < 5e-3
 
 
+def test_melax_beats_random_on_the_real_pump_scan(shared_data):
+    """The issue's Melax goal on a real scan at 1 %: its borders are jagged (dropouts on the
+    scanner grid) and every hole is kept, so the face budget must not all go to the borders
+    (counting a border's bend in full, Melax gave 0.52 of random's RMS here, 0.55 in the bench)."""
+    from addon.core import scanmesh
+    from addon.formats import read
+
+    scans = read(shared_data / "e57-pump" / "pumpAVisualReferenceImage.e57")
+    P, T = scanmesh.mesh_scan_set(scans)[:2]
+    target = round(0.01 * len(T))
+    rms = {}
+    for method in ("melax", "random"):
+        out_p, out_t, birth = simplify(P, T, target_count=target, method=method)
+        check_invariants(P, T, out_p, out_t, birth)
+        assert len(out_t) <= target
+        assert boundary_loops(out_t) == boundary_loops(T)
+        rms[method] = mesh_distance(P, T, out_p, out_t, n_samples=50_000)["rms"]
+    # measured 0.41 (tests/bench/bench_simplify.py, 200 000 samples each way)
+    assert rms["melax"] < 0.5 * rms["random"]
+
+
 def test_stanford_bunny_crude_decimation_is_robust(shared_data):
     """res3 has 141 non-manifold edges: they are left alone, nothing crashes."""
     P, T = read_ascii_ply(shared_data / "stanford-bunny-mesh" / "bun_zipper_res3.ply")
