@@ -22,8 +22,8 @@ checked again against the current mesh before it is applied:
 * ``max_error``: no collapse whose quadric error exceeds it.
 
 In the quadric heap, a collapse that turns a face by more than ``TURN_ANGLE`` costs
-``TURN_PENALTY`` times its cost (applied lazily when it is popped: it goes back with the raised cost unless it
-is still the cheapest).
+``TURN_PENALTY`` times its cost (applied lazily when it is popped: it goes back with the raised
+cost unless it is still the cheapest).
 
 Costs, one function per method with the same shape (``a, b -> cost, keep, remove, p``):
 

@@ -16,9 +16,9 @@ pymeshlab's quadric edge collapse, fast-simplification (FQMS) and Blender's Deci
 (bpy). On the scan, ours also runs with ``close_holes`` (``--close-holes``, 16 border edges):
 the scan has 336 holes, which ours keeps by default while the peers close most of them as they
 go. pymeshlab with its border and topology preserved is the one peer that keeps them too; it
-stops far above a 1 % target, so ours is also run at the face count it reached. Ratios are ours / peer in the same run; on the 2 M-face case ours and
-fast-simplification are timed as the median of ``--repeat`` runs. Numba compilation is warmed
-up first.
+stops far above a 1 % target, so ours is also run at the face count it reached. Ratios are
+ours / peer in the same run; on the 2 M-face case ours and fast-simplification are timed as
+the median of ``--repeat`` runs. Numba compilation is warmed up first.
 """
 
 import argparse
