@@ -4,21 +4,25 @@ Run as a plain script (never in CI):
 
     .venv/bin/python tests/bench/bench_simplify.py            # all cases
     .venv/bin/python tests/bench/bench_simplify.py --quick    # bunny and scan only
+    .venv/bin/python tests/bench/bench_simplify.py --memory   # peak memory only
     .venv/bin/python tests/bench/bench_simplify.py --cases torus-2M --ratios 0.1 \
-        --peers fast-simplification --methods quadric      # the speed goal only
+        --peers fast-simplification --methods quadric     # the speed goal only
 
 Cases: the Stanford bunny (shared/data/stanford-bunny-mesh/bun_zipper.ply), the real pump scan
 (shared/data/e57-pump) meshed by ``addon.core.scanmesh.mesh_scan_set`` (grid-meshed here
-when that module is missing), and a 2 M-face bumpy torus; each to 10 % and 1 % of the faces. For every result: the
-symmetric Hausdorff and RMS distance to the input as a fraction of the bounding-box diagonal
-(``addon.core.mesh_distance``, the same sampling for every tool), faces and seconds. Peers:
+when that module is missing), and a 2 M-face bumpy torus; each to 10 % and 1 % of the faces.
+For every result: the symmetric Hausdorff and RMS distance to the input as a fraction of the
+bounding-box diagonal (``addon.core.mesh_distance``, the same sampling for every tool), faces
+and seconds. Peers:
 pymeshlab's quadric edge collapse, fast-simplification (FQMS) and Blender's Decimate modifier
 (bpy). On the scan, ours also runs with ``close_holes`` (``--close-holes``, 16 border edges):
 the scan has 336 holes, which ours keeps by default while the peers close most of them as they
 go. pymeshlab with its border and topology preserved is the one peer that keeps them too; it
 stops far above a 1 % target, so ours is also run at the face count it reached. Ratios are
 ours / peer in the same run; on the 2 M-face case ours and fast-simplification are timed as
-the median of ``--repeat`` runs. Numba compilation is warmed up first.
+the median of ``--repeat`` runs. Numba compilation is warmed up first. ``--memory`` measures
+the peak resident memory of ours and fast-simplification instead, one fresh process per tool
+and size, above what the process held with the input loaded.
 """
 
 import argparse
@@ -168,7 +172,15 @@ def main():
                         help="also run ours with close_holes=N on the scan (0: don't)")
     parser.add_argument("--peers", default="fast-simplification,pymeshlab,blender-decimate",
                         help="comma-separated subset of the peers")
+    parser.add_argument("--memory", action="store_true",
+                        help="only measure peak memory (ours and fast-simplification, tori of "
+                             "0.5, 2 and 4 M faces to 10 %%, one process each)")
+    parser.add_argument("--memory-child", nargs=2, metavar=("TOOL", "K"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.memory_child:
+        return memory_child(args.memory_child[0], int(args.memory_child[1]))
+    if args.memory:
+        return memory()
 
     tools = [(f"ours-{m}", ours(m)) for m in args.methods.split(",")]
     peers = args.peers.split(",")
@@ -255,6 +267,46 @@ def report(rows, suffix):
         ratio_mr = melax[1] / rand[1]
         print(f"{'':<12}{'':>6} melax{suffix}/random{suffix} RMS x{ratio_mr:.3f} "
               f"(goal <= 0.5: {'MET' if ratio_mr <= 0.5 else 'NOT MET'})")
+
+
+def _rss_mib():
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError("no VmRSS in /proc/self/status (Linux only)")
+
+
+def memory_child(tool, k):
+    """In a fresh process: simplify a k x k torus to 10 % and print the peak resident memory
+    above what the process held before (the input mesh and the loaded libraries)."""
+    import resource
+
+    fn = {"ours": ours("quadric"), "fast-simplification": fqms}[tool]
+    wp, wt = torus(40, 20)
+    fn(wp, wt, 0.5)  # load numba's compiled kernels (or the C++ module) first
+    P, T = torus(k, k)
+    before = _rss_mib()
+    fn(P, T, 0.1)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    print(f"{len(T)} {peak - before:.1f}")
+
+
+def memory():
+    """Peak memory of ours and fast-simplification, side by side, at three mesh sizes."""
+    import subprocess
+
+    print(f"{'faces':>10} {'tool':<22}{'peak MiB':>9}{'bytes/face':>11}")
+    for k in (500, 1000, 1414):
+        peaks = {}
+        for tool in ("ours", "fast-simplification"):
+            out = subprocess.run([sys.executable, __file__, "--memory-child", tool, str(k)],
+                                 check=True, capture_output=True, text=True).stdout.split()
+            faces, peaks[tool] = int(out[-2]), float(out[-1])
+            print(f"{faces:>10,} {tool:<22}{peaks[tool]:>9.0f}"
+                  f"{peaks[tool] * 2**20 / faces:>11.0f}", flush=True)
+        ratio = peaks["ours"] / peaks["fast-simplification"]
+        print(f"{'':>10} ours/fast-simplification peak memory x{ratio:.2f}")
 
 
 if __name__ == "__main__":
