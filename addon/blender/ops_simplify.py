@@ -2,7 +2,8 @@
 
 The operator reads the active mesh as arrays, runs :mod:`addon.core.simplify` and swaps in a new
 mesh datablock built from the result, carrying every point attribute (``Col``, ``intensity``,
-...) through ``birth_vertex``. Nothing is changed until the result is complete, so an error or
+...) and every vertex group's weights through ``birth_vertex``; the vertices of a *Lock Group*
+neither move nor go. Nothing is changed until the result is complete, so an error or
 a cancel leaves the mesh as it was; the swap is one undo step. Run from the UI it is modal: a
 timer runs the core in short steps, shows progress in the status bar and stops on Esc. On first
 use after an install numba has not compiled the core's kernels yet (about a minute): the modal
@@ -14,7 +15,8 @@ the status bar, so Blender stays responsive and Esc works. In background mode (s
 import time
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from .panels import ScanReelPanelMixin, poll_active_mesh
 
@@ -31,6 +33,8 @@ TARGET_ITEMS = (
     ('ERROR', "Error Only", "Simplify as far as the maximum error allows"),
 )
 
+#: a vertex of the Lock Group with at least this weight neither moves nor goes
+LOCK_WEIGHT = 0.5
 #: seconds of work per timer tick: short enough for the UI to stay responsive
 TICK_SECONDS = 0.1
 #: status bar text while the warm-up thread compiles the kernels (first use after install)
@@ -85,6 +89,9 @@ class _SimplifyProps:
                                 soft_max=10.0)
     seed: IntProperty(name="Seed", description="Random seed of the random method", default=0,
                       min=0)
+    lock_group: StringProperty(name="Lock Group", description="Vertex group whose vertices "
+                               f"(weight {LOCK_WEIGHT} or more) neither move nor go; empty locks "
+                               "nothing", default="")
 
 
 class SimplifySettings(_SimplifyProps, bpy.types.PropertyGroup):
@@ -115,6 +122,42 @@ def _read_mesh(obj):
     return positions, triangles, triangulated, attributes
 
 
+def _read_vertex_groups(obj):
+    """Weights of every vertex group of ``obj``: ``{name: (n,) float32}``, -1 where a vertex is
+    not in the group, in the groups' order. Blender has no bulk access to them, so this loops
+    over the vertices in Python (about a second per million vertices), and only when the
+    object has groups."""
+    groups = list(obj.vertex_groups)
+    if not groups:
+        return {}
+    weights = np.full((len(groups), len(obj.data.vertices)), -1.0, np.float32)
+    row = {group.index: i for i, group in enumerate(groups)}
+    for vertex in obj.data.vertices:
+        for element in vertex.groups:
+            i = row.get(element.group)
+            if i is not None:
+                weights[i, vertex.index] = element.weight
+    return {group.name: weights[i] for i, group in enumerate(groups)}
+
+
+def _write_vertex_groups(obj, weights, birth, active_index, locked_names):
+    """Give the new mesh of ``obj`` the groups and weights of ``_read_vertex_groups`` through
+    ``birth`` (one ``add`` call per distinct weight). The group names live on the mesh since
+    Blender 3.0, so the new mesh starts without any."""
+    for name, values in weights.items():
+        group = obj.vertex_groups.get(name) or obj.vertex_groups.new(name=name)
+        group.lock_weight = name in locked_names
+        values = values[birth]
+        members = np.flatnonzero(values >= 0.0)
+        distinct, which = np.unique(values[members], return_inverse=True)
+        order = np.argsort(which, kind="stable")
+        bounds = np.searchsorted(which[order], np.arange(len(distinct) + 1))
+        for k, weight in enumerate(distinct):
+            group.add(members[order[bounds[k]:bounds[k + 1]]].tolist(), float(weight), 'REPLACE')
+    if weights:
+        obj.vertex_groups.active_index = active_index
+
+
 def _read(op, context):
     """Read the active mesh into plain arrays on ``op`` (raises ValueError on an empty mesh)."""
     obj = context.active_object
@@ -125,6 +168,15 @@ def _read(op, context):
     op._attributes = attributes
     op._triangulated = triangulated
     op._n_before = len(triangles)
+    op._vertex_groups = _read_vertex_groups(obj)
+    op._active_group = obj.vertex_groups.active_index
+    op._locked_groups = {group.name for group in obj.vertex_groups if group.lock_weight}
+    op._locked = None
+    if op.lock_group:
+        weights = op._vertex_groups.get(op.lock_group)
+        if weights is None:
+            raise ValueError(f"{obj.name}: no vertex group named {op.lock_group!r} to lock")
+        op._locked = weights >= LOCK_WEIGHT
 
 
 def _build(op):
@@ -137,7 +189,7 @@ def _build(op):
     colors = op._attributes.get(COLOR_ATTRIBUTE)
     weigh = {"colors": colors} if colors is not None and "color_weight" in kwargs else None
     op._simplifier = Simplifier(op._positions, op._triangles, attributes=weigh,
-                                what=op._object_name, **kwargs)
+                                locked=op._locked, what=op._object_name, **kwargs)
     op._positions = op._triangles = None  # the simplifier holds its own copies
     op._started = time.perf_counter()
 
@@ -181,6 +233,12 @@ def _apply(op, context):
         for key in old.keys():
             mesh[key] = old[key]
         obj.data = mesh
+        try:
+            _write_vertex_groups(obj, op._vertex_groups, birth, op._active_group,
+                                 op._locked_groups)
+        except Exception:
+            obj.data = old  # before the transaction removes the new mesh
+            raise
     name = old.name
     if old.users == 0:
         bpy.data.meshes.remove(old)  # no orphan left behind; Undo restores it
@@ -334,6 +392,9 @@ class VIEW3D_PT_scanreel_simplify(ScanReelPanelMixin, bpy.types.Panel):
         col.prop(settings, "max_error")
         layout.prop(settings, "keep_boundary")
         layout.prop(settings, "close_holes")
+        obj = context.active_object
+        if obj is not None and obj.type == 'MESH':
+            layout.prop_search(settings, "lock_group", obj, "vertex_groups")
         if settings.method == 'QUADRIC':
             layout.prop(settings, "use_colors")
             col = layout.column()

@@ -80,6 +80,86 @@ def test_simplify_keeps_attributes_and_properties(clean_scene):
     assert mesh.materials[0].name == "scan_mat"
 
 
+def group_weights(obj, name):
+    """{grid_index: weight} of the vertices in vertex group ``name``."""
+    from addon.blender.mesh_bridge import get_point_attribute
+
+    index = obj.vertex_groups[name].index
+    birth = get_point_attribute(obj.data, "grid_index")
+    return {int(birth[v.index]): e.weight for v in obj.data.vertices for e in v.groups
+            if e.group == index}
+
+
+@pytest.mark.smoke
+def test_vertex_groups_follow_and_the_lock_group_stays(clean_scene):
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import get_point_attribute, mesh_positions
+
+    obj, positions, triangles, *_ = scan_mesh(bpy)
+    paint = obj.vertex_groups.new(name="Paint")
+    for i in range(0, len(positions), 2):   # half the vertices, seven distinct weights
+        paint.add([i], (i % 7) / 6.0, 'REPLACE')
+    keep = obj.vertex_groups.new(name="Keep")
+    diagonal = np.arange(0, len(positions), 32)              # (i, i) on the 31 x 31 grid
+    keep.add(diagonal.tolist(), 1.0, 'REPLACE')
+    keep.add([5, 6, 7], 0.3, 'REPLACE')                     # below LOCK_WEIGHT: free
+    paint.lock_weight = True
+    obj.vertex_groups.active_index = paint.index
+    stored = mesh_positions(obj.data).copy()                # float32 in Blender
+    assert bpy.ops.object.scanreel_simplify(target_ratio=0.05, lock_group="Keep") \
+        == {'FINISHED'}
+    birth = get_point_attribute(obj.data, "grid_index")
+    assert len(obj.data.polygons) < 0.2 * len(triangles)
+    # every locked vertex is still there, exactly where it was
+    where = {int(b): i for i, b in enumerate(birth)}
+    assert set(diagonal) <= set(where)
+    out_p = mesh_positions(obj.data)
+    np.testing.assert_array_equal(out_p[[where[i] for i in diagonal]], stored[diagonal])
+    # the weights of both groups follow birth_vertex; vertices outside a group stay outside
+    painted = group_weights(obj, "Paint")
+    assert painted and set(painted) == {int(b) for b in birth if b % 2 == 0}
+    for i, weight in painted.items():
+        assert weight == pytest.approx((i % 7) / 6.0)
+    kept = group_weights(obj, "Keep")
+    assert set(diagonal) <= set(kept) and all(kept[i] == 1.0 for i in diagonal)
+    assert set(kept) <= set(diagonal) | {5, 6, 7}
+    assert [g.name for g in obj.vertex_groups] == ["Paint", "Keep"]
+    assert obj.vertex_groups.active.name == "Paint" and obj.vertex_groups["Paint"].lock_weight
+    assert not obj.vertex_groups["Keep"].lock_weight
+
+
+def test_a_failure_while_writing_the_groups_keeps_the_old_mesh(clean_scene, monkeypatch):
+    bpy = clean_scene
+    from addon.blender import ops_simplify
+
+    obj = scan_mesh(bpy, k=9)[0]
+    obj.vertex_groups.new(name="Paint").add([0, 1, 2], 1.0, 'REPLACE')
+    before = snapshot(obj.data)
+    n_meshes = len(bpy.data.meshes)
+
+    def fail(*args):
+        raise MemoryError("out of memory")
+
+    monkeypatch.setattr(ops_simplify, "_write_vertex_groups", fail)
+    with pytest.raises(RuntimeError, match="out of memory"):
+        bpy.ops.object.scanreel_simplify(target_ratio=0.5)
+    assert len(bpy.data.meshes) == n_meshes and obj.data.name == before[0]
+    np.testing.assert_array_equal(snapshot(obj.data)[2], before[2])
+    assert [g.name for g in obj.vertex_groups] == ["Paint"]
+
+
+def test_unknown_lock_group_is_an_error_and_leaves_mesh_unchanged(clean_scene):
+    bpy = clean_scene
+    obj = scan_mesh(bpy, k=9)[0]
+    before = snapshot(obj.data)
+    with pytest.raises(RuntimeError, match="no vertex group named 'Nope'"):
+        bpy.ops.object.scanreel_simplify(lock_group="Nope")
+    after = snapshot(obj.data)
+    assert before[0] == after[0]
+    np.testing.assert_array_equal(before[1], after[1])
+    np.testing.assert_array_equal(before[2], after[2])
+
+
 @pytest.mark.parametrize("method", ['MELAX', 'RANDOM'])
 def test_other_methods_and_count(clean_scene, method):
     bpy = clean_scene
@@ -209,11 +289,7 @@ def test_close_holes_report(clean_scene):
 
     holey_scan(bpy)
     reports = []
-    op = types.SimpleNamespace(method='QUADRIC', target_mode='RATIO', target_ratio=0.5,
-                               target_count=0, use_max_error=False, max_error=0.001,
-                               keep_boundary=True, close_holes=8, use_colors=True,
-                               color_weight=1.0, seed=0, _timer=None)
-    op.report = lambda kind, text: reports.append((kind, text))
+    op = modal_op(reports, target_ratio=0.5, close_holes=8)
     ops_simplify._prepare(op, bpy.context)
     while not op._simplifier.step():
         pass
@@ -329,7 +405,9 @@ def modal_op(reports, **options):
     """A stand-in for the operator instance (its properties and report) for driving modal()."""
     props = dict(method='QUADRIC', target_mode='RATIO', target_ratio=0.05, target_count=0,
                  use_max_error=False, max_error=0.001, keep_boundary=True, close_holes=0,
-                 use_colors=True, color_weight=1.0, seed=0)
+                 use_colors=True, color_weight=1.0, seed=0, lock_group="")
+    from addon.blender.ops_simplify import _SimplifyProps
+    assert set(props) == set(_SimplifyProps.__annotations__), "the stand-in lacks a property"
     props.update(options)
     op = types.SimpleNamespace(**props, _timer=None)
     op.report = lambda kind, text: reports.append((kind, text))
