@@ -110,6 +110,16 @@ PASS_MIN_SHARE = 0.15
 #: Hausdorff distance by 12 % (0 turns rounding off)
 PASS_STEPS_PER_OCTAVE = 1
 PASS_STEPS_LATER = 2
+#: the first pass shuffles the vertex order inside runs of 2**PASS_SHUFFLE_BITS consecutive
+#: indices (see ``_shuffled_runs``; 0: plain vertex order). On a mesh numbered row by row (a
+#: scanner grid, a parametric surface) plain order collapses in a regular pattern, the same
+#: edge direction all along a row and the rows in step, and every later pass builds on that.
+#: Measured on the 2 M torus (tests/bench/bench_simplify.py): RMS at 10 % 3.720e-6 ->
+#: 3.619e-6 (Decimate 3.679e-6), at 1 % 3.352e-5 -> 3.339e-5, time +0.1 s; pump scan within
+#: +-1 % (with close_holes=16 at 1 % +4 %, still 0.72 of Decimate's). Shuffling in the later
+#: passes too gave 3.61e-6 but 25 % more time (an irregular order packs fewer collapses into
+#: a pass); a random order over the whole mesh loses the memory locality
+PASS_SHUFFLE_BITS = 4
 #: passes apply their proposals in this many ranges of vertices at once (see
 #: ``_pass_apply_blocks``); fixed, not the thread count, so results match on every machine
 PASS_BLOCKS = 8
@@ -1244,6 +1254,19 @@ def _pass_apply_blocks(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, P, Q
 
 # --------------------------------------------------------------------------- driver
 
+def _shuffled_runs(vertex, bits):
+    """Sort keys for vertex indices ``vertex`` ((k,) int64): the same runs of ``2**bits``
+    consecutive indices in the same order, each run's members in a scrambled order.
+
+    The low bits go through ``x -> (37 x + c) mod 2**bits`` with an offset ``c`` hashed from the
+    run: a bijection, so the keys stay distinct and the result deterministic.
+    """
+    mask = (1 << bits) - 1
+    run = vertex >> bits
+    low = ((vertex & mask) * 37 + ((run * 2654435761) >> 11)) & mask
+    return (run << bits) | low
+
+
 class Simplifier:
     """Resumable simplification: :meth:`step` does a bounded amount of work, so a caller (the
     Blender operator's timer) can report progress and cancel between steps.
@@ -1419,7 +1442,10 @@ class Simplifier:
                 sel = np.flatnonzero(costs <= error_goal)
                 step = np.floor(np.log2(np.maximum(costs[sel], 1e-300)) * steps)
                 step = (step - step.min()).astype(np.int64) if len(sel) else step.astype(np.int64)
-                order = sel[np.argsort(step * len(s.P) + s.ca[sel], kind="stable")]
+                vertex = s.ca[sel]
+                if s.pass_id == 0 and PASS_SHUFFLE_BITS:
+                    vertex = _shuffled_runs(vertex, PASS_SHUFFLE_BITS)
+                order = sel[np.argsort(step * len(s.P) + vertex, kind="stable")]
             s.pass_id += 1
             s.R, made, order = _pass_apply_blocks(order, costs, s.ca[:count], s.cb[:count],
                                                   s.ckeep[:count], s.cpos[:count], error_goal,

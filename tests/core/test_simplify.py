@@ -510,6 +510,45 @@ def test_passes_on_shuffled_vertices(monkeypatch):
     assert rms_shuffled < 1.5 * rms_ordered
 
 
+def test_shuffled_runs_is_a_bijection_inside_each_run():
+    from addon.core.simplify import _shuffled_runs
+
+    vertex = np.arange(1000, dtype=np.int64)
+    keys = _shuffled_runs(vertex, 4)
+    assert len(np.unique(keys)) == len(vertex)
+    np.testing.assert_array_equal(keys >> 4, vertex >> 4)      # every run stays in place
+    assert (keys != vertex).mean() > 0.8                       # and is scrambled inside
+    assert not (np.diff(keys[:16]) == np.diff(keys[16:32])).all()  # differently per run
+    np.testing.assert_array_equal(_shuffled_runs(vertex[::-3], 4), keys[::-3])
+
+
+def test_first_pass_order_does_not_follow_the_numbering(monkeypatch):
+    """In plain vertex order the first pass of a mesh numbered row by row collapses in a
+    regular pattern, so the result depends on how the input happens to be numbered (here it
+    is better, on the bench's torus 3 % worse). With the shuffled runs the result is that of
+    a randomly renumbered copy."""
+    import addon.core.simplify as simplify_module
+
+    assert simplify_module.PASS_SHUFFLE_BITS > 0  # on by default
+    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+    P, T = torus(200, 200)
+
+    def rms(P, T, bits):
+        monkeypatch.setattr(simplify_module, "PASS_SHUFFLE_BITS", bits)
+        out_p, out_t, birth = simplify(P, T, target_ratio=0.1)
+        check_invariants(P, T, out_p, out_t, birth)
+        return mesh_distance(P, T, out_p, out_t, n_samples=50_000)["rms"]
+
+    renumbered = []
+    for seed in (1, 2):
+        perm = np.random.default_rng(seed).permutation(len(P))
+        renumbered.append(rms(P[perm], np.argsort(perm)[T].astype(np.int32), 4))
+    typical = np.mean(renumbered)
+    plain, shuffled = rms(P, T, 0), rms(P, T, 4)
+    assert abs(plain - typical) > 0.015 * typical          # the raster pattern shows ...
+    assert abs(shuffled - typical) < 0.3 * abs(plain - typical)  # ... and is gone
+
+
 def test_passes_respect_locked_vertices_and_borders(monkeypatch):
     import addon.core.simplify as simplify_module
 
