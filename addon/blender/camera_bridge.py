@@ -17,7 +17,8 @@ import numpy as np
 
 import bpy
 
-from ..core.camera_path import CameraSamples, make_continuous, matrix_to_quaternions
+from ..core.camera_path import CameraSamples
+from ..core.rotation import make_continuous, matrix_to_quaternions
 
 
 def ensure_fcurve(id_data, data_path: str, index: int = 0, group: str | None = None):

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .rotation import make_continuous, matrix_to_quaternions
+
 SCHEMA_VERSION = 1
 SCHEMA_KEY = "scanreel_camera_path"
 INTERPOLATIONS = ("CATMULL_ROM", "LINEAR", "CONSTANT")
@@ -409,67 +411,6 @@ def look_at_quaternions(locations: np.ndarray, targets: np.ndarray, up=WORLD_UP)
     # Columns are the camera axes in world space: +X right, +Y up, +Z backwards.
     matrices = np.stack([right, cam_up, -forward], axis=2)
     return make_continuous(matrix_to_quaternions(matrices))
-
-
-def matrix_to_quaternions(matrices: np.ndarray) -> np.ndarray:
-    """(k, 3, 3) rotation matrices (column vectors) -> (k, 4) unit quaternions (w, x, y, z).
-
-    Shepperd's method: branch on the largest of w, x, y, z to avoid dividing by a small number.
-    """
-    m = np.asarray(matrices, np.float64).reshape(-1, 3, 3)
-    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
-    cand = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-    pick = np.argmax(cand, axis=1)
-    q = np.empty((len(m), 4))
-    for c in range(4):
-        sel = pick == c
-        if not sel.any():
-            continue
-        s = m[sel]
-        if c == 0:
-            r = np.sqrt(1.0 + tr[sel]) * 2
-            q[sel] = np.stack([0.25 * r, (s[:, 2, 1] - s[:, 1, 2]) / r,
-                               (s[:, 0, 2] - s[:, 2, 0]) / r, (s[:, 1, 0] - s[:, 0, 1]) / r], 1)
-        elif c == 1:
-            r = np.sqrt(1.0 + s[:, 0, 0] - s[:, 1, 1] - s[:, 2, 2]) * 2
-            q[sel] = np.stack([(s[:, 2, 1] - s[:, 1, 2]) / r, 0.25 * r,
-                               (s[:, 0, 1] + s[:, 1, 0]) / r, (s[:, 0, 2] + s[:, 2, 0]) / r], 1)
-        elif c == 2:
-            r = np.sqrt(1.0 + s[:, 1, 1] - s[:, 0, 0] - s[:, 2, 2]) * 2
-            q[sel] = np.stack([(s[:, 0, 2] - s[:, 2, 0]) / r, (s[:, 0, 1] + s[:, 1, 0]) / r,
-                               0.25 * r, (s[:, 1, 2] + s[:, 2, 1]) / r], 1)
-        else:
-            r = np.sqrt(1.0 + s[:, 2, 2] - s[:, 0, 0] - s[:, 1, 1]) * 2
-            q[sel] = np.stack([(s[:, 1, 0] - s[:, 0, 1]) / r, (s[:, 0, 2] + s[:, 2, 0]) / r,
-                               (s[:, 1, 2] + s[:, 2, 1]) / r, 0.25 * r], 1)
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
-
-
-def quaternions_to_matrices(q: np.ndarray) -> np.ndarray:
-    """(k, 4) quaternions (w, x, y, z) -> (k, 3, 3) rotation matrices (column vectors)."""
-    q = np.asarray(q, np.float64).reshape(-1, 4)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], 1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], 1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], 1),
-    ], 1)
-
-
-def make_continuous(q: np.ndarray) -> np.ndarray:
-    """Flip quaternion signs so consecutive rows have a non-negative dot product.
-
-    q and -q are the same rotation, but a curve through both spins the camera the long way
-    round (the "flip"). Returns a new (k, 4) array.
-    """
-    q = np.array(q, np.float64).reshape(-1, 4)
-    if len(q) < 2:
-        return q
-    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
-    # The sign of row i relative to row 0 is the product of the sign changes before it.
-    signs = np.concatenate([[1.0], np.cumprod(np.where(dots < 0, -1.0, 1.0))])
-    return q * signs[:, None]
 
 
 # --------------------------------------------------------------------------- splines

@@ -101,7 +101,7 @@ def clearance(points, site: theatre.Theatre | None = None) -> np.ndarray:
     For placing cameras and lights: a camera path is safe where this stays above the near clip
     distance. ``site`` defaults to :func:`ground_truth`.
     """
-    from .accuracy import point_distances
+    from .distance import point_distances
 
     site = site or ground_truth()
     return point_distances(points, site.positions, site.triangles)

@@ -4,8 +4,8 @@ A station sits at ``origin`` with its local frame turned by ``yaw`` about z. It 
 cell of a (rows, columns) grid: column ``j`` is azimuth ``az0 + j * step_az`` (counter-clockwise
 about local +z from local +x), row ``i`` is elevation ``el0 + i * step_el`` (row 0 lowest, as in
 PTX). Each pulse is ray cast against the ground-truth triangles through a uniform grid
-(Amanatides & Woo 1987 3D-DDA, Möller & Trumbore 1997 ray/triangle test) in a small numba kernel,
-parallel over pulses. Everything after the cast is numpy over flat arrays:
+(:func:`addon.core.spatial_grid.build_grid`; Amanatides & Woo 1987 3D-DDA, Möller & Trumbore 1997
+ray/triangle test) in a small numba kernel, parallel over pulses. Everything after the cast is numpy over flat arrays:
 
 * range noise, Gaussian along the ray, ``sigma(r) = sigma_0 + (sigma_25 - sigma_0) * r / 25``
   (linear in range; default 2 mm at 0 m and 20 mm at 25 m, the seed paper's HDS 3000 setting);
@@ -34,14 +34,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit, prange
 
 from .mesh import check_positions, check_triangles
 from .scanset import Scan, ScanSet
-
-try:  # numba ships as a wheel with the extension; the pure-numpy fallback is only for safety.
-    from numba import njit, prange
-except ImportError:  # pragma: no cover
-    njit = None
+from .spatial_grid import TriangleGrid, build_grid
 
 
 @dataclass(frozen=True)
@@ -118,95 +115,12 @@ def step_for_points(n_points_per_station: int, azimuth_range=(0.0, 360.0),
 
 
 # --------------------------------------------------------------------------------------------
-# Uniform grid over triangles (CSR: triangles of cell c are cell_items[cell_start[c]:cell_start[c+1]])
+# Ray casting through the triangle grid (addon.core.spatial_grid)
 
 
-@dataclass
-class TriangleGrid:
-    """Uniform grid of triangle bounding boxes, with the triangles pre-split for the ray test.
-
-    Attributes
-    ----------
-    v0, e1, e2 : (m, 3) float64
-        First corner and the two edges from it.
-    lo : (3,) float64
-        Grid minimum corner (slightly padded bounding box).
-    cell : float
-        Cell edge length.
-    dims : (3,) int64
-        Cells per axis.
-    cell_start : (cells + 1,) int64, cell_items : (k,) int32
-        CSR lists of triangle ids per cell; cell id ``(ix * dims[1] + iy) * dims[2] + iz``.
-    """
-
-    v0: np.ndarray
-    e1: np.ndarray
-    e2: np.ndarray
-    lo: np.ndarray
-    cell: float
-    dims: np.ndarray
-    cell_start: np.ndarray
-    cell_items: np.ndarray
-
-
-def build_grid(positions, triangles, cells_per_triangle: float = 2.0) -> TriangleGrid:
-    """Bin triangles into a uniform grid by bounding box.
-
-    Parameters
-    ----------
-    positions : (n, 3) float
-    triangles : (m, 3) int
-    cells_per_triangle : float
-        Grid size as a multiple of the triangle count (2 suits a hollow room of small triangles).
-    """
-    positions = np.asarray(positions, dtype=np.float64)
-    triangles = np.asarray(triangles, dtype=np.int64)
-    if len(triangles) == 0:
-        raise ValueError("cannot build a ray-casting grid over zero triangles")
-    corners = positions[triangles]                                # (m, 3, 3)
-    tmin, tmax = corners.min(1), corners.max(1)
-    extent = positions[triangles.ravel()].max(0) - positions[triangles.ravel()].min(0)
-    pad = 1e-6 * max(float(extent.max()), 1.0)
-    lo = tmin.min(0) - pad
-    hi = tmax.max(0) + pad
-    size = hi - lo
-    volume = float(np.prod(np.maximum(size, 1e-9 * size.max())))
-    cell = (volume / (cells_per_triangle * len(triangles))) ** (1 / 3)
-    cell = max(cell, float(size.max()) / 1024)                    # at most 1024 cells an axis
-    dims = np.maximum(np.ceil(size / cell).astype(np.int64), 1)
-    c0 = np.clip(((tmin - lo) / cell).astype(np.int64), 0, dims - 1)
-    c1 = np.clip(((tmax - lo) / cell).astype(np.int64), 0, dims - 1)
-    cell_start, cell_items = _bin_boxes(c0, c1, dims)
-    v0 = np.ascontiguousarray(corners[:, 0])
-    return TriangleGrid(v0, np.ascontiguousarray(corners[:, 1] - v0),
-                        np.ascontiguousarray(corners[:, 2] - v0), lo, float(cell), dims,
-                        cell_start, cell_items)
-
-
-def _bin_boxes_py(c0, c1, dims):
-    """Count-then-fill CSR binning of integer boxes [c0, c1] (inclusive) into cells."""
-    n_cells = int(np.prod(dims))
-    counts = np.zeros(n_cells + 1, np.int64)
-    for t in range(len(c0)):
-        for ix in range(c0[t, 0], c1[t, 0] + 1):
-            for iy in range(c0[t, 1], c1[t, 1] + 1):
-                for iz in range(c0[t, 2], c1[t, 2] + 1):
-                    counts[(ix * dims[1] + iy) * dims[2] + iz + 1] += 1
-    cell_start = np.cumsum(counts)
-    fill = cell_start[:-1].copy()
-    items = np.empty(cell_start[-1], np.int32)
-    for t in range(len(c0)):
-        for ix in range(c0[t, 0], c1[t, 0] + 1):
-            for iy in range(c0[t, 1], c1[t, 1] + 1):
-                for iz in range(c0[t, 2], c1[t, 2] + 1):
-                    c = (ix * dims[1] + iy) * dims[2] + iz
-                    items[fill[c]] = t
-                    fill[c] += 1
-    return cell_start, items
-
-
-def _cast_py(origin, rotation, azimuths, elevations, t_min, t_max, v0, e1, e2, lo, cell, dims,
-             cell_start, cell_items, out_t, out_tri):
+@njit(cache=True, parallel=True)
+def _cast(origin, rotation, azimuths, elevations, t_min, t_max, v0, e1, e2, lo, cell, dims,
+          cell_start, cell_items, out_t, out_tri):
     """Cast one ray per (elevation row, azimuth column); results in column-major order.
 
     Ray ``k = column * rows + row`` (PTX line order). ``out_t`` (k,) float64 gets the hit
@@ -231,6 +145,7 @@ def _cast_py(origin, rotation, azimuths, elevations, t_min, t_max, v0, e1, e2, l
         out_tri[k] = tri
 
 
+@njit(cache=True, inline="always")
 def _trace(o0, o1, o2, d0, d1, d2, t_min, t_max, v0, e1, e2, lo, cell, dims, cell_start, cell_items):
     """Nearest hit of one ray with t in (t_min, t_max): (t, triangle) or (inf, -1)."""
     inf = math.inf
@@ -329,16 +244,6 @@ def _trace(o0, o1, o2, d0, d1, d2, t_min, t_max, v0, e1, e2, lo, cell, dims, cel
     if best_tri < 0:
         return inf, -1
     return best_t, best_tri
-
-
-if njit is not None:
-    _bin_boxes = njit(cache=True)(_bin_boxes_py)
-    _trace = njit(cache=True, inline="always")(_trace)
-    _cast = njit(cache=True, parallel=True)(_cast_py)
-else:  # pragma: no cover
-    _bin_boxes = _bin_boxes_py
-    _cast = _cast_py
-    prange = range
 
 
 def cast_rays(grid: TriangleGrid, origin, rotation, azimuths, elevations, t_min=1e-6, t_max=1e30):

@@ -18,29 +18,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from ..core.rotation import matrix_to_quaternion
 from ..core.scanset import Scan, ScanSet
-
-
-def rotation_to_quaternion(rotation) -> np.ndarray:
-    """(4,) float64 unit quaternion (w, x, y, z) of a (3, 3) rotation matrix (Shepperd's method)."""
-    m = np.asarray(rotation, dtype=np.float64)
-    trace = np.trace(m)
-    candidates = [trace, m[0, 0], m[1, 1], m[2, 2]]
-    k = int(np.argmax(candidates))
-    if k == 0:
-        s = 2.0 * np.sqrt(1.0 + trace)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif k == 1:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif k == 2:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    return q / np.linalg.norm(q) * (1.0 if q[0] >= 0 else -1.0)
 
 
 def _station_records(scan_set: ScanSet, scan: Scan, path: str) -> dict:
@@ -118,7 +97,7 @@ def write_e57(path, scan_set: ScanSet) -> None:
                 hi = points.max(0) if len(points) else np.zeros(3)
                 pose = np.asarray(scan.pose, dtype=np.float64)
                 header = SimpleNamespace(
-                    name=scan.name, rotation=rotation_to_quaternion(pose[:3, :3]),
+                    name=scan.name, rotation=matrix_to_quaternion(pose[:3, :3]),
                     translation=pose[:3, 3].copy(), intensityMinimum=0.0, intensityMaximum=1.0,
                     xMinimum=lo[0], yMinimum=lo[1], zMinimum=lo[2],
                     xMaximum=hi[0], yMaximum=hi[1], zMaximum=hi[2])

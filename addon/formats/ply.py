@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from ..core.rotation import quaternion_to_matrix, xyzw_to_wxyz
 from ..core.scanset import Scan, ScanSet, concatenate
 from .errors import ScanFormatError
 from .ptx import _intensity_to_unit, check_finite
@@ -383,16 +384,6 @@ def _read_ascii_body(path, elements, body, header_lines):
     return columns, grid
 
 
-def quaternion_matrix(q) -> np.ndarray:
-    """(3, 3) rotation of the unit quaternion ``q = (x, y, z, w)``."""
-    x, y, z, w = np.asarray(q, np.float64) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def read_conf(path, **options) -> ScanSet:
     """Read every ``bmesh`` range scan listed in a Stanford ``.conf``, registered.
 
@@ -422,7 +413,7 @@ def read_conf(path, **options) -> ScanSet:
         if not np.isfinite([tx, ty, tz, qx, qy, qz, qw]).all() or np.hypot.reduce([qx, qy, qz, qw]) == 0:
             raise ScanFormatError(path, "pose must be finite with a non-zero quaternion", line=number)
         pose = np.eye(4)
-        pose[:3, :3] = quaternion_matrix([qx, qy, qz, qw]).T
+        pose[:3, :3] = quaternion_to_matrix(xyzw_to_wxyz([qx, qy, qz, qw])).T
         pose[:3, 3] = [tx, ty, tz]
         scan_path = folder / words[1]
         if not scan_path.is_file():

@@ -28,8 +28,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from addon.core import demo  # noqa: E402
-from addon.core.accuracy import mesh_accuracy, point_distances, summarize  # noqa: E402
-from addon.core.scanner import build_grid, cast_rays  # noqa: E402
+from addon.core.accuracy import mesh_accuracy, summarize  # noqa: E402
+from addon.core.distance import point_distances  # noqa: E402
+from addon.core.scanner import cast_rays  # noqa: E402
+from addon.core.spatial_grid import build_grid  # noqa: E402
 
 
 def peak_gb() -> float:

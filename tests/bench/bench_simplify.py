@@ -12,7 +12,7 @@ Cases: the Stanford bunny (shared/data/stanford-bunny-mesh/bun_zipper.ply), the 
 (shared/data/e57-pump) meshed by ``addon.core.scanmesh.mesh_scan_set`` (grid-meshed here
 when that module is missing), and a 2 M-face bumpy torus; each to 10 % and 1 % of the faces.
 For every result: the symmetric Hausdorff and RMS distance to the input as a fraction of the
-bounding-box diagonal (``addon.core.mesh_distance``, the same sampling for every tool), faces
+bounding-box diagonal (``addon.core.distance``, the same sampling for every tool), faces
 and seconds. Peers:
 pymeshlab's quadric edge collapse, fast-simplification (FQMS) and Blender's Decimate modifier
 (bpy). On the scan, ours also runs with ``close_holes`` (``--close-holes``, 16 border edges):
@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
-from addon.core.mesh_distance import mesh_distance  # noqa: E402
+from addon.core.distance import mesh_distance  # noqa: E402
 import addon.core.simplify as simplify_module  # noqa: E402
 from addon.core.simplify import simplify  # noqa: E402
 from tests.meshes import read_ascii_ply  # noqa: E402

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from addon.core import camera_path as cp
+from addon.core.rotation import quaternions_to_matrices
 
 OFFSET = (500.0, -200.0, 10.0)
 
@@ -91,7 +92,7 @@ def test_load_path_operator_keys_camera_exactly(clean_scene, path_file):
         mw = np.array(cam.matrix_world)
         np.testing.assert_allclose(mw[:3, 3] + OFFSET, samples.locations[i], atol=2e-4)
         view = -mw[:3, 2]
-        want = -cp.quaternions_to_matrices(samples.rotations[i:i + 1])[0][:, 2]
+        want = -quaternions_to_matrices(samples.rotations[i:i + 1])[0][:, 2]
         assert view @ want > 1 - 1e-6
         assert cam.data.lens == pytest.approx(samples.lens[i], rel=1e-5)
         assert cam.data.dof.focus_distance == pytest.approx(samples.focus_distance[i], rel=1e-4)

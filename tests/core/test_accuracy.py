@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from addon.core.accuracy import (AccuracyReport, mesh_accuracy, point_distances, sample_mesh,
-                                 summarize)
-from addon.core.scanner import build_grid
+from addon.core.accuracy import AccuracyReport, mesh_accuracy, summarize
+from addon.core.distance import point_distances, sample_triangles
+from addon.core.spatial_grid import build_grid
 
 
 def plane(size=4.0, n=8, z=0.0):
@@ -98,7 +98,7 @@ def test_summary_statistics():
 
 def test_surface_samples_lie_on_the_mesh_and_follow_area():
     positions, triangles = plane(size=2.0, n=2)
-    samples = sample_mesh(positions, triangles, 4000, np.random.default_rng(0))
+    samples = sample_triangles(positions, triangles, 4000, np.random.default_rng(0))
     assert np.abs(samples[:, 2]).max() == 0
     assert np.abs(samples[:, :2]).max() <= 1.0
     assert np.mean(samples[:, 0] > 0) == pytest.approx(0.5, abs=0.03)

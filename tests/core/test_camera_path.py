@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from addon.core import camera_path as cp
+from addon.core.rotation import quaternions_to_matrices
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -24,7 +25,7 @@ def doc(**extra):
 
 
 def view_dirs(rotations):
-    return -cp.quaternions_to_matrices(rotations)[:, :, 2]
+    return -quaternions_to_matrices(rotations)[:, :, 2]
 
 
 def write(tmp_path, text):
@@ -122,7 +123,7 @@ def test_passes_through_keys_and_looks_at_targets():
 def test_rotations_are_unit_and_upright():
     s = cp.sample_path(cp.parse_path(doc()))
     np.testing.assert_allclose(np.linalg.norm(s.rotations, axis=1), 1.0, atol=1e-12)
-    m = cp.quaternions_to_matrices(s.rotations)
+    m = quaternions_to_matrices(s.rotations)
     np.testing.assert_allclose(np.einsum("kij,kil->kjl", m, m), np.broadcast_to(np.eye(3), m.shape), atol=1e-9)
     # Camera x axis stays horizontal (no roll) for look-at keys with up = +Z.
     assert np.abs(m[:, 2, 0]).max() < 1e-9
@@ -214,14 +215,6 @@ def test_frames_outside_keys_hold():
     s = cp.sample_path(cp.parse_path(doc(frame_start=-5, frame_end=60)))
     np.testing.assert_allclose(s.locations[0], [0, 0, 1])
     np.testing.assert_allclose(s.locations[-1], [0, 8, 2])
-
-
-def test_quaternion_matrix_round_trip():
-    rng = np.random.default_rng(3)
-    q = rng.normal(size=(200, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    back = cp.matrix_to_quaternions(cp.quaternions_to_matrices(q))
-    assert np.abs(np.abs(np.einsum("ij,ij->i", q, back)) - 1).max() < 1e-12
 
 
 def test_path_from_samples_round_trip():

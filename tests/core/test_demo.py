@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from addon.core import demo
-from addon.core.accuracy import point_distances
-from addon.core.scanner import build_grid, find_markers
+from addon.core.distance import point_distances
+from addon.core.scanner import find_markers
+from addon.core.spatial_grid import build_grid
 
 
 @pytest.fixture(scope="module")

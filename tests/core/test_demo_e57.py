@@ -6,16 +6,7 @@ import pytest
 pytest.importorskip("pye57")
 
 from addon.core import demo  # noqa: E402
-from addon.formats.e57_write import rotation_to_quaternion, write_e57  # noqa: E402
-
-
-def test_quaternion_of_known_rotations():
-    np.testing.assert_allclose(rotation_to_quaternion(np.eye(3)), [1, 0, 0, 0])
-    half = np.sqrt(0.5)
-    rz90 = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
-    np.testing.assert_allclose(rotation_to_quaternion(rz90), [half, 0, 0, half])
-    rx180 = np.diag([1.0, -1.0, -1.0])
-    np.testing.assert_allclose(np.abs(rotation_to_quaternion(rx180)), [0, 1, 0, 0], atol=1e-12)
+from addon.formats.e57_write import write_e57  # noqa: E402
 
 
 def test_simulated_scan_round_trips_through_e57(tmp_path):

@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.scanner import (ScannerSettings, Station, build_grid, cast_rays, find_markers,
-                                simulate_scans, step_for_points)
+from addon.core.scanner import (ScannerSettings, Station, cast_rays, find_markers, simulate_scans,
+                                step_for_points)
+from addon.core.spatial_grid import build_grid
 from addon.core.theatre import MATERIAL_INDEX, build_theatre
 
 STATIONS = [Station("front", (-0.3, 10.5, 1.6), 12.0), Station("rear", (0.4, 20.0, 1.6), -7.0)]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from addon.core import mesh as meshutil
-from addon.core.mesh_distance import mesh_distance
+from addon.core.distance import mesh_distance
 from addon.core.simplify import METHODS, SimplifyCancelled, Simplifier, simplify
 from tests.meshes import read_ascii_ply
 
@@ -574,7 +574,7 @@ def test_passes_respect_locked_vertices_and_borders(monkeypatch):
 
 def test_mesh_distance_exact_cases():
     """Metro-style distance (the accuracy module's grid kernel) on cases with known answers."""
-    from addon.core.mesh_distance import point_mesh_distance
+    from addon.core.distance import point_mesh_distance
 
     P, T = grid(5)
     d = point_mesh_distance(np.array([[0.5, 0.5, 1.0], [2.0, 0.5, 0.0], [0.3, 0.7, -0.25],

@@ -5,7 +5,6 @@ import pytest
 
 from addon.core.scanset import Scan, ScanSet
 from addon.formats import ScanFormatError, read, write
-from addon.formats.ply import quaternion_matrix
 
 HEADER = """ply
 format {fmt} 1.0
@@ -104,16 +103,6 @@ def test_ply_unknown_property_line_number(tmp_path):
                     "property float z\nend_header\n1 2 3\n")
     with pytest.raises(ScanFormatError, match="line 5.*unknown property type 'half'"):
         read(path)
-
-
-def test_quaternion_matrix_is_a_rotation():
-    rng = np.random.default_rng(0)
-    q = rng.normal(size=4)
-    r = quaternion_matrix(q)
-    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
-    assert np.isclose(np.linalg.det(r), 1.0)
-    np.testing.assert_allclose(quaternion_matrix([0, 0, np.sin(0.5), np.cos(0.5)])[:2, :2],
-                               [[np.cos(1), -np.sin(1)], [np.sin(1), np.cos(1)]])
 
 
 @pytest.fixture(scope="session")

@@ -234,10 +234,11 @@ def test_demo_chain_scan_mesh_simplify_render(tmp_path):
 def expected_matrices(path_file, frame, width, height):
     """worldToCamera / worldToNDC (column-vector form) from the path alone (numpy only)."""
     from addon.core import camera_path as cp
+    from addon.core.rotation import quaternions_to_matrices
 
     s = cp.sample_path(cp.read_path(path_file), frames=[frame])
     m = np.eye(4)
-    m[:3, :3] = cp.quaternions_to_matrices(s.rotations)[0]
+    m[:3, :3] = quaternions_to_matrices(s.rotations)[0]
     m[:3, 3] = s.locations[0]
     w2c = np.diag([1.0, 1.0, -1.0, 1.0]) @ np.linalg.inv(m)
     return w2c, s.lens[0]
