@@ -7,7 +7,9 @@ VENV := .venv
 VENV42 := .venv42
 PY := $(VENV)/bin/python
 PY42 := $(VENV42)/bin/python
-BLENDER_EXT = $(shell $(PY) -c "import bpy, os; print(os.path.join(bpy.utils.system_resource('SCRIPTS'), 'addons_core', 'bl_pkg', 'cli', 'blender_ext.py'))" 2>/dev/null | tail -n 1)
+# Blender's own extension tool, copied unchanged from bpy 5.0.1 (stdlib only, GPL-2.0-or-later):
+# `make extension` needs only a Python 3.11 with pip, not the 1 GB bpy venv.
+BLENDER_EXT := .ci/blender_ext.py
 
 .PHONY: film test test-core test-blender test-42 system venv venv42 venv-bench wheels extension bench clean
 
@@ -39,13 +41,16 @@ $(VENV)/.bench: $(VENV)/.installed requirements-bench.txt
 	$(PY) -m pip install -q -r requirements-bench.txt
 	touch $@
 
-wheels: $(VENV)/.installed
-	$(PY) .ci/fetch_wheels.py
+wheels:
+	$(PYTHON) .ci/fetch_wheels.py
 
+# One validated zip per manifest platform: dist/scanreel-<version>-{linux_x64,macos_arm64,windows_x64}.zip
 extension: wheels
 	mkdir -p dist
-	$(PY) $(BLENDER_EXT) validate .
-	$(PY) $(BLENDER_EXT) build --source-dir . --output-dir dist
+	rm -f dist/scanreel-*.zip
+	$(PYTHON) $(BLENDER_EXT) validate .
+	$(PYTHON) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
+	for z in dist/scanreel-*.zip; do $(PYTHON) $(BLENDER_EXT) validate $$z || exit 1; done
 
 bench: venv-bench
 	for f in tests/bench/bench_*.py; do echo "== $$f"; $(PY) $$f || exit 1; done

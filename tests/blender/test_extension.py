@@ -1,5 +1,6 @@
-"""Build the extension with Blender's own tool, install the zip into a temporary user repository,
-enable it as bl_ext.user_default.scanreel, run an operator from the installed copy, disable it."""
+"""Build the Linux zip as `make extension` does (Blender's own tool, --split-platforms), install
+it into a temporary user repository, enable it as bl_ext.user_default.scanreel, run an operator
+from the installed copy, disable it."""
 
 import json
 import os
@@ -16,6 +17,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.smoke]
 
 @pytest.fixture(scope="module")
 def blender_ext_cli():
+    """The extension tool bundled with the running bpy (4.2's or 5.0's)."""
     bpy = pytest.importorskip("bpy")
     cli = os.path.join(bpy.utils.system_resource('SCRIPTS'), "addons_core", "bl_pkg", "cli",
                        "blender_ext.py")
@@ -25,22 +27,26 @@ def blender_ext_cli():
 
 @pytest.fixture(scope="module")
 def built_zip(blender_ext_cli, tmp_path_factory):
+    """The Linux zip as `make extension` builds it (.ci/blender_ext.py --split-platforms, no bpy),
+    validated also by the running Blender's own tool."""
     missing = [w for w in _manifest_wheels() if not (ROOT / w).is_file()]
     if missing:
         pytest.fail(f"wheels missing ({missing[0]} ...): run `make wheels` first")
     out = tmp_path_factory.mktemp("dist")
-    validate = subprocess.run([sys.executable, blender_ext_cli, "validate", str(ROOT)],
-                              capture_output=True, text=True)
-    assert validate.returncode == 0, validate.stdout + validate.stderr
-    build = subprocess.run([sys.executable, blender_ext_cli, "build", "--source-dir", str(ROOT),
-                            "--output-dir", str(out)], capture_output=True, text=True)
+    build = subprocess.run([sys.executable, str(ROOT / ".ci" / "blender_ext.py"), "build",
+                            "--split-platforms", "--source-dir", str(ROOT), "--output-dir",
+                            str(out)], capture_output=True, text=True)
     assert build.returncode == 0, build.stdout + build.stderr
-    zips = list(out.glob("scanreel-*.zip"))
+    zips = list(out.glob("scanreel-*-linux_x64.zip"))
     assert len(zips) == 1, build.stdout
     check = subprocess.run([sys.executable, blender_ext_cli, "validate", str(zips[0])],
                            capture_output=True, text=True)
     assert check.returncode == 0, check.stdout + check.stderr
     return zips[0]
+
+
+def _linux_wheels():
+    return [w for w in _manifest_wheels() if "-py3-none-any" in w or "manylinux" in w]
 
 
 def _manifest_wheels():
@@ -54,8 +60,10 @@ def test_zip_holds_the_addon_and_wheels_but_not_tests(built_zip):
     assert "blender_manifest.toml" in names and "__init__.py" in names
     assert "addon/blender/__init__.py" in names and "addon/core/scanset.py" in names
     assert "render/movie.py" in names
-    for wheel in _manifest_wheels():
+    for wheel in _linux_wheels():
         assert wheel in names
+    assert not [n for n in names if n.endswith((
+        "win_amd64.whl", "arm64.whl"))], "other platforms' wheels in the Linux zip"
     assert not [n for n in names if n.startswith(("tests/", ".ci/", ".git")) or "__pycache__" in n
                 or n.startswith(".venv")]
 
