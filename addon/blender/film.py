@@ -1229,7 +1229,7 @@ def build_demo_scene(options: FilmOptions, n_points: int | None = None, cache_di
                      target_ratio: float = 0.25, progress=print) -> list:
     """The default film's scene: scan the procedural theatre, import it, mesh and simplify it."""
     try:
-        from ..core import demo
+        from ..formats import demo_scan as demo
     except ImportError:
         raise FilmError("the demo site (addon.core.demo) is not available in this build; "
                         "pass --input with a scan, mesh or .blend") from None

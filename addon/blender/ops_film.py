@@ -140,6 +140,7 @@ class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
         import numpy as np
 
         from ..core import camera_path as cpath
+        from ..formats.camera_path_file import write_path
         from . import camera_bridge, film
 
         scene = context.scene
@@ -154,7 +155,7 @@ class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
                 focus_distance=s.focus_distance if s.use_dof else None,
                 fstop=s.fstop if s.use_dof else None, fps=s.fps, name=cam.name,
                 interpolation="LINEAR" if self.step == 1 else "CATMULL_ROM")
-            cpath.write_path(path, self.filepath)
+            write_path(path, self.filepath)
         except (ValueError, OSError) as exc:
             self.report({'ERROR'}, str(exc))
             return {'CANCELLED'}

@@ -357,17 +357,16 @@ def path_to_dict(cp: CameraPath) -> dict:
     return doc
 
 
-def write_path(cp: CameraPath, path) -> None:
-    """Write a path as JSON, one keyframe per line (atomically: temporary file, then rename)."""
+def path_to_json(cp: CameraPath) -> str:
+    """The JSON text of a path, one keyframe per line (what :func:`read_path` reads back).
+
+    Writing it to a file is :func:`addon.formats.camera_path_file.write_path` (atomic).
+    """
     doc = path_to_dict(cp)
     keys = doc.pop("keyframes")
     head = json.dumps(doc, indent=2)[:-2]
     body = ",\n".join("    " + json.dumps(k) for k in keys)
-    text = f"{head},\n  \"keyframes\": [\n{body}\n  ]\n}}\n"
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    return f"{head},\n  \"keyframes\": [\n{body}\n  ]\n}}\n"
 
 
 # --------------------------------------------------------------------------- rotations

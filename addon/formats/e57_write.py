@@ -13,13 +13,13 @@ Reference: ASTM E2807-11, "Standard Specification for 3D Imaging Data Exchange, 
 
 from __future__ import annotations
 
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
 from ..core.rotation import matrix_to_quaternion
 from ..core.scanset import Scan, ScanSet
+from .atomic import atomic_path
 
 
 def _station_records(scan_set: ScanSet, scan: Scan, path: str) -> dict:
@@ -87,8 +87,7 @@ def write_e57(path, scan_set: ScanSet) -> None:
         raise ValueError(f"{path}: nothing to write, the scan set has no points")
     scans = scan_set.scans or [Scan("scan", np.eye(4), np.zeros(3), 0, scan_set.n_points)]
     records = [_station_records(scan_set, scan, path) for scan in scans]   # validate before writing
-    tmp_path = path + ".part"
-    try:
+    with atomic_path(path) as tmp_path:
         writer = pye57.E57(tmp_path, mode="w")
         try:
             for scan, data in zip(scans, records):
@@ -104,7 +103,3 @@ def write_e57(path, scan_set: ScanSet) -> None:
                 writer.write_scan_raw(data, scan_header=header)
         finally:
             writer.close()
-        Path(tmp_path).replace(path)
-    except BaseException:
-        Path(tmp_path).unlink(missing_ok=True)
-        raise

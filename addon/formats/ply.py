@@ -24,6 +24,7 @@ from numba import njit
 
 from ..core.rotation import quaternion_to_matrix, xyzw_to_wxyz
 from ..core.scanset import Scan, ScanSet, concatenate
+from .atomic import atomic_open
 from .errors import ScanFormatError
 from .ptx import _intensity_to_unit, check_finite
 from .text import NumericText
@@ -470,12 +471,60 @@ def write_ply(path, scan_set: ScanSet, offset=None) -> None:
               f"element vertex {n}"]
     header += [f"property {names[t]} {name}" for name, t in fields]
     header.append("end_header")
-    tmp_path = path + ".part"
-    try:
-        with open(tmp_path, "wb") as out:
-            out.write(("\n".join(header) + "\n").encode("ascii"))
-            table.tofile(out)
-        Path(tmp_path).replace(path)
-    except BaseException:
-        Path(tmp_path).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as out:
+        out.write(("\n".join(header) + "\n").encode("ascii"))
+        table.tofile(out)
+
+
+def write_ply_mesh(path, positions, triangles, *, vertex_colors=None, face_material=None,
+                   comment: str = "written by ScanReel") -> None:
+    """Write a triangle mesh as binary little-endian PLY (Blender's and MeshLab's readers load it).
+
+    Parameters
+    ----------
+    path : str or Path
+    positions : (n, 3) float
+        Written as ``float x y z`` (float32: meant for local coordinates, not survey ones).
+    triangles : (m, 3) int
+        ``property list uchar int vertex_indices``.
+    vertex_colors : (n, 3) uint8, optional
+        ``uchar red green blue``.
+    face_material : (m,) uint8, optional
+        A ``uchar material`` face property (e.g. the row of a material table).
+    comment : str
+        One header comment line.
+
+    Written under a temporary name and renamed when complete (:mod:`addon.formats.atomic`).
+    """
+    positions = np.asarray(positions)
+    triangles = np.asarray(triangles)
+    vertex_fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    if vertex_colors is not None:
+        vertex_fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+    vertices = np.empty(len(positions), dtype=vertex_fields)
+    for k, name in enumerate("xyz"):
+        vertices[name] = positions[:, k]
+    if vertex_colors is not None:
+        for k, name in enumerate(("red", "green", "blue")):
+            vertices[name] = vertex_colors[:, k]
+    face_fields = [("n", "u1"), ("v", "<i4", (3,))]
+    if face_material is not None:
+        face_fields.append(("material", "u1"))
+    faces = np.empty(len(triangles), dtype=face_fields)
+    faces["n"] = 3
+    faces["v"] = triangles
+    if face_material is not None:
+        faces["material"] = face_material
+    header = ["ply", "format binary_little_endian 1.0", f"comment {comment}",
+              f"element vertex {len(vertices)}"]
+    header += [f"property float {c}" for c in "xyz"]
+    if vertex_colors is not None:
+        header += [f"property uchar {c}" for c in ("red", "green", "blue")]
+    header += [f"element face {len(faces)}", "property list uchar int vertex_indices"]
+    if face_material is not None:
+        header.append("property uchar material")
+    header.append("end_header")
+    with atomic_open(path, "wb") as out:
+        out.write(("\n".join(header) + "\n").encode("ascii"))
+        out.write(vertices.tobytes())
+        out.write(faces.tobytes())

@@ -20,6 +20,7 @@ import numpy as np
 from numba import njit
 
 from ..core.scanset import Scan, ScanSet
+from .atomic import atomic_open
 from .errors import ScanFormatError
 from .ptx import _intensity_to_unit, _write_rows
 from .text import NumericText
@@ -215,14 +216,8 @@ def write_pts(path, scan_set: ScanSet, offset=None) -> None:
     if scan_set.colors is not None:
         columns.append(np.asarray(scan_set.colors, np.float64))
         decimals += [0, 0, 0]
-    tmp_path = path + ".part"
-    try:
-        with open(tmp_path, "wb") as out:
-            out.write(f"{len(positions)}\n".encode("ascii"))
-            for start in range(0, len(positions), 1 << 20):
-                block = np.hstack([c[start:start + (1 << 20)] for c in columns])
-                _write_rows(out, block, decimals)
-        Path(tmp_path).replace(path)
-    except BaseException:
-        Path(tmp_path).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as out:
+        out.write(f"{len(positions)}\n".encode("ascii"))
+        for start in range(0, len(positions), 1 << 20):
+            block = np.hstack([c[start:start + (1 << 20)] for c in columns])
+            _write_rows(out, block, decimals)

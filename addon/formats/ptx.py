@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.scanset import Scan, ScanSet
+from .atomic import atomic_open
 from .errors import ScanFormatError
 from .text import NumericText, format_rows
 
@@ -246,46 +247,40 @@ def write_ptx(path, scan_set: ScanSet) -> None:
     has_rgb = scan_set.colors is not None
     n_values = 7 if has_rgb else 4
     decimals = (6, 6, 6, 6, 0, 0, 0) if has_rgb else (6, 6, 6, 6)
-    tmp_path = path + ".part"
-    try:
-        with open(tmp_path, "wb") as out:
-            for scan in scans:
-                sl = scan.slice
-                if scan.grid_shape is not None and scan.grid_index is not None:
-                    n_rows, n_cols = (int(v) for v in scan.grid_shape)
-                    cells = np.asarray(scan.grid_index, dtype=np.int64)
-                else:
-                    n_rows, n_cols = scan.n_points, 1
-                    cells = np.arange(scan.n_points, dtype=np.int64)
-                n_cells = n_rows * n_cols
-                if len(cells) and (cells.min() < 0 or cells.max() >= n_cells):
-                    raise ValueError(f"{path}: station {scan.name!r} has grid indices outside "
-                                     f"{n_rows} x {n_cols}")
-                if len(np.unique(cells)) != len(cells):
-                    raise ValueError(f"{path}: station {scan.name!r} has two points in one grid cell")
-                pose = np.asarray(scan.pose, dtype=np.float64)
-                inverse = np.linalg.inv(pose)
-                local = scan_set.positions[sl] @ inverse[:3, :3].T + inverse[:3, 3]
-                # Line k holds cell (row, column) = (k % rows, k // rows).
-                row, column = np.divmod(cells, n_cols)
-                line = column * n_rows + row
-                table = np.zeros((n_cells, n_values), np.float64)
-                table[:, 3] = 0.5
-                table[line, :3] = local
-                if scan_set.intensity is not None:
-                    table[line, 3] = scan_set.intensity[sl]
-                if has_rgb:
-                    table[line, 4:7] = scan_set.colors[sl]
-                # A real point at exactly (0, 0, 0) would read back as missing: nudge it.
-                at_zero = np.flatnonzero(~np.any(table[line, :3] != 0.0, axis=1))
-                table[line[at_zero], 0] = 1e-6
-                origin = np.asarray(scan.origin, dtype=np.float64)
-                header = [f"{n_cols}", f"{n_rows}", "%.6f %.6f %.6f" % tuple(origin)]
-                header += ["%.9f %.9f %.9f" % tuple(axis) for axis in pose[:3, :3].T]
-                header += ["%.9f %.9f %.9f %.9f" % tuple(row) for row in pose.T]
-                out.write(("\n".join(header) + "\n").encode("ascii"))
-                _write_rows(out, table, decimals)
-        Path(tmp_path).replace(path)
-    except BaseException:
-        Path(tmp_path).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as out:
+        for scan in scans:
+            sl = scan.slice
+            if scan.grid_shape is not None and scan.grid_index is not None:
+                n_rows, n_cols = (int(v) for v in scan.grid_shape)
+                cells = np.asarray(scan.grid_index, dtype=np.int64)
+            else:
+                n_rows, n_cols = scan.n_points, 1
+                cells = np.arange(scan.n_points, dtype=np.int64)
+            n_cells = n_rows * n_cols
+            if len(cells) and (cells.min() < 0 or cells.max() >= n_cells):
+                raise ValueError(f"{path}: station {scan.name!r} has grid indices outside "
+                                 f"{n_rows} x {n_cols}")
+            if len(np.unique(cells)) != len(cells):
+                raise ValueError(f"{path}: station {scan.name!r} has two points in one grid cell")
+            pose = np.asarray(scan.pose, dtype=np.float64)
+            inverse = np.linalg.inv(pose)
+            local = scan_set.positions[sl] @ inverse[:3, :3].T + inverse[:3, 3]
+            # Line k holds cell (row, column) = (k % rows, k // rows).
+            row, column = np.divmod(cells, n_cols)
+            line = column * n_rows + row
+            table = np.zeros((n_cells, n_values), np.float64)
+            table[:, 3] = 0.5
+            table[line, :3] = local
+            if scan_set.intensity is not None:
+                table[line, 3] = scan_set.intensity[sl]
+            if has_rgb:
+                table[line, 4:7] = scan_set.colors[sl]
+            # A real point at exactly (0, 0, 0) would read back as missing: nudge it.
+            at_zero = np.flatnonzero(~np.any(table[line, :3] != 0.0, axis=1))
+            table[line[at_zero], 0] = 1e-6
+            origin = np.asarray(scan.origin, dtype=np.float64)
+            header = [f"{n_cols}", f"{n_rows}", "%.6f %.6f %.6f" % tuple(origin)]
+            header += ["%.9f %.9f %.9f" % tuple(axis) for axis in pose[:3, :3].T]
+            header += ["%.9f %.9f %.9f %.9f" % tuple(row) for row in pose.T]
+            out.write(("\n".join(header) + "\n").encode("ascii"))
+            _write_rows(out, table, decimals)

@@ -10,6 +10,7 @@ import pytest
 
 from addon.core import camera_path as cp
 from addon.core.rotation import quaternions_to_matrices
+from addon.formats.camera_path_file import write_path
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -40,13 +41,13 @@ def write(tmp_path, text):
 def test_round_trip_through_json(tmp_path):
     path = cp.parse_path(doc(name="t", constant_speed=True, fstop=2.8))
     out = tmp_path / "rt.json"
-    cp.write_path(path, out)
+    write_path(path, out)
     again = cp.read_path(out)
     a, b = cp.sample_path(path), cp.sample_path(again)
     np.testing.assert_allclose(a.locations, b.locations, atol=1e-5)
     np.testing.assert_allclose(a.rotations, b.rotations, atol=1e-6)
     assert again.name == "t" and again.constant_speed and again.fstop == 2.8
-    assert not list(tmp_path.glob(".*tmp"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rt.json"]   # no partial file
 
 
 def test_invalid_json_names_the_line(tmp_path):

@@ -6,6 +6,7 @@ import pytest
 pytest.importorskip("pye57")
 
 from addon.core import demo  # noqa: E402
+from addon.formats import demo_scan  # noqa: E402
 from addon.formats.e57_write import write_e57  # noqa: E402
 
 
@@ -15,7 +16,7 @@ def test_simulated_scan_round_trips_through_e57(tmp_path):
     sim = demo.simulate_demo(20_000)
     path = tmp_path / "theatre.e57"
     write_e57(path, sim.scan_set)
-    assert not (tmp_path / "theatre.e57.part").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["theatre.e57"]   # no partial file
     back = read(str(path))
     assert back.n_points == sim.scan_set.n_points
     for a, b in zip(sim.scan_set.scans, back.scans):
@@ -33,9 +34,9 @@ def test_simulated_scan_round_trips_through_e57(tmp_path):
 
 
 def test_demo_can_cache_e57(tmp_path):
-    path = demo.default_scan_path(tmp_path, n_points=4_000, fmt="e57")
+    path = demo_scan.default_scan_path(tmp_path, n_points=4_000, fmt="e57")
     assert path.endswith(".e57")
-    assert demo.default_scan_path(tmp_path, n_points=4_000, fmt="e57") == path
+    assert demo_scan.default_scan_path(tmp_path, n_points=4_000, fmt="e57") == path
 
 
 def test_non_rigid_pose_is_refused_and_leaves_no_file(tmp_path):

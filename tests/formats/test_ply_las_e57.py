@@ -64,7 +64,7 @@ def test_ply_binary_export_round_trip(tmp_path):
     assert (t.colors == s.colors).all()
     np.testing.assert_array_equal(t.intensity, s.intensity)
     np.testing.assert_array_equal(t.normals, s.normals)
-    assert not (tmp_path / "out.ply.part").exists()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]   # no partial file
 
 
 @pytest.mark.parametrize("edit, match", [
