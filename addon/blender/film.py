@@ -45,6 +45,7 @@ import bpy
 from ..core import camera_path as cpath
 from . import camera_bridge
 from .mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
+from .scan_objects import add_points_display
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 CAMERA_PATHS_DIR = REPO_ROOT / "camera_paths"
@@ -58,7 +59,6 @@ QUALITY = {
     "film": ((1280, 720), 64, False, 6, 1),
     "final": ((1920, 1080), 128, True, 8, 1),
 }
-POINTS_GROUP = "ScanReel Mesh to Points"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 
@@ -275,37 +275,6 @@ def _has_attribute(obj, name):
     return data is not None and hasattr(data, "attributes") and name in data.attributes
 
 
-def points_node_group(tx: DataTransaction | None = None):
-    """Geometry Nodes group: vertices -> points with a "Radius" input, then Set Material."""
-    ng = bpy.data.node_groups.get(POINTS_GROUP)
-    if ng is not None:
-        return ng
-    ng = bpy.data.node_groups.new(POINTS_GROUP, 'GeometryNodeTree')
-    if tx is not None:
-        tx.add(ng)
-    ng.interface.new_socket(name="Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
-    radius = ng.interface.new_socket(name="Radius", in_out='INPUT', socket_type='NodeSocketFloat')
-    radius.default_value, radius.min_value = 0.01, 0.0
-    ng.interface.new_socket(name="Material", in_out='INPUT', socket_type='NodeSocketMaterial')
-    ng.interface.new_socket(name="Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
-    gi, go = ng.nodes.new("NodeGroupInput"), ng.nodes.new("NodeGroupOutput")
-    mtp = ng.nodes.new("GeometryNodeMeshToPoints")
-    mtp.mode = 'VERTICES'
-    sm = ng.nodes.new("GeometryNodeSetMaterial")
-    ng.links.new(gi.outputs["Geometry"], mtp.inputs["Mesh"])
-    ng.links.new(gi.outputs["Radius"], mtp.inputs["Radius"])
-    ng.links.new(mtp.outputs["Points"], sm.inputs["Geometry"])
-    ng.links.new(gi.outputs["Material"], sm.inputs["Material"])
-    ng.links.new(sm.outputs["Geometry"], go.inputs["Geometry"])
-    gi.location, mtp.location, sm.location, go.location = (-400, 0), (-150, 0), (100, 0), (350, 0)
-    return ng
-
-
-def _socket_id(ng, name):
-    return next(item.identifier for item in ng.interface.items_tree
-                if getattr(item, "in_out", None) == 'INPUT' and item.name == name)
-
-
 def setup_points(obj, radius: float, tx: DataTransaction | None = None) -> None:
     """Render a vertex-only scan object as a Cycles point cloud of ``radius`` metres."""
     mat = scan_material(_has_attribute(obj, COLOR_ATTRIBUTE), _has_attribute(obj, "intensity"), tx)
@@ -316,11 +285,7 @@ def setup_points(obj, radius: float, tx: DataTransaction | None = None) -> None:
         obj.data.materials.clear()
         obj.data.materials.append(mat)
         return
-    ng = points_node_group(tx)
-    mod = obj.modifiers.get("ScanReel Points") or obj.modifiers.new("ScanReel Points", 'NODES')
-    mod.node_group = ng
-    mod[_socket_id(ng, "Radius")] = float(radius)
-    mod[_socket_id(ng, "Material")] = mat
+    add_points_display(obj, radius, mat, tx)
 
 
 def setup_mesh(obj, tx: DataTransaction | None = None) -> None:

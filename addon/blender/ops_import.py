@@ -4,7 +4,7 @@
 builds, per file, an empty with one vertex-only mesh object per station (or one merged object).
 Vertices are the common-frame positions minus a round recentring offset (survey coordinates do
 not survive float32), kept in the ``scanreel_offset`` custom property; export adds it back in
-float64. Every datablock is created inside a :class:`~.mesh_bridge.DataTransaction` and linked to
+float64 (the object contract and both conversions live in :mod:`.scan_objects`). Every datablock is created inside a :class:`~.mesh_bridge.DataTransaction` and linked to
 the scene only once everything succeeded, so a bad file leaves the scene exactly as it was.
 
 :func:`create_scan_objects` is the plain-function entry the film pipeline and the mesh tests use.
@@ -20,14 +20,13 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        FloatVectorProperty, IntProperty, StringProperty)
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from . import mesh_bridge
+from . import scan_objects
 from .mesh_bridge import DataTransaction
 from .panels import ScanReelPanelMixin
+from .scan_objects import build_scan_objects, scan_set_from_objects
 
 EXTENSIONS = (".pts", ".ptx", ".e57", ".ply", ".conf", ".las", ".laz", ".xyz", ".txt", ".csv")
 FILTER_GLOB = ";".join("*" + e for e in EXTENSIONS)
-POINTS_GROUP = "ScanReel Points"
-POINTS_MATERIAL = "ScanReel Point Colour"
 #: Offsets are reused across imports while points stay this close to them: float32 steps are
 #: 0.24 mm below 2048 m, so reused offsets never cost more than a quarter millimetre.
 OFFSET_REUSE_RANGE = 2048.0
@@ -119,143 +118,12 @@ def choose_offset(scene, positions) -> np.ndarray:
     from ..formats import recentre_offset
     from ..formats.filters import bounding_box
 
-    previous = scene.get("scanreel_offset") if scene is not None else None
+    previous = scan_objects.get_offset(scene)
     if previous is not None and len(positions):
-        previous = np.asarray(previous, np.float64)
         lo, hi = bounding_box(positions)
         if np.all(np.abs(lo - previous) < OFFSET_REUSE_RANGE) and np.all(np.abs(hi - previous) < OFFSET_REUSE_RANGE):
             return previous
     return recentre_offset(positions)
-
-
-def _points_node_group(tx):
-    """The shared Geometry Nodes group: Mesh to Points (radius input) -> Set Material."""
-    group = bpy.data.node_groups.get(POINTS_GROUP)
-    if group is not None and group.get("scanreel_points_version") == 1:
-        return group, group["scanreel_material"]
-    material = tx.add(bpy.data.materials.new(POINTS_MATERIAL))
-    if bpy.app.version < (5, 0, 0):
-        material.use_nodes = True
-    nodes = material.node_tree.nodes
-    bsdf = next((n for n in nodes if n.type == 'BSDF_PRINCIPLED'), None) or nodes.new("ShaderNodeBsdfPrincipled")
-    attribute = nodes.new("ShaderNodeAttribute")
-    attribute.attribute_type = 'GEOMETRY'
-    attribute.attribute_name = mesh_bridge.COLOR_ATTRIBUTE
-    attribute.location = (bsdf.location.x - 250, bsdf.location.y)
-    material.node_tree.links.new(attribute.outputs["Color"], bsdf.inputs["Base Color"])
-    material.diffuse_color = (0.8, 0.8, 0.8, 1.0)
-
-    group = tx.add(bpy.data.node_groups.new(POINTS_GROUP, "GeometryNodeTree"))
-    group.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
-    radius_socket = group.interface.new_socket("Radius", in_out='INPUT', socket_type='NodeSocketFloat')
-    radius_socket.default_value = 0.005
-    radius_socket.min_value = 0.0
-    group.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
-    nodes = group.nodes
-    group_in = nodes.new("NodeGroupInput")
-    group_out = nodes.new("NodeGroupOutput")
-    to_points = nodes.new("GeometryNodeMeshToPoints")
-    set_material = nodes.new("GeometryNodeSetMaterial")
-    set_material.inputs["Material"].default_value = material
-    group_in.location, to_points.location = (-400, 0), (-200, 0)
-    set_material.location, group_out.location = (0, 0), (200, 0)
-    links = group.links
-    links.new(group_in.outputs["Geometry"], to_points.inputs["Mesh"])
-    links.new(group_in.outputs["Radius"], to_points.inputs["Radius"])
-    links.new(to_points.outputs["Points"], set_material.inputs["Geometry"])
-    links.new(set_material.outputs["Geometry"], group_out.inputs["Geometry"])
-    group["scanreel_points_version"] = 1
-    group["scanreel_material"] = material
-    return group, material
-
-
-def add_points_display(obj, radius, tx):
-    """Show ``obj`` as spheres of ``radius``: GN modifier plus the material reading ``Col``."""
-    group, material = _points_node_group(tx)
-    modifier = obj.modifiers.new("ScanReel Points", 'NODES')
-    modifier.node_group = group
-    identifier = next(item.identifier for item in group.interface.items_tree
-                      if getattr(item, "in_out", None) == 'INPUT' and item.name == "Radius")
-    modifier[identifier] = float(radius)
-    # Also on the mesh, so a modifier-less view (or convert to points) keeps the material.
-    obj.data.materials.append(material)
-    return modifier
-
-
-def _set_scan_properties(obj, scan_set, scan, offset):
-    obj["scanreel_offset"] = [float(v) for v in offset]
-    obj["scanreel_source"] = scan_set.source
-    if scan is None:
-        return
-    obj["scanreel_station"] = scan.name
-    obj["scanreel_pose"] = [float(v) for v in np.asarray(scan.pose, np.float64).ravel()]
-    obj["scanreel_origin"] = [float(v) for v in np.asarray(scan.origin, np.float64)]
-    if scan.grid_shape is not None and scan.grid_index is not None:
-        obj["scanreel_grid_shape"] = [int(scan.grid_shape[0]), int(scan.grid_shape[1])]
-
-
-def _point_attributes(scan_set, sl, with_grid=None):
-    attributes = {}
-    if scan_set.colors is not None:
-        attributes[mesh_bridge.COLOR_ATTRIBUTE] = scan_set.colors[sl]
-    if scan_set.intensity is not None:
-        attributes["intensity"] = np.asarray(scan_set.intensity[sl], np.float32)
-    if scan_set.normals is not None:
-        attributes["scan_normal"] = np.asarray(scan_set.normals[sl], np.float32)
-    if with_grid is not None:
-        attributes["grid_index"] = np.asarray(with_grid, np.int32)
-    return attributes
-
-
-def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_points=False,
-                       point_radius=None, progress=None):
-    """Create (but do not link) the empty and mesh objects of one scan set.
-
-    Returns
-    -------
-    root : bpy.types.Object
-        The empty; station objects are parented to it.
-    objects : list of bpy.types.Object
-    """
-    from ..formats.filters import estimate_spacing, recentred_float32
-
-    offset = np.asarray(offset, np.float64)
-    root = tx.add(bpy.data.objects.new(name, None))
-    root.empty_display_type = 'PLAIN_AXES'
-    _set_scan_properties(root, scan_set, None, offset)
-    scans = scan_set.scans
-    if not scans:
-        from ..core.scanset import Scan
-        scans = [Scan(name, np.eye(4), np.zeros(3), 0, scan_set.n_points)]
-    objects = []
-    if per_station:
-        groups = [(scan.name, scan.slice, [scan]) for scan in scans]
-    else:
-        groups = [(name + "_points", slice(0, scan_set.n_points), scans)]
-    for k, (obj_name, sl, members) in enumerate(groups):
-        local = recentred_float32(scan_set.positions[sl], offset)
-        grid = members[0].grid_index if len(members) == 1 else None
-        attributes = _point_attributes(scan_set, sl, grid)
-        if len(members) > 1:
-            station = np.repeat(np.arange(len(members), dtype=np.int32), [m.n_points for m in members])
-            attributes["station"] = station
-        mesh = tx.add(mesh_bridge.new_mesh(obj_name, local, None, attributes))
-        obj = tx.add(bpy.data.objects.new(obj_name, mesh))
-        _set_scan_properties(obj, scan_set, members[0], offset)
-        if len(members) > 1:
-            obj["scanreel_station"] = ",".join(m.name for m in members)
-            obj.pop("scanreel_grid_shape", None)
-        obj.parent = root
-        objects.append(obj)
-        if progress is not None:
-            progress(k + 1, len(groups))
-    if as_points:
-        radius = point_radius
-        if not radius:
-            radius = 0.5 * estimate_spacing(scan_set) or 0.005
-        for obj in objects:
-            add_points_display(obj, radius, tx)
-    return root, objects
 
 
 def _link(root, objects, collection):
@@ -278,7 +146,7 @@ def create_scan_objects(context, scan_set, name, *, per_station=True, as_points=
     per_station : bool
         One object per station (True) or one merged object.
     as_points : bool
-        Add the Mesh to Points display (see :func:`add_points_display`).
+        Add the Mesh to Points display (see :func:`.scan_objects.add_points_display`).
     point_radius : float or None
         Sphere radius; None or 0 estimates half the point spacing.
     collection : bpy.types.Collection, optional
@@ -297,7 +165,7 @@ def create_scan_objects(context, scan_set, name, *, per_station=True, as_points=
         root, objects = build_scan_objects(scan_set, name, tx, offset=offset, per_station=per_station,
                                            as_points=as_points, point_radius=point_radius)
         _link(root, objects, collection)
-    scene["scanreel_offset"] = [float(v) for v in offset]
+    scan_objects.set_offset(scene, offset)
     return root, objects
 
 
@@ -420,7 +288,7 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
             return {'CANCELLED'}
         finally:
             progress.end()
-        scene["scanreel_offset"] = [float(v) for v in offset]
+        scan_objects.set_offset(scene, offset)
         for obj in context.view_layer.objects:
             obj.select_set(False)
         for root, objects in built:
@@ -439,39 +307,6 @@ def _export_mesh_objects(context):
     if not objects and context.active_object is not None and context.active_object.type == 'MESH':
         objects = [context.active_object]
     return objects
-
-
-def scan_set_from_objects(objects):
-    """Collect mesh objects back into a ScanSet in common-frame float64 coordinates.
-
-    Vertices go through the object's world matrix (float64) and get ``scanreel_offset`` added
-    back; ``Col``, ``intensity`` and ``scan_normal`` come along when every object has them.
-    """
-    from ..core.scanset import Scan, ScanSet
-
-    positions, colors, intensities, normals, scans = [], [], [], [], []
-    cursor = 0
-    for obj in objects:
-        mesh = obj.data
-        local = mesh_bridge.mesh_positions(mesh)
-        matrix = np.array(obj.matrix_world, dtype=np.float64)
-        world = local @ matrix[:3, :3].T + matrix[:3, 3]
-        offset = np.asarray(obj.get("scanreel_offset", (0.0, 0.0, 0.0)), np.float64)
-        positions.append(world + offset)
-        colors.append(mesh_bridge.get_point_attribute(mesh, mesh_bridge.COLOR_ATTRIBUTE))
-        intensities.append(mesh_bridge.get_point_attribute(mesh, "intensity"))
-        normals.append(mesh_bridge.get_point_attribute(mesh, "scan_normal"))
-        n = len(local)
-        pose = np.asarray(obj.get("scanreel_pose", np.eye(4).ravel()), np.float64).reshape(4, 4)
-        origin = np.asarray(obj.get("scanreel_origin", (0.0, 0.0, 0.0)), np.float64)
-        scans.append(Scan(obj.get("scanreel_station", obj.name), pose, origin, cursor, cursor + n))
-        cursor += n
-
-    def join(parts):
-        return None if any(p is None for p in parts) else np.concatenate(parts)
-
-    return ScanSet(np.concatenate(positions), join(colors), join(intensities), join(normals), scans,
-                   ",".join(o.name for o in objects))
 
 
 class EXPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ExportHelper):

@@ -1,7 +1,7 @@
 """Mesh sub-panel of the ScanReel sidebar: settings and the triangulate operator.
 
 ``object.scanreel_triangulate`` turns the active scan object (a vertex-only mesh made by the
-importer, see the object contract in ``ops_import``) or its selected vertices into a triangle
+importer, see the object contract in ``scan_objects``) or its selected vertices into a triangle
 mesh with :func:`addon.core.scanmesh.mesh_scan_set`. The station pose, origin and grid come
 from the object's ``scanreel_*`` custom properties and ``grid_index`` attribute; ``Col``,
 ``intensity`` and the other point attributes follow the kept vertices through
@@ -17,6 +17,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
 from .panels import ScanReelPanelMixin, poll_active_mesh
+from .scan_objects import CARRIED, GRID_ATTRIBUTE, STATION_ATTRIBUTE, get_offset, set_offset
 
 PROJECTION_ITEMS = (
     ('AUTO', "Auto", "Grid for structured scans, scanner directions when the station origin is "
@@ -33,7 +34,7 @@ SOURCE_ITEMS = (
     ('REPLACE', "Replace Scan", "Delete the scan object once the mesh is made"),
 )
 #: point attributes that are not carried to the mesh
-_SKIPPED_ATTRIBUTES = {"position", "grid_index", "station"}
+_SKIPPED_ATTRIBUTES = {GRID_ATTRIBUTE, STATION_ATTRIBUTE}
 
 
 class _TriangulateProps:
@@ -84,6 +85,7 @@ def scan_set_from_object(obj, only_selected=False):
     Returns
     -------
     scan_set : ScanSet
+        See :func:`.scan_objects.scan_set_from_objects`.
     attributes : dict of name -> (k,) or (k, 3) array
         Point attributes of the vertices in ``scan_set`` (in its order).
     kept : (k,) int64
@@ -92,45 +94,21 @@ def scan_set_from_object(obj, only_selected=False):
     """
     import numpy as np
 
-    from ..core.scanset import Scan, ScanSet
-    from .mesh_bridge import COLOR_ATTRIBUTE, get_point_attribute, mesh_positions
+    from . import scan_objects as so
+    from .mesh_bridge import get_point_attribute
 
     mesh = obj.data
     n = len(mesh.vertices)
     if n < 3:
         raise ValueError(f"{obj.name}: {n} vertices, need at least 3 to triangulate")
     notes = []
-    offset = np.asarray(obj.get("scanreel_offset", (0.0, 0.0, 0.0)), np.float64)
-    matrix = np.array(obj.matrix_world, np.float64)
-    local = mesh_positions(mesh)
-    positions = local @ matrix[:3, :3].T + matrix[:3, 3] + offset
-    pose = np.asarray(obj.get("scanreel_pose", np.eye(4).ravel()), np.float64).reshape(4, 4)
-    origin = np.asarray(obj.get("scanreel_origin", pose[:3, 3]), np.float64)
-    if not np.allclose(matrix, np.eye(4)):
-        # the object was moved after import: move the station with it
-        pose = matrix @ pose
-        origin = matrix[:3, :3] @ origin + matrix[:3, 3]
+    scan_set = so.scan_set_from_objects([obj], source=str(obj.get(so.SOURCE, obj.name)))
+    if so.station_pose(obj)[2]:
         notes.append("object transform applied")
-    attributes = {}
-    for attr in mesh.attributes:
-        if attr.domain != 'POINT' or attr.name in _SKIPPED_ATTRIBUTES or attr.name.startswith("."):
-            continue
-        values = get_point_attribute(mesh, attr.name)
-        if values is not None:
-            attributes[attr.name] = values
-    grid_shape = obj.get("scanreel_grid_shape")
-    grid_index = get_point_attribute(mesh, "grid_index")
-    station = get_point_attribute(mesh, "station")
+    attributes = so.read_point_attributes(mesh, _SKIPPED_ATTRIBUTES)
+    station = get_point_attribute(mesh, so.STATION_ATTRIBUTE)
     if station is not None and len(np.unique(station)) > 1:
         notes.append("merged stations share the first station's pose")
-    if grid_shape is None or grid_index is None:
-        grid_shape = grid_index = None
-    else:
-        grid_shape = (int(grid_shape[0]), int(grid_shape[1]))
-    scan = Scan(str(obj.get("scanreel_station", obj.name)), pose, origin, 0, n, grid_shape,
-                None if grid_index is None else grid_index.astype(np.int64))
-    scan_set = ScanSet(positions, attributes.get(COLOR_ATTRIBUTE), attributes.get("intensity"),
-                       None, [scan], str(obj.get("scanreel_source", obj.name)))
     kept = np.arange(n)
     if only_selected:
         selected = np.zeros(n, bool)
@@ -169,18 +147,17 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
             positions, triangles, birth = mesh_scan_set(
                 scan_set, progress=lambda f: wm.progress_update(0.8 * f), **_options(self))
             wm.progress_update(0.8)
-            offset = np.asarray(source.get("scanreel_offset", (0.0, 0.0, 0.0)), np.float64)
+            offset = get_offset(source, np.zeros(3))
             with DataTransaction() as tx:
                 mesh = tx.add(new_mesh(source.name + "_mesh", positions - offset, triangles,
                                        {k: v[birth] for k, v in attributes.items()}))
                 for material in source.data.materials:
                     mesh.materials.append(material)
                 result = tx.add(bpy.data.objects.new(source.name + "_mesh", mesh))
-                for key in ("scanreel_offset", "scanreel_source", "scanreel_station",
-                            "scanreel_pose", "scanreel_origin"):
+                for key in CARRIED:
                     if key in source:
                         result[key] = source[key]
-                result["scanreel_offset"] = [float(v) for v in offset]
+                set_offset(result, offset)
                 collections = list(source.users_collection) or [context.scene.collection]
                 for collection in collections:
                     collection.objects.link(result)

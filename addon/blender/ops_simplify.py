@@ -100,7 +100,8 @@ class SimplifySettings(_SimplifyProps, bpy.types.PropertyGroup):
 
 def _read_mesh(obj):
     """Arrays of the object's mesh: positions, triangles, was_triangulated, point attributes."""
-    from .mesh_bridge import get_point_attribute, mesh_positions, mesh_triangles
+    from .mesh_bridge import mesh_positions, mesh_triangles
+    from .scan_objects import read_point_attributes
 
     mesh = obj.data
     if len(mesh.vertices) == 0:
@@ -111,15 +112,7 @@ def _read_mesh(obj):
         # the core says so too, but only once the kernels are warm: a selected point cloud
         # must not wait a minute for this on first use
         raise ValueError(f"{obj.name}: the mesh has no faces to simplify")
-    attributes = {}
-    for attr in mesh.attributes:
-        name = attr.name
-        if attr.domain != 'POINT' or name == "position" or name.startswith("."):
-            continue
-        values = get_point_attribute(mesh, name)
-        if values is not None:
-            attributes[name] = values
-    return positions, triangles, triangulated, attributes
+    return positions, triangles, triangulated, read_point_attributes(mesh)
 
 
 def _read_vertex_groups(obj):

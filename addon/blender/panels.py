@@ -6,6 +6,8 @@ The sub-panels (Import, Mesh, Simplify, Film) live beside their operators in ``o
 
 import bpy
 
+from .scan_objects import get_offset
+
 
 def poll_active_mesh(cls, context, missing_hint: str = "") -> bool:
     """Shared ``poll`` of the operators that work on the active mesh object in Object Mode.
@@ -39,7 +41,7 @@ class VIEW3D_PT_scanreel(ScanReelPanelMixin, bpy.types.Panel):
         if obj is None:
             layout.label(text="No active object", icon='INFO')
             return
-        offset = obj.get("scanreel_offset")
+        offset = get_offset(obj)
         layout.label(text=obj.name, icon='OUTLINER_OB_POINTCLOUD' if obj.type == 'POINTCLOUD'
                      else 'OUTLINER_OB_MESH' if obj.type == 'MESH' else 'OBJECT_DATA')
         if offset is not None:

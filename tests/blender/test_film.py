@@ -164,7 +164,7 @@ def test_point_spacing_estimate():
 @pytest.mark.smoke
 def test_build_film_scene(clean_scene, path_file):
     bpy = clean_scene
-    from addon.blender import film
+    from addon.blender import film, scan_objects
 
     pts, surf = scan_points(bpy, spacing=0.05), scan_mesh(bpy)
     options = film.FilmOptions(resolution=(64, 36), samples=4, mode="both", format="exr")
@@ -173,14 +173,14 @@ def test_build_film_scene(clean_scene, path_file):
     assert (fs.n_points_objects, fs.n_mesh_objects) == (1, 1)
     # Points: a Geometry Nodes point cloud whose radius follows the 5 cm spacing.
     mod = pts.modifiers["ScanReel Points"]
-    assert mod.type == 'NODES' and mod.node_group.name == film.POINTS_GROUP
-    radius = mod[film._socket_id(mod.node_group, "Radius")]
+    assert mod.type == 'NODES' and mod.node_group.name == scan_objects.POINTS_GROUP
+    radius = mod[scan_objects.socket_id(mod.node_group, "Radius")]
     assert radius == pytest.approx(0.6 * 0.05, rel=0.3)
     dg = bpy.context.evaluated_depsgraph_get()
     ev = pts.evaluated_get(dg)
     if hasattr(ev, "evaluated_geometry"):                  # 5.0: really points
         assert "4" in str(ev.evaluated_geometry()) or "point" in str(ev.evaluated_geometry()).lower()
-    mat = mod[film._socket_id(mod.node_group, "Material")]
+    mat = mod[scan_objects.socket_id(mod.node_group, "Material")]
     assert mat.name == "ScanReel Scan Col Intensity"
     attrs = {n.attribute_name for n in mat.node_tree.nodes if n.type == 'ATTRIBUTE'}
     assert attrs == {"Col", "intensity"}

@@ -65,12 +65,12 @@ def test_bad_second_file_cancels_the_whole_import(clean_scene, tmp_path):
 
 def test_failure_while_building_rolls_back(clean_scene, monkeypatch):
     bpy = clean_scene
-    from addon.blender import ops_import
+    from addon.blender import mesh_bridge, ops_import
     from addon.core.scanset import Scan, ScanSet
     s = ScanSet(np.random.default_rng(0).random((100, 3)), None, None, None,
                 [Scan("a", np.eye(4), np.zeros(3), 0, 50), Scan("b", np.eye(4), np.zeros(3), 50, 100)], "mem")
     calls = []
-    real = ops_import.mesh_bridge.new_mesh
+    real = mesh_bridge.new_mesh
 
     def failing(name, *args, **kwargs):
         calls.append(name)
@@ -78,7 +78,7 @@ def test_failure_while_building_rolls_back(clean_scene, monkeypatch):
             raise ValueError("simulated failure")
         return real(name, *args, **kwargs)
 
-    monkeypatch.setattr(ops_import.mesh_bridge, "new_mesh", failing)
+    monkeypatch.setattr(mesh_bridge, "new_mesh", failing)
     before = datablock_counts(bpy)
     with pytest.raises(ValueError, match="simulated"):
         ops_import.create_scan_objects(bpy.context, s, "x", as_points=True)
