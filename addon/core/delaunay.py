@@ -430,6 +430,46 @@ def _compact(triangles, halfedges, n_tri, order):
     return m
 
 
+# --- rescaling ----------------------------------------------------------------------------------------
+
+# After rescaling every coordinate is a multiple of this (see _to_unit_box).
+_QUANTUM_EXPONENT = -152
+
+
+def _unit_exponent(points):
+    """The power of two e such that ``max |points| * 2**e`` lies in [0.5, 1)."""
+    peak = float(np.abs(points).max()) if points.size else 0.0
+    return 0 if peak == 0.0 else -int(np.frexp(peak)[1])
+
+
+def _to_unit_box(xy, exponent):
+    """Rescale coordinates in place so the predicates neither overflow nor underflow.
+
+    xy : (2n,) float64, modified. The predicates are exact only while their products stay
+    between about 1e-300 and 1e300 (degree-4 terms of ``in_circle``): points at 1e200 or
+    1e-200 made them overflow or underflow, and wrong signs sent the point-location walk
+    round in circles for ever. As meshoptimizer's ``rescalePositions`` does, the points are
+    brought to the unit box first, here in two steps that keep ordinary input bit-exact:
+
+    * multiply by ``2**exponent`` so the largest magnitude lies in [0.5, 1): a power of two
+      is exact, so the triangulation of the caller's doubles does not change;
+    * round to multiples of ``2**-152``: this only moves coordinates below ``2**-100`` of
+      the largest (nothing in a real scan), and afterwards every value any predicate forms
+      is a multiple of ``2**-608`` or zero, far above the underflow limit (about 2**-1022),
+      and below 2**7, far from overflow. The expansion arithmetic is then exact for any
+      finite input, so every walk and flip terminates.
+
+    The result is the triangulation of the points scaled to the unit square (translation
+    and uniform scaling do not change a Delaunay triangulation).
+    """
+    if exponent != 0:
+        np.ldexp(xy, exponent, out=xy)
+    tiny = np.abs(xy) < 2.0 ** (_QUANTUM_EXPONENT + 52)
+    if tiny.any():
+        vals = np.ldexp(xy[tiny], -_QUANTUM_EXPONENT)
+        xy[tiny] = np.ldexp(np.rint(vals), _QUANTUM_EXPONENT)
+
+
 # --- public API -------------------------------------------------------------------------------------
 
 def triangulate(points, *, return_index_map: bool = False, progress=None):
@@ -475,13 +515,21 @@ def triangulate(points, *, return_index_map: bool = False, progress=None):
         bad = np.flatnonzero(~finite)
         raise ValueError(f"triangulate: {len(bad)} points have NaN or infinite coordinates "
                          f"(first is point {int(bad[0])})")
+    exponent = _unit_exponent(points)
     n_rounds = max(1, int(np.log2(max(n / _BRIO_MIN_ROUND, 1.0))) + 1)
     # about 4 curve cells per point: finer cells only cost time
     bits = int(min(16, max(4, np.ceil(0.5 * np.log2(n)) + 1)))
     key_bits = 2 * bits + max(1, int(n_rounds - 1).bit_length())
-    order = _radix_argsort(_brio_hilbert_keys(points, n_rounds, bits), key_bits)
+    # The Hilbert keys need a finite bounding box: points near +-1e308 are ordered on the
+    # rescaled copy (rare, so its extra memory is not paid by ordinary scans).
+    with np.errstate(over="ignore"):
+        span_finite = np.isfinite(points.max(axis=0) - points.min(axis=0)).all()
+    key_points = points if span_finite else np.ldexp(points, exponent)
+    order = _radix_argsort(_brio_hilbert_keys(key_points, n_rounds, bits), key_bits)
+    del key_points
     # Interleaved x, y in insertion order: one cache line per vertex in the kernel.
     xy = points[order].ravel()
+    _to_unit_box(xy, exponent)
 
     _, i1, i2 = _first_triangle(xy)
     if i1 < 0:

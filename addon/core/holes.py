@@ -265,6 +265,9 @@ def close_small_holes(positions: np.ndarray, triangles: np.ndarray, max_edges: i
         return triangles.copy(), 0
     vertices, sizes = _walk_loops(tails, heads, n)
     offsets = np.r_[0, np.cumsum(sizes)[:-1]]
+    # No hole is longer than the longest border loop: the clipping loop below runs once per
+    # length, so an uncapped limit of 10**8 ran for minutes on a ten-face mesh.
+    max_edges = min(max_edges, int(sizes.max()))
 
     # a loop that is a whole fragment's outline (a lone triangle, a lone strip: every face at
     # its vertices has all its corners on it) would become a flat double-sided pillow; a hole

@@ -289,3 +289,59 @@ def test_deterministic():
     a = triangulate(points)
     b = triangulate(points.copy())
     assert (a[0] == b[0]).all() and (a[1] == b[1]).all()
+
+
+# --- extreme magnitudes: rescaled before the predicates -------------------------------------------
+
+_EXTREME_SCRIPT = r"""
+import json, sys
+import numpy as np
+from addon.core.delaunay import triangulate
+base = np.random.default_rng(11).random((300, 2))
+out = {}
+for scale, shift in [(1.0, 0.0), (1e200, 0.0), (1e-200, 0.0), (1e300, -1e300), (1e-300, 3e-300),
+                     (2e-310, 0.0), (1e307, 0.0)]:
+    tri = triangulate(base * scale + shift)[0]
+    out[repr(scale)] = sorted(sorted(t) for t in tri.tolist())
+sys.stdout.write(json.dumps(out))
+"""
+
+
+def test_huge_and_tiny_magnitudes_give_the_unit_square_triangulation_in_bounded_time():
+    # These hung for ever (the walk cycled on overflowed / underflowed predicate signs). A
+    # subprocess with a timeout turns a hang into a failure instead of a stuck test run.
+    import json
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-c", _EXTREME_SCRIPT], capture_output=True, text=True,
+                          timeout=240, cwd=str(__import__("pathlib").Path(__file__).parents[2]))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    out = json.loads(proc.stdout)
+    reference = out.pop("1.0")
+    for scale, tri in out.items():
+        assert tri == reference, f"scale {scale}: not the unit-square triangulation"
+
+
+def test_extreme_hull_is_not_reported_collinear():
+    # the old predicates underflowed to 0 here and raised "all collinear"
+    for s in (1e-160, 1e-300, 5e-324):
+        points = np.array([[0.0, 0.0], [s, 0.0], [0.0, s], [s, s]])
+        triangles, halfedges = triangulate(points)
+        assert len(triangles) == 2 and hull_size(halfedges) == 4
+    big = np.array([[0.0, 0.0], [1.7e308, 0.0], [0.0, 1.7e308], [-1.7e308, -1e308]])
+    assert len(triangulate(big)[0]) == 3
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, st.tuples(st.integers(3, 40), st.just(2)),
+              elements=st.floats(allow_nan=False, allow_infinity=False, width=64)))
+def test_any_finite_input_is_delaunay_after_rescaling(points):
+    from addon.core.delaunay import _to_unit_box, _unit_exponent
+    try:
+        triangles, halfedges, index_map = triangulate(points, return_index_map=True)
+    except ValueError as exc:
+        assert "collinear" in str(exc) or "equal" in str(exc)
+        return
+    scaled = points.ravel().copy()
+    _to_unit_box(scaled, _unit_exponent(points))
+    check_delaunay(scaled.reshape(-1, 2), triangles, halfedges, index_map)

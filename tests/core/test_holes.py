@@ -255,3 +255,30 @@ def test_pump_scan(shared_data):
     added = out[len(triangles):]
     assert len(added) == closed_edges - 2 * n_closed
     assert (mesh.triangle_areas(positions, added) > 0).all()
+
+
+_HUGE_LIMIT_SCRIPT = r"""
+import sys
+sys.path.insert(0, "tests/core")
+import numpy as np
+from test_holes import holey_grid
+from addon.core import holes
+positions, triangles, _ = holey_grid()
+ref, n_ref = holes.close_small_holes(positions, triangles, 4 * 15)
+for limit in (10**6, 10**8, 10**18):
+    out, n = holes.close_small_holes(positions, triangles, limit)
+    assert n == n_ref and np.array_equal(out, ref), limit
+print("ok")
+"""
+
+
+def test_huge_limit_is_capped_at_the_longest_border():
+    # The clipping loop ran once per length up to the limit: 10**8 took minutes on this grid
+    # (and hung the Simplify operator). A subprocess bounds the wait instead of a stuck run.
+    import pathlib
+    import subprocess
+    import sys
+    root = pathlib.Path(__file__).parents[2]
+    proc = subprocess.run([sys.executable, "-c", _HUGE_LIMIT_SCRIPT], cwd=root, timeout=120,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-2000:]
