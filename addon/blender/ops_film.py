@@ -1,6 +1,6 @@
 """Film sub-panel of the ScanReel sidebar, its settings and operators.
 
-The operators only convert settings into a :class:`.film.FilmOptions` and call :mod:`.film`
+The operators only convert settings into a :class:`.film.FilmOptions` and call the :mod:`.film` package
 (the same code ``render/movie.py`` runs): load a JSON camera path onto a camera, export a
 camera's animation to JSON, dress the scene for the film, and render it.
 """

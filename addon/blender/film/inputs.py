@@ -1,0 +1,167 @@
+"""Inputs of a film: a ``.blend``, scan files (read, imported, meshed through
+:mod:`addon.core.reconstruct`) and meshes (Blender's importers), or the demo site; and the
+camera path files."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+import bpy
+
+from ..mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
+from .options import CAMERA_PATHS_DIR, FilmError, FilmOptions
+from .scene import scene_offset
+
+# --------------------------------------------------------------------------- inputs and the film
+
+MESH_IMPORTERS = {
+    ".obj": ("wm", "obj_import"),
+    ".stl": ("wm", "stl_import"),
+    ".glb": ("import_scene", "gltf"),
+    ".gltf": ("import_scene", "gltf"),
+}
+
+
+def _ply_has_faces(path: Path) -> bool:
+    """True when a PLY header declares a non-empty face element (a mesh, not a scan)."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    if not head.startswith(b"ply"):
+        return False
+    for line in head.split(b"end_header")[0].splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
+            return int(parts[2]) > 0
+    return False
+
+
+def _import_with_blender(path: Path, kind: str):
+    """Run one of Blender's importers; return the objects it created."""
+    before = set(bpy.data.objects)
+    if kind == "ply":
+        result = bpy.ops.wm.ply_import(filepath=str(path))
+    else:
+        category, op = MESH_IMPORTERS[path.suffix.lower()]
+        result = getattr(getattr(bpy.ops, category), op)(filepath=str(path))
+    if 'FINISHED' not in result:
+        raise FilmError(f"{path}: Blender could not import this file")
+    return [o for o in bpy.data.objects if o not in before]
+
+
+def _scan_objects(scan_set, path, progress):
+    """Scan set -> Blender objects through the importer's object contract."""
+    from ..ops_import import create_scan_objects
+
+    root, objects = create_scan_objects(bpy.context, scan_set, Path(path).stem, per_station=True)
+    return [root] + list(objects)
+
+
+def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float = 0.25) -> list:
+    """Bring inputs into the current scene: one ``.blend`` (opened), scans, meshes.
+
+    Scan files go through :func:`addon.formats.read` and the importer's object contract; in
+    ``mesh``/``both`` mode they are also meshed (:func:`mesh_scans`). Meshes (PLY with faces,
+    OBJ, STL, glTF) use Blender's own importers. Raises :class:`FilmError` naming a missing or
+    unsupported file before anything is loaded.
+    """
+    paths = [Path(p) for p in paths]
+    for p in paths:
+        if not p.exists():
+            raise FilmError(f"{p}: input not found")
+    blends = [p for p in paths if p.suffix.lower() == ".blend"]
+    if len(blends) > 1:
+        raise FilmError("give at most one .blend input")
+    from ...formats import supported_extensions
+    scan_exts = set(supported_extensions())
+    for p in paths:
+        ext = p.suffix.lower()
+        if ext not in scan_exts and ext not in MESH_IMPORTERS and ext != ".blend":
+            raise FilmError(f"{p}: unsupported input type {ext or '(none)'!r}; use a .blend, a scan "
+                            f"({' '.join(sorted(scan_exts))}) or a mesh ({' '.join(sorted(MESH_IMPORTERS))})")
+    objects = []
+    if blends:
+        t0 = time.perf_counter()
+        bpy.ops.wm.open_mainfile(filepath=str(blends[0].resolve()))
+        progress(f"opened {blends[0]} ({time.perf_counter() - t0:.1f} s)")
+        objects.extend(bpy.context.scene.objects)
+    for p in paths:
+        ext = p.suffix.lower()
+        if ext == ".blend":
+            continue
+        t0 = time.perf_counter()
+        if ext in MESH_IMPORTERS or (ext == ".ply" and _ply_has_faces(p)):
+            made = _import_with_blender(p, "ply" if ext == ".ply" else "mesh")
+            objects.extend(made)
+            progress(f"imported mesh {p.name}: {len(made)} object(s) ({time.perf_counter() - t0:.1f} s)")
+            continue
+        from ...formats import read
+        scan_set = read(p)
+        progress(f"read {p.name}: {scan_set.n_points:,} points, {len(scan_set.scans)} station(s) "
+                 f"({time.perf_counter() - t0:.1f} s)")
+        if options.mode in ("points", "both"):
+            t0 = time.perf_counter()
+            objects.extend(_scan_objects(scan_set, p, progress))
+            progress(f"created point objects ({time.perf_counter() - t0:.1f} s)")
+        if options.mode in ("mesh", "both"):
+            objects.append(mesh_scans(scan_set, p.stem, target_ratio, progress=progress))
+    return objects
+
+
+def mesh_scans(scan_set, name: str, target_ratio: float = 0.25, progress=print):
+    """Mesh a scan set (our Delaunay), simplify it (quadric) through
+    :func:`addon.core.reconstruct.reconstruct`, and add it as a smooth mesh object carrying
+    ``Col``/``intensity`` and ``scanreel_offset``."""
+    from ...core.reconstruct import reconstruct
+    from ...formats import recentre_offset
+    from ..mesh_bridge import new_mesh, new_object
+
+    rec = reconstruct(scan_set, target_ratio, name=name, progress=progress)
+    positions, triangles, attrs = rec.positions, rec.triangles, rec.attributes
+    scene = bpy.context.scene
+    has_offset = scene.get("scanreel_offset") is not None or any(
+        o.get("scanreel_offset") is not None for o in scene.objects)
+    # One offset for the whole scene: the camera path is shifted by a single vector.
+    offset = scene_offset(scene) if has_offset else np.asarray(recentre_offset(positions), np.float64)
+    point_attributes = {}
+    if "colors" in attrs:
+        point_attributes[COLOR_ATTRIBUTE] = attrs["colors"]
+    if "intensity" in attrs:
+        point_attributes["intensity"] = attrs["intensity"]
+    with DataTransaction() as tx:
+        mesh = tx.add(new_mesh(f"{name} mesh", positions - offset, triangles, point_attributes))
+        obj = new_object(f"{name} mesh", mesh, tx=tx)
+        obj["scanreel_offset"] = [float(v) for v in offset]
+        obj["scanreel_source"] = str(scan_set.source)
+    return obj
+
+
+def camera_path_files(paths=None) -> list[Path]:
+    """The given camera path files, or every ``camera_paths/*.json`` (the demo film's shots)."""
+    if paths:
+        return [Path(p) for p in paths]
+    found = sorted(CAMERA_PATHS_DIR.glob("*.json"))
+    if not found:
+        raise FilmError(f"no camera paths in {CAMERA_PATHS_DIR}")
+    return found
+
+
+def build_demo_scene(options: FilmOptions, n_points: int | None = None, cache_dir=None,
+                     target_ratio: float = 0.25, progress=print) -> list:
+    """The default film's scene: scan the procedural theatre, import it, mesh and simplify it."""
+    from ...formats import demo_scan as demo
+
+    t0 = time.perf_counter()
+    kwargs = {} if n_points is None else {"n_points": n_points}
+    last = [-1.0]
+
+    def scan_progress(fraction, message=""):
+        if fraction - last[0] >= 0.25 or fraction >= 1.0:
+            last[0] = fraction
+            progress(f"  scanning the demo theatre: {100 * fraction:.0f} % {message}".rstrip())
+
+    scan_path = Path(demo.default_scan_path(cache_dir=cache_dir, progress=scan_progress, **kwargs))
+    progress(f"demo scan: {scan_path} ({time.perf_counter() - t0:.1f} s)")
+    return load_inputs([scan_path], options, progress, target_ratio)

@@ -1,0 +1,74 @@
+"""Film options: the plain :class:`FilmOptions` every film render reads, its checks, the quality
+presets and the names (engines, formats, modes) the Film panel and ``render/movie.py`` offer."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[3]
+CAMERA_PATHS_DIR = REPO_ROOT / "camera_paths"
+ENGINES = ("CYCLES", "EEVEE", "WORKBENCH")
+FORMATS = ("png", "exr", "mp4")
+MODES = ("points", "mesh", "both")
+FRAME_EXT = {"png": ".png", "exr": ".exr", "mp4": ".png"}
+QUALITY = {
+    # resolution, samples, denoise, max light bounces, frame step
+    "preview": ((320, 180), 8, False, 3, 4),
+    "film": ((1280, 720), 64, False, 6, 1),
+    "final": ((1920, 1080), 128, True, 8, 1),
+}
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+
+
+class FilmError(ValueError):
+    """A film could not be set up or rendered (bad input, missing file, failed frame)."""
+
+
+@dataclass
+class FilmOptions:
+    """Everything a film render needs, as plain values (the Film panel and movie.py fill it)."""
+
+    engine: str = "CYCLES"
+    samples: int = 64
+    resolution: tuple[int, int] = (1280, 720)
+    denoise: bool = False
+    output: Path = Path("out/film")
+    format: str = "png"
+    mode: str = "both"
+    frames: tuple[int, int] | None = None      # inclusive; None: the path's range
+    exposure: float = 0.0
+    environment: Path | None = None            # HDR/EXR; None: procedural sky
+    environment_strength: float = 1.0
+    sun_strength: float = 3.0
+    sun_elevation: float = 35.0                # degrees
+    sun_azimuth: float = 140.0                 # degrees, from +X towards +Y
+    area_lights: bool = True
+    area_power: float = 40.0                   # W per m^2 of light
+    point_radius: float | None = None          # m; None: from the point spacing
+    point_radius_scale: float = 0.6            # radius = scale * median spacing
+    seed: int = 0
+    max_bounces: int = 6                       # Cycles; interiors bounce a lot, so keep it low
+    frame_step: int = 1                        # render every n-th frame (previews)
+    contact_sheet: bool = True
+    skip_existing: bool = True
+
+    def validate(self) -> None:
+        if self.engine not in ENGINES:
+            raise FilmError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        if self.format not in FORMATS:
+            raise FilmError(f"format must be one of {', '.join(FORMATS)}, got {self.format!r}")
+        if self.mode not in MODES:
+            raise FilmError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        w, h = self.resolution
+        if not (4 <= w <= 16384 and 4 <= h <= 16384):
+            raise FilmError(f"resolution {w}x{h} out of range (4..16384)")
+        if not 1 <= self.samples <= 65536:
+            raise FilmError(f"samples must be 1..65536, got {self.samples}")
+        if self.frames is not None and self.frames[1] < self.frames[0]:
+            raise FilmError(f"empty frame range {self.frames[0]}-{self.frames[1]}")
+        if self.frame_step < 1 or self.max_bounces < 0:
+            raise FilmError("frame step must be >= 1 and bounces >= 0")
+        if self.environment is not None and not Path(self.environment).is_file():
+            raise FilmError(f"{self.environment}: environment map not found")

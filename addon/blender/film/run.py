@@ -1,0 +1,162 @@
+"""The run of a film: one shot per camera path (frames, contact sheet, MP4), then the whole
+film's MP4; :func:`run_film` is what ``render/movie.py`` calls."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+
+from ...core import camera_path as cpath
+from .frames import FilmReport, frame_path, is_complete, render_frames
+from .inputs import build_demo_scene, camera_path_files, load_inputs
+from .options import FilmError, FilmOptions
+from .outputs import contact_sheet, encode_mp4, write_json
+from .scene import apply_path, build_film_scene
+from .render_settings import configure_render
+
+# --------------------------------------------------------------------------- one shot
+
+def shot_frames(path: cpath.CameraPath, options: FilmOptions) -> list[int]:
+    """The frames of ``path`` to render: every ``frame_step``-th from its first frame, within
+    ``options.frames``."""
+    start, end = path.frame_range
+    if options.frames is not None:
+        start, end = max(start, options.frames[0]), min(end, options.frames[1])
+        if end < start:
+            raise FilmError(f"--frames {options.frames[0]}-{options.frames[1]} is outside the path's "
+                            f"frames {path.frame_range[0]}-{path.frame_range[1]}")
+    # Stay on the path's own frame grid so chunks and the movie agree on which frames exist.
+    first = path.frame_range[0]
+    return [f for f in range(first, end + 1, options.frame_step) if f >= start]
+
+
+def finish_shot(path: cpath.CameraPath, options: FilmOptions, out_dir: Path, rendered_any: bool,
+                progress=print) -> tuple[Path | None, Path | None]:
+    """After a shot's frames: the contact sheet (when something new was rendered) and, for
+    ``mp4``, the movie once every frame of the path exists. Returns (contact sheet, movie)."""
+    first, last = path.frame_range
+    step = options.frame_step
+    all_frames = [frame_path(out_dir, f, options.format) for f in range(first, last + 1, step)]
+    sheet = movie = None
+    if options.contact_sheet and rendered_any:
+        sheet = contact_sheet(all_frames, out_dir / "contact_sheet.png")
+    if options.format == "mp4" and all(is_complete(p) for p in all_frames):
+        movie = out_dir / f"{out_dir.name}.mp4"
+        if rendered_any or not movie.is_file():
+            progress(f"encoding {movie.name} ({len(all_frames)} frames, FFMPEG H.264)")
+            encode_mp4(all_frames, movie, path.fps / step)
+    return sheet, movie
+
+
+def render_shot(scene, path: cpath.CameraPath, options: FilmOptions, out_dir: Path,
+                progress=print) -> FilmReport:
+    """Render one camera path's frames (within ``options.frames``), then the contact sheet and
+    (for ``mp4``, once every frame of the path exists) the movie."""
+    report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress)
+    t0 = time.perf_counter()
+    report.contact_sheet, report.movie = finish_shot(path, options, out_dir, bool(report.rendered), progress)
+    report.io_seconds += time.perf_counter() - t0
+    rendered = report.seconds.values()
+    mean = (sum(rendered) / len(report.seconds)) if report.seconds else 0.0
+    progress(f"{out_dir.name}: {len(report.rendered)} rendered, {len(report.skipped)} skipped, "
+             f"{report.total_seconds:.1f} s ({mean:.2f} s/frame)"
+             + (f"; contact sheet {report.contact_sheet}" if report.contact_sheet else "")
+             + (f"; movie {report.movie}" if report.movie else ""))
+    return report
+
+
+def film_metadata(report: FilmReport, path: cpath.CameraPath, options: FilmOptions) -> dict:
+    return {"path": path.name, "frames": report.frames, "rendered": report.rendered,
+            "skipped": report.skipped, "engine": options.engine, "samples": options.samples,
+            "resolution": list(options.resolution), "format": options.format, "mode": options.mode,
+            "seconds": {str(k): round(v, 3) for k, v in report.seconds.items()}}
+
+
+@dataclass
+class FilmResult:
+    reports: list
+    build_seconds: float
+    load_seconds: float
+    total_seconds: float
+
+    @property
+    def render_seconds(self) -> float:
+        return sum(sum(r.seconds.values()) for r in self.reports)
+
+    @property
+    def io_seconds(self) -> float:
+        return sum(r.io_seconds for r in self.reports)
+
+
+def _encode_whole_film(reports, camera_paths, step: int, out_path: Path, progress=print) -> Path | None:
+    """Join the shots' frames, in path order, into one MP4 once every shot's movie exists."""
+    if not all(r.movie for r in reports):
+        progress(f"{out_path.name}: not written, some shots are incomplete")
+        return None
+    rates = {p.fps for p in camera_paths}
+    if len(rates) > 1:
+        progress(f"{out_path.name}: not written, the shots have different frame rates {sorted(rates)}")
+        return None
+    frames = []
+    for report, path in zip(reports, camera_paths):
+        first, last = path.frame_range
+        frames += [frame_path(report.out_dir, f, "mp4") for f in range(first, last + 1, step)]
+    progress(f"encoding {out_path.name} ({len(frames)} frames from {len(reports)} shots)")
+    return encode_mp4(frames, out_path, rates.pop() / step)
+
+
+def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_points=None,
+             target_ratio: float = 0.25) -> FilmResult:
+    """The whole film: load inputs (or the demo site), dress the scene, render every shot.
+
+    Each camera path is one shot, rendered into ``options.output / <path stem>``. Returns a
+    :class:`FilmResult`; raises :class:`FilmError` (or a :class:`CameraPathError`) with a
+    one-line message on bad input.
+    """
+    t_all = time.perf_counter()
+    options.validate()
+    paths = []
+    for pf in camera_path_files(path_files):
+        paths.append((Path(pf), cpath.read_path(pf)))      # fail on a bad path before any work
+    t0 = time.perf_counter()
+    inputs = [Path(p) for p in inputs or []]
+    if not any(p.suffix.lower() == ".blend" for p in inputs):
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    if inputs:
+        load_inputs(inputs, options, progress, target_ratio)
+    else:
+        build_demo_scene(options, n_points=demo_points, target_ratio=target_ratio, progress=progress)
+    load_seconds = time.perf_counter() - t0
+    scene = bpy.context.scene
+    reports = []
+    build_seconds = 0.0
+    film_scene = None
+    for pf, path in paths:
+        t0 = time.perf_counter()
+        if film_scene is None:
+            film_scene = build_film_scene(scene, path, options)
+            progress(f"scene: {film_scene.n_points_objects} point object(s), {film_scene.n_mesh_objects} "
+                     f"mesh object(s), {len(film_scene.lights)} light(s), {options.engine} "
+                     f"{options.resolution[0]}x{options.resolution[1]} {options.samples} spp "
+                     f"({time.perf_counter() - t0:.2f} s)")
+        else:
+            apply_path(scene, film_scene.camera, path)
+            configure_render(scene, options, path.fps)
+        build_seconds += time.perf_counter() - t0
+        start, end = path.frame_range
+        progress(f"shot {pf.stem}: frames {start}-{end} at {path.fps:g} fps")
+        report = render_shot(scene, path, options, Path(options.output) / pf.stem, progress)
+        write_json(report.out_dir / "film.json", film_metadata(report, path, options))
+        reports.append(report)
+    if options.format == "mp4" and len(reports) > 1:
+        _encode_whole_film(reports, [path for _, path in paths], options.frame_step,
+                           Path(options.output) / "film.mp4", progress)
+    total = time.perf_counter() - t_all
+    n_rendered = sum(len(r.rendered) for r in reports)
+    n_skipped = sum(len(r.skipped) for r in reports)
+    progress(f"film done: {len(reports)} shot(s), {n_rendered} frame(s) rendered, {n_skipped} skipped, "
+             f"{total:.1f} s total (load {load_seconds:.1f} s, build {build_seconds:.2f} s) -> {options.output}")
+    return FilmResult(reports, build_seconds, load_seconds, total)

@@ -1,0 +1,216 @@
+"""Scene assembly: find the scan objects, measure them, and dress the scene for a film
+(materials, points, lights, world, camera keys, render settings), all or nothing."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+import bpy
+
+from ...core import camera_path as cpath
+from .. import camera_bridge
+from ..mesh_bridge import DataTransaction
+from .look import add_lights, setup_color_management, setup_mesh, setup_points, setup_world
+from .options import FilmError, FilmOptions
+from .render_settings import _fps_pair, configure_render
+
+# --------------------------------------------------------------------------- scene inspection
+
+def is_point_object(obj) -> bool:
+    """A vertex-only mesh (what the importer makes) or a PointCloud."""
+    return obj.type == 'POINTCLOUD' or (obj.type == 'MESH' and len(obj.data.polygons) == 0
+                                        and len(obj.data.vertices) > 0)
+
+
+def film_objects(scene) -> tuple[list, list]:
+    """(point objects, mesh objects) of the scene."""
+    points, meshes = [], []
+    for obj in scene.objects:
+        if is_point_object(obj):
+            points.append(obj)
+        elif obj.type == 'MESH' and len(obj.data.polygons):
+            meshes.append(obj)
+    return points, meshes
+
+
+def scene_offset(scene) -> np.ndarray:
+    """The common-frame offset of the scene's scan objects (zeros if none has one)."""
+    for obj in scene.objects:
+        off = obj.get("scanreel_offset")
+        if off is not None:
+            return np.asarray(list(off), np.float64)
+    off = scene.get("scanreel_offset")
+    return np.zeros(3) if off is None else np.asarray(list(off), np.float64)
+
+
+def scene_bounds(objects) -> tuple[np.ndarray, np.ndarray]:
+    """World-space bounding box (lo, hi) of objects, from their bound boxes (no vertex read)."""
+    corners = []
+    for obj in objects:
+        mw = np.array(obj.matrix_world)
+        bb = np.array([list(c) for c in obj.bound_box])
+        corners.append(bb @ mw[:3, :3].T + mw[:3, 3])
+    if not corners:
+        return np.zeros(3), np.ones(3)
+    allc = np.concatenate(corners)
+    return allc.min(0), allc.max(0)
+
+
+def estimate_point_spacing(positions: np.ndarray, n_sample: int = 400, seed: int = 0) -> float:
+    """Median nearest-neighbour distance of a scan's points, without a k-d tree.
+
+    A uniform cell hash sized for about 8 points per occupied cell (the size comes from the
+    occupancy of a sub-sample: scans are surfaces, so points per cell grow with its area) is
+    built over the points (one argsort of the cell keys), and each of ``n_sample`` random
+    query points looks for its nearest neighbour in its 27 surrounding cells. Exact for every
+    query whose neighbour lies within one cell, which the cell size makes the rule.
+
+    Parameters
+    ----------
+    positions : (n, 3) float
+    n_sample : int
+        Number of query points.
+    seed : int
+
+    Returns
+    -------
+    float, metres (0 for fewer than 2 distinct points).
+    """
+    positions = np.asarray(positions, np.float64).reshape(-1, 3)
+    n = len(positions)
+    if n < 2:
+        return 0.0
+    lo = positions.min(0)
+    extent = float((positions.max(0) - lo).max())
+    if extent == 0:
+        return 0.0
+    rng = np.random.default_rng(seed)
+    sub = positions[rng.choice(n, min(n, 200_000), replace=False)] if n > 200_000 else positions
+    cell = extent / 64
+    for _ in range(4):
+        occupied = len(np.unique(np.floor((sub - lo) / cell).astype(np.int64) @ np.array([1 << 42, 1 << 21, 1])))
+        cell = max(cell * math.sqrt(8.0 * occupied / n), extent * 1e-6)   # keys fit in int64
+    dims = np.floor(extent / cell).astype(np.int64) + 3
+    def keys_of(cells):
+        return ((cells[..., 0] + 1) * dims + cells[..., 1] + 1) * dims + cells[..., 2] + 1
+    cells_all = np.floor((positions - lo) / cell).astype(np.int64)
+    keys_all = keys_of(cells_all)
+    m = min(n, n_sample)
+    pick = rng.choice(n, m, replace=False)
+    around = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(27, 3)
+    wanted = keys_of(cells_all[pick][:, None, :] + around[None])          # (m, 27)
+    order = np.argsort(keys_all)
+    sorted_keys = keys_all[order]
+    starts = np.searchsorted(sorted_keys, wanted, "left")
+    stops = np.searchsorted(sorted_keys, wanted, "right")
+    nearest = np.full(m, np.nan)
+    for i in range(m):
+        idx = order[np.concatenate([np.arange(a, b) for a, b in zip(starts[i], stops[i]) if b > a])]
+        d = np.sqrt(((positions[idx] - positions[pick[i]]) ** 2).sum(1))
+        d = d[d > 0]                          # itself (and exact duplicates)
+        if len(d):
+            nearest[i] = d.min()
+    nearest = nearest[np.isfinite(nearest)]
+    return float(np.median(nearest)) if len(nearest) else 0.0
+
+
+def point_radius(obj, options: FilmOptions) -> float:
+    """Point radius for an object: the option, or ``point_radius_scale`` times its spacing."""
+    if options.point_radius:
+        return options.point_radius
+    data = obj.data
+    n = len(data.vertices) if obj.type == 'MESH' else len(data.points)
+    pos = np.empty(n * 3, np.float32)
+    data.attributes["position"].data.foreach_get("vector", pos)
+    pos = pos.reshape(-1, 3) * np.array(obj.scale)
+    spacing = estimate_point_spacing(pos)
+    return max(options.point_radius_scale * spacing, 1e-4)
+
+
+# --------------------------------------------------------------------------- film scene
+
+@dataclass
+class FilmScene:
+    """What :func:`build_film_scene` made."""
+
+    camera: object
+    samples: cpath.CameraSamples
+    lights: list
+    world: object
+    n_points_objects: int
+    n_mesh_objects: int
+    build_seconds: float
+
+
+def ensure_camera(scene, name="ScanReel Camera", tx: DataTransaction | None = None):
+    """The scene camera, created when the scene has none."""
+    if scene.camera is not None:
+        return scene.camera
+    cam = bpy.data.cameras.new(name)
+    obj = bpy.data.objects.new(name, cam)
+    if tx is not None:
+        tx.add(cam)
+        tx.add(obj)
+    scene.collection.objects.link(obj)
+    scene.camera = obj
+    return obj
+
+
+def apply_path(scene, cam_obj, path: cpath.CameraPath, offset=None) -> cpath.CameraSamples:
+    """Key ``cam_obj`` along ``path`` (common frame; the scene offset is subtracted)."""
+    samples = cpath.sample_path(path)
+    offset = scene_offset(scene) if offset is None else offset
+    camera_bridge.key_camera(cam_obj, samples, offset)
+    start, end = path.frame_range
+    scene.frame_start, scene.frame_end = start, end
+    scene.render.fps, scene.render.fps_base = _fps_pair(path.fps)
+    return samples
+
+
+def build_film_scene(scene, path: cpath.CameraPath, options: FilmOptions) -> FilmScene:
+    """Dress the scene for a film: materials, points, lights, world, camera, render settings.
+
+    All-or-nothing: on an exception every datablock made here is removed again.
+    The scan objects themselves are only given modifiers/materials, never replaced.
+    """
+    options.validate()
+    t0 = time.perf_counter()
+    points, meshes = film_objects(scene)
+    if not points and not meshes:
+        raise FilmError("the scene has no scan points or meshes to film")
+    if options.mode == "points" and not points:
+        raise FilmError("--mode points: the scene has no point objects")
+    if options.mode == "mesh" and not meshes:
+        raise FilmError("--mode mesh: the scene has no mesh objects")
+    visible = []
+    with DataTransaction() as tx:
+        for obj in points:
+            show = options.mode in ("points", "both")
+            obj.hide_render = not show
+            if show:
+                setup_points(obj, point_radius(obj, options), tx)
+                visible.append(obj)
+        for obj in meshes:
+            show = options.mode in ("mesh", "both")
+            obj.hide_render = not show
+            if show:
+                setup_mesh(obj, tx)
+                visible.append(obj)
+        collection = scene.collection
+        bounds = scene_bounds(visible)
+        world = setup_world(scene, options, tx)
+        lights = add_lights(scene, bounds, options, collection, tx)
+        setup_color_management(scene, options)
+        cam = ensure_camera(scene, tx=tx)
+        samples = apply_path(scene, cam, path)
+        diag = float(np.linalg.norm(bounds[1] - bounds[0]))
+        cam.data.clip_start = max(0.01, diag * 1e-4)
+        cam.data.clip_end = max(100.0, diag * 3)
+        cam.data.sensor_fit = 'AUTO'
+        configure_render(scene, options, path.fps)
+    return FilmScene(cam, samples, lights, world, sum(not o.hide_render for o in points),
+                     sum(not o.hide_render for o in meshes), time.perf_counter() - t0)
