@@ -12,6 +12,7 @@ import numpy as np
 
 import bpy
 
+from ...formats.atomic import atomic_path, write_text
 from . import frames
 from .options import FilmError
 from .render_settings import _fps_pair
@@ -56,7 +57,7 @@ def write_exr_header(src: Path, dst: Path, attributes: dict) -> None:
 
 def save_png(rgb: np.ndarray, out_path: Path) -> Path:
     """Write (h, w, 3) display-referred float pixels in [0, 1] (top row first) as an 8-bit PNG
-    through Blender's image API, atomically (temporary name, then ``os.replace``).
+    through Blender's image API, atomically (:mod:`addon.formats.atomic`).
 
     The image is a byte (non-float) image, so Blender stores the values as they are and the
     file holds the same display values; the datablock is removed again afterwards.
@@ -66,18 +67,15 @@ def save_png(rgb: np.ndarray, out_path: Path) -> Path:
     rgba = np.ones((h, w, 4), np.float32)
     rgba[..., :3] = rgb[::-1]                 # Blender's pixel rows run bottom to top
     out_path = Path(out_path)
-    tmp = out_path.with_name(f".{out_path.name}.part-{os.getpid()}")
     img = bpy.data.images.new(f".ScanReel {out_path.name}", w, h, alpha=False, float_buffer=False)
     try:
         img.pixels.foreach_set(rgba.ravel())
-        img.filepath_raw = str(tmp)
-        img.file_format = 'PNG'
-        img.save()
+        with atomic_path(out_path) as tmp:
+            img.filepath_raw = tmp
+            img.file_format = 'PNG'
+            img.save()
     finally:
         bpy.data.images.remove(img)
-    if not tmp.is_file():
-        raise FilmError(f"{out_path}: Blender did not write the PNG")
-    os.replace(tmp, out_path)
     return out_path
 
 
@@ -203,7 +201,4 @@ def encode_mp4(frame_paths, out_path: Path, fps: float = 24.0) -> Path:
 
 
 def write_json(path: Path, doc: dict) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.part-{os.getpid()}")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
+    write_text(path, json.dumps(doc, indent=1))
