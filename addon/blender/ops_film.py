@@ -9,7 +9,8 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from .panels import ScanReelPanelMixin
+from .ops_common import begin_modal, cancelled, end_modal, finished, set_status
+from .panels import ScanReelSubPanelMixin, split_layout
 
 ENGINE_ITEMS = (
     ('CYCLES', "Cycles", "Path tracing on the CPU; renders scan points as real point clouds"),
@@ -60,8 +61,6 @@ class FilmSettings(bpy.types.PropertyGroup):
     point_radius: FloatProperty(name="Point Radius", description="Point radius; 0 measures it from "
                                 "the point spacing", default=0.0, min=0.0, max=10.0, soft_max=0.1,
                                 subtype='DISTANCE', unit='LENGTH')
-    export_step: IntProperty(name="Export Step", description="Export a key every n-th frame", default=1,
-                             min=1, max=1000)
 
 
 def options_from_settings(settings, scene):
@@ -111,11 +110,9 @@ class OBJECT_OT_scanreel_camera_path_load(bpy.types.Operator, ImportHelper):
                     cam = film.ensure_camera(scene, tx=tx) if scene.camera is None else scene.camera
                 samples = film.apply_path(scene, cam, path)
         except ValueError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
+            return cancelled(self, exc)
         scene.scanreel.film.camera_path = self.filepath
-        self.report({'INFO'}, f"{cam.name}: {len(samples.frames)} frames from {path.name or self.filepath}")
-        return {'FINISHED'}
+        return finished(self, f"{cam.name}: {len(samples.frames)} frames from {path.name or self.filepath}")
 
 
 class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
@@ -157,10 +154,8 @@ class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
                 interpolation="LINEAR" if self.step == 1 else "CATMULL_ROM")
             write_path(path, self.filepath)
         except (ValueError, OSError) as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        self.report({'INFO'}, f"wrote {len(frames)} keys to {self.filepath}")
-        return {'FINISHED'}
+            return cancelled(self, exc)
+        return finished(self, f"wrote {len(frames)} keys to {self.filepath}")
 
 
 class RENDER_OT_scanreel_film_setup(bpy.types.Operator):
@@ -186,11 +181,9 @@ class RENDER_OT_scanreel_film_setup(bpy.types.Operator):
             path = cpath.read_path(bpy.path.abspath(settings.camera_path))
             result = film.build_film_scene(context.scene, path, options_from_settings(settings, context.scene))
         except ValueError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        self.report({'INFO'}, f"film scene: {result.n_points_objects} point and {result.n_mesh_objects} "
+            return cancelled(self, exc)
+        return finished(self, f"film scene: {result.n_points_objects} point and {result.n_mesh_objects} "
                               f"mesh object(s), {len(result.samples.frames)} frames")
-        return {'FINISHED'}
 
 
 class RENDER_OT_scanreel_film_render(bpy.types.Operator):
@@ -242,11 +235,9 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
             finally:
                 wm.progress_end()
         except ValueError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        self.report({'INFO'}, f"{len(report.rendered)} frames rendered, {len(report.skipped)} skipped "
+            return cancelled(self, exc)
+        return finished(self, f"{len(report.rendered)} frames rendered, {len(report.skipped)} skipped "
                               f"into {options.output}")
-        return {'FINISHED'}
 
     def invoke(self, context, event):
         """From the UI: one frame per timer tick, so the progress bar moves and Esc can stop it."""
@@ -255,22 +246,17 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
         try:
             self._path, self._options, self._out_dir, frames = self._plan(context)
         except ValueError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
+            return cancelled(self, exc)
         self._todo = list(frames)
         self._n_frames = len(frames)
         self._rendered = []
-        wm = context.window_manager
-        wm.progress_begin(0, max(1, self._n_frames))
-        self._timer = wm.event_timer_add(0.05, window=context.window)
-        wm.modal_handler_add(self)
-        return {'RUNNING_MODAL'}
+        return begin_modal(self, context, 0.05, max(1, self._n_frames))
 
     def modal(self, context, event):
         from . import film
 
         if event.type == 'ESC':
-            self._end(context)
+            end_modal(self, context)
             self.report({'WARNING'}, f"film stopped: {len(self._rendered)} frames rendered, "
                                      f"{len(self._todo)} left (Render Film again resumes)")
             return {'CANCELLED'}
@@ -283,38 +269,23 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
             self._rendered += report.rendered
             done = self._n_frames - len(self._todo)
             context.window_manager.progress_update(done)
-            if context.workspace is not None:
-                context.workspace.status_text_set(f"ScanReel film: frame {frame} ({done}/{self._n_frames}), "
-                                                  "Esc to stop")
+            set_status(context, f"ScanReel film: frame {frame} ({done}/{self._n_frames}), Esc to stop")
             if self._todo:
                 return {'RUNNING_MODAL'}
             film.finish_shot(self._path, self._options, self._out_dir, bool(self._rendered), progress=print)
         except ValueError as exc:
-            self._end(context)
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        self._end(context)
-        self.report({'INFO'}, f"{len(self._rendered)} frames rendered, "
+            end_modal(self, context)
+            return cancelled(self, exc)
+        end_modal(self, context)
+        return finished(self, f"{len(self._rendered)} frames rendered, "
                               f"{self._n_frames - len(self._rendered)} skipped into {self._out_dir}")
-        return {'FINISHED'}
-
-    def _end(self, context):
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
 
 
-class VIEW3D_PT_scanreel_film(ScanReelPanelMixin, bpy.types.Panel):
+class VIEW3D_PT_scanreel_film(ScanReelSubPanelMixin, bpy.types.Panel):
     bl_label = "Film"
-    bl_parent_id = "VIEW3D_PT_scanreel"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
+        layout = split_layout(self.layout)
         settings = context.scene.scanreel.film
         col = layout.column()
         col.prop(settings, "camera_path")

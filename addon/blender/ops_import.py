@@ -22,7 +22,8 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from . import scan_objects
 from .mesh_bridge import DataTransaction
-from .panels import ScanReelPanelMixin
+from .ops_common import cancelled, finished
+from .panels import ScanReelSubPanelMixin, split_layout
 from .scan_objects import build_scan_objects, scan_set_from_objects
 
 EXTENSIONS = (".pts", ".ptx", ".e57", ".ply", ".conf", ".las", ".laz", ".xyz", ".txt", ".csv")
@@ -184,7 +185,6 @@ class _Progress:
         self.wm = getattr(context, "window_manager", None)
         self.total = max(total, 1)
         self.active = False
-        self.last = -1.0
         if self.wm is not None and getattr(context, "window", None) is not None:
             self.wm.progress_begin(0, self.total)
             self.active = True
@@ -194,7 +194,7 @@ class _Progress:
             self.wm.progress_update(min(value, self.total))
 
     def within(self, step):
-        def report(fraction):
+        def report(fraction, message=""):  # addon.core.progress signature
             self.update(step + float(fraction))
         return report
 
@@ -257,8 +257,7 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
             self._copy_scene_settings(context)
         paths = _selected_paths(self)
         if not paths:
-            self.report({'ERROR'}, "No file selected")
-            return {'CANCELLED'}
+            return cancelled(self, "No file selected")
         options = read_options(self)
         progress = _Progress(context, 2 * len(paths))
         scan_sets = []
@@ -284,8 +283,7 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
                 for root, objects in built:
                     _link(root, objects, collection)
         except ValueError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
+            return cancelled(self, exc)
         finally:
             progress.end()
         scan_objects.set_offset(scene, offset)
@@ -297,9 +295,8 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
         context.view_layer.objects.active = built[-1][1][0] if built[-1][1] else built[-1][0]
         n_points = sum(s.n_points for s in scan_sets)
         n_objects = sum(len(objects) for _, objects in built)
-        self.report({'INFO'}, f"Imported {n_points:,} points into {n_objects} object(s) from "
+        return finished(self, f"Imported {n_points:,} points into {n_objects} object(s) from "
                               f"{len(paths)} file(s)")
-        return {'FINISHED'}
 
 
 def _export_mesh_objects(context):
@@ -349,10 +346,8 @@ class EXPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ExportHelper):
             scan_set = scan_set_from_objects(_export_mesh_objects(context))
             write(path, scan_set)
         except (ValueError, OSError) as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        self.report({'INFO'}, f"Wrote {scan_set.n_points:,} points to {path}")
-        return {'FINISHED'}
+            return cancelled(self, exc)
+        return finished(self, f"Wrote {scan_set.n_points:,} points to {path}")
 
 
 class IMPORT_SCENE_FH_scanreel_points(bpy.types.FileHandler):
@@ -391,14 +386,11 @@ def _draw_options(layout, settings):
         col.prop(settings, "crop_max")
 
 
-class VIEW3D_PT_scanreel_import(ScanReelPanelMixin, bpy.types.Panel):
+class VIEW3D_PT_scanreel_import(ScanReelSubPanelMixin, bpy.types.Panel):
     bl_label = "Import"
-    bl_parent_id = "VIEW3D_PT_scanreel"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         settings = context.scene.scanreel.imports
         _draw_options(layout, settings)
         row = layout.row()

@@ -16,7 +16,8 @@ import time
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
-from .panels import ScanReelPanelMixin, poll_active_mesh
+from .ops_common import cancelled, finished
+from .panels import ScanReelSubPanelMixin, poll_active_mesh, settings_operator, split_layout
 from .scan_objects import CARRIED, GRID_ATTRIBUTE, STATION_ATTRIBUTE, get_offset, set_offset
 
 PROJECTION_ITEMS = (
@@ -145,7 +146,7 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
         try:
             scan_set, attributes, _, notes = scan_set_from_object(source, self.only_selected)
             positions, triangles, birth = mesh_scan_set(
-                scan_set, progress=lambda f: wm.progress_update(0.8 * f), **_options(self))
+                scan_set, progress=lambda f, message="": wm.progress_update(0.8 * f), **_options(self))
             wm.progress_update(0.8)
             offset = get_offset(source, np.zeros(3))
             with DataTransaction() as tx:
@@ -164,8 +165,7 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
                 result.parent = source.parent
                 result.matrix_world = ((1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1))
         except ValueError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
+            return cancelled(self, exc)
         finally:
             wm.progress_end()
         source_name = source.name
@@ -183,19 +183,15 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
         context.view_layer.objects.active = result
         seconds = time.perf_counter() - started
         note = f" ({', '.join(notes)})" if notes else ""
-        self.report({'INFO'}, f"{source_name}: {scan_set.n_points:,} points -> {len(positions):,} "
+        return finished(self, f"{source_name}: {scan_set.n_points:,} points -> {len(positions):,} "
                               f"vertices, {len(triangles):,} triangles in {seconds:.2f} s{note}")
-        return {'FINISHED'}
 
 
-class VIEW3D_PT_scanreel_mesh(ScanReelPanelMixin, bpy.types.Panel):
+class VIEW3D_PT_scanreel_mesh(ScanReelSubPanelMixin, bpy.types.Panel):
     bl_label = "Mesh"
-    bl_parent_id = "VIEW3D_PT_scanreel"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         settings = context.scene.scanreel.mesh
         layout.prop(settings, "projection")
         layout.prop(settings, "use_grid")
@@ -209,9 +205,8 @@ class VIEW3D_PT_scanreel_mesh(ScanReelPanelMixin, bpy.types.Panel):
         col.prop(settings, "max_edge_length")
         layout.prop(settings, "only_selected")
         layout.prop(settings, "source")
-        op = layout.operator(OBJECT_OT_scanreel_triangulate.bl_idname, icon='MOD_TRIANGULATE')
-        for name in _TriangulateProps.__annotations__:
-            setattr(op, name, getattr(settings, name))
+        settings_operator(layout, OBJECT_OT_scanreel_triangulate.bl_idname, settings, _TriangulateProps.__annotations__,
+                          icon='MOD_TRIANGULATE')
 
 
 classes = (MeshSettings, OBJECT_OT_scanreel_triangulate, VIEW3D_PT_scanreel_mesh)

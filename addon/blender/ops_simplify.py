@@ -18,7 +18,8 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from .panels import ScanReelPanelMixin, poll_active_mesh
+from .ops_common import begin_modal, cancelled, end_modal, set_status
+from .panels import ScanReelSubPanelMixin, poll_active_mesh, settings_operator, split_layout
 
 METHOD_ITEMS = (
     ('QUADRIC', "Quadric", "Garland-Heckbert quadric error with optimal placement and colour "
@@ -248,12 +249,6 @@ def _apply(op, context):
                         f"{seconds:.2f} s{note}")
 
 
-def _status(context, text):
-    workspace = getattr(context, "workspace", None)
-    if workspace is not None:
-        workspace.status_text_set(text)
-
-
 def _tick(op, context):
     """One timer step of the modal run: work for about TICK_SECONDS, show progress."""
     job = op._simplifier
@@ -262,7 +257,7 @@ def _tick(op, context):
     while not job.done and time.perf_counter() < stop:
         job.step(20_000)
     context.window_manager.progress_update(job.fraction)
-    _status(context, f"Simplifying {op._object_name}: {100 * job.fraction:.0f} %, "
+    set_status(context, f"Simplifying {op._object_name}: {100 * job.fraction:.0f} %, "
                      f"{job.n_faces:,} faces (Esc to cancel)")
     return job.done
 
@@ -276,7 +271,7 @@ def _wait_for_warm_up(op, context):
     """
     job = op._warm_up
     if not job.done:
-        _status(context, PREPARING_TEXT)
+        set_status(context, PREPARING_TEXT)
         return False
     if job.failed:
         raise WarmUpFailed(f"{op._object_name}: the simplifier could not be prepared "
@@ -284,15 +279,6 @@ def _wait_for_warm_up(op, context):
     op._warm_up = None
     _build(op)
     return True
-
-
-def _end(op, context):
-    wm = context.window_manager
-    if getattr(op, "_timer", None) is not None:
-        wm.event_timer_remove(op._timer)
-        op._timer = None
-    wm.progress_end()
-    _status(context, None)
 
 
 class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
@@ -321,8 +307,7 @@ class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
                 wm.progress_end()
             _apply(self, context)
         except (ValueError, SimplifyCancelled) as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
+            return cancelled(self, exc)
         return {'FINISHED'}
 
     def invoke(self, context, event):
@@ -331,19 +316,14 @@ class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
         try:
             _start(self, context)
         except ValueError as exc:
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
-        wm = context.window_manager
-        wm.progress_begin(0.0, 1.0)
-        self._timer = wm.event_timer_add(0.01, window=context.window)
-        wm.modal_handler_add(self)
-        return {'RUNNING_MODAL'}
+            return cancelled(self, exc)
+        return begin_modal(self, context, 0.01)
 
     def modal(self, context, event):
         if event.type in {'ESC', 'RIGHTMOUSE'}:
             # a warm-up still running is left to finish in its thread (it only compiles, and
             # the next run picks it up); the mesh has not been touched yet in any case
-            _end(self, context)
+            end_modal(self, context)
             self.report({'WARNING'}, f"{self._object_name}: simplification cancelled, "
                                      "mesh unchanged")
             return {'CANCELLED'}
@@ -354,23 +334,19 @@ class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
                 return {'RUNNING_MODAL'}
             if not _tick(self, context):
                 return {'RUNNING_MODAL'}
-            _end(self, context)
+            end_modal(self, context)
             _apply(self, context)
         except (ValueError, WarmUpFailed) as exc:
-            _end(self, context)
-            self.report({'ERROR'}, str(exc))
-            return {'CANCELLED'}
+            end_modal(self, context)
+            return cancelled(self, exc)
         return {'FINISHED'}
 
 
-class VIEW3D_PT_scanreel_simplify(ScanReelPanelMixin, bpy.types.Panel):
+class VIEW3D_PT_scanreel_simplify(ScanReelSubPanelMixin, bpy.types.Panel):
     bl_label = "Simplify"
-    bl_parent_id = "VIEW3D_PT_scanreel"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self.layout)
         settings = context.scene.scanreel.simplify
         layout.prop(settings, "method")
         layout.prop(settings, "target_mode")
@@ -395,9 +371,8 @@ class VIEW3D_PT_scanreel_simplify(ScanReelPanelMixin, bpy.types.Panel):
             col.prop(settings, "color_weight")
         elif settings.method == 'RANDOM':
             layout.prop(settings, "seed")
-        op = layout.operator(OBJECT_OT_scanreel_simplify.bl_idname, icon='MOD_DECIM')
-        for name in _SimplifyProps.__annotations__:
-            setattr(op, name, getattr(settings, name))
+        settings_operator(layout, OBJECT_OT_scanreel_simplify.bl_idname, settings, _SimplifyProps.__annotations__,
+                          icon='MOD_DECIM')
 
 
 classes = (SimplifySettings, OBJECT_OT_scanreel_simplify, VIEW3D_PT_scanreel_simplify)

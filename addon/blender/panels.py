@@ -30,6 +30,28 @@ class ScanReelPanelMixin:
     bl_category = "ScanReel"
 
 
+class ScanReelSubPanelMixin(ScanReelPanelMixin):
+    """The feature sub-panels (Import, Mesh, Simplify, Film) sit inside the ScanReel panel."""
+
+    bl_parent_id = "VIEW3D_PT_scanreel"
+
+
+def split_layout(layout):
+    """A sub-panel's layout: labels left of their fields, no animation decorators."""
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout
+
+
+def settings_operator(layout, idname: str, settings, names, **kwargs):
+    """A button for operator ``idname`` that runs with the panel's ``settings`` (the properties
+    ``names``, which the operator and the settings group share)."""
+    op = layout.operator(idname, **kwargs)
+    for name in names:
+        setattr(op, name, getattr(settings, name))
+    return op
+
+
 class VIEW3D_PT_scanreel(ScanReelPanelMixin, bpy.types.Panel):
     """Laser scan to film: import, mesh, simplify and render"""
 

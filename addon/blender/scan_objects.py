@@ -135,7 +135,7 @@ def _scan_point_attributes(scan_set, sl, grid_index=None) -> dict:
 
 
 def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_points=False,
-                       point_radius=None, progress=None):
+                       point_radius=None):
     """Create (but do not link) the empty and mesh objects of one scan set.
 
     Parameters
@@ -153,7 +153,6 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
     as_points, point_radius
         Show the objects as spheres (:func:`add_points_display`); radius None or 0 is half the
         estimated point spacing.
-    progress : callable(done, total) or None
 
     Returns
     -------
@@ -176,7 +175,7 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
         groups = [(scan.name, scan.slice, [scan]) for scan in scans]
     else:
         groups = [(name + "_points", slice(0, scan_set.n_points), scans)]
-    for k, (obj_name, sl, members) in enumerate(groups):
+    for obj_name, sl, members in groups:
         local = recentred_float32(scan_set.positions[sl], offset)
         grid = members[0].grid_index if len(members) == 1 else None
         attributes = _scan_point_attributes(scan_set, sl, grid)
@@ -191,8 +190,6 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
             obj.pop(GRID_SHAPE, None)
         obj.parent = root
         objects.append(obj)
-        if progress is not None:
-            progress(k + 1, len(groups))
     if as_points:
         radius = point_radius
         if not radius:

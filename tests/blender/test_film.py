@@ -341,7 +341,6 @@ def test_render_operator_modal_renders_a_frame_per_tick_and_stops_on_esc(clean_s
     class FakeOperator:
         _timer = None
         _plan = op_class._plan
-        _end = op_class._end
 
         def report(self, kind, text):
             messages.append((kind, text))

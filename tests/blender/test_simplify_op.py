@@ -434,13 +434,13 @@ def cold_kernels(monkeypatch):
     monkeypatch.setattr(warmup, "warm_up", gated_warm_up)
     monkeypatch.setattr(warmup, "_shared", None)
     monkeypatch.setattr(ops_simplify, "TICK_SECONDS", 0.0)
-    real_status = ops_simplify._status
+    real_status = ops_simplify.set_status
 
     def recording_status(context, text):
         state.statuses.append(text)
         real_status(context, text)
 
-    monkeypatch.setattr(ops_simplify, "_status", recording_status)
+    monkeypatch.setattr(ops_simplify, "set_status", recording_status)
     yield state
     state.gate.set()  # never leave a thread blocked behind a test
     if warmup._shared is not None:
