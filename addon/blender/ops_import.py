@@ -295,6 +295,10 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
         context.view_layer.objects.active = built[-1][1][0] if built[-1][1] else built[-1][0]
         n_points = sum(s.n_points for s in scan_sets)
         n_objects = sum(len(objects) for _, objects in built)
+        # readers note what they had to decide for the user (e.g. a stale LAS point count)
+        for scan_set in scan_sets:
+            for warning in (scan_set.metadata or {}).get("warnings", ()):
+                self.report({'WARNING'}, warning)
         return finished(self, f"Imported {n_points:,} points into {n_objects} object(s) from "
                               f"{len(paths)} file(s)")
 

@@ -39,6 +39,8 @@ SCHEMA_VERSION = 1
 SCHEMA_KEY = "scanreel_camera_path"
 INTERPOLATIONS = ("CATMULL_ROM", "LINEAR", "CONSTANT")
 WORLD_UP = np.array([0.0, 0.0, 1.0])
+#: Blender's last frame (MAXFRAME in DNA_scene_types.h; the current frame may go to -MAXFRAME).
+MAX_FRAME = 1048574
 
 _KEY_FIELDS = {"frame", "location", "look_at", "rotation", "lens", "focus_distance", "fstop",
                "interpolation"}
@@ -175,7 +177,9 @@ def _vector(value, n, what, fail):
 
 
 def _number(value, what, fail, minimum=None, exclusive=True):
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+    # an integer too big for a float (10**400 is valid JSON) is no finite number either
+    if (not isinstance(value, (int, float)) or isinstance(value, bool)
+            or (isinstance(value, int) and abs(value) > 2 ** 1023) or not math.isfinite(value)):
         fail(f"{what} must be a number, got {json.dumps(value)[:60]}")
     if minimum is not None and (value <= minimum if exclusive else value < minimum):
         fail(f"{what} must be {'>' if exclusive else '>='} {minimum}, got {value}")
@@ -303,6 +307,12 @@ def parse_path(data: dict, path=None, text: str | None = None) -> CameraPath:
     if end < start:
         failer(key_lines.get("frame_end", key_lines.get("keyframes")))(
             f"empty frame range {start}-{end}")
+    # Blender's current frame stays within +-MAX_FRAME: frames past it would all render the
+    # last one, and a range of 10**9 frames made every per-frame array gigabytes.
+    if start < -MAX_FRAME or end > MAX_FRAME:
+        key = "frame_start" if start < -MAX_FRAME else "frame_end"
+        failer(key_lines.get(key, key_lines.get("keyframes")))(
+            f"frame range {start}-{end} leaves Blender's frames {-MAX_FRAME}-{MAX_FRAME}")
     return cp
 
 
@@ -325,6 +335,9 @@ def read_path(path) -> CameraPath:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise CameraPathError(f"invalid JSON: {exc.msg} (column {exc.colno})", path, exc.lineno) from None
+    except (ValueError, RecursionError) as exc:
+        # an integer of more than 4300 digits, or arrays nested thousands deep
+        raise CameraPathError(f"invalid JSON: {str(exc)[:120]}", path) from None
     return parse_path(data, path, text)
 
 

@@ -34,6 +34,47 @@ def _limits(header, group, low, high):
         return None
 
 
+def _record_bits(prototype) -> int:
+    """Bits one record of a compressed vector takes at least (E57 bit-packs each field).
+
+    prototype : the ``points`` prototype StructureNode. Floats take 32 or 64 bits, integers
+    ``ceil(log2(maximum - minimum + 1))`` (a constant field takes none).
+    """
+    from pye57 import libe57
+
+    bits = 0
+    for i in range(prototype.childCount()):
+        child = prototype.get(i)
+        kind = child.type()
+        if kind == libe57.NodeType.E57_FLOAT:
+            node = libe57.FloatNode(child)
+            bits += 32 if node.precision() == libe57.E57_SINGLE else 64
+        elif kind in (libe57.NodeType.E57_INTEGER, libe57.NodeType.E57_SCALED_INTEGER):
+            node = (libe57.IntegerNode if kind == libe57.NodeType.E57_INTEGER
+                    else libe57.ScaledIntegerNode)(child)
+            span = int(node.maximum()) - int(node.minimum()) + 1
+            bits += max(span - 1, 0).bit_length()
+    return bits
+
+
+def _check_record_count(path, index, header):
+    """Refuse a record count the file cannot hold, before libE57 allocates buffers for it.
+
+    A flipped bit in the XML ``recordCount`` otherwise allocates (fields x count x 8) bytes.
+    """
+    import os
+
+    count = int(header.point_count)
+    try:
+        from pye57 import libe57
+        bits = _record_bits(libe57.StructureNode(header.points.prototype()))
+    except Exception:
+        bits = 0
+    if count * max(bits, 1) > 8 * os.path.getsize(path):
+        raise ScanFormatError(path, f"scan {index} claims {count} points of {bits} bits each, more "
+                                    f"than the file's {os.path.getsize(path)} bytes can hold")
+
+
 def read_e57(path, *, scans=None, **_ignored) -> ScanSet:
     """Read the scans of an E57 file.
 
@@ -75,7 +116,10 @@ def read_e57(path, *, scans=None, **_ignored) -> ScanSet:
             raise ScanFormatError(path, f"scan {index} does not exist (the file has {count})")
         try:
             header = e57.get_header(index)
+            _check_record_count(path, index, header)
             raw = e57.read_scan_raw(index, ignore_unsupported_fields=True)
+        except ScanFormatError:
+            raise
         except Exception as exc:
             raise ScanFormatError(path, f"scan {index} cannot be decoded ({exc})") from None
         if "cartesianX" in raw:

@@ -12,6 +12,7 @@ Reference: ASPRS LAS Specification 1.4 R15.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,90 @@ from ..core.scanset import Scan, ScanSet
 from .errors import ScanFormatError
 
 CHUNK_POINTS = 2_000_000
+
+
+def _compressed(header) -> bool:
+    return bool(getattr(header, "are_points_compressed", False))
+
+
+def _checked_point_count(path, header, warnings) -> int:
+    """The number of points to read, checked against the file size before anything is allocated.
+
+    An uncompressed file holds ``(end of point data - offset_to_point_data) // record length``
+    whole records (the point data ends at the first EVLR in LAS 1.4). A header claiming more
+    is a truncated or corrupt file (0xFFFFFFFF tried to allocate 96 GiB): an error. A header
+    claiming fewer is usually one its writer never updated after appending points; every
+    record is read (nothing in the file is silently dropped) and ``warnings`` says so, for
+    the import to report. LAZ counts are bounded while decoding instead (see read_las).
+    """
+    n = int(header.point_count)
+    if _compressed(header):
+        bound = _laz_point_bound(path)
+        if bound is not None and n > bound:
+            raise ScanFormatError(path, f"truncated: header says {n} points, the LAZ chunk table "
+                                        f"holds at most {bound}")
+        return n
+    size = os.path.getsize(path)
+    start = int(header.offset_to_point_data)
+    end = size
+    evlr = int(getattr(header, "start_of_first_evlr", 0) or 0)
+    if getattr(header, "number_of_evlrs", 0) and start <= evlr <= size:
+        end = evlr
+    record = int(header.point_format.size)
+    in_file = max(end - start, 0) // record if record > 0 else 0
+    if n > in_file:
+        raise ScanFormatError(path, f"truncated: header says {n} points, the file holds only "
+                                    f"{in_file} whole point records")
+    if n < in_file:
+        warnings.append(f"{Path(path).name}: header says {n} points but the file holds {in_file} "
+                        f"whole point records; all {in_file} were read (a stale header count)")
+        header.point_count = in_file
+    return in_file
+
+
+def _laz_point_bound(path):
+    """Most points a LAZ file's chunks can hold (chunks x points per chunk), or None if unknown.
+
+    LASzip stores fixed-size chunks (the ``laszip encoded`` VLR's chunk size) and, at the start
+    of the point data, the offset of a chunk table whose header gives the number of chunks.
+    A point may compress to less than a byte, so this, not the file size, bounds the count: a
+    lying count otherwise had lazrs decode garbage for minutes.
+    """
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(227)
+            header_size, offset_points = struct.unpack_from("<HI", head, 94)
+            n_vlrs = struct.unpack_from("<I", head, 100)[0]
+            f.seek(header_size)
+            chunk_size = None
+            for _ in range(min(n_vlrs, 10000)):
+                vlr = f.read(54)
+                if len(vlr) < 54:
+                    return None
+                user_id = vlr[2:18].rstrip(b"\0")
+                record_id, length = struct.unpack_from("<HH", vlr, 18)
+                body = f.read(length)
+                if user_id == b"laszip encoded" and record_id == 22204 and len(body) >= 16:
+                    chunk_size = struct.unpack_from("<I", body, 12)[0]
+            if chunk_size is None or chunk_size == 0xFFFFFFFF:
+                return None                   # variable-size chunks: no fixed bound
+            f.seek(offset_points)
+            table = struct.unpack("<q", f.read(8))[0]
+            if not 0 < table <= os.path.getsize(path) - 8:
+                return None
+            f.seek(table)
+            _, n_chunks = struct.unpack("<II", f.read(8))
+    except (OSError, struct.error):
+        return None
+    return n_chunks * chunk_size
+
+
+def _grown(array, rows):
+    out = np.empty((rows,) + array.shape[1:], array.dtype)
+    out[:len(array)] = array
+    return out
 
 
 def read_las(path, *, progress=None, **_ignored) -> ScanSet:
@@ -48,18 +133,28 @@ def read_las(path, *, progress=None, **_ignored) -> ScanSet:
         raise ScanFormatError(path, f"not a readable LAS/LAZ file ({exc})") from None
     with reader:
         header = reader.header
-        n = int(header.point_count)
+        warnings = []
+        n = _checked_point_count(path, header, warnings)
         dims = set(header.point_format.dimension_names)
         has_rgb = {"red", "green", "blue"} <= dims
-        positions = np.empty((n, 3), np.float64)
-        raw_rgb = np.empty((n, 3), np.uint16) if has_rgb else None
-        raw_intensity = np.empty(n, np.uint16)
+        # A LAZ count cannot be checked against the file size (a point may compress to less
+        # than a byte), so room is made for what the size makes plausible and grown on
+        # demand: a lying count costs no more memory than the points really there.
+        capacity = min(n, max(CHUNK_POINTS, os.path.getsize(path))) if _compressed(header) else n
+        positions = np.empty((capacity, 3), np.float64)
+        raw_rgb = np.empty((capacity, 3), np.uint16) if has_rgb else None
+        raw_intensity = np.empty(capacity, np.uint16)
         cursor = 0
         try:
             for chunk in reader.chunk_iterator(CHUNK_POINTS):
                 k = len(chunk)
                 if cursor + k > n:
                     raise ScanFormatError(path, f"holds more points than its header's {n}")
+                if cursor + k > capacity:
+                    capacity = min(n, max(2 * capacity, cursor + k))
+                    positions = _grown(positions, capacity)
+                    raw_intensity = _grown(raw_intensity, capacity)
+                    raw_rgb = _grown(raw_rgb, capacity) if has_rgb else None
                 positions[cursor:cursor + k, 0] = chunk.x
                 positions[cursor:cursor + k, 1] = chunk.y
                 positions[cursor:cursor + k, 2] = chunk.z
@@ -85,6 +180,8 @@ def read_las(path, *, progress=None, **_ignored) -> ScanSet:
                     "point_format": header.point_format.id, "version": str(header.version),
                     "crs_wkt": wkt, "scales": np.asarray(header.scales).tolist(),
                     "offsets": np.asarray(header.offsets).tolist()}
+        if warnings:
+            metadata["warnings"] = warnings
     if not np.isfinite(positions).all():
         raise ScanFormatError(path, "non-finite coordinates")
     colors = None

@@ -112,16 +112,17 @@ def _read_header(path):
 
 
 @njit(cache=True)
-def _walk_binary(buf, pos, n_items, kinds, sizes, count_sizes, target, big_endian):
+def _walk_binary(buf, pos, n_items, kinds, sizes, count_sizes, target, big_endian, n_record):
     """Step over ``n_items`` binary items of an element with list properties.
 
     kinds[j] is 0 for a scalar of ``sizes[j]`` bytes, 1 for a list whose count has
     ``count_sizes[j]`` bytes and whose items have ``sizes[j]`` bytes. For property ``target``
-    (a list) the byte offset of its first item and its length are recorded per element item.
-    Returns (end position or -1 if the buffer ends early, offsets (n,), lengths (n,)).
+    (a list) the byte offset of its first item and its length are recorded per element item
+    (``n_record`` = n_items then; 0 when nothing is recorded, so skipping costs no memory).
+    Returns (end position or -1 if the buffer ends early, offsets (n_record,), lengths).
     """
-    offsets = np.zeros(n_items, np.int64)
-    lengths = np.zeros(n_items, np.int64)
+    offsets = np.zeros(n_record, np.int64)
+    lengths = np.zeros(n_record, np.int64)
     n = len(buf)
     for i in range(n_items):
         for j in range(len(kinds)):
@@ -308,11 +309,22 @@ def _read_binary_body(path, elements, body, fmt):
                 f.seek(body)
                 buf = np.frombuffer(f.read(), np.uint8)
             kinds, sizes, count_sizes = _walk_layout(element)
+            # Every item takes at least its scalars and list counts: a count the remaining
+            # bytes cannot hold is refused before the walk allocates per-item arrays (a
+            # 226-byte file declaring 200,000,000 faces allocated 3.3 GB).
+            least = int(np.where(kinds == 0, sizes, count_sizes).sum())
+            if least * element.count > data_size - pos:
+                raise ScanFormatError(path, f"truncated: element '{element.name}' declares "
+                                      f"{element.count} items (at least {least * element.count} "
+                                      f"bytes) but only {max(data_size - pos, 0)} bytes remain",
+                                      line=element.line)
             target = -1
             if element.name == "range_grid":
                 target = int(np.flatnonzero(kinds)[0])
+            # per-item offsets are only needed for the range grid's list
+            walk_items = element.count if target >= 0 else 0
             end, offsets, lengths = _walk_binary(buf, pos, element.count, kinds, sizes, count_sizes,
-                                                 target, endian == ">")
+                                                 target, endian == ">", walk_items)
             if end < 0:
                 raise ScanFormatError(path, f"truncated: element '{element.name}' ({element.count} "
                                       f"items) runs past the end of the file", line=element.line)
@@ -346,7 +358,16 @@ def _read_ascii_body(path, elements, body, header_lines):
                 text = NumericText(path, "PLY", start=offset, first_line=line)
                 with text:
                     n_props = len(element.properties)
-                    values, _ = text.read_rows(element.count, n_props, what="vertex")
+                    # each value takes at least a digit and a separator: a count the file
+                    # cannot hold is refused before anything is allocated
+                    if 2 * n_props * element.count - 1 > text.size - offset:
+                        raise ScanFormatError(path, f"truncated: element 'vertex' declares "
+                                              f"{element.count} vertices of {n_props} values, more "
+                                              f"than the {max(text.size - offset, 0)} bytes after the "
+                                              f"header can hold", line=element.line)
+                    # blocks of at most 32 MB, however many properties the header lists
+                    values, _ = text.read_rows(element.count, n_props, what="vertex",
+                                               block_rows=max(1, (1 << 22) // max(n_props, 1)))
                     if len(values) < element.count:
                         raise ScanFormatError(path, f"truncated: element 'vertex' declares {element.count} "
                                               f"vertices, the file has {len(values)}", line=text.line)
