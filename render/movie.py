@@ -76,7 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scan files (.ptx .pts .e57 .ply .las ...), meshes (.ply with faces, .obj, "
                         ".stl, .glb) or one .blend; default: the demo theatre")
     p.add_argument("--path", "-p", nargs="+", default=[], metavar="JSON",
-                   help="camera path file(s), one shot each; default: every camera_paths/*.json")
+                   help="camera path file(s), one shot each, or a generated shot: auto (picked from "
+                        "the data), orbit, turntable, walkthrough, flyover; default: auto with --input, "
+                        "else every camera_paths/*.json (the demo film)")
     p.add_argument("--frames", type=_frames, metavar="A-B",
                    help="render only these frames (inclusive), e.g. to share a film between machines")
     p.add_argument("--quality", choices=("preview", "film", "final"),
@@ -144,7 +146,8 @@ def main(argv=None) -> int:
 
     try:
         options = options_from_args(args)
-        result = film.run_film(args.input, args.path, options, progress=lambda s: print(s, flush=True),
+        paths = args.path or (["auto"] if args.input else [])
+        result = film.run_film(args.input, paths, options, progress=lambda s: print(s, flush=True),
                                demo_points=args.demo_points, target_ratio=args.simplify_ratio)
     except (ValueError, OSError, RuntimeError) as exc:   # FilmError, CameraPathError, ScanFormatError, bpy
         print(f"movie.py: error: {' '.join(str(exc).split())}", file=sys.stderr, flush=True)

@@ -35,8 +35,11 @@ import numpy as np
 
 from .rotation import make_continuous, matrix_to_quaternions
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+SCHEMA_VERSIONS = (1, 2)                 # version 1 files read unchanged (site coordinates only)
 SCHEMA_KEY = "scanreel_camera_path"
+SITE = "site"                            # coordinate spaces of schema 2, see resolve_path
+BOUNDS = "bounds"
 INTERPOLATIONS = ("CATMULL_ROM", "LINEAR", "CONSTANT")
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 #: Blender's last frame (MAXFRAME in DNA_scene_types.h; the current frame may go to -MAXFRAME).
@@ -46,6 +49,8 @@ _KEY_FIELDS = {"frame", "location", "look_at", "rotation", "lens", "focus_distan
                "interpolation"}
 _PATH_FIELDS = {SCHEMA_KEY, "name", "description", "fps", "frame_start", "frame_end",
                 "interpolation", "constant_speed", "up", "lens", "fstop", "keyframes"}
+_V2_KEY_FIELDS = {"space", "look_at_space"}
+_V2_PATH_FIELDS = {"space"}
 
 
 class CameraPathError(ValueError):
@@ -79,6 +84,8 @@ class Keyframe:
     focus_distance: float | None = None  # m; None: distance to look_at (if any)
     fstop: float | None = None
     interpolation: str | None = None     # for the segment that starts here
+    space: str | None = None             # of ``location``; None: the path's space (schema 2)
+    look_at_space: str | None = None     # of ``look_at``; None: the key's space
 
 
 @dataclass
@@ -96,6 +103,13 @@ class CameraPath:
     up: np.ndarray = field(default_factory=lambda: WORLD_UP.copy())
     lens: float = 35.0
     fstop: float | None = None           # None: no depth of field unless a key sets one
+    space: str = SITE                    # default coordinate space of the keys (schema 2)
+
+    @property
+    def is_resolved(self) -> bool:
+        """True when every coordinate is in site (absolute) coordinates."""
+        return self.space == SITE and all(k.space in (None, SITE) and k.look_at_space in (None, SITE)
+                                          for k in self.keyframes)
 
     @property
     def frame_range(self) -> tuple[int, int]:
@@ -186,6 +200,18 @@ def _number(value, what, fail, minimum=None, exclusive=True):
     return float(value)
 
 
+def _space(value, what, fail):
+    """A coordinate space: "site", "bounds", "station:NAME" or "marker:NAME"."""
+    if isinstance(value, str):
+        if value in (SITE, BOUNDS):
+            return value
+        kind, sep, name = value.partition(":")
+        if sep and kind in ("station", "marker") and name.strip():
+            return f"{kind}:{name.strip()}"
+    fail(f"{what} must be \"site\", \"bounds\", \"station:NAME\" or \"marker:NAME\", "
+         f"got {json.dumps(value)[:60]}")
+
+
 def _interpolation(value, what, fail):
     if value not in INTERPOLATIONS:
         fail(f"{what} must be one of {', '.join(INTERPOLATIONS)}, got {json.dumps(value)}")
@@ -222,12 +248,15 @@ def parse_path(data: dict, path=None, text: str | None = None) -> CameraPath:
     version = data.get(SCHEMA_KEY)
     if version is None:
         top(f"missing field {SCHEMA_KEY!r} (the schema version, {SCHEMA_VERSION})")
-    if version != SCHEMA_VERSION:
+    if version not in SCHEMA_VERSIONS or isinstance(version, bool):
         failer(key_lines.get(SCHEMA_KEY))(
-            f"field {SCHEMA_KEY!r}: unsupported schema version {version!r} (this reader knows {SCHEMA_VERSION})")
+            f"field {SCHEMA_KEY!r}: unsupported schema version {version!r} "
+            f"(this reader knows {', '.join(map(str, SCHEMA_VERSIONS))})")
+    path_fields = _PATH_FIELDS | (_V2_PATH_FIELDS if version >= 2 else set())
+    key_fields = _KEY_FIELDS | (_V2_KEY_FIELDS if version >= 2 else set())
     for key in data:
-        if key not in _PATH_FIELDS:
-            failer(key_lines.get(key))(f"unknown field {key!r} (known: {', '.join(sorted(_PATH_FIELDS))})")
+        if key not in path_fields:
+            failer(key_lines.get(key))(f"unknown field {key!r} (known: {', '.join(sorted(path_fields))})")
 
     def top_field(key, convert, default):
         if key not in data:
@@ -235,6 +264,7 @@ def parse_path(data: dict, path=None, text: str | None = None) -> CameraPath:
         return convert(data[key], f"field {key!r}", failer(key_lines.get(key)))
 
     fps = top_field("fps", lambda v, w, f: _number(v, w, f, 0), 24.0)
+    space = top_field("space", _space, SITE)
     interp = top_field("interpolation", _interpolation, "CATMULL_ROM")
     lens = top_field("lens", lambda v, w, f: _number(v, w, f, 0), 35.0)
     fstop = top_field("fstop", lambda v, w, f: _number(v, w, f, 0), None)
@@ -268,8 +298,8 @@ def parse_path(data: dict, path=None, text: str | None = None) -> CameraPath:
         if not isinstance(raw, dict):
             fail(f"{name} must be an object")
         for key in raw:
-            if key not in _KEY_FIELDS:
-                fail(f"{name}: unknown field {key!r} (known: {', '.join(sorted(_KEY_FIELDS))})")
+            if key not in key_fields:
+                fail(f"{name}: unknown field {key!r} (known: {', '.join(sorted(key_fields))})")
         for key in ("frame", "location"):
             if key not in raw:
                 fail(f"{name}: missing field {key!r}")
@@ -277,9 +307,16 @@ def parse_path(data: dict, path=None, text: str | None = None) -> CameraPath:
             fail(f"{name}: give exactly one of 'look_at' and 'rotation'")
         key = Keyframe(frame=_number(raw["frame"], f"{name}.frame", fail),
                        location=_vector(raw["location"], 3, f"{name}.location", fail))
+        if "space" in raw:
+            key.space = _space(raw["space"], f"{name}.space", fail)
+        if "look_at_space" in raw:
+            key.look_at_space = _space(raw["look_at_space"], f"{name}.look_at_space", fail)
+            if "look_at" not in raw:
+                fail(f"{name}: 'look_at_space' needs a 'look_at'")
         if "look_at" in raw:
             key.look_at = _vector(raw["look_at"], 3, f"{name}.look_at", fail)
-            if np.linalg.norm(key.look_at - key.location) < 1e-9:
+            own = key.space or space
+            if (key.look_at_space or own) == own and np.linalg.norm(key.look_at - key.location) < 1e-9:
                 fail(f"{name}.look_at coincides with its location")
         else:
             q = _vector(raw["rotation"], 4, f"{name}.rotation", fail)
@@ -302,7 +339,7 @@ def parse_path(data: dict, path=None, text: str | None = None) -> CameraPath:
     cp = CameraPath(keyframes=keyframes, name=data.get("name", ""),
                     description=data.get("description", ""), fps=fps, frame_start=frame_start,
                     frame_end=frame_end, interpolation=interp, constant_speed=constant_speed,
-                    up=up / np.linalg.norm(up), lens=lens, fstop=fstop)
+                    up=up / np.linalg.norm(up), lens=lens, fstop=fstop, space=space)
     start, end = cp.frame_range
     if end < start:
         failer(key_lines.get("frame_end", key_lines.get("keyframes")))(
@@ -343,7 +380,11 @@ def read_path(path) -> CameraPath:
 
 def path_to_dict(cp: CameraPath) -> dict:
     """The JSON document of a path (inverse of :func:`parse_path`)."""
-    doc = {SCHEMA_KEY: SCHEMA_VERSION, "name": cp.name, "fps": cp.fps}
+    # Paths in site coordinates stay version 1, which older readers understand.
+    v2 = cp.space != SITE or any(k.space is not None or k.look_at_space is not None for k in cp.keyframes)
+    doc = {SCHEMA_KEY: SCHEMA_VERSION if v2 else 1, "name": cp.name, "fps": cp.fps}
+    if cp.space != SITE:
+        doc["space"] = cp.space
     if cp.description:
         doc["description"] = cp.description
     start, end = cp.frame_range
@@ -361,7 +402,7 @@ def path_to_dict(cp: CameraPath) -> dict:
             entry["look_at"] = [round(float(v), 6) for v in k.look_at]
         else:
             entry["rotation"] = [round(float(v), 8) for v in k.rotation]
-        for name in ("lens", "focus_distance", "fstop", "interpolation"):
+        for name in ("lens", "focus_distance", "fstop", "interpolation", "space", "look_at_space"):
             value = getattr(k, name)
             if value is not None:
                 entry[name] = round(value, 6) if isinstance(value, float) else value
@@ -380,6 +421,95 @@ def path_to_json(cp: CameraPath) -> str:
     head = json.dumps(doc, indent=2)[:-2]
     body = ",\n".join("    " + json.dumps(k) for k in keys)
     return f"{head},\n  \"keyframes\": [\n{body}\n  ]\n}}\n"
+
+
+# --------------------------------------------------------------------------- relative coordinates
+
+@dataclass
+class SiteFrame:
+    """What relative coordinates of schema 2 refer to, in the site (common) frame.
+
+    lo, hi : (3,) float64, the scan's bounding box ("bounds": the unit cube maps onto it)
+    stations : dict name -> (3,) float64 scanner origin ("station:NAME": offsets from it)
+    markers : dict name -> (3,) float64 point ("marker:NAME": offsets from it)
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+    stations: dict = field(default_factory=dict)
+    markers: dict = field(default_factory=dict)
+
+    def to_site(self, space: str, points: np.ndarray, what: str = "") -> np.ndarray:
+        """(k, 3) coordinates in ``space`` -> site coordinates."""
+        points = np.asarray(points, np.float64)
+        if space == SITE:
+            return points
+        if space == BOUNDS:
+            lo, hi = np.asarray(self.lo, np.float64), np.asarray(self.hi, np.float64)
+            return lo + points * (hi - lo)
+        kind, _, name = space.partition(":")
+        table = self.stations if kind == "station" else self.markers
+        if name not in table:
+            known = ", ".join(sorted(table)) or "none"
+            raise CameraPathError(f"{what}: no {kind} named {name!r} in this scan (known: {known})")
+        return np.asarray(table[name], np.float64) + points
+
+    def from_site(self, space: str, points: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`to_site` (degenerate box axes map to 0.5)."""
+        points = np.asarray(points, np.float64)
+        if space == SITE:
+            return points
+        if space == BOUNDS:
+            lo, hi = np.asarray(self.lo, np.float64), np.asarray(self.hi, np.float64)
+            size = hi - lo
+            return np.where(size > 0, (points - lo) / np.where(size > 0, size, 1.0), 0.5)
+        return points - self.to_site(space, np.zeros(3))
+
+
+def resolve_path(cp: CameraPath, site: SiteFrame) -> CameraPath:
+    """The path with every location and look-at in site coordinates (a new path; ``cp`` is kept).
+
+    Raises
+    ------
+    CameraPathError
+        When a key names a station or marker the scan does not have.
+    """
+    keys = []
+    for i, k in enumerate(cp.keyframes):
+        own = k.space or cp.space
+        what = f"{cp.name or 'camera path'}: keyframes[{i}]"
+        loc = site.to_site(own, k.location, what)
+        look = None if k.look_at is None else site.to_site(k.look_at_space or own, k.look_at, what)
+        if look is not None and np.linalg.norm(look - loc) < 1e-9:
+            raise CameraPathError(f"{what}: look_at coincides with its location on this scan")
+        keys.append(Keyframe(frame=k.frame, location=loc, look_at=look, rotation=k.rotation,
+                             lens=k.lens, focus_distance=k.focus_distance, fstop=k.fstop,
+                             interpolation=k.interpolation))
+    return CameraPath(keyframes=keys, name=cp.name, description=cp.description, fps=cp.fps,
+                      frame_start=cp.frame_start, frame_end=cp.frame_end,
+                      interpolation=cp.interpolation, constant_speed=cp.constant_speed,
+                      up=cp.up.copy(), lens=cp.lens, fstop=cp.fstop, space=SITE)
+
+
+def path_bounds(cp: CameraPath, site: SiteFrame | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box (lo, hi) of a path's sampled camera locations, in site coordinates."""
+    if not cp.is_resolved:
+        if site is None:
+            raise CameraPathError(f"path {cp.name!r} is relative to the scan: give its site")
+        cp = resolve_path(cp, site)
+    loc = sample_path(cp).locations
+    return loc.min(0), loc.max(0)
+
+
+def outside_fraction(cp: CameraPath, site: SiteFrame, grow: float = 2.0) -> float:
+    """Fraction of the path's frames whose camera lies outside the site's bounding box grown by
+    ``grow`` times its diagonal on every side (a path written for another site is mostly out)."""
+    resolved = cp if cp.is_resolved else resolve_path(cp, site)
+    loc = sample_path(resolved).locations
+    lo, hi = np.asarray(site.lo, np.float64), np.asarray(site.hi, np.float64)
+    pad = grow * float(np.linalg.norm(hi - lo))
+    out = ((loc < lo - pad) | (loc > hi + pad)).any(1)
+    return float(out.mean()) if len(out) else 0.0
 
 
 # --------------------------------------------------------------------------- rotations
@@ -508,6 +638,9 @@ def sample_path(cp: CameraPath, frames: np.ndarray | None = None, alpha: float =
         last keyframe frames; targets, rotations and lens follow the same reparametrisation
         so the view stays tied to the place, not to the time.
     """
+    if not cp.is_resolved:
+        raise CameraPathError(f"path {cp.name!r} has coordinates relative to the scan (space "
+                              f"{cp.space!r}); resolve it against the scan first (resolve_path)")
     keys = cp.keyframes
     if frames is None:
         start, end = cp.frame_range

@@ -10,11 +10,12 @@ from pathlib import Path
 import bpy
 
 from ...core import camera_path as cpath
+from ...formats.camera_path_file import write_path
 from .frames import FilmReport, frame_path, is_complete, render_frames
 from .inputs import build_demo_scene, camera_path_files, load_inputs
 from .options import FilmError, FilmOptions
 from .outputs import contact_sheet, encode_mp4, write_json
-from .scene import apply_path, build_film_scene
+from .scene import apply_path, build_film_scene, resolve_for_scene, scene_site
 from .render_settings import configure_render
 
 # --------------------------------------------------------------------------- one shot
@@ -108,6 +109,34 @@ def _encode_whole_film(reports, camera_paths, step: int, out_path: Path, progres
     return encode_mp4(frames, out_path, rates.pop() / step)
 
 
+def is_generated(name) -> bool:
+    """True for ``auto`` or a shot name (orbit, turntable, ...) that is not an existing file."""
+    from ...core import shots
+
+    return str(name) in ("auto",) + shots.SHOTS and not Path(name).is_file()
+
+
+def prepare_paths(scene, paths, options: FilmOptions, progress=print) -> list:
+    """Generate the ``auto``/named shots from the scene's scan, resolve relative (schema 2) paths
+    against it, and tell which frames of each come too close to the scan (a warning: the film
+    still renders). ``paths``: [(name, CameraPath or None)] -> [(name, resolved CameraPath)]."""
+    from ...core import shots
+
+    site = scene_site(scene)
+    kind = shots.classify(site)
+    out = []
+    for pf, path in paths:
+        if path is None:
+            path = shots.make_shot(pf.name, site)
+            progress(f"generated shot {pf.name}: {path.name} for a {kind} scan, {path.description}")
+        path = resolve_for_scene(scene, path)
+        report = shots.check_clearance(path, site)
+        if not report.ok:
+            progress(f"warning: {report.message(pf.stem)}")
+        out.append((pf, path))
+    return out
+
+
 def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_points=None,
              target_ratio: float = 0.25) -> FilmResult:
     """The whole film: load inputs (or the demo site), dress the scene, render every shot.
@@ -120,7 +149,10 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
     options.validate()
     paths = []
     for pf in camera_path_files(path_files):
-        paths.append((Path(pf), cpath.read_path(pf)))      # fail on a bad path before any work
+        if is_generated(pf):
+            paths.append((Path(str(pf)), None))                # made once the scan is loaded
+        else:
+            paths.append((Path(pf), cpath.read_path(pf)))      # fail on a bad path before any work
     t0 = time.perf_counter()
     inputs = [Path(p) for p in inputs or []]
     if not any(p.suffix.lower() == ".blend" for p in inputs):
@@ -131,6 +163,7 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
         build_demo_scene(options, n_points=demo_points, target_ratio=target_ratio, progress=progress)
     load_seconds = time.perf_counter() - t0
     scene = bpy.context.scene
+    paths = prepare_paths(scene, paths, options, progress)
     reports = []
     build_seconds = 0.0
     film_scene = None
@@ -148,7 +181,10 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
         build_seconds += time.perf_counter() - t0
         start, end = path.frame_range
         progress(f"shot {pf.stem}: frames {start}-{end} at {path.fps:g} fps")
-        report = render_shot(scene, path, options, Path(options.output) / pf.stem, progress)
+        out_dir = Path(options.output) / pf.stem
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_path(path, out_dir / "camera_path.json")      # what was filmed, in site coordinates
+        report = render_shot(scene, path, options, out_dir, progress)
         write_json(report.out_dir / "film.json", film_metadata(report, path, options))
         reports.append(report)
     if options.format == "mp4" and len(reports) > 1:

@@ -160,9 +160,81 @@ def ensure_camera(scene, name="ScanReel Camera", tx: DataTransaction | None = No
     return obj
 
 
+def _scan_objects_of(scene, objects=None):
+    if objects is not None:
+        return list(objects)
+    points, meshes = film_objects(scene)
+    return points + meshes
+
+
+def _stations_and_markers(scene, offset):
+    from ...core.shots import real_station
+    from ..scan_objects import SOURCE, STATION, station_pose
+
+    stations, markers = {}, {}
+    for obj in scene.objects:
+        if obj.get(STATION) is not None:
+            origin = station_pose(obj)[1]
+            if real_station(str(obj.get(SOURCE, "")), origin):
+                stations[str(obj[STATION])] = origin
+        elif obj.type == 'EMPTY':
+            # Empties mark places a path may refer to ("marker:NAME"), e.g. a statue to circle.
+            markers[obj.name] = np.array(obj.matrix_world.translation, np.float64) + offset
+    return stations, markers
+
+
+def scene_site_frame(scene, objects=None) -> cpath.SiteFrame:
+    """What a relative (schema 2) path refers to in this scene, in the common frame: the scan
+    objects' bounding box (from their bound boxes, no vertex read), stations and empties."""
+    offset = scene_offset(scene)
+    lo, hi = scene_bounds(_scan_objects_of(scene, objects))
+    stations, markers = _stations_and_markers(scene, offset)
+    return cpath.SiteFrame(lo + offset, hi + offset, stations, markers)
+
+
+def scene_site(scene, objects=None, max_points: int = 200_000):
+    """A :class:`addon.core.shots.Site` of the scene's scan objects (their points or vertices, in
+    the common frame), for generated shots and clearance checks."""
+    from ...core import shots
+    from ..scan_objects import SOURCE
+
+    objs = _scan_objects_of(scene, objects)
+    if not objs:
+        raise FilmError("the scene has no scan points or meshes to frame")
+    offset = scene_offset(scene)
+    n_total = sum(len(o.data.vertices) if o.type == 'MESH' else len(o.data.points) for o in objs)
+    rng = np.random.default_rng(0)
+    chunks = []
+    for obj in objs:
+        data = obj.data
+        n = len(data.vertices) if obj.type == 'MESH' else len(data.points)
+        pos = np.empty(n * 3, np.float32)
+        data.attributes["position"].data.foreach_get("vector", pos)
+        pos = pos.reshape(-1, 3)
+        keep = max(1, int(round(max_points * n / max(n_total, 1))))
+        if n > keep:
+            pos = pos[rng.choice(n, keep, replace=False)]
+        mw = np.array(obj.matrix_world)
+        chunks.append(pos.astype(np.float64) @ mw[:3, :3].T + mw[:3, 3] + offset)
+    stations, markers = _stations_and_markers(scene, offset)
+    sources = {str(o.get(SOURCE, "")).lower() for o in objs}
+    hint = "aerial" if sources and all(src.endswith(shots.AERIAL_SUFFIXES) for src in sources) else None
+    site = shots.make_site(np.concatenate(chunks), stations, markers, hint, max_points)
+    # the box of every point, not just of the sample
+    lo, hi = scene_bounds(objs)
+    site.lo, site.hi = lo + offset, hi + offset
+    return site
+
+
+def resolve_for_scene(scene, path: cpath.CameraPath) -> cpath.CameraPath:
+    """``path`` in site coordinates for this scene (relative schema-2 keys resolved)."""
+    return path if path.is_resolved else cpath.resolve_path(path, scene_site_frame(scene))
+
+
 def apply_path(scene, cam_obj, path: cpath.CameraPath, offset=None) -> cpath.CameraSamples:
-    """Key ``cam_obj`` along ``path`` (common frame; the scene offset is subtracted)."""
-    samples = cpath.sample_path(path)
+    """Key ``cam_obj`` along ``path`` (common frame; the scene offset is subtracted). A path
+    relative to the scan (schema 2) is resolved against the scene's scan objects first."""
+    samples = cpath.sample_path(resolve_for_scene(scene, path))
     offset = scene_offset(scene) if offset is None else offset
     camera_bridge.key_camera(cam_obj, samples, offset)
     start, end = path.frame_range

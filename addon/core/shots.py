@@ -1,0 +1,476 @@
+"""Generated camera shots that fit any scan, and the clearance check of a path.
+
+Pure numpy. A :class:`Site` summarises a scan for framing: its bounding box, a sample of its
+points, its scanner stations and markers, and a hint of what it is (``aerial`` for airborne
+LiDAR). The shot generators return ordinary :class:`~addon.core.camera_path.CameraPath`
+objects in site coordinates, so they sample, render and save to JSON like the bundled paths:
+
+* :func:`orbit` -- around the scan's centre at a raised angle, at the distance that keeps the
+  whole scan in frame from every side (a one-station scan is orbited only over the side its
+  scanner saw);
+* :func:`turntable` -- a full turn at a low angle around an object (the bunny);
+* :func:`walkthrough` -- from scanner station to scanner station at their height, looking
+  where it goes (one station: a look round from it);
+* :func:`flyover` -- aerial and terrain data: a forward flight along the long side, looking
+  down at the ground ahead.
+
+:func:`auto_shot` picks one from the data (:func:`classify`). :func:`clearance` measures, per
+frame, how close the camera comes to the scan; :func:`check_clearance` names the frames that
+come closer than the near clip plus a margin.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import camera_path as cpath
+
+SENSOR_WIDTH = 36.0                 # mm, Blender's default camera (sensor fit AUTO)
+SHOTS = ("orbit", "turntable", "walkthrough", "flyover")
+AERIAL_SUFFIXES = (".las", ".laz")
+
+
+@dataclass
+class Site:
+    """A scan summarised for framing, in site (common-frame) coordinates.
+
+    points : (n, 3) float64, a sample of the scan's points (or vertices)
+    lo, hi : (3,) float64, bounding box of all the scan's points
+    stations : dict name -> (3,) float64 scanner origins that really are scanner positions
+    markers : dict name -> (3,) float64
+    hint : str or None, ``"aerial"`` for airborne data (LAS/LAZ)
+    """
+
+    points: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    stations: dict = field(default_factory=dict)
+    markers: dict = field(default_factory=dict)
+    hint: str | None = None
+
+    @property
+    def centre(self) -> np.ndarray:
+        return (np.asarray(self.lo) + np.asarray(self.hi)) / 2
+
+    @property
+    def size(self) -> np.ndarray:
+        return np.asarray(self.hi) - np.asarray(self.lo)
+
+    @property
+    def diagonal(self) -> float:
+        return float(np.linalg.norm(self.size))
+
+    def frame(self) -> cpath.SiteFrame:
+        """The :class:`~addon.core.camera_path.SiteFrame` that resolves relative paths."""
+        return cpath.SiteFrame(np.asarray(self.lo, np.float64), np.asarray(self.hi, np.float64),
+                               dict(self.stations), dict(self.markers))
+
+
+def make_site(points, stations=None, markers=None, hint=None, max_points: int = 200_000,
+              seed: int = 0) -> Site:
+    """A :class:`Site` from (n, 3) points; ``max_points`` of them (random) are kept.
+
+    ``stations``: name -> origin, real scanner positions only (see :func:`real_station`).
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    points = points[np.isfinite(points).all(1)]
+    if len(points) == 0:
+        raise ValueError("the scan has no points to frame")
+    lo, hi = points.min(0), points.max(0)
+    if len(points) > max_points:
+        points = points[np.random.default_rng(seed).choice(len(points), max_points, replace=False)]
+    kept = {str(name): np.asarray(o, np.float64) for name, o in (stations or {}).items()
+            if np.isfinite(np.asarray(o, np.float64)).all()}
+    return Site(points, lo, hi, kept, {str(k): np.asarray(v, np.float64) for k, v in (markers or {}).items()},
+                hint)
+
+
+STATION_SUFFIXES = (".ptx", ".e57")     # formats that store where the scanner stood
+
+
+def real_station(source: str, origin) -> bool:
+    """Whether a station's origin is where a scanner stood: PTX and E57 store it; the other
+    readers (PLY, PTS, XYZ, LAS) give (0, 0, 0) when the file says nothing."""
+    return str(source).lower().endswith(STATION_SUFFIXES) or bool(np.any(np.asarray(origin) != 0))
+
+
+def site_from_scan_set(scan_set, hint=None, max_points: int = 200_000) -> Site:
+    """A :class:`Site` from a :class:`~addon.core.scanset.ScanSet` (stations from its scans;
+    ``aerial`` hint for LAS/LAZ sources)."""
+    source = str(getattr(scan_set, "source", "") or "").lower()
+    if hint is None and source.endswith(AERIAL_SUFFIXES):
+        hint = "aerial"
+    stations = {sc.name: sc.origin for sc in scan_set.scans if real_station(source, sc.origin)}
+    return make_site(scan_set.positions, stations, None, hint, max_points)
+
+
+# --------------------------------------------------------------------------- framing
+
+def _tan_half_fov(lens: float, aspect: float) -> tuple[float, float]:
+    """tan of half the horizontal and vertical field of view (sensor fit AUTO, landscape)."""
+    th = SENSOR_WIDTH / 2 / lens
+    return th, th / aspect
+
+
+def _basis(forward):
+    """(right, up, forward) unit rows for view directions (k, 3), world up +Z."""
+    forward = forward / np.linalg.norm(forward, axis=1, keepdims=True)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    bad = np.linalg.norm(right, axis=1) < 1e-9
+    right[bad] = [1.0, 0.0, 0.0]
+    right /= np.linalg.norm(right, axis=1, keepdims=True)
+    return right, np.cross(right, forward), forward
+
+
+def fit_distance(points, target, directions, lens: float = 35.0, aspect: float = 16 / 9,
+                 fill: float = 0.85, keep: float = 99.0) -> np.ndarray:
+    """Distance from ``target`` along ``-directions`` at which every point fits in the frame.
+
+    Parameters
+    ----------
+    points : (n, 3)
+    target : (3,) the point the camera looks at
+    directions : (k, 3) view directions (camera -> target)
+    fill : fraction of the half-frame the points may use
+    keep : percentile of the points that must fit (stray points of a scan may fall outside)
+
+    Returns
+    -------
+    (k,) float64 distances
+    """
+    rel = np.asarray(points, np.float64) - np.asarray(target, np.float64)
+    right, up, fwd = _basis(np.asarray(directions, np.float64).reshape(-1, 3))
+    th, tv = _tan_half_fov(lens, aspect)
+    out = np.empty(len(fwd))
+    for i in range(len(fwd)):
+        x, y, z = rel @ right[i], rel @ up[i], rel @ fwd[i]
+        # a point at depth t + z must satisfy |x| <= (t + z) * th * fill (and y likewise)
+        need = np.maximum(np.abs(x) / (th * fill), np.abs(y) / (tv * fill)) - z
+        out[i] = np.percentile(need, keep) if keep < 100 else need.max()
+    return out
+
+
+def _frames_for(seconds: float, fps: float) -> int:
+    return max(2, int(round(seconds * fps)))
+
+
+def _circle_path(name, centre, radius, height, angles, frames, lens, fps, target=None,
+                 description=""):
+    """Keys on a circle (angles in radians) looking at ``target``, at constant speed."""
+    target = centre if target is None else target
+    n = len(angles)
+    key_frames = np.linspace(1, frames, n)
+    keys = []
+    for f, a in zip(key_frames, angles):
+        loc = np.array([centre[0] + radius * math.cos(a), centre[1] + radius * math.sin(a), height])
+        keys.append(cpath.Keyframe(frame=float(round(f, 3)), location=loc, look_at=np.asarray(target, float).copy()))
+    keys[0].frame, keys[-1].frame = 1.0, float(frames)
+    return cpath.CameraPath(keyframes=keys, name=name, description=description, fps=fps,
+                            frame_start=1, frame_end=int(frames), constant_speed=True, lens=lens)
+
+
+def _orbit_geometry(site: Site, elevation_deg: float, lens: float, aspect: float, fill: float,
+                    angles):
+    """(radius, camera height) so that the scan fits from every angle at this elevation."""
+    centre = site.centre
+    el = math.radians(elevation_deg)
+    dirs = np.stack([-np.cos(angles) * math.cos(el), -np.sin(angles) * math.cos(el),
+                     np.full(len(angles), -math.sin(el))], 1)
+    fits = fit_distance(site.points, centre, dirs, lens, aspect, fill)
+    # one radius for the whole orbit (no breathing zoom): between the typical and the widest
+    # view, so the scan fills the frame and at worst touches its edges from its widest side
+    dist = float(0.5 * (np.median(fits) + fits.max()))
+    dist = max(dist, 1e-3 + 0.05 * site.diagonal)
+    return dist * math.cos(el), centre[2] + dist * math.sin(el)
+
+
+def _seen_side(site: Site):
+    """(azimuth, elevation) in degrees from the centre towards the scanner, when one station
+    saw the scan from outside (its far side is empty); else None."""
+    if len(site.stations) != 1:
+        return None
+    origin = next(iter(site.stations.values()))
+    lo, hi = np.asarray(site.lo), np.asarray(site.hi)
+    inside = ((origin >= lo) & (origin <= hi)).all()
+    d = origin - site.centre
+    if inside or np.linalg.norm(d[:2]) < 1e-9:
+        return None
+    return math.degrees(math.atan2(d[1], d[0])), math.degrees(math.atan2(d[2], np.linalg.norm(d[:2])))
+
+
+def orbit(site: Site, seconds: float = 10.0, fps: float = 24.0, elevation: float | None = None,
+          lens: float = 35.0, aspect: float = 16 / 9, fill: float = 0.9, arc: float | None = None
+          ) -> cpath.CameraPath:
+    """Orbit round the scan's centre, ``elevation`` degrees up, the whole scan in frame.
+
+    Defaults: a full turn 25 degrees up; for a single-station scan seen from outside (its far
+    side is empty) a 60-degree arc centred on the scanner's side, at about the scanner's own
+    elevation (5 to 35 degrees), where the scan looks whole.
+    """
+    side = _seen_side(site)
+    if arc is None:
+        arc = 360.0 if side is None else 60.0
+    if elevation is None:
+        elevation = 25.0 if side is None else min(max(side[1], 5.0), 35.0)
+    start = math.radians(side[0] if side is not None else -90.0) - math.radians(arc) / 2
+    n_keys = max(5, int(math.ceil(arc / 30.0)) + 1)
+    angles = start + np.linspace(0.0, math.radians(arc), n_keys)
+    radius, height = _orbit_geometry(site, elevation, lens, aspect, fill, angles)
+    return _circle_path("Orbit", site.centre, radius, height, angles, _frames_for(seconds, fps), lens,
+                        fps, description=f"generated orbit, {arc:g} degrees at {elevation:g} degrees up")
+
+
+def turntable(site: Site, seconds: float = 8.0, fps: float = 24.0, elevation: float = 12.0,
+              lens: float = 50.0, aspect: float = 16 / 9, fill: float = 0.95) -> cpath.CameraPath:
+    """One full turn round an object at a low angle, the object filling the frame."""
+    angles = math.radians(-90.0) + np.linspace(0.0, 2 * math.pi, 13)
+    radius, height = _orbit_geometry(site, elevation, lens, aspect, fill, angles)
+    path = _circle_path("Turntable", site.centre, radius, height, angles, _frames_for(seconds, fps),
+                        lens, fps, description="generated turntable, one full turn")
+    return path
+
+
+def _station_tour(stations: dict, lo, hi) -> list:
+    """Station names in walking order: greedy nearest neighbour from the one nearest an end of
+    the box's long axis."""
+    names = list(stations)
+    pos = np.array([stations[n] for n in names])
+    axis = int(np.argmax(np.asarray(hi) - np.asarray(lo)))
+    order = [int(np.argmin(pos[:, axis]))]
+    left = set(range(len(names))) - set(order)
+    while left:
+        last = pos[order[-1]]
+        nxt = min(left, key=lambda j: float(np.linalg.norm(pos[j] - last)))
+        order.append(nxt)
+        left.remove(nxt)
+    return [names[i] for i in order]
+
+
+def walkthrough(site: Site, seconds: float | None = None, fps: float = 24.0, lens: float = 24.0,
+                speed: float = 1.2) -> cpath.CameraPath:
+    """Walk from scanner station to scanner station (the scanner stood in free space), looking
+    ahead and a little down; one station: a slow look round from it.
+
+    ``speed``: metres per second along the stations when ``seconds`` is not given (the shot
+    then lasts 6 to 20 s).
+    """
+    if not site.stations:
+        raise ValueError("a walkthrough needs scanner stations; this scan has none")
+    diag = site.diagonal
+    if len(site.stations) == 1:
+        origin = next(iter(site.stations.values()))
+        frames = _frames_for(seconds or 12.0, fps)
+        r = max(0.15 * diag, 0.5)
+        angles = np.linspace(0.0, 2 * math.pi, 9)
+        keys = []
+        for f, a in zip(np.linspace(1, frames, len(angles)), angles):
+            target = origin + np.array([r * math.cos(a), r * math.sin(a), -0.1 * r])
+            keys.append(cpath.Keyframe(frame=float(round(f, 3)), location=origin.copy(), look_at=target))
+        keys[-1].frame = float(frames)
+        return cpath.CameraPath(keyframes=keys, name="Look round", fps=fps, frame_start=1,
+                                frame_end=frames, lens=lens,
+                                description="generated look round from the scanner station")
+    names = _station_tour(site.stations, site.lo, site.hi)
+    pos = np.array([site.stations[n] for n in names], np.float64)
+    steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+    keep = np.concatenate([[True], steps > 1e-6])
+    pos = pos[keep]
+    if len(pos) < 2:
+        site1 = Site(site.points, site.lo, site.hi, {names[0]: pos[0]}, site.markers, site.hint)
+        return walkthrough(site1, seconds, fps, lens, speed)
+    length = float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum())
+    duration = seconds or min(max(length / speed, 6.0), 20.0)
+    frames = _frames_for(duration, fps)
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos, axis=0), axis=1))])
+    key_frames = 1 + (frames - 1) * cum / cum[-1]
+    ahead = max(0.1 * diag, 1.0)
+    keys = []
+    for i, p in enumerate(pos):
+        d = pos[min(i + 1, len(pos) - 1)] - pos[max(i - 1, 0)]
+        d[2] = 0.0
+        if np.linalg.norm(d) < 1e-9:
+            d = site.centre - p
+            d[2] = 0.0
+        d /= max(np.linalg.norm(d), 1e-12)
+        target = p + ahead * d + np.array([0.0, 0.0, -0.15 * ahead])
+        keys.append(cpath.Keyframe(frame=float(round(key_frames[i], 3)), location=p.copy(), look_at=target))
+    keys[0].frame, keys[-1].frame = 1.0, float(frames)
+    return cpath.CameraPath(keyframes=keys, name="Walkthrough", fps=fps, frame_start=1,
+                            frame_end=frames, constant_speed=True, lens=lens,
+                            description=f"generated walk along {len(pos)} scanner stations")
+
+
+def flyover(site: Site, seconds: float = 12.0, fps: float = 24.0, lens: float = 30.0,
+            pitch: float = 40.0) -> cpath.CameraPath:
+    """A forward flight along the long side of aerial or terrain data, ``pitch`` degrees down,
+    high enough above the highest point, with the ground filling the frame."""
+    lo, hi = np.asarray(site.lo, np.float64), np.asarray(site.hi, np.float64)
+    size = hi - lo
+    long_axis = 0 if size[0] >= size[1] else 1
+    short_axis = 1 - long_axis
+    ground = float(np.median(site.points[:, 2]))
+    height = max(0.3 * size[short_axis], 1.5 * (hi[2] - ground), 0.05 * site.diagonal)
+    look = height / math.tan(math.radians(pitch))           # ground distance to the target
+    # the frame's top edge hits the ground this far ahead: keep it on the terrain
+    top = math.radians(pitch) - math.atan(_tan_half_fov(lens, 16 / 9)[1])
+    reach = height / math.tan(max(top, math.radians(5.0)))
+    a = lo[long_axis] + 0.1 * size[long_axis]
+    b = max(hi[long_axis] - 0.1 * size[long_axis] - reach, a + 0.2 * size[long_axis])
+    n = 5
+    t = np.linspace(0.0, 1.0, n)
+    frames = _frames_for(seconds, fps)
+    keys = []
+    for i, u in enumerate(t):
+        loc = np.empty(3)
+        loc[long_axis] = a + u * (b - a)
+        # a gentle S across the short side, as a pilot would fly it
+        loc[short_axis] = lo[short_axis] + size[short_axis] * (0.5 + 0.12 * math.sin(2 * math.pi * u))
+        loc[2] = ground + height
+        target = loc.copy()
+        target[long_axis] += look
+        target[2] = ground
+        keys.append(cpath.Keyframe(frame=float(round(1 + u * (frames - 1), 3)), location=loc, look_at=target))
+    keys[-1].frame = float(frames)
+    return cpath.CameraPath(keyframes=keys, name="Flyover", fps=fps, frame_start=1, frame_end=frames,
+                            constant_speed=True, lens=lens,
+                            description=f"generated flyover {height:.0f} m above the ground")
+
+
+# --------------------------------------------------------------------------- choice
+
+def classify(site: Site) -> str:
+    """What kind of scan this is: ``aerial``, ``interior``, ``object`` or ``site``.
+
+    aerial: the hint says so (LAS/LAZ), or the box is much wider than high and over 100 m;
+    interior: a scanner station stands inside the box (scanned from within);
+    object: at most 3 m across; site: anything else (orbited).
+    """
+    size = site.size
+    horizontal = float(max(size[0], size[1]))
+    if site.hint == "aerial" or (horizontal > 100.0 and size[2] < 0.3 * horizontal):
+        return "aerial"
+    lo, hi = np.asarray(site.lo), np.asarray(site.hi)
+    inside = [o for o in site.stations.values() if ((o >= lo) & (o <= hi)).all()]
+    if inside:
+        return "interior"
+    if float(size.max()) <= 3.0:
+        return "object"
+    return "site"
+
+
+def auto_shot(site: Site, fps: float = 24.0) -> cpath.CameraPath:
+    """The generated shot that suits the data (see :func:`classify`)."""
+    kind = classify(site)
+    if kind == "aerial":
+        return flyover(site, fps=fps)
+    if kind == "interior":
+        return walkthrough(site, fps=fps)
+    if kind == "object":
+        return turntable(site, fps=fps)
+    return orbit(site, fps=fps)
+
+
+def make_shot(kind: str, site: Site, fps: float = 24.0) -> cpath.CameraPath:
+    """``auto`` or one of :data:`SHOTS`."""
+    if kind == "auto":
+        return auto_shot(site, fps)
+    if kind not in SHOTS:
+        raise ValueError(f"unknown shot {kind!r}; use auto or one of {', '.join(SHOTS)}")
+    return {"orbit": orbit, "turntable": turntable, "walkthrough": walkthrough,
+            "flyover": flyover}[kind](site, fps=fps)
+
+
+# --------------------------------------------------------------------------- clearance
+
+def near_clip(diagonal: float) -> float:
+    """The film camera's near clip for a scene of this size (what the film sets)."""
+    return max(0.01, diagonal * 1e-4)
+
+
+def default_margin(diagonal: float) -> float:
+    """Extra room beyond the near clip: 1 % of the scan's diagonal, at least 1 cm."""
+    return max(0.01, 0.01 * diagonal)
+
+
+def _nearest(locations, points, chunk: int = 4_000_000) -> np.ndarray:
+    """Exact nearest distances by brute force, in chunks that bound the memory."""
+    out = np.full(len(locations), np.inf)
+    if len(points) == 0:
+        return out
+    per = max(1, chunk // len(points))
+    for i in range(0, len(locations), per):
+        q = locations[i:i + per]
+        d2 = ((q[:, None, :] - points[None, :, :]) ** 2).sum(-1)
+        out[i:i + per] = np.sqrt(d2.min(1))
+    return out
+
+
+def clearance(locations, points, exact_below: float | None = None, n_sample: int = 20_000,
+              seed: int = 0) -> np.ndarray:
+    """(k,) distance from each camera location (k, 3) to the nearest of ``points`` (n, 3).
+
+    A random sample of ``n_sample`` points gives an upper bound per frame; frames whose bound is
+    under ``3 * exact_below`` (all frames when it is None) are then measured against every
+    point within their bound, so every distance below ``exact_below`` is exact.
+    """
+    locations = np.asarray(locations, np.float64).reshape(-1, 3)
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    if len(points) <= n_sample:
+        return _nearest(locations, points)
+    sample = points[np.random.default_rng(seed).choice(len(points), n_sample, replace=False)]
+    bound = _nearest(locations, sample)
+    redo = np.arange(len(locations)) if exact_below is None else np.flatnonzero(bound < 3 * exact_below)
+    for i in redo:
+        near = points[(np.abs(points - locations[i]) <= bound[i]).all(1)]
+        if len(near):
+            bound[i] = min(bound[i], float(np.sqrt(((near - locations[i]) ** 2).sum(1)).min()))
+    return bound
+
+
+@dataclass
+class ClearanceReport:
+    """Frames whose camera comes closer to the scan than ``limit`` metres."""
+
+    frames: np.ndarray          # (k,) every sampled frame
+    distances: np.ndarray       # (k,) m
+    limit: float
+
+    @property
+    def too_close(self) -> np.ndarray:
+        return self.frames[self.distances < self.limit]
+
+    @property
+    def ok(self) -> bool:
+        return len(self.too_close) == 0
+
+    def message(self, name: str = "camera path") -> str:
+        bad = self.too_close
+        if not len(bad):
+            return f"{name}: the camera keeps at least {self.limit:.3g} m from the scan"
+        return (f"{name}: the camera comes closer than {self.limit:.3g} m (near clip + margin) to the "
+                f"scan at {len(bad)} frame(s): {_ranges(bad)} (closest {self.distances.min():.3g} m)")
+
+
+def _ranges(frames) -> str:
+    frames = [int(f) for f in frames]
+    out, start = [], frames[0]
+    for a, b in zip(frames, frames[1:] + [None]):
+        if b != a + 1:
+            out.append(f"{start}" if start == a else f"{start}-{a}")
+            start = b
+    return ", ".join(out)
+
+
+def check_clearance(path: cpath.CameraPath, site: Site, near: float | None = None,
+                    margin: float | None = None) -> ClearanceReport:
+    """Sample ``path`` (resolved against ``site`` when relative) and measure its clearance."""
+    if not path.is_resolved:
+        path = cpath.resolve_path(path, site.frame())
+    samples = cpath.sample_path(path)
+    diag = site.diagonal
+    limit = (near_clip(diag) if near is None else near) + (default_margin(diag) if margin is None else margin)
+    return ClearanceReport(np.asarray(samples.frames),
+                           clearance(samples.locations, site.points, exact_below=limit), limit)

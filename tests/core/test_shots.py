@@ -1,0 +1,169 @@
+"""Camera path schema 2 (coordinates relative to the scan), generated shots and clearance."""
+
+import json
+
+import numpy as np
+import pytest
+
+from addon.core import camera_path as cp
+from addon.core import shots
+from addon.formats import read
+
+SAMPLES = {
+    "e57-pump/pumpAVisualReferenceImage.e57": "site",
+    "pump-ptx-pts-derived/pump_stride2.ptx": "site",
+    "ptx-libptx/points.ptx": "site",
+    "stanford-bunny-mesh/bun_zipper.ply": "object",
+    "stanford-bunny-range/bun000.ply": "object",
+    "las-autzen/autzen_trim.las": "aerial",
+    "las-autzen/autzen_trim.laz": "aerial",
+}
+
+
+def _doc(**top):
+    doc = {"scanreel_camera_path": 2, "keyframes": [
+        {"frame": 1, "location": [0.0, 0.0, 1.0], "look_at": [0.5, 0.5, 0.5]},
+        {"frame": 10, "location": [1.0, 1.0, 1.0], "look_at": [0.5, 0.5, 0.5]}]}
+    doc.update(top)
+    return doc
+
+
+def test_v2_bounds_space_resolves_onto_the_box():
+    path = cp.parse_path(_doc(space="bounds"))
+    assert not path.is_resolved
+    with pytest.raises(cp.CameraPathError, match="resolve"):
+        cp.sample_path(path)
+    site = cp.SiteFrame(np.array([10.0, 20.0, 0.0]), np.array([14.0, 30.0, 2.0]))
+    resolved = cp.resolve_path(path, site)
+    np.testing.assert_allclose(resolved.keyframes[0].location, [10, 20, 2])
+    np.testing.assert_allclose(resolved.keyframes[1].look_at, [12, 25, 1])
+    assert cp.sample_path(resolved).locations.shape == (10, 3)
+
+
+def test_v2_station_and_marker_spaces_and_unknown_names():
+    doc = _doc()
+    doc["keyframes"][0]["space"] = "station:north"
+    doc["keyframes"][1]["look_at_space"] = "marker:statue"
+    doc["keyframes"][1]["look_at"] = [0.0, 0.0, 0.0]
+    path = cp.parse_path(doc)
+    site = cp.SiteFrame(np.zeros(3), np.ones(3), {"north": np.array([5.0, 5.0, 1.5])},
+                        {"statue": np.array([2.0, 3.0, 0.0])})
+    r = cp.resolve_path(path, site)
+    np.testing.assert_allclose(r.keyframes[0].location, [5, 5, 2.5])
+    np.testing.assert_allclose(r.keyframes[1].look_at, [2, 3, 0])
+    with pytest.raises(cp.CameraPathError, match="no station named 'north'.*known: south"):
+        cp.resolve_path(path, cp.SiteFrame(np.zeros(3), np.ones(3), {"south": np.zeros(3)}, {}))
+
+
+def test_v2_fields_are_unknown_in_v1_and_bad_spaces_are_named(tmp_path):
+    with pytest.raises(cp.CameraPathError, match="unknown field 'space'"):
+        cp.parse_path(_doc(space="bounds", scanreel_camera_path=1))
+    f = tmp_path / "bad.json"
+    f.write_text(json.dumps(_doc(space="box"), indent=1))
+    with pytest.raises(cp.CameraPathError, match=r"line \d+: field 'space' must be"):
+        cp.read_path(f)
+
+
+def test_site_paths_are_written_as_v1_and_relative_ones_as_v2():
+    v1 = cp.parse_path(_doc(scanreel_camera_path=1))
+    assert cp.path_to_dict(v1)[cp.SCHEMA_KEY] == 1
+    rel = cp.parse_path(_doc(space="bounds"))
+    doc = cp.path_to_dict(rel)
+    assert doc[cp.SCHEMA_KEY] == 2 and doc["space"] == "bounds"
+    again = cp.parse_path(json.loads(cp.path_to_json(rel)))
+    assert again.space == "bounds"
+
+
+def test_bundled_v1_paths_read_and_sample_unchanged():
+    from pathlib import Path
+    for f in sorted((Path(__file__).parents[2] / "camera_paths").glob("*.json")):
+        path = cp.read_path(f)
+        assert path.is_resolved
+        cp.sample_path(path)
+
+
+def _box_room(n=20000, seed=0):
+    """Points on the walls, floor and ceiling of a 10 x 6 x 3 m room."""
+    rng = np.random.default_rng(seed)
+    u = rng.random((n, 3)) * [10, 6, 3]
+    face = rng.integers(0, 6, n)
+    u[face == 0, 0] = 0
+    u[face == 1, 0] = 10
+    u[face == 2, 1] = 0
+    u[face == 3, 1] = 6
+    u[face == 4, 2] = 0
+    u[face == 5, 2] = 3
+    return u
+
+
+def test_classify_and_auto_shot_kinds():
+    room = _box_room()
+    inside = shots.make_site(room, {"a": [2.0, 3.0, 1.5], "b": [8.0, 3.0, 1.5]})
+    assert shots.classify(inside) == "interior"
+    assert shots.auto_shot(inside).name == "Walkthrough"
+    ball = np.random.default_rng(1).normal(size=(5000, 3)) * 0.1
+    assert shots.classify(shots.make_site(ball)) == "object"
+    assert shots.auto_shot(shots.make_site(ball)).name == "Turntable"
+    xy = np.random.default_rng(2).random((5000, 2)) * [800, 400]
+    terrain = np.column_stack([xy, 5 * np.sin(xy[:, 0] / 50)])
+    assert shots.classify(shots.make_site(terrain)) == "aerial"
+    assert shots.auto_shot(shots.make_site(terrain)).name == "Flyover"
+    assert shots.classify(shots.make_site(room)) == "site"
+    assert shots.auto_shot(shots.make_site(room)).name == "Orbit"
+
+
+def test_walkthrough_passes_the_stations_and_keeps_clear():
+    site = shots.make_site(_box_room(), {"a": [2.0, 3.0, 1.5], "b": [8.0, 3.0, 1.5], "c": [5.0, 3.0, 1.5]})
+    path = shots.walkthrough(site)
+    loc = [k.location for k in path.keyframes]
+    np.testing.assert_allclose(loc, [[2, 3, 1.5], [5, 3, 1.5], [8, 3, 1.5]])   # walking order
+    assert shots.check_clearance(path, site).ok
+
+
+def test_clearance_names_the_frames_through_a_wall():
+    room = _box_room()
+    site = shots.make_site(room)
+    path = cp.CameraPath(keyframes=[
+        cp.Keyframe(frame=1, location=np.array([5.0, 3.0, 1.5]), look_at=np.array([12.0, 3.0, 1.5])),
+        cp.Keyframe(frame=21, location=np.array([15.0, 3.0, 1.5]), look_at=np.array([22.0, 3.0, 1.5]))],
+        interpolation="LINEAR")
+    report = shots.check_clearance(path, site)
+    assert not report.ok
+    bad = set(report.too_close.tolist())
+    assert 11 in bad and 1 not in bad and 21 not in bad      # the wall at x = 10 is at frame 11
+    assert "frame(s):" in report.message("shot") and "11" in report.message("shot")
+
+
+def test_clearance_is_exact_below_the_limit():
+    pts = np.random.default_rng(3).random((60000, 3))
+    q = np.random.default_rng(4).random((50, 3)) * 1.2 - 0.1
+    exact = np.sqrt(((q[:, None] - pts[None]) ** 2).sum(-1)).min(1)
+    got = shots.clearance(q, pts, exact_below=0.05)
+    close = exact < 0.05
+    np.testing.assert_allclose(got[close], exact[close])
+    assert (got >= exact - 1e-12).all()
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLES))
+def test_auto_shot_on_real_samples_fits_and_keeps_clear(shared_data, name):
+    scan_set = read(shared_data / name)
+    site = shots.site_from_scan_set(scan_set)
+    assert shots.classify(site) == SAMPLES[name]
+    path = shots.auto_shot(site)
+    assert shots.check_clearance(path, site).ok
+    assert cp.outside_fraction(path, site.frame()) == 0.0
+    # saved and read back, the shot is the same
+    again = cp.parse_path(json.loads(cp.path_to_json(path)))
+    np.testing.assert_allclose(cp.sample_path(again).locations, cp.sample_path(path).locations, atol=1e-5)
+    # the scan's centre is in front of the camera at every frame
+    s = cp.sample_path(path)
+    from addon.core.rotation import quaternions_to_matrices
+    view = -quaternions_to_matrices(s.rotations)[:, :, 2]
+    to_centre = site.centre - s.locations
+    assert ((view * to_centre).sum(1) > 0).all()
+
+
+def test_other_sites_paths_are_flagged_outside():
+    theatre_path = cp.read_path(__import__("pathlib").Path(__file__).parents[2] / "camera_paths" / "aisle_walk.json")
+    bunny_box = cp.SiteFrame(np.array([-0.1, 0.0, -0.1]), np.array([0.1, 0.2, 0.1]))
+    assert cp.outside_fraction(theatre_path, bunny_box) == 1.0
