@@ -12,6 +12,7 @@ import numpy as np
 import bpy
 
 from ..mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
+from ..scan_objects import get_offset, set_scan_properties
 from .options import CAMERA_PATHS_DIR, FilmError, FilmOptions
 from .scene import scene_offset
 
@@ -121,8 +122,7 @@ def mesh_scans(scan_set, name: str, target_ratio: float = 0.25, progress=print):
     rec = reconstruct(scan_set, target_ratio, name=name, progress=progress)
     positions, triangles, attrs = rec.positions, rec.triangles, rec.attributes
     scene = bpy.context.scene
-    has_offset = scene.get("scanreel_offset") is not None or any(
-        o.get("scanreel_offset") is not None for o in scene.objects)
+    has_offset = get_offset(scene) is not None or any(get_offset(o) is not None for o in scene.objects)
     # One offset for the whole scene: the camera path is shifted by a single vector.
     offset = scene_offset(scene) if has_offset else np.asarray(recentre_offset(positions), np.float64)
     point_attributes = {}
@@ -133,8 +133,7 @@ def mesh_scans(scan_set, name: str, target_ratio: float = 0.25, progress=print):
     with DataTransaction() as tx:
         mesh = tx.add(new_mesh(f"{name} mesh", positions - offset, triangles, point_attributes))
         obj = new_object(f"{name} mesh", mesh, tx=tx)
-        obj["scanreel_offset"] = [float(v) for v in offset]
-        obj["scanreel_source"] = str(scan_set.source)
+        set_scan_properties(obj, scan_set, None, offset)
     return obj
 
 

@@ -14,6 +14,7 @@ import bpy
 from ...core import camera_path as cpath
 from .. import camera_bridge
 from ..mesh_bridge import DataTransaction
+from ..scan_objects import get_offset
 from .look import add_lights, setup_color_management, setup_mesh, setup_points, setup_world
 from .options import FilmError, FilmOptions
 from .render_settings import _fps_pair, configure_render
@@ -40,11 +41,10 @@ def film_objects(scene) -> tuple[list, list]:
 def scene_offset(scene) -> np.ndarray:
     """The common-frame offset of the scene's scan objects (zeros if none has one)."""
     for obj in scene.objects:
-        off = obj.get("scanreel_offset")
-        if off is not None:
-            return np.asarray(list(off), np.float64)
-    off = scene.get("scanreel_offset")
-    return np.zeros(3) if off is None else np.asarray(list(off), np.float64)
+        offset = get_offset(obj)
+        if offset is not None:
+            return offset
+    return get_offset(scene, np.zeros(3))
 
 
 def scene_bounds(objects) -> tuple[np.ndarray, np.ndarray]:
