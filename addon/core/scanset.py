@@ -76,6 +76,11 @@ class ScanSet:
         Path of the file that was read (for messages and custom properties).
     metadata : dict
         Format-specific extras that are worth keeping (units, CRS text, header fields).
+    triangles : (m, 3) int32 or None
+        Faces when the file is a mesh (a PLY with a ``face`` element), indices into ``positions``.
+    point_attributes : dict[str, (n,) ndarray]
+        Other per-point values worth keeping as attributes (LAS ``classification``,
+        ``return_number``), aligned with ``positions``.
     """
 
     positions: np.ndarray
@@ -85,6 +90,8 @@ class ScanSet:
     scans: list[Scan] = field(default_factory=list)
     source: str = ""
     metadata: dict = field(default_factory=dict)
+    triangles: np.ndarray | None = None
+    point_attributes: dict = field(default_factory=dict)
 
     @property
     def n_points(self) -> int:
@@ -99,6 +106,16 @@ class ScanSet:
             values = getattr(self, name)
             if values is not None and len(values) != n:
                 raise ValueError(f"{self.source}: {name} has {len(values)} rows for {n} points")
+        for name, values in self.point_attributes.items():
+            if len(values) != n:
+                raise ValueError(f"{self.source}: attribute {name!r} has {len(values)} rows for "
+                                 f"{n} points")
+        if self.triangles is not None:
+            t = self.triangles
+            if t.ndim != 2 or t.shape[1] != 3:
+                raise ValueError(f"{self.source}: triangles must be (m, 3), got {t.shape}")
+            if len(t) and (t.min() < 0 or t.max() >= n):
+                raise ValueError(f"{self.source}: a face refers to a vertex that does not exist")
         cursor = 0
         for scan in self.scans:
             if scan.start != cursor or scan.stop < scan.start:
@@ -111,7 +128,10 @@ class ScanSet:
             raise ValueError(f"{self.source}: stations cover {cursor} of {n} points")
 
     def subset(self, keep: np.ndarray) -> "ScanSet":
-        """A new scan set with only the points where ``keep`` (n,) bool is True, stations kept."""
+        """A new scan set with only the points where ``keep`` (n,) bool is True, stations kept.
+
+        Faces keep only the triangles whose three corners all stay, renumbered.
+        """
         keep = np.asarray(keep, dtype=bool)
         scans = []
         cursor = 0
@@ -123,14 +143,20 @@ class ScanSet:
                               scan.grid_shape, grid_index))
             cursor += count
         pick = lambda a: None if a is None else a[keep]  # noqa: E731
+        triangles = None
+        if self.triangles is not None:
+            new_index = np.cumsum(keep, dtype=np.int64) - 1
+            whole = keep[self.triangles].all(axis=1)
+            triangles = new_index[self.triangles[whole]].astype(np.int32)
         return ScanSet(self.positions[keep], pick(self.colors), pick(self.intensity),
-                       pick(self.normals), scans, self.source, dict(self.metadata))
+                       pick(self.normals), scans, self.source, dict(self.metadata), triangles,
+                       {k: v[keep] for k, v in self.point_attributes.items()})
 
 
 def concatenate(scan_sets: list[ScanSet], source: str = "") -> ScanSet:
     """Join several scan sets (e.g. the files of a Stanford ``.conf``) into one.
 
-    Colour, intensity or normals survive only if every part has them.
+    Colour, intensity, normals, faces and each point attribute survive only if every part has them.
     """
     if not scan_sets:
         raise ValueError("concatenate needs at least one scan set")
@@ -147,8 +173,14 @@ def concatenate(scan_sets: list[ScanSet], source: str = "") -> ScanSet:
             scans.append(Scan(scan.name, scan.pose, scan.origin, scan.start + offset,
                               scan.stop + offset, scan.grid_shape, scan.grid_index))
         offset += part.n_points
+    triangles = None
+    if all(s.triangles is not None for s in scan_sets):
+        starts = np.cumsum([0] + [s.n_points for s in scan_sets[:-1]])
+        triangles = np.concatenate([s.triangles + np.int32(k) for s, k in zip(scan_sets, starts)])
+    names = set.intersection(*(set(s.point_attributes) for s in scan_sets))
+    attributes = {k: np.concatenate([s.point_attributes[k] for s in scan_sets]) for k in sorted(names)}
     return ScanSet(positions, join("colors"), join("intensity"), join("normals"), scans,
-                   source or scan_sets[0].source, {})
+                   source or scan_sets[0].source, {}, triangles, attributes)
 
 
 def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:

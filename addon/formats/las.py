@@ -4,8 +4,13 @@ Coordinates come out scaled (``X * scale + offset``) in float64. RGB is 16-bit b
 standard, but many writers store 8-bit values in those fields (Autzen does): if no channel
 exceeds 255 the values are taken as 8-bit, otherwise the top byte is used. Intensity is 16-bit by
 the standard, 8-bit in practice for many sensors: scaled by 255 or 65535 the same way. The whole
-file is one :class:`Scan` (aerial and mobile data have no stations). Units may be feet: the WKT
-of the CRS, when present, is kept in ``metadata["crs_wkt"]``.
+file is one :class:`Scan` (aerial and mobile data have no stations).
+
+Units may be feet (Autzen is in international feet, state plane data often in US survey feet):
+the coordinate system is read from the WKT VLR or, failing that, the GeoTIFF keys
+(:mod:`.georef`), and by default x, y, z are converted to metres, Blender's unit. The WKT and EPSG
+code are kept in the metadata so an export can write them back. Classification and return number
+become point attributes (``classification``, ``return_number``).
 
 Reference: ASPRS LAS Specification 1.4 R15.
 """
@@ -18,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.scanset import Scan, ScanSet
+from . import georef
 from .errors import ScanFormatError
 
 CHUNK_POINTS = 2_000_000
@@ -107,15 +113,26 @@ def _grown(array, rows):
     return out
 
 
-def read_las(path, *, progress=None, **_ignored) -> ScanSet:
+def read_las(path, *, progress=None, convert_units=True, **_ignored) -> ScanSet:
     """Read a LAS or LAZ file.
+
+    Parameters
+    ----------
+    path : str or Path
+    progress : callable(float), optional
+    convert_units : bool
+        Scale coordinates from the file's linear units (feet, US survey feet) to metres when its
+        coordinate system names them. False keeps file units.
 
     Returns
     -------
     ScanSet
-        ``positions`` (n, 3) float64, ``colors`` (n, 3) uint8 for point formats with RGB,
-        ``intensity`` (n,) float32 0..1, one :class:`Scan` with identity pose.
-        ``metadata`` holds ``point_format``, ``version``, ``color_bits`` and ``crs_wkt``.
+        ``positions`` (n, 3) float64 (metres when converted), ``colors`` (n, 3) uint8 for point
+        formats with RGB, ``intensity`` (n,) float32 0..1, one :class:`Scan` with identity pose,
+        ``point_attributes`` ``classification`` and ``return_number`` (n,) uint8.
+        ``metadata`` holds ``point_format``, ``version``, ``color_bits``, ``crs_wkt``,
+        ``crs_epsg``, ``horizontal_unit``/``vertical_unit`` ((name, metres) or None),
+        ``unit_scale`` (metres per file unit along x, y, z) and ``converted_to_metres``.
 
     Raises
     ------
@@ -144,6 +161,8 @@ def read_las(path, *, progress=None, **_ignored) -> ScanSet:
         positions = np.empty((capacity, 3), np.float64)
         raw_rgb = np.empty((capacity, 3), np.uint16) if has_rgb else None
         raw_intensity = np.empty(capacity, np.uint16)
+        classification = np.empty(capacity, np.uint8)
+        return_number = np.empty(capacity, np.uint8)
         cursor = 0
         try:
             for chunk in reader.chunk_iterator(CHUNK_POINTS):
@@ -155,10 +174,14 @@ def read_las(path, *, progress=None, **_ignored) -> ScanSet:
                     positions = _grown(positions, capacity)
                     raw_intensity = _grown(raw_intensity, capacity)
                     raw_rgb = _grown(raw_rgb, capacity) if has_rgb else None
+                    classification = _grown(classification, capacity)
+                    return_number = _grown(return_number, capacity)
                 positions[cursor:cursor + k, 0] = chunk.x
                 positions[cursor:cursor + k, 1] = chunk.y
                 positions[cursor:cursor + k, 2] = chunk.z
                 raw_intensity[cursor:cursor + k] = chunk.intensity
+                classification[cursor:cursor + k] = chunk.classification
+                return_number[cursor:cursor + k] = chunk.return_number
                 if has_rgb:
                     raw_rgb[cursor:cursor + k, 0] = chunk.red
                     raw_rgb[cursor:cursor + k, 1] = chunk.green
@@ -172,18 +195,18 @@ def read_las(path, *, progress=None, **_ignored) -> ScanSet:
             raise ScanFormatError(path, f"cannot decode point {cursor} ({exc})") from None
         if cursor < n:
             raise ScanFormatError(path, f"truncated: header says {n} points, the file holds {cursor}")
-        wkt = None
-        for vlr in list(header.vlrs) + list(getattr(reader, "evlrs", None) or []):
-            if getattr(vlr, "record_id", None) == 2112 and hasattr(vlr, "string"):
-                wkt = vlr.string
+        cs = coordinate_system(path, list(header.vlrs) + list(getattr(reader, "evlrs", None) or []))
         metadata = {"format": "LAZ" if path.lower().endswith(".laz") else "LAS",
                     "point_format": header.point_format.id, "version": str(header.version),
-                    "crs_wkt": wkt, "scales": np.asarray(header.scales).tolist(),
+                    "scales": np.asarray(header.scales).tolist(),
                     "offsets": np.asarray(header.offsets).tolist()}
+        metadata.update(cs.as_metadata())
         if warnings:
             metadata["warnings"] = warnings
     if not np.isfinite(positions).all():
         raise ScanFormatError(path, "non-finite coordinates")
+    metadata["converted_to_metres"] = bool(convert_units) and georef.convert_to_metres(positions, cs)
+    metadata["unit_scale"] = georef.unit_scale(cs) if metadata["converted_to_metres"] else (1.0, 1.0, 1.0)
     colors = None
     if has_rgb:
         if n == 0 or raw_rgb.max() <= 255:
@@ -195,6 +218,33 @@ def read_las(path, *, progress=None, **_ignored) -> ScanSet:
     top = 255.0 if n == 0 or raw_intensity.max() <= 255 else 65535.0
     intensity = (raw_intensity / np.float32(top)).astype(np.float32)
     scan = Scan(Path(path).stem, np.eye(4), np.zeros(3), 0, n)
-    scan_set = ScanSet(positions, colors, intensity, None, [scan], path, metadata)
+    scan_set = ScanSet(positions, colors, intensity, None, [scan], path, metadata,
+                       point_attributes={"classification": classification[:n],
+                                         "return_number": return_number[:n]})
     scan_set.validate()
     return scan_set
+
+
+def coordinate_system(path, vlrs) -> georef.CoordinateSystem:
+    """The file's coordinate system: the WKT VLR (2112) if any, else the GeoTIFF keys (34735).
+
+    A WKT that cannot be parsed is kept as text with unknown units rather than failing the read.
+    """
+    wkt = None
+    keys, doubles = None, ()
+    for vlr in vlrs:
+        record = getattr(vlr, "record_id", None)
+        if record == 2112 and getattr(vlr, "string", None):
+            wkt = vlr.string
+        elif record == 34735 and hasattr(vlr, "geo_keys"):
+            keys = {k.id: k.value_offset for k in vlr.geo_keys if k.id}
+        elif record == 34736 and hasattr(vlr, "doubles"):
+            doubles = [float(getattr(d, "value", d)) for d in vlr.doubles]
+    if wkt:
+        try:
+            return georef.from_wkt(wkt)
+        except ValueError:
+            return georef.CoordinateSystem(wkt=wkt.strip().rstrip("\x00"))
+    if keys:
+        return georef.from_geokeys(keys, doubles)
+    return georef.CoordinateSystem()

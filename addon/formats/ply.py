@@ -1,11 +1,13 @@
 """PLY point clouds (ASCII, binary little and big endian) and Stanford ``.conf`` range-scan sets.
 
 The ``vertex`` element gives the points: ``x y z``, colour (``red green blue`` or ``r g b`` /
-``diffuse_*``), ``intensity`` (or ``scalar_intensity``) and normals ``nx ny nz``. Other
-elements are skipped, except the Stanford ``range_grid`` (one list of 0 or 1 vertex index per
+``diffuse_*``), ``intensity`` (or ``scalar_intensity``) and normals ``nx ny nz``. A ``face``
+element (``vertex_indices`` lists) makes the file a mesh: its polygons come back as triangles
+(fanned from each polygon's first corner). Other elements are skipped, except the Stanford ``range_grid`` (one list of 0 or 1 vertex index per
 range-image pixel, row-major with ``obj_info num_cols`` cells per row), which becomes the scan's
 grid. Binary vertices are read in one ``np.fromfile`` with a structured dtype; list elements are
-walked by a small numba kernel.
+walked by a small numba kernel. ``comment crs_wkt <WKT>`` / ``comment crs_epsg <code>`` header
+lines (which :func:`write_ply` writes for georeferenced scans) are read back into the metadata.
 
 A Stanford ``.conf`` lists ``bmesh <file> tx ty tz qx qy qz qw`` per scan. As verified in
 ``shared/data/stanford-bunny-range/SOURCE.md``, the registration is
@@ -24,6 +26,7 @@ from numba import njit
 
 from ..core.rotation import quaternion_to_matrix, xyzw_to_wxyz
 from ..core.scanset import Scan, ScanSet, concatenate
+from . import georef
 from .atomic import atomic_open
 from .errors import ScanFormatError
 from .ptx import _intensity_to_unit, check_finite
@@ -40,6 +43,7 @@ PLY_TYPES = {
 COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
 INTENSITY_NAMES = ("intensity", "scalar_intensity", "scalar_Intensity", "reflectance")
 NORMAL_NAMES = ("nx", "ny", "nz")
+FACE_LIST_NAMES = ("vertex_indices", "vertex_index")
 MAX_HEADER_BYTES = 1 << 20
 
 
@@ -54,7 +58,8 @@ class _Element:
 
 
 def _read_header(path):
-    """Parse the header. Returns (format, elements, obj_info dict, byte offset of the body, lines)."""
+    """Parse the header. Returns (format, elements, obj_info dict, byte offset of the body, lines,
+    {comment key: text} for ``comment crs_wkt`` / ``comment crs_epsg`` lines)."""
     with open(path, "rb") as f:
         head = f.read(MAX_HEADER_BYTES)
     if not head:
@@ -72,8 +77,11 @@ def _read_header(path):
     fmt = None
     elements = []
     obj_info = {}
+    comments = {}
     for number, raw in enumerate(lines, 1):
         words = raw.split()
+        if len(words) >= 3 and words[0] == "comment" and words[1] in ("crs_wkt", "crs_epsg"):
+            comments[words[1]] = raw.split(None, 2)[2].strip()
         if not words or words[0] in ("ply", "comment", "end_header"):
             continue
         key = words[0]
@@ -108,7 +116,7 @@ def _read_header(path):
             raise ScanFormatError(path, f"unknown header keyword {key!r}", line=number)
     if fmt is None:
         raise ScanFormatError(path, "PLY header has no 'format' line")
-    return fmt, elements, obj_info, body, len(lines)
+    return fmt, elements, obj_info, body, len(lines), comments
 
 
 @njit(cache=True)
@@ -192,7 +200,7 @@ def _pick(names, available):
     return None
 
 
-def read_ply(path, *, pose=None, name=None, **_ignored) -> ScanSet:
+def read_ply(path, *, pose=None, name=None, convert_units=True, **_ignored) -> ScanSet:
     """Read the vertices of a PLY file as one scan.
 
     Parameters
@@ -202,14 +210,16 @@ def read_ply(path, *, pose=None, name=None, **_ignored) -> ScanSet:
         Scan -> common frame; the positions are registered with it (identity by default).
     name : str, optional
         Station name (default: the file stem).
+    convert_units : bool
+        When a ``comment crs_wkt`` names feet, scale the coordinates to metres (as for LAS).
 
     Returns
     -------
     ScanSet
         One :class:`Scan`; ``grid_shape``/``grid_index`` set when the file has a Stanford
         ``range_grid``; ``colors`` (n, 3) uint8, ``intensity`` (n,) float32 0..1 and ``normals``
-        (n, 3) float32 when the vertex element has them. Other vertex properties are kept in
-        ``metadata["extra"]`` (name -> (n,) array).
+        (n, 3) float32 when the vertex element has them; ``triangles`` (m, 3) int32 when the file
+        has faces. Other vertex properties are kept in ``metadata["extra"]`` (name -> (n,) array).
 
     Raises
     ------
@@ -218,7 +228,7 @@ def read_ply(path, *, pose=None, name=None, **_ignored) -> ScanSet:
         match (truncated), non-numeric or non-finite values.
     """
     path = str(path)
-    fmt, elements, obj_info, body, header_lines = _read_header(path)
+    fmt, elements, obj_info, body, header_lines, comments = _read_header(path)
     names = [e.name for e in elements]
     if "vertex" not in names:
         raise ScanFormatError(path, "PLY has no 'vertex' element")
@@ -232,10 +242,17 @@ def read_ply(path, *, pose=None, name=None, **_ignored) -> ScanSet:
             raise ScanFormatError(path, f"vertex element has no '{axis}' property", line=vertex.line)
     grid_cells = None
     if fmt == "ascii":
-        columns, grid_cells = _read_ascii_body(path, elements, body, header_lines)
+        columns, grid_cells, faces = _read_ascii_body(path, elements, body, header_lines)
     else:
-        columns, grid_cells = _read_binary_body(path, elements, body, fmt)
+        columns, grid_cells, faces = _read_binary_body(path, elements, body, fmt)
     n = vertex.count
+    triangles = None
+    if faces is not None:
+        triangles = _fan_triangles(*faces)
+        if len(triangles) and (triangles.min() < 0 or triangles.max() >= n):
+            raise ScanFormatError(path, f"a face refers to a vertex that does not exist "
+                                  f"(the file has {n} vertices)",
+                                  line=elements[[e.name for e in elements].index("face")].line)
     positions = np.column_stack([columns["x"], columns["y"], columns["z"]]).astype(np.float64)
     check_finite(path, positions, "vertex")
     color_names = _pick(COLOR_NAMES, props)
@@ -279,9 +296,33 @@ def read_ply(path, *, pose=None, name=None, **_ignored) -> ScanSet:
         if normals is not None:
             normals = (normals @ pose[:3, :3].T.astype(np.float32)).astype(np.float32)
     scan = Scan(name or Path(path).stem, pose, pose[:3, 3].copy(), 0, n, grid_shape, grid_index)
-    scan_set = ScanSet(positions, colors, intensity, normals, [scan], path, metadata)
+    if comments.get("crs_wkt") or comments.get("crs_epsg"):
+        cs = georef.CoordinateSystem()
+        if comments.get("crs_wkt"):
+            try:
+                cs = georef.from_wkt(comments["crs_wkt"])
+            except ValueError:
+                cs = georef.CoordinateSystem(wkt=comments["crs_wkt"])
+        if comments.get("crs_epsg", "").isdigit():
+            cs.epsg = int(comments["crs_epsg"])
+        metadata.update(cs.as_metadata())
+        metadata["converted_to_metres"] = bool(convert_units) and georef.convert_to_metres(positions, cs)
+        metadata["unit_scale"] = georef.unit_scale(cs) if metadata["converted_to_metres"] \
+            else (1.0, 1.0, 1.0)
+    scan_set = ScanSet(positions, colors, intensity, normals, [scan], path, metadata, triangles)
     scan_set.validate()
     return scan_set
+
+
+def _fan_triangles(lengths, values):
+    """(m, 3) int32 triangles of polygons given as ``lengths`` (k,) and their corners ``values``
+    (sum(lengths),), each polygon fanned from its first corner; polygons of < 3 corners dropped."""
+    lengths = np.asarray(lengths, np.int64)
+    starts = np.cumsum(lengths) - lengths
+    n_tris = np.maximum(lengths - 2, 0)
+    first = np.repeat(starts, n_tris)
+    k = np.arange(len(first)) - np.repeat(np.cumsum(n_tris) - n_tris, n_tris) + 1
+    return np.column_stack([values[first], values[first + k], values[first + k + 1]]).astype(np.int32)
 
 
 def _read_binary_body(path, elements, body, fmt):
@@ -289,6 +330,7 @@ def _read_binary_body(path, elements, body, fmt):
     data_size = Path(path).stat().st_size - body
     columns = None
     grid = None
+    faces = None
     pos = 0
     buf = None
     with open(path, "rb") as f:
@@ -321,21 +363,48 @@ def _read_binary_body(path, elements, body, fmt):
             target = -1
             if element.name == "range_grid":
                 target = int(np.flatnonzero(kinds)[0])
-            # per-item offsets are only needed for the range grid's list
+            face_list = _face_list(element)
+            if face_list is not None:
+                target = face_list
+            # per-item offsets are only needed for the range grid's and the faces' lists
             walk_items = element.count if target >= 0 else 0
             end, offsets, lengths = _walk_binary(buf, pos, element.count, kinds, sizes, count_sizes,
                                                  target, endian == ">", walk_items)
             if end < 0:
                 raise ScanFormatError(path, f"truncated: element '{element.name}' ({element.count} "
                                       f"items) runs past the end of the file", line=element.line)
-            if target >= 0:
+            if face_list is not None:
+                item = element.properties[target][1][2]
+                faces = (lengths, _gather_lists(buf, offsets, lengths, np.dtype(endian + item)))
+            elif target >= 0:
                 item = element.properties[target][1][2]
                 values = _gather(buf, offsets, lengths, np.dtype(endian + item))
                 grid = (lengths, values)
             pos = end
             if element.name == "vertex":
                 break
-    return columns, grid
+    return columns, grid, faces
+
+
+def _face_list(element):
+    """Index of the face element's corner list property, or None for other elements."""
+    if element.name != "face":
+        return None
+    for j, (name, kind) in enumerate(element.properties):
+        if name in FACE_LIST_NAMES and isinstance(kind, tuple):
+            return j
+    return None
+
+
+def _gather_lists(buf, offsets, lengths, dtype):
+    """All items of variable-length binary lists, (sum(lengths),) int64 in list order."""
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, np.int64)
+    within = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    item_starts = np.repeat(offsets, lengths) + within * dtype.itemsize
+    idx = item_starts[:, None] + np.arange(dtype.itemsize)
+    return buf[idx].copy().view(dtype).ravel().astype(np.int64)
 
 
 def _gather(buf, offsets, lengths, dtype):
@@ -350,6 +419,7 @@ def _gather(buf, offsets, lengths, dtype):
 def _read_ascii_body(path, elements, body, header_lines):
     columns = None
     grid = None
+    faces = None
     line = header_lines
     offset = body
     with open(path, "rb") as f:
@@ -387,6 +457,24 @@ def _read_ascii_body(path, elements, body, header_lines):
             offset = f.tell()
             first_line = line + 1
             line += len(lines)
+            face_list = _face_list(element)
+            if face_list is not None:
+                try:
+                    tokens = np.array(b" ".join(lines).split(), dtype=np.float64)
+                except ValueError:
+                    raise ScanFormatError(path, "non-numeric token in a face", line=first_line) from None
+                kinds, _, _ = _walk_layout(element)
+                end, offsets, lengths = _walk_tokens(tokens, 0, element.count, kinds, face_list)
+                if end < 0:
+                    raise ScanFormatError(path, "face list lengths do not match their tokens",
+                                          line=first_line)
+                total = int(lengths.sum())
+                within = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+                values = tokens[np.repeat(offsets, lengths) + within]
+                if not np.array_equal(values, np.round(values)):
+                    raise ScanFormatError(path, "a face corner is not a whole number", line=first_line)
+                faces = (lengths, values.astype(np.int64))
+                continue
             if element.name != "range_grid":
                 continue
             try:
@@ -403,7 +491,7 @@ def _read_ascii_body(path, elements, body, header_lines):
                 raise ScanFormatError(path, "range_grid cells must hold at most one vertex",
                                       line=first_line)
             grid = (lengths, tokens[offsets[lengths > 0]].astype(np.int64))
-    return columns, grid
+    return columns, grid, faces
 
 
 def read_conf(path, **options) -> ScanSet:
@@ -453,8 +541,9 @@ def write_ply(path, scan_set: ScanSet, offset=None) -> None:
     """Write a scan set as binary little-endian PLY vertices.
 
     Properties: ``double x y z`` (float64, so survey coordinates survive), ``uchar red green
-    blue``, ``float intensity`` and ``float nx ny nz`` when present. Written under a temporary
-    name and renamed when complete.
+    blue``, ``float intensity`` and ``float nx ny nz`` when present; ``metadata["crs_wkt"]`` and
+    ``["crs_epsg"]`` as ``comment crs_wkt`` / ``comment crs_epsg`` header lines. Written under a
+    temporary name and renamed when complete.
 
     Parameters
     ----------
@@ -488,12 +577,18 @@ def write_ply(path, scan_set: ScanSet, offset=None) -> None:
         for k, c in enumerate(NORMAL_NAMES):
             table[c] = scan_set.normals[:, k]
     names = {"<f8": "double", "u1": "uchar", "<f4": "float"}
-    header = ["ply", "format binary_little_endian 1.0", "comment written by ScanReel",
-              f"element vertex {n}"]
+    header = ["ply", "format binary_little_endian 1.0", "comment written by ScanReel"]
+    # The coordinate system travels as comments (PLY has no field for it); read_ply reads them.
+    wkt = scan_set.metadata.get("crs_wkt")
+    if wkt:
+        header.append("comment crs_wkt " + " ".join(str(wkt).split()))
+    if scan_set.metadata.get("crs_epsg"):
+        header.append(f"comment crs_epsg {int(scan_set.metadata['crs_epsg'])}")
+    header.append(f"element vertex {n}")
     header += [f"property {names[t]} {name}" for name, t in fields]
     header.append("end_header")
     with atomic_open(path, "wb") as out:
-        out.write(("\n".join(header) + "\n").encode("ascii"))
+        out.write(("\n".join(header) + "\n").encode("utf-8"))
         table.tofile(out)
 
 

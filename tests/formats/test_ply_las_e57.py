@@ -169,7 +169,8 @@ def test_autzen_las_equals_laz_and_8bit_colour(shared_data):
     # 8-bit values in 16-bit fields: kept as they are, not divided by 257.
     assert las.metadata["color_bits"] == 8
     assert las.colors[:, 0].min() == 40 and las.colors[:, 0].max() == 236
-    assert 636001.7 < las.positions[:, 0].min() < 636001.8
+    # International feet in the file (WKT UNIT["foot",0.3048]), metres after reading.
+    assert 636001.7 * 0.3048 < las.positions[:, 0].min() < 636001.8 * 0.3048
     assert "foot" in las.metadata["crs_wkt"]
     assert 0 <= las.intensity.min() and las.intensity.max() <= 1
     small = read(folder / "1.2-with-color.las")
