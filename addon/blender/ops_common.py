@@ -1,9 +1,25 @@
-"""What the ScanReel operators share: their result reports and the start and end of a modal run.
+"""What the ScanReel operators share: the active-mesh poll, result reports, and the start and end
+of a modal run.
 
 A modal run (Simplify, Render Film from the UI) is a window-manager timer that calls the
 operator's ``modal`` every ``interval`` seconds, a progress bar and a status-bar line; whatever
 way it ends (done, error, Esc) :func:`end_modal` takes all three down again.
 """
+
+
+def poll_active_mesh(cls, context, missing_hint: str = "") -> bool:
+    """Shared ``poll`` of the operators that work on the active mesh object in Object Mode.
+
+    Sets the poll message Blender shows on the greyed-out button (``cls.poll_message_set``).
+    """
+    obj = context.active_object
+    if obj is None or obj.type != 'MESH':
+        cls.poll_message_set("No active mesh object" + (f" ({missing_hint})" if missing_hint else ""))
+        return False
+    if context.mode != 'OBJECT':
+        cls.poll_message_set("Switch to Object Mode first")
+        return False
+    return True
 
 
 def cancelled(op, error) -> set:

@@ -16,8 +16,8 @@ import time
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
-from .ops_common import cancelled, finished
-from .panels import ScanReelSubPanelMixin, poll_active_mesh, settings_operator, split_layout
+from .ops_common import cancelled, finished, poll_active_mesh
+from .panels import ScanReelSubPanelMixin, settings_operator, split_layout
 from .scan_objects import CARRIED, GRID_ATTRIBUTE, STATION_ATTRIBUTE, get_offset, set_offset
 
 PROJECTION_ITEMS = (

@@ -18,8 +18,8 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from .ops_common import begin_modal, cancelled, end_modal, set_status
-from .panels import ScanReelSubPanelMixin, poll_active_mesh, settings_operator, split_layout
+from .ops_common import begin_modal, cancelled, end_modal, poll_active_mesh, set_status
+from .panels import ScanReelSubPanelMixin, settings_operator, split_layout
 
 METHOD_ITEMS = (
     ('QUADRIC', "Quadric", "Garland-Heckbert quadric error with optimal placement and colour "

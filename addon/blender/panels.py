@@ -1,4 +1,4 @@
-"""The "ScanReel" tab of the 3D viewport sidebar: the parent panel and the mixin its sub-panels use.
+"""The "ScanReel" tab of the 3D viewport sidebar: the parent panel and what its sub-panels share.
 
 The sub-panels (Import, Mesh, Simplify, Film) live beside their operators in ``ops_*.py``;
 ``draw()`` methods only lay out properties and operators, they never compute.
@@ -7,21 +7,6 @@ The sub-panels (Import, Mesh, Simplify, Film) live beside their operators in ``o
 import bpy
 
 from .scan_objects import get_offset
-
-
-def poll_active_mesh(cls, context, missing_hint: str = "") -> bool:
-    """Shared ``poll`` of the operators that work on the active mesh object in Object Mode.
-
-    Sets the poll message Blender shows on the greyed-out button (``cls.poll_message_set``).
-    """
-    obj = context.active_object
-    if obj is None or obj.type != 'MESH':
-        cls.poll_message_set("No active mesh object" + (f" ({missing_hint})" if missing_hint else ""))
-        return False
-    if context.mode != 'OBJECT':
-        cls.poll_message_set("Switch to Object Mode first")
-        return False
-    return True
 
 
 class ScanReelPanelMixin:
