@@ -514,7 +514,68 @@ def outside_fraction(cp: CameraPath, site: SiteFrame, grow: float = 2.0) -> floa
 
 # --------------------------------------------------------------------------- rotations
 
-def look_at_quaternions(locations: np.ndarray, targets: np.ndarray, up=WORLD_UP) -> np.ndarray:
+#: A look-at camera's roll (turn about its view axis) faster than this, in degrees per frame,
+#: is a flip, not motion: a camera passing over its target turns its "keep +Y up" right vector
+#: by up to 180 degrees in one frame. Keyed motion stays below it (a steep fast pan: ~25).
+SUDDEN_ROLL_PER_FRAME = 45.0
+#: After a flip the camera rolls back to "+Y up" at this rate, in degrees per frame.
+MAX_ROLL_PER_FRAME = 5.0
+
+
+def _roll_angles(forward, previous, wanted):
+    """Signed angles about ``forward`` from ``previous`` (carried onto the new view plane) to
+    ``wanted``; rows (k, 3). Also returns the carried vectors (unit, or 0 where undefined)."""
+    carried = previous - np.einsum("ij,ij->i", previous, forward)[:, None] * forward
+    norm = np.linalg.norm(carried, axis=1, keepdims=True)
+    carried = np.divide(carried, norm, out=np.zeros_like(carried), where=norm > 1e-9)
+    sin = np.einsum("ij,ij->i", np.cross(carried, wanted), forward)
+    cos = np.einsum("ij,ij->i", carried, wanted)
+    return np.arctan2(sin, cos), carried
+
+
+def _limit_roll(forward, right, frames=None):
+    """Limit how fast ``right`` (k, 3; unit, modified) turns about the view axis.
+
+    Where the wanted "+Y up" right vector turns by more than SUDDEN_ROLL_PER_FRAME per frame
+    step (``frames`` (k,) gives the steps; default 1), the previous right vector is carried
+    onto the new view plane (parallel transport) instead and turned towards the wanted one by
+    at most MAX_ROLL_PER_FRAME per frame until it has caught up. Ordinary shots never reach
+    the threshold and keep their level horizon exactly; over a target the camera turns
+    smoothly instead of flipping. Sequential only from a flip until it has caught up.
+    """
+    k = len(right)
+    if k < 2:
+        return
+    steps = np.ones(k - 1) if frames is None else np.maximum(np.abs(np.diff(
+        np.asarray(frames, np.float64))), 1e-9)
+    limit = np.radians(MAX_ROLL_PER_FRAME) * steps
+    sudden = np.radians(SUDDEN_ROLL_PER_FRAME) * steps
+    angle, _ = _roll_angles(forward[1:], right[:-1], right[1:])
+    i = 1
+    while True:
+        jumps = np.flatnonzero(np.abs(angle[i - 1:]) > sudden[i - 1:])
+        if not len(jumps):
+            return
+        i += int(jumps[0])
+        while i < k:
+            (a,), (carried,) = _roll_angles(forward[i:i + 1], right[i - 1:i], right[i:i + 1])
+            if not carried.any():
+                break
+            if abs(a) <= limit[i - 1]:
+                # caught up: this frame keeps its wanted right; later frames are ordinary again
+                break
+            turn = np.sign(a) * limit[i - 1]
+            f = forward[i]
+            right[i] = carried * np.cos(turn) + np.cross(f, carried) * np.sin(turn)
+            i += 1
+        if i >= k - 1:
+            return
+        angle[i:], _ = _roll_angles(forward[i + 1:], right[i:-1], right[i + 1:])
+        i += 1
+
+
+def look_at_quaternions(locations: np.ndarray, targets: np.ndarray, up=WORLD_UP,
+                        frames=None) -> np.ndarray:
     """Camera rotations that look from ``locations`` at ``targets``, +Y as close to ``up`` as possible.
 
     Parameters
@@ -523,6 +584,10 @@ def look_at_quaternions(locations: np.ndarray, targets: np.ndarray, up=WORLD_UP)
     up : (3,) float64
         World up. Where a view direction is (nearly) parallel to it, the previous frame's
         camera up is used instead, so a camera passing the zenith keeps its roll.
+    frames : (k,) float, optional
+        The frame of each row: after a flip the roll turns by at most
+        :data:`MAX_ROLL_PER_FRAME` degrees per frame (a camera passing over its target turns smoothly instead of flipping 180
+        degrees in one frame; see :data:`SUDDEN_ROLL_PER_FRAME`). Default: consecutive frames.
 
     Returns
     -------
@@ -549,6 +614,7 @@ def look_at_quaternions(locations: np.ndarray, targets: np.ndarray, up=WORLD_UP)
                 right[i] = np.cross(forward[i], [1.0, 0.0, 0.0])
         rn = np.linalg.norm(right, axis=1)
     right /= rn[:, None]
+    _limit_roll(forward, right, frames)
     cam_up = np.cross(right, forward)
     # Columns are the camera axes in world space: +X right, +Y up, +Z backwards.
     matrices = np.stack([right, cam_up, -forward], axis=2)
@@ -658,7 +724,7 @@ def sample_path(cp: CameraPath, frames: np.ndarray | None = None, alpha: float =
 
     if all(k.look_at is not None for k in keys):
         targets = _interpolate(np.array([k.look_at for k in keys]), seg, u, modes, alpha)
-        rotations = look_at_quaternions(locations, targets, cp.up)
+        rotations = look_at_quaternions(locations, targets, cp.up, frames)
         auto_focus = np.linalg.norm(targets - locations, axis=1)
     else:
         # Mixed or rotation keys: turn look-at keys into rotations, then blend quaternions.

@@ -257,15 +257,12 @@ def read_ply(path, *, pose=None, name=None, convert_units=True, **_ignored) -> S
     check_finite(path, positions, "vertex")
     color_names = _pick(COLOR_NAMES, props)
     colors = None
-    if color_names:
-        rgb = np.column_stack([columns[c] for c in color_names])
-        if rgb.dtype.kind == "f" and rgb.size and rgb.max() <= 1.0:
-            rgb = rgb * 255.0
-        elif rgb.dtype.kind in "iu" and rgb.dtype.itemsize > 1 and rgb.size and rgb.max() > 255:
-            rgb = rgb / 257.0
-        colors = np.clip(np.round(rgb), 0, 255).astype(np.uint8)
-    intensity = None
     metadata = {"format": f"PLY {fmt}", "obj_info": obj_info}
+    if color_names:
+        types = dict(vertex.properties)
+        colors = _colors(path, [columns[c] for c in color_names], [types[c] for c in color_names],
+                         header_lines, metadata)
+    intensity = None
     for key in INTENSITY_NAMES:
         if key in props:
             intensity, metadata["intensity_encoding"] = _intensity_to_unit(columns[key])
@@ -323,6 +320,47 @@ def _fan_triangles(lengths, values):
     first = np.repeat(starts, n_tris)
     k = np.arange(len(first)) - np.repeat(np.cumsum(n_tris) - n_tris, n_tris) + 1
     return np.column_stack([values[first], values[first + k], values[first + k + 1]]).astype(np.int32)
+
+
+def _colors(path, channels, codes, header_lines, metadata):
+    """Vertex colours as (n, 3) uint8, scaled by the types the header declares.
+
+    The declared type decides, not the values (ASCII bodies arrive as float64, and a uchar
+    colour of 0 or 1 was scaled as if it were a 0..1 float): integers of one byte are 0..255,
+    wider integers 0..255 or, when any exceeds 255, 0..65535; floats 0..1 or, when any
+    exceeds 1, 0..255. An integer the declared type cannot hold (ASCII only) is an error with
+    its line; float colours outside their range are clamped and ``metadata["warnings"]`` says
+    how many.
+    """
+    rgb = np.column_stack(channels).astype(np.float64)
+    if rgb.size == 0:
+        return rgb.astype(np.uint8)
+    kinds = {np.dtype(c).kind for c in codes}
+    if kinds <= {"i", "u"}:
+        info = [np.iinfo(np.dtype(c)) for c in codes]
+        low = np.array([i.min for i in info], np.float64)
+        high = np.array([i.max for i in info], np.float64)
+        bad = ((rgb < low) | (rgb > high) | (rgb != np.round(rgb))).any(axis=1)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise ScanFormatError(path, f"vertex {row}: colour {rgb[row].tolist()} does not fit the "
+                                  f"declared types {', '.join(codes)}", line=header_lines + row + 1)
+        wide = max(np.dtype(c).itemsize for c in codes) > 1
+        if wide and rgb.max() > 255:
+            rgb = rgb / 257.0
+        elif rgb.min() < 0:
+            metadata.setdefault("warnings", []).append(
+                f"{Path(path).name}: {int((rgb < 0).any(axis=1).sum())} vertices have negative "
+                f"colours, clamped to 0")
+    else:
+        top = 1.0 if rgb.max() <= 1.0 else 255.0
+        outside = ((rgb < 0) | (rgb > top)).any(axis=1)
+        if outside.any():
+            metadata.setdefault("warnings", []).append(
+                f"{Path(path).name}: {int(outside.sum())} vertices have colours outside 0..{top:g}, "
+                f"clamped")
+        rgb = rgb * (255.0 / top)
+    return np.clip(np.round(rgb), 0, 255).astype(np.uint8)
 
 
 def _read_binary_body(path, elements, body, fmt):

@@ -192,7 +192,9 @@ class _Shifted:
 def write_pts(path, scan_set: ScanSet, offset=None) -> None:
     """Write a scan set as one PTS block: ``x y z intensity r g b`` (fields present only).
 
-    Intensity is written in Leica's -2048..2047 integer convention. The file is written beside
+    Intensity is written in Leica's -2048..2047 integer convention, unless every value would
+    be 0 or more (intensities all >= 0.5): then as 0..1 with 7 decimals, since a reader can
+    only tell the conventions apart by their range. The file is written beside
     the target and renamed at the end, so a failure never leaves a half-written file.
 
     Parameters
@@ -210,9 +212,17 @@ def write_pts(path, scan_set: ScanSet, offset=None) -> None:
     columns = [positions]
     decimals = [6, 6, 6]
     if scan_set.intensity is not None:
-        leica = np.round(np.asarray(scan_set.intensity, np.float64) * 4095.0) - 2048.0
-        columns.append(np.clip(leica, -2048, 2047)[:, None])
-        decimals.append(0)
+        unit = np.asarray(scan_set.intensity, np.float64)
+        leica = np.clip(np.round(unit * 4095.0) - 2048.0, -2048, 2047)
+        if len(leica) and leica.min() >= 0:
+            # No value below 0 would read back as unsigned 0..4095 (or 0..255), halving every
+            # intensity: no header says which convention a PTS uses, only the range does.
+            # Written as 0..1 instead, the one range the readers cannot misjudge.
+            columns.append(np.clip(unit, 0.0, 1.0)[:, None])
+            decimals.append(7)
+        else:
+            columns.append(leica[:, None])
+            decimals.append(0)
     if scan_set.colors is not None:
         columns.append(np.asarray(scan_set.colors, np.float64))
         decimals += [0, 0, 0]

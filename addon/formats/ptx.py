@@ -146,6 +146,15 @@ def _read_header(text: NumericText, station: int):
     if not np.allclose(matrix[:3, 3], 0.0, atol=1e-6) or abs(matrix[3, 3] - 1.0) > 1e-6:
         raise ScanFormatError(text.path, f"station {station}: the 4x4 transform must end each row with "
                               f"0 and the last with 1 (row-vector layout)", line=first_line + 6)
+    rotation = matrix[:3, :3]
+    # A singular transform put every point at the origin, a scaled or mirrored one bends the
+    # scan: a scanner pose is a rotation (PTX writers print about 6 decimals, hence 1e-4).
+    error = np.abs(rotation @ rotation.T - np.eye(3)).max()
+    if not error <= 1e-4 or not np.linalg.det(rotation) > 0:
+        kind = "singular" if abs(np.linalg.det(rotation)) < 1e-9 else "not a rotation"
+        raise ScanFormatError(text.path, f"station {station}: the 4x4 transform's 3x3 part is {kind} "
+                              f"(R R^T differs from the identity by {error:.3g}, det "
+                              f"{np.linalg.det(rotation):.3g})", line=first_line + 6)
     pose = np.ascontiguousarray(matrix.T)
     return n_cols, n_rows, block3[0].copy(), block3[1:4].copy(), pose, first_line
 
