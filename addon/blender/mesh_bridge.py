@@ -79,8 +79,10 @@ def new_mesh(name: str, positions: np.ndarray, triangles: np.ndarray | None = No
     positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
     mesh = bpy.data.meshes.new(name)
     try:
-        mesh.vertices.add(len(positions))
-        mesh.attributes["position"].data.foreach_set("vector", positions.ravel())
+        if len(positions):
+            # an empty mesh has no 'position' attribute yet (KeyError: 'position')
+            mesh.vertices.add(len(positions))
+            mesh.attributes["position"].data.foreach_set("vector", positions.ravel())
         if triangles is not None and len(triangles):
             corners = np.ascontiguousarray(triangles, dtype=np.int32).ravel()
             n_tris = len(corners) // 3

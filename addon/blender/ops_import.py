@@ -159,6 +159,8 @@ def create_scan_objects(context, scan_set, name, *, per_station=True, as_points=
     objects : list of bpy.types.Object
         One vertex-only mesh object per station (or one), parented to ``root_empty``.
     """
+    if scan_set.n_points == 0:
+        raise ValueError(f"{scan_set.source or name}: no points to import")
     scene = context.scene
     offset = choose_offset(scene, scan_set.positions)
     collection = collection or scene.collection
@@ -265,6 +267,8 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
             # Read everything first: a bad file cancels before anything is created.
             for k, path in enumerate(paths):
                 scan_sets.append(read(path, progress=progress.within(k), **options))
+                if scan_sets[-1].n_points == 0:
+                    raise ValueError(f"{path}: the file holds no points; nothing was imported")
                 progress.update(k + 1)
             scene = context.scene
             everything = np.concatenate([s.positions for s in scan_sets]) if len(scan_sets) > 1 \

@@ -98,7 +98,27 @@ def read(path, **options):
     scan_set = reader(path, **options)
     if options.get("progress") is not None:
         options["progress"](1.0)
-    return apply_options(scan_set, **filters)
+    kept = apply_options(scan_set, **filters)
+    if kept.n_points == 0 and scan_set.n_points > 0:
+        raise ScanFormatError(path, _emptied_message(scan_set, filters))
+    return kept
+
+
+def _emptied_message(scan_set, filters) -> str:
+    """Why the options left no point: which option, and where the points are (file units)."""
+    import numpy as np
+
+    lo, hi = scan_set.positions.min(axis=0), scan_set.positions.max(axis=0)
+    span = f"the points lie in {np.round(lo, 3).tolist()} .. {np.round(hi, 3).tolist()} (file units)"
+    which = []
+    if filters.get("crop_min") is not None or filters.get("crop_max") is not None:
+        which.append(f"the crop box {list(filters.get('crop_min') or ())} .. "
+                     f"{list(filters.get('crop_max') or ())}")
+    if filters.get("max_range") is not None:
+        which.append(f"the maximum range {filters['max_range']:g} from each scanner")
+    reason = " and ".join(which) or "the subsampling options"
+    return f"{reason} removed all {scan_set.n_points:,} points; {span}"
+
 
 
 def write(path, scan_set, **options):
