@@ -4,16 +4,16 @@ One scan station is a vertex-only mesh object. Its vertices are the common-frame
 minus a round recentring offset (survey coordinates do not survive float32); the offset and the
 station's pose travel in custom properties, the per-point data in point attributes:
 
-=====================  =============  ==========================================================
-custom property        value          meaning
-=====================  =============  ==========================================================
-``scanreel_offset``    3 floats       common frame = Blender world + offset (also on the scene)
-``scanreel_source``    str            the file the points came from
-``scanreel_station``   str            station name (comma-joined for a merged object)
-``scanreel_pose``      16 floats      station pose, row-major (4, 4), local -> common frame
-``scanreel_origin``    3 floats       scanner position in the common frame
-``scanreel_grid_shape``  2 ints       (rows, columns) of a structured scan's range image
-=====================  =============  ==========================================================
+=======================  =========  =========================================================
+custom property          value      meaning
+=======================  =========  =========================================================
+``scanreel_offset``      3 floats   common frame = Blender world + offset (also on the scene)
+``scanreel_source``      str        the file the points came from
+``scanreel_station``     str        station name (comma-joined for a merged object)
+``scanreel_pose``        16 floats  station pose, row-major (4, 4), local -> common frame
+``scanreel_origin``      3 floats   scanner position in the common frame
+``scanreel_grid_shape``  2 ints     (rows, columns) of a structured scan's range image
+=======================  =========  =========================================================
 
 Point attributes: ``Col`` (byte colour), ``intensity`` (float), ``scan_normal`` (vector),
 ``grid_index`` (int, with ``scanreel_grid_shape``), ``station`` (int, merged objects only).
