@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, StringProperty)
-from bpy_extras.io_utils import ExportHelper, ImportHelper
+from bpy_extras.io_utils import ExportHelper, ImportHelper, poll_file_object_drop
 
 from . import scan_objects
 from .mesh_bridge import DataTransaction
@@ -45,8 +45,9 @@ def _import_properties():
     return {
         "per_station": BoolProperty(
             name="One Object per Station", default=True,
-            description="Make one object per scanner station under an empty per file; "
-                        "off merges all stations of a file into one object"),
+            description="Make one object per scanner station, under an empty named after the "
+                        "file when it has several; off merges all stations of a file into one "
+                        "object"),
         "as_points": BoolProperty(
             name="Show as Points", default=False,
             description="Add a Mesh to Points modifier and a material reading Col, so the cloud "
@@ -68,12 +69,19 @@ def _import_properties():
             description="Edge length of the voxel grid (file units)"),
         "use_crop": BoolProperty(
             name="Crop Box", default=False, description="Keep only points inside a box"),
+        # Unset corners are the scan's own (see crop_box); a dropped LAS/LAZ fills them in.
         "crop_min": FloatVectorProperty(
-            name="Crop Min", default=(-1e4, -1e4, -1e4), size=3, subtype='XYZ', unit='LENGTH',
-            description="Lower corner of the crop box (file coordinates)"),
+            name="Crop Min", default=(0.0, 0.0, 0.0), size=3, subtype='XYZ', unit='LENGTH',
+            description="Lower corner of the crop box in the scan's coordinates (after unit "
+                        "conversion); left unset, the scan's own lower corner"),
         "crop_max": FloatVectorProperty(
-            name="Crop Max", default=(1e4, 1e4, 1e4), size=3, subtype='XYZ', unit='LENGTH',
-            description="Upper corner of the crop box (file coordinates)"),
+            name="Crop Max", default=(0.0, 0.0, 0.0), size=3, subtype='XYZ', unit='LENGTH',
+            description="Upper corner of the crop box in the scan's coordinates (after unit "
+                        "conversion); left unset, the scan's own upper corner"),
+        "convert_units": BoolProperty(
+            name="Convert to Metres", default=True,
+            description="Scale LAS/LAZ coordinates in feet or US survey feet (as their coordinate "
+                        "system says) to metres, Blender's unit; off keeps the file's units"),
         "max_range": FloatProperty(
             name="Maximum Range", default=0.0, min=0.0, soft_max=1000.0, subtype='DISTANCE', unit='LENGTH',
             description="Drop points farther than this from their scanner; 0 keeps all"),
@@ -92,9 +100,25 @@ class ImportSettings(bpy.types.PropertyGroup):
     __annotations__ = _import_properties()
 
 
-def read_options(settings) -> dict:
-    """Turn import settings (operator or PropertyGroup) into :func:`addon.formats.read` options."""
+#: readers that take ``convert_units`` (the formats that can name a coordinate system)
+UNIT_AWARE_EXTENSIONS = (".las", ".laz", ".ply")
+
+
+def _is_set(settings, name) -> bool:
+    """Whether the user gave ``name`` (operators keep their properties in ``.properties``)."""
+    holder = getattr(settings, "properties", settings)
+    return holder.is_property_set(name)
+
+
+def read_options(settings, path=None) -> dict:
+    """Turn import settings (operator or PropertyGroup) into :func:`addon.formats.read` options.
+
+    A crop corner never set stays open (the scan's own bounds): infinite in the options.
+    ``convert_units`` goes only to the readers that know units (``path``'s extension).
+    """
     options = {}
+    if path is None or os.path.splitext(path)[1].lower() in UNIT_AWARE_EXTENSIONS:
+        options["convert_units"] = bool(settings.convert_units)
     if settings.subsample == 'EVERY_NTH':
         options["every_nth"] = settings.every_nth
     elif settings.subsample == 'RANDOM':
@@ -103,8 +127,9 @@ def read_options(settings) -> dict:
     elif settings.subsample == 'VOXEL':
         options["voxel_size"] = settings.voxel_size
     if settings.use_crop:
-        options["crop_min"] = tuple(settings.crop_min)
-        options["crop_max"] = tuple(settings.crop_max)
+        inf = float("inf")
+        options["crop_min"] = tuple(settings.crop_min) if _is_set(settings, "crop_min") else (-inf,) * 3
+        options["crop_max"] = tuple(settings.crop_max) if _is_set(settings, "crop_max") else (inf,) * 3
     if settings.max_range > 0:
         options["max_range"] = settings.max_range
     return options
@@ -128,7 +153,8 @@ def choose_offset(scene, positions) -> np.ndarray:
 
 
 def _link(root, objects, collection):
-    collection.objects.link(root)
+    if root is not None:
+        collection.objects.link(root)
     for obj in objects:
         collection.objects.link(obj)
 
@@ -155,9 +181,11 @@ def create_scan_objects(context, scan_set, name, *, per_station=True, as_points=
 
     Returns
     -------
-    root_empty : bpy.types.Object
+    root_empty : bpy.types.Object or None
+        The empty of a several-station scan, None when it makes one object.
     objects : list of bpy.types.Object
-        One vertex-only mesh object per station (or one), parented to ``root_empty``.
+        One vertex-only mesh object per station (or one, named ``name``), parented to
+        ``root_empty``.
     """
     if scan_set.n_points == 0:
         raise ValueError(f"{scan_set.source or name}: no points to import")
@@ -222,6 +250,12 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
     bl_options = {'REGISTER', 'UNDO', 'PRESET'}
 
     __annotations__ = dict(_import_properties())
+    # A crop box belongs to one scan: not remembered for the next import (an unset corner is
+    # the scan's own, and remembered values would count as set).
+    for _corner in ("crop_min", "crop_max"):
+        __annotations__[_corner] = FloatVectorProperty(
+            **{**__annotations__[_corner].keywords, "options": {'SKIP_SAVE'}})
+    del _corner
     __annotations__.update({
         "filter_glob": StringProperty(default=FILTER_GLOB, options={'HIDDEN'}, maxlen=255),
         "files": CollectionProperty(type=bpy.types.OperatorFileListElement,
@@ -239,18 +273,54 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
 
     def invoke(self, context, event):
         self._copy_scene_settings(context)
-        if self.files and self.files[0].name or (self.filepath and os.path.isfile(self.filepath)):
-            # Drag and drop (FileHandler) hands the files over: no browser needed.
-            return self.execute(context)
-        return ImportHelper.invoke(self, context, event)
+        if not self.properties.is_property_set("filepath"):
+            return ImportHelper.invoke(self, context, event)      # File > Import: the browser
+        # Drag and drop (the FileHandler) hands the files over: like glTF, show the options in a
+        # popup. Files that are not scans are left to Blender's own importers.
+        return self.invoke_dropped(context)
+
+    def invoke_dropped(self, context):
+        """Drop path of :meth:`invoke`: sniff the files, hand PLY meshes to Blender's PLY importer,
+        refuse what is no scan, fill the crop box with a LAS/LAZ header's bounds, then popup."""
+        from ..formats import read_bounds, scan_file_problem
+
+        paths = _selected_paths(self)
+        meshes = [p for p in paths if p.lower().endswith(".ply") and scan_file_problem(p)]
+        problems = [scan_file_problem(p) for p in paths if p not in meshes]
+        problems = [m for m in problems if m]
+        if meshes and hasattr(bpy.ops.wm, "ply_import"):
+            directory = os.path.dirname(meshes[0])
+            bpy.ops.wm.ply_import('INVOKE_DEFAULT', directory=directory,
+                                  files=[{"name": os.path.basename(p)} for p in meshes])
+            if len(meshes) == len(paths):
+                return {'CANCELLED'}     # nothing left for ScanReel; Blender's importer has them
+            self._keep_only([p for p in paths if p not in meshes])
+        if problems:
+            return cancelled(self, problems[0])
+        if len(_selected_paths(self)) == 1:
+            bounds = read_bounds(_selected_paths(self)[0], convert_units=self.convert_units)
+            if bounds is not None:
+                if not self.properties.is_property_set("crop_min"):
+                    self.crop_min = bounds[0]
+                if not self.properties.is_property_set("crop_max"):
+                    self.crop_max = bounds[1]
+        return self.invoke_popup(context)
+
+    def _keep_only(self, paths):
+        self.files.clear()
+        for path in paths:
+            self.files.add().name = os.path.basename(path)
 
     def _copy_scene_settings(self, context):
         settings = getattr(getattr(context.scene, "scanreel", None), "imports", None)
         if settings is None:
             return
         for key in IMPORT_OPTION_NAMES:
-            if not self.properties.is_property_set(key):
-                setattr(self, key, getattr(settings, key))
+            if self.properties.is_property_set(key):
+                continue
+            if key in ("crop_min", "crop_max") and not settings.is_property_set(key):
+                continue             # an unset corner stays the scan's own
+            setattr(self, key, getattr(settings, key))
 
     def execute(self, context):
         from ..formats import read
@@ -260,13 +330,12 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
         paths = _selected_paths(self)
         if not paths:
             return cancelled(self, "No file selected")
-        options = read_options(self)
         progress = _Progress(context, 2 * len(paths))
         scan_sets = []
         try:
             # Read everything first: a bad file cancels before anything is created.
             for k, path in enumerate(paths):
-                scan_sets.append(read(path, progress=progress.within(k), **options))
+                scan_sets.append(read(path, progress=progress.within(k), **read_options(self, path)))
                 if scan_sets[-1].n_points == 0:
                     raise ValueError(f"{path}: the file holds no points; nothing was imported")
                 progress.update(k + 1)
@@ -296,7 +365,7 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
         for root, objects in built:
             for obj in objects:
                 obj.select_set(True)
-        context.view_layer.objects.active = built[-1][1][0] if built[-1][1] else built[-1][0]
+        context.view_layer.objects.active = built[-1][1][0]
         n_points = sum(s.n_points for s in scan_sets)
         n_objects = sum(len(objects) for _, objects in built)
         # readers note what they had to decide for the user (e.g. a stale LAS point count)
@@ -352,14 +421,21 @@ class EXPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ExportHelper):
             path = os.path.splitext(path)[0] + "." + self.file_format.lower()
         try:
             scan_set = scan_set_from_objects(_export_mesh_objects(context))
+            scale = scan_set.metadata.get("unit_scale")
+            if path.lower().endswith(".ply") and scale is not None:
+                # Back to the units its coordinate system (written in the header) names.
+                scan_set.positions /= np.asarray(scale, np.float64)
             write(path, scan_set)
         except (ValueError, OSError) as exc:
             return cancelled(self, exc)
+        if path.lower().endswith(".pts") and scan_set.metadata.get("crs_wkt"):
+            self.report({'WARNING'}, "PTS has no place for a coordinate system: written in "
+                                     "metres without it (export PLY to keep it)")
         return finished(self, f"Wrote {scan_set.n_points:,} points to {path}")
 
 
 class IMPORT_SCENE_FH_scanreel_points(bpy.types.FileHandler):
-    """Drop laser scan files on the 3D viewport to import them"""
+    """Drop laser scan files on the 3D viewport or the Outliner to import them"""
 
     bl_idname = "IMPORT_SCENE_FH_scanreel_points"
     bl_label = "Laser Scan"
@@ -368,10 +444,14 @@ class IMPORT_SCENE_FH_scanreel_points(bpy.types.FileHandler):
 
     @classmethod
     def poll_drop(cls, context):
-        return context.area is not None and context.area.type == 'VIEW_3D'
+        # Blender's importers' rule: the 3D viewport, or the Outliner showing the view layer.
+        # The dropped paths are not in the context: .ply/.txt/.csv are sniffed in invoke.
+        return poll_file_object_drop(context)
 
 
 def _draw_options(layout, settings):
+    col = layout.column(heading="Units")
+    col.prop(settings, "convert_units")
     col = layout.column(heading="Objects")
     col.prop(settings, "per_station")
     col.prop(settings, "as_points")

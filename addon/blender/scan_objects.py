@@ -4,19 +4,28 @@ One scan station is a vertex-only mesh object. Its vertices are the common-frame
 minus a round recentring offset (survey coordinates do not survive float32); the offset and the
 station's pose travel in custom properties, the per-point data in point attributes:
 
-=======================  =========  =========================================================
-custom property          value      meaning
-=======================  =========  =========================================================
-``scanreel_offset``      3 floats   common frame = Blender world + offset (also on the scene)
-``scanreel_source``      str        the file the points came from
-``scanreel_station``     str        station name (comma-joined for a merged object)
-``scanreel_pose``        16 floats  station pose, row-major (4, 4), local -> common frame
-``scanreel_origin``      3 floats   scanner position in the common frame
-``scanreel_grid_shape``  2 ints     (rows, columns) of a structured scan's range image
-=======================  =========  =========================================================
+=========================  =========  =======================================================
+custom property            value      meaning
+=========================  =========  =======================================================
+``scanreel_offset``        3 floats   common frame = Blender world + offset (also on the scene)
+``scanreel_source``        str        the file the points came from
+``scanreel_station``       str        station name (comma-joined for a merged object)
+``scanreel_pose``          16 floats  station pose, row-major (4, 4), local -> common frame
+``scanreel_origin``        3 floats   scanner position in the common frame
+``scanreel_grid_shape``    2 ints     (rows, columns) of a structured scan's range image
+``scanreel_crs_wkt``       str        the file's coordinate system as WKT (LAS/LAZ, PLY)
+``scanreel_crs_epsg``      int        its EPSG code, when the file gives one
+``scanreel_unit_scale``    3 floats   metres per file unit (x, y, z) when the import converted
+                                      feet to metres; export divides by it to write file units
+=========================  =========  =======================================================
 
 Point attributes: ``Col`` (byte colour), ``intensity`` (float), ``scan_normal`` (vector),
-``grid_index`` (int, with ``scanreel_grid_shape``), ``station`` (int, merged objects only).
+``grid_index`` (int, with ``scanreel_grid_shape``), ``station`` (int, merged objects only),
+``classification`` and ``return_number`` (int, LAS/LAZ).
+
+A file with one station (or merged into one) becomes one object named after the file; several
+stations become one object each, parented to an empty named after the file. A PLY with faces
+becomes a mesh with those faces.
 
 :func:`build_scan_objects` and :func:`scan_set_from_objects` are the two directions of the
 contract; :func:`add_points_display` shows a scan object as spheres (one shared Geometry Nodes
@@ -37,8 +46,11 @@ STATION = "scanreel_station"
 POSE = "scanreel_pose"
 ORIGIN = "scanreel_origin"
 GRID_SHAPE = "scanreel_grid_shape"
+CRS_WKT = "scanreel_crs_wkt"
+CRS_EPSG = "scanreel_crs_epsg"
+UNIT_SCALE = "scanreel_unit_scale"
 #: what an object made from a scan object (its mesh) keeps of the scan's properties
-CARRIED = (OFFSET, SOURCE, STATION, POSE, ORIGIN)
+CARRIED = (OFFSET, SOURCE, STATION, POSE, ORIGIN, CRS_WKT, CRS_EPSG, UNIT_SCALE)
 
 # point attributes besides mesh_bridge.COLOR_ATTRIBUTE ("Col")
 INTENSITY_ATTRIBUTE = "intensity"
@@ -76,6 +88,13 @@ def set_scan_properties(obj, scan_set, scan, offset) -> None:
     """Write the contract's custom properties of one station (``scan`` None: only offset, source)."""
     set_offset(obj, offset)
     obj[SOURCE] = str(scan_set.source)
+    metadata = scan_set.metadata or {}
+    if metadata.get("crs_wkt"):
+        obj[CRS_WKT] = str(metadata["crs_wkt"])
+    if metadata.get("crs_epsg"):
+        obj[CRS_EPSG] = int(metadata["crs_epsg"])
+    if metadata.get("converted_to_metres"):
+        obj[UNIT_SCALE] = [float(v) for v in metadata["unit_scale"]]
     if scan is None:
         return
     obj[STATION] = scan.name
@@ -127,6 +146,9 @@ def _scan_point_attributes(scan_set, sl, grid_index=None) -> dict:
         attributes[NORMAL_ATTRIBUTE] = np.asarray(scan_set.normals[sl], np.float32)
     if grid_index is not None:
         attributes[GRID_ATTRIBUTE] = np.asarray(grid_index, np.int32)
+    # int32: mesh_bridge would take uint8 arrays for colours
+    for name, values in (scan_set.point_attributes or {}).items():
+        attributes[name] = np.asarray(values[sl], np.int32)
     return attributes
 
 
@@ -156,25 +178,28 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
 
     Returns
     -------
-    root : bpy.types.Object
-        The empty; station objects are parented to it.
+    root : bpy.types.Object or None
+        The empty the station objects are parented to, or None when the scan set makes one
+        object (one station, or ``per_station`` off): that object then carries ``name``.
     objects : list of bpy.types.Object
     """
     from ..formats.filters import estimate_spacing, recentred_float32
 
     offset = np.asarray(offset, np.float64)
-    root = tx.add(bpy.data.objects.new(name, None))
-    root.empty_display_type = 'PLAIN_AXES'
-    set_scan_properties(root, scan_set, None, offset)
     scans = scan_set.scans
     if not scans:
         from ..core.scanset import Scan
         scans = [Scan(name, np.eye(4), np.zeros(3), 0, scan_set.n_points)]
-    objects = []
-    if per_station:
+    root = None
+    if per_station and len(scans) > 1:
+        root = tx.add(bpy.data.objects.new(name, None))
+        root.empty_display_type = 'PLAIN_AXES'
+        set_scan_properties(root, scan_set, None, offset)
         groups = [(scan.name, scan.slice, [scan]) for scan in scans]
     else:
-        groups = [(name + "_points", slice(0, scan_set.n_points), scans)]
+        # One object, named after the file (as Blender's importers name theirs).
+        groups = [(name, slice(0, scan_set.n_points), scans)]
+    objects = []
     for obj_name, sl, members in groups:
         local = recentred_float32(scan_set.positions[sl], offset)
         grid = members[0].grid_index if len(members) == 1 else None
@@ -182,7 +207,9 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
         if len(members) > 1:
             station = np.repeat(np.arange(len(members), dtype=np.int32), [m.n_points for m in members])
             attributes[STATION_ATTRIBUTE] = station
-        mesh = tx.add(mesh_bridge.new_mesh(obj_name, local, None, attributes))
+        # Faces index the whole scan set, so they go on an object that holds all of it.
+        triangles = scan_set.triangles if len(groups) == 1 else None
+        mesh = tx.add(mesh_bridge.new_mesh(obj_name, local, triangles, attributes))
         obj = tx.add(bpy.data.objects.new(obj_name, mesh))
         set_scan_properties(obj, scan_set, members[0], offset)
         if len(members) > 1:
@@ -247,8 +274,16 @@ def scan_set_from_objects(objects, source=None):
     def join(parts):
         return None if any(p is None for p in parts) else np.concatenate(parts)
 
+    # The first object with a coordinate system gives it to the set (an export writes it back).
+    metadata = {}
+    for obj in objects:
+        if obj.get(CRS_WKT) or obj.get(CRS_EPSG):
+            metadata = {"crs_wkt": obj.get(CRS_WKT), "crs_epsg": obj.get(CRS_EPSG)}
+            if obj.get(UNIT_SCALE) is not None:
+                metadata["unit_scale"] = tuple(float(v) for v in obj[UNIT_SCALE])
+            break
     return ScanSet(np.concatenate(positions), join(colors), join(intensities), join(normals), scans,
-                   ",".join(o.name for o in objects) if source is None else source)
+                   ",".join(o.name for o in objects) if source is None else source, metadata)
 
 
 # --------------------------------------------------------------------------------------------

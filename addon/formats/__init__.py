@@ -13,7 +13,7 @@ from .errors import ScanFormatError
 from .filters import apply_options, recentre_offset
 
 __all__ = ["ScanFormatError", "read", "write", "READERS", "WRITERS", "apply_options",
-           "recentre_offset", "supported_extensions"]
+           "recentre_offset", "supported_extensions", "scan_file_problem", "read_bounds"]
 
 #: extension -> (module, function)
 READERS = {
@@ -119,6 +119,80 @@ def _emptied_message(scan_set, filters) -> str:
     reason = " and ".join(which) or "the subsampling options"
     return f"{reason} removed all {scan_set.n_points:,} points; {span}"
 
+
+
+#: extensions that other programs (and Blender's own importers) use for things that are not scans
+AMBIGUOUS_EXTENSIONS = (".ply", ".txt", ".csv")
+
+
+def scan_file_problem(path) -> str | None:
+    """Why ``path`` is not a scan that :func:`read` should take, or None if it looks like one.
+
+    Only ``.ply``, ``.txt`` and ``.csv`` are looked into (their header or first lines, at most
+    64 KiB): a PLY with faces is a mesh (Blender's own PLY importer's file), a text file whose first
+    rows are not 3 or more numbers is not a point list. Every other supported extension is a scan.
+    Used by drag and drop, which must leave other files to Blender's importers.
+    """
+    ext = Path(path).suffix.lower()
+    if ext not in READERS:
+        return f"{Path(path).name}: not a scan file ScanReel reads"
+    if ext not in AMBIGUOUS_EXTENSIONS:
+        return None
+    try:
+        if ext == ".ply":
+            from .ply import _read_header
+            elements = _read_header(str(path))[1]
+            faces = [e for e in elements if e.name == "face" and e.count > 0]
+            return f"{Path(path).name}: a mesh (it has faces), not a scan" if faces else None
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+    except (OSError, ValueError) as exc:
+        return str(exc)
+    import re
+
+    lines = head.decode("latin-1").splitlines()
+    if len(head) == 1 << 16:
+        lines = lines[:-1]                  # the last line may be cut off
+    rows = [r.strip() for r in lines if r.strip() and not r.strip().startswith(("#", "//"))][:6]
+    numeric = [r for r in rows
+               if sum(1 for t in re.split(r"[\s,;]+", r) if _is_number(t)) >= 3
+               and all(_is_number(t) for t in re.split(r"[\s,;]+", r) if t)]
+    # A header line may come first; the other sampled rows must all be numbers.
+    if not numeric or len(numeric) < len(rows) - 1:
+        return f"{Path(path).name}: not a point list (its first lines are not rows of x y z numbers)"
+    return None
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+        return True
+    except ValueError:
+        return False
+
+
+def read_bounds(path, convert_units=True):
+    """The scan's bounding box ``(lo, hi)`` ((3,) float64 each) from the file's header alone, in
+    the units :func:`read` gives, or None where the format keeps no bounds (only LAS/LAZ do)."""
+    if Path(path).suffix.lower() not in (".las", ".laz"):
+        return None
+    try:
+        import laspy
+        import numpy as np
+
+        from . import georef
+        from .las import coordinate_system
+
+        with laspy.open(str(path)) as reader:
+            lo = np.asarray(reader.header.mins, np.float64)
+            hi = np.asarray(reader.header.maxs, np.float64)
+            cs = coordinate_system(str(path), list(reader.header.vlrs))
+    except Exception:  # a bad file is reported by read(), not here
+        return None
+    if convert_units:
+        scale = np.asarray(georef.unit_scale(cs))
+        lo, hi = lo * scale, hi * scale
+    return lo, hi
 
 
 def write(path, scan_set, **options):

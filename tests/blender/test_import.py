@@ -24,10 +24,10 @@ def test_import_tiny_pts(clean_scene, tmp_path):
     path = tmp_path / "tiny.pts"
     path.write_text(PTS)
     assert bpy.ops.import_scene.scanreel_points(filepath=str(path)) == {'FINISHED'}
-    root = bpy.data.objects["tiny"]
-    assert root.type == 'EMPTY'
-    (obj,) = root.children
-    assert obj.type == 'MESH' and len(obj.data.polygons) == 0
+    # One station: one object named after the file, no empty, no "tiny.001".
+    assert scene_objects(bpy) == ["tiny"]
+    obj = bpy.data.objects["tiny"]
+    assert obj.type == 'MESH' and obj.parent is None and len(obj.data.polygons) == 0
     offset = np.array(obj["scanreel_offset"])
     positions = mesh_bridge.mesh_positions(obj.data) + offset
     np.testing.assert_allclose(positions, [[1.5, 2, 3], [10, 20, 30], [4, 5, 6]], atol=1e-6)
@@ -107,7 +107,8 @@ def test_merged_and_subsampled(clean_scene, shared_data):
     bpy = clean_scene
     path = shared_data / "ptx-libptx" / "points.ptx"
     bpy.ops.import_scene.scanreel_points(filepath=str(path), per_station=False, subsample='EVERY_NTH', every_nth=2)
-    (obj,) = bpy.data.objects["points"].children
+    assert scene_objects(bpy) == ["points"]
+    obj = bpy.data.objects["points"]
     assert len(obj.data.vertices) == 337 + 45
     assert "station" in obj.data.attributes
 
@@ -118,7 +119,7 @@ def test_large_coordinates_recentred_and_exported_exactly(clean_scene, tmp_path)
     positions = np.round(np.array([5.0e6, 1.0e7, 250.0]) + rng.uniform(0, 100, (500, 3)), 3)
     (tmp_path / "survey.xyz").write_text("".join("%.3f %.3f %.3f\n" % tuple(p) for p in positions))
     bpy.ops.import_scene.scanreel_points(filepath=str(tmp_path / "survey.xyz"))
-    (obj,) = bpy.data.objects["survey"].children
+    obj = bpy.data.objects["survey"]
     offset = np.array(obj["scanreel_offset"])
     assert offset[0] >= 5e6 and offset[1] >= 1e7
     for name in ("out.ply", "out.pts"):
@@ -134,7 +135,7 @@ def test_export_round_trip_keeps_colour_and_intensity(clean_scene, tmp_path):
     bpy = clean_scene
     (tmp_path / "tiny.pts").write_text(PTS)
     bpy.ops.import_scene.scanreel_points(filepath=str(tmp_path / "tiny.pts"))
-    bpy.context.view_layer.objects.active = bpy.data.objects["tiny"].children[0]
+    bpy.context.view_layer.objects.active = bpy.data.objects["tiny"]
     bpy.ops.export_scene.scanreel_points(filepath=str(tmp_path / "back.ply"))
     a, b = read(tmp_path / "tiny.pts"), read(tmp_path / "back.ply")
     np.testing.assert_allclose(b.positions, a.positions, atol=1e-6)
@@ -177,7 +178,7 @@ def test_points_display_renders_colour(clean_scene, shared_data):
 def test_e57_and_bunny_conf_import(clean_scene, shared_data):
     bpy = clean_scene
     bpy.ops.import_scene.scanreel_points(filepath=str(shared_data / "e57-pump" / "pumpAVisualReferenceImage.e57"))
-    (obj,) = bpy.data.objects["pumpAVisualReferenceImage"].children
+    obj = bpy.data.objects["pumpAVisualReferenceImage"]
     assert len(obj.data.vertices) == 155201
     assert list(obj["scanreel_grid_shape"]) == [1074, 345]
     bpy.ops.import_scene.scanreel_points(filepath=str(shared_data / "stanford-bunny-range" / "bun.conf"))
@@ -186,9 +187,9 @@ def test_e57_and_bunny_conf_import(clean_scene, shared_data):
     assert sum(len(o.data.vertices) for o in stations) == 362272
     assert all(list(o["scanreel_grid_shape"]) == [400, 512] for o in stations)
     bpy.ops.import_scene.scanreel_points(filepath=str(shared_data / "las-autzen" / "autzen_trim.laz"))
-    (las,) = bpy.data.objects["autzen_trim"].children
+    las = bpy.data.objects["autzen_trim"]
     assert len(las.data.vertices) == 110000
-    assert np.all(np.array(las["scanreel_offset"])[:2] > 1e5)  # feet coordinates recentred
+    assert np.all(np.array(las["scanreel_offset"])[:2] > 1e5)  # survey coordinates recentred
 
 
 def test_scene_settings_feed_the_operator(clean_scene, tmp_path):
@@ -198,7 +199,7 @@ def test_scene_settings_feed_the_operator(clean_scene, tmp_path):
     settings.subsample = 'EVERY_NTH'
     settings.every_nth = 2
     bpy.ops.import_scene.scanreel_points(filepath=str(tmp_path / "tiny.pts"), use_scene_settings=True)
-    assert len(bpy.data.objects["tiny"].children[0].data.vertices) == 2
+    assert len(bpy.data.objects["tiny"].data.vertices) == 2
 
 
 def test_menus_and_file_handler_registered(blender):

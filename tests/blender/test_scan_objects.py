@@ -28,7 +28,7 @@ def _build(bpy, scan_set, **kwargs):
     offset = recentre_offset(scan_set.positions)
     with DataTransaction() as tx:
         root, objects = scan_objects.build_scan_objects(scan_set, "scan", tx, offset=offset, **kwargs)
-        for obj in (root, *objects):
+        for obj in ([root] if root is not None else []) + objects:
             bpy.context.scene.collection.objects.link(obj)
     return offset, root, objects
 

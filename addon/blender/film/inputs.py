@@ -57,7 +57,7 @@ def _scan_objects(scan_set, path, progress):
     from ..ops_import import create_scan_objects
 
     root, objects = create_scan_objects(bpy.context, scan_set, Path(path).stem, per_station=True)
-    return [root] + list(objects)
+    return ([root] if root is not None else []) + list(objects)
 
 
 def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float = 0.25) -> list:
