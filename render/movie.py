@@ -25,6 +25,13 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 
+def default_output() -> Path:
+    """``out/film`` in a development checkout; for the installed extension, in the current folder
+    (never inside the extension's own folder, which an update replaces)."""
+    base = ROOT if (ROOT / ".git").exists() else Path.cwd()
+    return base / "out" / "film"
+
+
 def script_args(argv=None) -> list[str]:
     """The script's own arguments: after ``--``, or all of them in module mode."""
     argv = list(sys.argv if argv is None else argv)
@@ -88,11 +95,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resolution", type=_resolution, metavar="WxH")
     p.add_argument("--samples", type=_positive_int, metavar="N", help="render samples per pixel")
     p.add_argument("--engine", type=str.upper, choices=("CYCLES", "EEVEE", "WORKBENCH"), default="CYCLES",
-                   help="CYCLES (default, CPU), EEVEE, or WORKBENCH for quick previews")
+                   help="CYCLES (default), EEVEE, or WORKBENCH for quick previews")
+    p.add_argument("--device", type=str.upper, default="AUTO",
+                   choices=("AUTO", "CPU", "GPU", "OPTIX", "CUDA", "HIP", "METAL", "ONEAPI"),
+                   help="Cycles device: AUTO (default) uses the GPU backend set in Blender's preferences, "
+                        "else the first of OptiX, CUDA, HIP, Metal, oneAPI with a device, else the CPU; "
+                        "GPU insists on one; or name the backend")
     p.add_argument("--denoise", action=argparse.BooleanOptionalAction, default=None,
                    help="OpenImageDenoise on the CPU (Cycles)")
-    p.add_argument("--output", "-o", type=Path, default=ROOT / "out" / "film", metavar="DIR",
-                   help="output folder; each shot goes to DIR/<path name>/ (default out/film)")
+    p.add_argument("--output", "-o", type=Path, default=default_output(), metavar="DIR",
+                   help="output folder; each shot goes to DIR/<path name>/ (default out/film in the "
+                        "repository, or in the current folder for the installed extension)")
     p.add_argument("--format", type=str.lower, choices=("png", "exr", "mp4"), default="png",
                    help="png frames, multilayer exr frames (beauty, depth, normal, camera matrices), "
                         "or mp4 (png frames, then an H.264 movie)")
@@ -124,7 +137,7 @@ def options_from_args(args):
     quality = args.quality or ("preview" if not args.input and not args.path else "film")
     resolution, samples, denoise, bounces, step = QUALITY[quality]
     return FilmOptions(
-        engine=args.engine, samples=args.samples or samples, resolution=args.resolution or resolution,
+        engine=args.engine, device=args.device, samples=args.samples or samples, resolution=args.resolution or resolution,
         denoise=denoise if args.denoise is None else args.denoise, output=args.output,
         format=args.format, mode=args.mode or ("mesh" if not args.input else "both"),
         frames=args.frames, exposure=args.exposure, environment=args.environment,

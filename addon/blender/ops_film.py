@@ -22,6 +22,24 @@ FORMAT_ITEMS = (
     ('EXR', "Multilayer EXR", "Beauty, depth and normal passes with camera matrices in the header"),
     ('MP4', "MP4 Movie", "PNG frames, then an H.264 movie through FFMPEG"),
 )
+DEVICE_ITEMS = (
+    ('AUTO', "Automatic", "The GPU backend set in Preferences > System, else the first of OptiX, CUDA, "
+                          "HIP, Metal, oneAPI with a device, else the CPU"),
+    ('CPU', "CPU", "Render on the CPU"),
+    ('GPU', "GPU", "Render on a GPU (an error without one)"),
+    ('OPTIX', "OptiX", "NVIDIA RTX (OptiX)"),
+    ('CUDA', "CUDA", "NVIDIA (CUDA)"),
+    ('HIP', "HIP", "AMD (HIP)"),
+    ('METAL', "Metal", "Apple (Metal)"),
+    ('ONEAPI', "oneAPI", "Intel (oneAPI)"),
+)
+SHOT_ITEMS = (
+    ('AUTO', "Automatic", "Pick the shot from the data: walkthrough, turntable, flyover or orbit"),
+    ('ORBIT', "Orbit", "Round the scan's centre, the whole scan in frame"),
+    ('TURNTABLE', "Turntable", "A full turn at a low angle round an object"),
+    ('WALKTHROUGH', "Walkthrough", "From scanner station to scanner station"),
+    ('FLYOVER', "Flyover", "A forward flight over aerial or terrain data"),
+)
 MODE_ITEMS = (
     ('POINTS', "Points", "Render scan points as point clouds"),
     ('MESH', "Mesh", "Render meshes only"),
@@ -36,6 +54,16 @@ class FilmSettings(bpy.types.PropertyGroup):
                                 default="", subtype='FILE_PATH')
     engine: EnumProperty(name="Engine", description="Render engine for the film", items=ENGINE_ITEMS,
                          default='CYCLES')
+    device: EnumProperty(name="Device", description="Cycles render device", items=DEVICE_ITEMS,
+                         default='AUTO')
+    shot: EnumProperty(name="Shot", description="Camera path that Frame Scan generates", items=SHOT_ITEMS,
+                       default='AUTO')
+    use_frame_range: BoolProperty(name="Frame Range", description="Render only the frames from Start "
+                                  "to End of the path", default=False)
+    frame_start: IntProperty(name="Start", description="First frame to render", default=1, min=-1048574,
+                             max=1048574)
+    frame_end: IntProperty(name="End", description="Last frame to render", default=250, min=-1048574,
+                           max=1048574)
     samples: IntProperty(name="Samples", description="Samples per pixel", default=64, min=1, max=65536,
                          soft_max=1024)
     resolution_x: IntProperty(name="Width", description="Frame width in pixels", default=1280, min=4,
@@ -71,12 +99,14 @@ def options_from_settings(settings, scene):
 
     env = bpy.path.abspath(settings.environment) if settings.environment else None
     return FilmOptions(
-        engine=settings.engine, samples=settings.samples,
+        engine=settings.engine, device=settings.device, samples=settings.samples,
         resolution=(settings.resolution_x, settings.resolution_y), denoise=settings.denoise,
-        output=Path(bpy.path.abspath(settings.output)), format=settings.file_format.lower(),
+        output=Path(bpy.path.abspath(settings.output)) if settings.output else Path(),
+        format=settings.file_format.lower(),
         mode=settings.mode.lower(), exposure=settings.exposure, environment=Path(env) if env else None,
         sun_strength=settings.sun_strength, area_lights=settings.area_lights,
-        area_power=settings.area_power, point_radius=settings.point_radius or None)
+        area_power=settings.area_power, point_radius=settings.point_radius or None,
+        frames=(settings.frame_start, settings.frame_end) if settings.use_frame_range else None)
 
 
 def _active_camera(context):
@@ -112,7 +142,80 @@ class OBJECT_OT_scanreel_camera_path_load(bpy.types.Operator, ImportHelper):
         except ValueError as exc:
             return cancelled(self, exc)
         scene.scanreel.film.camera_path = self.filepath
+        warning = path_fit_warning(scene, path)
+        if warning:
+            self.report({'WARNING'}, warning)
         return finished(self, f"{cam.name}: {len(samples.frames)} frames from {path.name or self.filepath}")
+
+
+def path_fit_warning(scene, path) -> str:
+    """A warning when most of ``path`` lies away from the scene's scan (written for another site),
+    or comes too close to it; "" when it fits or the scene has no scan."""
+    from ..core import camera_path as cpath
+    from ..core import shots
+    from . import film
+
+    points, meshes = film.film_objects(scene)
+    if not points and not meshes:
+        return ""
+    frame = film.scene_site_frame(scene)
+    resolved = film.resolve_for_scene(scene, path)
+    out = cpath.outside_fraction(resolved, frame)
+    if out > 0:
+        return (f"{path.name or 'camera path'}: the camera is far outside the scan's bounds in "
+                f"{100 * out:.0f} % of the frames (a path for another site?); try Frame Scan")
+    report = shots.check_clearance(resolved, film.scene_site(scene))
+    return "" if report.ok else report.message(path.name or "camera path")
+
+
+class OBJECT_OT_scanreel_frame_scan(bpy.types.Operator):
+    """Generate a camera path that frames the active scan (or every scan object): walkthrough, turntable, flyover or orbit, saved as JSON"""
+
+    bl_idname = "object.scanreel_frame_scan"
+    bl_label = "Frame Scan"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context):
+        from . import film
+
+        points, meshes = film.film_objects(context.scene)
+        if not points and not meshes:
+            cls.poll_message_set("Import a scan first")
+            return False
+        return True
+
+    def execute(self, context):
+        from pathlib import Path
+
+        from ..core import shots
+        from ..formats.camera_path_file import write_path
+        from . import film
+        from .mesh_bridge import DataTransaction
+
+        scene = context.scene
+        settings = scene.scanreel.film
+        obj = context.active_object
+        points, meshes = film.film_objects(scene)
+        objects = [obj] if obj is not None and obj in points + meshes else None
+        try:
+            site = film.scene_site(scene, objects)
+            path = shots.make_shot(settings.shot.lower(), site, fps=scene.render.fps / scene.render.fps_base)
+            file = film.user_folder(scene, "camera_paths") / f"{path.name.lower().replace(' ', '_')}.json"
+            write_path(path, file)
+            with DataTransaction() as tx:
+                cam = _active_camera(context) or scene.camera or film.ensure_camera(scene, tx=tx)
+                samples = film.apply_path(scene, cam, path)
+                cam.data.clip_start = shots.near_clip(site.diagonal)
+                cam.data.clip_end = max(100.0, 3 * site.diagonal)
+        except (ValueError, OSError) as exc:
+            return cancelled(self, exc)
+        settings.camera_path = str(file)
+        report = shots.check_clearance(path, site)
+        if not report.ok:
+            self.report({'WARNING'}, report.message(path.name))
+        return finished(self, f"{path.name} for a {shots.classify(site)} scan: {len(samples.frames)} frames "
+                              f"on {cam.name}, saved to {file}")
 
 
 class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
@@ -212,6 +315,7 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
         scene = context.scene
         settings = scene.scanreel.film
         options = options_from_settings(settings, scene)
+        options.output = film.output_folder(settings.output)
         options.validate()
         if settings.camera_path:
             path = cpath.read_path(bpy.path.abspath(settings.camera_path))
@@ -225,6 +329,7 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
         """Synchronous: scripts and background mode (where modal operators never run)."""
         from . import film
 
+        saved = film.save_render_settings(context.scene)
         try:
             path, options, out_dir, _ = self._plan(context)
             wm = context.window_manager
@@ -236,27 +341,39 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
                 wm.progress_end()
         except ValueError as exc:
             return cancelled(self, exc)
+        finally:
+            film.restore_render_settings(context.scene, saved)   # the user's settings come back
         return finished(self, f"{len(report.rendered)} frames rendered, {len(report.skipped)} skipped "
                               f"into {options.output}")
 
     def invoke(self, context, event):
         """From the UI: one frame per timer tick, so the progress bar moves and Esc can stop it."""
+        from . import film
+
         if bpy.app.background:
             return self.execute(context)
+        self._saved = film.save_render_settings(context.scene)
         try:
             self._path, self._options, self._out_dir, frames = self._plan(context)
         except ValueError as exc:
+            film.restore_render_settings(context.scene, self._saved)
             return cancelled(self, exc)
         self._todo = list(frames)
         self._n_frames = len(frames)
         self._rendered = []
         return begin_modal(self, context, 0.05, max(1, self._n_frames))
 
+    def _end(self, context):
+        from . import film
+
+        end_modal(self, context)
+        film.restore_render_settings(context.scene, self._saved)
+
     def modal(self, context, event):
         from . import film
 
         if event.type == 'ESC':
-            end_modal(self, context)
+            self._end(context)
             self.report({'WARNING'}, f"film stopped: {len(self._rendered)} frames rendered, "
                                      f"{len(self._todo)} left (Render Film again resumes)")
             return {'CANCELLED'}
@@ -274,9 +391,9 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
                 return {'RUNNING_MODAL'}
             film.finish_shot(self._path, self._options, self._out_dir, bool(self._rendered), progress=print)
         except ValueError as exc:
-            end_modal(self, context)
+            self._end(context)
             return cancelled(self, exc)
-        end_modal(self, context)
+        self._end(context)
         return finished(self, f"{len(self._rendered)} frames rendered, "
                               f"{self._n_frames - len(self._rendered)} skipped into {self._out_dir}")
 
@@ -292,8 +409,13 @@ class VIEW3D_PT_scanreel_film(ScanReelSubPanelMixin, bpy.types.Panel):
         row = col.row(align=True)
         row.operator("object.scanreel_camera_path_load", text="Load Path", icon='IMPORT')
         row.operator("object.scanreel_camera_path_export", text="Export", icon='EXPORT')
+        row = col.row(align=True)
+        row.prop(settings, "shot", text="")
+        row.operator("object.scanreel_frame_scan", icon='VIEW_CAMERA')
         col = layout.column()
         col.prop(settings, "engine")
+        if settings.engine == 'CYCLES':
+            col.prop(settings, "device")
         col.prop(settings, "samples")
         sub = col.column(align=True)
         sub.prop(settings, "resolution_x", text="Resolution X")
@@ -310,9 +432,15 @@ class VIEW3D_PT_scanreel_film(ScanReelSubPanelMixin, bpy.types.Panel):
         col = layout.column()
         col.prop(settings, "file_format")
         col.prop(settings, "output")
+        col.prop(settings, "use_frame_range")
+        sub = col.column(align=True)
+        sub.active = settings.use_frame_range
+        sub.prop(settings, "frame_start")
+        sub.prop(settings, "frame_end", text="End")
         layout.operator("render.scanreel_film_setup", icon='SCENE')
         layout.operator("render.scanreel_film_render", icon='RENDER_ANIMATION')
 
 
-classes = (FilmSettings, OBJECT_OT_scanreel_camera_path_load, OBJECT_OT_scanreel_camera_path_export,
+classes = (FilmSettings, OBJECT_OT_scanreel_camera_path_load, OBJECT_OT_scanreel_frame_scan,
+           OBJECT_OT_scanreel_camera_path_export,
            RENDER_OT_scanreel_film_setup, RENDER_OT_scanreel_film_render, VIEW3D_PT_scanreel_film)

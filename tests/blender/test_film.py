@@ -293,9 +293,10 @@ def test_film_panel_draws_settings_and_operators(blender):
     bpy.types.VIEW3D_PT_scanreel_film.draw(types.SimpleNamespace(layout=Rec()), bpy.context)
     ops = {a[0] for name, a, k in calls if name == "operator"}
     assert ops == {"object.scanreel_camera_path_load", "object.scanreel_camera_path_export",
-                   "render.scanreel_film_setup", "render.scanreel_film_render"}
+                   "object.scanreel_frame_scan", "render.scanreel_film_setup", "render.scanreel_film_render"}
     props = {a[1] for name, a, k in calls if name == "prop"}
-    assert {"camera_path", "engine", "samples", "file_format", "mode", "environment"} <= props
+    assert {"camera_path", "engine", "device", "samples", "file_format", "mode", "environment", "shot",
+            "use_frame_range", "frame_start", "frame_end"} <= props
 
 
 def test_setup_operator_needs_a_path(clean_scene):
@@ -340,7 +341,9 @@ def test_render_operator_modal_renders_a_frame_per_tick_and_stops_on_esc(clean_s
 
     class FakeOperator:
         _timer = None
+        _saved = []
         _plan = op_class._plan
+        _end = op_class._end
 
         def report(self, kind, text):
             messages.append((kind, text))

@@ -28,18 +28,20 @@ state. One module per concern, each name re-exported here (``film.run_film``, ..
 * :mod:`.run` -- one shot per camera path, and :func:`run_film`, the whole film.
 """
 
-from .options import (CAMERA_PATHS_DIR, ENGINES, EXR_MAGIC, FORMATS, FRAME_EXT, MODES, PNG_MAGIC,
+from .options import (CAMERA_PATHS_DIR, DEVICES, GPU_BACKENDS, ENGINES, EXR_MAGIC, FORMATS, FRAME_EXT, MODES, PNG_MAGIC,
                       QUALITY, REPO_ROOT, FilmError, FilmOptions)
 from .look import (_has_attribute, _new_tree, _sun_direction, add_lights, scan_material,
                    setup_color_management, setup_mesh, setup_points, setup_world)
-from .render_settings import _fps_pair, configure_render, engine_id
+from .render_settings import (_fps_pair, available_backends, choose_backend, configure_render,
+                              cycles_preferences, device_description, engine_id, restore_render_settings,
+                              save_render_settings, select_cycles_device)
 from .scene import (FilmScene, apply_path, build_film_scene, ensure_camera, estimate_point_spacing,
                     film_objects, is_point_object, point_radius, resolve_for_scene, scene_bounds,
                     scene_offset, scene_site, scene_site_frame)
 from .frames import (FilmReport, FrameClaim, _fmt_time, _lock, _remove_partials, frame_path,
                      is_complete, render_frames)
-from .outputs import (contact_sheet, encode_mp4, exr_camera_matrices, load_frame_pixels, save_png,
-                      write_exr_header, write_json)
+from .outputs import (contact_sheet, encode_mp4, extension_folder, extension_package, exr_camera_matrices,
+                      load_frame_pixels, output_folder, save_png, user_folder, write_exr_header, write_json)
 from .inputs import (MESH_IMPORTERS, _import_with_blender, _ply_has_faces, _scan_objects,
                      build_demo_scene, camera_path_files, load_inputs, mesh_scans)
 from .run import (FilmResult, _encode_whole_film, film_metadata, finish_shot, is_generated, prepare_paths,

@@ -12,7 +12,7 @@ import numpy as np
 import bpy
 
 from ..mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
-from ..scan_objects import get_offset, set_scan_properties
+from ..scan_objects import SOURCE, get_offset, set_scan_properties
 from .options import CAMERA_PATHS_DIR, FilmError, FilmOptions
 from .scene import scene_offset
 
@@ -95,6 +95,8 @@ def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float
         t0 = time.perf_counter()
         if ext in MESH_IMPORTERS or (ext == ".ply" and _ply_has_faces(p)):
             made = _import_with_blender(p, "ply" if ext == ".ply" else "mesh")
+            for obj in made:
+                obj[SOURCE] = str(p)          # a film object (film_objects), like imported scans
             objects.extend(made)
             progress(f"imported mesh {p.name}: {len(made)} object(s) ({time.perf_counter() - t0:.1f} s)")
             continue

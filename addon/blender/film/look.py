@@ -16,6 +16,9 @@ from ..mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
 from ..scan_objects import add_points_display
 from .options import FilmError, FilmOptions
 
+WORLD_NAME = "ScanReel World"
+LIGHT_TAG = "scanreel_light"              # custom property on the lights the film adds
+
 # --------------------------------------------------------------------------- materials
 
 def _new_tree(idblock):
@@ -110,10 +113,15 @@ def _sun_direction(elevation, azimuth):
 
 
 def setup_world(scene, options: FilmOptions, tx: DataTransaction | None = None):
-    """World lighting: the environment map if given, else a Hosek-Wilkie sky matching the sun."""
-    world = bpy.data.worlds.new("ScanReel World")
-    if tx is not None:
-        tx.add(world)
+    """World lighting: the environment map if given, else a Hosek-Wilkie sky matching the sun.
+
+    Reuses the file's "ScanReel World" (its nodes are rebuilt), so a second setup adds nothing.
+    """
+    world = bpy.data.worlds.get(WORLD_NAME)
+    if world is None:
+        world = bpy.data.worlds.new(WORLD_NAME)
+        if tx is not None:
+            tx.add(world)
     nt = _new_tree(world)
     nodes, links = nt.nodes, nt.links
     for n in list(nodes):
@@ -148,14 +156,32 @@ def setup_world(scene, options: FilmOptions, tx: DataTransaction | None = None):
     return world
 
 
+def remove_film_lights() -> int:
+    """Remove the lights an earlier setup made (objects tagged ``scanreel_light``, and their light
+    data when nothing else uses it), so their names are free again; returns how many."""
+    gone = 0
+    for obj in [o for o in bpy.data.objects if o.get(LIGHT_TAG)]:
+        data = obj.data
+        bpy.data.objects.remove(obj)
+        if data is not None and data.users == 0:
+            bpy.data.lights.remove(data)
+        gone += 1
+    return gone
+
+
 def add_lights(scene, bounds, options: FilmOptions, collection, tx: DataTransaction | None = None):
-    """A sun (when its strength > 0) and rectangle area lights just under the top of ``bounds``."""
+    """A sun (when its strength > 0) and rectangle area lights just under the top of ``bounds``.
+
+    The lights of an earlier setup are replaced, not added to (no ``ScanReel Sun.001``).
+    """
+    remove_film_lights()
     lights = []
     if options.sun_strength > 0:
         sun = bpy.data.lights.new("ScanReel Sun", 'SUN')
         sun.energy = options.sun_strength
         sun.angle = math.radians(0.53)
         obj = bpy.data.objects.new("ScanReel Sun", sun)
+        obj[LIGHT_TAG] = True
         for idb in (sun, obj):
             tx and tx.add(idb)
         d = _sun_direction(options.sun_elevation, options.sun_azimuth)
@@ -182,6 +208,7 @@ def add_lights(scene, bounds, options: FilmOptions, collection, tx: DataTransact
             light.size, light.size_y = float(sx), float(sy)
             light.energy = float(options.area_power * sx * sy)
             obj = bpy.data.objects.new(light.name, light)
+            obj[LIGHT_TAG] = True
             for idb in (light, obj):
                 tx and tx.add(idb)
             obj.location = centre            # area lights point down (-Z) by default

@@ -11,6 +11,8 @@ CAMERA_PATHS_DIR = REPO_ROOT / "camera_paths"
 ENGINES = ("CYCLES", "EEVEE", "WORKBENCH")
 FORMATS = ("png", "exr", "mp4")
 MODES = ("points", "mesh", "both")
+GPU_BACKENDS = ("OPTIX", "CUDA", "HIP", "METAL", "ONEAPI")       # Cycles' order of preference
+DEVICES = ("AUTO", "CPU", "GPU") + GPU_BACKENDS
 FRAME_EXT = {"png": ".png", "exr": ".exr", "mp4": ".png"}
 QUALITY = {
     # resolution, samples, denoise, max light bounces, frame step
@@ -31,6 +33,7 @@ class FilmOptions:
     """Everything a film render needs, as plain values (the Film panel and movie.py fill it)."""
 
     engine: str = "CYCLES"
+    device: str = "AUTO"                       # Cycles: AUTO, CPU, GPU or a backend (DEVICES)
     samples: int = 64
     resolution: tuple[int, int] = (1280, 720)
     denoise: bool = False
@@ -57,6 +60,8 @@ class FilmOptions:
     def validate(self) -> None:
         if self.engine not in ENGINES:
             raise FilmError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        if str(self.device).upper() not in DEVICES:
+            raise FilmError(f"device must be one of {', '.join(DEVICES)}, got {self.device!r}")
         if self.format not in FORMATS:
             raise FilmError(f"format must be one of {', '.join(FORMATS)}, got {self.format!r}")
         if self.mode not in MODES:

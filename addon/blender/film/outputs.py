@@ -202,3 +202,53 @@ def encode_mp4(frame_paths, out_path: Path, fps: float = 24.0) -> Path:
 
 def write_json(path: Path, doc: dict) -> None:
     write_text(path, json.dumps(doc, indent=1))
+
+
+# --------------------------------------------------------------------------- where outputs go
+
+def extension_package() -> str | None:
+    """The extension's package name (``bl_ext.<repo>.<id>``) when running installed, else None."""
+    head, sep, _ = __package__.partition(".addon.")
+    return head if sep and head.startswith("bl_ext.") else None
+
+
+def extension_folder() -> Path:
+    """The folder the add-on's code lives in (the extension folder once installed)."""
+    return Path(__file__).resolve().parents[3]
+
+
+def user_folder(scene, sub: str) -> Path:
+    """A folder for files the add-on makes (generated camera paths, ...): next to the saved
+    .blend, else the extension's user folder (``bpy.utils.extension_path_user``), else the user
+    cache; never inside the extension itself. Created when missing."""
+    if bpy.data.filepath:
+        folder = Path(bpy.path.abspath("//" + sub))
+    elif extension_package():
+        folder = Path(bpy.utils.extension_path_user(extension_package(), path=sub, create=True))
+    else:
+        from ...formats.demo_scan import user_cache_dir
+        folder = user_cache_dir() / sub
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def output_folder(setting: str) -> Path:
+    """The film's output folder from the Film panel's setting.
+
+    Raises
+    ------
+    FilmError
+        For a path relative to the .blend (``//film``) while the file is unsaved (it would land
+        in whatever folder Blender was started from), and for a folder inside the installed
+        extension (an update deletes it).
+    """
+    if not setting:
+        raise FilmError("choose an Output folder for the film")
+    if setting.startswith("//") and not bpy.data.filepath:
+        raise FilmError(f"Output {setting!r} is relative to the .blend file, which is not saved yet: "
+                        "save the file or choose an absolute Output folder")
+    folder = Path(bpy.path.abspath(setting)).resolve()
+    if extension_package() and folder.is_relative_to(extension_folder()):
+        raise FilmError(f"Output {folder} is inside the ScanReel extension's own folder, which an "
+                        "update replaces: choose another folder")
+    return folder

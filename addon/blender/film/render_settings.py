@@ -7,7 +7,100 @@ import math
 
 import bpy
 
-from .options import FilmOptions
+from .options import DEVICES, GPU_BACKENDS, FilmError, FilmOptions
+
+# --------------------------------------------------------------------------- Cycles device
+
+def choose_backend(request: str, configured: str, available: dict) -> str | None:
+    """The Cycles GPU backend to render with, or None for the CPU.
+
+    Parameters
+    ----------
+    request : one of :data:`DEVICES`
+        ``AUTO``: the backend set in Blender's preferences (System > Cycles Render Devices) when
+        it has a device, else the first of OptiX, CUDA, HIP, Metal, oneAPI that has one, else
+        the CPU. ``GPU``: the same, but an error without a GPU. ``CPU``. Or a backend by name.
+    configured : str
+        The preferences' ``compute_device_type`` (``NONE`` when the user set none).
+    available : dict backend -> int
+        Number of (non-CPU) devices Cycles finds for each backend.
+    """
+    request = request.upper()
+    if request not in DEVICES:
+        raise FilmError(f"device must be one of {', '.join(DEVICES)}, got {request!r}")
+    if request == "CPU":
+        return None
+    if request in GPU_BACKENDS:
+        if not available.get(request):
+            found = [b for b in GPU_BACKENDS if available.get(b)]
+            raise FilmError(f"no {request} device found" + (f" (found: {', '.join(found)})" if found
+                                                             else "; this machine has no Cycles GPU"))
+        return request
+    if configured in GPU_BACKENDS and available.get(configured):
+        return configured
+    for backend in GPU_BACKENDS:
+        if available.get(backend):
+            return backend
+    if request == "GPU":
+        raise FilmError("no Cycles GPU device found (OptiX, CUDA, HIP, Metal or oneAPI); use --device cpu")
+    return None
+
+
+def cycles_preferences():
+    """The Cycles add-on preferences (compute device type and devices), or None."""
+    addon = bpy.context.preferences.addons.get("cycles")
+    return None if addon is None else addon.preferences
+
+
+def available_backends(prefs) -> dict:
+    """backend -> number of its non-CPU devices (asks Cycles to look for devices first)."""
+    if prefs is None:
+        return {}
+    try:
+        prefs.refresh_devices()
+    except (AttributeError, RuntimeError):
+        pass
+    counts = {}
+    for backend in GPU_BACKENDS:
+        try:
+            devices = prefs.get_devices_for_type(backend)
+        except (TypeError, ValueError, RuntimeError):
+            devices = []
+        counts[backend] = sum(1 for d in devices if d.type != 'CPU')
+    return counts
+
+
+def select_cycles_device(scene, request: str = "AUTO") -> str | None:
+    """Point Cycles at the device :func:`choose_backend` picks; returns the backend or None (CPU).
+
+    For a GPU backend the preferences' device type is set to it and, when the user enabled
+    none of its devices, all of them are enabled (what Blender's own GPU render needs).
+    """
+    prefs = cycles_preferences()
+    configured = getattr(prefs, "compute_device_type", "NONE") if prefs is not None else "NONE"
+    backend = choose_backend(request, configured, available_backends(prefs) if request.upper() != "CPU" else {})
+    if backend is None:
+        scene.cycles.device = 'CPU'
+        return None
+    if prefs.compute_device_type != backend:
+        prefs.compute_device_type = backend
+    devices = [d for d in prefs.get_devices_for_type(backend) if d.type != 'CPU']
+    if not any(d.use for d in devices):
+        for d in devices:
+            d.use = True
+    scene.cycles.device = 'GPU'
+    return backend
+
+
+def device_description(scene) -> str:
+    """What Cycles renders on, for logs: ``CPU`` or ``OPTIX (NVIDIA H100 ...)``."""
+    if scene.render.engine != 'CYCLES' or scene.cycles.device != 'GPU':
+        return "CPU"
+    prefs = cycles_preferences()
+    backend = prefs.compute_device_type
+    names = [d.name for d in prefs.get_devices_for_type(backend) if d.use and d.type != 'CPU']
+    return f"{backend} ({', '.join(names)})"
+
 
 # --------------------------------------------------------------------------- render settings
 
@@ -39,7 +132,7 @@ def configure_render(scene, options: FilmOptions, fps: float = 24.0) -> None:
         r.use_persistent_data = True        # keep the BVH between frames: only the camera moves
     if options.engine == "CYCLES":
         c = scene.cycles
-        c.device = 'CPU'
+        backend = select_cycles_device(scene, options.device)
         c.samples = options.samples
         # Adaptive sampling's filter passes cost more than they save at low sample counts.
         c.use_adaptive_sampling = options.samples >= 64
@@ -55,7 +148,7 @@ def configure_render(scene, options: FilmOptions, fps: float = 24.0) -> None:
         if options.denoise:
             c.denoiser = 'OPENIMAGEDENOISE'
             if hasattr(c, "denoising_use_gpu"):
-                c.denoising_use_gpu = False
+                c.denoising_use_gpu = backend is not None
     elif options.engine == "EEVEE":
         scene.eevee.taa_render_samples = options.samples
     else:
@@ -89,3 +182,56 @@ def _fps_pair(fps: float) -> tuple[int, float]:
     if abs(fps - whole) < 1e-6:
         return int(whole), 1.0
     return int(math.ceil(fps)), math.ceil(fps) / fps
+
+
+# --------------------------------------------------------------------------- restoring
+
+_SAVED = {
+    "render": ("engine", "resolution_x", "resolution_y", "resolution_percentage", "pixel_aspect_x",
+               "pixel_aspect_y", "fps", "fps_base", "use_stamp", "use_file_extension", "use_overwrite",
+               "use_placeholder", "film_transparent", "use_motion_blur", "use_persistent_data", "filepath"),
+    "render.image_settings": ("media_type", "file_format", "color_mode", "color_depth", "compression",
+                              "exr_codec"),
+    "cycles": ("device", "samples", "use_adaptive_sampling", "seed", "use_animated_seed", "max_bounces",
+               "diffuse_bounces", "glossy_bounces", "transmission_bounces", "transparent_max_bounces",
+               "caustics_reflective", "caustics_refractive", "use_denoising", "denoiser",
+               "denoising_use_gpu"),
+    "eevee": ("taa_render_samples",),
+    "display": ("render_aa",),
+    "display.shading": ("light", "color_type"),
+    "view_layers[0]": ("use_pass_z", "use_pass_normal"),
+}
+
+
+def _owner(scene, dotted):
+    obj = scene
+    for part in dotted.split("."):
+        if part.endswith("[0]"):
+            obj = getattr(obj, part[:-3])[0]
+        else:
+            obj = getattr(obj, part, None)
+        if obj is None:
+            return None
+    return obj
+
+
+def save_render_settings(scene) -> list:
+    """The render settings :func:`configure_render` changes, as [(owner path, name, value)]."""
+    saved = []
+    for dotted, names in _SAVED.items():
+        owner = _owner(scene, dotted)
+        for name in names if owner is not None else ():
+            if hasattr(owner, name):
+                saved.append((dotted, name, getattr(owner, name)))
+    return saved
+
+
+def restore_render_settings(scene, saved) -> None:
+    """Put back what :func:`save_render_settings` saved (file format first: it decides which
+    colour depths and codecs exist)."""
+    for dotted, name, value in saved:
+        owner = _owner(scene, dotted)
+        try:
+            setattr(owner, name, value)
+        except (TypeError, AttributeError, ValueError):
+            pass                              # an option the other format does not have

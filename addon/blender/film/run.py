@@ -16,7 +16,7 @@ from .inputs import build_demo_scene, camera_path_files, load_inputs
 from .options import FilmError, FilmOptions
 from .outputs import contact_sheet, encode_mp4, write_json
 from .scene import apply_path, build_film_scene, resolve_for_scene, scene_site
-from .render_settings import configure_render
+from .render_settings import configure_render, device_description
 
 # --------------------------------------------------------------------------- one shot
 
@@ -173,6 +173,7 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
             film_scene = build_film_scene(scene, path, options)
             progress(f"scene: {film_scene.n_points_objects} point object(s), {film_scene.n_mesh_objects} "
                      f"mesh object(s), {len(film_scene.lights)} light(s), {options.engine} "
+                     f"on {device_description(scene)} "
                      f"{options.resolution[0]}x{options.resolution[1]} {options.samples} spp "
                      f"({time.perf_counter() - t0:.2f} s)")
         else:

@@ -27,10 +27,21 @@ def is_point_object(obj) -> bool:
                                         and len(obj.data.vertices) > 0)
 
 
+def is_scanreel_object(obj) -> bool:
+    """Made by ScanReel (an imported scan, its mesh, or a mesh the film loaded): it carries the
+    scan-object contract's ``scanreel_source`` or ``scanreel_offset``."""
+    from ..scan_objects import OFFSET, SOURCE
+
+    return obj.get(SOURCE) is not None or obj.get(OFFSET) is not None
+
+
 def film_objects(scene) -> tuple[list, list]:
-    """(point objects, mesh objects) of the scene."""
+    """(point objects, mesh objects) the film shows: ScanReel's own objects when the scene has
+    any (the user's other meshes are left alone), else every point and mesh object."""
+    candidates = [o for o in scene.objects if o.type in ('MESH', 'POINTCLOUD')]
+    ours = [o for o in candidates if is_scanreel_object(o)]
     points, meshes = [], []
-    for obj in scene.objects:
+    for obj in ours or candidates:
         if is_point_object(obj):
             points.append(obj)
         elif obj.type == 'MESH' and len(obj.data.polygons):
@@ -243,6 +254,14 @@ def apply_path(scene, cam_obj, path: cpath.CameraPath, offset=None) -> cpath.Cam
     return samples
 
 
+def _hidden_by_user(obj) -> bool:
+    """Hidden in the viewport (H, or Triangulate's Hide Scan) or disabled in viewports."""
+    try:
+        return bool(obj.hide_get() or obj.hide_viewport)
+    except RuntimeError:                  # not in the view layer
+        return bool(obj.hide_viewport)
+
+
 def build_film_scene(scene, path: cpath.CameraPath, options: FilmOptions) -> FilmScene:
     """Dress the scene for a film: materials, points, lights, world, camera, render settings.
 
@@ -260,18 +279,20 @@ def build_film_scene(scene, path: cpath.CameraPath, options: FilmOptions) -> Fil
         raise FilmError("--mode mesh: the scene has no mesh objects")
     visible = []
     with DataTransaction() as tx:
-        for obj in points:
-            show = options.mode in ("points", "both")
+        for obj, show in [(o, options.mode in ("points", "both")) for o in points] + \
+                         [(o, options.mode in ("mesh", "both")) for o in meshes]:
+            if _hidden_by_user(obj):
+                continue                  # e.g. the scan Triangulate hid: it stays hidden
             obj.hide_render = not show
-            if show:
+            if not show:
+                continue
+            if obj in points:
                 setup_points(obj, point_radius(obj, options), tx)
-                visible.append(obj)
-        for obj in meshes:
-            show = options.mode in ("mesh", "both")
-            obj.hide_render = not show
-            if show:
+            else:
                 setup_mesh(obj, tx)
-                visible.append(obj)
+            visible.append(obj)
+        if not visible:
+            raise FilmError(f"nothing to film in --mode {options.mode}: the scan objects are hidden")
         collection = scene.collection
         bounds = scene_bounds(visible)
         world = setup_world(scene, options, tx)
@@ -284,5 +305,5 @@ def build_film_scene(scene, path: cpath.CameraPath, options: FilmOptions) -> Fil
         cam.data.clip_end = max(100.0, diag * 3)
         cam.data.sensor_fit = 'AUTO'
         configure_render(scene, options, path.fps)
-    return FilmScene(cam, samples, lights, world, sum(not o.hide_render for o in points),
-                     sum(not o.hide_render for o in meshes), time.perf_counter() - t0)
+    return FilmScene(cam, samples, lights, world, sum(o in visible for o in points),
+                     sum(o in visible for o in meshes), time.perf_counter() - t0)
