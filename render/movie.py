@@ -9,8 +9,11 @@ With no arguments it renders the demo film: the procedural theatre is scanned, i
 meshed and simplified, then every path in ``camera_paths/`` is rendered at preview quality
 into ``out/film/<path name>/``. Thin by design: all logic lives in ``addon.blender.film``.
 
-Exit status: 0 when every requested frame exists, 1 on bad input (a one-line message), 2 on
-bad arguments (argparse), 3 when bpy is missing.
+Exit status: 0 when every requested frame is finished with the requested settings, 1 on bad
+input (a one-line message), 2 on bad arguments (argparse), 3 when bpy is missing, 4 when a frame
+could not be written (a full disk, an I/O error: the run stops there, every frame finished
+before is kept and a rerun continues), 5 when frames are still missing after the run (e.g.
+another process holding them failed).
 """
 
 from __future__ import annotations
@@ -162,13 +165,17 @@ def main(argv=None) -> int:
         paths = args.path or (["auto"] if args.input else [])
         result = film.run_film(args.input, paths, options, progress=lambda s: print(s, flush=True),
                                demo_points=args.demo_points, target_ratio=args.simplify_ratio)
+    except film.FrameWriteError as exc:
+        print(f"movie.py: error: {' '.join(str(exc).split())}", file=sys.stderr, flush=True)
+        return 4
     except (ValueError, OSError, RuntimeError) as exc:   # FilmError, CameraPathError, ScanFormatError, bpy
         print(f"movie.py: error: {' '.join(str(exc).split())}", file=sys.stderr, flush=True)
         return 1
     missing = [f for r in result.reports for f in r.missing]
     if missing:
-        print(f"movie.py: error: frames missing after the run: {missing[:10]}", file=sys.stderr)
-        return 1
+        print(f"movie.py: error: {len(missing)} frames missing after the run: {missing[:10]}",
+              file=sys.stderr)
+        return 5
     return 0
 
 

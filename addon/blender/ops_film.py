@@ -382,14 +382,15 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
         frame = self._todo.pop(0)
         try:
             report = film.render_frames(context.scene, self._out_dir, [frame], self._options.format,
-                                        progress=print)
+                                        progress=print, settings=film.frame_settings(self._options))
             self._rendered += report.rendered
             done = self._n_frames - len(self._todo)
             context.window_manager.progress_update(done)
             set_status(context, f"ScanReel film: frame {frame} ({done}/{self._n_frames}), Esc to stop")
             if self._todo:
                 return {'RUNNING_MODAL'}
-            film.finish_shot(self._path, self._options, self._out_dir, bool(self._rendered), progress=print)
+            film.finish_shot(self._path, self._options, self._out_dir, bool(self._rendered), progress=print,
+                             report=report)
         except ValueError as exc:
             self._end(context)
             return cancelled(self, exc)

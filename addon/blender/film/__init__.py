@@ -38,13 +38,14 @@ from .render_settings import (_fps_pair, available_backends, choose_backend, con
 from .scene import (FilmScene, apply_path, build_film_scene, ensure_camera, estimate_point_spacing,
                     film_objects, is_point_object, point_radius, resolve_for_scene, scene_bounds,
                     scene_offset, scene_site, scene_site_frame)
-from .frames import (FilmReport, FrameClaim, _fmt_time, _lock, _remove_partials, frame_path,
-                     is_complete, render_frames)
+from .frames import (FilmReport, FrameClaim, FrameWriteError, _fmt_time, _lock, _remove_partials,
+                     frame_digest, frame_path, is_complete, read_sidecar, render_frames,
+                     scene_signature, sidecar_path)
 from .outputs import (contact_sheet, encode_mp4, extension_folder, extension_package, exr_camera_matrices,
                       load_frame_pixels, output_folder, save_png, user_folder, write_exr_header, write_json)
 from .inputs import (MESH_IMPORTERS, _import_with_blender, _ply_has_faces, _scan_objects,
                      build_demo_scene, camera_path_files, load_inputs, mesh_scans)
-from .run import (FilmResult, _encode_whole_film, film_metadata, finish_shot, is_generated, prepare_paths,
+from .run import (FilmResult, _encode_whole_film, film_metadata, finish_shot, frame_settings, is_generated, prepare_paths,
                   render_shot, run_film, shot_frames)
 
 __all__ = [name for name in dir() if not name.startswith("__")]

@@ -75,5 +75,35 @@ class FilmOptions:
             raise FilmError(f"empty frame range {self.frames[0]}-{self.frames[1]}")
         if self.frame_step < 1 or self.max_bounces < 0:
             raise FilmError("frame step must be >= 1 and bounces >= 0")
+        for name, low, what in _NUMBERS:
+            value = getattr(self, name)
+            if value is None and name == "point_radius":
+                continue
+            if not _finite_at_least(value, low, strict=(what == ">")):
+                flag = "--" + name.replace("_", "-")
+                raise FilmError(f"{flag} must be a finite number{'' if low is None else f' {what} {low:g}'}, "
+                                f"got {value!r}")
         if self.environment is not None and not Path(self.environment).is_file():
             raise FilmError(f"{self.environment}: environment map not found")
+
+
+#: (option, lower bound or None, ">" strict or ">=") for the numeric options: a NaN exposure or an
+#: infinite light renders black or white frames for hours, a negative radius hides the points.
+_NUMBERS = (("exposure", None, ""), ("environment_strength", 0.0, ">="),
+            ("sun_strength", 0.0, ">="), ("sun_elevation", None, ""), ("sun_azimuth", None, ""),
+            ("area_power", 0.0, ">="), ("point_radius", 0.0, ">"), ("point_radius_scale", 0.0, ">"))
+
+
+def _finite_at_least(value, low, strict) -> bool:
+    import math
+
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return False
+    return low is None or (value > low if strict else value >= low)
+
+
+def check_target_ratio(ratio) -> float:
+    """The share of faces a film's scan meshes keep (``--simplify-ratio``): 0 < ratio <= 1."""
+    if not _finite_at_least(ratio, 0.0, strict=True) or ratio > 1.0:
+        raise FilmError(f"--simplify-ratio must be a number in (0, 1], got {ratio!r}")
+    return float(ratio)

@@ -13,6 +13,7 @@ import numpy as np
 import bpy
 
 from ...formats.atomic import atomic_path, write_text
+from ...formats.images import png_is_whole
 from . import frames
 from .options import FilmError
 from .render_settings import _fps_pair
@@ -74,6 +75,10 @@ def save_png(rgb: np.ndarray, out_path: Path) -> Path:
             img.filepath_raw = tmp
             img.file_format = 'PNG'
             img.save()
+            # Blender reports a save on a full disk as done: check before the rename
+            if not png_is_whole(tmp):
+                raise frames.FrameWriteError(f"{out_path}: Blender wrote an incomplete file "
+                                             f"(a full disk?)")
     finally:
         bpy.data.images.remove(img)
     return out_path

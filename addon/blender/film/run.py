@@ -11,9 +11,9 @@ import bpy
 
 from ...core import camera_path as cpath
 from ...formats.camera_path_file import write_path
-from .frames import FilmReport, frame_path, is_complete, render_frames
+from .frames import FilmReport, FrameWriteError, frame_path, is_complete, render_frames
 from .inputs import build_demo_scene, camera_path_files, load_inputs
-from .options import FilmError, FilmOptions
+from .options import FilmError, FilmOptions, check_target_ratio
 from .outputs import contact_sheet, encode_mp4, write_json
 from .scene import apply_path, build_film_scene, resolve_for_scene, scene_site
 from .render_settings import configure_render, device_description
@@ -35,16 +35,22 @@ def shot_frames(path: cpath.CameraPath, options: FilmOptions) -> list[int]:
 
 
 def finish_shot(path: cpath.CameraPath, options: FilmOptions, out_dir: Path, rendered_any: bool,
-                progress=print) -> tuple[Path | None, Path | None]:
+                progress=print, report: FilmReport | None = None) -> tuple[Path | None, Path | None]:
     """After a shot's frames: the contact sheet (when something new was rendered) and, for
-    ``mp4``, the movie once every frame of the path exists. Returns (contact sheet, movie)."""
+    ``mp4``, the movie once every frame of the path is finished with these settings (the
+    ``report``'s digests; without one, finished with any). Returns (contact sheet, movie)."""
     first, last = path.frame_range
     step = options.frame_step
-    all_frames = [frame_path(out_dir, f, options.format) for f in range(first, last + 1, step)]
+    numbers = list(range(first, last + 1, step))
+    all_frames = [frame_path(out_dir, f, options.format) for f in numbers]
+    scene = bpy.context.scene
+    finished = [is_complete(p, None if report is None else report.digest(scene, f))
+                for f, p in zip(numbers, all_frames)]
     sheet = movie = None
     if options.contact_sheet and rendered_any:
-        sheet = contact_sheet(all_frames, out_dir / "contact_sheet.png")
-    if options.format == "mp4" and all(is_complete(p) for p in all_frames):
+        sheet = contact_sheet([p for p, ok in zip(all_frames, finished) if ok],
+                              out_dir / "contact_sheet.png")
+    if options.format == "mp4" and all(finished):
         movie = out_dir / f"{out_dir.name}.mp4"
         if rendered_any or not movie.is_file():
             progress(f"encoding {movie.name} ({len(all_frames)} frames, FFMPEG H.264)")
@@ -56,9 +62,15 @@ def render_shot(scene, path: cpath.CameraPath, options: FilmOptions, out_dir: Pa
                 progress=print) -> FilmReport:
     """Render one camera path's frames (within ``options.frames``), then the contact sheet and
     (for ``mp4``, once every frame of the path exists) the movie."""
-    report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress)
+    report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress,
+                           settings=frame_settings(options))
     t0 = time.perf_counter()
-    report.contact_sheet, report.movie = finish_shot(path, options, out_dir, bool(report.rendered), progress)
+    try:
+        report.contact_sheet, report.movie = finish_shot(path, options, out_dir, bool(report.rendered),
+                                                         progress, report)
+    except OSError as exc:
+        raise FrameWriteError(f"{out_dir}: the contact sheet or movie could not be written "
+                              f"({exc.strerror or exc}); the frames are kept, rerun to retry") from None
     report.io_seconds += time.perf_counter() - t0
     rendered = report.seconds.values()
     mean = (sum(rendered) / len(report.seconds)) if report.seconds else 0.0
@@ -67,6 +79,24 @@ def render_shot(scene, path: cpath.CameraPath, options: FilmOptions, out_dir: Pa
              + (f"; contact sheet {report.contact_sheet}" if report.contact_sheet else "")
              + (f"; movie {report.movie}" if report.movie else ""))
     return report
+
+
+def frame_settings(options: FilmOptions) -> dict:
+    """The options that decide a frame's pixels (not where or which frames are rendered), for
+    the frames' settings digest (:func:`.frames.scene_signature`)."""
+    from dataclasses import asdict
+
+    settings = asdict(options)
+    for key in ("output", "frames", "frame_step", "contact_sheet", "skip_existing"):
+        settings.pop(key, None)
+    env = options.environment
+    if env is not None:
+        try:
+            st = Path(env).stat()
+            settings["environment"] = [str(env), st.st_size, st.st_mtime_ns]
+        except OSError:
+            settings["environment"] = str(env)
+    return settings
 
 
 def film_metadata(report: FilmReport, path: cpath.CameraPath, options: FilmOptions) -> dict:
@@ -147,6 +177,7 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
     """
     t_all = time.perf_counter()
     options.validate()
+    check_target_ratio(target_ratio)
     paths = []
     for pf in camera_path_files(path_files):
         if is_generated(pf):
@@ -186,7 +217,11 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
         out_dir.mkdir(parents=True, exist_ok=True)
         write_path(path, out_dir / "camera_path.json")      # what was filmed, in site coordinates
         report = render_shot(scene, path, options, out_dir, progress)
-        write_json(report.out_dir / "film.json", film_metadata(report, path, options))
+        try:
+            write_json(report.out_dir / "film.json", film_metadata(report, path, options))
+        except OSError as exc:
+            raise FrameWriteError(f"{report.out_dir / 'film.json'}: could not be written "
+                                  f"({exc.strerror or exc}); the frames are kept") from None
         reports.append(report)
     if options.format == "mp4" and len(reports) > 1:
         _encode_whole_film(reports, [path for _, path in paths], options.frame_step,
