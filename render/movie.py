@@ -92,9 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=_frames, metavar="A-B",
                    help="render only these frames (inclusive), e.g. to share a film between machines")
     p.add_argument("--quality", choices=("preview", "film", "final"),
-                   help="preset for resolution/samples/denoise: preview 320x180 8 spp every 4th frame, film "
-                        "1280x720 64 spp, final 1920x1080 128 spp denoised (default: preview with "
-                        "no arguments, else film)")
+                   help="preset for resolution/samples/bounces, every frame, denoised: preview 640x360 "
+                        "2 spp 2 bounces, film 1280x720 16 spp 4 bounces, final 1920x1080 64 spp 8 bounces "
+                        "(default: preview with no arguments, else film)")
     p.add_argument("--resolution", type=_resolution, metavar="WxH")
     p.add_argument("--samples", type=_positive_int, metavar="N", help="render samples per pixel")
     p.add_argument("--engine", type=str.upper, choices=("CYCLES", "EEVEE", "WORKBENCH"), default="CYCLES",
@@ -131,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--simplify-ratio", type=float, default=0.25,
                    help="fraction of triangles kept when meshing scan inputs")
     p.add_argument("--no-contact-sheet", action="store_true")
+    p.add_argument("--transparent", action="store_true",
+                   help="transparent background (alpha) where no scan is hit, for compositing")
     return p
 
 
@@ -147,7 +149,8 @@ def options_from_args(args):
         environment_strength=args.environment_strength, sun_strength=args.sun_strength,
         area_lights=not args.no_area_lights, area_power=args.area_power,
         point_radius=args.point_radius, seed=args.seed, max_bounces=args.bounces if args.bounces is not None
-        else bounces, frame_step=args.frame_step or step, contact_sheet=not args.no_contact_sheet)
+        else bounces, frame_step=args.frame_step or step, contact_sheet=not args.no_contact_sheet,
+        transparent=args.transparent)
 
 
 def main(argv=None) -> int:

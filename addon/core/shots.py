@@ -53,7 +53,10 @@ class Site:
 
     @property
     def centre(self) -> np.ndarray:
-        return (np.asarray(self.lo) + np.asarray(self.hi)) / 2
+        """Where shots look: the middle of the 5th to 95th percentile of the points on each
+        axis (a scan's stray fragments do not pull the view off its subject)."""
+        lo, hi = np.percentile(self.points, [5.0, 95.0], axis=0)
+        return (lo + hi) / 2
 
     @property
     def size(self) -> np.ndarray:
@@ -126,7 +129,7 @@ def _basis(forward):
 
 
 def fit_distance(points, target, directions, lens: float = 35.0, aspect: float = 16 / 9,
-                 fill: float = 0.85, keep: float = 99.0) -> np.ndarray:
+                 fill: float = 0.85, keep: float = 97.0) -> np.ndarray:
     """Distance from ``target`` along ``-directions`` at which every point fits in the frame.
 
     Parameters

@@ -134,13 +134,14 @@ def test_defaults_and_dashdash_parsing():
     assert movie.script_args(["blender", "-b", "-P", "movie.py", "--", "--samples", "3"]) == ["--samples", "3"]
     demo = movie.options_from_args(movie.build_parser().parse_args([]))
     assert (demo.resolution, demo.samples, demo.mode, demo.format, demo.engine) == \
-        ((320, 180), 8, "mesh", "png", "CYCLES")
+        ((640, 360), 2, "mesh", "png", "CYCLES")
+    assert (demo.denoise, demo.frame_step, demo.device) == (True, 1, "AUTO")
     assert demo.output == ROOT / "out" / "film"
     args = movie.build_parser().parse_args(["--input", "a.ptx", "--frames", "5-9", "--engine", "eevee",
                                             "--resolution", "640x360", "--denoise", "--format", "EXR"])
     opts = movie.options_from_args(args)
     assert (opts.frames, opts.engine, opts.resolution, opts.denoise, opts.format, opts.mode, opts.samples) == \
-        ((5, 9), "EEVEE", (640, 360), True, "exr", "both", 64)
+        ((5, 9), "EEVEE", (640, 360), True, "exr", "both", 16)
 
 
 # --------------------------------------------------------------------------- PNG frames

@@ -13,7 +13,7 @@ import bpy
 
 from ..mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
 from ..scan_objects import SOURCE, get_offset, set_scan_properties
-from .options import CAMERA_PATHS_DIR, FilmError, FilmOptions
+from .options import CAMERA_PATHS_DIR, STATIONS, FilmError, FilmOptions
 from .scene import scene_offset
 
 # --------------------------------------------------------------------------- inputs and the film
@@ -136,6 +136,8 @@ def mesh_scans(scan_set, name: str, target_ratio: float = 0.25, progress=print):
         mesh = tx.add(new_mesh(f"{name} mesh", positions - offset, triangles, point_attributes))
         obj = new_object(f"{name} mesh", mesh, tx=tx)
         set_scan_properties(obj, scan_set, None, offset)
+        # the stations, so generated shots (walkthrough, the scanner's side) work in mesh mode too
+        obj[STATIONS] = {sc.name: [float(v) for v in sc.origin] for sc in scan_set.scans}
     return obj
 
 

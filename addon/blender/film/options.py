@@ -11,14 +11,17 @@ CAMERA_PATHS_DIR = REPO_ROOT / "camera_paths"
 ENGINES = ("CYCLES", "EEVEE", "WORKBENCH")
 FORMATS = ("png", "exr", "mp4")
 MODES = ("points", "mesh", "both")
+STATIONS = "scanreel_stations"                # on a film mesh: {station name: origin}
 GPU_BACKENDS = ("OPTIX", "CUDA", "HIP", "METAL", "ONEAPI")       # Cycles' order of preference
 DEVICES = ("AUTO", "CPU", "GPU") + GPU_BACKENDS
 FRAME_EXT = {"png": ".png", "exr": ".exr", "mp4": ".png"}
 QUALITY = {
-    # resolution, samples, denoise, max light bounces, frame step
-    "preview": ((320, 180), 8, False, 3, 4),
-    "film": ((1280, 720), 64, False, 6, 1),
-    "final": ((1920, 1080), 128, True, 8, 1),
+    # resolution, samples, denoise, max light bounces, frame step. Every preset renders every
+    # frame (a film at the path's own fps) and denoises (OpenImageDenoise): at these sample counts
+    # the denoiser, not more samples, is what makes a frame clean (see tests/bench/bench_film_quality.py)
+    "preview": ((640, 360), 2, True, 2, 1),
+    "film": ((1280, 720), 16, True, 4, 1),
+    "final": ((1920, 1080), 64, True, 8, 1),
 }
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
@@ -55,6 +58,7 @@ class FilmOptions:
     max_bounces: int = 6                       # Cycles; interiors bounce a lot, so keep it low
     frame_step: int = 1                        # render every n-th frame (previews)
     contact_sheet: bool = True
+    transparent: bool = False                  # PNG/EXR with alpha where nothing was hit (compositing)
     skip_existing: bool = True
 
     def validate(self) -> None:

@@ -126,7 +126,7 @@ def configure_render(scene, options: FilmOptions, fps: float = 24.0) -> None:
     r.use_file_extension = False            # we always give the exact (temporary) file name
     r.use_overwrite = True
     r.use_placeholder = False
-    r.film_transparent = False
+    r.film_transparent = options.transparent
     r.use_motion_blur = False
     if hasattr(r, "use_persistent_data"):
         r.use_persistent_data = True        # keep the BVH between frames: only the camera moves
@@ -171,7 +171,7 @@ def configure_render(scene, options: FilmOptions, fps: float = 24.0) -> None:
         if hasattr(im, "media_type"):
             im.media_type = 'IMAGE'
         im.file_format = 'PNG'
-        im.color_mode = 'RGB'
+        im.color_mode = 'RGBA' if options.transparent else 'RGB'
         im.color_depth = '8'
         im.compression = 15
 

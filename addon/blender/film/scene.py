@@ -16,7 +16,7 @@ from .. import camera_bridge
 from ..mesh_bridge import DataTransaction
 from ..scan_objects import get_offset
 from .look import add_lights, setup_color_management, setup_mesh, setup_points, setup_world
-from .options import FilmError, FilmOptions
+from .options import STATIONS, FilmError, FilmOptions
 from .render_settings import _fps_pair, configure_render
 
 # --------------------------------------------------------------------------- scene inspection
@@ -188,6 +188,11 @@ def _stations_and_markers(scene, offset):
             origin = station_pose(obj)[1]
             if real_station(str(obj.get(SOURCE, "")), origin):
                 stations[str(obj[STATION])] = origin
+        elif obj.get(STATIONS) is not None:
+            for name, origin in obj[STATIONS].items():
+                origin = np.asarray(list(origin), np.float64)
+                if real_station(str(obj.get(SOURCE, "")), origin):
+                    stations.setdefault(str(name), origin)
         elif obj.type == 'EMPTY':
             # Empties mark places a path may refer to ("marker:NAME"), e.g. a statue to circle.
             markers[obj.name] = np.array(obj.matrix_world.translation, np.float64) + offset

@@ -1,0 +1,122 @@
+"""Film preset quality and cost: time per frame, PSNR against a many-sample reference, flicker.
+
+Goals (issue 13): the ``film`` preset (1280x720) renders a demo frame in at most 60 s on 2 cores
+with a PSNR of at least 32 dB against the same frame rendered with at least 512 samples (the
+reference may be rendered at a reduced resolution: the film frame is then box-filtered down to
+it, which is said in the output); frames of a still camera do not flicker (the sampling seed is
+fixed, so the same view renders the same noise). Also prints what each setting costs: the
+preset's frame time with the denoiser off, with half and double samples and bounces, and
+without the area lights.
+
+Run as a plain script, under the heavy lock on a shared machine (not collected by pytest)::
+
+    flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_film_quality.py \\
+        [--quality film] [--reference-samples 512] [--reference-scale 0.25] [--threads 2] [--costs]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+
+def psnr(a, b) -> float:
+    mse = float(((np.asarray(a, np.float64) - np.asarray(b, np.float64)) ** 2).mean())
+    return float("inf") if mse == 0 else 10 * np.log10(1.0 / mse)
+
+
+def box_down(px, factor: int):
+    h, w, c = px.shape
+    h, w = h // factor * factor, w // factor * factor
+    return px[:h, :w].reshape(h // factor, factor, w // factor, factor, c).mean((1, 3))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quality", default="film", choices=("preview", "film", "final"))
+    ap.add_argument("--reference-samples", type=int, default=512)
+    ap.add_argument("--reference-scale", type=float, default=0.25,
+                    help="reference resolution as a fraction of the preset's (1: same size)")
+    ap.add_argument("--threads", type=int, default=2, help="Cycles threads (a 2-core laptop: 2)")
+    ap.add_argument("--frame", type=int, default=36)
+    ap.add_argument("--path", default=str(ROOT / "camera_paths" / "stalls_crane.json"))
+    ap.add_argument("--demo-points", type=int, default=None)
+    ap.add_argument("--costs", action="store_true", help="also time each setting's variations")
+    args = ap.parse_args()
+
+    import bpy
+    from addon.blender import film
+    from addon.core import camera_path as cpath
+
+    (w, h), samples, denoise, bounces, _ = film.QUALITY[args.quality]
+    work = Path(tempfile.mkdtemp(prefix="bench_quality_"))
+    base = dict(resolution=(w, h), samples=samples, denoise=denoise, max_bounces=bounces, mode="mesh",
+                output=work, device="CPU")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    t0 = time.perf_counter()
+    film.build_demo_scene(film.FilmOptions(**base), n_points=args.demo_points, progress=lambda s: None)
+    print(f"demo scene loaded in {time.perf_counter() - t0:.1f} s")
+    scene = bpy.context.scene
+    path = cpath.read_path(args.path)
+    film.build_film_scene(scene, path, film.FilmOptions(**base))
+    scene.render.threads_mode = 'FIXED'
+    scene.render.threads = args.threads
+
+    def render(name, frame=args.frame, **changes):
+        options = film.FilmOptions(**{**base, **changes})
+        film.configure_render(scene, options, path.fps)
+        if not changes.get("area_lights", True):
+            for obj in bpy.data.objects:
+                if obj.get("scanreel_light") and obj.data.type == 'AREA':
+                    obj.hide_render = True
+        report = film.render_frames(scene, work / name, [frame], "png", progress=lambda s: None)
+        for obj in bpy.data.objects:
+            if obj.get("scanreel_light"):
+                obj.hide_render = False
+        return report.seconds[frame], film.load_frame_pixels(film.frame_path(work / name, frame, "png"))
+
+    t_film, px = render("preset")
+    print(f"{args.quality} preset {w}x{h} {samples} spp, {bounces} bounces, denoise {denoise}: "
+          f"{t_film:.1f} s per frame on {args.threads} thread(s) (goal <= 60 s for film)")
+    rw, rh = max(4, int(w * args.reference_scale)), max(4, int(h * args.reference_scale))
+    t_ref, ref = render("reference", resolution=(rw, rh), samples=args.reference_samples, denoise=True,
+                        max_bounces=max(bounces, 8))
+    factor = int(round(w / rw))
+    cmp = box_down(px, factor) if factor > 1 else px
+    print(f"reference {rw}x{rh} {args.reference_samples} spp, denoised, {max(bounces, 8)} bounces: "
+          f"{t_ref:.1f} s")
+    print(f"PSNR {args.quality} vs reference: {psnr(cmp[:ref.shape[0], :ref.shape[1]], ref):.2f} dB "
+          f"(goal >= 32 dB{'; film frame box-filtered by %d' % factor if factor > 1 else ''})")
+
+    # Flicker: the same view rendered at two frames (a still camera) must give the same pixels.
+    still = cpath.CameraPath(keyframes=[cpath.Keyframe(frame=1, location=k.location, look_at=k.look_at)
+                                        for k in path.keyframes[:1]] +
+                             [cpath.Keyframe(frame=3, location=path.keyframes[0].location,
+                                             look_at=path.keyframes[0].look_at)], fps=path.fps)
+    film.apply_path(scene, scene.camera, still)
+    _, a = render("still", frame=1, resolution=(w // 4, h // 4))
+    _, b = render("still", frame=2, resolution=(w // 4, h // 4))
+    print(f"flicker (still camera, frames 1 and 2): mean |difference| {np.abs(a - b).mean():.5f}, "
+          f"max {np.abs(a - b).max():.5f} (0 = none)")
+    film.apply_path(scene, scene.camera, path)
+
+    if args.costs:
+        for label, changes in [("no denoise", {"denoise": False}), ("half samples", {"samples": max(1, samples // 2)}),
+                               ("double samples", {"samples": samples * 2}),
+                               ("half bounces", {"max_bounces": max(0, bounces // 2)}),
+                               ("double bounces", {"max_bounces": bounces * 2}),
+                               ("no area lights", {"area_lights": False})]:
+            t, _ = render(label.replace(" ", "_"), **changes)
+            print(f"  {label:15s} {t:6.1f} s per frame ({t / t_film:.2f}x the preset)")
+
+
+if __name__ == "__main__":
+    main()
