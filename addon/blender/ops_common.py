@@ -23,7 +23,12 @@ def poll_active_mesh(cls, context, missing_hint: str = "") -> bool:
 
 
 def cancelled(op, error) -> set:
-    """Report ``error`` (an exception or a message) as the operator's error and cancel."""
+    """Report ``error`` (an exception or a message) as the operator's error and cancel.
+
+    Messages are reported as given: callers translate their own templates with
+    ``bpy.app.translations.pgettext_rpt`` before filling in values (see ops_import); errors from
+    the readers (addon.formats, no bpy) stay in English.
+    """
     op.report({'ERROR'}, str(error))
     return {'CANCELLED'}
 

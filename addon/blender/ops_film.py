@@ -84,8 +84,10 @@ class FilmSettings(bpy.types.PropertyGroup):
                                 min=0.0, max=1000.0, soft_max=20.0)
     area_lights: BoolProperty(name="Area Lights", description="Rectangle lights under the top of the scene",
                               default=True)
-    area_power: FloatProperty(name="Area Power", description="Area light power per square metre",
-                              default=40.0, min=0.0, max=10000.0, soft_max=500.0, unit='POWER')
+    # W per m² of light: Blender has no unit for it (unit='POWER' would show plain watts)
+    area_power: FloatProperty(name="Area Power", description="Power of the area lights in watts "
+                              "per square metre of light (a light's power grows with its size)",
+                              default=40.0, min=0.0, max=10000.0, soft_max=500.0)
     point_radius: FloatProperty(name="Point Radius", description="Point radius; 0 measures it from "
                                 "the point spacing", default=0.0, min=0.0, max=10.0, soft_max=0.1,
                                 subtype='DISTANCE', unit='LENGTH')
@@ -93,6 +95,8 @@ class FilmSettings(bpy.types.PropertyGroup):
 
 def options_from_settings(settings, scene):
     """Plain :class:`FilmOptions` from the panel settings (paths made absolute)."""
+    from . import preferences
+
     from pathlib import Path
 
     from .film import FilmOptions
@@ -106,7 +110,10 @@ def options_from_settings(settings, scene):
         mode=settings.mode.lower(), exposure=settings.exposure, environment=Path(env) if env else None,
         sun_strength=settings.sun_strength, area_lights=settings.area_lights,
         area_power=settings.area_power, point_radius=settings.point_radius or None,
-        frames=(settings.frame_start, settings.frame_end) if settings.use_frame_range else None)
+        frames=(settings.frame_start, settings.frame_end) if settings.use_frame_range else None,
+        # the add-on preferences give the defaults a film's own settings did not change
+        device=settings.device if settings.is_property_set("device") else preferences.render_device(),
+        threads=preferences.render_threads())
 
 
 def _active_camera(context):

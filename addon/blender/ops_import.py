@@ -16,6 +16,7 @@ import os
 
 import bpy
 import numpy as np
+from bpy.app.translations import pgettext_rpt as rpt_
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        FloatVectorProperty, IntProperty, StringProperty)
 from bpy_extras.io_utils import ExportHelper, ImportHelper, poll_file_object_drop
@@ -329,7 +330,7 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
             self._copy_scene_settings(context)
         paths = _selected_paths(self)
         if not paths:
-            return cancelled(self, "No file selected")
+            return cancelled(self, rpt_("No file selected"))
         progress = _Progress(context, 2 * len(paths))
         scan_sets = []
         try:
@@ -337,7 +338,8 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
             for k, path in enumerate(paths):
                 scan_sets.append(read(path, progress=progress.within(k), **read_options(self, path)))
                 if scan_sets[-1].n_points == 0:
-                    raise ValueError(f"{path}: the file holds no points; nothing was imported")
+                    raise ValueError(rpt_("{:s}: the file holds no points; nothing was "
+                                          "imported").format(path))
                 progress.update(k + 1)
             scene = context.scene
             everything = np.concatenate([s.positions for s in scan_sets]) if len(scan_sets) > 1 \
@@ -372,8 +374,10 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
         for scan_set in scan_sets:
             for warning in (scan_set.metadata or {}).get("warnings", ()):
                 self.report({'WARNING'}, warning)
-        return finished(self, f"Imported {n_points:,} points into {n_objects} object(s) from "
-                              f"{len(paths)} file(s)")
+        # Reports go through rpt_ as templates (Blender's operators do the same), so a
+        # translation sees one message whatever the numbers.
+        return finished(self, rpt_("Imported {:,d} points into {:d} object(s) from {:d} "
+                                   "file(s)").format(n_points, n_objects, len(paths)))
 
 
 def _export_mesh_objects(context):
@@ -429,9 +433,9 @@ class EXPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ExportHelper):
         except (ValueError, OSError) as exc:
             return cancelled(self, exc)
         if path.lower().endswith(".pts") and scan_set.metadata.get("crs_wkt"):
-            self.report({'WARNING'}, "PTS has no place for a coordinate system: written in "
-                                     "metres without it (export PLY to keep it)")
-        return finished(self, f"Wrote {scan_set.n_points:,} points to {path}")
+            self.report({'WARNING'}, rpt_("PTS has no place for a coordinate system: written in "
+                                          "metres without it (export PLY to keep it)"))
+        return finished(self, rpt_("Wrote {:,d} points to {:s}").format(scan_set.n_points, path))
 
 
 class IMPORT_SCENE_FH_scanreel_points(bpy.types.FileHandler):

@@ -123,7 +123,7 @@ def scan_set_from_object(obj, only_selected=False):
 
 
 class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
-    """Triangulate the active scan object into a mesh that keeps its colours and intensity"""
+    """Triangulate the active scan object into a mesh that keeps its colors and intensity"""
 
     bl_idname = "object.scanreel_triangulate"
     bl_label = "Triangulate Scan"

@@ -22,7 +22,7 @@ from .ops_common import begin_modal, cancelled, end_modal, poll_active_mesh, set
 from .panels import ScanReelSubPanelMixin, settings_operator, split_layout
 
 METHOD_ITEMS = (
-    ('QUADRIC', "Quadric", "Garland-Heckbert quadric error with optimal placement and colour "
+    ('QUADRIC', "Quadric", "Garland-Heckbert quadric error with optimal placement and color "
      "weighting: best quality"),
     ('MELAX', "Melax", "Edge length times curvature (Melax 1998), collapsing onto an endpoint"),
     ('RANDOM', "Random", "Random vertex into a random neighbour, the seed paper's method: fastest, "
@@ -83,9 +83,9 @@ class _SimplifyProps:
     close_holes: IntProperty(name="Close Holes", description="Before simplifying, close holes "
                              "with at most this many border edges (scanner dropouts); 0 keeps "
                              "every hole", default=0, min=0, soft_max=64)
-    use_colors: BoolProperty(name="Weigh Colours", description="Avoid collapsing across colour "
+    use_colors: BoolProperty(name="Weigh Colors", description="Avoid collapsing across color "
                              "changes of the Col attribute (quadric only)", default=True)
-    color_weight: FloatProperty(name="Colour Weight", description="Cost of a full colour change, "
+    color_weight: FloatProperty(name="Color Weight", description="Cost of a full color change, "
                                 "in units of the object size", default=1.0, min=0.0,
                                 soft_max=10.0)
     seed: IntProperty(name="Seed", description="Random seed of the random method", default=0,
@@ -282,7 +282,7 @@ def _wait_for_warm_up(op, context):
 
 
 class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
-    """Reduce the faces of the active mesh by edge collapse, keeping its colours and attributes"""
+    """Reduce the faces of the active mesh by edge collapse, keeping its colors and attributes"""
 
     bl_idname = "object.scanreel_simplify"
     bl_label = "Simplify Mesh"

@@ -5,6 +5,7 @@ The sub-panels (Import, Mesh, Simplify, Film) live beside their operators in ``o
 """
 
 import bpy
+from bpy.app.translations import pgettext_iface as iface_
 
 from .scan_objects import get_offset
 
@@ -49,10 +50,13 @@ class VIEW3D_PT_scanreel(ScanReelPanelMixin, bpy.types.Panel):
             layout.label(text="No active object", icon='INFO')
             return
         offset = get_offset(obj)
-        layout.label(text=obj.name, icon='OUTLINER_OB_POINTCLOUD' if obj.type == 'POINTCLOUD'
+        layout.label(text=obj.name, translate=False,
+                     icon='OUTLINER_OB_POINTCLOUD' if obj.type == 'POINTCLOUD'
                      else 'OUTLINER_OB_MESH' if obj.type == 'MESH' else 'OBJECT_DATA')
         if offset is not None:
-            layout.label(text="Offset: %.3f, %.3f, %.3f" % tuple(offset))
+            # Translated as a template, as Blender's own panels do; the numbers are filled in after.
+            layout.label(text=iface_("Offset: {:.3f}, {:.3f}, {:.3f}").format(*offset),
+                         translate=False)
 
 
 classes = (VIEW3D_PT_scanreel,)

@@ -61,7 +61,7 @@ STATION_ATTRIBUTE = "station"
 # "show as points"
 POINTS_GROUP = "ScanReel Points"
 POINTS_MODIFIER = "ScanReel Points"
-POINTS_MATERIAL = "ScanReel Point Colour"
+POINTS_MATERIAL = "ScanReel Point Color"
 #: tag of our node group: 2 has a Material input; 1 (importer before it) baked the material in
 POINTS_VERSION_KEY = "scanreel_points_version"
 POINTS_VERSION = 2

@@ -39,6 +39,18 @@ site = os.path.join(bpy.utils.user_resource('EXTENSIONS'), ".local", "lib",
                     "python%d.%d" % sys.version_info[:2], "site-packages")
 result["installed_wheels"] = sorted(os.listdir(site)) if os.path.isdir(site) else []
 
+# The README's way to reach the core inside an installed extension (warm_up not run: a minute).
+import importlib
+package = next(m.__name__ for m in addon_utils.modules() if m.__name__.endswith(".scanreel"))
+result["warmup_module"] = importlib.import_module(package + ".addon.core.warmup").__name__
+result["warm_up_callable"] = callable(importlib.import_module(package + ".addon.core.warmup").warm_up)
+# Preferences under the extension's name; caches in its user folder, not in the extension folder.
+prefs = bpy.context.preferences.addons[module_name].preferences
+result["prefs"] = [prefs.render_device, prefs.threads, prefs.cache_folder]
+result["numba_cache"] = os.environ.get("NUMBA_CACHE_DIR")
+result["extension_dir"] = os.path.dirname(sys.modules[module_name].__file__)
+result["user_dir"] = bpy.utils.extension_path_user(module_name, create=False)
+
 addon_utils.disable(module_name, default_set=True)
 leftovers = [name for name in dir(bpy.types) if "scanreel" in name.lower()]
 result["leftover_classes"] = leftovers

@@ -89,4 +89,9 @@ def test_installed_extension_registers_runs_and_unregisters(built_zip, tmp_path)
         assert lib in installed, result["installed_wheels"]
     assert all(result[lib] for lib in ("numba", "laspy", "pye57", "OpenEXR")), result
     assert result["leftover_classes"] == [], result
+    assert result["warmup_module"] == "bl_ext.user_default.scanreel.addon.core.warmup", result
+    assert result["warm_up_callable"] and result["prefs"] == ["AUTO", 0, ""], result
+    # numba's cache sits in the extension's user folder, outside the (replaceable) extension.
+    assert result["numba_cache"].startswith(result["user_dir"]), result
+    assert not result["numba_cache"].startswith(result["extension_dir"]), result
     assert result["scene_property_left"] is False, result

@@ -52,6 +52,7 @@ class FilmOptions:
     sun_azimuth: float = 140.0                 # degrees, from +X towards +Y
     area_lights: bool = True
     area_power: float = 40.0                   # W per m^2 of light
+    threads: int = 0                           # render threads; 0: every core
     point_radius: float | None = None          # m; None: from the point spacing
     point_radius_scale: float = 0.6            # radius = scale * median spacing
     seed: int = 0

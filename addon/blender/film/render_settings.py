@@ -130,6 +130,9 @@ def configure_render(scene, options: FilmOptions, fps: float = 24.0) -> None:
     r.use_motion_blur = False
     if hasattr(r, "use_persistent_data"):
         r.use_persistent_data = True        # keep the BVH between frames: only the camera moves
+    r.threads_mode = 'FIXED' if options.threads > 0 else 'AUTO'
+    if options.threads > 0:
+        r.threads = options.threads
     if options.engine == "CYCLES":
         c = scene.cycles
         backend = select_cycles_device(scene, options.device)
