@@ -35,7 +35,7 @@ DEVICE_ITEMS = (
 )
 SHOT_ITEMS = (
     ('AUTO', "Automatic", "Pick the shot from the data: walkthrough, turntable, flyover or orbit"),
-    ('ORBIT', "Orbit", "Round the scan's centre, the whole scan in frame"),
+    ('ORBIT', "Orbit", "Round the scan's center, the whole scan in frame"),
     ('TURNTABLE', "Turntable", "A full turn at a low angle round an object"),
     ('WALKTHROUGH', "Walkthrough", "From scanner station to scanner station"),
     ('FLYOVER', "Flyover", "A forward flight over aerial or terrain data"),
@@ -95,15 +95,14 @@ class FilmSettings(bpy.types.PropertyGroup):
 
 def options_from_settings(settings, scene):
     """Plain :class:`FilmOptions` from the panel settings (paths made absolute)."""
-    from . import preferences
-
     from pathlib import Path
 
+    from . import preferences
     from .film import FilmOptions
 
     env = bpy.path.abspath(settings.environment) if settings.environment else None
     return FilmOptions(
-        engine=settings.engine, device=settings.device, samples=settings.samples,
+        engine=settings.engine, samples=settings.samples,
         resolution=(settings.resolution_x, settings.resolution_y), denoise=settings.denoise,
         output=Path(bpy.path.abspath(settings.output)) if settings.output else Path(),
         format=settings.file_format.lower(),
