@@ -1,6 +1,7 @@
 """Add-on preferences (*Edit > Preferences > Add-ons > ScanReel*) and the folder ScanReel caches in.
 
-* **Cache Folder**: the demo scan and numba's compiled kernels. Empty means the extension's user
+* **Cache Folder**: numba's compiled kernels (and whatever else a caller caches through
+  :func:`cache_dir`). Empty means the extension's user
   folder, ``bpy.utils.extension_path_user(<package>, path="cache")``, which Blender keeps outside
   the extension's own (read-only, replaced on every update) folder; a development checkout that is
   not installed as an extension uses :func:`addon.formats.demo_scan.user_cache_dir`.
@@ -35,8 +36,8 @@ class SCANREEL_AP_preferences(bpy.types.AddonPreferences):
 
     cache_folder: StringProperty(
         name="Cache Folder", subtype='DIR_PATH', default="",
-        description="Folder for the demo scan and the compiled simplifier kernels; empty uses the "
-                    "extension's user folder, which survives updates")
+        description="Folder for the compiled simplifier kernels; empty uses the extension's user "
+                    "folder, which survives updates (takes effect when the add-on is next enabled)")
     render_device: EnumProperty(
         name="Render Device", items=DEVICE_ITEMS, default='AUTO',
         description="Cycles device films render on unless a film's own Device setting is changed")
