@@ -174,6 +174,21 @@ def path_fit_warning(scene, path) -> str:
     return "" if report.ok else report.message(path.name or "camera path")
 
 
+def generate_shot(scene, shot="AUTO", objects=None):
+    """Generate ``shot`` for the scene's scan (or ``objects``), save it as JSON in the user folder
+    (next to the saved .blend, else the extension's user folder) and make it the panel's path."""
+    from ..core import shots
+    from ..formats.camera_path_file import write_path
+    from . import film
+
+    site = film.scene_site(scene, objects)
+    path = shots.make_shot(shot.lower(), site, fps=scene.render.fps / scene.render.fps_base)
+    file = film.user_folder(scene, "camera_paths") / f"{path.name.lower().replace(' ', '_')}.json"
+    write_path(path, file)
+    scene.scanreel.film.camera_path = str(file)
+    return path
+
+
 class OBJECT_OT_scanreel_frame_scan(bpy.types.Operator):
     """Generate a camera path that frames the active scan (or every scan object): walkthrough, turntable, flyover or orbit, saved as JSON"""
 
@@ -192,10 +207,7 @@ class OBJECT_OT_scanreel_frame_scan(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        from pathlib import Path
-
         from ..core import shots
-        from ..formats.camera_path_file import write_path
         from . import film
         from .mesh_bridge import DataTransaction
 
@@ -205,10 +217,8 @@ class OBJECT_OT_scanreel_frame_scan(bpy.types.Operator):
         points, meshes = film.film_objects(scene)
         objects = [obj] if obj is not None and obj in points + meshes else None
         try:
+            path = generate_shot(scene, settings.shot, objects)
             site = film.scene_site(scene, objects)
-            path = shots.make_shot(settings.shot.lower(), site, fps=scene.render.fps / scene.render.fps_base)
-            file = film.user_folder(scene, "camera_paths") / f"{path.name.lower().replace(' ', '_')}.json"
-            write_path(path, file)
             with DataTransaction() as tx:
                 cam = _active_camera(context) or scene.camera or film.ensure_camera(scene, tx=tx)
                 samples = film.apply_path(scene, cam, path)
@@ -216,12 +226,11 @@ class OBJECT_OT_scanreel_frame_scan(bpy.types.Operator):
                 cam.data.clip_end = max(100.0, 3 * site.diagonal)
         except (ValueError, OSError) as exc:
             return cancelled(self, exc)
-        settings.camera_path = str(file)
         report = shots.check_clearance(path, site)
         if not report.ok:
             self.report({'WARNING'}, report.message(path.name))
         return finished(self, f"{path.name} for a {shots.classify(site)} scan: {len(samples.frames)} frames "
-                              f"on {cam.name}, saved to {file}")
+                              f"on {cam.name}, saved to {settings.camera_path}")
 
 
 class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
@@ -276,8 +285,10 @@ class RENDER_OT_scanreel_film_setup(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not context.scene.scanreel.film.camera_path:
-            cls.poll_message_set("Choose a camera path file first")
+        from . import film
+
+        if not context.scene.scanreel.film.camera_path and not any(film.film_objects(context.scene)):
+            cls.poll_message_set("Choose a camera path file or import a scan first")
             return False
         return True
 
@@ -287,9 +298,13 @@ class RENDER_OT_scanreel_film_setup(bpy.types.Operator):
 
         settings = context.scene.scanreel.film
         try:
-            path = cpath.read_path(bpy.path.abspath(settings.camera_path))
+            if not settings.camera_path:
+                # the panel's default: a shot generated from the scan (as Frame Scan makes)
+                path = generate_shot(context.scene, settings.shot)
+            else:
+                path = cpath.read_path(bpy.path.abspath(settings.camera_path))
             result = film.build_film_scene(context.scene, path, options_from_settings(settings, context.scene))
-        except ValueError as exc:
+        except (ValueError, OSError) as exc:
             return cancelled(self, exc)
         return finished(self, f"film scene: {result.n_points_objects} point and {result.n_mesh_objects} "
                               f"mesh object(s), {len(result.samples.frames)} frames")

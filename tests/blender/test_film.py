@@ -302,7 +302,7 @@ def test_film_panel_draws_settings_and_operators(blender):
 def test_setup_operator_needs_a_path(clean_scene):
     bpy = clean_scene
     bpy.context.scene.scanreel.film.camera_path = ""
-    with pytest.raises(RuntimeError, match="camera path file"):
+    with pytest.raises(RuntimeError, match="camera path file or import a scan"):
         bpy.ops.render.scanreel_film_setup()
 
 

@@ -224,3 +224,17 @@ def test_follow_path_camera_exports_like_a_keyed_one(clean_scene, tmp_path):
     np.testing.assert_allclose(s.locations[0], [0, 0, 1], atol=1e-4)
     np.testing.assert_allclose(s.locations[-1], [10, 0, 1], atol=1e-4)
     assert np.ptp(s.locations[:, 0]) > 9.9
+
+
+def test_set_up_film_without_a_path_generates_one(clean_scene, tmp_path, monkeypatch):
+    bpy = clean_scene
+    monkeypatch.setenv("SCANREEL_CACHE", str(tmp_path / "cache"))
+    from addon.core import camera_path as cp
+
+    scan_points(bpy, spacing=0.002)
+    settings = bpy.context.scene.scanreel.film
+    settings.camera_path = ""
+    settings.resolution_x, settings.resolution_y, settings.samples = 32, 18, 1
+    assert bpy.ops.render.scanreel_film_setup() == {'FINISHED'}
+    assert cp.read_path(settings.camera_path).name == "Turntable"
+    assert bpy.context.scene.camera.animation_data is not None

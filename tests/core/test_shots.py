@@ -167,3 +167,24 @@ def test_other_sites_paths_are_flagged_outside():
     theatre_path = cp.read_path(__import__("pathlib").Path(__file__).parents[2] / "camera_paths" / "aisle_walk.json")
     bunny_box = cp.SiteFrame(np.array([-0.1, 0.0, -0.1]), np.array([0.1, 0.2, 0.1]))
     assert cp.outside_fraction(theatre_path, bunny_box) == 1.0
+
+
+def test_v1_paths_sample_the_same_after_a_round_trip_through_v2_bounds():
+    """A bundled (v1, site) path rewritten in the unit cube of the theatre's box and resolved back
+    gives the same camera at every frame, and the v1 file itself samples as before."""
+    from pathlib import Path
+    src = Path(__file__).parents[2] / "camera_paths" / "aisle_walk.json"
+    v1 = cp.read_path(src)
+    site = cp.SiteFrame(np.array([-10.0, 0.0, 0.0]), np.array([10.0, 26.0, 12.0]))
+    doc = cp.path_to_dict(v1)
+    assert doc[cp.SCHEMA_KEY] == 1                      # site-only paths stay version 1
+    doc[cp.SCHEMA_KEY] = 2
+    doc["space"] = "bounds"
+    for key in doc["keyframes"]:
+        key["location"] = site.from_site("bounds", key["location"]).tolist()
+        key["look_at"] = site.from_site("bounds", key["look_at"]).tolist()
+    v2 = cp.resolve_path(cp.parse_path(json.loads(json.dumps(doc))), site)
+    a, b = cp.sample_path(v1), cp.sample_path(v2)
+    np.testing.assert_allclose(b.locations, a.locations, atol=1e-9)
+    np.testing.assert_allclose(b.rotations, a.rotations, atol=1e-9)
+    np.testing.assert_allclose(b.lens, a.lens)
