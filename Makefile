@@ -41,8 +41,11 @@ $(VENV)/.bench: $(VENV)/.installed requirements-bench.txt
 	$(PY) -m pip install -q -r requirements-bench.txt
 	touch $@
 
+# pip comes from the venv when there is one (Debian's python3.11 may lack pip), else $(PYTHON)
+WHEELS_PY = $(if $(wildcard $(PY)),$(PY),$(PYTHON))
+
 wheels:
-	$(PYTHON) .ci/fetch_wheels.py
+	$(WHEELS_PY) .ci/fetch_wheels.py
 
 # One validated zip per manifest platform: dist/scanreel-<version>-{linux_x64,macos_arm64,windows_x64}.zip
 extension: wheels
