@@ -481,9 +481,9 @@ def triangulate(points, *, return_index_map: bool = False, progress=None):
         Converted to float64; not modified. Exact duplicates are merged (see ``index_map``).
     return_index_map : bool
         Also return the duplicate map.
-    progress : callable or None
-        Called as ``progress(fraction)`` with 0 < fraction <= 1 while inserting (every
-        million points), for long runs.
+    progress : callable(fraction: float, message: str), optional
+        Called with 0 < fraction <= 1 while inserting (every million points), for long runs
+        (:mod:`addon.core.progress`).
 
     Returns
     -------
@@ -556,7 +556,7 @@ def triangulate(points, *, return_index_map: bool = False, progress=None):
         stop = min(n, start + _CHUNK)
         _insert_range(xy, start, stop, triangles, halfedges, state, merged_into)
         if progress is not None:
-            progress(stop / n)
+            progress(stop / n, f"{stop:,} of {n:,} points inserted")
     del xy
     m = _compact(triangles, halfedges, int(state[0]), order)
     # Shrink in place (realloc) rather than copy: no second set of arrays at the peak.

@@ -8,8 +8,8 @@ Face planes are weighted by triangle area; boundary edges add a plane through th
 is perpendicular to its face, with a large weight, so that an open border can only slide
 along itself (Garland & Heckbert 1997, section 6.2).
 
-The kernels are small numba functions over plain arrays (they also run, slowly, as plain
-Python when numba is missing). References: M. Garland and P. Heckbert, "Surface
+The kernels are small numba functions over plain arrays (per-vertex quadrics are summed by
+the simplifier, :mod:`addon.core.simplify`). References: M. Garland and P. Heckbert, "Surface
 simplification using quadric error metrics", SIGGRAPH 1997; H. Hoppe, "New quadric metric for
 simplifying meshes with appearance attributes", 1999 (colour handled here as a cost term).
 """
@@ -18,53 +18,40 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    from numba import get_num_threads, njit, prange
-except ImportError:  # pragma: no cover - Blender without the numba wheel: same code, slower
-    def njit(*args, **kwargs):
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
+# simplify.py takes njit, prange and get_num_threads from here too.
+from numba import get_num_threads, njit, prange  # noqa: F401
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
-    prange = range
 
-    def get_num_threads():
-        return 1
+@intrinsic
+def borrow(typingctx, arr):
+    """The same array without its reference count (meminfo NULL).
 
-try:
-    from numba.core import cgutils, types
-    from numba.extending import intrinsic
+    numba increfs and decrefs (atomically) every array argument of every call; the small
+    helpers here take up to 20 arrays and run millions of times, which made those atomic
+    counts more than half of the run time. The kernels call this on their arguments once at
+    entry and hand the borrowed views to the helpers, whose counting then is a NULL check.
+    The caller keeps the real arrays alive for the whole call; a borrowed view must never
+    be returned or stored.
+    """
+    if not isinstance(arr, types.Array):
+        return None
 
-    @intrinsic
-    def borrow(typingctx, arr):
-        """The same array without its reference count (meminfo NULL).
+    def codegen(context, builder, sig, args):
+        src = context.make_array(sig.args[0])(context, builder, value=args[0])
+        out = context.make_array(sig.return_type)(context, builder)
+        out.meminfo = cgutils.get_null_value(out.meminfo.type)
+        out.parent = cgutils.get_null_value(out.parent.type)
+        out.nitems = src.nitems
+        out.itemsize = src.itemsize
+        out.data = src.data
+        out.shape = src.shape
+        out.strides = src.strides
+        return out._getvalue()
 
-        numba increfs and decrefs (atomically) every array argument of every call; the small
-        helpers here take up to 20 arrays and run millions of times, which made those atomic
-        counts more than half of the run time. The kernels call this on their arguments once at
-        entry and hand the borrowed views to the helpers, whose counting then is a NULL check.
-        The caller keeps the real arrays alive for the whole call; a borrowed view must never
-        be returned or stored.
-        """
-        if not isinstance(arr, types.Array):
-            return None
+    return arr(arr), codegen
 
-        def codegen(context, builder, sig, args):
-            src = context.make_array(sig.args[0])(context, builder, value=args[0])
-            out = context.make_array(sig.return_type)(context, builder)
-            out.meminfo = cgutils.get_null_value(out.meminfo.type)
-            out.parent = cgutils.get_null_value(out.parent.type)
-            out.nitems = src.nitems
-            out.itemsize = src.itemsize
-            out.data = src.data
-            out.shape = src.shape
-            out.strides = src.strides
-            return out._getvalue()
-
-        return arr(arr), codegen
-except ImportError:  # pragma: no cover - pure-Python fallback (see njit above)
-    def borrow(arr):
-        return arr
 
 #: weight of a boundary plane relative to the squared length of its edge. Scan borders are
 #: jagged (dropouts on the scanner grid) and every border vertex gathers the planes of two
@@ -193,41 +180,3 @@ def optimal_point(q, out):
     out[1] = (c01 * bx + c11 * by + c12 * bz) / det
     out[2] = (c02 * bx + c12 * by + c22 * bz) / det
     return True
-
-
-def vertex_quadrics(positions: np.ndarray, triangles: np.ndarray, boundary_edges=None,
-                    boundary_weight: float = BOUNDARY_WEIGHT):
-    """Per-vertex quadrics of a mesh.
-
-    Parameters
-    ----------
-    positions : (n, 3) float64
-    triangles : (m, 3) int
-    boundary_edges : tuple of three (k,) int arrays ``(triangle, a, b)``, optional
-        Directed boundary edges ``a -> b`` and the triangle holding each.
-    boundary_weight : float
-
-    Returns
-    -------
-    Q : (n, 10) float64
-        Quadric coefficients ``a2 ab ac ad b2 bc bd c2 cd d2``.
-    W : (n,) float64
-        Sum of the plane weights (area plus boundary weights) of each vertex.
-    """
-    P = np.ascontiguousarray(positions, dtype=np.float64)
-    T = np.ascontiguousarray(triangles, dtype=np.int64).reshape(-1, 3)
-    Q = np.zeros((len(P), 10))
-    W = np.zeros(len(P))
-    face_quadrics(P, T, Q, W)
-    if boundary_edges is not None and len(boundary_edges[0]):
-        et, ea, eb = (np.ascontiguousarray(x, dtype=np.int64) for x in boundary_edges)
-        boundary_quadrics(P, T, et, ea, eb, Q, W, float(boundary_weight))
-    return Q, W
-
-
-def evaluate(Q: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Vectorised ``p^T Q p`` for (k, 10) quadrics and (k, 3) points, (k,) float64."""
-    x, y, z = points[:, 0], points[:, 1], points[:, 2]
-    q = Q.T
-    return (q[0] * x * x + 2 * q[1] * x * y + 2 * q[2] * x * z + 2 * q[3] * x
-            + q[4] * y * y + 2 * q[5] * y * z + 2 * q[6] * y + q[7] * z * z + 2 * q[8] * z + q[9])

@@ -81,8 +81,8 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
         Mesh structured stations (``Scan.grid_shape``) from their row/column grid.
     max_edge_length : float or None
         Absolute edge length limit in file units, for every projection. None disables.
-    progress : callable or None
-        ``progress(fraction)`` with 0 < fraction <= 1 as stations are done.
+    progress : callable(fraction: float, message: str), optional
+        Called with 0 < fraction <= 1 as stations are done (:mod:`addon.core.progress`).
 
     Returns
     -------
@@ -124,7 +124,7 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
         parts.append(local + scan.start)
         done += scan.n_points
         if progress is not None:
-            progress(done / total)
+            progress(done / total, f"station {scan.name} meshed")
     triangles = np.concatenate(parts) if parts else np.zeros((0, 3), np.int64)
     if len(triangles) == 0:
         where = scan_set.source or "scan"

@@ -333,7 +333,7 @@ def simulate_scans(positions, triangles, reflectivity, colors, stations, setting
     light : (3,) float
         Direction towards the light used to shade colours.
     progress : callable(fraction: float, message: str), optional
-        Called after each block of columns.
+        Called after each block of columns (:mod:`addon.core.progress`).
     grid : TriangleGrid, optional
         A grid already built over the same triangles (saves its build time).
 

@@ -75,10 +75,13 @@ def read(path, **options):
         Drop points farther than this from their station's scanner origin.
     seed : int, optional
         Random seed for ``random_fraction`` (default 0, so imports are repeatable).
-    progress : callable(float), optional
-        Called with the fraction done (0..1) while reading, for a progress bar.
+    progress : callable(fraction: float, message: str), optional
+        Called with the fraction done (0..1) while reading, for a progress bar
+        (:mod:`addon.core.progress`); the last call has 1.0.
     **options
         Passed to the reader (e.g. ``columns=``/``delimiter=`` for XYZ, ``scans=`` for E57).
+        An option that neither the filters nor this file's reader take is a ValueError naming
+        it and the file (so a misspelling is never silently ignored).
 
     Returns
     -------
@@ -89,15 +92,27 @@ def read(path, **options):
     ScanFormatError
         (a ValueError) for a missing, unreadable or malformed file; the message names the file
         and the line or element.
+    ValueError
+        For an unknown option.
     """
     path = str(path)
     if not Path(path).is_file():
         raise ScanFormatError(path, "file not found")
     filters = {k: options.pop(k) for k in FILTER_OPTIONS if k in options}
     reader = _function(READERS, path, "scan file")
+    accepted = reader_options(reader)
+    progress = options.get("progress")
+    if progress is not None and "progress" not in accepted:
+        options.pop("progress")          # a reader that reports nothing still gets the final 1.0
+    unknown = sorted(set(options) - set(accepted))
+    if unknown:
+        valid = sorted(set(accepted) | set(FILTER_OPTIONS) | {"progress"})
+        raise ValueError(f"{path}: unknown read option{'s' if len(unknown) > 1 else ''} "
+                         f"{', '.join(map(repr, unknown))} for {Path(path).suffix.lower()} files; "
+                         f"valid options: {', '.join(valid)}")
     scan_set = reader(path, **options)
-    if options.get("progress") is not None:
-        options["progress"](1.0)
+    if progress is not None:
+        progress(1.0, "read")
     kept = apply_options(scan_set, **filters)
     if kept.n_points == 0 and scan_set.n_points > 0:
         raise ScanFormatError(path, _emptied_message(scan_set, filters))
@@ -193,6 +208,14 @@ def read_bounds(path, convert_units=True):
         scale = np.asarray(georef.unit_scale(cs))
         lo, hi = lo * scale, hi * scale
     return lo, hi
+
+
+def reader_options(reader) -> tuple[str, ...]:
+    """Names of the keyword options a reader function takes (everything after ``path``)."""
+    import inspect
+
+    return tuple(name for name, p in inspect.signature(reader).parameters.items()
+                 if p.kind is inspect.Parameter.KEYWORD_ONLY)
 
 
 def write(path, scan_set, **options):

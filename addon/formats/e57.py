@@ -75,7 +75,7 @@ def _check_record_count(path, index, header):
                                     f"than the file's {os.path.getsize(path)} bytes can hold")
 
 
-def read_e57(path, *, scans=None, **_ignored) -> ScanSet:
+def read_e57(path, *, scans=None) -> ScanSet:
     """Read the scans of an E57 file.
 
     Parameters

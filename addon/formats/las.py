@@ -113,7 +113,7 @@ def _grown(array, rows):
     return out
 
 
-def read_las(path, *, progress=None, convert_units=True, **_ignored) -> ScanSet:
+def read_las(path, *, progress=None, convert_units=True) -> ScanSet:
     """Read a LAS or LAZ file.
 
     Parameters
@@ -188,7 +188,7 @@ def read_las(path, *, progress=None, convert_units=True, **_ignored) -> ScanSet:
                     raw_rgb[cursor:cursor + k, 2] = chunk.blue
                 cursor += k
                 if progress is not None and n:
-                    progress(cursor / n)
+                    progress(cursor / n, f"{cursor:,} of {n:,} points read")
         except ScanFormatError:
             raise
         except Exception as exc:

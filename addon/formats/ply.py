@@ -200,7 +200,7 @@ def _pick(names, available):
     return None
 
 
-def read_ply(path, *, pose=None, name=None, convert_units=True, **_ignored) -> ScanSet:
+def read_ply(path, *, pose=None, name=None, convert_units=True) -> ScanSet:
     """Read the vertices of a PLY file as one scan.
 
     Parameters
@@ -532,7 +532,7 @@ def _read_ascii_body(path, elements, body, header_lines):
     return columns, grid, faces
 
 
-def read_conf(path, **options) -> ScanSet:
+def read_conf(path) -> ScanSet:
     """Read every ``bmesh`` range scan listed in a Stanford ``.conf``, registered.
 
     Returns

@@ -102,7 +102,7 @@ class _Columns:
         return self.positions[:n], pick(self.intensity), pick(self.colors)
 
 
-def read_pts(path, *, progress=None, **_ignored) -> ScanSet:
+def read_pts(path, *, progress=None) -> ScanSet:
     """Read a PTS file.
 
     Parameters

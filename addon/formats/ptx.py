@@ -78,11 +78,10 @@ class _StationSink:
     """Turns parsed point blocks of one station into registered returns, block by block, so the
     full grid (returns and misses) is never held as float64."""
 
-    def __init__(self, path, station, n_rows, n_cols, pose, max_range):
+    def __init__(self, path, station, n_rows, n_cols, pose):
         self.path, self.station = path, station
         self.n_rows, self.n_cols = n_rows, n_cols
         self.pose = pose
-        self.max_range = max_range
         self.parts = []  # (positions, grid_index, intensity or None, colors or None)
         self.count = 0
 
@@ -93,8 +92,6 @@ class _StationSink:
         self.count = row0 + len(block)
         xyz = block[:, :3]
         keep = np.any(xyz != 0.0, axis=1)
-        if self.max_range is not None:
-            keep &= np.einsum("ij,ij->i", xyz, xyz) <= float(self.max_range) ** 2
         line = np.flatnonzero(keep) + row0
         # Lines run column by column, each column bottom to top.
         column, row = np.divmod(line, max(self.n_rows, 1))
@@ -159,14 +156,14 @@ def _read_header(text: NumericText, station: int):
     return n_cols, n_rows, block3[0].copy(), block3[1:4].copy(), pose, first_line
 
 
-def read_ptx(path, *, max_range=None, progress=None, **_ignored) -> ScanSet:
+def read_ptx(path, *, progress=None) -> ScanSet:
     """Read every station of a PTX file.
 
     Parameters
     ----------
     path : str or Path
-    max_range : float, optional
-        Drop returns farther than this from their scanner (in file units).
+    progress : callable(fraction: float, message: str), optional
+        See :mod:`addon.core.progress`.
 
     Returns
     -------
@@ -191,7 +188,7 @@ def read_ptx(path, *, max_range=None, progress=None, **_ignored) -> ScanSet:
                 break
             n_cols, n_rows, position, axis_rows, pose, header_line = header
             n_cells = n_cols * n_rows
-            station_sink = _StationSink(path, station, n_rows, n_cols, pose, max_range)
+            station_sink = _StationSink(path, station, n_rows, n_cols, pose)
             _, n_values = text.read_rows(n_cells, 0, width=7, what=f"station {station} point",
                                          sink=station_sink)
             if station_sink.count < n_cells:

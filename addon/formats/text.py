@@ -220,8 +220,9 @@ class NumericText:
     chunk_bytes : int
     decimal_comma : bool
         Read ``,`` as the decimal mark.
-    progress : callable(float), optional
-        Called with the fraction of the file read so far after every chunk.
+    progress : callable(fraction: float, message: str), optional
+        Called with the fraction of the file read so far after every chunk
+        (:mod:`addon.core.progress`).
 
     Attributes
     ----------
@@ -275,7 +276,7 @@ class NumericText:
         got = self.file.readinto(view)
         self.pos, self.end = 0, tail + got
         if self.progress is not None and self.size:
-            self.progress(min(self.file.tell() / self.size, 1.0))
+            self.progress(min(self.file.tell() / self.size, 1.0), f"reading {self.format_name}")
         if got == 0:
             self.eof = True
             # A last line without a newline is still waiting: one more parse, now final.

@@ -93,8 +93,8 @@ def _parse_columns(path, columns, n):
     return roles
 
 
-def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None, progress=None,
-             **_ignored) -> ScanSet:
+def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None,
+             progress=None) -> ScanSet:
     """Read an ASCII point table.
 
     Parameters

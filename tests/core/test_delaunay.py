@@ -279,7 +279,7 @@ def test_input_is_not_modified_and_progress_reported():
     points = np.random.default_rng(9).random((5000, 2))
     before = points.copy()
     seen = []
-    triangulate(points, progress=seen.append)
+    triangulate(points, progress=lambda f, message: seen.append(f))
     assert (points == before).all()
     assert seen and seen[-1] == 1.0 and all(0 < f <= 1 for f in seen)
 

@@ -267,7 +267,7 @@ def test_stations_merge_with_attributes_following_birth():
 def test_progress_and_bad_input():
     scan_set, _ = room_scan(10, 30)
     seen = []
-    mesh_scan_set(scan_set, progress=seen.append)
+    mesh_scan_set(scan_set, progress=lambda f, message: seen.append(f))
     assert seen[-1] == 1.0
     with pytest.raises(ValueError, match="unknown projection"):
         mesh_scan_set(scan_set, projection="cylinder")

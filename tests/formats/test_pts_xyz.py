@@ -173,12 +173,27 @@ def test_progress_reports_fractions(tmp_path, monkeypatch):
     from addon.formats import text as text_module
     monkeypatch.setattr(text_module, "CHUNK_BYTES", 4096)
     path = put(tmp_path, "p.xyz", "".join("%d.5 2 3\n" % k for k in range(20000)))
-    seen = []
-    s = read(path, progress=seen.append)
+    calls = []
+    s = read(path, progress=lambda fraction, message: calls.append((fraction, message)))
     assert s.n_points == 20000
     np.testing.assert_array_equal(s.positions[-1], [19999.5, 2, 3])
+    seen = [f for f, _ in calls]
     assert len(seen) > 20 and seen[-1] == 1.0 and seen == sorted(seen)
-    assert all(0 <= f <= 1 for f in seen)
+    assert all(0 <= f <= 1 for f in seen) and all(isinstance(m, str) for _, m in calls)
+
+
+def test_unknown_read_options_are_errors_naming_them(tmp_path):
+    path = put(tmp_path, "p.xyz", "1 2 3\n4 5 6\n")
+    with pytest.raises(ValueError, match=r"p\.xyz.*unknown read option 'every_nht'"):
+        read(path, every_nht=2)
+    ptx = tmp_path / "s.ptx"
+    write(ptx, read(path))
+    with pytest.raises(ValueError, match="'columns'.*for .ptx files"):
+        read(ptx, columns="xyz")                       # an XYZ option, not a PTX one
+    # a reader without progress still reports completion; the filters still apply
+    calls = []
+    assert read(path, every_nth=2, progress=lambda f, m: calls.append(f)).n_points == 1
+    assert calls[-1] == 1.0
 
 
 def test_format_rows_matches_printf():
