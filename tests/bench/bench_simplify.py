@@ -39,6 +39,7 @@ DATA = ROOT.parent / "shared" / "data"
 from addon.core.distance import mesh_distance  # noqa: E402
 import addon.core.simplify as simplify_module  # noqa: E402
 from addon.core.simplify import simplify  # noqa: E402
+from tests import meshes  # noqa: E402
 from tests.meshes import read_ascii_ply  # noqa: E402
 
 
@@ -76,18 +77,8 @@ def pump_scan():
 
 
 def torus(nu=1000, nv=1000, R=1.0, r=0.3):
-    u = np.linspace(0, 2 * np.pi, nu, endpoint=False)
-    v = np.linspace(0, 2 * np.pi, nv, endpoint=False)
-    U, V = np.meshgrid(u, v, indexing="ij")
-    rr = r * (1 + 0.1 * np.sin(5 * U) * np.cos(3 * V))
-    P = np.c_[((R + rr * np.cos(V)) * np.cos(U)).ravel(),
-              ((R + rr * np.cos(V)) * np.sin(U)).ravel(),
-              (rr * np.sin(V)).ravel()]
-    i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    T = np.r_[np.c_[a.ravel(), b.ravel(), c.ravel()], np.c_[a.ravel(), c.ravel(), d.ravel()]]
-    return P, T.astype(np.int32)
+    """The benchmark's bumpy torus: minor radius ``r (1 + 0.1 sin 5u cos 3v)``."""
+    return meshes.torus(nu, nv, R, r, minor=lambda U, V: r * (1 + 0.1 * np.sin(5 * U) * np.cos(3 * V)))
 
 
 # ------------------------------------------------------------------ tools

@@ -1,23 +1,19 @@
 import numpy as np
 import pytest
 
-from addon.core import mesh as core_mesh
+from tests import meshes
 
 pytestmark = pytest.mark.smoke
 
 
-def grid_mesh(n=4):
-    ij = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2)
-    positions = np.column_stack([ij, np.sin(ij[:, 0])]).astype(np.float64)
-    v = np.arange(n * n).reshape(n, n)
-    a, b, c, d = v[:-1, :-1].ravel(), v[1:, :-1].ravel(), v[1:, 1:].ravel(), v[:-1, 1:].ravel()
-    triangles = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int32)
-    return positions, triangles
+def grid_mesh(n):
+    """An n x n grid of unit cells over a sine ridge (:func:`tests.meshes.grid`)."""
+    return meshes.grid(n, lambda x, y: np.sin(x), lo=0.0, hi=n - 1.0)
 
 
 def test_arrays_round_trip_exactly(clean_scene):
     from addon.blender import mesh_bridge
-    positions, triangles = grid_mesh()
+    positions, triangles = grid_mesh(4)
     rng = np.random.default_rng(1)
     colors = rng.integers(0, 256, (len(positions), 3), dtype=np.uint8)
     intensity = rng.random(len(positions)).astype(np.float32)
@@ -49,7 +45,7 @@ def test_attribute_path_equals_public_loops_path(clean_scene):
     slow.polygons.foreach_set("loop_start", np.arange(0, triangles.size, 3, dtype=np.int32))
     slow.update(calc_edges=True)
     np.testing.assert_array_equal(mesh_bridge.mesh_triangles(fast)[0], mesh_bridge.mesh_triangles(slow)[0])
-    assert len(fast.edges) == len(slow.edges) == len(core_mesh.edge_use_counts(triangles)[0])
+    assert len(fast.edges) == len(slow.edges) == len(meshes.edge_use_counts(triangles)[0])
 
 
 def test_quads_are_triangulated_on_read(clean_scene):

@@ -8,22 +8,18 @@ import types
 import numpy as np
 import pytest
 
+from tests.meshes import grid
 
-def grid(k):
-    x, y = np.meshgrid(np.linspace(0, 1, k), np.linspace(0, 1, k), indexing="xy")
-    z = 0.08 * np.sin(2.5 * np.pi * x) * np.cos(2.0 * np.pi * y)
-    positions = np.c_[x.ravel(), y.ravel(), z.ravel()]
-    idx = np.arange(k * k).reshape(k, k)
-    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-    c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    return positions, np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32)
+
+def waves(x, y):
+    return 0.08 * np.sin(2.5 * np.pi * x) * np.cos(2.0 * np.pi * y)
 
 
 def scan_mesh(bpy, k=31, name="scan"):
     """A meshed scan object with Col, intensity and the importer's custom properties."""
     from addon.blender.mesh_bridge import new_mesh, new_object
 
-    positions, triangles = grid(k)
+    positions, triangles = grid(k, waves)
     colors = np.where((positions[:, 0] < 0.5)[:, None], [[220, 40, 40]], [[40, 40, 220]])
     intensity = (positions[:, 1] / positions[:, 1].max()).astype(np.float32)
     mesh = new_mesh(name, positions, triangles,
@@ -219,7 +215,7 @@ def test_degenerate_faces_are_dropped(clean_scene):
     bpy = clean_scene
     from addon.blender.mesh_bridge import new_mesh, new_object
 
-    positions, triangles = grid(11)
+    positions, triangles = grid(11, waves)
     # zero-area faces: three collinear points along the first row
     triangles = np.vstack([triangles, [[0, 1, 2]]]).astype(np.int32)
     obj = new_object("deg", new_mesh("deg", positions, triangles))
@@ -233,7 +229,7 @@ def holey_scan(bpy, k=31):
     edges each) and one big hole (4 x 4 cells, 16 edges)."""
     from addon.blender.mesh_bridge import new_mesh, new_object
 
-    positions, triangles = grid(k)
+    positions, triangles = grid(k, waves)
     centres = [5 * k + 5, 5 * k + 20, 15 * k + 5, 24 * k + 24, 24 * k + 8]
     drop = np.isin(triangles, centres).any(axis=1)
     # cells (rows 12..15, columns 17..20): a is row * k + column, the first corner of both faces

@@ -6,17 +6,12 @@ import pytest
 from addon.core.accuracy import AccuracyReport, mesh_accuracy, summarize
 from addon.core.distance import point_distances, sample_triangles
 from addon.core.spatial_grid import build_grid
+from tests.meshes import grid
 
 
 def plane(size=4.0, n=8, z=0.0):
     """An n x n quad grid of side ``size`` at height z, centred on the origin, as triangles."""
-    u = np.linspace(-size / 2, size / 2, n + 1)
-    x, y = np.meshgrid(u, u, indexing="ij")
-    positions = np.c_[x.ravel(), y.ravel(), np.full(x.size, z)]
-    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    a = (i * (n + 1) + j).ravel()
-    triangles = np.r_[np.c_[a, a + n + 1, a + 1], np.c_[a + n + 1, a + n + 2, a + 1]]
-    return positions, triangles
+    return grid(n + 1, lambda x, y: np.full_like(x, z), lo=-size / 2, hi=size / 2)
 
 
 def brute_force_distance(points, positions, triangles):

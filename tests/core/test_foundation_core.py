@@ -1,72 +1,20 @@
-"""Containers and mesh helpers of the numpy core (scanset.py, halfedge.py, mesh.py)."""
+"""Containers and mesh checks of the numpy core (scanset.py, mesh.py)."""
 
 import numpy as np
 import pytest
 
-from addon.core import halfedge, mesh
+from addon.core import mesh
 from addon.core.scanset import Scan, ScanSet, concatenate, transform_points
 
 pytestmark = pytest.mark.smoke
 
-#   3 ------ 2
-#   |  t1  / |      two counter-clockwise triangles sharing the diagonal 0-2:
-#   |    /   |      t0 = (0, 1, 2), t1 = (0, 2, 3)
-#   |  /  t0 |
-#   0 ------ 1
-SQUARE = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
-SQUARE_TRIS = np.array([[0, 1, 2], [0, 2, 3]], np.int32)
 
-
-def test_halfedges_pair_the_shared_diagonal():
-    he = halfedge.build_halfedges(SQUARE_TRIS, 4)
-    # t0: 0->1 (e0), 1->2 (e1), 2->0 (e2); t1: 0->2 (e3), 2->3 (e4), 3->0 (e5); e2 and e3 are twins
-    assert he.tolist() == [-1, -1, 3, 2, -1, -1]
-    e = np.arange(6)
-    assert (halfedge.next_halfedge(halfedge.prev_halfedge(e)) == e).all()
-    assert halfedge.next_halfedge(2) == 0 and halfedge.prev_halfedge(3) == 5
-
-
-def test_halfedge_twins_are_involutive_on_a_grid():
-    n = 6
-    v = np.arange(n * n).reshape(n, n)
-    a, b, c, d = v[:-1, :-1].ravel(), v[1:, :-1].ravel(), v[1:, 1:].ravel(), v[:-1, 1:].ravel()
-    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    he = halfedge.build_halfedges(tris, n * n)
-    inner = he >= 0
-    assert (he[he[inner]] == np.flatnonzero(inner)).all()
-    assert (~inner).sum() == 4 * (n - 1)  # boundary half-edges
-
-
-def test_vertex_adjacency_csr():
-    edges = halfedge.unique_edges(SQUARE_TRIS)
-    assert edges.tolist() == [[0, 1], [0, 2], [0, 3], [1, 2], [2, 3]]
-    offsets, neighbors = halfedge.vertex_adjacency(edges, 4)
-    assert neighbors[offsets[0]:offsets[1]].tolist() == [1, 2, 3]
-    assert neighbors[offsets[1]:offsets[2]].tolist() == [0, 2]
-
-
-def test_edge_use_counts_and_checks():
-    edges, counts = mesh.edge_use_counts(SQUARE_TRIS)
-    assert dict(zip(map(tuple, edges.tolist()), counts.tolist()))[(0, 2)] == 2
+def test_mesh_checks():
     with pytest.raises(ValueError, match="out of range"):
         mesh.check_triangles([[0, 1, 4]], 4, "square")
     with pytest.raises(ValueError, match="NaN"):
         mesh.check_positions([[0, 0, np.nan]], "cloud")
     assert mesh.check_triangles(np.zeros((0, 3)), 0).shape == (0, 3)
-
-
-def test_degenerate_duplicate_compact_and_fans():
-    tris = np.array([[0, 1, 2], [0, 2, 2], [2, 1, 0], [0, 2, 3]], np.int32)
-    assert mesh.is_degenerate(SQUARE, tris).tolist() == [False, True, False, False]
-    assert mesh.duplicate_triangles(tris).tolist() == [False, False, True, False]
-    positions, compacted, birth = mesh.compact(np.vstack([SQUARE, [[9, 9, 9]]]), SQUARE_TRIS)
-    assert birth.tolist() == [0, 1, 2, 3] and len(positions) == 4
-    np.testing.assert_array_equal(compacted, SQUARE_TRIS)
-    fans = mesh.fan_triangulate([4, 3], [0, 1, 2, 3, 4, 5, 6])
-    assert fans.tolist() == [[0, 1, 2], [0, 2, 3], [4, 5, 6]]
-    with pytest.raises(ValueError):
-        mesh.fan_triangulate([2], [0, 1])
-    np.testing.assert_allclose(mesh.triangle_areas(SQUARE, SQUARE_TRIS), [0.5, 0.5])
 
 
 def make_scan_set(n1=3, n2=2):

@@ -4,13 +4,14 @@ sizes, meshes that must not change, bow ties, bad input, and the real pump scan.
 import numpy as np
 import pytest
 
-from addon.core import holes, mesh
+from addon.core import holes
+from tests import meshes
 
 K = 16  # grid vertices per side
 
 
 def grid(k=K, wave=False):
-    """Flat (or gently waved) k x k vertex grid, two counter-clockwise triangles per cell::
+    """Flat (or gently waved) k x k vertex grid (:func:`tests.meshes.grid` on [0, k - 1]^2)::
 
         c --- d      cell (i, j): a = (i, j), b = (i, j + 1), c = (i + 1, j), d = (i + 1, j + 1)
         | \\   |      faces (a, b, d) and (a, d, c); rows of ``faces[i, j]`` in that order
@@ -20,16 +21,11 @@ def grid(k=K, wave=False):
     Returns positions (k*k, 3), triangles (2 (k-1)^2, 3) int32 and a (k-1, k-1, 2) array of the
     face index of each cell's two triangles.
     """
-    x, y = np.meshgrid(np.arange(k, dtype=float), np.arange(k, dtype=float), indexing="xy")
-    z = 0.3 * np.sin(x) * np.cos(0.7 * y) if wave else np.zeros_like(x)
-    positions = np.c_[x.ravel(), y.ravel(), z.ravel()]
-    idx = np.arange(k * k).reshape(k, k)
-    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-    c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    height = (lambda x, y: 0.3 * np.sin(x) * np.cos(0.7 * y)) if wave else None
+    positions, triangles = meshes.grid(k, height, lo=0.0, hi=k - 1.0)
     n_cells = (k - 1) ** 2
     faces = np.stack([np.arange(n_cells), n_cells + np.arange(n_cells)], -1)
-    faces = faces.reshape(k - 1, k - 1, 2)
-    return positions, np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32), faces
+    return positions, triangles, faces.reshape(k - 1, k - 1, 2)
 
 
 def holey_grid(wave=False):
@@ -144,20 +140,8 @@ def test_lone_triangle_and_lone_strip_are_left_alone():
     assert sorted(out[-1]) == sorted(triangles[faces[3, 3, 1]])
 
 
-def torus(nu=24, nv=12):
-    u, v = np.meshgrid(np.arange(nu) * 2 * np.pi / nu, np.arange(nv) * 2 * np.pi / nv,
-                       indexing="ij")
-    positions = np.c_[((1 + 0.3 * np.cos(v)) * np.cos(u)).ravel(),
-                      ((1 + 0.3 * np.cos(v)) * np.sin(u)).ravel(), (0.3 * np.sin(v)).ravel()]
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a, b = i * nv + j, (i + 1) % nu * nv + j
-    c, d = (i + 1) % nu * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    return positions, np.r_[np.c_[a.ravel(), b.ravel(), c.ravel()],
-                            np.c_[a.ravel(), c.ravel(), d.ravel()]].astype(np.int32)
-
-
 def test_closed_mesh_unchanged():
-    positions, triangles = torus()
+    positions, triangles = meshes.torus(24, 12, 1.0, 0.3)
     assert holes.boundary_loops(triangles, len(positions)) == []
     out, n_closed = holes.close_small_holes(positions, triangles, 64)
     assert n_closed == 0 and out is not triangles
@@ -254,7 +238,7 @@ def test_pump_scan(shared_data):
     assert check_manifold_oriented(out) == border_before - closed_edges
     added = out[len(triangles):]
     assert len(added) == closed_edges - 2 * n_closed
-    assert (mesh.triangle_areas(positions, added) > 0).all()
+    assert (meshes.triangle_areas(positions, added) > 0).all()
 
 
 _HUGE_LIMIT_SCRIPT = r"""

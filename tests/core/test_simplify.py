@@ -3,50 +3,21 @@
 import numpy as np
 import pytest
 
-from addon.core import mesh as meshutil
 from addon.core.distance import mesh_distance
 from addon.core.simplify import METHODS, SimplifyCancelled, Simplifier, simplify
-from tests.meshes import read_ascii_ply
+from tests import meshes as meshutil
+from tests.meshes import grid, read_ascii_ply
 
 
 # ---------------------------------------------------------------- fixtures built by hand
 
-def grid(k, height=None, lo=0.0, hi=1.0):
-    """k x k vertices on [lo, hi]^2, two triangles per cell, counter-clockwise from +Z.
-
-    ::
-
-        c---d
-        | / |      cell (a, b, c, d): triangles (a, b, d) and (a, d, c)
-        a---b
-    """
-    x, y = np.meshgrid(np.linspace(lo, hi, k), np.linspace(lo, hi, k), indexing="xy")
-    z = np.zeros_like(x) if height is None else height(x, y)
-    positions = np.c_[x.ravel(), y.ravel(), z.ravel()]
-    idx = np.arange(k * k).reshape(k, k)
-    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-    c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    triangles = np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32)
-    return positions, triangles
+def torus(nu=48, nv=24, R=1.0, r=0.35):
+    """The bumpy torus of these tests: minor radius ``r (1 + 0.15 sin 3u)``."""
+    return meshutil.torus(nu, nv, R, r, minor=lambda U, V: r * (1 + 0.15 * np.sin(3 * U)))
 
 
 def bumps(x, y):
     return 0.08 * np.sin(2.5 * np.pi * x) * np.cos(2.0 * np.pi * y) + 0.05 * x * y
-
-
-def torus(nu=48, nv=24, R=1.0, r=0.35):
-    u = np.linspace(0, 2 * np.pi, nu, endpoint=False)
-    v = np.linspace(0, 2 * np.pi, nv, endpoint=False)
-    U, V = np.meshgrid(u, v, indexing="ij")
-    rr = r * (1 + 0.15 * np.sin(3 * U))
-    P = np.c_[((R + rr * np.cos(V)) * np.cos(U)).ravel(),
-              ((R + rr * np.cos(V)) * np.sin(U)).ravel(),
-              (rr * np.sin(V)).ravel()]
-    i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    T = np.r_[np.c_[a.ravel(), b.ravel(), c.ravel()], np.c_[a.ravel(), c.ravel(), d.ravel()]]
-    return P, T.astype(np.int32)
 
 
 def boundary_loops(triangles):

@@ -5,11 +5,12 @@ import pytest
 
 from addon.core.scanset import Scan
 from addon.core.spacing import estimate_spacing, nearest_neighbour_spacing
+from tests.meshes import grid
 
 
 def plane_grid(n=300, step=0.02):
-    g = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2) * step
-    return np.column_stack([g, np.zeros(len(g))])
+    """(n * n, 3) points ``step`` apart on a flat square (the vertices of :func:`tests.meshes.grid`)."""
+    return grid(n, lo=0.0, hi=(n - 1) * step)[0]
 
 
 def test_unstructured_points_use_the_nearest_neighbour_median():
@@ -23,6 +24,6 @@ def test_unstructured_points_use_the_nearest_neighbour_median():
 def test_structured_station_is_measured_on_its_grid():
     n = 50
     pts = plane_grid(n, 0.01)
-    pts[:, 0] *= 3.0                                   # rows 3 cm apart, columns 1 cm
+    pts[:, 1] *= 3.0                                   # rows 3 cm apart, columns 1 cm
     scan = Scan("s", np.eye(4), np.zeros(3), 0, len(pts), (n, n), np.arange(len(pts)))
     assert estimate_spacing(pts, [scan]) == pytest.approx(0.01)
