@@ -57,9 +57,9 @@ def ground_truth_path(cache_dir=None, cell: float = 0.5) -> str:
     # Every part owns its vertices, so a vertex takes the colour of any triangle using it.
     vertex_colors = np.zeros((len(site.positions), 3), np.uint8)
     vertex_colors[site.triangles.ravel()] = np.repeat(site.colors(), 3, axis=0)
+    comment = f"ScanReel procedural theatre ground truth (demo v{DEMO_VERSION}, cell {cell:g} m)"
     write_ply_mesh(path, site.positions, site.triangles, vertex_colors=vertex_colors,
-                   face_material=site.material_ids,
-                   comment=f"ScanReel procedural theatre ground truth (demo v{DEMO_VERSION}, cell {cell:g} m)")
+                   face_material=site.material_ids, comment=comment)
     return str(path)
 
 
