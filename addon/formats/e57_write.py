@@ -71,8 +71,8 @@ def _station_records(scan_set: ScanSet, scan: Scan, path: str) -> dict:
 def write_e57(path, scan_set: ScanSet) -> None:
     """Write a scan set as E57, one scan per :class:`Scan` (not modified).
 
-    The file is written under ``<path>.part`` and renamed when complete, so a failure leaves no
-    file behind.
+    The file is written under a temporary name and renamed when complete
+    (:mod:`addon.formats.atomic`), so a failure leaves no file behind.
 
     Raises
     ------
