@@ -58,6 +58,14 @@ def _link(halfedges, a, b):
     halfedges[b] = a
 
 
+@njit(cache=True)
+def _set_triangle(triangles, t3, a, b, c):
+    """Triangle ``t3 // 3`` becomes (a, b, c): its corners ``triangles[t3:t3 + 3]``."""
+    triangles[t3] = a
+    triangles[t3 + 1] = b
+    triangles[t3 + 2] = c
+
+
 # --- insertion order ------------------------------------------------------------------------------
 
 @njit(cache=True)
@@ -254,15 +262,9 @@ def _split_triangle(xy, triangles, halfedges, stack, t, e0, p, n1):
     h2 = halfedges[e2]
     n2 = n1 + 1
     t3, u3, v3 = 3 * t, 3 * n1, 3 * n2
-    triangles[t3] = p
-    triangles[t3 + 1] = a
-    triangles[t3 + 2] = b
-    triangles[u3] = p
-    triangles[u3 + 1] = b
-    triangles[u3 + 2] = c
-    triangles[v3] = p
-    triangles[v3 + 1] = c
-    triangles[v3 + 2] = a
+    _set_triangle(triangles, t3, p, a, b)
+    _set_triangle(triangles, u3, p, b, c)
+    _set_triangle(triangles, v3, p, c, a)
     _link(halfedges, t3 + 1, h0)
     _link(halfedges, u3 + 1, h1)
     _link(halfedges, v3 + 1, h2)
@@ -309,18 +311,10 @@ def _split_edge(xy, triangles, halfedges, stack, e, p, n1):
     h_fp = halfedges[fp]
     n2 = n1 + 1
     t3, u3, v3, w3 = 3 * t, 3 * u, 3 * n1, 3 * n2
-    triangles[t3] = p
-    triangles[t3 + 1] = b
-    triangles[t3 + 2] = c
-    triangles[u3] = p
-    triangles[u3 + 1] = c
-    triangles[u3 + 2] = a
-    triangles[v3] = p
-    triangles[v3 + 1] = a
-    triangles[v3 + 2] = d
-    triangles[w3] = p
-    triangles[w3 + 1] = d
-    triangles[w3 + 2] = b
+    _set_triangle(triangles, t3, p, b, c)
+    _set_triangle(triangles, u3, p, c, a)
+    _set_triangle(triangles, v3, p, a, d)
+    _set_triangle(triangles, w3, p, d, b)
     _link(halfedges, t3 + 1, h_en)
     _link(halfedges, u3 + 1, h_ep)
     _link(halfedges, v3 + 1, h_fn)

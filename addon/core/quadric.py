@@ -92,6 +92,16 @@ def triangle_normal(P, T, t):
 
 
 @njit(cache=True, error_model="numpy")
+def _unit(x, y, z):
+    """(x, y, z) divided by its length, and the length; a zero vector comes back unchanged
+    with length 0.0 (callers skip it)."""
+    length = np.sqrt(x * x + y * y + z * z)
+    if length == 0.0:
+        return x, y, z, 0.0
+    return x / length, y / length, z / length, length
+
+
+@njit(cache=True, error_model="numpy")
 def face_quadrics(P, T, Q, W):
     """Accumulate the area-weighted plane of every triangle into its three vertices.
 
@@ -102,12 +112,9 @@ def face_quadrics(P, T, Q, W):
     P, T, Q, W = borrow(P), borrow(T), borrow(Q), borrow(W)
     for t in range(T.shape[0]):
         nx, ny, nz = triangle_normal(P, T, t)
-        length = np.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz, length = _unit(nx, ny, nz)
         if length == 0.0:
             continue
-        nx /= length
-        ny /= length
-        nz /= length
         i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
         d = -(nx * P[i0, 0] + ny * P[i0, 1] + nz * P[i0, 2])
         w = 0.5 * length
@@ -129,15 +136,9 @@ def boundary_quadrics(P, T, edge_tri, edge_a, edge_b, Q, W, weight):
         ey = P[b, 1] - P[a, 1]
         ez = P[b, 2] - P[a, 2]
         # m = e x n lies in the face plane, perpendicular to the edge
-        mx = ey * nz - ez * ny
-        my = ez * nx - ex * nz
-        mz = ex * ny - ey * nx
-        length = np.sqrt(mx * mx + my * my + mz * mz)
+        mx, my, mz, length = _unit(ey * nz - ez * ny, ez * nx - ex * nz, ex * ny - ey * nx)
         if length == 0.0:
             continue
-        mx /= length
-        my /= length
-        mz /= length
         d = -(mx * P[a, 0] + my * P[a, 1] + mz * P[a, 2])
         w = weight * (ex * ex + ey * ey + ez * ez)
         add_plane(Q, W, a, mx, my, mz, d, w)
