@@ -20,6 +20,7 @@ def _options(film, **kw):
     return film.FilmOptions(resolution=(32, 18), samples=1, **kw)
 
 
+@pytest.mark.smoke
 def test_second_setup_adds_nothing(clean_scene, path_file):
     bpy = clean_scene
     from addon.blender import film
@@ -130,6 +131,7 @@ def test_device_choice_logic():
         choose_backend("TPU", "NONE", none)
 
 
+@pytest.mark.smoke
 def test_device_selection_through_the_preferences(clean_scene):
     """No GPU on the test machines: AUTO must land on the CPU, through Blender's real API."""
     bpy = clean_scene

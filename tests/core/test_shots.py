@@ -188,3 +188,21 @@ def test_v1_paths_sample_the_same_after_a_round_trip_through_v2_bounds():
     np.testing.assert_allclose(b.locations, a.locations, atol=1e-9)
     np.testing.assert_allclose(b.rotations, a.rotations, atol=1e-9)
     np.testing.assert_allclose(b.lens, a.lens)
+
+
+def test_demo_theatre_bundled_and_auto_paths_keep_clear():
+    """The demo film's three bundled paths and the auto shot (a walkthrough: the theatre was
+    scanned from inside) pass the clearance check against the simulated scan."""
+    from pathlib import Path
+
+    from addon.core.demo import simulate_demo
+
+    scan_set = simulate_demo(n_points=60_000).scan_set
+    site = shots.site_from_scan_set(scan_set, hint=None)
+    site.stations = {sc.name: sc.origin for sc in scan_set.scans}      # simulated: real scanner origins
+    assert shots.classify(site) == "interior"
+    auto = shots.auto_shot(site)
+    assert auto.name == "Walkthrough"
+    for path in [auto] + [cp.read_path(f) for f in sorted((Path(__file__).parents[2] / "camera_paths").glob("*.json"))]:
+        report = shots.check_clearance(path, site)
+        assert report.ok, report.message(path.name)
