@@ -44,6 +44,7 @@ import numpy as np
 from numba import njit
 
 from .delaunay import triangulate
+from .fuse import DROPOUT_HOLE_EDGES
 from .scanset import Scan, ScanSet
 
 PROJECTIONS = ("auto", "spherical", "plane", "xy")
@@ -55,7 +56,9 @@ MAX_BEAM_ANGLE_STEPS = 4.0
 
 def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: float | None = 8.0,
                   max_incidence_deg: float | None = 85.0, use_grid: bool = True,
-                  max_edge_length: float | None = None, progress=None):
+                  max_edge_length: float | None = None, progress=None, *, fuse: bool | None = None,
+                  denoise: bool = True, remove_overlap: bool = True, average: bool = True,
+                  close_holes: int = DROPOUT_HOLE_EDGES):
     """Triangulate every station of a scan set and merge them into one mesh.
 
     Parameters
@@ -83,6 +86,17 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
         Absolute edge length limit in file units, for every projection. None disables.
     progress : callable(fraction: float, message: str), optional
         Called with 0 < fraction <= 1 as stations are done (:mod:`addon.core.progress`).
+    fuse : bool or None
+        Make one surface of all stations (:func:`addon.core.fuse.fuse_scan_set`: denoise
+        along the beams, drop depth-jump triangles, keep the best station where they
+        overlap, close dropout holes). None (default): when the scan set has more than one
+        station. False gives each station's own mesh, concatenated, points unchanged.
+    denoise, remove_overlap, average : bool
+        With ``fuse``: turn off the denoising, the overlap removal, or the averaging of
+        overlapping measurements.
+    close_holes : int
+        With ``fuse``: close holes of at most this many border edges (0 keeps them all;
+        default 24, the scanner's dropouts).
 
     Returns
     -------
@@ -101,12 +115,19 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
     """
     if projection not in PROJECTIONS:
         raise ValueError(f"mesh_scan_set: unknown projection {projection!r}; use one of {PROJECTIONS}")
-    positions = np.asarray(scan_set.positions, dtype=np.float64)
-    if positions.ndim != 2 or positions.shape[1] != 3:
-        raise ValueError(f"{scan_set.source or 'scan'}: positions must be (n, 3), got {positions.shape}")
-    if not np.isfinite(positions).all():
-        bad = int(np.flatnonzero(~np.isfinite(positions).all(axis=1))[0])
-        raise ValueError(f"{scan_set.source or 'scan'}: NaN or infinite coordinates (first at point {bad})")
+    positions = check_scan_positions(scan_set)
+    if fuse is None:
+        fuse = len(scan_set.scans) > 1
+    if fuse:
+        from .fuse import fuse_scan_set
+
+        options = {"projection": projection, "max_edge_factor": max_edge_factor,
+                   "max_incidence_deg": max_incidence_deg, "use_grid": use_grid,
+                   "max_edge_length": max_edge_length}
+        positions, triangles, birth, _ = fuse_scan_set(
+            scan_set, denoise=denoise, remove_overlap=remove_overlap, average=average,
+            close_holes=close_holes, mesh_options=options, progress=progress)
+        return positions, triangles, birth
     scans = scan_set.scans or [Scan("points", np.eye(4), np.zeros(3), 0, len(positions))]
     total = max(1, sum(s.n_points for s in scans))
     parts, problems = [], []
@@ -135,6 +156,17 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
     used = np.flatnonzero(used_mask).astype(np.int32)
     new_index = np.cumsum(used_mask, dtype=np.int64).astype(np.int32) - 1
     return positions[used], new_index[triangles], used
+
+
+def check_scan_positions(scan_set: ScanSet) -> np.ndarray:
+    """The scan set's positions as (n, 3) float64, or ValueError naming the first bad point."""
+    positions = np.asarray(scan_set.positions, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f"{scan_set.source or 'scan'}: positions must be (n, 3), got {positions.shape}")
+    if not np.isfinite(positions).all():
+        bad = int(np.flatnonzero(~np.isfinite(positions).all(axis=1))[0])
+        raise ValueError(f"{scan_set.source or 'scan'}: NaN or infinite coordinates (first at point {bad})")
+    return positions
 
 
 def mesh_station(points: np.ndarray, scan: Scan, projection: str = "auto",

@@ -251,7 +251,8 @@ def test_stations_merge_with_attributes_following_birth():
     second, _ = room_scan(20, 60, origin=(2, 1, 0.5), yaw=1.0, seed=2)
     from addon.core.scanset import concatenate
     both = concatenate([first, second], "two")
-    positions, triangles, birth = mesh_scan_set(both)
+    # fuse=False: each station meshed on its own (the fused default is in test_fuse.py)
+    positions, triangles, birth = mesh_scan_set(both, fuse=False)
     n_first = first.n_points
     from_first = birth[triangles] < n_first
     assert (from_first.all(axis=1) | (~from_first).all(axis=1)).all()   # no cross-station triangle

@@ -1,0 +1,509 @@
+"""Edge-keeping denoising of scanner stations along the beam, on flat arrays.
+
+A laser scanner measures a direction exactly and a range with noise, so a station is smoothed
+by moving each point along its own beam only (its direction is kept). The new range comes from a
+robust local plane fitted to the beams around it. A plane ``n . (x - o) = d`` seen from the
+scanner origin ``o`` has ``1 / r = g . u`` for every beam direction ``u`` (``g = n / d``), so the
+fit is a linear least-squares problem in ``g`` (three unknowns, Cramer's rule, no eigenvectors),
+exact for planes at any incidence angle: a tilted or grazing wall comes out flat, not pulled
+towards the centre of the window.
+
+Neighbours are the ``(2h + 1)^2`` window of the range image for structured stations (PTX, E57
+grids) and the k nearest points for unstructured ones. The weights keep edges: a Gaussian in
+pixels, a biweight on the range difference to the centre beam (a depth jump to a surface
+behind or in front gets no say), and then iteratively re-weighted least squares with Tukey's
+biweight on the range residuals, scaled by their median absolute deviation (Huber 1981;
+the robust local fits of Fleishman, Cohen-Or and Silva, "Robust moving least-squares fitting
+with sharp features", SIGGRAPH 2005). At a corner each point therefore lands on the plane of the
+side it belongs to (the majority of its window), and the corner stays sharp. Points whose fit
+is not trusted (too few neighbours, the beam almost in the plane) keep their range.
+
+Besides the smoothed positions the fit gives, per point, the plane normal (towards the scanner),
+the plane distance, and a robust noise scale (MAD of the range residuals): the fusion and the
+depth-jump test of :mod:`addon.core.fuse` use them.
+
+Data form: ``points`` (k, 3) float64 in the common frame, ``origin`` (3,) float64, the range
+image ``image`` (rows, columns) int32 of point indices (-1: no return).
+
+References
+----------
+B. Curless, M. Levoy, "A volumetric method for building complex models from range images"
+(SIGGRAPH 1996): noise is along the line of sight. S. Fleishman, D. Cohen-Or, C. Silva (2005),
+robust MLS with sharp features. C. Tomasi, R. Manduchi, "Bilateral filtering for gray and color
+images" (ICCV 1998).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+#: Tukey biweight cut-off in robust (MAD) sigmas: 4.685 gives 95 % efficiency on Gaussian noise.
+TUKEY_C = 4.685
+#: Points whose fitted plane is seen at more than this angle keep their range (1/cos blows up).
+MAX_FIT_INCIDENCE_DEG = 84.0
+#: A neighbour whose range jumps more than a plane at this incidence angle allows is on another
+#: surface (tan 86 degrees: 14 times the beam spacing times the range).
+MAX_PLAUSIBLE_INCIDENCE_DEG = 86.0
+
+
+@dataclass
+class StationFit:
+    """The local plane fitted around every point of one station.
+
+    Attributes
+    ----------
+    positions : (k, 3) float64
+        The denoised points (moved along their beams), common frame.
+    normals : (k, 3) float32
+        Unit plane normals, facing the scanner; zero where no plane was fitted.
+    offsets : (k,) float64
+        The plane is ``normals[i] . x = offsets[i]``: a point ``y`` lies
+        ``normals[i] . y - offsets[i]`` in front of it (towards the scanner).
+    sigma : (k,) float32
+        Robust range-noise scale of the fit (1.4826 MAD of the residuals, file units); 0 where
+        no plane was fitted.
+    fitted : (k,) bool
+        Whether the point was moved (a trusted fit).
+    noise : (k,) float32
+        The station's range noise at each point's range (:func:`noise_model`), file units.
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    sigma: np.ndarray
+    fitted: np.ndarray
+    noise: np.ndarray
+
+
+def range_image(grid_shape, grid_index: np.ndarray, n_points: int) -> np.ndarray:
+    """(rows, columns) int32 image of point indices of a structured station, -1 where empty."""
+    rows, cols = (int(v) for v in grid_shape)
+    grid_index = np.asarray(grid_index, dtype=np.int64)
+    if len(grid_index) != n_points:
+        raise ValueError(f"grid_index has {len(grid_index)} cells for {n_points} points")
+    if len(grid_index) and (grid_index.min() < 0 or grid_index.max() >= rows * cols):
+        raise ValueError(f"grid_index outside the {rows} x {cols} grid")
+    image = np.full(rows * cols, -1, np.int32)
+    image[grid_index] = np.arange(n_points, dtype=np.int32)
+    return image.reshape(rows, cols)
+
+
+@njit(cache=True, inline="always")
+def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out):
+    """Robust fit of ``1 / r = g . u`` to ``m`` gathered beams; writes the result into ``out``.
+
+    ``(ux, uy, uz)`` is the centre beam (unit), ``ri`` its range; ``gx..gz`` (m,) unit
+    directions and ``gr`` (m,) ranges of the neighbours (centre included), ``w0`` (m,) their
+    prior weights (modified: they become the final weights). ``out`` (8,): g (3), new range,
+    MAD sigma, effective neighbour count, ok flag, residual of the centre.
+    """
+    # local basis (u, e1, e2) around the centre beam: the columns of the normal equations are
+    # then of similar size once the tangential ones are scaled (conditioning)
+    if abs(ux) < 0.9:
+        ax, ay, az = 1.0, 0.0, 0.0
+    else:
+        ax, ay, az = 0.0, 1.0, 0.0
+    e1x, e1y, e1z = uy * az - uz * ay, uz * ax - ux * az, ux * ay - uy * ax
+    n1 = math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+    e1x, e1y, e1z = e1x / n1, e1y / n1, e1z / n1
+    e2x, e2y, e2z = uy * e1z - uz * e1y, uz * e1x - ux * e1z, ux * e1y - uy * e1x
+    # scale of the tangential offsets
+    spread = 0.0
+    for j in range(m):
+        b = gx[j] * e1x + gy[j] * e1y + gz[j] * e1z
+        c = gx[j] * e2x + gy[j] * e2y + gz[j] * e2z
+        spread = max(spread, abs(b), abs(c))
+    out[6] = 0.0
+    if spread <= 0.0:
+        return
+    inv_s = 1.0 / spread
+    g0 = g1 = g2 = 0.0
+    sigma = 0.0
+    wsum = 0.0
+    for it in range(iterations + 1):
+        s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+        t0 = t1 = t2 = 0.0
+        wsum = 0.0
+        for j in range(m):
+            w = w0[j]
+            if w <= 0.0:
+                continue
+            a = gx[j] * ux + gy[j] * uy + gz[j] * uz
+            b = (gx[j] * e1x + gy[j] * e1y + gz[j] * e1z) * inv_s
+            c = (gx[j] * e2x + gy[j] * e2y + gz[j] * e2z) * inv_s
+            # residuals in 1/r are residuals in r divided by r^2; the window's ranges are close
+            # to the centre's once the prior has cut depth jumps, so one factor ri^4 (dropped)
+            # stands for all (a per-sample r^4 would hand a far outlier 16x the weight at 2x)
+            y = 1.0 / gr[j]
+            ww = w
+            s00 += ww * a * a
+            s01 += ww * a * b
+            s02 += ww * a * c
+            s11 += ww * b * b
+            s12 += ww * b * c
+            s22 += ww * c * c
+            t0 += ww * a * y
+            t1 += ww * b * y
+            t2 += ww * c * y
+            wsum += w
+        det = (s00 * (s11 * s22 - s12 * s12) - s01 * (s01 * s22 - s12 * s02)
+               + s02 * (s01 * s12 - s11 * s02))
+        scale = s00 * s11 * s22
+        if not (scale > 0.0) or abs(det) <= 1e-10 * scale:
+            return
+        g0 = (t0 * (s11 * s22 - s12 * s12) - s01 * (t1 * s22 - s12 * t2)
+              + s02 * (t1 * s12 - s11 * t2)) / det
+        g1 = (s00 * (t1 * s22 - s12 * t2) - t0 * (s01 * s22 - s12 * s02)
+              + s02 * (s01 * t2 - t1 * s02)) / det
+        g2 = (s00 * (s11 * t2 - t1 * s12) - s01 * (s01 * t2 - t1 * s02)
+              + t0 * (s01 * s12 - s11 * s02)) / det
+        # range residuals and their robust scale (median absolute deviation)
+        res = np.empty(m)
+        k = 0
+        for j in range(m):
+            if w0[j] <= 0.0:
+                continue
+            a = gx[j] * ux + gy[j] * uy + gz[j] * uz
+            b = (gx[j] * e1x + gy[j] * e1y + gz[j] * e1z) * inv_s
+            c = (gx[j] * e2x + gy[j] * e2y + gz[j] * e2z) * inv_s
+            q = g0 * a + g1 * b + g2 * c
+            res[k] = abs(gr[j] - 1.0 / q) if q > 0.0 else math.inf
+            k += 1
+        sigma = 1.4826 * np.median(res[:k])
+        # floor: a perfect fit (no noise) must not give a zero scale that rejects rounding
+        sigma = max(sigma, 1e-6 * ri)
+        if it == iterations:
+            break
+        cut = TUKEY_C * sigma
+        for j in range(m):
+            if w0[j] <= 0.0:
+                continue
+            a = gx[j] * ux + gy[j] * uy + gz[j] * uz
+            b = (gx[j] * e1x + gy[j] * e1y + gz[j] * e1z) * inv_s
+            c = (gx[j] * e2x + gy[j] * e2y + gz[j] * e2z) * inv_s
+            q = g0 * a + g1 * b + g2 * c
+            e = abs(gr[j] - 1.0 / q) / cut if q > 0.0 else 2.0
+            w0[j] = w0[j] * (1.0 - e * e) ** 2 if e < 1.0 else 0.0
+    if not (g0 > 0.0):
+        return
+    # g in the common frame: g0 u + g1/s e1 + g2/s e2
+    gxx = g0 * ux + g1 * inv_s * e1x + g2 * inv_s * e2x
+    gyy = g0 * uy + g1 * inv_s * e1y + g2 * inv_s * e2y
+    gzz = g0 * uz + g1 * inv_s * e1z + g2 * inv_s * e2z
+    gn = math.sqrt(gxx * gxx + gyy * gyy + gzz * gzz)
+    out[0], out[1], out[2] = gxx, gyy, gzz
+    out[3] = 1.0 / g0                         # the plane's range along the centre beam
+    out[4] = sigma
+    out[5] = wsum
+    # cos(incidence) = g . u / |g|
+    out[6] = 1.0 if g0 / gn >= math.cos(math.radians(MAX_FIT_INCIDENCE_DEG)) else 0.0
+    out[7] = ri - out[3]
+    if abs(out[7]) > TUKEY_C * sigma:
+        out[6] = 0.0                          # the plane is another surface's: leave the point
+
+
+@njit(cache=True, inline="always")
+def _prior_weights(ux, uy, uz, ri, gx, gy, gz, gr, w0, m, tau):
+    """Multiply the prior weights ``w0`` (m,) by the range biweight; returns the support.
+
+    A neighbour whose range differs from the centre's by more than ``tau``, or by more than a
+    plane seen at ``MAX_PLAUSIBLE_INCIDENCE_DEG`` could make over the angle between the two
+    beams, is on another surface: weight 0. The support is the count of neighbours left.
+    """
+    slope = math.tan(math.radians(MAX_PLAUSIBLE_INCIDENCE_DEG))
+    support = 0
+    for j in range(m):
+        dot = min(1.0, gx[j] * ux + gy[j] * uy + gz[j] * uz)
+        angle = math.acos(dot)
+        dr = abs(gr[j] - ri)
+        e = dr / tau
+        if e >= 1.0 or dr > slope * ri * angle + 1e-6 * ri:
+            w0[j] = 0.0
+        else:
+            w0[j] = w0[j] * (1.0 - e * e) ** 2
+            support += 1
+    return support
+
+
+@njit(cache=True, parallel=True)
+def _denoise_image(image, points, origin, half, iterations, wrap,
+                   out_pos, out_nrm, out_off, out_sig, out_ok):
+    rows, cols = image.shape
+    size = (2 * half + 1) ** 2
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    # pixel Gaussian: the window edge at 1.5 sigma
+    pix_sigma2 = (max(half, 1) / 1.5) ** 2
+    slope = math.tan(math.radians(MAX_PLAUSIBLE_INCIDENCE_DEG))
+    for r in prange(rows):
+        gx = np.empty(size)
+        gy = np.empty(size)
+        gz = np.empty(size)
+        gr = np.empty(size)
+        w0 = np.empty(size)
+        d1 = np.empty(8)
+        out = np.empty(8)
+        for c in range(cols):
+            i = image[r, c]
+            if i < 0:
+                continue
+            px, py, pz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
+            ri = math.sqrt(px * px + py * py + pz * pz)
+            out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = points[i, 0], points[i, 1], points[i, 2]
+            out_ok[i] = False
+            out_sig[i] = 0.0
+            out_nrm[i, 0] = out_nrm[i, 1] = out_nrm[i, 2] = 0.0
+            out_off[i] = 0.0
+            if ri <= 0.0:
+                continue
+            ux, uy, uz = px / ri, py / ri, pz / ri
+            m = 0
+            n1 = 0
+            for dr in range(-half, half + 1):
+                rr = r + dr
+                if rr < 0 or rr >= rows:
+                    continue
+                for dc in range(-half, half + 1):
+                    cc = c + dc
+                    if cc < 0 or cc >= cols:
+                        if not wrap:
+                            continue
+                        cc = cc % cols
+                    j = image[rr, cc]
+                    if j < 0:
+                        continue
+                    qx, qy, qz = points[j, 0] - ox, points[j, 1] - oy, points[j, 2] - oz
+                    rj = math.sqrt(qx * qx + qy * qy + qz * qz)
+                    if rj <= 0.0:
+                        continue
+                    gx[m], gy[m], gz[m], gr[m] = qx / rj, qy / rj, qz / rj, rj
+                    w0[m] = math.exp(-0.5 * (dr * dr + dc * dc) / pix_sigma2)
+                    if max(abs(dr), abs(dc)) == 1:
+                        # only differences a surface could make count (see _prior_weights)
+                        dot = min(1.0, (qx * ux + qy * uy + qz * uz) / rj)
+                        if abs(rj - ri) <= slope * ri * math.acos(dot) + 1e-6 * ri:
+                            d1[n1] = abs(rj - ri)
+                            n1 += 1
+                    m += 1
+            if m < 6 or n1 < 3:
+                continue               # an isolated return: nothing to fit it to
+            # range prior: a biweight on the range difference, scaled by a low quantile of the
+            # differences to the 8 neighbours (a grazing wall changes range fast, a depth jump
+            # is an outlier among them) times the window radius
+            # the third smallest of (up to) 8: on a depth-jump edge up to 3 neighbours lie on the
+            # other surface, and the median of 4 + 4 would straddle the jump
+            tau = 3.0 * half * np.sort(d1[:n1])[2] + 1e-4 * ri
+            support = _prior_weights(ux, uy, uz, ri, gx, gy, gz, gr, w0, m, tau)
+            if support < 6:
+                continue
+            _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out)
+            if out[6] == 0.0:
+                continue
+            rn = out[3]                # accepted or not by _accept, against the station's noise
+            out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = ox + rn * ux, oy + rn * uy, oz + rn * uz
+            gn = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+            # plane n . (x - o) = 1/|g| with n = g/|g| pointing away: flip to face the scanner
+            nx, ny, nz = -out[0] / gn, -out[1] / gn, -out[2] / gn
+            out_nrm[i, 0], out_nrm[i, 1], out_nrm[i, 2] = nx, ny, nz
+            out_off[i] = nx * ox + ny * oy + nz * oz - 1.0 / gn
+            out_sig[i] = out[4]
+            out_ok[i] = True
+
+
+@njit(cache=True, parallel=True)
+def _denoise_lists(offsets, neighbours, points, origin, iterations,
+                   out_pos, out_nrm, out_off, out_sig, out_ok):
+    n = len(points)
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    slope = math.tan(math.radians(MAX_PLAUSIBLE_INCIDENCE_DEG))
+    for i in prange(n):
+        m_all = offsets[i + 1] - offsets[i]
+        gx = np.empty(m_all + 1)
+        gy = np.empty(m_all + 1)
+        gz = np.empty(m_all + 1)
+        gr = np.empty(m_all + 1)
+        w0 = np.empty(m_all + 1)
+        d1 = np.empty(m_all + 1)
+        out = np.empty(8)
+        px, py, pz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
+        ri = math.sqrt(px * px + py * py + pz * pz)
+        out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = points[i, 0], points[i, 1], points[i, 2]
+        out_ok[i] = False
+        out_sig[i] = 0.0
+        out_nrm[i, 0] = out_nrm[i, 1] = out_nrm[i, 2] = 0.0
+        out_off[i] = 0.0
+        if ri <= 0.0:
+            continue
+        ux, uy, uz = px / ri, py / ri, pz / ri
+        gx[0], gy[0], gz[0], gr[0], w0[0] = ux, uy, uz, ri, 1.0
+        m = 1
+        n1 = 0
+        for p in range(offsets[i], offsets[i + 1]):
+            j = neighbours[p]
+            if j == i:
+                continue
+            qx, qy, qz = points[j, 0] - ox, points[j, 1] - oy, points[j, 2] - oz
+            rj = math.sqrt(qx * qx + qy * qy + qz * qz)
+            if rj <= 0.0:
+                continue
+            gx[m], gy[m], gz[m], gr[m] = qx / rj, qy / rj, qz / rj, rj
+            dot = min(1.0, (qx * ux + qy * uy + qz * uz) / rj)
+            if abs(rj - ri) <= slope * ri * math.acos(dot) + 1e-6 * ri:
+                d1[n1] = abs(rj - ri)
+                n1 += 1
+            m += 1
+        if m < 6 or n1 < 3:
+            continue
+        # the nearest third of the plausible neighbours plays the role of the 8 pixel ones
+        near = np.sort(d1[:n1])
+        tau = 3.0 * 2.0 * near[max(2, n1 // 3)] + 1e-4 * ri
+        # angular distance stands in for the pixel distance
+        ang = np.empty(m)
+        for j in range(m):
+            ang[j] = 1.0 - (gx[j] * ux + gy[j] * uy + gz[j] * uz)
+        scale = max(np.max(ang), 1e-30)
+        for j in range(m):
+            w0[j] = math.exp(-0.5 * 2.25 * ang[j] / scale)
+        support = _prior_weights(ux, uy, uz, ri, gx, gy, gz, gr, w0, m, tau)
+        if support < 6:
+            continue
+        _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out)
+        if out[6] == 0.0:
+            continue
+        rn = out[3]                # accepted or not by _accept, against the station's noise
+        out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = ox + rn * ux, oy + rn * uy, oz + rn * uz
+        gn = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+        nx, ny, nz = -out[0] / gn, -out[1] / gn, -out[2] / gn
+        out_nrm[i, 0], out_nrm[i, 1], out_nrm[i, 2] = nx, ny, nz
+        out_off[i] = nx * ox + ny * oy + nz * oz - 1.0 / gn
+        out_sig[i] = out[4]
+        out_ok[i] = True
+
+
+def _empty_fit(points):
+    n = len(points)
+    return (np.array(points, dtype=np.float64, copy=True), np.zeros((n, 3), np.float32),
+            np.zeros(n, np.float64), np.zeros(n, np.float32), np.zeros(n, bool))
+
+
+def noise_model(ranges: np.ndarray, sigma: np.ndarray, n_bins: int = 24):
+    """The station's range noise as a function of range, from the local fits.
+
+    Most windows of a scan lie on one smooth surface, so the median of the fits' robust
+    scales in a range bin is the scanner's noise there; windows over an edge or clutter give
+    larger scales and drop out of the median. Returns ``(bin_ranges, bin_sigma)`` (b,) for
+    ``np.interp`` (non-decreasing in range: noise does not fall with distance).
+    """
+    ranges = np.asarray(ranges, dtype=np.float64)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    if len(ranges) == 0:
+        return np.array([0.0]), np.array([0.0])
+    edges = np.unique(np.quantile(ranges, np.linspace(0.0, 1.0, n_bins + 1)))
+    which = np.clip(np.searchsorted(edges, ranges, side="right") - 1, 0, max(len(edges) - 2, 0))
+    centres, values = [], []
+    for b in range(max(len(edges) - 1, 1)):
+        pick = which == b
+        if pick.sum() >= 20:
+            centres.append(float(np.median(ranges[pick])))
+            values.append(float(np.median(sigma[pick])))
+    if not centres:
+        return np.array([float(np.median(ranges))]), np.array([float(np.median(sigma))])
+    return np.array(centres), np.maximum.accumulate(np.array(values))
+
+
+def _accept(points, origin, fit, max_shift):
+    """Keep the fitted positions whose window was one surface and whose move is plausible.
+
+    A fit is trusted when its robust scale is at most ``max_shift`` times the station's noise
+    at that range (:func:`noise_model`) and the point moves by at most as much: otherwise the
+    window held several surfaces (clutter, a corner of few points) and the point keeps its
+    measured range.
+    """
+    fitted_pos, normals, offsets, sigma, ok = fit
+    ranges = np.linalg.norm(points - origin, axis=1)
+    if not ok.any():
+        return StationFit(np.array(points, copy=True), normals, offsets, sigma, ok,
+                          np.zeros(len(points), np.float32))
+    at, noise = noise_model(ranges[ok], sigma[ok])
+    expected = np.interp(ranges, at, noise)
+    shift = np.linalg.norm(fitted_pos - points, axis=1)
+    if max_shift > 0:
+        ok = ok & (sigma <= max_shift * expected) & (shift <= max_shift * expected)
+    positions = np.where(ok[:, None], fitted_pos, points)
+    normals[~ok] = 0.0
+    sigma = np.where(ok, sigma, 0.0).astype(np.float32)
+    offsets[~ok] = 0.0
+    return StationFit(positions, normals, offsets, sigma, ok, expected.astype(np.float32))
+
+
+def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, half: int = 2,
+                 iterations: int = 2, wrap: bool = False, max_shift: float = 3.0) -> StationFit:
+    """Denoise a structured station in its range image, along the beams.
+
+    Parameters
+    ----------
+    points : (k, 3) float
+        The station's points, common frame. Not modified.
+    origin : (3,) float
+        Scanner position, common frame.
+    image : (rows, columns) int32
+        Point index per grid cell, -1 where there is no return (:func:`range_image`).
+    half : int
+        Window half-width in pixels (2: a 5 x 5 window). 0 returns the points unchanged.
+    iterations : int
+        Robust re-weighting steps after the first fit.
+    wrap : bool
+        The columns cover a full turn: the window wraps from the last column to the first.
+    max_shift : float
+        A fit is used only where its robust scale and the point's move along the beam are at
+        most this many times the station's noise at that range (:func:`noise_model`); 0 takes
+        every fit.
+
+    Returns
+    -------
+    StationFit
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    image = np.ascontiguousarray(image, dtype=np.int32)
+    origin = np.ascontiguousarray(origin, dtype=np.float64).reshape(3)
+    fit = _empty_fit(points)
+    if half > 0 and len(points):
+        _denoise_image(image, points, origin, int(half), int(iterations), bool(wrap), *fit)
+    return _accept(points, origin, fit, max_shift)
+
+
+def denoise_points(points: np.ndarray, origin: np.ndarray, offsets: np.ndarray,
+                   neighbours: np.ndarray, *, iterations: int = 2,
+                   max_shift: float = 3.0) -> StationFit:
+    """Denoise an unstructured station along its beams from given neighbourhoods.
+
+    Parameters
+    ----------
+    points : (k, 3) float
+        The station's points, common frame. Not modified.
+    origin : (3,) float
+        Scanner position.
+    offsets, neighbours : (k + 1,) int64, (q,) int32
+        CSR neighbour lists (e.g. the k nearest points): neighbours of point i are
+        ``neighbours[offsets[i]:offsets[i + 1]]`` (i itself may be among them).
+    iterations, max_shift :
+        As in :func:`denoise_grid`.
+
+    Returns
+    -------
+    StationFit
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    origin = np.ascontiguousarray(origin, dtype=np.float64).reshape(3)
+    offsets = np.ascontiguousarray(offsets, dtype=np.int64)
+    neighbours = np.ascontiguousarray(neighbours, dtype=np.int64)
+    if len(offsets) != len(points) + 1:
+        raise ValueError(f"offsets has {len(offsets)} entries for {len(points)} points")
+    fit = _empty_fit(points)
+    if len(points):
+        _denoise_lists(offsets, neighbours, points, origin, int(iterations), *fit)
+    return _accept(points, origin, fit, max_shift)

@@ -1,0 +1,631 @@
+"""One surface from many stations: denoise, mesh, keep the best measurement per region, fill dropouts.
+
+Every station is first denoised along its beams (:mod:`addon.core.denoise`: a robust local
+plane per point, which also gives a normal, a plane and the station's noise at every range) and
+meshed in its own range image (:mod:`addon.core.scanmesh`). Triangles that bridge a depth jump
+are dropped: an edge whose end points each lie off the other's fitted plane by more than the
+noise allows, and which runs along the beam, joins a surface to one behind it.
+
+Where stations overlap, each point is projected into every other structured station's range
+image (its angular grid is fitted from the points: :func:`fit_angular_grid`), as Turk and Levoy
+(1994) and Curless and Levoy (1996) look range images up. Another station *covers* the point
+when the pixel it falls on holds a fitted plane with the same orientation that passes within
+three combined noise sigmas of it. Each covered point is then owned by the station with the
+better measurement there, the larger ``cos(incidence) / range^2`` (Turk and Levoy's confidence
+``cos`` times the sample density, which falls with range squared). Kept points also move along
+their own beam towards the other station's plane, by the other's share of the two confidences
+(a weighted average of the redundant measurements, as VRIP averages distances). A triangle
+stays with its station when at least two of its corners are owned there, so the stations meet
+at the border of their regions with neither a second layer nor a gap wider than a triangle;
+the small holes left there and the scanner's dropouts are closed by ear clipping
+(:func:`addon.core.holes.close_small_holes`), while big holes (where nothing was seen) stay open.
+
+Data form: positions (n, 3) float64 in the common frame, triangles (m, 3) int32 facing the
+scanner, ``birth_vertex`` (n,) int32 into the scan set's points (colours and intensity follow
+through it: the output vertices are the input points moved along their beams, never new ones).
+
+References
+----------
+G. Turk, M. Levoy, "Zippered polygon meshes from range images" (SIGGRAPH 1994). B. Curless,
+M. Levoy, "A volumetric method for building complex models from range images" (SIGGRAPH 1996).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from . import denoise as dn
+from .scanner import _trace
+from .scanset import Scan, ScanSet
+
+#: Dropout holes up to this many border edges are closed by default (a lost return leaves a
+#: hole of 4-8 edges in a grid mesh; a few neighbouring lost returns up to about 24).
+DROPOUT_HOLE_EDGES = 24
+#: Another station covers a point when its plane passes within this many combined sigmas.
+COVER_SIGMAS = 3.0
+#: ... and its normal is within this angle of the point's (degrees).
+COVER_NORMAL_DEG = 60.0
+#: Depth-jump test: an edge is a jump when each end is off the other's plane by more than this
+#: many noise sigmas plus JUMP_EDGE_SLACK of the edge length, and the edge is within
+#: JUMP_BEAM_DEG of the beam (a corner's edges cross the beam; a jump's run along it).
+JUMP_SIGMAS = 4.0
+JUMP_EDGE_SLACK = 0.2
+JUMP_BEAM_DEG = 45.0
+#: Where an edge end has no fitted plane, a climb in range of more than this many beam
+#: footprints (range x angular step; a plane seen at 72 degrees climbs 3) counts as a jump.
+JUMP_UNFITTED_FOOTPRINTS = 3.0
+#: Half-width (pixels) of the box mean that smooths the confidences before the owners are chosen.
+OWNER_SMOOTHING = 3
+#: Confidence of a point without a fitted plane, as cos(incidence): below any real plane's.
+UNFITTED_CONFIDENCE = 1e-3
+
+
+@dataclass
+class AngularGrid:
+    """The beam directions of a structured station as a regular panorama.
+
+    Column ``j`` looks at azimuth ``az0 + j * step_az`` and row ``i`` at elevation
+    ``el0 + i * step_el`` (radians) in the station frame (``rotation`` (3, 3) local -> common,
+    ``origin`` (3,)); ``wrap``: the columns cover a full turn.
+    """
+
+    origin: np.ndarray
+    rotation: np.ndarray
+    az0: float
+    step_az: float
+    el0: float
+    step_el: float
+    rows: int
+    cols: int
+    wrap: bool
+
+
+@dataclass
+class FusionReport:
+    """What the fusion did, per station and overall (counts of points or triangles)."""
+
+    stations: list = field(default_factory=list)
+    n_denoised: int = 0
+    n_jump_triangles: int = 0
+    n_redundant_points: int = 0
+    n_redundant_triangles: int = 0
+    n_averaged: int = 0
+    n_holes_closed: int = 0
+    notes: list = field(default_factory=list)
+
+
+def fit_angular_grid(points: np.ndarray, scan: Scan, max_error: float = 0.25) -> AngularGrid | None:
+    """Fit a regular panorama to a structured station's beams, or None if it is not one.
+
+    Parameters
+    ----------
+    points : (k, 3) float
+        The station's points, common frame.
+    scan : Scan
+        With ``grid_shape`` and ``grid_index``.
+    max_error : float
+        Largest 99th-percentile deviation of a beam from its fitted pixel, in pixels.
+
+    Returns
+    -------
+    AngularGrid or None
+        None when the station has no grid, too few points, or its beams do not follow a
+        regular azimuth/elevation grid (a line scanner, a re-gridded file).
+    """
+    if scan.grid_shape is None or scan.grid_index is None or len(points) < 16:
+        return None
+    rows, cols = (int(v) for v in scan.grid_shape)
+    origin = np.asarray(scan.origin, dtype=np.float64)
+    rotation = np.asarray(scan.pose, dtype=np.float64)[:3, :3]
+    pick = np.arange(0, len(points), max(1, len(points) // 200_000))
+    local = (np.asarray(points, np.float64)[pick] - origin) @ rotation
+    flat = np.hypot(local[:, 0], local[:, 1])
+    ok = (flat > 0) | (local[:, 2] != 0)
+    if ok.sum() < 16:
+        return None
+    local, flat, pick = local[ok], flat[ok], pick[ok]
+    az = np.arctan2(local[:, 1], local[:, 0])
+    el = np.arctan2(local[:, 2], flat)
+    row = np.asarray(scan.grid_index, np.int64)[pick] // cols
+    col = np.asarray(scan.grid_index, np.int64)[pick] % cols
+    if np.ptp(row) < 1 or np.ptp(col) < 1:
+        return None
+    a_row = np.column_stack([np.ones(len(row)), row])
+    e0, step_el = np.linalg.lstsq(a_row, el, rcond=None)[0]
+    # azimuth wraps: estimate the step from the median wrapped slope against a reference
+    # beam, then the start as the circular mean of what is left
+    ref = np.argmin(np.abs(col - np.median(col)))
+    dcol = col - col[ref]
+    use = np.abs(dcol) > 0
+    slopes = np.remainder(az[use] - az[ref] + np.pi, 2 * np.pi) - np.pi
+    if not use.any():
+        return None
+    # only nearby columns: their wrapped difference is unambiguous
+    near = np.abs(dcol[use]) <= max(2, cols // 8)
+    if not near.any():
+        return None
+    step_az = float(np.median(slopes[near] / dcol[use][near]))
+    if step_az == 0 or step_el == 0:
+        return None
+    rest = az - step_az * col
+    a0 = math.atan2(float(np.sin(rest).mean()), float(np.cos(rest).mean()))
+    err_az = np.abs(np.remainder(az - (a0 + step_az * col) + np.pi, 2 * np.pi) - np.pi) / abs(step_az)
+    err_el = np.abs(el - (e0 + step_el * row)) / abs(step_el)
+    # beams near the poles have an ill-defined azimuth
+    polar = np.abs(el) > math.radians(85.0)
+    if np.percentile(err_el, 99) > max_error or np.percentile(err_az[~polar], 99) > max_error:
+        return None
+    wrap = abs(abs(step_az) * cols - 2 * math.pi) < 1.5 * abs(step_az)
+    return AngularGrid(origin, rotation, float(a0), float(step_az), float(e0), float(step_el),
+                       rows, cols, bool(wrap))
+
+
+def smooth_on_image(values: np.ndarray, valid: np.ndarray, image: np.ndarray, half: int) -> np.ndarray:
+    """Box mean of per-point ``values`` (k,) over ``valid`` (k,) points in a (2 half + 1)^2 window.
+
+    ``image`` (rows, columns) int32 holds point indices (-1: empty). Returns (k,) float64; a
+    point with no valid neighbour keeps its value. Summed-area tables: O(pixels).
+    """
+    rows, cols = image.shape
+    have = image >= 0
+    idx = np.where(have, image, 0)
+    ok = have & valid[idx]
+    grid = np.where(ok, values[idx], 0.0)
+
+    def box(a):
+        s = np.zeros((rows + 1, cols + 1))
+        s[1:, 1:] = a.cumsum(0).cumsum(1)
+        r0 = np.clip(np.arange(rows) - half, 0, rows)
+        r1 = np.clip(np.arange(rows) + half + 1, 0, rows)
+        c0 = np.clip(np.arange(cols) - half, 0, cols)
+        c1 = np.clip(np.arange(cols) + half + 1, 0, cols)
+        return (s[r1][:, c1] - s[r0][:, c1] - s[r1][:, c0] + s[r0][:, c0])
+
+    total = box(grid)
+    count = box(ok.astype(np.float64))
+    out = np.array(values, dtype=np.float64, copy=True)
+    mean = np.where(count > 0, total / np.maximum(count, 1), 0.0)
+    put = have & (count > 0)
+    out[image[put]] = mean[put]
+    return out
+
+
+def check_pose(scan: Scan, where: str = "scan") -> None:
+    """ValueError unless the station's pose is a finite rigid transform and its origin finite."""
+    pose = np.asarray(scan.pose, dtype=np.float64)
+    origin = np.asarray(scan.origin, dtype=np.float64)
+    if pose.shape != (4, 4) or not np.isfinite(pose).all() or origin.shape != (3,) \
+            or not np.isfinite(origin).all():
+        raise ValueError(f"{where}: station {scan.name!r}: the pose or origin is not finite "
+                         f"(pose shape {pose.shape}); fix the registration first")
+    rotation = pose[:3, :3]
+    error = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
+    if error > 1e-4 or np.linalg.det(rotation) < 0:
+        raise ValueError(f"{where}: station {scan.name!r}: the pose is not a rotation "
+                         f"(|R^T R - I| = {error:.2g}, det {np.linalg.det(rotation):.3g})")
+
+
+def confidence(points: np.ndarray, normals: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """(k,) float64 ``cos(incidence) / range^2`` of each measurement (0 where no normal)."""
+    beams = np.asarray(points, np.float64) - np.asarray(origin, np.float64)
+    r2 = np.einsum("ij,ij->i", beams, beams)
+    cos = np.abs(np.einsum("ij,ij->i", beams, normals)) / np.sqrt(np.maximum(r2, 1e-300))
+    return np.where(r2 > 0, cos / np.maximum(r2, 1e-300), 0.0)
+
+
+@njit(cache=True, parallel=True)
+def _cover_kernel(points, normals, sigma, weight, origin, rotation, a0, step_az, e0, step_el, wrap,
+                  image, b_points, b_normals, b_offsets, b_sigma, b_weight, b_fitted, cover_sigmas,
+                  cos_normal, out_weight, out_distance):
+    """For every query point the best covering measurement of station B (see the module).
+
+    ``out_weight`` (q,): B's confidence there (0: not covered); ``out_distance`` (q,): signed
+    distance of the query to B's plane (positive towards B's scanner).
+    """
+    rows, cols = image.shape
+    for q in prange(len(points)):
+        out_weight[q] = 0.0
+        out_distance[q] = 0.0
+        if weight[q] <= 0.0:
+            continue
+        has_normal = (normals[q, 0] != 0.0) or (normals[q, 1] != 0.0) or (normals[q, 2] != 0.0)
+        dx = points[q, 0] - origin[0]
+        dy = points[q, 1] - origin[1]
+        dz = points[q, 2] - origin[2]
+        lx = rotation[0, 0] * dx + rotation[1, 0] * dy + rotation[2, 0] * dz
+        ly = rotation[0, 1] * dx + rotation[1, 1] * dy + rotation[2, 1] * dz
+        lz = rotation[0, 2] * dx + rotation[1, 2] * dy + rotation[2, 2] * dz
+        az = math.atan2(ly, lx)
+        el = math.atan2(lz, math.sqrt(lx * lx + ly * ly))
+        rc = (el - e0) / step_el
+        turn = 2.0 * math.pi / abs(step_az)
+        cc = (az - a0) / step_az
+        cc = cc - turn * math.floor(cc / turn)       # into [0, turn)
+        r0 = int(math.floor(rc + 0.5))
+        c0 = int(math.floor(cc + 0.5))
+        best = 0.0
+        best_d = 0.0
+        for dr in range(-1, 2):
+            rr = r0 + dr
+            if rr < 0 or rr >= rows:
+                continue
+            for dc in range(-1, 2):
+                c = c0 + dc
+                if c < 0 or c >= cols:
+                    if not wrap:
+                        continue
+                    c = c % cols
+                j = image[rr, c]
+                if j < 0 or b_weight[j] <= 0.0 or not b_fitted[j]:
+                    continue              # only a fitted plane can cover a point
+                if has_normal:
+                    cosn = (normals[q, 0] * b_normals[j, 0] + normals[q, 1] * b_normals[j, 1]
+                            + normals[q, 2] * b_normals[j, 2])
+                    if cosn < cos_normal:
+                        continue
+                d = (b_normals[j, 0] * points[q, 0] + b_normals[j, 1] * points[q, 1]
+                     + b_normals[j, 2] * points[q, 2] - b_offsets[j])
+                tol = cover_sigmas * math.sqrt(sigma[q] * sigma[q] + b_sigma[j] * b_sigma[j])
+                if abs(d) > tol:
+                    continue
+                if b_weight[j] > best:
+                    best = b_weight[j]
+                    best_d = d
+        out_weight[q] = best
+        out_distance[q] = best_d
+
+
+def _station_parts(scan_set, positions, scan, half):
+    """Denoise one station; returns (StationFit, AngularGrid or None, image or None)."""
+    points = positions[scan.start:scan.stop]
+    origin = np.asarray(scan.origin, np.float64)
+    structured = scan.grid_shape is not None and scan.grid_index is not None
+    if structured:
+        image = dn.range_image(scan.grid_shape, scan.grid_index, len(points))
+        grid = fit_angular_grid(points, scan)
+        wrap = grid.wrap if grid is not None else False
+        fit = dn.denoise_grid(points, origin, image, half=half, wrap=wrap)
+        return fit, grid, image
+    return None, None, None
+
+
+@njit(cache=True, parallel=True)
+def _jump_kernel(points, triangles, normals, offsets, noise, fitted, origin, sigmas, slack, cos_beam,
+                 step, long_jump):
+    """keep (m,) bool: False where a triangle edge jumps in depth (see the module)."""
+    m = len(triangles)
+    keep = np.ones(m, np.bool_)
+    for t in prange(m):
+        for c in range(3):
+            v = triangles[t, c]
+            w = triangles[t, (c + 1) % 3]
+            ex = points[w, 0] - points[v, 0]
+            ey = points[w, 1] - points[v, 1]
+            ez = points[w, 2] - points[v, 2]
+            length = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if length <= 0.0:
+                continue
+            bx = 0.5 * (points[w, 0] + points[v, 0]) - origin[0]
+            by = 0.5 * (points[w, 1] + points[v, 1]) - origin[1]
+            bz = 0.5 * (points[w, 2] + points[v, 2]) - origin[2]
+            bn = math.sqrt(bx * bx + by * by + bz * bz)
+            if bn <= 0.0 or abs(ex * bx + ey * by + ez * bz) < cos_beam * length * bn:
+                continue
+            # an end without a fitted plane (clutter, dropouts around it) cannot vouch for
+            # the edge: it is off when the edge climbs more than long_jump footprints in range
+            rv = math.sqrt((points[v, 0] - origin[0]) ** 2 + (points[v, 1] - origin[1]) ** 2
+                           + (points[v, 2] - origin[2]) ** 2)
+            rw = math.sqrt((points[w, 0] - origin[0]) ** 2 + (points[w, 1] - origin[1]) ** 2
+                           + (points[w, 2] - origin[2]) ** 2)
+            long_edge = abs(rw - rv) > long_jump * step * min(rv, rw)
+            if fitted[v]:
+                off_v = abs(normals[v, 0] * points[w, 0] + normals[v, 1] * points[w, 1]
+                            + normals[v, 2] * points[w, 2] - offsets[v]) > sigmas * noise[v] + slack * length
+            else:
+                off_v = long_edge
+            if fitted[w]:
+                off_w = abs(normals[w, 0] * points[v, 0] + normals[w, 1] * points[v, 1]
+                            + normals[w, 2] * points[v, 2] - offsets[w]) > sigmas * noise[w] + slack * length
+            else:
+                off_w = long_edge
+            if off_v and off_w:
+                keep[t] = False
+                break
+    return keep
+
+
+def drop_depth_jumps(points, triangles, fit: dn.StationFit, origin) -> np.ndarray:
+    """keep (m,) bool for one station's triangles (indices into its points): no depth jumps."""
+    triangles = np.ascontiguousarray(triangles, dtype=np.int64)
+    if len(triangles) == 0:
+        return np.ones(0, bool)
+    from .scanmesh import angular_step
+
+    points = np.ascontiguousarray(points, np.float64)
+    origin = np.asarray(origin, np.float64)
+    step = angular_step(points - origin, triangles)
+    return _jump_kernel(points, triangles,
+                        np.ascontiguousarray(fit.normals, np.float64), fit.offsets,
+                        np.ascontiguousarray(fit.noise, np.float64), fit.fitted,
+                        origin, JUMP_SIGMAS, JUMP_EDGE_SLACK,
+                        math.cos(math.radians(JUMP_BEAM_DEG)), step, JUMP_UNFITTED_FOOTPRINTS)
+
+
+def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
+                  remove_overlap: bool = True, average: bool = True,
+                  close_holes: int = DROPOUT_HOLE_EDGES, mesh_options: dict | None = None,
+                  progress=None):
+    """Mesh a multi-station scan set into one surface (see the module docstring).
+
+    Parameters
+    ----------
+    scan_set : ScanSet
+        Not modified.
+    denoise : bool
+        Smooth each structured station along its beams first (:func:`addon.core.denoise.denoise_grid`).
+    window : int
+        Half-width of the denoising window in pixels (2: 5 x 5).
+    remove_overlap : bool
+        Where stations overlap keep the better measurement's triangles only.
+    average : bool
+        Move kept points towards the other stations' planes by their share of the confidence.
+    close_holes : int
+        Close holes with at most this many border edges after meshing (0 keeps every hole).
+    mesh_options : dict or None
+        Keyword options of :func:`addon.core.scanmesh.mesh_station` (``max_edge_factor``,
+        ``max_incidence_deg``, ``use_grid``, ``max_edge_length``, ``projection``).
+    progress : callable(fraction: float, message: str), optional
+        Called as stations are done (:mod:`addon.core.progress`).
+
+    Returns
+    -------
+    positions : (n', 3) float64
+        Output vertices: input points moved along their beams.
+    triangles : (m, 3) int32
+        Facing the scanners.
+    birth_vertex : (n',) int32
+        Index in ``scan_set.positions`` of each vertex.
+    report : FusionReport
+
+    Raises
+    ------
+    ValueError
+        Bad positions, or no station gives a triangle (the message says why per station).
+    """
+    from .holes import close_small_holes
+    from .scanmesh import check_scan_positions, mesh_station
+
+    positions = check_scan_positions(scan_set)
+    scans = scan_set.scans or [Scan("points", np.eye(4), np.zeros(3), 0, len(positions))]
+    for scan in scans:
+        check_pose(scan, scan_set.source or "scan")
+    options = dict(mesh_options or {})
+    report = FusionReport()
+    moved = positions.copy()
+    fits, grids, images = [], [], []
+    for scan in scans:
+        fit = grid = image = None
+        if scan.n_points >= 3:
+            try:
+                fit, grid, image = _station_parts(scan_set, positions, scan, window if denoise else 0)
+            except ValueError as exc:
+                report.notes.append(f"station {scan.name!r}: not denoised ({exc})")
+        if fit is not None and denoise:
+            moved[scan.start:scan.stop] = fit.positions
+            report.n_denoised += int(fit.fitted.sum())
+        fits.append(fit)
+        grids.append(grid)
+        images.append(image)
+
+    # mesh each station on its denoised points
+    local_tris, problems = [], []
+    total = max(1, sum(s.n_points for s in scans))
+    done = 0
+    for k, scan in enumerate(scans):
+        points = moved[scan.start:scan.stop]
+        try:
+            tris = mesh_station(points, scan, **options)
+        except ValueError as exc:
+            problems.append(f"station {scan.name!r}: {exc}")
+            tris = np.zeros((0, 3), np.int64)
+        if len(tris) and fits[k] is not None and fits[k].fitted.any():
+            keep = drop_depth_jumps(points, tris, fits[k], scan.origin)
+            report.n_jump_triangles += int((~keep).sum())
+            tris = tris[keep]
+        if len(tris) == 0 and scan.n_points >= 3 and not any(p.startswith(f"station {scan.name!r}") for p in problems):
+            problems.append(f"station {scan.name!r}: every triangle was filtered out")
+        local_tris.append(tris)
+        done += scan.n_points
+        if progress is not None:
+            progress(0.8 * done / total, f"station {scan.name} denoised and meshed")
+
+    # ownership: who has the better measurement where stations overlap
+    owned = np.ones(len(positions), bool)
+    weights = []
+    for k, scan in enumerate(scans):
+        fit = fits[k]
+        if fit is None:
+            weights.append(None)
+            continue
+        w = np.where(fit.fitted, confidence(moved[scan.start:scan.stop], fit.normals, scan.origin), 0.0)
+        # a point without a fitted plane (clutter, a lone return) is the worst measurement of
+        # its spot: any station with a plane there takes it over
+        beams = moved[scan.start:scan.stop] - np.asarray(scan.origin, np.float64)
+        r2 = np.maximum(np.einsum("ij,ij->i", beams, beams), 1e-300)
+        w_unfitted = UNFITTED_CONFIDENCE / r2
+        if images[k] is not None:
+            # the normals carry noise: where two stations see a spot about equally well the
+            # raw confidences would hand it to either at random, point by point, and leave a
+            # speckle of both stations' triangles (a second layer); a box mean over the range
+            # image makes the owner regions whole
+            w = np.where(fit.fitted, smooth_on_image(w, fit.fitted, images[k], OWNER_SMOOTHING), 0.0)
+        weights.append(np.where(fit.fitted, w, w_unfitted))
+    n_stations = len(scans)
+    usable = [k for k in range(n_stations) if weights[k] is not None and len(local_tris[k])]
+    if remove_overlap and len(usable) > 1:
+        cos_normal = math.cos(math.radians(COVER_NORMAL_DEG))
+        for a in usable:
+            sa = scans[a]
+            pa = moved[sa.start:sa.stop]
+            fa = fits[a]
+            wa = weights[a]
+            best_other = np.zeros(len(pa))
+            best_dist = np.zeros(len(pa))
+            for b in usable:
+                if b == a or grids[b] is None:
+                    continue
+                gb, fb = grids[b], fits[b]
+                wb = np.empty(len(pa))
+                db = np.empty(len(pa))
+                _cover_kernel(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64), wa,
+                              gb.origin, gb.rotation, gb.az0, gb.step_az, gb.el0, gb.step_el,
+                              gb.wrap, images[b], moved[scans[b].start:scans[b].stop],
+                              fb.normals.astype(np.float64), fb.offsets, fb.noise.astype(np.float64),
+                              weights[b], fb.fitted, COVER_SIGMAS, cos_normal, wb, db)
+                # ties go to the earlier station, so exactly one owns a shared region
+                better = (wb > wa) | ((wb == wa) & (wb > 0) & (b < a))
+                owned[sa.start:sa.stop] &= ~better
+                if average:
+                    take = (wb > 0) & ~better & fa.fitted
+                    # accumulate the weighted pull of every covering station
+                    best_dist[take] += wb[take] * db[take]
+                    best_other[take] += wb[take]
+            if average:
+                pull = (best_other > 0) & owned[sa.start:sa.stop]
+                if pull.any():
+                    # move along the own beam so the distance to the others' planes shrinks by
+                    # their share of the total confidence (signed distance d along their normal)
+                    beams = pa[pull] - np.asarray(sa.origin, np.float64)
+                    ranges = np.linalg.norm(beams, axis=1)
+                    u = beams / ranges[:, None]
+                    n = fa.normals[pull].astype(np.float64)
+                    cos = np.abs(np.einsum("ij,ij->i", u, n))
+                    share = best_other[pull] / (best_other[pull] + wa[pull])
+                    mean_d = best_dist[pull] / best_other[pull]
+                    # the other plane's normal faces its own scanner; project the shift onto
+                    # the beam through the own normal (both normals agree within 60 degrees)
+                    # d > 0: in front of the other plane (towards the scanners), so the point
+                    # moves away from its own scanner, t = share * d / |cos|
+                    step = share * mean_d / np.maximum(cos, 0.2)
+                    pa_new = pa[pull] + step[:, None] * u
+                    idx = np.flatnonzero(pull) + sa.start
+                    moved[idx] = pa_new
+                    report.n_averaged += int(pull.sum())
+            report.n_redundant_points += int((~owned[sa.start:sa.stop]).sum())
+
+    parts = []
+    for k, scan in enumerate(scans):
+        tris = local_tris[k] + scan.start
+        if remove_overlap and len(tris):
+            count = owned[tris].sum(axis=1)
+            keep = count >= 2
+            report.n_redundant_triangles += int((~keep).sum())
+            tris = tris[keep]
+        parts.append(tris)
+        report.stations.append({"name": scan.name, "points": scan.n_points, "triangles": len(tris),
+                                "denoised": 0 if fits[k] is None else int(fits[k].fitted.sum()),
+                                "angular_grid": grids[k] is not None})
+    triangles = np.concatenate(parts) if parts else np.zeros((0, 3), np.int64)
+    if len(triangles) == 0:
+        where = scan_set.source or "scan"
+        raise ValueError(f"{where}: no triangles: " + "; ".join(problems or ["no station has points"]))
+    report.notes.extend(problems)
+    used_mask = np.zeros(len(positions), bool)
+    used_mask[triangles.ravel()] = True
+    used = np.flatnonzero(used_mask).astype(np.int32)
+    new_index = (np.cumsum(used_mask, dtype=np.int64) - 1).astype(np.int32)
+    out_positions = moved[used]
+    out_triangles = new_index[triangles]
+    if close_holes and close_holes >= 3:
+        out_triangles, n_closed = close_small_holes(out_positions, out_triangles, int(close_holes))
+        report.n_holes_closed = int(n_closed)
+    if progress is not None:
+        progress(1.0, "stations fused")
+    return out_positions, np.ascontiguousarray(out_triangles, dtype=np.int32), used, report
+
+
+# --- measuring: second layers ---------------------------------------------------------------------
+
+@njit(cache=True, parallel=True)
+def _layer_kernel(samples, sample_tri, normals, reach, triangles, v0, e1, e2, lo, cell, dims,
+                  cell_start, cell_items, out):
+    """out[s] = True when the normal segment of sample s meets a triangle not touching its own."""
+    from_tri = triangles
+    for s in prange(len(samples)):
+        out[s] = False
+        own = sample_tri[s]
+        a, b, c = from_tri[own, 0], from_tri[own, 1], from_tri[own, 2]
+        for side in (1.0, -1.0):
+            dx, dy, dz = side * normals[s, 0], side * normals[s, 1], side * normals[s, 2]
+            t_start = 1e-9 * (1.0 + reach[s])
+            for _ in range(8):          # step past triangles of the own 1-ring
+                t, tri = _trace(samples[s, 0], samples[s, 1], samples[s, 2], dx, dy, dz, t_start,
+                                reach[s], v0, e1, e2, lo, cell, dims, cell_start, cell_items)
+                if tri < 0:
+                    break
+                touches = False
+                for k in range(3):
+                    w = from_tri[tri, k]
+                    if w == a or w == b or w == c:
+                        touches = True
+                if not touches:
+                    out[s] = True
+                    break
+                t_start = t + 1e-9 * (1.0 + reach[s])
+            if out[s]:
+                break
+
+
+def double_layer_fraction(positions, triangles, thickness, *, n_samples: int = 200_000,
+                          seed: int = 0) -> float:
+    """Fraction of a mesh's area that has another layer of the same mesh close along its normal.
+
+    Random points are drawn on the triangles by area; from each a segment runs both ways along
+    its triangle's normal, ``thickness`` long each way. A sample is on a double layer when the
+    segment crosses a triangle that shares no corner with its own (so the own triangle's
+    neighbours on a bent surface do not count). Two overlapping scans of one wall, not zipped,
+    give about the overlap's share of the area; one clean surface gives (nearly) 0.
+
+    Parameters
+    ----------
+    positions : (n, 3) float
+    triangles : (m, 3) int
+    thickness : float or (m,) float
+        Search distance along the normal (e.g. 3 sigma of the range noise), per triangle or one.
+    n_samples : int
+        Sample count (the result's standard error is about sqrt(f (1 - f) / n_samples)).
+    seed : int
+
+    Returns
+    -------
+    float in [0, 1]
+    """
+    from .spatial_grid import build_grid
+
+    positions = np.asarray(positions, dtype=np.float64)
+    triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    if len(triangles) == 0:
+        return 0.0
+    a, b, c = (positions[triangles[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    area2 = np.linalg.norm(cross, axis=1)
+    if not area2.sum() > 0:
+        return 0.0
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(triangles), size=int(n_samples), p=area2 / area2.sum())
+    r1, r2 = rng.random(len(pick)), rng.random(len(pick))
+    flip = r1 + r2 > 1.0
+    r1[flip], r2[flip] = 1.0 - r1[flip], 1.0 - r2[flip]
+    samples = a[pick] + r1[:, None] * (b - a)[pick] + r2[:, None] * (c - a)[pick]
+    normals = cross[pick] / area2[pick, None]
+    reach = np.broadcast_to(np.asarray(thickness, dtype=np.float64), (len(triangles),))[pick]
+    grid = build_grid(positions, triangles)
+    out = np.zeros(len(pick), np.bool_)
+    _layer_kernel(np.ascontiguousarray(samples), pick.astype(np.int64), np.ascontiguousarray(normals),
+                  np.ascontiguousarray(reach), triangles, grid.v0, grid.e1, grid.e2, grid.lo,
+                  grid.cell, grid.dims, grid.cell_start, grid.cell_items, out)
+    return float(out.mean())

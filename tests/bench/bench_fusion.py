@@ -1,0 +1,266 @@
+"""Benchmark: one fused surface from the demo's two stations against the theatre's ground truth.
+
+Run as a plain script (never in CI)::
+
+    .venv/bin/python tests/bench/bench_fusion.py [--points 300000] [--peers] [--simplify]
+    flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_fusion.py --points 4000000 --peers
+    flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_fusion.py --scale 12600000
+
+Every mesh is scored with :func:`addon.core.demo.score_mesh` (distance from the mesh's vertices
+and area-weighted surface samples to the theatre, mm). Goals (issue 14):
+
+1. fused mesh RMS at most 0.6x the raw points' RMS, p95 no higher than the raw points', max
+   under 50 mm;
+2. simplified to 10 % (quadric), RMS still no higher than the raw points';
+3. no double layers: under 1 % of the mesh area has another layer of the same mesh within 3
+   sigma (the scanner's range noise at that range) along its normal
+   (:func:`addon.core.fuse.double_layer_fraction`);
+4. ``--peers``: screened Poisson on the raw points, side by side in the same run: pymeshlab's
+   ``generate_surface_reconstruction_screened_poisson`` and Open3D's
+   ``create_from_point_cloud_poisson``, normals estimated by Open3D (30 nearest neighbours) and
+   oriented towards each point's own scanner; their time includes the normals. Ours at most
+   their RMS and their time. Poisson closes every hole with invented surface, so it is scored
+   as is and also with Open3D's usual trim (vertices below the 5 % density quantile removed);
+5. ``--scale N``: fused meshing within 2x the time of today's per-station ``mesh_scan_set``
+   (``fuse=False``) at N points and within 10 GB peak, each in a fresh process.
+
+Completeness is printed too (share of uniform ground-truth samples within 2 cm of the mesh; the
+parts no station saw count against every mesh alike), so a mesh cannot win by leaving things out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from addon.core import demo  # noqa: E402
+from addon.core.distance import point_distances, sample_surface  # noqa: E402
+from addon.core.fuse import double_layer_fraction, fuse_scan_set  # noqa: E402
+from addon.core.scanmesh import mesh_scan_set  # noqa: E402
+from addon.core.spatial_grid import build_grid  # noqa: E402
+
+
+def peak_gb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
+
+
+def station_of(scan_set, birth):
+    starts = np.array([s.start for s in scan_set.scans])
+    return np.searchsorted(starts, birth, side="right") - 1
+
+
+def noise_thickness(sim, positions, triangles, birth, sigmas=3.0):
+    """Per triangle: ``sigmas`` x the scanner's range noise at the range of its first corner."""
+    ss = sim.scan_set
+    origins = np.array([s.origin for s in ss.scans])
+    first = birth[triangles[:, 0]]
+    ranges = np.linalg.norm(positions[triangles[:, 0]] - origins[station_of(ss, first)], axis=1)
+    return sigmas * sim.settings.sigma(ranges)
+
+
+def completeness(positions, triangles, truth_samples, reach=0.02):
+    """Share of ``truth_samples`` within ``reach`` of the mesh."""
+    if len(triangles) == 0:
+        return 0.0
+    grid = build_grid(positions, triangles)
+    return float((point_distances(truth_samples, grid=grid) <= reach).mean())
+
+
+def row(name, report, seconds=None, extra=""):
+    t = "" if seconds is None else f"{seconds:7.1f} s"
+    print(f"{name:<34} RMS {report.rms_mm:6.2f}  p95 {report.p95_mm:6.2f}  max {report.max_mm:7.1f} mm"
+          f"  {t}  {extra}")
+
+
+def peers(sim, score, truth_samples, depth):
+    """Screened Poisson of pymeshlab and Open3D on the raw points; rows of (name, report, seconds)."""
+    import open3d as o3d
+    import pymeshlab
+
+    ss = sim.scan_set
+    out = []
+    t0 = time.perf_counter()
+    normals = np.zeros_like(ss.positions)
+    for scan in ss.scans:
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(ss.positions[scan.slice]))
+        cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
+        cloud.orient_normals_towards_camera_location(np.asarray(scan.origin, float))
+        normals[scan.slice] = np.asarray(cloud.normals)
+    t_normals = time.perf_counter() - t0
+    print(f"  peer normals (Open3D, 30 NN, towards each scanner): {t_normals:.1f} s")
+
+    t0 = time.perf_counter()
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(ss.positions))
+    cloud.normals = o3d.utility.Vector3dVector(normals)
+    mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(cloud, depth=depth)
+    t_o3d = time.perf_counter() - t0 + t_normals
+    p = np.asarray(mesh.vertices)
+    t = np.asarray(mesh.triangles)
+    out.append((f"Open3D Poisson depth {depth}", score(p, t), t_o3d, completeness(p, t, truth_samples)))
+    densities = np.asarray(densities)
+    mesh.remove_vertices_by_mask(densities < np.quantile(densities, 0.05))
+    p = np.asarray(mesh.vertices)
+    t = np.asarray(mesh.triangles)
+    out.append((f"Open3D Poisson d{depth} trim 5 %", score(p, t), t_o3d, completeness(p, t, truth_samples)))
+
+    t0 = time.perf_counter()
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=ss.positions, v_normals_matrix=normals))
+    ms.generate_surface_reconstruction_screened_poisson(depth=depth, preclean=True)
+    m = ms.current_mesh()
+    t_ml = time.perf_counter() - t0 + t_normals
+    p = m.vertex_matrix()
+    t = m.face_matrix()
+    out.append((f"pymeshlab screened Poisson d{depth}", score(p, t), t_ml, completeness(p, t, truth_samples)))
+    return out
+
+
+def scale_child(n_points: int, fuse: bool) -> dict:
+    """Run in a fresh process: mesh the n-point demo scan once, report seconds and peak GB."""
+    import pickle
+
+    cache = ROOT / "out" / "cache" / f"bench_fusion_sim_{n_points}.pkl"
+    with open(cache, "rb") as f:
+        scan_set = pickle.load(f)
+    t0 = time.perf_counter()
+    positions, triangles, _ = mesh_scan_set(scan_set, fuse=fuse)
+    seconds = time.perf_counter() - t0
+    return {"seconds": seconds, "peak_gb": peak_gb(), "triangles": int(len(triangles))}
+
+
+def simulate_cached(n_points: int):
+    import pickle
+
+    cache = ROOT / "out" / "cache" / f"bench_fusion_sim_{n_points}.pkl"
+    if cache.is_file():
+        with open(cache, "rb") as f:
+            return pickle.load(f)
+    t0 = time.perf_counter()
+    sim = demo.simulate_demo(n_points)
+    print(f"simulated {sim.scan_set.n_points:,} points in {time.perf_counter() - t0:.1f} s")
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    with open(cache.with_suffix(".part"), "wb") as f:
+        pickle.dump(sim, f, protocol=4)
+    cache.with_suffix(".part").replace(cache)
+    return sim
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=demo.DEFAULT_N_POINTS)
+    parser.add_argument("--peers", action="store_true", help="screened Poisson side by side")
+    parser.add_argument("--depth", type=int, default=None, help="Poisson octree depth (10 or 11 by size)")
+    parser.add_argument("--simplify", action="store_true", help="also simplify to 10 %% and score")
+    parser.add_argument("--scale", type=int, default=0, help="time and memory at this many points")
+    parser.add_argument("--child", nargs=2, metavar=("N", "FUSE"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+
+    if args.child:
+        print(json.dumps(scale_child(int(args.child[0]), args.child[1] == "1")))
+        return 0
+    if args.scale:
+        sim = simulate_cached(args.scale)
+        del sim
+        # alternate the two, twice each, and keep each one's best (the machine is shared)
+        res = {}
+        for fuse in (False, True, False, True):
+            out = subprocess.run([sys.executable, __file__, "--child", str(args.scale), "1" if fuse else "0"],
+                                 capture_output=True, text=True, check=True)
+            res.setdefault(fuse, []).append(json.loads(out.stdout.strip().splitlines()[-1]))
+        for fuse, runs in res.items():
+            best = min(r["seconds"] for r in runs)
+            print(f"{'fused' if fuse else 'per-station (fuse=False)':<26} {best:6.1f} s (best of "
+                  f"{len(runs)})  peak {max(r['peak_gb'] for r in runs):.2f} GB  "
+                  f"{runs[0]['triangles']:,} triangles")
+        ratio = min(r["seconds"] for r in res[True]) / min(r["seconds"] for r in res[False])
+        peak = max(r["peak_gb"] for r in res[True])
+        print(f"fused / per-station time: {ratio:.2f} (goal <= 2)   fused peak {peak:.2f} GB (goal <= 10)")
+        return 0
+
+    site = demo.ground_truth()
+    grid = build_grid(site.positions, site.triangles)
+    sim = simulate_cached(args.points)
+    ss = sim.scan_set
+    print(f"demo scan: {ss.n_points:,} points, {len(ss.scans)} stations (machine shared, timings noisy)")
+
+    def score(p, t):
+        return demo.score_mesh(p, t, site=site, grid=grid)
+
+    # completeness: share of the theatre's surface (uniform samples) within 2 cm of a mesh;
+    # parts no station saw count against every mesh alike
+    truth = sample_surface(site.positions, site.triangles, 200_000, seed=1)
+
+    raw = score(ss.positions, np.zeros((0, 3), int))
+    row("raw points", raw)
+    # warm-up (numba cache load) on a small subset
+    mesh_scan_set(ss, fuse=False)
+    t0 = time.perf_counter()
+    p0, t0_, b0 = mesh_scan_set(ss, fuse=False)
+    t_plain = time.perf_counter() - t0
+    fuse_scan_set(ss)
+    t0 = time.perf_counter()
+    p1, t1, b1, report = fuse_scan_set(ss)
+    t_fused = time.perf_counter() - t0
+    plain = score(p0, t0_)
+    fused = score(p1, t1)
+    dl0 = double_layer_fraction(p0, t0_, noise_thickness(sim, p0, t0_, b0))
+    dl1 = double_layer_fraction(p1, t1, noise_thickness(sim, p1, t1, b1))
+    row("per-station mesh (fuse=False)", plain, t_plain,
+        f"double layer {100 * dl0:.2f} %  complete {100 * completeness(p0, t0_, truth):.1f} %")
+    row("fused mesh (default)", fused, t_fused,
+        f"double layer {100 * dl1:.2f} %  complete {100 * completeness(p1, t1, truth):.1f} %")
+    print(f"  fusion: {report.n_denoised:,} points denoised, {report.n_jump_triangles:,} depth-jump "
+          f"triangles dropped, {report.n_redundant_triangles:,} redundant triangles dropped, "
+          f"{report.n_averaged:,} points averaged, {report.n_holes_closed:,} holes closed")
+    for name, opts in (("  without averaging", {"average": False}),
+                       ("  without overlap removal", {"remove_overlap": False}),
+                       ("  without denoising", {"denoise": False}),
+                       ("  without hole closing", {"close_holes": 0})):
+        p, t, b, _ = fuse_scan_set(ss, **opts)
+        dl = double_layer_fraction(p, t, noise_thickness(sim, p, t, b), n_samples=100_000)
+        row(name, score(p, t), None, f"double layer {100 * dl:.2f} %")
+
+    goals = [("RMS <= 0.6 x raw points", fused.rms_mm <= 0.6 * raw.rms_mm,
+              f"{fused.rms_mm:.2f} vs {0.6 * raw.rms_mm:.2f} mm"),
+             ("p95 <= raw points'", fused.p95_mm <= raw.p95_mm, f"{fused.p95_mm:.2f} vs {raw.p95_mm:.2f} mm"),
+             ("max < 50 mm", fused.max_mm < 50.0, f"{fused.max_mm:.1f} mm"),
+             ("double layer < 1 %", dl1 < 0.01, f"{100 * dl1:.2f} %")]
+
+    if args.simplify:
+        from addon.core.simplify import simplify
+
+        t0 = time.perf_counter()
+        ps, ts = simplify(p1, t1, target_ratio=0.1, method="quadric")[:2]
+        t_s = time.perf_counter() - t0
+        simp = score(ps, ts)
+        row("fused, simplified to 10 %", simp, t_s)
+        goals.append(("simplified RMS <= raw points'", simp.rms_mm <= raw.rms_mm,
+                      f"{simp.rms_mm:.2f} vs {raw.rms_mm:.2f} mm"))
+
+    if args.peers:
+        depth = args.depth or (10 if ss.n_points < 1_000_000 else 11)
+        for name, rep, seconds, comp in peers(sim, score, truth, depth):
+            row(name, rep, seconds, f"complete {100 * comp:.1f} %")
+            if "trim" not in name:
+                goals.append((f"RMS <= {name}", fused.rms_mm <= rep.rms_mm, f"{fused.rms_mm:.2f} vs {rep.rms_mm:.2f} mm"))
+                goals.append((f"time <= {name}", t_fused <= seconds, f"{t_fused:.1f} vs {seconds:.1f} s "
+                              f"(ratio {t_fused / seconds:.2f})"))
+    print(f"peak memory {peak_gb():.2f} GB")
+    print("goals:")
+    for name, ok, detail in goals:
+        print(f"  [{'met' if ok else 'NOT met'}] {name}: {detail}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

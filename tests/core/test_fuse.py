@@ -1,0 +1,237 @@
+"""Fusion of stations: denoising along the beam, one layer where stations overlap, dropouts filled.
+
+The synthetic stations come from the closed-form room scanner of ``test_scanmesh`` (a box
+room, known surfaces), with Gaussian range noise added along each beam, so the truth is the
+box and every error can be measured exactly.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from addon.core import denoise as dn
+from addon.core.fuse import double_layer_fraction, fit_angular_grid, fuse_scan_set
+from addon.core.scanmesh import mesh_scan_set
+from addon.core.scanset import Scan, ScanSet, concatenate
+from test_scanmesh import ROOM_HI, ROOM_LO, room_scan
+
+
+def _noisy(scan_set, sigma, seed):
+    """Range noise along the beams (the scanner's error model), in place of the exact points."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for scan in scan_set.scans:
+        points = scan_set.positions[scan.slice]
+        beams = points - scan.origin
+        ranges = np.linalg.norm(beams, axis=1)
+        noisy = scan.origin + beams * ((ranges + rng.normal(0, sigma, len(ranges))) / ranges)[:, None]
+        out.append(noisy)
+    return ScanSet(np.concatenate(out), scan_set.colors, scan_set.intensity, None,
+                   scan_set.scans, scan_set.source)
+
+
+def _box_distance(points):
+    """Distance from points inside the room to its nearest wall."""
+    return np.minimum(points - ROOM_LO, ROOM_HI - points).min(axis=1)
+
+
+def _box_mean(points, origin, image, half=2):
+    """Every point moved along its beam to the plain mean range of its 5 x 5 window."""
+    beams = points - origin
+    ranges = np.linalg.norm(beams, axis=1)
+    rows, cols = image.shape
+    total = np.zeros(len(points))
+    count = np.zeros(len(points))
+    for dr in range(-half, half + 1):
+        for dc in range(-half, half + 1):
+            shifted = np.roll(np.roll(image, dr, axis=0), dc, axis=1)
+            ok = (image >= 0) & (shifted >= 0)
+            if dr > 0:
+                ok[:dr] = False
+            elif dr < 0:
+                ok[dr:] = False
+            total[image[ok]] += ranges[shifted[ok]]
+            count[image[ok]] += 1
+    return origin + beams * (total / np.maximum(count, 1) / ranges)[:, None]
+
+
+def _plane_grid(n, z, size=1.0, x0=0.0):
+    """A flat square of (n - 1)^2 * 2 triangles at height z, starting at x = x0."""
+    u = np.linspace(x0, x0 + size, n)
+    x, y = np.meshgrid(u, np.linspace(0, 1, n))
+    positions = np.column_stack([x.ravel(), y.ravel(), np.full(n * n, z)])
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    triangles = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
+    return positions, triangles
+
+
+# --- the double-layer measurement ------------------------------------------------------------------
+
+def test_double_layer_fraction_finds_a_built_second_layer():
+    one, tri_one = _plane_grid(21, 0.0)
+    assert double_layer_fraction(one, tri_one, 0.01, n_samples=20_000) == 0.0
+    # a second layer 5 mm above the first half of the square: the overlap is half of the first
+    # square and all of the second, 2/3 of the area
+    two, tri_two = _plane_grid(11, 0.005, size=0.5)
+    positions = np.concatenate([one, two])
+    triangles = np.concatenate([tri_one, tri_two + len(one)])
+    fraction = double_layer_fraction(positions, triangles, 0.01, n_samples=30_000)
+    assert abs(fraction - 2 / 3) < 0.02
+    # the same layer 3 cm away is a separate surface at a 1 cm search distance
+    far = two + [0, 0, 0.025]
+    positions = np.concatenate([one, far])
+    assert double_layer_fraction(positions, triangles, 0.01, n_samples=20_000) == 0.0
+
+
+def test_double_layer_fraction_ignores_a_bent_single_surface():
+    # a folded sheet (a 90 degree corner): the segments near the fold meet the own neighbours
+    # only, which share a corner and do not count
+    n = 21
+    u = np.linspace(0, 1, n)
+    x, y = np.meshgrid(u, u)
+    z = np.maximum(x - 0.5, 0.0) * 1.0
+    x = np.minimum(x, 0.5)
+    positions = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    _, triangles = _plane_grid(n, 0.0)
+    assert double_layer_fraction(positions, triangles, 0.02, n_samples=20_000) < 0.01
+
+
+# --- denoising along the beam ------------------------------------------------------------------------
+
+def test_denoise_grid_flattens_walls_keeps_corners_and_moves_along_beams():
+    exact, _ = room_scan(90, 270)
+    noisy = _noisy(exact, 0.01, seed=4)
+    scan = noisy.scans[0]
+    image = dn.range_image(scan.grid_shape, scan.grid_index, scan.n_points)
+    fit = dn.denoise_grid(noisy.positions, scan.origin, image, half=2, wrap=True)
+    before = _box_distance(noisy.positions)
+    after = _box_distance(fit.positions)
+    rms = lambda d: float(np.sqrt(np.mean(d ** 2)))  # noqa: E731
+    assert fit.fitted.mean() > 0.9
+    assert rms(after) < 0.45 * rms(before)
+    # corners stay sharp: points within 5 cm of an edge of the box are no worse than raw
+    to_edge = np.sort(np.minimum(noisy.positions - ROOM_LO, ROOM_HI - noisy.positions), axis=1)[:, 1]
+    near = to_edge < 0.05
+    assert near.sum() > 100
+    assert rms(after[near]) < rms(before[near])
+    # (a plain 5 x 5 mean of the ranges rounds the corners: worse than raw there)
+    mean_range = _box_mean(noisy.positions, scan.origin, image)
+    assert rms(_box_distance(mean_range)[near]) > 1.5 * rms(before[near])
+    # each point moved along its own beam only
+    b0 = noisy.positions - scan.origin
+    b1 = fit.positions - scan.origin
+    sine = np.linalg.norm(np.cross(b0, b1), axis=1) / (np.linalg.norm(b0, axis=1) * np.linalg.norm(b1, axis=1))
+    assert sine.max() < 1e-9
+    # normals face the scanner; the noise model sees the 1 cm noise
+    assert (np.einsum("ij,ij->i", fit.normals[fit.fitted], -b1[fit.fitted]) > 0).all()
+    assert 0.006 < float(np.median(fit.noise)) < 0.014
+
+
+def test_denoise_grid_window_zero_is_identity():
+    exact, _ = room_scan(20, 60)
+    scan = exact.scans[0]
+    image = dn.range_image(scan.grid_shape, scan.grid_index, scan.n_points)
+    fit = dn.denoise_grid(exact.positions, scan.origin, image, half=0)
+    assert (fit.positions == exact.positions).all() and not fit.fitted.any()
+
+
+def test_angular_grid_is_recovered():
+    exact, _ = room_scan(40, 120, yaw=0.3)
+    grid = fit_angular_grid(exact.positions, exact.scans[0])
+    assert grid is not None and grid.wrap
+    assert abs(abs(grid.step_az) - 2 * math.pi / 120) < 1e-9
+    assert abs(grid.step_el - math.radians(120.0) / 39) < 1e-9
+    # a scan whose grid cells are shuffled is no panorama
+    shuffled = exact.scans[0]
+    rng = np.random.default_rng(0)
+    broken = Scan("x", shuffled.pose, shuffled.origin, 0, shuffled.n_points, shuffled.grid_shape,
+                  rng.permutation(shuffled.grid_index))
+    assert fit_angular_grid(exact.positions, broken) is None
+
+
+# --- fusion ------------------------------------------------------------------------------------------
+
+def _two_stations(sigma=0.01, rows=60, cols=180):
+    first, _ = room_scan(rows, cols, origin=(0, 0, 0), seed=1, dropout=0.01)
+    second, _ = room_scan(rows, cols, origin=(2, 1, 0.5), yaw=1.0, seed=2, dropout=0.01)
+    both = concatenate([_noisy(first, sigma, 5), _noisy(second, sigma, 6)], "two")
+    return both, first.n_points
+
+
+def test_fused_room_is_one_layer_more_accurate_than_raw():
+    both, n_first = _two_stations()
+    positions, triangles, birth, report = fuse_scan_set(both)
+    raw_p, raw_t, _ = mesh_scan_set(both, fuse=False)
+    rms = lambda d: float(np.sqrt(np.mean(d ** 2)))  # noqa: E731
+    raw_points = rms(_box_distance(both.positions))
+    assert rms(_box_distance(positions)) < 0.6 * raw_points
+    # one layer where the two stations see the same walls; the plain concatenation has two
+    thickness = 3 * 0.01
+    assert double_layer_fraction(positions, triangles, thickness, n_samples=40_000) < 0.01
+    assert double_layer_fraction(raw_p, raw_t, thickness, n_samples=40_000) > 0.3
+    # both stations contribute, and the overlap removal did something
+    from_first = birth[triangles] < n_first
+    assert from_first.all(axis=1).any() and (~from_first).all(axis=1).any()
+    assert report.n_redundant_triangles > 0.2 * len(raw_t)
+    # attributes follow birth_vertex; vertices are input points moved along their beams
+    assert (both.colors[birth] == both.colors[birth]).all() and birth.dtype == np.int32
+    st = (birth >= n_first).astype(int)
+    origins = np.array([s.origin for s in both.scans])[st]
+    b0 = both.positions[birth] - origins
+    b1 = positions - origins
+    sine = np.linalg.norm(np.cross(b0, b1), axis=1) / (np.linalg.norm(b0, axis=1) * np.linalg.norm(b1, axis=1))
+    assert sine.max() < 1e-9
+    # the default chain is the fused one for two stations, the old one on request
+    p2, t2, b2 = mesh_scan_set(both)
+    assert (p2 == positions).all() and (t2 == triangles).all()
+    assert len(raw_t) > len(triangles)
+
+
+def test_dropouts_are_closed_and_big_holes_stay_open():
+    both, _ = _two_stations()
+    from addon.core.holes import boundary_loops
+    _, tri_open, _, _ = fuse_scan_set(both, close_holes=0)
+    positions, triangles, _, report = fuse_scan_set(both)
+    assert report.n_holes_closed > 0
+    loops_open = boundary_loops(tri_open, len(positions) + 10 ** 6)
+    loops = boundary_loops(triangles, len(positions) + 10 ** 6)
+    assert len(loops) < len(loops_open)
+    # the floor and ceiling caps that no station saw (beyond -50 / +70 degrees) stay open
+    assert max(len(loop) for loop in loops) > 50
+
+
+def test_bad_input_single_empty_separate_and_broken_stations():
+    first, _ = room_scan(30, 90, origin=(0, 0, 0), seed=1)
+    noisy = _noisy(first, 0.01, 3)
+    # a single station fused on request: denoised, one layer, no error
+    positions, triangles, _, _ = fuse_scan_set(noisy)
+    assert len(triangles) > 0
+    # an empty station among others is skipped with a note
+    empty = ScanSet(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, np.float32), None,
+                    [Scan("empty", np.eye(4), np.zeros(3), 0, 0, (4, 4), np.zeros(0, np.int64))], "e")
+    both = concatenate([noisy, empty], "with-empty")
+    _, triangles2, _, _ = fuse_scan_set(both)
+    assert len(triangles2) == len(triangles)
+    # stations far apart that do not overlap: both kept whole
+    far = ScanSet(noisy.positions + [100.0, 0, 0], noisy.colors, noisy.intensity, None,
+                  [Scan("far", noisy.scans[0].pose, noisy.scans[0].origin + [100.0, 0, 0], 0,
+                        noisy.n_points, noisy.scans[0].grid_shape, noisy.scans[0].grid_index)], "far")
+    two = concatenate([noisy, far], "apart")
+    _, triangles3, _, report = fuse_scan_set(two)
+    assert len(triangles3) == 2 * len(triangles) and report.n_redundant_triangles == 0
+    # a broken pose (NaN rotation) or NaN points: a clear message, not a crash
+    broken = Scan("broken", np.full((4, 4), np.nan), np.zeros(3), 0, noisy.n_points,
+                  noisy.scans[0].grid_shape, noisy.scans[0].grid_index)
+    bad = concatenate([noisy, ScanSet(noisy.positions.copy(), noisy.colors, noisy.intensity, None,
+                                      [broken], "b")], "broken-pose")
+    with pytest.raises(ValueError, match="broken.*pose"):
+        fuse_scan_set(bad)
+    nan_points = ScanSet(np.full((5, 3), np.nan), None, None, None,
+                         [Scan("n", np.eye(4), np.zeros(3), 0, 5)], "nan.ptx")
+    with pytest.raises(ValueError, match="nan.ptx.*NaN"):
+        fuse_scan_set(nan_points)
+    # only empty stations
+    with pytest.raises(ValueError, match="no triangles"):
+        fuse_scan_set(empty)
