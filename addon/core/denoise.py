@@ -94,13 +94,29 @@ def range_image(grid_shape, grid_index: np.ndarray, n_points: int) -> np.ndarray
 
 
 @njit(cache=True, inline="always")
-def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out):
+def _median(values, k):
+    """Median of ``values[:k]`` (k >= 1), sorting them in place (insertion sort: k is small)."""
+    for i in range(1, k):
+        v = values[i]
+        j = i - 1
+        while j >= 0 and values[j] > v:
+            values[j + 1] = values[j]
+            j -= 1
+        values[j + 1] = v
+    if k % 2:
+        return values[k // 2]
+    return 0.5 * (values[k // 2 - 1] + values[k // 2])
+
+
+@njit(cache=True, inline="always")
+def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out, res):
     """Robust fit of ``1 / r = g . u`` to ``m`` gathered beams; writes the result into ``out``.
 
     ``(ux, uy, uz)`` is the centre beam (unit), ``ri`` its range; ``gx..gz`` (m,) unit
     directions and ``gr`` (m,) ranges of the neighbours (centre included), ``w0`` (m,) their
     prior weights (modified: they become the final weights). ``out`` (8,): g (3), new range,
-    MAD sigma, effective neighbour count, ok flag, residual of the centre.
+    MAD sigma, effective neighbour count, ok flag, residual of the centre. ``res`` (>= m,) is
+    scratch space.
     """
     # local basis (u, e1, e2) around the centre beam: the columns of the normal equations are
     # then of similar size once the tangential ones are scaled (conditioning)
@@ -163,7 +179,6 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
         g2 = (s00 * (s11 * t2 - t1 * s12) - s01 * (s01 * t2 - t1 * s02)
               + t0 * (s01 * s12 - s11 * s02)) / det
         # range residuals and their robust scale (median absolute deviation)
-        res = np.empty(m)
         k = 0
         for j in range(m):
             if w0[j] <= 0.0:
@@ -174,7 +189,9 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
             q = g0 * a + g1 * b + g2 * c
             res[k] = abs(gr[j] - 1.0 / q) if q > 0.0 else math.inf
             k += 1
-        sigma = 1.4826 * np.median(res[:k])
+        if k == 0:
+            return
+        sigma = 1.4826 * _median(res, k)
         # floor: a perfect fit (no noise) must not give a zero scale that rejects rounding
         sigma = max(sigma, 1e-6 * ri)
         if it == iterations:
@@ -247,6 +264,7 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
         w0 = np.empty(size)
         d1 = np.empty(8)
         out = np.empty(8)
+        res = np.empty(size)
         for c in range(cols):
             i = image[r, c]
             if i < 0:
@@ -296,11 +314,12 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
             # is an outlier among them) times the window radius
             # the third smallest of (up to) 8: on a depth-jump edge up to 3 neighbours lie on the
             # other surface, and the median of 4 + 4 would straddle the jump
-            tau = 3.0 * half * np.sort(d1[:n1])[2] + 1e-4 * ri
+            _median(d1, n1)                  # sorts d1[:n1]
+            tau = 3.0 * half * d1[2] + 1e-4 * ri
             support = _prior_weights(ux, uy, uz, ri, gx, gy, gz, gr, w0, m, tau)
             if support < 6:
                 continue
-            _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out)
+            _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out, res)
             if out[6] == 0.0:
                 continue
             rn = out[3]                # accepted or not by _accept, against the station's noise
@@ -329,6 +348,7 @@ def _denoise_lists(offsets, neighbours, points, origin, iterations,
         w0 = np.empty(m_all + 1)
         d1 = np.empty(m_all + 1)
         out = np.empty(8)
+        res = np.empty(m_all + 1)
         px, py, pz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
         ri = math.sqrt(px * px + py * py + pz * pz)
         out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = points[i, 0], points[i, 1], points[i, 2]
@@ -371,7 +391,7 @@ def _denoise_lists(offsets, neighbours, points, origin, iterations,
         support = _prior_weights(ux, uy, uz, ri, gx, gy, gz, gr, w0, m, tau)
         if support < 6:
             continue
-        _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out)
+        _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out, res)
         if out[6] == 0.0:
             continue
         rn = out[3]                # accepted or not by _accept, against the station's noise

@@ -347,7 +347,7 @@ def drop_depth_jumps(points, triangles, fit: dn.StationFit, origin) -> np.ndarra
 
     points = np.ascontiguousarray(points, np.float64)
     origin = np.asarray(origin, np.float64)
-    step = angular_step(points - origin, triangles)
+    step = angular_step(points - origin, triangles, sample=20_000)
     return _jump_kernel(points, triangles,
                         np.ascontiguousarray(fit.normals, np.float64), fit.offsets,
                         np.ascontiguousarray(fit.noise, np.float64), fit.fitted,
@@ -366,7 +366,8 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     scan_set : ScanSet
         Not modified.
     denoise : bool
-        Smooth each structured station along its beams first (:func:`addon.core.denoise.denoise_grid`).
+        Move each structured station's points along their beams onto their fitted planes
+        (:func:`addon.core.denoise.denoise_grid`). The planes are fitted either way.
     window : int
         Half-width of the denoising window in pixels (2: 5 x 5).
     remove_overlap : bool
@@ -411,7 +412,9 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         fit = grid = image = None
         if scan.n_points >= 3:
             try:
-                fit, grid, image = _station_parts(scan_set, positions, scan, window if denoise else 0)
+                # the planes are fitted even without denoising: ownership and the depth-jump
+                # test need them
+                fit, grid, image = _station_parts(scan_set, positions, scan, window)
             except ValueError as exc:
                 report.notes.append(f"station {scan.name!r}: not denoised ({exc})")
         if fit is not None and denoise:
