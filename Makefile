@@ -11,7 +11,7 @@ PY42 := $(VENV42)/bin/python
 # `make extension` needs only a Python 3.11 with pip, not the 1 GB bpy venv.
 BLENDER_EXT := .ci/blender_ext.py
 
-.PHONY: film test test-core test-blender test-42 system venv venv42 venv-bench wheels extension bench clean
+.PHONY: cluster-deps film test test-core test-blender test-42 system venv venv42 venv-bench wheels extension bench clean
 
 film: system venv
 	$(PY) render/movie.py --format mp4
@@ -25,7 +25,7 @@ system:
 	@bash .ci/system-deps.sh
 
 venv: $(VENV)/.installed
-$(VENV)/.installed: requirements.txt requirements-wheels.txt
+$(VENV)/.installed: requirements.txt requirements-wheels.txt requirements-cluster.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q -r requirements.txt
 	touch $@
@@ -43,6 +43,10 @@ $(VENV)/.bench: $(VENV)/.installed requirements-bench.txt
 
 # pip comes from the venv when there is one (Debian's python3.11 may lack pip), else $(PYTHON)
 WHEELS_PY = $(if $(wildcard $(PY)),$(PY),$(PYTHON))
+
+# Dask for the cluster commands (render/movie.py --scheduler, dask scheduler / dask worker).
+cluster-deps: $(VENV)/.installed
+	$(PY) -m pip install -q -r requirements-cluster.txt
 
 wheels:
 	$(WHEELS_PY) .ci/fetch_wheels.py

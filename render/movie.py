@@ -19,6 +19,7 @@ another process holding them failed).
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 from pathlib import Path
@@ -133,6 +134,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-contact-sheet", action="store_true")
     p.add_argument("--transparent", action="store_true",
                    help="transparent background (alpha) where no scan is hit, for compositing")
+    cluster = p.add_argument_group("cluster", "render the frames on a Dask cluster (pip install dask "
+                                   "distributed); see the README")
+    cluster.add_argument("--scheduler", metavar="ADDRESS",
+                         help="Dask scheduler address (tcp://host:8786), or local:N for N local worker "
+                              "processes; the output folder must be shared with the workers")
+    cluster.add_argument("--worker-command", metavar="CMD",
+                         help="how a worker starts this script, e.g. \"blender -b --factory-startup "
+                              "--python-exit-code 1 -P /shared/scanreel/render/movie.py --\" "
+                              "(default: this Blender or Python, this checkout)")
+    cluster.add_argument("--frames-per-task", type=_positive_int, metavar="N",
+                         help="frames per cluster task (default: about three tasks per worker and shot)")
+    # For cluster tasks and farm managers: the film options as a JSON file (written by the
+    # cluster client; they replace the option arguments), and a JSON report of what was rendered.
+    p.add_argument("--options-file", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--report", type=Path, metavar="JSON",
+                   help="write the frames rendered and skipped per shot to this JSON file")
     return p
 
 
@@ -153,6 +170,17 @@ def options_from_args(args):
         transparent=args.transparent)
 
 
+def write_report(path: Path, result) -> None:
+    """What this run rendered and found done, per shot, as JSON (atomically)."""
+    from addon.formats.atomic import write_text
+
+    doc = {"rendered": sorted(f for r in result.reports for f in r.rendered),
+           "skipped": sorted(f for r in result.reports for f in r.skipped),
+           "shots": [{"folder": str(r.out_dir), "rendered": r.rendered, "skipped": r.skipped}
+                     for r in result.reports]}
+    write_text(path, json.dumps(doc, indent=1))
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(script_args(argv))
     try:
@@ -166,8 +194,23 @@ def main(argv=None) -> int:
     try:
         options = options_from_args(args)
         paths = args.path or (["auto"] if args.input else [])
-        result = film.run_film(args.input, paths, options, progress=lambda s: print(s, flush=True),
-                               demo_points=args.demo_points, target_ratio=args.simplify_ratio)
+        progress = lambda s: print(s, flush=True)      # noqa: E731
+        if args.options_file is not None:              # a cluster task: frames only
+            from addon.blender.film import cluster
+            options = cluster.options_from_json(json.loads(args.options_file.read_text(encoding="utf-8")))
+            options.frames = args.frames
+            result = film.run_film(args.input, paths, options, progress=progress, finish=False)
+        elif args.scheduler:
+            from addon.blender.film import cluster
+            result = cluster.run_film_on_cluster(
+                args.input, paths, options, args.scheduler, progress=progress,
+                demo_points=args.demo_points, target_ratio=args.simplify_ratio,
+                worker_command=args.worker_command, frames_per_task=args.frames_per_task)
+        else:
+            result = film.run_film(args.input, paths, options, progress=progress,
+                                   demo_points=args.demo_points, target_ratio=args.simplify_ratio)
+        if args.report is not None:
+            write_report(args.report, result)
     except film.FrameWriteError as exc:
         print(f"movie.py: error: {' '.join(str(exc).split())}", file=sys.stderr, flush=True)
         return 4

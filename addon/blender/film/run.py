@@ -167,15 +167,15 @@ def prepare_paths(scene, paths, options: FilmOptions, progress=print) -> list:
     return out
 
 
-def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_points=None,
-             target_ratio: float = 0.25) -> FilmResult:
-    """The whole film: load inputs (or the demo site), dress the scene, render every shot.
+def load_film(inputs, path_files, options: FilmOptions, progress=print, demo_points=None,
+              target_ratio: float = 0.25):
+    """The first half of a film: check the options and paths, load the inputs (or the demo
+    site) into the current scene and resolve every camera path against it.
 
-    Each camera path is one shot, rendered into ``options.output / <path stem>``. Returns a
-    :class:`FilmResult`; raises :class:`FilmError` (or a :class:`CameraPathError`) with a
-    one-line message on bad input.
+    Returns ``(scene, [(path file or shot name, resolved CameraPath)], load seconds)``. Shared by
+    :func:`run_film` and the cluster run (:mod:`.cluster`), which saves this scene once for
+    its workers.
     """
-    t_all = time.perf_counter()
     options.validate()
     check_target_ratio(target_ratio)
     paths = []
@@ -194,7 +194,22 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
         build_demo_scene(options, n_points=demo_points, target_ratio=target_ratio, progress=progress)
     load_seconds = time.perf_counter() - t0
     scene = bpy.context.scene
-    paths = prepare_paths(scene, paths, options, progress)
+    return scene, prepare_paths(scene, paths, options, progress), load_seconds
+
+
+def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_points=None,
+             target_ratio: float = 0.25, finish: bool = True) -> FilmResult:
+    """The whole film: load inputs (or the demo site), dress the scene, render every shot.
+
+    Each camera path is one shot, rendered into ``options.output / <path stem>``. With
+    ``finish=False`` only the frames are rendered (no contact sheet, movie or film.json): a
+    cluster task renders its chunk so, and the client finishes the film once. Returns a
+    :class:`FilmResult`; raises :class:`FilmError` (or a :class:`CameraPathError`) with a
+    one-line message on bad input.
+    """
+    t_all = time.perf_counter()
+    scene, paths, load_seconds = load_film(inputs, path_files, options, progress, demo_points,
+                                           target_ratio)
     reports = []
     build_seconds = 0.0
     film_scene = None
@@ -215,6 +230,10 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
         progress(f"shot {pf.stem}: frames {start}-{end} at {path.fps:g} fps")
         out_dir = Path(options.output) / pf.stem
         out_dir.mkdir(parents=True, exist_ok=True)
+        if not finish:
+            report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress)
+            reports.append(report)
+            continue
         write_path(path, out_dir / "camera_path.json")      # what was filmed, in site coordinates
         report = render_shot(scene, path, options, out_dir, progress)
         try:
@@ -223,7 +242,7 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
             raise FrameWriteError(f"{report.out_dir / 'film.json'}: could not be written "
                                   f"({exc.strerror or exc}); the frames are kept") from None
         reports.append(report)
-    if options.format == "mp4" and len(reports) > 1:
+    if finish and options.format == "mp4" and len(reports) > 1:
         _encode_whole_film(reports, [path for _, path in paths], options.frame_step,
                            Path(options.output) / "film.mp4", progress)
     total = time.perf_counter() - t_all

@@ -1,0 +1,171 @@
+"""The film on a Dask cluster: a scheduler and two worker processes on 127.0.0.1, started and
+stopped here, and ``render/movie.py --scheduler`` run as users run it (tiny Cycles renders)."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from conftest import MOVIE, ROOT, TINY, run_movie, write_path
+
+pytest.importorskip("distributed")
+pytestmark = pytest.mark.slow
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class LocalDaskCluster:
+    """``dask scheduler`` and N ``dask worker`` processes (no nanny: a killed worker stays dead),
+    each in a process group of its own so a test can kill one with everything it started."""
+
+    def __init__(self, n_workers, tmp_path):
+        self.port = _free_port()
+        self.address = f"tcp://127.0.0.1:{self.port}"
+        self.log = tmp_path / "dask.log"
+        self._log = open(self.log, "w")
+        self.scheduler = self._start([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
+                                      "127.0.0.1", "--port", str(self.port), "--no-dashboard"])
+        self.workers = [self._start([sys.executable, "-m", "distributed.cli.dask_worker", self.address,
+                                     "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                     "--name", f"w{i}", "--local-directory", str(tmp_path / f"w{i}")])
+                        for i in range(n_workers)]
+        self._wait_for_workers(n_workers)
+
+    def _start(self, cmd):
+        return subprocess.Popen(cmd, cwd=tmp_cwd(), stdout=self._log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+
+    def _wait_for_workers(self, n, timeout=120):
+        from distributed import Client
+        deadline = time.time() + timeout
+        while True:
+            try:
+                with Client(self.address, timeout="5s") as c:
+                    c.wait_for_workers(n, timeout=max(1, deadline - time.time()))
+                    return
+            except (OSError, TimeoutError):
+                if time.time() > deadline:
+                    raise RuntimeError("Dask cluster did not start:\n" + self.log.read_text()[-3000:])
+                time.sleep(1)
+
+    def kill_worker(self, i):
+        os.killpg(self.workers[i].pid, signal.SIGKILL)
+        self.workers[i].wait(30)
+
+    def close(self):
+        for p in self.workers + [self.scheduler]:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                    p.wait(20)
+                except (ProcessLookupError, subprocess.TimeoutExpired):
+                    os.killpg(p.pid, signal.SIGKILL)
+        self._log.close()
+
+
+def tmp_cwd():
+    # Workers must not need the checkout on their path: start them outside it.
+    return "/"
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    cluster = LocalDaskCluster(2, tmp_path)
+    yield cluster
+    cluster.close()
+
+
+def _pixels(paths):
+    import bpy
+    out = []
+    for p in paths:
+        img = bpy.data.images.load(str(p))
+        buf = np.empty(len(img.pixels), np.float32)
+        img.pixels.foreach_get(buf)
+        bpy.data.images.remove(img)
+        out.append(buf)
+    return out
+
+
+def _frames(folder):
+    return sorted(folder.glob("frame_*.png"))
+
+
+def test_cluster_film_equals_single_process_and_resumes(tmp_path, room_ply, dask_cluster):
+    path = write_path(tmp_path / "shot.json", n_frames=4)
+    common = ["--input", room_ply, "--path", path] + TINY
+    r = run_movie(common + ["--output", tmp_path / "cluster", "--scheduler", dask_cluster.address],
+                  timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    shot = tmp_path / "cluster" / "shot"
+    assert [p.name for p in _frames(shot)] == [f"frame_{f:04d}.png" for f in range(1, 5)]
+    assert (shot / "contact_sheet.png").is_file()
+    assert r.stdout.count(" of shot done (") == 4          # one progress line per frame
+    assert "cluster ETA" in r.stdout
+    log = json.loads((tmp_path / "cluster" / ".cluster" / "tasks.json").read_text())["tasks"]
+    rendered = [f for task in log for f in task["rendered"]]
+    assert sorted(rendered) == [1, 2, 3, 4]                # every frame exactly once
+    assert len({task["pid"] for task in log}) == 2         # both workers took tasks
+    assert not list(shot.glob(".*part*"))
+
+    single = run_movie(common + ["--output", tmp_path / "single"], timeout=600)
+    assert single.returncode == 0, single.stderr[-2000:]
+    for a, b in zip(_pixels(_frames(shot)), _pixels(_frames(tmp_path / "single" / "shot"))):
+        assert np.array_equal(a, b)                        # the same pixels as one process
+
+    # Stopped half way: only the missing frames are rendered again.
+    (shot / "frame_0003.png").unlink()
+    again = run_movie(common + ["--output", tmp_path / "cluster", "--scheduler", dask_cluster.address],
+                      timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "1 frame(s) to render in 1 task(s)" in again.stdout
+    log = json.loads((tmp_path / "cluster" / ".cluster" / "tasks.json").read_text())["tasks"]
+    assert [f for task in log for f in task["rendered"]] == [3]
+
+
+def test_worker_killed_mid_frame_is_redone_elsewhere(tmp_path, room_ply, dask_cluster):
+    path = write_path(tmp_path / "shot.json", n_frames=4)
+    out = tmp_path / "out"
+    shot = out / "shot"
+    cmd = [sys.executable, str(MOVIE), "--input", str(room_ply), "--path", str(path), *TINY,
+           "--samples", "64", "--output", str(out), "--scheduler", dask_cluster.address,
+           "--frames-per-task", "2"]
+    client = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        # Kill worker 0 (and the Blender it started) while a frame is being rendered.
+        deadline = time.time() + 400
+        while not (shot.is_dir() and list(shot.glob(".frame_*.lock"))):
+            assert client.poll() is None and time.time() < deadline, "no frame was started"
+            time.sleep(0.2)
+        dask_cluster.kill_worker(0)
+        output, _ = client.communicate(timeout=600)
+    finally:
+        if client.poll() is None:
+            client.kill()
+    assert client.returncode == 0, output[-3000:]
+    assert [p.name for p in _frames(shot)] == [f"frame_{f:04d}.png" for f in range(1, 5)]
+    for p in _frames(shot):
+        assert _pixels([p])[0].std() > 0.01                 # whole, decodable frames
+    assert not list(shot.glob(".*part*"))
+    log = json.loads((out / ".cluster" / "tasks.json").read_text())["tasks"]
+    rendered = [f for task in log for f in task["rendered"]]
+    assert sorted(set(rendered)) == [1, 2, 3, 4] and len(rendered) == 4
+
+
+def test_unreachable_scheduler_is_one_clear_line(tmp_path, room_ply):
+    path = write_path(tmp_path / "shot.json", n_frames=2)
+    r = run_movie(["--input", room_ply, "--path", path, *TINY, "--output", tmp_path / "o",
+                   "--scheduler", f"tcp://127.0.0.1:{_free_port()}"], timeout=300)
+    assert r.returncode == 1
+    assert "cannot reach the Dask scheduler" in r.stderr
+    assert not list((tmp_path / "o" / "shot").glob("frame_*"))
