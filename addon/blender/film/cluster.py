@@ -34,9 +34,10 @@ import bpy
 
 from ...formats.atomic import write_text
 from ...formats.camera_path_file import write_path
-from .frames import FilmReport, frame_path, is_complete
+from .frames import FilmReport, frame_digest, frame_path, is_complete, scene_signature
 from .options import REPO_ROOT, FilmError, FilmOptions
-from .run import FilmResult, _encode_whole_film, film_metadata, finish_shot, load_film, shot_frames
+from .run import (FilmResult, _encode_whole_film, dress_shot, film_metadata, finish_shot, frame_settings,
+                  load_film, shot_frames)
 from .outputs import write_json
 
 MOVIE_SCRIPT = REPO_ROOT / "render" / "movie.py"
@@ -103,19 +104,19 @@ def worker_prefix(worker_command: str | None = None) -> list[str]:
     return [sys.executable, str(MOVIE_SCRIPT)]
 
 
-def plan_tasks(shots, options: FilmOptions, n_workers: int, frames_per_task: int | None = None):
+def plan_tasks(shots, n_workers: int, frames_per_task: int | None = None):
     """Split the missing frames of every shot into tasks.
 
-    ``shots``: [(shot name, CameraPath, output folder)]. Returns [(shot name, first, last,
-    [frames])], each a run of consecutive frames of one shot (on the shot's frame grid). Frames
-    already complete are left out, so a stopped film resumes with only what is missing. Without
-    ``frames_per_task``, each worker gets about three tasks per shot: enough to balance and to
-    retry little, few enough that starting Blender costs little.
+    ``shots``: [(shot name, FilmReport with the shot's frames and settings digests)]. Returns
+    [(shot name, first, last, [frames])], each a run of consecutive frames of one shot (on the
+    shot's frame grid). Frames already finished with these settings are left out, so a stopped
+    film resumes with only what is missing. Without ``frames_per_task``, each worker gets about
+    three tasks per shot: enough to balance and to retry little, few enough that starting
+    Blender costs little.
     """
     tasks = []
-    for name, path, out_dir in shots:
-        missing = [f for f in shot_frames(path, options)
-                   if not is_complete(frame_path(out_dir, f, options.format))]
+    for name, report in shots:
+        missing = report.missing
         if not missing:
             continue
         size = frames_per_task or max(1, math.ceil(len(missing) / (3 * max(n_workers, 1))))
@@ -183,18 +184,29 @@ def _run(client, scheduler, t_all, inputs, path_files, options, progress, demo_p
     worker_options = dataclasses.replace(options, output=output, contact_sheet=False, frames=None)
     write_text(job / "options.json", json.dumps(options_to_json(worker_options), indent=1))
     shots = []
+    film_scene = None
+    settings = frame_settings(options)
     for pf, path in paths:
         shot_file = job / f"{pf.stem}.json"
         write_path(path, shot_file)
         out_dir = output / pf.stem
         out_dir.mkdir(parents=True, exist_ok=True)
         write_path(path, out_dir / "camera_path.json")
-        shots.append((pf.stem, path, out_dir, shot_file))
+        # Dressed here exactly as a task dresses the saved scene, so the settings digests that
+        # decide which frames are finished are the ones the workers' frames carry.
+        film_scene = dress_shot(scene, film_scene, path, options, progress)
+        frames = shot_frames(path, options)
+        signature = scene_signature(scene, settings)
+        first, last = path.frame_range          # every frame of the path, for its movie
+        report = FilmReport(out_dir=out_dir, frames=frames, fmt=options.format, signature=signature,
+                            digests={f: frame_digest(scene, f, signature)
+                                     for f in range(first, last + 1, options.frame_step)})
+        shots.append((pf.stem, path, report, shot_file))
 
     _upload_task(client)
     render_chunk = farm_task().render_chunk
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-    tasks = plan_tasks([(n, p, d) for n, p, d, _ in shots], options, n_workers, frames_per_task)
+    tasks = plan_tasks([(n, r) for n, _, r, _ in shots], n_workers, frames_per_task)
     files = {n: f for n, _, _, f in shots}
     prefix = worker_prefix(worker_command)
     n_frames = sum(len(t[3]) for t in tasks)
@@ -210,15 +222,17 @@ def _run(client, scheduler, t_all, inputs, path_files, options, progress, demo_p
     results, task_log = _watch(futures, shots, options, progress)
 
     reports = []
-    for (name, path, out_dir, _), (rendered, skipped) in zip(shots, results):
-        frames = shot_frames(path, options)
-        report = FilmReport(out_dir=out_dir, frames=frames, rendered=rendered,
-                            skipped=[f for f in frames if f not in set(rendered)], fmt=options.format)
+    for (name, path, report, _), (rendered, skipped) in zip(shots, results):
+        # The film scene still holds the last shot's camera: each shot's digests were taken
+        # before, with its own.
+        report.rendered = rendered
+        report.skipped = [f for f in report.frames if f not in set(rendered)]
         missing = report.missing
         if missing:
             raise FilmError(f"shot {name}: frames {missing[:10]} missing after the cluster run")
-        report.contact_sheet, report.movie = finish_shot(path, options, out_dir, True, progress)
-        write_json(out_dir / "film.json", film_metadata(report, path, options))
+        report.contact_sheet, report.movie = finish_shot(path, options, report.out_dir, True, progress,
+                                                         report)
+        write_json(report.out_dir / "film.json", film_metadata(report, path, options))
         reports.append(report)
     if options.format == "mp4" and len(reports) > 1:
         _encode_whole_film(reports, [p for _, p, _, _ in shots], options.frame_step,
@@ -252,7 +266,7 @@ def _watch(futures: dict, shots, options: FilmOptions, progress) -> list:
     todo = {}
     for fut, (name, frames) in futures.items():
         todo.setdefault(name, set()).update(frames)
-    out_dirs = {n: d for n, _, d, _ in shots}
+    reports = {n: r for n, _, r, _ in shots}
     total = sum(len(v) for v in todo.values())
     seen = 0
     t0 = time.perf_counter()
@@ -265,7 +279,8 @@ def _watch(futures: dict, shots, options: FilmOptions, progress) -> list:
         nonlocal seen
         for name, frames in todo.items():
             for f in sorted(frames):
-                if is_complete(frame_path(out_dirs[name], f, options.format)):
+                report = reports[name]
+                if is_complete(frame_path(report.out_dir, f, options.format), report.digests.get(f)):
                     frames.discard(f)
                     seen += 1
                     elapsed = time.perf_counter() - t0

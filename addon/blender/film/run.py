@@ -197,6 +197,23 @@ def load_film(inputs, path_files, options: FilmOptions, progress=print, demo_poi
     return scene, prepare_paths(scene, paths, options, progress), load_seconds
 
 
+def dress_shot(scene, film_scene, path: cpath.CameraPath, options: FilmOptions, progress=print):
+    """Dress the scene for one shot: the whole film scene for the first (``film_scene`` None),
+    then only the camera keys and frame rate. Returns the :class:`FilmScene`."""
+    t0 = time.perf_counter()
+    if film_scene is None:
+        film_scene = build_film_scene(scene, path, options)
+        progress(f"scene: {film_scene.n_points_objects} point object(s), {film_scene.n_mesh_objects} "
+                 f"mesh object(s), {len(film_scene.lights)} light(s), {options.engine} "
+                 f"on {device_description(scene)} "
+                 f"{options.resolution[0]}x{options.resolution[1]} {options.samples} spp "
+                 f"({time.perf_counter() - t0:.2f} s)")
+    else:
+        apply_path(scene, film_scene.camera, path)
+        configure_render(scene, options, path.fps)
+    return film_scene
+
+
 def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_points=None,
              target_ratio: float = 0.25, finish: bool = True) -> FilmResult:
     """The whole film: load inputs (or the demo site), dress the scene, render every shot.
@@ -215,23 +232,15 @@ def run_film(inputs, path_files, options: FilmOptions, progress=print, demo_poin
     film_scene = None
     for pf, path in paths:
         t0 = time.perf_counter()
-        if film_scene is None:
-            film_scene = build_film_scene(scene, path, options)
-            progress(f"scene: {film_scene.n_points_objects} point object(s), {film_scene.n_mesh_objects} "
-                     f"mesh object(s), {len(film_scene.lights)} light(s), {options.engine} "
-                     f"on {device_description(scene)} "
-                     f"{options.resolution[0]}x{options.resolution[1]} {options.samples} spp "
-                     f"({time.perf_counter() - t0:.2f} s)")
-        else:
-            apply_path(scene, film_scene.camera, path)
-            configure_render(scene, options, path.fps)
+        film_scene = dress_shot(scene, film_scene, path, options, progress)
         build_seconds += time.perf_counter() - t0
         start, end = path.frame_range
         progress(f"shot {pf.stem}: frames {start}-{end} at {path.fps:g} fps")
         out_dir = Path(options.output) / pf.stem
         out_dir.mkdir(parents=True, exist_ok=True)
         if not finish:
-            report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress)
+            report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress,
+                                   settings=frame_settings(options))
             reports.append(report)
             continue
         write_path(path, out_dir / "camera_path.json")      # what was filmed, in site coordinates
