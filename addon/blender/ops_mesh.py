@@ -2,7 +2,9 @@
 
 ``object.scanreel_triangulate`` turns the active scan object (a vertex-only mesh made by the
 importer, see the object contract in ``scan_objects``) or its selected vertices into a triangle
-mesh with :func:`addon.core.scanmesh.mesh_scan_set`. The station pose, origin and grid come
+mesh with :func:`addon.core.scanmesh.mesh_scan_set`. With several scan objects selected (one
+per station) they are meshed together: fused into one surface by default (:mod:`addon.core.fuse`),
+or each on its own and joined. The station pose, origin and grid come
 from the object's ``scanreel_*`` custom properties and ``grid_index`` attribute; ``Col``,
 ``intensity`` and the other point attributes follow the kept vertices through
 ``birth_vertex``. The result is a new object beside the scan; the scan is hidden, kept or
@@ -14,7 +16,7 @@ import math
 import time
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from .ops_common import cancelled, finished, poll_active_mesh
 from .panels import ScanReelSubPanelMixin, settings_operator, split_layout
@@ -63,6 +65,15 @@ class _TriangulateProps:
                                 default=False)
     source: EnumProperty(name="Scan Object", description="What happens to the scan object",
                          items=SOURCE_ITEMS, default='HIDE')
+    fuse_stations: BoolProperty(name="Fuse Stations", description="With several scan objects "
+                                "selected (stations), make one surface: keep the best station "
+                                "where they overlap and average the rest; off: each station's "
+                                "own mesh, joined", default=True)
+    denoise: BoolProperty(name="Denoise", description="When fusing, smooth each station along its "
+                          "beams (flat walls flat, corners sharp)", default=True)
+    close_holes: IntProperty(name="Close Holes", description="When fusing, close holes with at "
+                             "most this many border edges (scanner dropouts); 0 keeps every hole",
+                             default=24, min=0, soft_max=200)
 
 
 class MeshSettings(_TriangulateProps, bpy.types.PropertyGroup):
@@ -77,7 +88,35 @@ def _options(owner):
         "max_edge_factor": owner.max_edge_factor or None,
         "max_incidence_deg": math.degrees(owner.max_incidence),
         "max_edge_length": owner.max_edge_length if owner.use_max_edge_length else None,
+        "denoise": owner.denoise,
+        "close_holes": owner.close_holes,
     }
+
+
+def _station_objects(context):
+    """The active scan object first, then the other selected vertex-only mesh objects."""
+    active = context.active_object
+    others = [o for o in context.selected_objects
+              if o is not active and o.type == 'MESH' and len(o.data.polygons) == 0]
+    return [active] + others
+
+
+def scan_set_from_stations(objects):
+    """Several scan objects (one station each) as one ScanSet, plus their shared attributes."""
+    import numpy as np
+
+    from . import scan_objects as so
+
+    scan_set = so.scan_set_from_objects(objects, source=",".join(
+        str(o.get(so.SOURCE, o.name)) for o in objects))
+    per_object = [so.read_point_attributes(o.data, _SKIPPED_ATTRIBUTES) for o in objects]
+    shared = set(per_object[0]).intersection(*per_object[1:])
+    attributes = {}
+    for name in sorted(shared):
+        parts = [p[name] for p in per_object]
+        if len({p.shape[1:] for p in parts}) == 1:
+            attributes[name] = np.concatenate(parts)
+    return scan_set, attributes
 
 
 def scan_set_from_object(obj, only_selected=False):
@@ -144,9 +183,16 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
         wm = context.window_manager
         wm.progress_begin(0.0, 1.0)
         try:
-            scan_set, attributes, _, notes = scan_set_from_object(source, self.only_selected)
+            stations = _station_objects(context)
+            if len(stations) > 1 and not self.only_selected:
+                scan_set, attributes = scan_set_from_stations(stations)
+                notes = [f"{len(stations)} stations " + ("fused" if self.fuse_stations else "joined")]
+            else:
+                stations = [source]
+                scan_set, attributes, _, notes = scan_set_from_object(source, self.only_selected)
             positions, triangles, birth = mesh_scan_set(
-                scan_set, progress=lambda f, message="": wm.progress_update(0.8 * f), **_options(self))
+                scan_set, progress=lambda f, message="": wm.progress_update(0.8 * f),
+                fuse=self.fuse_stations and len(stations) > 1, **_options(self))
             wm.progress_update(0.8)
             offset = get_offset(source, np.zeros(3))
             with DataTransaction() as tx:
@@ -169,16 +215,17 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
         finally:
             wm.progress_end()
         source_name = source.name
-        if self.source == 'REPLACE':
-            old_mesh = source.data
-            bpy.data.objects.remove(source)
-            if old_mesh.users == 0:
-                bpy.data.meshes.remove(old_mesh)
-        else:
-            if self.source == 'HIDE':
-                source.hide_set(True)
-                source.hide_render = True
-            source.select_set(False)
+        for station in stations:
+            if self.source == 'REPLACE':
+                old_mesh = station.data
+                bpy.data.objects.remove(station)
+                if old_mesh.users == 0:
+                    bpy.data.meshes.remove(old_mesh)
+            else:
+                if self.source == 'HIDE':
+                    station.hide_set(True)
+                    station.hide_render = True
+                station.select_set(False)
         result.select_set(True)
         context.view_layer.objects.active = result
         seconds = time.perf_counter() - started
@@ -205,6 +252,11 @@ class VIEW3D_PT_scanreel_mesh(ScanReelSubPanelMixin, bpy.types.Panel):
         col.prop(settings, "max_edge_length")
         layout.prop(settings, "only_selected")
         layout.prop(settings, "source")
+        layout.prop(settings, "fuse_stations")
+        col = layout.column()
+        col.active = settings.fuse_stations
+        col.prop(settings, "denoise")
+        col.prop(settings, "close_holes")
         settings_operator(layout, OBJECT_OT_scanreel_triangulate.bl_idname, settings, _TriangulateProps.__annotations__,
                           icon='MOD_TRIANGULATE')
 

@@ -81,8 +81,9 @@ class _SimplifyProps:
     keep_boundary: BoolProperty(name="Keep Boundary", description="Keep open borders in place so "
                                 "holes neither grow nor close", default=True)
     close_holes: IntProperty(name="Close Holes", description="Before simplifying, close holes "
-                             "with at most this many border edges (scanner dropouts); 0 keeps "
-                             "every hole", default=0, min=0, soft_max=64)
+                             "with at most this many border edges (scanner dropouts: scans are "
+                             "judged with dropouts filled); 0 keeps every hole", default=24,
+                             min=0, soft_max=64)
     use_colors: BoolProperty(name="Weigh Colors", description="Avoid collapsing across color "
                              "changes of the Col attribute (quadric only)", default=True)
     color_weight: FloatProperty(name="Color Weight", description="Cost of a full color change, "

@@ -264,6 +264,8 @@ def close_small_holes(positions: np.ndarray, triangles: np.ndarray, max_edges: i
     if len(tails) == 0:  # closed mesh
         return triangles.copy(), 0
     vertices, sizes = _walk_loops(tails, heads, n)
+    if len(sizes) == 0:  # border half-edges that chain into no loop (non-manifold rims)
+        return triangles.copy(), 0
     offsets = np.r_[0, np.cumsum(sizes)[:-1]]
     # No hole is longer than the longest border loop: the clipping loop below runs once per
     # length, so an uncapped limit of 10**8 ran for minutes on a ten-face mesh.

@@ -135,3 +135,37 @@ def test_poll_message(clean_scene):
     bpy.context.view_layer.objects.active = None
     with pytest.raises(RuntimeError, match="No active mesh"):
         bpy.ops.object.scanreel_triangulate()
+
+
+def test_triangulate_selected_stations_fuses_them(clean_scene, shared_data):
+    """Two stations (libptx's PTX) selected together: one fused mesh by default, joined on request."""
+    bpy = clean_scene
+    from addon.blender.mesh_bridge import mesh_triangles
+    from addon.core.scanmesh import mesh_scan_set
+    from addon.formats import read
+
+    path = shared_data / "ptx-libptx" / "points.ptx"
+    assert bpy.ops.import_scene.scanreel_points(filepath=str(path)) == {'FINISHED'}
+    stations = [o for o in bpy.data.objects if o.type == 'MESH']
+    assert len(stations) == 2
+    for obj in stations:
+        obj.select_set(True)
+    bpy.context.view_layer.objects.active = stations[0]
+    names = {o.name for o in stations}
+    assert bpy.ops.object.scanreel_triangulate() == {'FINISHED'}
+    fused = bpy.context.view_layer.objects.active
+    assert fused.name not in names
+    assert all(bpy.data.objects[n].hide_get() for n in names)        # both stations hidden
+    fused_tris, _ = mesh_triangles(fused.data)
+    core = mesh_scan_set(read(path))[1]                                # fused: two stations
+    assert abs(len(fused_tris) - len(core)) <= 0.01 * len(core) + 2
+    # joined instead: each station's own mesh, as the core gives with fuse=False
+    for n in names:
+        bpy.data.objects[n].hide_set(False)
+        bpy.data.objects[n].select_set(True)
+    fused.select_set(False)
+    bpy.context.view_layer.objects.active = bpy.data.objects[stations[0].name]
+    assert bpy.ops.object.scanreel_triangulate(fuse_stations=False) == {'FINISHED'}
+    joined_tris, _ = mesh_triangles(bpy.context.view_layer.objects.active.data)
+    plain = mesh_scan_set(read(path), fuse=False)[1]
+    assert abs(len(joined_tris) - len(plain)) <= 0.01 * len(plain) + 2
