@@ -154,12 +154,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def options_from_args(args):
-    from addon.blender.film import QUALITY, FilmOptions
+    from addon.blender.film import DENOISE_QUALITY, QUALITY, FilmOptions
 
     quality = args.quality or ("preview" if not args.input and not args.path else "film")
     resolution, samples, denoise, bounces, step = QUALITY[quality]
     return FilmOptions(
-        engine=args.engine, device=args.device, samples=args.samples or samples, resolution=args.resolution or resolution,
+        engine=args.engine, device=args.device, denoise_quality=DENOISE_QUALITY[quality], samples=args.samples or samples, resolution=args.resolution or resolution,
         denoise=denoise if args.denoise is None else args.denoise, output=args.output,
         format=args.format, mode=args.mode or ("mesh" if not args.input else "both"),
         frames=args.frames, exposure=args.exposure, environment=args.environment,

@@ -28,7 +28,7 @@ state. One module per concern, each name re-exported here (``film.run_film``, ..
 * :mod:`.run` -- one shot per camera path, and :func:`run_film`, the whole film.
 """
 
-from .options import (CAMERA_PATHS_DIR, DEVICES, GPU_BACKENDS, ENGINES, EXR_MAGIC, FORMATS, FRAME_EXT, MODES, PNG_MAGIC,
+from .options import (CAMERA_PATHS_DIR, DENOISE_QUALITY, DEVICES, GPU_BACKENDS, ENGINES, EXR_MAGIC, FORMATS, FRAME_EXT, MODES, PNG_MAGIC,
                       QUALITY, REPO_ROOT, FilmError, FilmOptions)
 from .look import (_has_attribute, _new_tree, _sun_direction, add_lights, scan_material,
                    setup_color_management, setup_mesh, setup_points, setup_world)

@@ -23,6 +23,11 @@ QUALITY = {
     "film": ((1280, 720), 16, True, 4, 1),
     "final": ((1920, 1080), 64, True, 8, 1),
 }
+# OpenImageDenoise quality per preset: at 640x360 on 2 cores HIGH (with the ACCURATE prefilter)
+# took 20-38 s a frame against 3-4 s for FAST/BALANCED (bunny, shared machine): the denoiser,
+# not the samples, set the preview's cost
+DENOISE_QUALITY = {"preview": "FAST", "film": "BALANCED", "final": "HIGH"}
+DENOISE_QUALITIES = ("HIGH", "BALANCED", "FAST")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 
@@ -40,6 +45,7 @@ class FilmOptions:
     samples: int = 64
     resolution: tuple[int, int] = (1280, 720)
     denoise: bool = False
+    denoise_quality: str = "BALANCED"          # OpenImageDenoise: HIGH, BALANCED or FAST
     output: Path = Path("out/film")
     format: str = "png"
     mode: str = "both"
@@ -65,6 +71,9 @@ class FilmOptions:
     def validate(self) -> None:
         if self.engine not in ENGINES:
             raise FilmError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        if self.denoise_quality not in DENOISE_QUALITIES:
+            raise FilmError(f"denoise quality must be one of {', '.join(DENOISE_QUALITIES)}, "
+                            f"got {self.denoise_quality!r}")
         if str(self.device).upper() not in DEVICES:
             raise FilmError(f"device must be one of {', '.join(DEVICES)}, got {self.device!r}")
         if self.format not in FORMATS:

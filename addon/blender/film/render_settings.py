@@ -150,6 +150,10 @@ def configure_render(scene, options: FilmOptions, fps: float = 24.0) -> None:
         c.use_denoising = options.denoise
         if options.denoise:
             c.denoiser = 'OPENIMAGEDENOISE'
+            if hasattr(c, "denoising_quality"):        # 4.1+
+                c.denoising_quality = options.denoise_quality
+            # the albedo/normal prefilter costs as much as the denoise itself at low quality
+            c.denoising_prefilter = 'ACCURATE' if options.denoise_quality == "HIGH" else 'FAST'
             if hasattr(c, "denoising_use_gpu"):
                 c.denoising_use_gpu = backend is not None
     elif options.engine == "EEVEE":
@@ -198,6 +202,7 @@ _SAVED = {
     "cycles": ("device", "samples", "use_adaptive_sampling", "seed", "use_animated_seed", "max_bounces",
                "diffuse_bounces", "glossy_bounces", "transmission_bounces", "transparent_max_bounces",
                "caustics_reflective", "caustics_refractive", "use_denoising", "denoiser",
+               "denoising_quality", "denoising_prefilter",
                "denoising_use_gpu"),
     "eevee": ("taa_render_samples",),
     "display": ("render_aa",),
