@@ -162,6 +162,7 @@ def main(argv=None) -> int:
     parser.add_argument("--depth", type=int, default=None, help="Poisson octree depth (10 or 11 by size)")
     parser.add_argument("--simplify", action="store_true", help="also simplify to 10 %% and score")
     parser.add_argument("--scale", type=int, default=0, help="time and memory at this many points")
+    parser.add_argument("--no-ablations", action="store_true", help="skip the runs with parts off")
     parser.add_argument("--child", nargs=2, metavar=("N", "FUSE"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
@@ -222,10 +223,11 @@ def main(argv=None) -> int:
     print(f"  fusion: {report.n_denoised:,} points denoised, {report.n_jump_triangles:,} depth-jump "
           f"triangles dropped, {report.n_redundant_triangles:,} redundant triangles dropped, "
           f"{report.n_averaged:,} points averaged, {report.n_holes_closed:,} holes closed")
-    for name, opts in (("  without averaging", {"average": False}),
-                       ("  without overlap removal", {"remove_overlap": False}),
-                       ("  without denoising", {"denoise": False}),
-                       ("  without hole closing", {"close_holes": 0})):
+    ablations = (("  without averaging", {"average": False}),
+                 ("  without overlap removal", {"remove_overlap": False}),
+                 ("  without denoising", {"denoise": False}),
+                 ("  without hole closing", {"close_holes": 0}))
+    for name, opts in () if args.no_ablations else ablations:
         p, t, b, _ = fuse_scan_set(ss, **opts)
         dl = double_layer_fraction(p, t, noise_thickness(sim, p, t, b), n_samples=100_000)
         row(name, score(p, t), None, f"double layer {100 * dl:.2f} %")

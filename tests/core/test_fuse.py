@@ -235,3 +235,37 @@ def test_bad_input_single_empty_separate_and_broken_stations():
     # only empty stations
     with pytest.raises(ValueError, match="no triangles"):
         fuse_scan_set(empty)
+
+
+# --- real scans ----------------------------------------------------------------------------------
+
+def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_data):
+    """The ten Cyberware range images through bun.conf: denoised along their beams the fused mesh
+    lies closer to Stanford's zippered reconstruction than the raw scans' meshes (measured: RMS
+    0.152 -> 0.133 mm, p95 0.319 -> 0.270 mm). Their grids are not angular panoramas, so the
+    overlap removal does not apply to them yet: both layers stay there."""
+    from addon.core.distance import point_distances
+    from addon.core.spatial_grid import build_grid
+    from addon.formats import read
+    from meshes import read_ascii_ply
+
+    scans = read(shared_data / "stanford-bunny-range" / "bun.conf")
+    truth = build_grid(*read_ascii_ply(shared_data / "stanford-bunny-mesh" / "bun_zipper.ply"))
+    raw_p, raw_t, _ = mesh_scan_set(scans, fuse=False)
+    positions, triangles, birth, report = fuse_scan_set(scans)
+    assert report.n_denoised > 0.8 * scans.n_points
+    raw = point_distances(raw_p, grid=truth)
+    fused = point_distances(positions, grid=truth)
+    assert np.sqrt(np.mean(fused ** 2)) < 0.95 * np.sqrt(np.mean(raw ** 2))
+    assert np.percentile(fused, 95) < np.percentile(raw, 95)
+    assert len(triangles) > 0.9 * len(raw_t)
+
+
+def test_real_libptx_two_stations_fuse(shared_data):
+    from addon.formats import read
+
+    scans = read(shared_data / "ptx-libptx" / "points.ptx")
+    assert len(scans.scans) == 2
+    positions, triangles, birth, _ = fuse_scan_set(scans)
+    assert len(triangles) > 0 and birth.max() < scans.n_points
+    assert scans.colors[birth].shape == (len(positions), 3)
