@@ -38,6 +38,7 @@ $(VENV42)/.installed: requirements-42.txt requirements-wheels.txt
 
 venv-bench: $(VENV)/.bench
 $(VENV)/.bench: $(VENV)/.installed requirements-bench.txt
+	@bash .ci/system-deps.sh bench
 	$(PY) -m pip install -q -r requirements-bench.txt
 	touch $@
 

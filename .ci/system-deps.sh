@@ -6,6 +6,10 @@ command -v dpkg-query >/dev/null 2>&1 || exit 0   # not Debian/Ubuntu: nothing w
 packages=(libgl1 libglx0 libglvnd0 libegl1 libegl-mesa0 libgl1-mesa-dri libx11-6 libxext6 libxi6
           libxfixes3 libxrender1 libxkbcommon0 libsm6 libice6 libxcb1 libxxf86vm1 libgomp1 libxau6
           libxdmcp6 libbsd0 libuuid1 python3.11-venv)
+# `system-deps.sh bench`: also what the benchmark peers link against (open3d-cpu needs libusb).
+if [ "${1:-}" = bench ]; then
+  packages+=(libusb-1.0-0)
+fi
 missing=()
 for p in "${packages[@]}"; do
   if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then

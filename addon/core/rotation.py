@@ -94,3 +94,30 @@ def matrix_to_quaternion(rotation) -> np.ndarray:
 def quaternion_to_matrix(q) -> np.ndarray:
     """(4,) quaternion (w, x, y, z), any non-zero length -> (3, 3) float64 rotation matrix."""
     return quaternions_to_matrices(np.asarray(q, np.float64)[None])[0]
+
+
+def rotation_vector_to_matrix(rotation_vector) -> np.ndarray:
+    """(3,) rotation vector (axis times angle in radians) -> (3, 3) float64 rotation matrix.
+
+    Rodrigues' formula, with its series near zero so tiny ICP steps stay exact.
+    """
+    w = np.asarray(rotation_vector, np.float64).reshape(3)
+    angle = float(np.linalg.norm(w))
+    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if angle < 1e-8:
+        return np.eye(3) + k + 0.5 * (k @ k)
+    return np.eye(3) + np.sin(angle) / angle * k + (1.0 - np.cos(angle)) / angle ** 2 * (k @ k)
+
+
+def matrix_to_rotation_vector(rotation) -> np.ndarray:
+    """(3, 3) rotation matrix -> (3,) rotation vector (axis times angle, angle in [0, pi])."""
+    q = matrix_to_quaternion(rotation)
+    s = float(np.linalg.norm(q[1:]))
+    if s < 1e-12:
+        return 2.0 * q[1:]
+    return q[1:] / s * (2.0 * np.arctan2(s, q[0]))
+
+
+def rotation_angle(rotation) -> float:
+    """Angle in radians (0..pi) of a (3, 3) rotation matrix, accurate near zero."""
+    return float(np.linalg.norm(matrix_to_rotation_vector(rotation)))

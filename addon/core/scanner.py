@@ -15,7 +15,8 @@ ray/triangle test) in a small numba kernel, parallel over pulses. Everything aft
   ``dropout_signal`` 0.08). Dark, far or grazing surfaces (the seed paper's chairs) lose points:
   the seats (reflectivity 0.02) lose about a quarter of their points, walls 0.04 %;
 * intensity ``reflectivity * (0.6 + 0.4 |cos(incidence)|) / (1 + (r / 150)^2)`` plus 1 % noise,
-  clipped to 0..1. Other surfaces stay below 0.7 (+ noise), so marker spheres (reflectivity 1)
+  clipped to 0..1. Other surfaces stay below 0.7 (+ noise), so marker spheres (reflectivity 1; found by
+  :func:`addon.core.register.find_markers`)
   stand out above 0.8 wherever they face the scanner;
 * colour: the material's sRGB colour under a soft overhead light (ambient 0.45 + 0.55 Lambert),
   with 3 % multiplicative and 3-level additive noise, as the scanner's camera would see it.
@@ -442,77 +443,3 @@ def _returns(hit_t, hit_tri, c0, n_rows, n_cols, origin, pose, azimuths, elevati
     rgb = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
     cells = (row[keep] * n_cols + col[keep]).astype(np.int64)
     return measured, truth, tri.astype(np.int32), rgb, intensity, cells
-
-
-# --------------------------------------------------------------------------------------------
-# Markers
-
-
-def find_markers(positions, intensity, radius, threshold: float = 0.8, min_points: int = 4,
-                 max_markers: int = 64):
-    """Detect sphere targets in a scan by their high intensity and fit their centres.
-
-    Points brighter than ``threshold`` are grouped greedily (everything within ``2.5 * radius`` of
-    the brightest remaining point forms one target) and each group's centre is fitted to a
-    sphere of the known ``radius`` by Gauss-Newton on ``sum (|p - c| - radius)^2``.
-
-    Parameters
-    ----------
-    positions : (n, 3) float
-    intensity : (n,) float
-    radius : float
-        Target sphere radius in metres.
-    threshold : float
-        Intensity above which a point belongs to a target.
-    min_points : int
-        Groups with fewer points are ignored.
-
-    Returns
-    -------
-    centres : (k, 3) float64
-        Fitted centres, brightest target first.
-    counts : (k,) int64
-        Points used for each.
-    """
-    positions = np.asarray(positions, dtype=np.float64)
-    intensity = np.asarray(intensity)
-    bright = positions[intensity > threshold]
-    order = np.argsort(-intensity[intensity > threshold], kind="stable")
-    bright = bright[order]
-    centres, counts = [], []
-    remaining = np.ones(len(bright), bool)
-    while remaining.any() and len(centres) < max_markers:
-        seed_point = bright[np.argmax(remaining)]
-        near = remaining & (np.linalg.norm(bright - seed_point, axis=1) < 2.5 * radius)
-        remaining &= ~near
-        group = bright[near]
-        if len(group) < min_points:
-            continue
-        centres.append(_fit_sphere(group, radius))
-        counts.append(len(group))
-    return np.array(centres, dtype=np.float64).reshape(-1, 3), np.array(counts, dtype=np.int64)
-
-
-def _fit_sphere(points, radius, iterations=30):
-    """Centre of a sphere of known radius through ``points`` (k, 3), by Gauss-Newton.
-
-    A scanner sees only the cap facing it, so the centre lies off the cap along its thinnest
-    principal axis, on a side we cannot tell from the points alone: fit from both sides and keep
-    the better one.
-    """
-    centroid = points.mean(0)
-    _, _, vt = np.linalg.svd(points - centroid, full_matrices=False)
-    best, best_cost = centroid, np.inf
-    for side in (1.0, -1.0):
-        centre = centroid + side * vt[-1] * radius * 0.7
-        for _ in range(iterations):
-            diff = centre - points
-            dist = np.maximum(np.linalg.norm(diff, axis=1), 1e-12)
-            step, *_ = np.linalg.lstsq(diff / dist[:, None], radius - dist, rcond=None)
-            centre = centre + step
-            if np.linalg.norm(step) < 1e-7:
-                break
-        cost = float(np.sum((np.linalg.norm(points - centre, axis=1) - radius) ** 2))
-        if cost < best_cost:
-            best, best_cost = centre, cost
-    return best

@@ -9,7 +9,8 @@ caller's arrays (triangles, points), so a grid holds no geometry of its own exce
 
 Users: the scanner simulator's ray casting (:func:`addon.core.scanner.cast_rays`), point-to-mesh
 distances (:mod:`addon.core.distance`), and nearest-neighbour searches over points
-(:func:`build_point_grid`, :func:`cells_of`): a query looks in its own cell and then in growing
+(:func:`build_point_index`, :func:`nearest_points`, :func:`estimate_normals`, used by
+:mod:`addon.core.register`): a query looks in its own cell and then in growing
 shells of cells; shell ``r`` is at least ``(r - 1) * cell`` away, which bounds the search.
 
 Everything here is array in, array out; the only loop is the count-then-fill binning kernel
@@ -22,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 MAX_CELLS_PER_AXIS = 1024
 
@@ -214,3 +215,315 @@ def _bin_boxes(c0, c1, dims):
                     items[fill[c]] = t
                     fill[c] += 1
     return cell_start, items
+
+# --------------------------------------------------------------------------------------------
+# Nearest-neighbour searches over a point grid (exact within a radius)
+
+
+@dataclass
+class PointIndex:
+    """Points of a :class:`UniformGrid` copied in cell order, ready for the search kernels.
+
+    Attributes
+    ----------
+    grid : UniformGrid
+        The grid; its items are row numbers of the caller's ``points``.
+    sorted_points : (n, 3) float64
+        ``points[grid.cell_items]``: the points of each cell next to each other in memory, so a
+        query walks contiguous rows.
+    """
+
+    grid: UniformGrid
+    sorted_points: np.ndarray
+
+    @property
+    def n_points(self) -> int:
+        return int(len(self.sorted_points))
+
+
+def build_point_index(points, radius: float, max_cells: int | None = None) -> PointIndex:
+    """Grid the points for searches of at most ``radius`` (cells at least ``radius`` wide).
+
+    Parameters
+    ----------
+    points : (n, 3) float, n >= 1
+    radius : float > 0
+        The largest search radius planned; the cell edge is at least this, so a search looks at
+        the 27 cells around the query.
+    max_cells : int, optional
+        Cap on the dense cell count (default ``max(4 n, 2**20)``): a sparse cloud in a large box
+        (a room scanned at 1 cm searches) gets cells wider than ``radius`` rather than gigabytes
+        of empty cells.
+
+    Returns
+    -------
+    PointIndex
+    """
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        raise ValueError("cannot index zero points")
+    if not np.isfinite(points).all():
+        raise ValueError("points contain NaN or inf")
+    size = points.max(0) - points.min(0)
+    cap = max(4 * len(points), 2 ** 20) if max_cells is None else int(max_cells)
+    volume = float(np.prod(size + radius))
+    cell = max(float(radius), (volume / cap) ** (1.0 / 3.0))
+    grid = build_point_grid(points, cell)
+    return PointIndex(grid, np.ascontiguousarray(points[grid.cell_items]))
+
+
+def nearest_points(index: PointIndex, queries, max_distance: float):
+    """The nearest indexed point of each query, if one lies within ``max_distance``.
+
+    Parameters
+    ----------
+    index : PointIndex
+    queries : (q, 3) float
+    max_distance : float > 0
+        Searches this far (exactly: cells beyond the grid's cell edge are walked too).
+
+    Returns
+    -------
+    nearest : (q,) int64
+        Row of the caller's ``points`` nearest to each query, or -1 when none is within reach.
+    distance : (q,) float64
+        Distance to it (``inf`` where ``nearest`` is -1).
+    """
+    queries = np.ascontiguousarray(queries, dtype=np.float64).reshape(-1, 3)
+    grid = index.grid
+    reach = max(1, int(np.ceil(max_distance / grid.cell)))
+    slot, d2 = _nearest_kernel(index.sorted_points, grid.cell_start, np.asarray(grid.lo, np.float64),
+                               float(grid.cell), np.asarray(grid.dims, np.int64), queries,
+                               float(max_distance) ** 2, reach)
+    found = slot >= 0
+    nearest = np.full(len(queries), -1, np.int64)
+    nearest[found] = grid.cell_items[slot[found]]
+    distance = np.full(len(queries), np.inf)
+    distance[found] = np.sqrt(d2[found])
+    return nearest, distance
+
+
+def estimate_normals(index: PointIndex, k: int = 16, radius: float | None = None, viewpoints=None,
+                     point_view=None):
+    """Unit normals by principal components of each point's ``k`` nearest neighbours.
+
+    Parameters
+    ----------
+    index : PointIndex
+        Built over the points whose normals are wanted.
+    k : int >= 3
+        Neighbours (the point itself included) fitted by a plane.
+    radius : float, optional
+        Neighbours farther than this are ignored (default: the grid's cell edge, the farthest
+        the 27-cell search can see). Points with fewer than 3 neighbours get a zero normal.
+    viewpoints : (s, 3) float, optional
+        Scanner positions; with ``point_view`` (n,) int (which viewpoint saw each point) each
+        normal is turned to face its scanner, as a range scan's surfaces do.
+
+    Returns
+    -------
+    normals : (n, 3) float64
+        Unit normals in the caller's point order (zero where undetermined).
+    curvature : (n,) float64
+        Surface variation ``l0 / (l0 + l1 + l2)`` of the neighbourhood (0 flat .. 1/3 isotropic).
+    """
+    grid = index.grid
+    if k < 3:
+        raise ValueError(f"normal estimation needs k >= 3 neighbours, got {k}")
+    radius = float(grid.cell) if radius is None else float(radius)
+    reach = max(1, int(np.ceil(radius / grid.cell)))
+    normals_sorted, curvature_sorted = _normals_kernel(
+        index.sorted_points, grid.cell_start, np.asarray(grid.lo, np.float64), float(grid.cell),
+        np.asarray(grid.dims, np.int64), int(k), radius * radius, reach)
+    normals = np.empty_like(normals_sorted)
+    curvature = np.empty_like(curvature_sorted)
+    normals[grid.cell_items] = normals_sorted
+    curvature[grid.cell_items] = curvature_sorted
+    if viewpoints is not None and point_view is not None:
+        points = np.empty_like(index.sorted_points)
+        points[grid.cell_items] = index.sorted_points
+        towards = np.asarray(viewpoints, np.float64)[np.asarray(point_view)] - points
+        flip = np.einsum("ij,ij->i", normals, towards) < 0
+        normals[flip] *= -1.0
+    return normals, curvature
+
+
+@njit(cache=True)
+def _box_d2(x, lo, cell, i):
+    """Squared distance along one axis from coordinate x to cell i's slab [lo + i cell, lo + (i+1) cell]."""
+    a = lo + i * cell
+    if x < a:
+        return (a - x) * (a - x)
+    b = a + cell
+    if x > b:
+        return (x - b) * (x - b)
+    return 0.0
+
+
+@njit(cache=True)
+def _scan_cell(points, start, stop, x, y, z, best, slot):
+    for s in range(start, stop):
+        dx = points[s, 0] - x
+        dy = points[s, 1] - y
+        dz = points[s, 2] - z
+        d2 = dx * dx + dy * dy + dz * dz
+        if d2 <= best:
+            best = d2
+            slot = s
+    return best, slot
+
+
+@njit(cache=True, parallel=True)
+def _nearest_kernel(points, cell_start, lo, cell, dims, queries, max_d2, reach):
+    """Nearest sorted point within sqrt(max_d2) of each query: (slot or -1, squared distance).
+
+    The query's own cell goes first; a neighbour cell is opened only if its box is nearer than
+    the best point so far (on a scanned surface the own cell usually settles it).
+    """
+    n_q = len(queries)
+    slots = np.full(n_q, -1, np.int64)
+    best_d2 = np.full(n_q, np.inf)
+    for q in prange(n_q):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        cx = int(np.floor((x - lo[0]) / cell))
+        cy = int(np.floor((y - lo[1]) / cell))
+        cz = int(np.floor((z - lo[2]) / cell))
+        best = max_d2
+        slot = -1
+        own = -1
+        if 0 <= cx < dims[0] and 0 <= cy < dims[1] and 0 <= cz < dims[2]:
+            own = (cx * dims[1] + cy) * dims[2] + cz
+            best, slot = _scan_cell(points, cell_start[own], cell_start[own + 1], x, y, z, best, slot)
+        for ix in range(max(cx - reach, 0), min(cx + reach, dims[0] - 1) + 1):
+            bx = _box_d2(x, lo[0], cell, ix)
+            if bx > best:
+                continue
+            for iy in range(max(cy - reach, 0), min(cy + reach, dims[1] - 1) + 1):
+                bxy = bx + _box_d2(y, lo[1], cell, iy)
+                if bxy > best:
+                    continue
+                base = (ix * dims[1] + iy) * dims[2]
+                for iz in range(max(cz - reach, 0), min(cz + reach, dims[2] - 1) + 1):
+                    c = base + iz
+                    if c == own or bxy + _box_d2(z, lo[2], cell, iz) > best:
+                        continue
+                    best, slot = _scan_cell(points, cell_start[c], cell_start[c + 1], x, y, z, best, slot)
+        if slot >= 0:
+            slots[q] = slot
+            best_d2[q] = best
+    return slots, best_d2
+
+
+@njit(cache=True)
+def _smallest_eigenvector(a00, a01, a02, a11, a12, a22):
+    """Unit eigenvector of the smallest eigenvalue of a symmetric 3 x 3 matrix, and the values.
+
+    Closed-form eigenvalues (Smith 1961, trigonometric), then the vector as the largest cross
+    product of two rows of ``A - l_min I`` (no LAPACK call per point).
+    """
+    q = (a00 + a11 + a22) / 3.0
+    p1 = a01 * a01 + a02 * a02 + a12 * a12
+    p2 = (a00 - q) ** 2 + (a11 - q) ** 2 + (a22 - q) ** 2 + 2.0 * p1
+    if p2 <= 1e-300:
+        return 0.0, 0.0, 0.0, q, q, q
+    p = np.sqrt(p2 / 6.0)
+    b00, b11, b22 = (a00 - q) / p, (a11 - q) / p, (a22 - q) / p
+    b01, b02, b12 = a01 / p, a02 / p, a12 / p
+    r = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+    r = min(max(r, -1.0), 1.0)
+    phi = np.arccos(r) / 3.0
+    l_max = q + 2.0 * p * np.cos(phi)
+    l_min = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    l_mid = 3.0 * q - l_max - l_min
+    r0x, r0y, r0z = a00 - l_min, a01, a02
+    r1x, r1y, r1z = a01, a11 - l_min, a12
+    r2x, r2y, r2z = a02, a12, a22 - l_min
+    c0x, c0y, c0z = r0y * r1z - r0z * r1y, r0z * r1x - r0x * r1z, r0x * r1y - r0y * r1x
+    c1x, c1y, c1z = r0y * r2z - r0z * r2y, r0z * r2x - r0x * r2z, r0x * r2y - r0y * r2x
+    c2x, c2y, c2z = r1y * r2z - r1z * r2y, r1z * r2x - r1x * r2z, r1x * r2y - r1y * r2x
+    n0 = c0x * c0x + c0y * c0y + c0z * c0z
+    n1 = c1x * c1x + c1y * c1y + c1z * c1z
+    n2 = c2x * c2x + c2y * c2y + c2z * c2z
+    if n0 >= n1 and n0 >= n2:
+        vx, vy, vz, nn = c0x, c0y, c0z, n0
+    elif n1 >= n2:
+        vx, vy, vz, nn = c1x, c1y, c1z, n1
+    else:
+        vx, vy, vz, nn = c2x, c2y, c2z, n2
+    if nn <= 1e-300:
+        return 0.0, 0.0, 0.0, l_min, l_mid, l_max
+    nn = np.sqrt(nn)
+    return vx / nn, vy / nn, vz / nn, l_min, l_mid, l_max
+
+
+@njit(cache=True, parallel=True)
+def _normals_kernel(points, cell_start, lo, cell, dims, k, max_d2, reach):
+    """PCA normal and surface variation of each sorted point from its k nearest within reach."""
+    n = len(points)
+    normals = np.zeros((n, 3))
+    curvature = np.zeros(n)
+    for p in prange(n):
+        x, y, z = points[p, 0], points[p, 1], points[p, 2]
+        cx = min(max(int(np.floor((x - lo[0]) / cell)), 0), dims[0] - 1)
+        cy = min(max(int(np.floor((y - lo[1]) / cell)), 0), dims[1] - 1)
+        cz = min(max(int(np.floor((z - lo[2]) / cell)), 0), dims[2] - 1)
+        # k best so far, kept sorted by distance (insertion into a short array)
+        best_d2 = np.full(k, np.inf)
+        best = np.full(k, -1, np.int64)
+        for ix in range(max(cx - reach, 0), min(cx + reach, dims[0] - 1) + 1):
+            for iy in range(max(cy - reach, 0), min(cy + reach, dims[1] - 1) + 1):
+                base = (ix * dims[1] + iy) * dims[2]
+                for iz in range(max(cz - reach, 0), min(cz + reach, dims[2] - 1) + 1):
+                    c = base + iz
+                    for s in range(cell_start[c], cell_start[c + 1]):
+                        dx = points[s, 0] - x
+                        dy = points[s, 1] - y
+                        dz = points[s, 2] - z
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 > max_d2 or d2 >= best_d2[k - 1]:
+                            continue
+                        j = k - 1
+                        while j > 0 and best_d2[j - 1] > d2:
+                            best_d2[j] = best_d2[j - 1]
+                            best[j] = best[j - 1]
+                            j -= 1
+                        best_d2[j] = d2
+                        best[j] = s
+        m = 0
+        mx = 0.0
+        my = 0.0
+        mz = 0.0
+        for j in range(k):
+            if best[j] >= 0:
+                m += 1
+                mx += points[best[j], 0]
+                my += points[best[j], 1]
+                mz += points[best[j], 2]
+        if m < 3:
+            continue
+        mx /= m
+        my /= m
+        mz /= m
+        c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+        for j in range(k):
+            s = best[j]
+            if s < 0:
+                continue
+            dx = points[s, 0] - mx
+            dy = points[s, 1] - my
+            dz = points[s, 2] - mz
+            c00 += dx * dx
+            c01 += dx * dy
+            c02 += dx * dz
+            c11 += dy * dy
+            c12 += dy * dz
+            c22 += dz * dz
+        nx, ny, nz, l0, l1, l2 = _smallest_eigenvector(c00, c01, c02, c11, c12, c22)
+        total = l0 + l1 + l2
+        if total <= 0.0 or nx * nx + ny * ny + nz * nz == 0.0:
+            continue
+        normals[p, 0] = nx
+        normals[p, 1] = ny
+        normals[p, 2] = nz
+        curvature[p] = max(l0, 0.0) / total
+    return normals, curvature

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 
 from addon.core import demo
-from addon.core.scanner import find_markers
+from addon.core.register import find_markers
 
 
 def test_default_demo_sees_every_marker_from_both_stations():
     sim = demo.simulate_demo(300_000, elevation_range=(-20.0, 30.0))   # the default step, a band
     for scan in sim.scan_set.scans:
         s = scan.slice
-        centres, _ = find_markers(sim.scan_set.positions[s], sim.scan_set.intensity[s], demo.MARKER_RADIUS)
+        centres = find_markers(sim.scan_set.positions[s], sim.scan_set.intensity[s], demo.MARKER_RADIUS).centres
         distance = np.linalg.norm(centres[:, None] - demo.MARKER_CENTRES[None], axis=2)
         assert len(centres) == len(demo.MARKER_CENTRES)
         assert distance.min(1).max() < 0.05

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from addon.core.scanner import (ScannerSettings, Station, cast_rays, find_markers, simulate_scans,
+from addon.core.register import find_markers
+from addon.core.scanner import (ScannerSettings, Station, cast_rays, simulate_scans,
                                 step_for_points)
 from addon.core.spatial_grid import build_grid
 from addon.core.theatre import MATERIAL_INDEX, build_theatre
@@ -175,7 +176,8 @@ def test_markers_are_found_in_both_scans(site, grid):
     sim = scan(site, grid, step=0.4, elevation_range=(-20.0, 30.0), seed=2)
     s = sim.scan_set
     for sc in s.scans:
-        centres, counts = find_markers(s.positions[sc.slice], s.intensity[sc.slice], site.marker_radius)
+        found = find_markers(s.positions[sc.slice], s.intensity[sc.slice], site.marker_radius, viewpoint=sc.origin)
+        centres, counts = found.centres, found.counts
         assert len(centres) == len(site.marker_centres), sc.name
         distance = np.linalg.norm(centres[:, None] - site.marker_centres[None], axis=2)
         assert sorted(distance.argmin(1)) == list(range(len(site.marker_centres)))
@@ -192,7 +194,8 @@ def test_find_markers_fits_an_exact_sphere_cap():
     clutter = rng.uniform(-5, 5, size=(2000, 3))
     positions = np.concatenate([cap, clutter])
     intensity = np.concatenate([np.full(len(cap), 0.95), np.full(len(clutter), 0.5)])
-    centres, counts = find_markers(positions, intensity, radius)
+    found = find_markers(positions, intensity, radius)
+    centres, counts = found.centres, found.counts
     assert counts.tolist() == [len(cap)]
     np.testing.assert_allclose(centres[0], centre, atol=1e-8)
 
