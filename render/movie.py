@@ -150,6 +150,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--options-file", type=Path, help=argparse.SUPPRESS)
     p.add_argument("--report", type=Path, metavar="JSON",
                    help="write the frames rendered and skipped per shot to this JSON file")
+    p.add_argument("--register", choices=("markers", "icp", "both"),
+                   help="register the stations of each scan input first: sphere targets, ICP from "
+                        "the file poses, or targets then ICP (prints the residual report)")
+    p.add_argument("--marker-radius", type=float, default=0.2, metavar="M",
+                   help="radius of the sphere targets for --register (m)")
+    p.add_argument("--register-report", action="store_true",
+                   help="with --register, write <scan>.registration.json beside each scan")
     return p
 
 
@@ -167,7 +174,8 @@ def options_from_args(args):
         area_lights=not args.no_area_lights, area_power=args.area_power,
         point_radius=args.point_radius, seed=args.seed, max_bounces=args.bounces if args.bounces is not None
         else bounces, frame_step=args.frame_step or step, contact_sheet=not args.no_contact_sheet,
-        transparent=args.transparent)
+        transparent=args.transparent,
+        register=args.register, marker_radius=args.marker_radius, register_report=args.register_report)
 
 
 def write_report(path: Path, result) -> None:

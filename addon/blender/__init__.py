@@ -8,9 +8,9 @@ the sub-panels of the feature modules, and every feature's PropertyGroup is regi
 
 import bpy
 
-from . import preferences, panels, ops_import, ops_mesh, ops_simplify, ops_film, properties
+from . import preferences, panels, ops_import, ops_register, ops_mesh, ops_simplify, ops_film, properties
 
-MODULES = (preferences, panels, ops_import, ops_mesh, ops_simplify, ops_film, properties)
+MODULES = (preferences, panels, ops_import, ops_register, ops_mesh, ops_simplify, ops_film, properties)
 
 
 def register():

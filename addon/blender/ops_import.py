@@ -23,6 +23,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper, poll_file_object_dro
 
 from . import scan_objects
 from .mesh_bridge import DataTransaction
+from .ops_register import register_scan_set, registration_properties
 from .ops_common import cancelled, finished
 from .panels import ScanReelSubPanelMixin, split_layout
 from .scan_objects import build_scan_objects, scan_set_from_objects
@@ -88,6 +89,8 @@ def _import_properties():
             description="Drop points farther than this from their scanner; 0 keeps all"),
         "seed": IntProperty(
             name="Seed", default=0, min=0, description="Random seed of the random subsampling"),
+        # Stations that arrive without poses (ops_register): register them while importing.
+        **registration_properties(with_none=True),
     }
 
 
@@ -340,6 +343,13 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
                 if scan_sets[-1].n_points == 0:
                     raise ValueError(rpt_("{:s}: the file holds no points; nothing was "
                                           "imported").format(path))
+                if self.register_method != 'NONE' and len(scan_sets[-1].scans) > 1:
+                    try:
+                        scan_sets[-1], _ = register_scan_set(scan_sets[-1], self.register_method,
+                                                             self.marker_radius, self.write_report)
+                    except ValueError as exc:   # import as the file says, and say why
+                        self.report({'WARNING'}, rpt_("{:s}: not registered: {:s}").format(
+                            os.path.basename(path), str(exc)))
                 progress.update(k + 1)
             scene = context.scene
             everything = np.concatenate([s.positions for s in scan_sets]) if len(scan_sets) > 1 \
@@ -476,6 +486,12 @@ def _draw_options(layout, settings):
     if settings.use_crop:
         col.prop(settings, "crop_min")
         col.prop(settings, "crop_max")
+    col = layout.column(heading="Stations")
+    col.prop(settings, "register_method")
+    sub = col.column()
+    sub.active = settings.register_method != 'NONE'
+    sub.prop(settings, "marker_radius")
+    sub.prop(settings, "write_report")
 
 
 class VIEW3D_PT_scanreel_import(ScanReelSubPanelMixin, bpy.types.Panel):
@@ -491,6 +507,12 @@ class VIEW3D_PT_scanreel_import(ScanReelSubPanelMixin, bpy.types.Panel):
         obj = context.active_object
         if obj is not None and obj.type == 'MESH':
             layout.operator("export_scene.scanreel_points", text="Export Points", icon='EXPORT')
+        # Register Stations with the panel's method and radius (None: the operator's default).
+        op = layout.operator("object.scanreel_register_stations", icon='SNAP_ON')
+        if settings.register_method != 'NONE':
+            op.register_method = settings.register_method
+        op.marker_radius = settings.marker_radius
+        op.write_report = settings.write_report
 
 
 def menu_import(self, context):

@@ -104,6 +104,18 @@ def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float
         scan_set = read(p)
         progress(f"read {p.name}: {scan_set.n_points:,} points, {len(scan_set.scans)} station(s) "
                  f"({time.perf_counter() - t0:.1f} s)")
+        if options.register and len(scan_set.scans) > 1:
+            from ..ops_register import register_scan_set
+            from .options import REGISTER_METHODS
+
+            t0 = time.perf_counter()
+            try:   # prints the residual report; a failure stops the film with its message
+                scan_set, _ = register_scan_set(scan_set, REGISTER_METHODS[options.register],
+                                                options.marker_radius, options.register_report)
+            except ValueError as exc:
+                raise FilmError(f"{p}: stations not registered: {exc}") from None
+            progress(f"registered {len(scan_set.scans)} stations of {p.name} ({options.register}, "
+                     f"{time.perf_counter() - t0:.1f} s)")
         if options.mode in ("points", "both"):
             t0 = time.perf_counter()
             objects.extend(_scan_objects(scan_set, p, progress))

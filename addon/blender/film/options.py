@@ -32,6 +32,10 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
 
 
+#: movie.py --register choices -> the Register Stations operator's methods
+REGISTER_METHODS = {"markers": "MARKERS", "icp": "ICP", "both": "MARKERS_ICP"}
+
+
 class FilmError(ValueError):
     """A film could not be set up or rendered (bad input, missing file, failed frame)."""
 
@@ -67,6 +71,9 @@ class FilmOptions:
     contact_sheet: bool = True
     transparent: bool = False                  # PNG/EXR with alpha where nothing was hit (compositing)
     skip_existing: bool = True
+    register: str | None = None                # "markers", "icp", "both": register scan stations
+    marker_radius: float = 0.2                 # m, sphere targets for register
+    register_report: bool = False              # write <scan>.registration.json beside each scan
 
     def validate(self) -> None:
         if self.engine not in ENGINES:
@@ -80,6 +87,8 @@ class FilmOptions:
             raise FilmError(f"format must be one of {', '.join(FORMATS)}, got {self.format!r}")
         if self.mode not in MODES:
             raise FilmError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        if self.register not in (None, *REGISTER_METHODS):
+            raise FilmError(f"register must be one of {', '.join(REGISTER_METHODS)}, got {self.register!r}")
         w, h = self.resolution
         if not (4 <= w <= 16384 and 4 <= h <= 16384):
             raise FilmError(f"resolution {w}x{h} out of range (4..16384)")
