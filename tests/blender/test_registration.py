@@ -15,6 +15,7 @@ OPERATORS = [
     "OBJECT_OT_scanreel_camera_path_export",
     "RENDER_OT_scanreel_film_setup",
     "RENDER_OT_scanreel_film_render",
+    "OBJECT_OT_scanreel_register_stations",
     "IMPORT_SCENE_FH_scanreel_points",
 ]
 PANELS = [
