@@ -296,7 +296,7 @@ def fit_sphere(points, radius: float, *, viewpoint=None, iterations: int = 30):
                 if keep.sum() < 4:
                     keep = used.copy()
         rms = float(np.sqrt(np.mean(residual[keep] ** 2)))
-        if best is None or rms < best[3]:
+        if best is None or rms < best[2]:
             best = (centre, keep, rms)
     centre, keep, rms = best
     diff = centre - points[keep]
