@@ -924,11 +924,13 @@ class _Station:
         return self.indices[key]
 
 
-def estimate_spacing(points) -> float:
-    """Typical distance between neighbouring points of a scanned surface, metres.
+def _surface_spacing(points) -> float:
+    """Mean sampling step ``sqrt(A / n)`` of a scanned surface of area ``A``, metres.
 
     Counts occupied voxels of 1/200 of the cloud's size: a surface of area ``A`` fills about
-    ``A / h^2`` of them, and ``n`` points on it are ``sqrt(A / n)`` apart.
+    ``A / h^2`` of them. Unlike :func:`addon.core.spacing.estimate_spacing` (the median step,
+    dominated by the dense near field of a terrestrial scan) this is the area-weighted step,
+    what ICP correspondence distances must bridge across a whole station.
     """
     points = np.asarray(points, np.float64).reshape(-1, 3)
     if len(points) < 2:
@@ -1209,7 +1211,7 @@ def _prepare_icp(stations, max_distance, max_icp_points, max_target_points, rng)
     """Samples, indices and normals per station; returns the final correspondence distance."""
     spacings = []
     for s in stations:
-        s.spacing = estimate_spacing(s.points)
+        s.spacing = _surface_spacing(s.points)
         spacings.append(s.spacing)
     d_final = float(max_distance) if max_distance else 3.0 * float(np.median(spacings))
     if not d_final > 0:
