@@ -183,7 +183,7 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
         object (one station, or ``per_station`` off): that object then carries ``name``.
     objects : list of bpy.types.Object
     """
-    from ..core.spacing import estimate_spacing
+    from ..core.spacing import POINT_RADIUS_PER_SPACING, estimate_spacing
     from ..formats.filters import recentred_float32
 
     offset = np.asarray(offset, np.float64)
@@ -221,7 +221,7 @@ def build_scan_objects(scan_set, name, tx, *, offset, per_station=True, as_point
     if as_points:
         radius = point_radius
         if not radius:
-            radius = 0.5 * estimate_spacing(scan_set.positions, scan_set.scans) or 0.005
+            radius = POINT_RADIUS_PER_SPACING * estimate_spacing(scan_set.positions, scan_set.scans) or 0.005
         material = point_colour_material(tx)
         for obj in objects:
             add_points_display(obj, radius, material, tx)

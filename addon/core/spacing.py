@@ -1,7 +1,7 @@
 """Point spacing: the typical distance between neighbouring scan points, one estimate for all.
 
-Used to size things to the data: the point radius of imported clouds and of film renders (each
-caller scales it, e.g. radius = 0.5 or 0.6 x spacing), voxel sizes, search radii. Positions are
+Used to size things to the data: the point radius of imported clouds and of film renders (both
+``POINT_RADIUS_PER_SPACING`` x spacing), voxel sizes, search radii. Positions are
 (n, 3) float; structured stations (:class:`~addon.core.scanset.Scan` with ``grid_index``) are
 measured exactly on their range-image grid, anything else by nearest neighbours of a sample.
 No KD-tree (and no scipy, which Blender lacks).
@@ -12,6 +12,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+# A point drawn as a disc or sphere of radius 0.5 x spacing just touches its neighbours on a
+# regular grid; a little more closes the gaps that jitter and oblique views open, without
+# blurring detail. One factor for the viewport display and for film renders, so what the
+# artist sees in the viewport is what the film shows.
+POINT_RADIUS_PER_SPACING = 0.6
 
 
 def estimate_spacing(positions, scans=(), n_sample: int = 400, seed: int = 0) -> float:

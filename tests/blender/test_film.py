@@ -152,15 +152,6 @@ def test_bad_path_is_reported_and_changes_nothing(clean_scene, tmp_path):
 
 # --------------------------------------------------------------------------- scene building
 
-def test_point_spacing_estimate():
-    from addon.blender.film import estimate_point_spacing
-
-    g = np.stack(np.meshgrid(np.arange(300), np.arange(300)), -1).reshape(-1, 2) * 0.02
-    pts = np.column_stack([g, np.zeros(len(g))])
-    assert estimate_point_spacing(pts) == pytest.approx(0.02, rel=0.25)
-    assert estimate_point_spacing(pts[:1]) == 0.0
-
-
 @pytest.mark.smoke
 def test_build_film_scene(clean_scene, path_file):
     bpy = clean_scene

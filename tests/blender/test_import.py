@@ -159,7 +159,7 @@ def test_points_display_renders_colour(clean_scene, shared_data):
     mod = obj.modifiers["ScanReel Points"]
     assert mod.type == 'NODES' and mod.node_group.name == "ScanReel Points"
     radius = next(v for k, v in mod.items() if isinstance(v, float))
-    assert 0.001 < radius < 0.05  # half the stride-2 pump spacing (about 1 cm)
+    assert 0.001 < radius < 0.05  # 0.6 x the stride-2 pump spacing (about 1 cm)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     evaluated = obj.evaluated_get(depsgraph)
     if hasattr(evaluated, "evaluated_geometry"):  # 4.4+: the evaluated result is a point cloud

@@ -35,7 +35,7 @@ from .look import (_has_attribute, _new_tree, _sun_direction, add_lights, scan_m
 from .render_settings import (_fps_pair, available_backends, choose_backend, configure_render,
                               cycles_preferences, device_description, engine_id, restore_render_settings,
                               save_render_settings, select_cycles_device)
-from .scene import (FilmScene, apply_path, build_film_scene, ensure_camera, estimate_point_spacing,
+from .scene import (FilmScene, apply_path, build_film_scene, ensure_camera,
                     film_objects, is_point_object, point_radius, resolve_for_scene, scene_bounds,
                     scene_offset, scene_site, scene_site_frame)
 from .frames import (FilmReport, FrameClaim, FrameWriteError, _fmt_time, _lock, _remove_partials,

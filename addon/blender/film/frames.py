@@ -34,7 +34,7 @@ import bpy
 from ...formats.atomic import atomic_open
 from ...formats.images import image_is_whole
 from . import outputs
-from .options import EXR_MAGIC, FRAME_EXT, PNG_MAGIC, FilmError
+from .options import FRAME_EXT, FilmError
 from .scene import scene_offset
 
 # --------------------------------------------------------------------------- frame claims

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from ...core.spacing import POINT_RADIUS_PER_SPACING
+
 REPO_ROOT = Path(__file__).resolve().parents[3]
 CAMERA_PATHS_DIR = REPO_ROOT / "camera_paths"
 ENGINES = ("CYCLES", "EEVEE", "WORKBENCH")
@@ -64,7 +66,7 @@ class FilmOptions:
     area_power: float = 40.0                   # W per m^2 of light
     threads: int = 0                           # render threads; 0: every core
     point_radius: float | None = None          # m; None: from the point spacing
-    point_radius_scale: float = 0.6            # radius = scale * median spacing
+    point_radius_scale: float = POINT_RADIUS_PER_SPACING   # radius = scale * median spacing
     seed: int = 0
     max_bounces: int = 6                       # Cycles; interiors bounce a lot, so keep it low
     frame_step: int = 1                        # render every n-th frame (previews)

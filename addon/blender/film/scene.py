@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -12,6 +11,7 @@ import numpy as np
 import bpy
 
 from ...core import camera_path as cpath
+from ...core.spacing import nearest_neighbour_spacing
 from .. import camera_bridge
 from ..mesh_bridge import DataTransaction
 from ..scan_objects import get_offset
@@ -71,64 +71,6 @@ def scene_bounds(objects) -> tuple[np.ndarray, np.ndarray]:
     return allc.min(0), allc.max(0)
 
 
-def estimate_point_spacing(positions: np.ndarray, n_sample: int = 400, seed: int = 0) -> float:
-    """Median nearest-neighbour distance of a scan's points, without a k-d tree.
-
-    A uniform cell hash sized for about 8 points per occupied cell (the size comes from the
-    occupancy of a sub-sample: scans are surfaces, so points per cell grow with its area) is
-    built over the points (one argsort of the cell keys), and each of ``n_sample`` random
-    query points looks for its nearest neighbour in its 27 surrounding cells. Exact for every
-    query whose neighbour lies within one cell, which the cell size makes the rule.
-
-    Parameters
-    ----------
-    positions : (n, 3) float
-    n_sample : int
-        Number of query points.
-    seed : int
-
-    Returns
-    -------
-    float, metres (0 for fewer than 2 distinct points).
-    """
-    positions = np.asarray(positions, np.float64).reshape(-1, 3)
-    n = len(positions)
-    if n < 2:
-        return 0.0
-    lo = positions.min(0)
-    extent = float((positions.max(0) - lo).max())
-    if extent == 0:
-        return 0.0
-    rng = np.random.default_rng(seed)
-    sub = positions[rng.choice(n, min(n, 200_000), replace=False)] if n > 200_000 else positions
-    cell = extent / 64
-    for _ in range(4):
-        occupied = len(np.unique(np.floor((sub - lo) / cell).astype(np.int64) @ np.array([1 << 42, 1 << 21, 1])))
-        cell = max(cell * math.sqrt(8.0 * occupied / n), extent * 1e-6)   # keys fit in int64
-    dims = np.floor(extent / cell).astype(np.int64) + 3
-    def keys_of(cells):
-        return ((cells[..., 0] + 1) * dims + cells[..., 1] + 1) * dims + cells[..., 2] + 1
-    cells_all = np.floor((positions - lo) / cell).astype(np.int64)
-    keys_all = keys_of(cells_all)
-    m = min(n, n_sample)
-    pick = rng.choice(n, m, replace=False)
-    around = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(27, 3)
-    wanted = keys_of(cells_all[pick][:, None, :] + around[None])          # (m, 27)
-    order = np.argsort(keys_all)
-    sorted_keys = keys_all[order]
-    starts = np.searchsorted(sorted_keys, wanted, "left")
-    stops = np.searchsorted(sorted_keys, wanted, "right")
-    nearest = np.full(m, np.nan)
-    for i in range(m):
-        idx = order[np.concatenate([np.arange(a, b) for a, b in zip(starts[i], stops[i]) if b > a])]
-        d = np.sqrt(((positions[idx] - positions[pick[i]]) ** 2).sum(1))
-        d = d[d > 0]                          # itself (and exact duplicates)
-        if len(d):
-            nearest[i] = d.min()
-    nearest = nearest[np.isfinite(nearest)]
-    return float(np.median(nearest)) if len(nearest) else 0.0
-
-
 def point_radius(obj, options: FilmOptions) -> float:
     """Point radius for an object: the option, or ``point_radius_scale`` times its spacing."""
     if options.point_radius:
@@ -138,7 +80,7 @@ def point_radius(obj, options: FilmOptions) -> float:
     pos = np.empty(n * 3, np.float32)
     data.attributes["position"].data.foreach_get("vector", pos)
     pos = pos.reshape(-1, 3) * np.array(obj.scale)
-    spacing = estimate_point_spacing(pos)
+    spacing = nearest_neighbour_spacing(pos)
     return max(options.point_radius_scale * spacing, 1e-4)
 
 
