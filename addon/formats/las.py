@@ -68,6 +68,28 @@ def _checked_point_count(path, header, warnings) -> int:
     return in_file
 
 
+def _check_header_layout(path) -> None:
+    """Refuse a header whose sizes the file cannot hold, before laspy walks them.
+
+    A flipped bit in the number of VLRs (4 billion) or in the offset to the point data had laspy
+    read variable-length records past the end of the file for minutes.
+    """
+    import struct
+
+    size = os.path.getsize(path)
+    with open(path, "rb") as f:
+        head = f.read(227)
+    if len(head) < 227 or head[:4] != b"LASF":
+        return                                    # laspy says what is wrong
+    header_size, offset_points, n_vlrs = struct.unpack_from("<HII", head, 94)
+    if not 227 <= header_size <= offset_points <= size:
+        raise ScanFormatError(path, f"header size {header_size} and offset to point data "
+                                    f"{offset_points} do not fit a {size}-byte file")
+    if n_vlrs * 54 > offset_points - header_size:
+        raise ScanFormatError(path, f"header says {n_vlrs} variable-length records, more than the "
+                                    f"{offset_points - header_size} bytes before the points can hold")
+
+
 def _laz_point_bound(path):
     """Most points a LAZ file's chunks can hold (chunks x points per chunk), or None if unknown.
 
@@ -144,6 +166,7 @@ def read_las(path, *, progress=None, convert_units=True) -> ScanSet:
         import laspy
     except ImportError as exc:
         raise ScanFormatError(path, f"reading LAS needs the laspy package ({exc})") from None
+    _check_header_layout(path)
     try:
         reader = laspy.open(path)
     except Exception as exc:
