@@ -93,7 +93,8 @@ def _read_header(path):
             if len(words) >= 3:
                 obj_info[words[1]] = words[2]
         elif key == "element":
-            if len(words) != 3 or not words[2].isdigit():
+            # isdigit() alone also takes '³' and other Unicode digits that int() refuses
+            if len(words) != 3 or not (words[2].isascii() and words[2].isdigit()):
                 raise ScanFormatError(path, f"bad element line {raw.strip()!r}", line=number)
             elements.append(_Element(words[1], int(words[2]), number))
         elif key == "property":
@@ -274,8 +275,12 @@ def read_ply(path, *, pose=None, name=None, convert_units=True) -> ScanSet:
     metadata["extra"] = {k: np.asarray(columns[k]) for k in props if k not in used}
     grid_shape = grid_index = None
     if grid_cells is not None:
-        n_cols = int(obj_info.get("num_cols", 0))
-        n_rows = int(obj_info.get("num_rows", 0))
+        try:
+            n_cols = int(obj_info.get("num_cols", 0))
+            n_rows = int(obj_info.get("num_rows", 0))
+        except ValueError:
+            raise ScanFormatError(path, f"obj_info num_cols / num_rows must be integers, got "
+                                  f"{obj_info.get('num_cols')!r} x {obj_info.get('num_rows')!r}") from None
         if n_cols * n_rows != len(grid_cells[0]):
             raise ScanFormatError(path, f"range_grid has {len(grid_cells[0])} cells but obj_info says "
                                   f"{n_cols} x {n_rows}")
@@ -400,7 +405,7 @@ def _read_binary_body(path, elements, body, fmt):
                                       line=element.line)
             target = -1
             if element.name == "range_grid":
-                target = int(np.flatnonzero(kinds)[0])
+                target = _grid_list(path, element, kinds)
             face_list = _face_list(element)
             if face_list is not None:
                 target = face_list
@@ -416,7 +421,10 @@ def _read_binary_body(path, elements, body, fmt):
                 faces = (lengths, _gather_lists(buf, offsets, lengths, np.dtype(endian + item)))
             elif target >= 0:
                 item = element.properties[target][1][2]
-                values = _gather(buf, offsets, lengths, np.dtype(endian + item))
+                try:
+                    values = _gather(buf, offsets, lengths, np.dtype(endian + item))
+                except ValueError as exc:
+                    raise ScanFormatError(path, str(exc), line=element.line) from None
                 grid = (lengths, values)
             pos = end
             if element.name == "vertex":
@@ -443,6 +451,14 @@ def _gather_lists(buf, offsets, lengths, dtype):
     item_starts = np.repeat(offsets, lengths) + within * dtype.itemsize
     idx = item_starts[:, None] + np.arange(dtype.itemsize)
     return buf[idx].copy().view(dtype).ravel().astype(np.int64)
+
+
+def _grid_list(path, element, kinds) -> int:
+    """Index of the range grid's list property (IndexError before: a grid without a list)."""
+    lists = np.flatnonzero(kinds)
+    if not len(lists):
+        raise ScanFormatError(path, "range_grid has no list property", line=element.line)
+    return int(lists[0])
 
 
 def _gather(buf, offsets, lengths, dtype):
@@ -520,7 +536,7 @@ def _read_ascii_body(path, elements, body, header_lines):
             except ValueError:
                 raise ScanFormatError(path, "non-numeric token in range_grid", line=first_line) from None
             kinds, _, _ = _walk_layout(element)
-            target = int(np.flatnonzero(kinds)[0])
+            target = _grid_list(path, element, kinds)
             end, offsets, lengths = _walk_tokens(tokens, 0, element.count, kinds, target)
             if end < 0:
                 raise ScanFormatError(path, "range_grid list lengths do not match its tokens",

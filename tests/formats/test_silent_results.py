@@ -73,3 +73,27 @@ def test_ptx_rotation_with_printed_decimals_is_accepted(tmp_path):
     path = tmp_path / "t.ptx"
     path.write_text(PTX_HEAD.format(r0=rows[0], r1=rows[1], r2=rows[2]) + PTX_BODY)
     assert read(path).n_points == 2
+
+
+PLY_BAD_HEADERS = [
+    ("element vertex \u00b3\n", "bad element line"),                         # int('³') ValueError
+    ("element vertex 1\nproperty float x\nproperty float y\nproperty float z\n"
+     "obj_info num_cols abc\nelement range_grid 1\nproperty list uchar int vertex_indices\n",
+     "num_cols"),                                                           # int('abc') ValueError
+    ("element vertex 1\nproperty float x\nproperty float y\nproperty float z\n"
+     "element range_grid 1\nproperty uchar flag\n", "range_grid has no list"),  # IndexError
+]
+
+
+@pytest.mark.parametrize("header, says", PLY_BAD_HEADERS)
+@pytest.mark.parametrize("fmt", ["ascii", "binary_little_endian"])
+def test_ply_header_errors_name_the_file(tmp_path, header, says, fmt):
+    if "no list" in says and fmt != "ascii":
+        pytest.skip("a binary range_grid without a list is never walked (no grid, no error)")
+    path = tmp_path / "h.ply"
+    body = b"0 0 0\n1 0\n" if fmt == "ascii" else bytes(12) + b"\x01" + bytes(4)
+    if "no list" in says:
+        body = b"0 0 0\n1\n"
+    path.write_bytes(f"ply\nformat {fmt} 1.0\n{header}end_header\n".encode("utf-8") + body)
+    with pytest.raises(ScanFormatError, match=rf"h\.ply.*{says}"):
+        read(path)
