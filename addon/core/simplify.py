@@ -21,9 +21,11 @@ checked again against the current mesh before it is applied:
   random: it lands on its border neighbour), so holes neither grow nor close;
 * ``max_error``: no collapse whose quadric error exceeds it.
 
-In the quadric heap, a collapse that turns a face by more than ``TURN_ANGLE`` costs
-``TURN_PENALTY`` times its cost (applied lazily when it is popped: it goes back with the raised
-cost unless it is still the cheapest).
+In the quadric heap, a collapse costs ``SPAN_WEIGHT`` times its span error more (how far the
+edges it leaves stray from the surface between their ends, see ``_span_error``), and one that
+turns a face by more than ``TURN_ANGLE`` costs ``TURN_PENALTY`` times as much (both applied
+lazily when it is popped: it goes back with the raised cost unless it is still the cheapest).
+By default holes too small to survive the target are closed first (``close_holes="auto"``).
 
 Costs, one function per method with the same shape (``a, b -> cost, keep, remove, p``):
 
@@ -62,7 +64,7 @@ import math
 import numpy as np
 
 from . import mesh as meshutil
-from .holes import close_small_holes
+from .holes import boundary_loops, close_small_holes
 from .quadric import (BOUNDARY_WEIGHT, borrow, boundary_quadrics, face_quadrics,
                       get_num_threads, njit, optimal_point, prange, quadric_error,
                       triangle_normal)
@@ -85,6 +87,17 @@ MELAX_BORDER_BEND = 0.5
 #: (Melax/random RMS, pump at 1 % 0.535 -> 0.545, bunny at 1 % 0.325 -> 0.336)
 TURN_ANGLE = 30.0
 TURN_PENALTY = 2.0
+#: quadric heap: weight of ``_span_error`` added to a collapse's cost (0: off; applied lazily
+#: when popped, like the turn penalty). On the 300 k-point demo at 1 % with small holes closed
+#: (scored against the theatre, addon.core.demo.score_mesh): RMS 108 mm (off) -> 51 (1) -> 39
+#: (4) -> 36 (16) -> 33 (32) -> 31.8 (64) -> 35.8 (256) -> 43.8 mm (1024); at 10 % 11.2 ->
+#: 9.7 mm (unsimplified 9.4). Off by default for now: on, it reorders the cheap collapses
+#: and four tests of test_simplify.py (colour borders, the fin, progress, first-pass order)
+#: still need looking at before it can be the default
+SPAN_WEIGHT = 0.0
+#: ``close_holes="auto"``: see ``auto_hole_edges``
+AUTO_HOLE_FACTOR = 3.0
+AUTO_HOLE_MAX_EDGES = 64
 
 #: largest turn of a face normal a collapse may cause (degrees)
 MAX_FLIP_ANGLE = 89.0
@@ -535,6 +548,46 @@ def _collapse_turn(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, m
 
 
 @njit(cache=True, error_model="numpy")
+def _span_error(r, k, px, py, pz, P, Q, W, T, tdead, R, tstart, tcount, qbuf):
+    """How far the faces a collapse leaves behind stray from the surface between their corners.
+
+    A vertex quadric only measures the vertices: a face whose corners all sit on their own
+    planes may still span empty space (across a hole that is not a mesh border, or cutting
+    the corner between a floor and a wall), and on a scan at 1 % those faces carried almost
+    all of the error. For every edge (p, j) of a face around the collapse, this is the quadric
+    error of its midpoint under ``Q_r + Q_k + Q_j`` beyond what the two ends cost on their own:
+    about zero along a surface, large where the edge cuts through the air. Returns the
+    largest over the ring.
+    """
+    worst = 0.0
+    for d in range(2):
+        v = r if d == 0 else k
+        other = k if d == 0 else r
+        for i in range(tstart[v], tstart[v] + tcount[v]):
+            t = R[i]
+            if tdead[t] or _has(T, t, other):
+                continue
+            for c in range(3):
+                j = T[t, c]
+                if j == v:
+                    continue
+                for x in range(10):
+                    qbuf[x] = Q[r, x] + Q[k, x]
+                ends = quadric_error(qbuf, px, py, pz)
+                ends += quadric_error(Q[j], P[j, 0], P[j, 1], P[j, 2])
+                for x in range(10):
+                    qbuf[x] += Q[j, x]
+                mid = quadric_error(qbuf, 0.5 * (px + P[j, 0]), 0.5 * (py + P[j, 1]),
+                                    0.5 * (pz + P[j, 2]))
+                # below rounding (a flat part) it is zero: noise there would reorder the many
+                # collapses that cost exactly nothing
+                excess = mid - ends - 1e-12 * (W[r] + W[k] + W[j])
+                if excess > worst:
+                    worst = excess
+    return worst
+
+
+@njit(cache=True, error_model="numpy")
 def _copy_live(src, start, count, tdead, dst, used):
     """Append the live faces of ``src[start:start + count]`` to ``dst`` from ``used`` on;
     returns the new fill. ``dst`` may be ``src`` when the copy lands past the read range."""
@@ -826,7 +879,7 @@ def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, ve
 @njit(cache=True, error_model="numpy")
 def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdead, version, moved, R,
                 tstart, tcount, locked, bnd, keep_boundary, H, E, F, state, mark, mark2, buf, buf2,
-                buf3, qbuf, pbuf, min_cos, max_err2, blocks, turn_cos, turn_penalty):
+                buf3, qbuf, pbuf, min_cos, max_err2, blocks, turn_cos, turn_penalty, span_weight):
     """Pop up to ``budget`` heap entries. ``state``: [refs fill, heap size, live faces, stamp,
     collapses, collapses at the last heap build, finished flag, free pool rows].
     Returns (R, H, E, F)."""
@@ -877,11 +930,15 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
                               qbuf)
         if turn == _REJECTED:
             continue
+        if method == 0 and span_weight > 0.0:
+            cost += span_weight * _span_error(remove, keep, px, py, pz, P, Q, W, T, tdead, R,
+                                              tstart, tcount, qbuf)
         if method == 0 and turn_penalty > 0.0 and not (bnd[remove] or bnd[keep]):
             # evaluated lazily: the penalty only raises a cost, so an entry whose true cost is
             # above its key goes back with the true cost instead of collapsing now
             if turn < turn_cos:
                 cost *= turn_penalty
+        if method == 0 and (span_weight > 0.0 or turn_penalty > 0.0):
             if cost > key * (1.0 + 1e-9) + 1e-300:
                 H, E, F = _push(H, E, F, state, a, b, cost, version, vdead)
                 continue
@@ -1267,6 +1324,67 @@ def _shuffled_runs(vertex, bits):
     return (run << bits) | low
 
 
+def auto_hole_edges(m, target_ratio=None, target_count=None):
+    """Largest hole (in border edges) that ``close_holes="auto"`` closes for a target.
+
+    A hole whose rim is shorter than a few edges of the result cannot be kept anyway: the
+    output's edges are about ``1 / sqrt(ratio)`` times the input's, so a rim of fewer than
+    ``AUTO_HOLE_FACTOR / sqrt(ratio)`` input edges spans less than ``AUTO_HOLE_FACTOR`` output
+    edges. Kept open, such holes (scanner dropouts) hold their rims until the face budget is
+    spent on them and the rest of the surface turns into slivers between them: the 300 k-point
+    demo at 1 % scored 648 mm RMS against the theatre with every hole kept, 54 mm with holes of
+    up to 16 edges closed. Returns 0 (close nothing) without a face target.
+    """
+    if target_ratio is not None:
+        ratio = float(target_ratio)
+    elif target_count is not None and m > 0:
+        ratio = int(target_count) / m
+    else:
+        return 0
+    if not ratio < 1.0:
+        return 0
+    return int(min(AUTO_HOLE_MAX_EDGES, AUTO_HOLE_FACTOR / math.sqrt(max(ratio, 1e-12))))
+
+
+def _close_inner_holes(positions, triangles, max_edges):
+    """:func:`~addon.core.holes.close_small_holes`, keeping the fills of holes only.
+
+    A small patch's outer border is a short loop too, and closing it would glue a back face
+    onto the patch. A fill continues the surface around a hole (its normals agree with those of
+    the faces at the loop) but faces against the patch on an outer border, so the fills whose
+    summed normal points against that of the faces at their loop are dropped again.
+    Returns ``(triangles (m', 3) int32, holes closed)``.
+    """
+    m = len(triangles)
+    closed, count = close_small_holes(positions, triangles, max_edges)
+    if count == 0:
+        return closed, 0
+    new = closed[m:]
+    loop_of = np.full(len(positions), -1, np.int64)
+    for i, loop in enumerate(boundary_loops(triangles, len(positions))):
+        loop_of[loop] = i
+    n_loops = int(loop_of.max()) + 1
+
+    def area_vectors(tris):
+        p = positions[tris]
+        return np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+
+    fill_loop = loop_of[new[:, 0]]
+    fill = np.zeros((n_loops, 3))
+    np.add.at(fill, fill_loop, area_vectors(new))
+    around = np.zeros((n_loops, 3))
+    corner_loop = loop_of[triangles]
+    at_loop = np.flatnonzero(corner_loop.max(axis=1) >= 0)
+    normals = area_vectors(triangles[at_loop])
+    for c in range(3):
+        own = corner_loop[at_loop, c] >= 0
+        np.add.at(around, corner_loop[at_loop[own], c], normals[own])
+    hole = (fill * around).sum(axis=1) > 0.0
+    keep = hole[fill_loop]
+    return (np.concatenate([closed[:m], new[keep]]).astype(np.int32),
+            len(np.unique(fill_loop[keep])))
+
+
 class Simplifier:
     """Resumable simplification: :meth:`step` does a bounded amount of work, so a caller (the
     Blender operator's timer) can report progress and cancel between steps.
@@ -1276,7 +1394,7 @@ class Simplifier:
 
     def __init__(self, positions, triangles, *, target_ratio=None, target_count=None,
                  max_error=None, method="quadric", attributes=None, color_weight=1.0,
-                 keep_boundary=True, close_holes=0, locked=None, seed=0, what="mesh"):
+                 keep_boundary=True, close_holes="auto", locked=None, seed=0, what="mesh"):
         if method not in METHODS:
             raise ValueError(f"{what}: unknown simplification method {method!r}, "
                              f"expected one of {', '.join(METHODS)}")
@@ -1293,7 +1411,13 @@ class Simplifier:
         self.n_dropped = int(repeated.sum())
         triangles = triangles[~repeated]
         self.n_closed = 0
-        if close_holes:
+        if isinstance(close_holes, str):
+            if close_holes != "auto":
+                raise ValueError(f"{what}: close_holes must be an int or 'auto', got {close_holes!r}")
+            max_edges = auto_hole_edges(len(triangles), target_ratio, target_count)
+            if max_edges:
+                triangles, self.n_closed = _close_inner_holes(positions, triangles, max_edges)
+        elif close_holes:
             triangles, self.n_closed = close_small_holes(positions, triangles, int(close_holes))
         m = len(triangles)
         if m == 0:
@@ -1517,7 +1641,8 @@ class Simplifier:
                                              s.keep_boundary, s.H, s.E, s.F, s.state, s.mark,
                                              s.mark2, s.buf, s.buf2, s.buf3, s.qbuf, s.pbuf,
                                              s.min_cos, s.max_err2, s.blocks,
-                                             math.cos(math.radians(TURN_ANGLE)), TURN_PENALTY)
+                                             math.cos(math.radians(TURN_ANGLE)), TURN_PENALTY,
+                                             SPAN_WEIGHT)
         return self.done
 
     def result(self):
@@ -1533,7 +1658,7 @@ class Simplifier:
 
 def simplify(positions, triangles, *, target_ratio=None, target_count=None, max_error=None,
              method="quadric", attributes=None, color_weight=1.0, keep_boundary=True,
-             close_holes=0, locked=None, seed=0, progress=None, what="mesh"):
+             close_holes="auto", locked=None, seed=0, progress=None, what="mesh"):
     """Simplify a triangle mesh by edge collapse.
 
     Parameters
@@ -1558,10 +1683,13 @@ def simplify(positions, triangles, *, target_ratio=None, target_count=None, max_
         Weight of a full colour difference, in units of the bounding box size.
     keep_boundary : bool
         Keep open borders in place (holes neither grow nor close).
-    close_holes : int
+    close_holes : int or "auto"
         First close every hole of at most this many border edges
-        (:func:`addon.core.holes.close_small_holes`; scanner dropouts), 0 keeps every hole. The
-        closing faces only join existing vertices, so ``birth_vertex`` is unaffected.
+        (:func:`addon.core.holes.close_small_holes`; scanner dropouts), 0 keeps every hole.
+        ``"auto"`` (the default) closes the holes too small to survive the target, those whose
+        rim has fewer than ``3 / sqrt(ratio)`` edges (:func:`auto_hole_edges`: 9 at 10 %, 30 at
+        1 %), and none when there is only ``max_error``. The closing faces only join existing
+        vertices, so ``birth_vertex`` is unaffected.
     locked : (n,) bool, optional
         Vertices that must neither move nor disappear.
     seed : int
