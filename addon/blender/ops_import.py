@@ -228,9 +228,10 @@ class _Progress:
             self.wm.progress_update(min(value, self.total))
 
     def within(self, step):
-        def report(fraction, message=""):  # addon.core.progress signature
-            self.update(step + float(fraction))
-        return report
+        """An :mod:`addon.core.progress` callback for the fraction done of step ``step``."""
+        from ..core.progress import scaled
+
+        return scaled(lambda value, _message="": self.update(value), step, step + 1)
 
     def end(self):
         if self.active:

@@ -175,6 +175,7 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
     def execute(self, context):
         import numpy as np
 
+        from ..core.progress import scaled
         from ..core.scanmesh import mesh_scan_set
         from .mesh_bridge import DataTransaction, new_mesh
 
@@ -191,7 +192,7 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
                 stations = [source]
                 scan_set, attributes, _, notes = scan_set_from_object(source, self.only_selected)
             positions, triangles, birth = mesh_scan_set(
-                scan_set, progress=lambda f, message="": wm.progress_update(0.8 * f),
+                scan_set, progress=scaled(lambda f, _message="": wm.progress_update(f), 0.0, 0.8),
                 fuse=self.fuse_stations and len(stations) > 1, **_options(self))
             wm.progress_update(0.8)
             offset = get_offset(source, np.zeros(3))

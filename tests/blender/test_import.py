@@ -294,3 +294,19 @@ def test_points_render_in_cycles_with_their_colour(clean_scene, tmp_path):
     image.pixels.foreach_get(pixels)
     mean = pixels.reshape(-1, 4)[:, :3].mean(axis=0)
     assert mean[0] > 0.2 and mean[0] > 4 * mean[1] and mean[0] > 4 * mean[2], mean
+
+
+def test_import_progress_maps_each_readers_fraction_into_its_step(blender):
+    """Readers call progress(fraction, message) (addon.core.progress); the bar counts steps."""
+    import types
+
+    from addon.blender.ops_import import _Progress
+
+    calls = []
+    wm = types.SimpleNamespace(progress_begin=lambda lo, hi: calls.append(("begin", lo, hi)),
+                               progress_update=calls.append, progress_end=lambda: calls.append("end"))
+    progress = _Progress(types.SimpleNamespace(window_manager=wm, window=object()), 4)
+    progress.within(1)(0.5, "rows 10/20")
+    progress.within(2)(1.0)  # the fraction-only form works too
+    progress.end()
+    assert calls == [("begin", 0, 4), 1.5, 3.0, "end"]
