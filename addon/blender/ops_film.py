@@ -6,6 +6,7 @@ camera's animation to JSON, dress the scene for the film, and render it.
 """
 
 import bpy
+from bpy.app.translations import pgettext_rpt as rpt_
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
@@ -151,7 +152,8 @@ class OBJECT_OT_scanreel_camera_path_load(bpy.types.Operator, ImportHelper):
         warning = path_fit_warning(scene, path)
         if warning:
             self.report({'WARNING'}, warning)
-        return finished(self, f"{cam.name}: {len(samples.frames)} frames from {path.name or self.filepath}")
+        return finished(self, rpt_("{:s}: {:d} frames from {:s}").format(
+            cam.name, len(samples.frames), path.name or self.filepath))
 
 
 def path_fit_warning(scene, path) -> str:
@@ -229,8 +231,8 @@ class OBJECT_OT_scanreel_frame_scan(bpy.types.Operator):
         report = shots.check_clearance(path, site)
         if not report.ok:
             self.report({'WARNING'}, report.message(path.name))
-        return finished(self, f"{path.name} for a {shots.classify(site)} scan: {len(samples.frames)} frames "
-                              f"on {cam.name}, saved to {settings.camera_path}")
+        return finished(self, rpt_("{:s} for a {:s} scan: {:d} frames on {:s}, saved to {:s}").format(
+            path.name, shots.classify(site), len(samples.frames), cam.name, settings.camera_path))
 
 
 class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
@@ -273,7 +275,7 @@ class OBJECT_OT_scanreel_camera_path_export(bpy.types.Operator, ExportHelper):
             write_path(path, self.filepath)
         except (ValueError, OSError) as exc:
             return cancelled(self, exc)
-        return finished(self, f"wrote {len(frames)} keys to {self.filepath}")
+        return finished(self, rpt_("Wrote {:d} keys to {:s}").format(len(frames), self.filepath))
 
 
 class RENDER_OT_scanreel_film_setup(bpy.types.Operator):
@@ -306,8 +308,8 @@ class RENDER_OT_scanreel_film_setup(bpy.types.Operator):
             result = film.build_film_scene(context.scene, path, options_from_settings(settings, context.scene))
         except (ValueError, OSError) as exc:
             return cancelled(self, exc)
-        return finished(self, f"film scene: {result.n_points_objects} point and {result.n_mesh_objects} "
-                              f"mesh object(s), {len(result.samples.frames)} frames")
+        return finished(self, rpt_("Film scene: {:d} point and {:d} mesh object(s), {:d} frames").format(
+            result.n_points_objects, result.n_mesh_objects, len(result.samples.frames)))
 
 
 class RENDER_OT_scanreel_film_render(bpy.types.Operator):
@@ -364,8 +366,8 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
             return cancelled(self, exc)
         finally:
             film.restore_render_settings(context.scene, saved)   # the user's settings come back
-        return finished(self, f"{len(report.rendered)} frames rendered, {len(report.skipped)} skipped "
-                              f"into {options.output}")
+        return finished(self, rpt_("{:d} frames rendered, {:d} skipped into {:s}").format(
+            len(report.rendered), len(report.skipped), str(options.output)))
 
     def invoke(self, context, event):
         """From the UI: one frame per timer tick, so the progress bar moves and Esc can stop it."""
@@ -395,8 +397,8 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
 
         if event.type == 'ESC':
             self._end(context)
-            self.report({'WARNING'}, f"film stopped: {len(self._rendered)} frames rendered, "
-                                     f"{len(self._todo)} left (Render Film again resumes)")
+            self.report({'WARNING'}, rpt_("Film stopped: {:d} frames rendered, {:d} left (Render Film "
+                                          "again resumes)").format(len(self._rendered), len(self._todo)))
             return {'CANCELLED'}
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
@@ -416,8 +418,8 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
             self._end(context)
             return cancelled(self, exc)
         self._end(context)
-        return finished(self, f"{len(self._rendered)} frames rendered, "
-                              f"{self._n_frames - len(self._rendered)} skipped into {self._out_dir}")
+        return finished(self, rpt_("{:d} frames rendered, {:d} skipped into {:s}").format(
+            len(self._rendered), self._n_frames - len(self._rendered), str(self._out_dir)))
 
 
 class VIEW3D_PT_scanreel_film(ScanReelSubPanelMixin, bpy.types.Panel):

@@ -16,6 +16,7 @@ import math
 import time
 
 import bpy
+from bpy.app.translations import pgettext_rpt as rpt_
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from .ops_common import cancelled, finished, poll_active_mesh
@@ -231,8 +232,8 @@ class OBJECT_OT_scanreel_triangulate(_TriangulateProps, bpy.types.Operator):
         context.view_layer.objects.active = result
         seconds = time.perf_counter() - started
         note = f" ({', '.join(notes)})" if notes else ""
-        return finished(self, f"{source_name}: {scan_set.n_points:,} points -> {len(positions):,} "
-                              f"vertices, {len(triangles):,} triangles in {seconds:.2f} s{note}")
+        return finished(self, rpt_("{:s}: {:,d} points -> {:,d} vertices, {:,d} triangles in {:.2f} s{:s}")
+                        .format(source_name, scan_set.n_points, len(positions), len(triangles), seconds, note))
 
 
 class VIEW3D_PT_scanreel_mesh(ScanReelSubPanelMixin, bpy.types.Panel):

@@ -15,6 +15,7 @@ the status bar, so Blender stays responsive and Esc works. In background mode (s
 import time
 
 import bpy
+from bpy.app.translations import pgettext_rpt as rpt_
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
@@ -240,14 +241,14 @@ def _apply(op, context):
         mesh.name = name
     seconds = time.perf_counter() - op._started
     dropped = op._simplifier.n_dropped
-    note = f" ({dropped} degenerate faces dropped)" if dropped else ""
+    note = rpt_(" ({:d} degenerate faces dropped)").format(dropped) if dropped else ""
     closed = op._simplifier.n_closed
     if closed:
-        note += f" ({closed} holes closed)"
+        note += rpt_(" ({:d} holes closed)").format(closed)
     if op._triangulated:
-        note += " (polygons were triangulated first)"
-    op.report({'INFO'}, f"{obj.name}: {op._n_before:,} -> {len(triangles):,} faces in "
-                        f"{seconds:.2f} s{note}")
+        note += rpt_(" (polygons were triangulated first)")
+    op.report({'INFO'}, rpt_("{:s}: {:,d} -> {:,d} faces in {:.2f} s{:s}").format(
+        obj.name, op._n_before, len(triangles), seconds, note))
 
 
 def _tick(op, context):
@@ -325,8 +326,8 @@ class OBJECT_OT_scanreel_simplify(_SimplifyProps, bpy.types.Operator):
             # a warm-up still running is left to finish in its thread (it only compiles, and
             # the next run picks it up); the mesh has not been touched yet in any case
             end_modal(self, context)
-            self.report({'WARNING'}, f"{self._object_name}: simplification cancelled, "
-                                     "mesh unchanged")
+            self.report({'WARNING'}, rpt_("{:s}: simplification cancelled, mesh unchanged")
+                        .format(self._object_name))
             return {'CANCELLED'}
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}

@@ -3,6 +3,8 @@ UI, and reports written for translation."""
 
 import ast
 
+import pytest
+
 from conftest import ROOT
 
 
@@ -59,10 +61,11 @@ def test_area_power_is_watts_per_square_metre_not_a_power_unit(blender):
     assert prop.unit == 'NONE' and "per square metre" in prop.description
 
 
-def test_import_reports_are_translation_templates():
-    """Every message ops_import reports is a pgettext_rpt template (values filled in after), not
-    an f-string Blender could never find in a translation table."""
-    tree = ast.parse((ROOT / "addon" / "blender" / "ops_import.py").read_text())
+@pytest.mark.parametrize("module", sorted(p.name for p in (ROOT / "addon" / "blender").glob("ops_*.py")))
+def test_operator_reports_are_translation_templates(module):
+    """Every message an operator reports is a pgettext_rpt template (values filled in after), not
+    an f-string or a bare literal Blender could never find in a translation table."""
+    tree = ast.parse((ROOT / "addon" / "blender" / module).read_text())
     bad = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", "")) in (
