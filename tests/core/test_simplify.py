@@ -563,11 +563,12 @@ def test_mesh_distance_exact_cases():
 
 @pytest.fixture(scope="module")
 def demo_mesh():
-    """The demo theatre scanned with 300 k points (the README's film), meshed per station."""
+    """The demo theatre scanned with 300 k points (the README's film), meshed per station: the
+    mesh the simplification issue measured (fusion, now the default, makes another one)."""
     from addon.core import demo, scanmesh
 
     sim = demo.simulate_demo(300_000)
-    P, T, birth = scanmesh.mesh_scan_set(sim.scan_set)[:3]
+    P, T, birth = scanmesh.mesh_scan_set(sim.scan_set, fuse=False)[:3]
     return P, T, sim.scan_set.colors[birth], demo.ground_truth()
 
 
