@@ -247,6 +247,22 @@ def _prior_weights(ux, uy, uz, ri, gx, gy, gz, gr, w0, m, tau):
     return support
 
 
+@njit(cache=True, inline="always")
+def _store_fit(i, out, ox, oy, oz, ux, uy, uz, out_pos, out_nrm, out_off, out_sig, out_ok):
+    """Write point i's fitted plane (``out`` from :func:`_fit_plane`) to the output arrays: the
+    point moved along its beam (ux, uy, uz) from the origin o to the fitted range, the normal
+    facing the scanner, the plane's offset, its scatter."""
+    rn = out[3]                # accepted or not by _accept, against the station's noise
+    out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = ox + rn * ux, oy + rn * uy, oz + rn * uz
+    gn = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+    # plane n . (x - o) = 1/|g| with n = g/|g| pointing away: flip to face the scanner
+    nx, ny, nz = -out[0] / gn, -out[1] / gn, -out[2] / gn
+    out_nrm[i, 0], out_nrm[i, 1], out_nrm[i, 2] = nx, ny, nz
+    out_off[i] = nx * ox + ny * oy + nz * oz - 1.0 / gn
+    out_sig[i] = out[4]
+    out_ok[i] = True
+
+
 @njit(cache=True, parallel=True)
 def _denoise_image(image, points, origin, half, iterations, wrap,
                    out_pos, out_nrm, out_off, out_sig, out_ok):
@@ -322,15 +338,7 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
             _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out, res)
             if out[6] == 0.0:
                 continue
-            rn = out[3]                # accepted or not by _accept, against the station's noise
-            out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = ox + rn * ux, oy + rn * uy, oz + rn * uz
-            gn = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
-            # plane n . (x - o) = 1/|g| with n = g/|g| pointing away: flip to face the scanner
-            nx, ny, nz = -out[0] / gn, -out[1] / gn, -out[2] / gn
-            out_nrm[i, 0], out_nrm[i, 1], out_nrm[i, 2] = nx, ny, nz
-            out_off[i] = nx * ox + ny * oy + nz * oz - 1.0 / gn
-            out_sig[i] = out[4]
-            out_ok[i] = True
+            _store_fit(i, out, ox, oy, oz, ux, uy, uz, out_pos, out_nrm, out_off, out_sig, out_ok)
 
 
 @njit(cache=True, parallel=True)
@@ -394,14 +402,7 @@ def _denoise_lists(offsets, neighbours, points, origin, iterations,
         _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out, res)
         if out[6] == 0.0:
             continue
-        rn = out[3]                # accepted or not by _accept, against the station's noise
-        out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = ox + rn * ux, oy + rn * uy, oz + rn * uz
-        gn = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
-        nx, ny, nz = -out[0] / gn, -out[1] / gn, -out[2] / gn
-        out_nrm[i, 0], out_nrm[i, 1], out_nrm[i, 2] = nx, ny, nz
-        out_off[i] = nx * ox + ny * oy + nz * oz - 1.0 / gn
-        out_sig[i] = out[4]
-        out_ok[i] = True
+        _store_fit(i, out, ox, oy, oz, ux, uy, uz, out_pos, out_nrm, out_off, out_sig, out_ok)
 
 
 def _empty_fit(points):
