@@ -1,0 +1,152 @@
+"""Tiled (out-of-core) meshing and simplification against the in-memory chain on the demo."""
+
+import numpy as np
+import pytest
+
+from addon.core import tiles
+from addon.core.demo import score_mesh, simulate_demo
+from addon.core.scanmesh import mesh_scan_set
+from addon.core.simplify import simplify
+
+TILE = 8.0          # metres: the 300 k demo theatre (20 x 26 m) in 3 x 4 tiles
+
+
+@pytest.fixture(scope="module")
+def demo():
+    return simulate_demo(300_000).scan_set
+
+
+@pytest.fixture(scope="module")
+def grid(demo):
+    return tiles.TileGrid.covering(demo.positions.min(0), demo.positions.max(0), TILE)
+
+
+def edge_counts(triangles):
+    e = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    return np.unique(e, axis=0, return_counts=True)
+
+
+def near_border(points, grid, width):
+    """(k,) bool: points within ``width`` (x or y) of an inner cell border line."""
+    near = np.zeros(len(points), bool)
+    for axis, origin, n in ((0, grid.x0, grid.nx), (1, grid.y0, grid.ny)):
+        for k in range(1, n):
+            near |= np.abs(points[:, axis] - (origin + k * grid.size)) < width
+    return near
+
+
+def seam_report(positions, triangles, grid, width=0.1):
+    edges, counts = edge_counts(triangles)
+    near = near_border(positions[edges].mean(axis=1), grid, width)
+    return {"boundary_near": int(((counts == 1) & near).sum()), "nonmanifold": int((counts > 2).sum()),
+            "edges_near": int(near.sum())}
+
+
+def test_writer_streams_chunks_like_one_split(demo, tmp_path):
+    whole = tiles.split_scan_set(demo, tmp_path / "a", TILE, chunk=10**9)
+    parts = tiles.split_scan_set(demo, tmp_path / "b", TILE, chunk=37_000)
+    assert whole.counts == parts.counts
+    # every point lands in its own cell's tile, and the margins add some copies
+    assert sum(whole.counts.values()) > demo.n_points
+    for key in whole.keys():
+        a, ga = whole.scan_set(key)
+        b, gb = parts.scan_set(key)
+        np.testing.assert_array_equal(ga, gb)
+        np.testing.assert_array_equal(a.positions, demo.positions[ga])
+        np.testing.assert_array_equal(b.colors, demo.colors[gb])
+        assert [(s.name, s.n_points) for s in a.scans] == [(s.name, s.n_points) for s in b.scans]
+        for scan in a.scans:
+            src = next(s for s in demo.scans if s.name == scan.name)
+            np.testing.assert_array_equal(scan.grid_index, src.grid_index[ga[scan.slice] - src.start])
+        ix, iy = whole.grid.cell_of(a.positions)
+        # a tile holds points outside its cell only within the margin
+        outside = (ix != key[0]) | (iy != key[1])
+        if outside.any():
+            lo_x = whole.grid.x0 + key[0] * TILE
+            lo_y = whole.grid.y0 + key[1] * TILE
+            dx = np.maximum(lo_x - a.positions[:, 0], a.positions[:, 0] - (lo_x + TILE))
+            dy = np.maximum(lo_y - a.positions[:, 1], a.positions[:, 1] - (lo_y + TILE))
+            interior = (ix > 0) & (ix < whole.grid.nx - 1) & (iy > 0) & (iy < whole.grid.ny - 1)
+            assert (np.maximum(dx, dy)[outside & interior] <= tiles.DEFAULT_MARGIN + 1e-9).all()
+
+
+def test_bad_arguments(demo, tmp_path):
+    with pytest.raises(ValueError, match="margin"):
+        tiles.split_scan_set(demo, tmp_path / "m", 2.0, margin=1.5)
+    with pytest.raises(ValueError, match="tile size"):
+        tiles.split_scan_set(demo, tmp_path / "s", 0.0)
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("x")
+    with pytest.raises(ValueError, match="not empty"):
+        tiles.split_scan_set(demo, tmp_path / "full", TILE)
+    with pytest.raises(ValueError, match="not a tile folder"):
+        tiles.TileStore(tmp_path / "s")
+
+
+def test_unsimplified_tiles_give_the_in_memory_mesh(demo, grid, tmp_path):
+    positions, triangles, birth = mesh_scan_set(demo)[:3]
+    mesh = tiles.run_tiled(demo, tmp_path, TILE, 1.0)
+    assert mesh.duplicates == 0
+    faces = lambda b, t: set(map(tuple, np.sort(b[t], axis=1).tolist()))  # noqa: E731
+    ours, theirs = faces(mesh.birth_vertex, mesh.triangles), faces(birth, triangles)
+    # the tiles estimate per-station figures (beam spacing, noise) from their own points, so a
+    # few faces differ; the rest are the very same triangles of the same scan points
+    assert len(ours & theirs) >= 0.97 * len(theirs)
+    assert abs(len(ours) - len(theirs)) <= 0.01 * len(theirs)
+    # the folder is cleaned up
+    assert not (tmp_path / "tiles").exists() and not (tmp_path / "results").exists()
+
+
+def test_simplified_tiles_have_no_seams(demo, grid, tmp_path):
+    positions, triangles, birth = mesh_scan_set(demo)[:3]
+    colors = demo.colors[birth]
+    p_mem, t_mem = simplify(positions, triangles, target_ratio=0.1, attributes={"colors": colors})[:2]
+    mesh = tiles.run_tiled(demo, tmp_path, TILE, 0.1)
+    mem = seam_report(p_mem, t_mem, grid)
+    tiled = seam_report(mesh.positions, mesh.triangles, grid)
+    # the seam band is simplified: no dense strip of faces along the tile borders
+    assert tiled["edges_near"] <= 1.5 * mem["edges_near"]
+    # no cracks: open edges along the borders no more than where the in-memory mesh has holes
+    assert tiled["boundary_near"] <= 1.2 * mem["boundary_near"]
+    assert tiled["nonmanifold"] <= mem["nonmanifold"]
+    assert mesh.duplicates == 0 and mesh.conflicts <= 1e-3 * mesh.n_meshed
+    assert abs(len(mesh.triangles) - len(t_mem)) <= 0.05 * len(t_mem)
+    # vertices are scan points, colours follow them
+    assert mesh.birth_vertex.max() < demo.n_points
+    np.testing.assert_array_equal(mesh.attributes["colors"], demo.colors[mesh.birth_vertex])
+    rms_mem = score_mesh(p_mem, t_mem).rms_mm
+    rms_tiled = score_mesh(mesh.positions, mesh.triangles).rms_mm
+    assert rms_tiled <= 1.5 * rms_mem, (rms_tiled, rms_mem)
+
+
+def test_streamed_demo_is_the_in_memory_demo(tmp_path):
+    # 1 M points: more than one block of scanner columns per station
+    whole = simulate_demo(1_000_000).scan_set
+    chunks = list(tiles.stream_demo(1_000_000))
+    assert len(chunks) > len(whole.scans)            # really in pieces
+    np.testing.assert_array_equal(np.concatenate([c.positions for c in chunks]), whole.positions)
+    np.testing.assert_array_equal(np.concatenate([c.colors for c in chunks]), whole.colors)
+    np.testing.assert_array_equal(np.concatenate([c.intensity for c in chunks]), whole.intensity)
+    for scan in whole.scans:
+        cells = np.concatenate([c.scans[0].grid_index for c in chunks if c.scans[0].name == scan.name])
+        np.testing.assert_array_equal(cells, scan.grid_index)
+    small = simulate_demo(40_000).scan_set
+    streamed = tiles.split_demo(40_000, tmp_path / "s", 6.0)
+    assert streamed.n_points == small.n_points
+    key = max(streamed.counts, key=streamed.counts.get)
+    part, gid = streamed.scan_set(key)
+    np.testing.assert_array_equal(part.positions, small.positions[gid])
+
+
+def test_command_line_writes_the_tiled_mesh(tmp_path, capsys):
+    from addon.formats.ply import read_ply
+
+    out = tmp_path / "site.ply"
+    assert tiles.main(["demo:40000", str(out), "--tile-size", "6", "--ratio", "0.5"]) == 0
+    mesh = read_ply(out)
+    assert mesh.triangles is not None and len(mesh.triangles) > 1000
+    assert mesh.colors is not None
+    assert not (tmp_path / "site.ply.tiles").exists()
+    assert "faces" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        tiles.main(["demo:40000", str(tmp_path / "x.obj")])
