@@ -22,7 +22,8 @@ the small holes left there and the scanner's dropouts are closed by ear clipping
 
 Data form: positions (n, 3) float64 in the common frame, triangles (m, 3) int32 facing the
 scanner, ``birth_vertex`` (n,) int32 into the scan set's points (colours and intensity follow
-through it: the output vertices are the input points moved along their beams, never new ones).
+through it: the output vertices are the input points moved along their beams, and the crease
+points where an edge cut a corner (:func:`split_crease_edges`), born of the nearer end).
 
 References
 ----------
@@ -95,6 +96,8 @@ class FusionReport:
     n_redundant_triangles: int = 0
     n_averaged: int = 0
     n_holes_closed: int = 0
+    n_crease_points: int = 0
+    n_unsupported_triangles: int = 0
     notes: list = field(default_factory=list)
 
 
@@ -355,10 +358,210 @@ def drop_depth_jumps(points, triangles, fit: dn.StationFit, origin) -> np.ndarra
                         math.cos(math.radians(JUMP_BEAM_DEG)), step, JUMP_UNFITTED_FOOTPRINTS)
 
 
+#: Crease edges: an edge whose end planes differ by more than this angle (degrees), each end
+#: off the other's plane by more than JUMP_SIGMAS noise sigmas, is split at the planes' crease.
+CREASE_MIN_DEG = 30.0
+#: ... when the crease point lies within this share of the edge length of its midpoint (a
+#: right-angled corner puts it at 0.5) and projects onto the edge's inner 90 %.
+CREASE_MAX_REACH = 0.6
+
+
+def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER_SIGMAS,
+                  passes: int = 2):
+    """Give vertices without a fitted plane the plane of a mesh neighbour they lie on.
+
+    A point within two pixels of a corner often has no trusted plane (its window holds both
+    sides), yet it lies on one of them. Each such vertex takes, of its neighbours' planes
+    (through the neighbour, along its normal), the one it is closest to, if within ``sigmas``
+    noise sigmas; ``passes`` rounds let planes spread that many edges.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64, triangles : (m, 3) int
+    normals : (n, 3) float
+        Zero rows where no plane was fitted.
+    noise : (n,) float
+
+    Returns
+    -------
+    normals : (n, 3) float64
+        A copy, with borrowed normals filled in; the plane of vertex ``i`` is the plane with that
+        normal through ``anchors[i]``.
+    anchors : (n, 3) float64
+        A point on each vertex's plane (the vertex itself where it had one).
+    """
+    positions = np.asarray(positions, np.float64)
+    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+    normals = np.array(normals, np.float64)
+    noise = np.asarray(noise, np.float64)
+    anchors = positions.copy()
+    if len(triangles) == 0:
+        return normals, anchors
+    a = np.concatenate([triangles.ravel(), np.roll(triangles, -1, axis=1).ravel()])
+    b = np.concatenate([np.roll(triangles, -1, axis=1).ravel(), triangles.ravel()])
+    for _ in range(int(passes)):
+        has = np.abs(normals).sum(1) > 0
+        pick = ~has[a] & has[b]
+        if not pick.any():
+            break
+        qa, qb = a[pick], b[pick]
+        resid = np.abs(np.einsum("ij,ij->i", normals[qb], positions[qa] - anchors[qb]))
+        good = resid <= sigmas * np.maximum(noise[qa], 1e-12)
+        qa, qb, resid = qa[good], qb[good], resid[good]
+        if len(qa) == 0:
+            break
+        order = np.lexsort((resid, qa))
+        first = np.r_[True, qa[order][1:] != qa[order][:-1]]
+        take_a, take_b = qa[order][first], qb[order][first]
+        normals[take_a] = normals[take_b]
+        anchors[take_a] = anchors[take_b]
+    return normals, anchors
+
+
+def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
+                       min_angle_deg: float = CREASE_MIN_DEG, sigmas: float = JUMP_SIGMAS,
+                       max_reach: float = CREASE_MAX_REACH):
+    """Split the edges that cut a corner at the crease of their end points' fitted planes.
+
+    A mesh whose vertices are measured points chamfers every corner: an edge from a wall to
+    the ceiling runs up to half its length inside the room, and a triangle on it is off the
+    surface by up to a quarter of an edge (8 cm at 17 m on the demo scan, the mesh's worst error).
+    Each end of such an edge lies on a fitted plane the other end is far from; the corner itself
+    is on both planes. The edge is split at the point of the planes' intersection line nearest
+    the edge's midpoint, and every triangle on a split edge is cut into two to four (the usual
+    red-green patterns), so both sides end on the crease.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64
+    triangles : (m, 3) int
+        Counter-clockwise.
+    normals : (n, 3) float
+        Fitted plane normal per vertex (unit; zero where none was fitted).
+    noise : (n,) float
+        Range-noise sigma at each vertex (the depth-jump tolerance).
+    anchors : (n, 3) float, optional
+        A point on each vertex's plane (default: the vertex; see :func:`borrow_planes`).
+
+    Returns
+    -------
+    positions : (n + s, 3) float64
+        The inputs, then the ``s`` crease points.
+    triangles : (m', 3) int32
+        Same orientation.
+    parent : (s,) int64
+        For each crease point, the edge end it takes its attributes from (the nearer end).
+    """
+    positions = np.asarray(positions, np.float64)
+    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+    normals = np.asarray(normals, np.float64)
+    noise = np.asarray(noise, np.float64)
+    n = len(positions)
+    empty = (positions, triangles.astype(np.int32), np.zeros(0, np.int64))
+    if len(triangles) == 0:
+        return empty
+    a = triangles.ravel()
+    b = np.roll(triangles, -1, axis=1).ravel()
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    codes, edge_of = np.unique(lo * n + hi, return_inverse=True)
+    u, v = codes // n, codes % n
+    nu, nv = normals[u], normals[v]
+    has = (np.abs(nu).sum(1) > 0) & (np.abs(nv).sum(1) > 0)
+    c = np.einsum("ij,ij->i", nu, nv)
+    pu, pv = positions[u], positions[v]
+    anchors = positions if anchors is None else np.asarray(anchors, np.float64)
+    du = np.einsum("ij,ij->i", nu, anchors[u])
+    dv = np.einsum("ij,ij->i", nv, anchors[v])
+    off_v = np.abs(np.einsum("ij,ij->i", nu, pv) - du) > sigmas * noise[u]
+    off_u = np.abs(np.einsum("ij,ij->i", nv, pu) - dv) > sigmas * noise[v]
+    cand = np.flatnonzero(has & off_u & off_v & (np.abs(c) < math.cos(math.radians(min_angle_deg))))
+    if len(cand) == 0:
+        return empty
+    # nearest point to the midpoint m on both planes: x = m + s nu + t nv with
+    # [1 c; c 1] [s t] = [du - nu.m, dv - nv.m]
+    m = 0.5 * (pu[cand] + pv[cand])
+    cc = c[cand]
+    r1 = du[cand] - np.einsum("ij,ij->i", nu[cand], m)
+    r2 = dv[cand] - np.einsum("ij,ij->i", nv[cand], m)
+    det = 1.0 - cc * cc
+    s = (r1 - cc * r2) / det
+    t = (r2 - cc * r1) / det
+    x = m + s[:, None] * nu[cand] + t[:, None] * nv[cand]
+    e = pv[cand] - pu[cand]
+    length2 = np.einsum("ij,ij->i", e, e)
+    along = np.einsum("ij,ij->i", x - pu[cand], e) / np.maximum(length2, 1e-300)
+    reach2 = np.einsum("ij,ij->i", x - m, x - m)
+    ok = (reach2 <= max_reach ** 2 * length2) & (along > 0.05) & (along < 0.95) & np.isfinite(x).all(1)
+    cand, x, along = cand[ok], x[ok], along[ok]
+    if len(cand) == 0:
+        return empty
+    split = np.full(len(codes), -1, np.int64)
+    split[cand] = n + np.arange(len(cand))
+    parent = np.where(along <= 0.5, u[cand], v[cand])
+    sx = split[edge_of].reshape(-1, 3)         # crease vertex on edge k = (c_k, c_k+1), or -1
+    count = (sx >= 0).sum(axis=1)
+    rows = np.arange(len(triangles))
+    out = [triangles[count == 0]]
+
+    def rolled(sel, k):
+        """Corners and crease points of the triangles ``sel`` rotated so edge k comes first."""
+        idx = (k[:, None] + np.arange(3)) % 3
+        return (np.take_along_axis(triangles[sel], idx, axis=1),
+                np.take_along_axis(sx[sel], idx, axis=1))
+
+    one = rows[count == 1]
+    if len(one):
+        cs, xs = rolled(one, np.argmax(sx[one] >= 0, axis=1))
+        out += [np.column_stack([cs[:, 0], xs[:, 0], cs[:, 2]]),
+                np.column_stack([xs[:, 0], cs[:, 1], cs[:, 2]])]
+    two = rows[count == 2]
+    if len(two):
+        # the unsplit edge first: edges 1 (c1 c2) and 2 (c2 c0) carry x1 and x2
+        cs, xs = rolled(two, np.argmin(sx[two] >= 0, axis=1))
+        out += [np.column_stack([xs[:, 1], cs[:, 2], xs[:, 2]]),
+                np.column_stack([cs[:, 0], cs[:, 1], xs[:, 1]]),
+                np.column_stack([cs[:, 0], xs[:, 1], xs[:, 2]])]
+    three = rows[count == 3]
+    if len(three):
+        cs, xs = triangles[three], sx[three]
+        out += [np.column_stack([cs[:, 0], xs[:, 0], xs[:, 2]]),
+                np.column_stack([xs[:, 0], cs[:, 1], xs[:, 1]]),
+                np.column_stack([xs[:, 2], xs[:, 1], cs[:, 2]]),
+                np.column_stack([xs[:, 0], xs[:, 1], xs[:, 2]])]
+    return (np.concatenate([positions, x]), np.concatenate(out).astype(np.int32), parent)
+
+
+def unsupported_triangles(positions, triangles, normals, anchors, noise, *, sigmas: float = JUMP_SIGMAS):
+    """(m,) bool: triangles off every plane their corners measured, by more than the noise allows.
+
+    The centroid and the edge midpoints of each triangle are compared with the planes of its
+    corners (fitted or borrowed, :func:`borrow_planes`); each such point takes its distance to
+    the nearest of those planes. A triangle whose worst point is more than ``sigmas`` times its
+    corners' largest noise off is not what any of its corners saw: it cuts a corner that is
+    finer than the beam spacing (a marker on a wall, a grazing soffit meeting a wall) and is
+    better left out than kept as a chamfer. Triangles without any corner plane are kept.
+    """
+    positions = np.asarray(positions, np.float64)
+    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+    if len(triangles) == 0:
+        return np.zeros(0, bool)
+    p = positions[triangles]                                   # (m, 3, 3)
+    probes = np.stack([p.mean(axis=1), 0.5 * (p[:, 0] + p[:, 1]), 0.5 * (p[:, 1] + p[:, 2]),
+                       0.5 * (p[:, 2] + p[:, 0])], axis=1)     # (m, 4, 3)
+    n = np.asarray(normals, np.float64)[triangles]             # (m, 3, 3)
+    o = np.asarray(anchors, np.float64)[triangles]
+    has = np.abs(n).sum(axis=2) > 0                            # (m, 3)
+    d = np.abs(np.einsum("mkj,mqj->mqk", n, probes) - np.einsum("mkj,mkj->mk", n, o)[:, None, :])
+    d = np.where(has[:, None, :], d, np.inf).min(axis=2)       # (m, 4): nearest corner plane
+    worst = d.max(axis=1)
+    limit = sigmas * np.asarray(noise, np.float64)[triangles].max(axis=1)
+    return has.any(axis=1) & (worst > limit)
+
+
 def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
-                  close_holes: int = DROPOUT_HOLE_EDGES, mesh_options: dict | None = None,
-                  progress=None):
+                  close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
+                  mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
     Parameters
@@ -376,6 +579,9 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         Move kept points towards the other stations' planes by their share of the confidence.
     close_holes : int
         Close holes with at most this many border edges after meshing (0 keeps every hole).
+    split_creases : bool
+        Split the edges that cut a corner at the crease of their ends' fitted planes
+        (:func:`split_crease_edges`), so corners stay sharp instead of chamfered.
     mesh_options : dict or None
         Keyword options of :func:`addon.core.scanmesh.mesh_station` (``max_edge_factor``,
         ``max_incidence_deg``, ``use_grid``, ``max_edge_length``, ``projection``).
@@ -385,7 +591,8 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     Returns
     -------
     positions : (n', 3) float64
-        Output vertices: input points moved along their beams.
+        Output vertices: input points moved along their beams, then the crease points
+        (``split_creases``), which take the attributes of the nearer end of their edge.
     triangles : (m, 3) int32
         Facing the scanners.
     birth_vertex : (n',) int32
@@ -546,6 +753,24 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     if close_holes and close_holes >= 3:
         out_triangles, n_closed = close_small_holes(out_positions, out_triangles, int(close_holes))
         report.n_holes_closed = int(n_closed)
+    if split_creases:
+        normals = np.zeros((len(positions), 3))
+        noise = np.zeros(len(positions))
+        for k, scan in enumerate(scans):
+            if fits[k] is not None:
+                normals[scan.start:scan.stop] = fits[k].normals
+                noise[scan.start:scan.stop] = fits[k].noise
+        normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used])
+        out_positions, out_triangles, parent = split_crease_edges(
+            out_positions, out_triangles, normals, noise[used], anchors=anchors)
+        used = np.concatenate([used, used[parent]]).astype(np.int32)
+        report.n_crease_points = int(len(parent))
+        normals = np.concatenate([normals, np.zeros((len(parent), 3))])
+        anchors = np.concatenate([anchors, out_positions[len(anchors):]])
+        noise_out = np.concatenate([noise[used[:len(used) - len(parent)]], noise[used[len(used) - len(parent):]]])
+        off = unsupported_triangles(out_positions, out_triangles, normals, anchors, noise_out)
+        report.n_unsupported_triangles = int(off.sum())
+        out_triangles = out_triangles[~off]
     if progress is not None:
         progress(1.0, "stations fused")
     return out_positions, np.ascontiguousarray(out_triangles, dtype=np.int32), used, report

@@ -175,14 +175,23 @@ def test_fused_room_is_one_layer_more_accurate_than_raw():
     from_first = birth[triangles] < n_first
     assert from_first.all(axis=1).any() and (~from_first).all(axis=1).any()
     assert report.n_redundant_triangles > 0.2 * len(raw_t)
-    # attributes follow birth_vertex; vertices are input points moved along their beams
+    # attributes follow birth_vertex; vertices are input points moved along their beams, then
+    # the crease points where an edge cut one of the room's corners: those lie on the corner
     assert (both.colors[birth] == both.colors[birth]).all() and birth.dtype == np.int32
     st = (birth >= n_first).astype(int)
     origins = np.array([s.origin for s in both.scans])[st]
     b0 = both.positions[birth] - origins
     b1 = positions - origins
     sine = np.linalg.norm(np.cross(b0, b1), axis=1) / (np.linalg.norm(b0, axis=1) * np.linalg.norm(b1, axis=1))
-    assert sine.max() < 1e-9
+    measured = len(positions) - report.n_crease_points
+    assert report.n_crease_points > 0 and sine[:measured].max() < 1e-9
+    # ... and bring the surface closer to the box than the chamfered mesh without them
+    from addon.core.distance import sample_surface
+
+    p_c, t_c, _, _ = fuse_scan_set(both, split_creases=False)
+    on_mesh = rms(_box_distance(sample_surface(positions, triangles, 50_000, seed=1)))
+    chamfered = rms(_box_distance(sample_surface(p_c, t_c, 50_000, seed=1)))
+    assert on_mesh < 0.9 * chamfered
     # the default chain is the fused one for two stations, the old one on request
     p2, t2, b2 = mesh_scan_set(both)
     assert (p2 == positions).all() and (t2 == triangles).all()
@@ -269,3 +278,89 @@ def test_real_libptx_two_stations_fuse(shared_data):
     positions, triangles, birth, _ = fuse_scan_set(scans)
     assert len(triangles) > 0 and birth.max() < scans.n_points
     assert scans.colors[birth].shape == (len(positions), 3)
+
+
+def _chamfered_corner(n=6, step=0.1):
+    """A floor (z = 0, x > 0) and a wall (x = 0, z > 0) meshed as one strip that cuts the corner.
+
+    Vertices lie on the two planes only, ``step`` apart, the nearest rows at x = step and
+    z = step, so the strip between them is a chamfer ``step / sqrt(2)`` off the corner. Returns
+    positions, counter-clockwise triangles, normals, floor mask.
+    """
+    ys = np.arange(n) * step
+    # one "range image" row: wall from the top down, then the floor outwards
+    profile = [(0.0, (n - k) * step) for k in range(n)] + [(k * step, 0.0) for k in range(1, n + 1)]
+    positions = np.array([[x, y, z] for x, z in profile for y in ys])
+    floor = positions[:, 2] == 0.0
+    tris = []
+    cols = len(ys)
+    for r in range(len(profile) - 1):
+        for c in range(cols - 1):
+            a, b, d, e = r * cols + c, r * cols + c + 1, (r + 1) * cols + c, (r + 1) * cols + c + 1
+            tris += [(a, d, b), (b, d, e)]
+    normals = np.where(floor[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    return positions, np.array(tris), normals, floor
+
+
+def test_split_crease_edges_puts_a_chamfered_corner_back_on_its_planes():
+    from addon.core.fuse import split_crease_edges
+
+    positions, tris, normals, floor = _chamfered_corner()
+    noise = np.full(len(positions), 1e-3)
+    p, t, parent = split_crease_edges(positions, tris, normals, noise)
+    n = len(positions)
+    assert len(parent) == 11                      # each chamfer edge crossing: 6 rungs, 5 diagonals
+    assert np.allclose(p[n:, [0, 2]], 0.0)        # on the corner line x = z = 0
+    assert np.array_equal(p[:n], positions)
+    # every triangle now lies on the floor or on the wall: no chamfer left
+    centroids = p[t].mean(axis=1)
+    assert np.minimum(np.abs(centroids[:, 0]), np.abs(centroids[:, 2])).max() < 1e-12
+    # orientation kept (every face turns the same side to the corner's inside as before), and
+    # the faces now tile the wall and the floor down to the corner: 2 x 0.6 x 0.5 m^2
+    area = np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])
+    before = np.cross(positions[tris[:, 1]] - positions[tris[:, 0]], positions[tris[:, 2]] - positions[tris[:, 0]])
+    side = np.sign(before @ [1.0, 0.0, 1.0])
+    assert len(np.unique(side)) == 1 and (np.sign(area @ [1.0, 0.0, 1.0]) == side[0]).all()
+    assert np.isclose(0.5 * np.linalg.norm(area, axis=1).sum(), 0.6)
+    # still a manifold strip: every edge on at most two triangles, interior ones on exactly two
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    assert counts.max() == 2
+    # the parent is the nearer end of the split edge: a corner-row vertex
+    assert np.isclose(np.maximum(positions[parent, 0], positions[parent, 2]), 0.1).all()
+
+
+def test_split_crease_edges_leaves_a_flat_or_curved_mesh_alone():
+    from addon.core.fuse import split_crease_edges
+
+    positions, tris, normals, floor = _chamfered_corner()
+    flat = positions.copy()
+    flat[~floor, 0] = -flat[~floor, 2]            # unfold the wall onto the floor plane
+    flat[~floor, 2] = 0.0
+    p, t, parent = split_crease_edges(flat, tris, np.tile([0.0, 0.0, 1.0], (len(flat), 1)),
+                                      np.full(len(flat), 1e-3))
+    assert len(parent) == 0 and np.array_equal(t, tris)
+    # a plane without normals (nothing fitted) is never split
+    p, t, parent = split_crease_edges(positions, tris, np.zeros_like(normals), np.full(len(positions), 1e-3))
+    assert len(parent) == 0
+
+
+def test_borrowed_planes_and_unsupported_triangles():
+    from addon.core.fuse import borrow_planes, unsupported_triangles
+
+    positions, tris, normals, floor = _chamfered_corner()
+    noise = np.full(len(positions), 1e-3)
+    # the corner rows lost their fits (their windows held both planes)
+    lost = (positions[:, 0] == 0.1) & floor | (positions[:, 2] == 0.1) & ~floor
+    cut = normals.copy()
+    cut[lost] = 0.0
+    got, anchors = borrow_planes(positions, tris, cut, noise)
+    assert np.array_equal(got, normals)           # each took the plane it lies on, not the other
+    assert np.allclose(np.einsum("ij,ij->i", got, positions - anchors), 0.0)
+    # the chamfer strip is off every plane its corners measured; the rest lies on them
+    off = unsupported_triangles(positions, tris, got, anchors, noise)
+    centroids = positions[tris].mean(axis=1)
+    chamfer = (centroids[:, 0] > 0) & (centroids[:, 2] > 0)
+    assert np.array_equal(off, chamfer)
+    # a noise as large as the chamfer keeps it
+    assert not unsupported_triangles(positions, tris, got, anchors, np.full(len(positions), 0.05)).any()
