@@ -26,6 +26,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..core.scanset import Scan, ScanSet
 from .atomic import atomic_open
@@ -74,6 +75,42 @@ def check_finite(path, values, what="point"):
         raise ScanFormatError(path, f"non-finite value (NaN or inf) in {what} {row}")
 
 
+@njit(cache=True, nogil=True)
+def _station_rows(block, row0, n_rows, n_cols, pose, n_values, positions, grid_index, intensity, colors):
+    """Keep the returns of one parsed block of a station's point lines, registered.
+
+    ``block`` (k, w) float64 holds lines ``row0 ..``; a line ``0 0 0 ...`` is a miss. Returns go
+    to the first rows of ``positions`` (k, 3) float64 (``pose`` (4, 4) applied),
+    ``grid_index`` (k,) int64 (``row * n_cols + column``; lines run column by column, each column
+    bottom to top), ``intensity`` (k,) float32 and ``colors`` (k, 3) uint8 (RGB truncated), the
+    last two when ``n_values`` has them. Returns the number of returns, or -1 when RGB leaves
+    0..255.
+    """
+    has_i = n_values == 4 or n_values == 7
+    has_rgb = n_values == 6 or n_values == 7
+    first_rgb = n_values - 3
+    m = 0
+    for i in range(block.shape[0]):
+        x, y, z = block[i, 0], block[i, 1], block[i, 2]
+        if x == 0.0 and y == 0.0 and z == 0.0:
+            continue
+        if has_rgb:
+            for k in range(3):
+                v = block[i, first_rgb + k]
+                if v < 0.0 or v > 255.0:
+                    return -1
+                colors[m, k] = np.uint8(v)
+        line = row0 + i
+        column = line // n_rows
+        grid_index[m] = (line - column * n_rows) * n_cols + column
+        for j in range(3):
+            positions[m, j] = (x * pose[j, 0] + y * pose[j, 1]) + z * pose[j, 2] + pose[j, 3]
+        if has_i:
+            intensity[m] = block[i, 3]
+        m += 1
+    return m
+
+
 class _StationSink:
     """Turns parsed point blocks of one station into registered returns, block by block, so the
     full grid (returns and misses) is never held as float64."""
@@ -81,7 +118,7 @@ class _StationSink:
     def __init__(self, path, station, n_rows, n_cols, pose):
         self.path, self.station = path, station
         self.n_rows, self.n_cols = n_rows, n_cols
-        self.pose = pose
+        self.pose = np.ascontiguousarray(pose, dtype=np.float64)
         self.parts = []  # (positions, grid_index, intensity or None, colors or None)
         self.count = 0
 
@@ -90,22 +127,23 @@ class _StationSink:
             raise ScanFormatError(self.path, f"station {self.station}: point lines have {n_values} "
                                   f"values; expected x y z [intensity] [r g b]")
         self.count = row0 + len(block)
-        xyz = block[:, :3]
-        keep = np.any(xyz != 0.0, axis=1)
-        line = np.flatnonzero(keep) + row0
-        # Lines run column by column, each column bottom to top.
-        column, row = np.divmod(line, max(self.n_rows, 1))
-        grid_index = (row * self.n_cols + column).astype(np.int64)
-        local = xyz[keep]
-        registered = local @ self.pose[:3, :3].T + self.pose[:3, 3]
-        intensity = block[keep, 3].astype(np.float32) if n_values in (4, 7) else None
-        rgb = None
-        if n_values in (6, 7):
-            rgb = block[keep, -3:]
-            if rgb.size and (rgb.min() < 0 or rgb.max() > 255):
-                raise ScanFormatError(self.path, f"station {self.station}: RGB values must lie in 0..255")
-            rgb = rgb.astype(np.uint8)
-        self.parts.append((registered, grid_index, intensity, rgb))
+        k = len(block)
+        has_intensity, has_rgb = n_values in (4, 7), n_values in (6, 7)
+        registered = np.empty((k, 3), np.float64)
+        grid_index = np.empty(k, np.int64)
+        intensity = np.empty(k if has_intensity else 0, np.float32)
+        rgb = np.empty((k if has_rgb else 0, 3), np.uint8)
+        m = _station_rows(block, row0, max(self.n_rows, 1), self.n_cols, self.pose, n_values,
+                          registered, grid_index, intensity, rgb)
+        if m < 0:
+            raise ScanFormatError(self.path, f"station {self.station}: RGB values must lie in 0..255")
+
+        def keep(a):
+            # A block of mostly misses would pin its full size until the station is joined.
+            return a[:m] if m >= 0.9 * k else a[:m].copy()
+
+        self.parts.append((keep(registered), keep(grid_index),
+                           keep(intensity) if has_intensity else None, keep(rgb) if has_rgb else None))
 
     def joined(self, n_values):
         """(positions (k, 3), grid_index (k,), intensity (k,) or None, colors (k, 3) or None)."""

@@ -6,6 +6,13 @@ object is ever made per value, and only one chunk of text is alive at a time, so
 stays near the size of the final arrays. The kernel counts lines and checks that every row has
 the same number of tokens, so errors can name the line.
 
+Once the column count is known, each chunk is cut at line breaks into pieces of about
+:data:`PIECE_BYTES`, and the pieces are parsed at once on :data:`PARSE_THREADS` threads (the
+kernels release the GIL) straight into their rows of the same block: each piece's newlines are
+counted first, which bounds its rows and so gives it a place. A piece that fails is not
+reported from its thread: the sequential parse takes over at its first line and raises the one
+error a single-threaded read would raise, with the same line number.
+
 Number syntax: optional sign, digits, optional fraction, optional exponent. Every value the kernel returns is finite (NaN/inf
 tokens and overflowing exponents are errors), so callers need no extra pass. Values are rebuilt
 from an integer mantissa and a power of ten (Clinger's fast path): exact for up to 15-16
@@ -26,6 +33,12 @@ from .errors import ScanFormatError
 
 #: Bytes read per chunk. 16 MiB keeps the text buffer small next to a 12 M-point scan's arrays.
 CHUNK_BYTES = 1 << 24
+
+#: Bytes per piece parsed on one thread; a chunk smaller than two pieces is parsed sequentially.
+PIECE_BYTES = 1 << 20
+
+#: Threads that parse the pieces of a chunk (None: numba's thread count, one per core).
+PARSE_THREADS = None
 
 #: Kernel status codes.
 OK, BAD_TOKEN, BAD_COUNT, NON_FINITE = 0, 1, 2, 3
@@ -197,6 +210,59 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols, decimal_comma=Fals
     return pos, rows, lines, OK, n_cols, 0
 
 
+@njit(cache=True, nogil=True)
+def _piece_bounds(buf, pos, end, piece_bytes):
+    """Cut ``buf[pos:end]`` at line breaks into pieces of about ``piece_bytes``.
+
+    Returns (m + 1,) int64 offsets: piece k is ``buf[b[k]:b[k + 1]]`` and ends just after a
+    ``\\n``; ``b[m]`` is just after the last ``\\n`` before ``end`` (the unfinished last line
+    is left out). ``m`` is 0 when the range holds no newline.
+    """
+    stop = end
+    while stop > pos and buf[stop - 1] != 10:
+        stop -= 1
+    n = max((stop - pos) // max(piece_bytes, 1), 1)
+    bounds = np.empty(n + 1, np.int64)
+    bounds[0] = pos
+    m = 0
+    for k in range(1, n + 1):
+        q = stop if k == n else max(pos + k * piece_bytes, bounds[m])
+        while q < stop and buf[q - 1] != 10:
+            q += 1
+        if q > bounds[m]:
+            m += 1
+            bounds[m] = q
+    return bounds[:m + 1]
+
+
+@njit(cache=True, nogil=True)
+def _count_newlines(buf, start, stop):
+    """Number of ``\\n`` bytes in ``buf[start:stop]`` (an upper bound on the rows there)."""
+    n = 0
+    for i in range(start, stop):
+        n += buf[i] == 10
+    return n
+
+
+_POOL = None
+
+
+def _parse_threads() -> int:
+    if PARSE_THREADS is not None:
+        return max(int(PARSE_THREADS), 1)
+    import numba
+    return max(int(numba.config.NUMBA_NUM_THREADS), 1)
+
+
+def _pool(threads):
+    """The module's thread pool (created on first use, grown when more threads are asked)."""
+    global _POOL
+    if _POOL is None or _POOL._max_workers < threads:
+        from concurrent.futures import ThreadPoolExecutor
+        _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="scanreel-parse")
+    return _POOL
+
+
 def _looks_binary(head: bytes) -> bool:
     """True when a file's first bytes are not plain text (NUL or many control bytes)."""
     if not head:
@@ -317,6 +383,55 @@ class NumericText:
             skipped += 1
         return skipped
 
+    def _parse_pieces(self, out, n_cols):
+        """Parse whole lines of the buffer on several threads into ``out`` (k, w) float64.
+
+        Takes the pieces from ``self.pos`` on while their newline counts fit ``out``, parses them
+        at once, and keeps the leading run of pieces that parsed cleanly, their rows moved
+        together past any blank lines. Returns (pos after the kept pieces, rows, lines); the
+        sequential parse goes on from there (and reports an error, if a piece had one).
+        """
+        threads = _parse_threads()
+        piece = PIECE_BYTES
+        if threads < 2 or self.end - self.pos < 2 * piece:
+            return self.pos, 0, 0
+        buf = self.buf
+        bounds = _piece_bounds(buf, self.pos, self.end, piece)
+        m = len(bounds) - 1
+        if m < 2:
+            return self.pos, 0, 0
+        pool = _pool(threads)
+        counts = list(pool.map(lambda k: _count_newlines(buf, bounds[k], bounds[k + 1]), range(m)))
+        offsets = []
+        room = len(out)
+        used = 0
+        for c in counts:
+            if used + c > room:
+                break
+            offsets.append(used)
+            used += c
+        take = len(offsets)
+        if take < 2:
+            return self.pos, 0, 0
+        decimal_comma = self.decimal_comma
+
+        def parse(k):
+            a, c = offsets[k], counts[k]
+            return _parse_block(buf, bounds[k], bounds[k + 1], False, out[a:a + c], c, n_cols,
+                                decimal_comma)
+
+        results = list(pool.map(parse, range(take)))
+        pos, rows, lines = self.pos, 0, 0
+        for k, (end, got, consumed, status, _, _) in enumerate(results):
+            if status != OK or end != bounds[k + 1]:
+                break
+            if rows != offsets[k] and got:
+                out[rows:rows + got] = out[offsets[k]:offsets[k] + got]
+            rows += got
+            lines += consumed
+            pos = end
+        return pos, rows, lines
+
     def _bad_line_text(self, pos) -> str:
         stop = pos
         limit = min(self.end, pos + 200)
@@ -362,8 +477,19 @@ class NumericText:
             want = block_cap - filled
             if not to_end:
                 want = min(want, n_rows - total)
+            if n_cols:
+                # Whole pieces on several threads first; the sequential kernel below finishes the
+                # chunk (its last piece, the unfinished line) and reports any error.
+                pos, rows, lines = self._parse_pieces(out[filled:filled + want], n_cols)
+                self.pos = pos
+                self.line += lines
+                filled += rows
+                total += rows
+                want -= rows
+            # Until the column count is known, one line: then the pieces can start.
+            single = n_cols == 0 and want > 1 and self.end - self.pos >= 2 * PIECE_BYTES
             pos, rows, lines, status, cols, bad_cols = _parse_block(
-                self.buf, self.pos, self.end, self.eof, out[filled:], want, n_cols,
+                self.buf, self.pos, self.end, self.eof, out[filled:], 1 if single else want, n_cols,
                 self.decimal_comma)
             if status != OK:
                 line = self.line + lines + 1
@@ -386,6 +512,8 @@ class NumericText:
             self.line += lines
             filled += rows
             total += rows
+            if single and rows == 1:
+                continue
             if filled == block_cap or (not to_end and total == n_rows):
                 if sink is not None:
                     sink(out[:filled, :n_cols or width], total - filled, n_cols)

@@ -16,10 +16,11 @@ import re
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ..core.scanset import Scan, ScanSet
 from .errors import ScanFormatError
-from .ptx import _intensity_to_unit, check_finite
+from .ptx import _intensity_to_unit
 from .text import NumericText, _looks_binary
 
 ROLES = ("x", "y", "z", "r", "g", "b", "i", "nx", "ny", "nz", "_")
@@ -209,6 +210,56 @@ def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None,
     return scan_set
 
 
+#: Column roles a parsed block is stored by, in the order of :func:`_store_rows`'s ``cols``.
+_STORED = ("x", "y", "z", "r", "g", "b", "i", "nx", "ny", "nz")
+
+_NO_BYTES = np.empty((0, 3), np.uint8)
+_NO_FLOATS = np.empty(0, np.float32)
+_NO_NORMALS = np.empty((0, 3), np.float32)
+
+
+@njit(cache=True, nogil=True)
+def _store_rows(block, row0, cols, positions, colors, intensity, normals):
+    """Copy the rows of one parsed block (k, w) into the final arrays from row ``row0`` on.
+
+    ``cols`` (10,) int64 holds the block column of x y z r g b i nx ny nz, -1 when absent.
+    RGB in 0..1 with a fraction somewhere in the block is scaled to 0..255 (as floats from
+    CloudCompare's exports), then rounded. The parser already rejected non-finite values.
+    Returns 0, or 1 when RGB leaves 0..255 (nothing is stored then).
+    """
+    n = block.shape[0]
+    scale = 1.0
+    if cols[3] >= 0:
+        lo, hi = 0.0, 0.0
+        top = -np.inf
+        whole = True
+        for i in range(n):
+            for k in range(3):
+                v = block[i, cols[3 + k]]
+                lo = min(lo, v)
+                hi = max(hi, v)
+                top = max(top, v)
+                if v != np.rint(v):
+                    whole = False
+        if n and top <= 1.0 and not whole:
+            scale = 255.0
+        if lo * scale < 0.0 or hi * scale > 255.0:
+            return 1
+    for i in range(n):
+        r = row0 + i
+        for k in range(3):
+            positions[r, k] = block[i, cols[k]]
+        if cols[3] >= 0:
+            for k in range(3):
+                colors[r, k] = np.uint8(np.rint(block[i, cols[3 + k]] * scale))
+        if cols[6] >= 0:
+            intensity[r] = block[i, cols[6]]
+        if cols[7] >= 0:
+            for k in range(3):
+                normals[r, k] = block[i, cols[7 + k]]
+    return 0
+
+
 class _Sink:
     """Growing final arrays filled from parsed blocks by column role."""
 
@@ -220,6 +271,9 @@ class _Sink:
         self.colors = np.empty((capacity, 3), np.uint8) if has_rgb else None
         self.intensity = np.empty(capacity, np.float32) if has_i else None
         self.normals = np.empty((capacity, 3), np.float32) if has_n else None
+        present = {"x", "y", "z"} | (set("rgb") if has_rgb else set()) | ({"i"} if has_i else set()) \
+            | ({"nx", "ny", "nz"} if has_n else set())
+        self.cols = np.array([where[role] if role in present else -1 for role in _STORED], np.int64)
         self.count = 0
 
     def _grow(self, need):
@@ -234,20 +288,8 @@ class _Sink:
     def __call__(self, block, row0, n_values):
         k = len(block)
         self._grow(row0 + k)
-        sl = slice(row0, row0 + k)
-        w = self.where
-        xyz = block[:, [w["x"], w["y"], w["z"]]]
-        check_finite(self.path, xyz, "point")
-        self.positions[sl] = xyz
-        if self.has_rgb:
-            rgb = block[:, [w["r"], w["g"], w["b"]]]
-            if rgb.size and rgb.max() <= 1.0 and rgb.dtype.kind == "f" and not (rgb == np.round(rgb)).all():
-                rgb = rgb * 255.0
-            if rgb.min(initial=0) < 0 or rgb.max(initial=0) > 255:
-                raise ScanFormatError(self.path, "RGB values must lie in 0..255")
-            self.colors[sl] = np.round(rgb)
-        if self.has_i:
-            self.intensity[sl] = block[:, w["i"]]
-        if self.has_n:
-            self.normals[sl] = block[:, [w["nx"], w["ny"], w["nz"]]]
+        pick = lambda a, empty: empty if a is None else a  # noqa: E731
+        if _store_rows(block, row0, self.cols, self.positions, pick(self.colors, _NO_BYTES),
+                       pick(self.intensity, _NO_FLOATS), pick(self.normals, _NO_NORMALS)):
+            raise ScanFormatError(self.path, "RGB values must lie in 0..255")
         self.count = row0 + k
