@@ -440,9 +440,13 @@ def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool
     # a face both tiles made (its corners in the same order up to rotation) is kept once
     rot = np.argmin(triangles, axis=1)
     canon = np.stack([triangles[np.arange(len(triangles)), (rot + k) % 3] for k in range(3)], axis=1)
-    _, unique_rows = np.unique(canon, axis=0, return_index=True)
+    order = np.lexsort((canon[:, 2], canon[:, 1], canon[:, 0]))
+    sorted_canon = canon[order]
+    repeat = np.zeros(len(order), bool)
+    repeat[1:] = (sorted_canon[1:] == sorted_canon[:-1]).all(axis=1)
+    del sorted_canon, canon
+    unique_rows = np.sort(order[~repeat])        # the first of each repeated face stays
     duplicates = len(triangles) - len(unique_rows)
-    unique_rows = np.sort(unique_rows)
     triangles = triangles[unique_rows].astype(np.int32)
     triangles, conflicts = _resolve_conflicts(triangles, tile_of_face[unique_rows])
     seconds = {"merge": time.perf_counter() - t0}
