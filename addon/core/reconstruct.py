@@ -35,6 +35,17 @@ class Reconstruction:
     simplify_seconds: float = 0.0
 
 
+#: fewer triangles than this per point: the mesher could not surface the scan (a format test
+#: file's single scan line, scattered fragments); a film then shows the points as well
+SURFACE_TRIANGLES_PER_POINT = 0.25
+
+
+def surfaced(rec: Reconstruction, n_points: int) -> bool:
+    """Whether the mesh covers the scan: at least :data:`SURFACE_TRIANGLES_PER_POINT` triangles
+    (before simplification) per point. A surface through ``n`` grid points has about ``2 n``."""
+    return rec.n_meshed >= SURFACE_TRIANGLES_PER_POINT * max(int(n_points), 1)
+
+
 def scan_attributes(scan_set) -> dict:
     """The scan set's per-point attributes that a mesh carries: ``colors``, ``intensity``."""
     attrs = {}

@@ -52,10 +52,33 @@ class Site:
     hint: str | None = None
 
     @property
+    def core(self) -> np.ndarray:
+        """(m, 3) the dense part of the sample (:func:`dense_core`): what shots frame."""
+        if getattr(self, "_core", None) is None:
+            self._core = self.points[dense_core(self.points)]
+        return self._core
+
+    @property
+    def footprints(self) -> np.ndarray:
+        """(n, ) the surface each sampled point stands for, as the side of a square in metres
+        (:func:`point_footprints`), for estimating how much of a frame the scan covers."""
+        if getattr(self, "_footprints", None) is None:
+            self._footprints = point_footprints(self.points)
+        return self._footprints
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(n, 3) unit surface normal of each sampled point's voxel, zero where the points there
+        do not lie on a surface (:func:`point_normals`)."""
+        if getattr(self, "_normals", None) is None:
+            self._normals = point_normals(self.points)
+        return self._normals
+
+    @property
     def centre(self) -> np.ndarray:
-        """Where shots look: the middle of the 5th to 95th percentile of the points on each
-        axis (a scan's stray fragments do not pull the view off its subject)."""
-        lo, hi = np.percentile(self.points, [5.0, 95.0], axis=0)
+        """Where shots look: the middle of the 5th to 95th percentile of the dense part of the
+        points on each axis (a scan's stray fragments do not pull the view off its subject)."""
+        lo, hi = np.percentile(self.core, [5.0, 95.0], axis=0)
         return (lo + hi) / 2
 
     @property
@@ -110,6 +133,128 @@ def site_from_scan_set(scan_set, hint=None, max_points: int = 200_000) -> Site:
     return make_site(scan_set.positions, stations, None, hint, max_points)
 
 
+# --------------------------------------------------------------------------- density
+
+def _voxel_counts(points, voxel: float):
+    """(n,) how many of ``points`` (n, 3) share each point's voxel of side ``voxel``."""
+    keys = np.floor((points - points.min(0)) / voxel).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    return counts[inverse.ravel()]
+
+
+VOXELS_PER_AXIS = 40    # density voxels along the longest side of a scan (core, footprints, normals)
+
+
+def voxel_side(lo, hi, per_axis: int = VOXELS_PER_AXIS) -> float:
+    """The density voxel of a scan whose box is ``lo``..``hi`` (3,)."""
+    return max(float(np.max(np.asarray(hi, np.float64) - np.asarray(lo, np.float64))) / per_axis, 1e-9)
+
+
+def _voxel_side(points, per_axis: int = VOXELS_PER_AXIS) -> float:
+    size = np.ptp(points, axis=0) if len(points) else np.zeros(3)
+    # a hair over size / per_axis: the far face of the box falls in the last voxel, not in a
+    # layer of its own that would hold a lone line of points
+    return max(float(size.max()) * (1 + 1e-6) / per_axis, 1e-9)
+
+
+def _voxel_components(keys) -> np.ndarray:
+    """(v,) component label of each occupied voxel (v, 3) int64 keys, 26-connected."""
+    dims = keys.max(0) + 3
+    lin = ((keys[:, 0] + 1) * dims[1] + keys[:, 1] + 1) * dims[2] + keys[:, 2] + 1
+    order = np.argsort(lin)
+    lin_sorted = lin[order]
+    label = np.arange(len(keys))
+    pairs = []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                if (dx, dy, dz) <= (0, 0, 0):
+                    continue            # each neighbour pair once
+                q = lin + (dx * dims[1] + dy) * dims[2] + dz
+                j = np.clip(np.searchsorted(lin_sorted, q), 0, len(lin) - 1)
+                hit = lin_sorted[j] == q
+                pairs.append(np.stack([np.flatnonzero(hit), order[j[hit]]], 1))
+    pairs = np.concatenate(pairs) if pairs else np.zeros((0, 2), np.int64)
+    # min-label propagation with pointer jumping until no label changes
+    while True:
+        lo = np.minimum(label[pairs[:, 0]], label[pairs[:, 1]])
+        new = label.copy()
+        np.minimum.at(new, pairs[:, 0], lo)
+        np.minimum.at(new, pairs[:, 1], lo)
+        new = new[new]
+        if np.array_equal(new, label):
+            return label
+        label = new
+
+
+def dense_core(points, per_axis: int = VOXELS_PER_AXIS, floor: float = 0.1, share: float = 0.2) -> np.ndarray:
+    """(n,) bool: the points in the dense part of a scan, the subject that shots frame.
+
+    The box is cut into voxels (``per_axis`` along its longest side). Kept are the points in
+    connected groups of occupied voxels that hold at least ``share`` of the points (always the
+    largest group), and of those the ones whose voxel holds at least ``floor`` times the typical
+    (point-weighted median) voxel count. A scan's scattered fragments -- far ceiling patches seen
+    at grazing angles, a second station's sliver 40 m away -- drop out, the subject stays.
+    Never fewer than a third of the points.
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    if len(points) < 8:
+        return np.ones(len(points), bool)
+    voxel = _voxel_side(points, per_axis)
+    keys = np.floor((points - points.min(0)) / voxel).astype(np.int64)
+    cells, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    comp = _voxel_components(cells)
+    comp_points = np.bincount(comp, weights=counts, minlength=len(cells))
+    big = (comp_points >= share * len(points)) | (comp_points == comp_points.max())
+    per_point = counts[inverse]
+    keep = big[comp[inverse]] & (per_point >= floor * np.median(per_point))
+    if keep.sum() < len(points) / 3:
+        keep = big[comp[inverse]]
+    return keep
+
+
+def point_footprints(points, per_axis: int = VOXELS_PER_AXIS, voxel: float | None = None) -> np.ndarray:
+    """(n,) float64 the side (m) of the square of surface each point stands for.
+
+    A scan samples surfaces: ``c`` points in a voxel of side ``v`` cover about ``v^2`` of
+    surface, so each stands for a square of side ``v / sqrt(c)`` (a lone point: the whole
+    voxel). What a mesh of the points, or their discs, fills in a frame is then the union of
+    those squares seen from the camera. ``voxel``: the side to use (default: the box's longest
+    side over ``per_axis``).
+    """
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return np.zeros(0)
+    v = _voxel_side(points, per_axis) if voxel is None else float(voxel)
+    return v / np.sqrt(_voxel_counts(points, v))
+
+
+def point_normals(points, per_axis: int = VOXELS_PER_AXIS, flat: float = 0.1) -> np.ndarray:
+    """(n, 3) float64 the normal of the plane through each point's voxel (the smallest axis of
+    the voxel's point covariance), zero where fewer than 4 points share the voxel or they are
+    not flat (smallest variance over ``flat`` times the middle one: a line, a blob)."""
+    points = np.asarray(points, np.float64).reshape(-1, 3)
+    out = np.zeros_like(points)
+    if len(points) < 4:
+        return out
+    v = _voxel_side(points, per_axis)
+    keys = np.floor((points - points.min(0)) / v).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    rel = points - points.mean(0)
+    mean = np.stack([np.bincount(inverse, rel[:, i]) for i in range(3)], 1) / counts[:, None]
+    d = rel - mean[inverse]
+    cov = np.empty((len(counts), 3, 3))
+    for i in range(3):
+        for j in range(i, 3):
+            cov[:, i, j] = cov[:, j, i] = np.bincount(inverse, d[:, i] * d[:, j]) / counts
+    w, vec = np.linalg.eigh(cov)
+    good = (counts >= 4) & (w[:, 0] <= flat * np.maximum(w[:, 1], 1e-30)) & (w[:, 1] > 0)
+    normal = np.where(good[:, None], vec[:, :, 0], 0.0)
+    return normal[inverse]
+
+
 # --------------------------------------------------------------------------- framing
 
 def _tan_half_fov(lens: float, aspect: float) -> tuple[float, float]:
@@ -156,6 +301,54 @@ def fit_distance(points, target, directions, lens: float = 35.0, aspect: float =
     return out
 
 
+def frame_coverage(points, footprints, eye, target, lens: float = 35.0, aspect: float = 16 / 9,
+                   res: tuple[int, int] = (128, 72), normals=None) -> float:
+    """Estimated share of the frame the scan covers, seen from ``eye`` looking at ``target``.
+
+    points : (n, 3); footprints : (n,) side of each point's square of surface
+    (:func:`point_footprints`); normals : (n, 3) or None, unit surface normals, zero where
+    unknown (:func:`point_normals`). Each point is drawn as a square into a ``res`` grid, of the
+    area its patch of surface shows at its depth (foreshortened by the angle to its normal, so a
+    surface seen edge-on covers little); the covered share of the grid is returned. Points
+    behind the camera count for nothing.
+    """
+    w, h = res
+    rel = np.asarray(points, np.float64) - np.asarray(eye, np.float64)
+    right, up, fwd = _basis((np.asarray(target, np.float64) - np.asarray(eye, np.float64))[None])
+    z = rel @ fwd[0]
+    front = z > 1e-6
+    if not front.any():
+        return 0.0
+    z = z[front]
+    th, tv = _tan_half_fov(lens, aspect)
+    # pixel coordinates; a square of side f at depth z spans f / (2 z th) * w pixels
+    px = (rel[front] @ right[0] / (z * th) + 1) * (w / 2)
+    py = (rel[front] @ up[0] / (z * tv) + 1) * (h / 2)
+    side = np.asarray(footprints, np.float64)[front]
+    if normals is not None:
+        n = np.asarray(normals, np.float64)[front]
+        known = (n * n).sum(1) > 0.5
+        ray = rel[front] / np.linalg.norm(rel[front], axis=1, keepdims=True)
+        cos = np.abs((n * ray).sum(1))
+        side = side * np.sqrt(np.where(known, np.maximum(cos, 0.05), 1.0))
+    half = side / (2 * z * th) * (w / 2) / 2
+    x0 = np.clip(np.floor(px - half), 0, w).astype(np.int64)
+    x1 = np.clip(np.floor(px + half) + 1, 0, w).astype(np.int64)
+    y0 = np.clip(np.floor(py - half), 0, h).astype(np.int64)
+    y1 = np.clip(np.floor(py + half) + 1, 0, h).astype(np.int64)
+    ok = (x1 > x0) & (y1 > y0)
+    if not ok.any():
+        return 0.0
+    x0, x1, y0, y1 = x0[ok], x1[ok], y0[ok], y1[ok]
+    # union of rectangles by a 2-D difference array
+    stride = w + 1
+    corners = np.concatenate([y0 * stride + x0, y0 * stride + x1, y1 * stride + x0, y1 * stride + x1])
+    signs = np.repeat(np.array([1.0, -1.0, -1.0, 1.0]), len(x0))
+    acc = np.bincount(corners, signs, (h + 1) * stride).reshape(h + 1, stride)
+    covered = acc.cumsum(0).cumsum(1)[:h, :w] > 0.5
+    return float(covered.mean())
+
+
 def _frames_for(seconds: float, fps: float) -> int:
     return max(2, int(round(seconds * fps)))
 
@@ -175,18 +368,105 @@ def _circle_path(name, centre, radius, height, angles, frames, lens, fps, target
                             frame_start=1, frame_end=int(frames), constant_speed=True, lens=lens)
 
 
+COVER_GOAL = 0.4        # estimated share of the frame a generated shot gives the scan (at least)
+FIT_STEPS = 24          # candidate distances between the whole-scan fit and a tenth of it
+
+
+def _cover_sample(site: Site, n: int = 20_000, seed: int = 1):
+    """A random subset of the site's points with their footprints (grown so the subset covers
+    what the whole sample does) and normals, for coverage estimates."""
+    pts, fp, nrm = site.points, site.footprints, site.normals
+    if len(pts) > n:
+        pick = np.random.default_rng(seed).choice(len(pts), n, replace=False)
+        pts, fp, nrm = pts[pick], fp[pick] * math.sqrt(len(pts) / n), nrm[pick]
+    return pts, fp, nrm
+
+
+def cover_distance(site: Site, target, directions, far, lens: float = 35.0, aspect: float = 16 / 9,
+                   goal: float = COVER_GOAL, limit: float | None = None, with_cover: bool = False):
+    """(k,) the farthest distance, at most ``far`` (k,), from which the scan covers ``goal`` of
+    the frame (:func:`frame_coverage`) looking at ``target`` along ``directions`` (k, 3);
+    ``with_cover``: also the (k,) coverage estimated there.
+
+    Candidates run from ``far`` down to a tenth of it; a camera closer than ``limit`` (default:
+    the clearance check's near clip plus margin, doubled) to a point is not a candidate, nor
+    are the ones nearer the target behind it (they would be inside the scan). Where no
+    candidate reaches the goal, the one with the best coverage is taken.
+    """
+    pts, fp, nrm = _cover_sample(site)
+    diag = site.diagonal
+    if limit is None:
+        limit = 2 * (near_clip(diag) + default_margin(diag))
+    target = np.asarray(target, np.float64)
+    dirs = np.asarray(directions, np.float64).reshape(-1, 3)
+    dirs = dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    far = np.broadcast_to(np.asarray(far, np.float64), (len(dirs),))
+    out = far.copy()
+    got = np.zeros(len(dirs))
+    for i, d in enumerate(dirs):
+        best, best_cover = far[i], -1.0
+        for dist in far[i] * np.geomspace(1.0, 0.1, FIT_STEPS):
+            eye = target - dist * d
+            if _nearest(eye[None], pts)[0] < limit:
+                break           # this close the camera would touch (or enter) the scan
+            cover = frame_coverage(pts, fp, eye, target, lens, aspect, normals=nrm)
+            if cover > best_cover:
+                best, best_cover = dist, cover
+            if cover >= goal:
+                break
+        out[i], got[i] = best, max(best_cover, 0.0)
+    return (out, got) if with_cover else out
+
+
+def _view_dirs(angles, elevation_deg: float) -> np.ndarray:
+    """(k, 3) view directions (camera -> centre) from azimuths (k,) radians, looking down."""
+    el = math.radians(elevation_deg)
+    return np.stack([-np.cos(angles) * math.cos(el), -np.sin(angles) * math.cos(el),
+                     np.full(len(angles), -math.sin(el))], 1)
+
+
+def _far_distance(site: Site, dirs, lens: float, aspect: float, fill: float) -> float:
+    """The orbit distance that keeps the dense part of the scan whole in frame: between the
+    typical and the widest view, so the scan fills the frame and at worst touches its edges
+    from its widest side."""
+    fits = fit_distance(site.core, site.centre, dirs, lens, aspect, fill)
+    return max(float(0.5 * (np.median(fits) + fits.max())), 1e-3 + 0.05 * site.diagonal)
+
+
+def readable_side(site: Site, elevation_deg: float, lens: float = 35.0, aspect: float = 16 / 9,
+                  fill: float = 0.9, width: float = 90.0, n: int = 24):
+    """Azimuth (degrees) of the middle of the ``width``-degree arc from which the scan reads
+    best, or None when it reads from every side.
+
+    From ``n`` azimuths round the centre, the nearest clear camera that gives the scan
+    :data:`COVER_GOAL` of the frame is sought (:func:`cover_distance`). Where every side gets
+    there, a full turn works; else (a single range image seen edge-on, a scan line on a floor)
+    the arc whose worst view covers most is chosen.
+    """
+    angles = -0.5 * math.pi + np.linspace(0.0, 2 * math.pi, n, endpoint=False)
+    dirs = _view_dirs(angles, elevation_deg)
+    far = _far_distance(site, dirs, lens, aspect, fill)
+    _, cover = cover_distance(site, site.centre, dirs, far, lens, aspect, with_cover=True)
+    if cover.min() >= COVER_GOAL:
+        return None
+    k = max(1, int(round(width / 360.0 * n)))
+    window = np.array([cover[(i + np.arange(k + 1)) % n].min() for i in range(n)])
+    best = int(np.argmax(window))
+    return math.degrees(angles[best]) + width / 2
+
+
 def _orbit_geometry(site: Site, elevation_deg: float, lens: float, aspect: float, fill: float,
                     angles):
-    """(radius, camera height) so that the scan fits from every angle at this elevation."""
+    """(radius, camera height) of an orbit at this elevation: one distance for every angle,
+    the nearest of those from which the scan covers :data:`COVER_GOAL` of the frame
+    (:func:`cover_distance`), and no farther than the one that keeps the dense part of the scan
+    whole in frame (:func:`fit_distance`) from every side."""
     centre = site.centre
     el = math.radians(elevation_deg)
-    dirs = np.stack([-np.cos(angles) * math.cos(el), -np.sin(angles) * math.cos(el),
-                     np.full(len(angles), -math.sin(el))], 1)
-    fits = fit_distance(site.points, centre, dirs, lens, aspect, fill)
-    # one radius for the whole orbit (no breathing zoom): between the typical and the widest
-    # view, so the scan fills the frame and at worst touches its edges from its widest side
-    dist = float(0.5 * (np.median(fits) + fits.max()))
-    dist = max(dist, 1e-3 + 0.05 * site.diagonal)
+    dirs = _view_dirs(angles, elevation_deg)
+    far = _far_distance(site, dirs, lens, aspect, fill)
+    # one radius for the whole orbit (no breathing zoom): the closest the views need
+    dist = float(cover_distance(site, centre, dirs, far, lens, aspect).min())
     return dist * math.cos(el), centre[2] + dist * math.sin(el)
 
 
@@ -211,14 +491,19 @@ def orbit(site: Site, seconds: float = 10.0, fps: float = 24.0, elevation: float
 
     Defaults: a full turn 25 degrees up; for a single-station scan seen from outside (its far
     side is empty) a 60-degree arc centred on the scanner's side, at about the scanner's own
-    elevation (5 to 35 degrees), where the scan looks whole.
+    elevation (5 to 35 degrees), where the scan looks whole; for a scan that does not fill the
+    frame from every side (:func:`readable_side`) a 90-degree arc over the side that does.
+    The radius is the farthest at which the scan covers :data:`COVER_GOAL` of the frame.
     """
     side = _seen_side(site)
-    if arc is None:
-        arc = 360.0 if side is None else 60.0
     if elevation is None:
         elevation = 25.0 if side is None else min(max(side[1], 5.0), 35.0)
-    start = math.radians(side[0] if side is not None else -90.0) - math.radians(arc) / 2
+    middle = side[0] if side is not None else None
+    if arc is None:
+        if side is None:
+            middle = readable_side(site, elevation, lens, aspect, fill)
+        arc = 360.0 if middle is None else (60.0 if side is not None else 90.0)
+    start = math.radians(-90.0 if middle is None else middle) - (math.radians(arc) / 2 if middle is not None else 0.0)
     n_keys = max(5, int(math.ceil(arc / 30.0)) + 1)
     angles = start + np.linspace(0.0, math.radians(arc), n_keys)
     radius, height = _orbit_geometry(site, elevation, lens, aspect, fill, angles)
@@ -228,12 +513,19 @@ def orbit(site: Site, seconds: float = 10.0, fps: float = 24.0, elevation: float
 
 def turntable(site: Site, seconds: float = 8.0, fps: float = 24.0, elevation: float = 12.0,
               lens: float = 50.0, aspect: float = 16 / 9, fill: float = 0.95) -> cpath.CameraPath:
-    """One full turn round an object at a low angle, the object filling the frame."""
-    angles = math.radians(-90.0) + np.linspace(0.0, 2 * math.pi, 13)
+    """One full turn round an object at a low angle, the object filling the frame; an object
+    that does not read from every side (one range image of it, :func:`readable_side`) swings
+    through the 90 degrees over the side that was scanned instead."""
+    middle = readable_side(site, elevation, lens, aspect, fill)
+    if middle is None:
+        angles = math.radians(-90.0) + np.linspace(0.0, 2 * math.pi, 13)
+        what = "one full turn"
+    else:
+        angles = math.radians(middle - 45.0) + np.linspace(0.0, math.pi / 2, 5)
+        what = "a quarter turn over the scanned side"
     radius, height = _orbit_geometry(site, elevation, lens, aspect, fill, angles)
-    path = _circle_path("Turntable", site.centre, radius, height, angles, _frames_for(seconds, fps),
-                        lens, fps, description="generated turntable, one full turn")
-    return path
+    return _circle_path("Turntable", site.centre, radius, height, angles, _frames_for(seconds, fps),
+                        lens, fps, description=f"generated turntable, {what}")
 
 
 def _station_tour(stations: dict, lo, hi) -> list:

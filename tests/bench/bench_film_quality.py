@@ -11,7 +11,10 @@ without the area lights.
 Run as a plain script, under the heavy lock on a shared machine (not collected by pytest)::
 
     flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_film_quality.py \\
-        [--quality film] [--reference-samples 512] [--reference-scale 0.25] [--threads 2] [--costs]
+        --scene /tmp/demo_film.blend --build-only      # once: mesh the demo, save it
+    flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_film_quality.py \\
+        --scene /tmp/demo_film.blend [--quality film] [--reference-samples 512] \\
+        [--reference-scale 0.25] [--threads 2] [--costs]
 """
 
 from __future__ import annotations
@@ -50,6 +53,10 @@ def main():
     ap.add_argument("--path", default=str(ROOT / "camera_paths" / "stalls_crane.json"))
     ap.add_argument("--demo-points", type=int, default=None)
     ap.add_argument("--costs", action="store_true", help="also time each setting's variations")
+    ap.add_argument("--scene", default=None,
+                    help="a .blend of the meshed demo: opened when it exists, else built and saved "
+                         "there (loading the demo takes minutes; each benchmark run then fits 10)")
+    ap.add_argument("--build-only", action="store_true", help="with --scene: build and save, no renders")
     args = ap.parse_args()
 
     import bpy
@@ -58,12 +65,22 @@ def main():
 
     (w, h), samples, denoise, bounces, _ = film.QUALITY[args.quality]
     work = Path(tempfile.mkdtemp(prefix="bench_quality_"))
+    # the preset exactly as render/movie.py --quality sets it (its denoiser quality included)
     base = dict(resolution=(w, h), samples=samples, denoise=denoise, max_bounces=bounces, mode="mesh",
-                output=work, device="CPU")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+                output=work, device="CPU", denoise_quality=film.DENOISE_QUALITY[args.quality])
     t0 = time.perf_counter()
-    film.build_demo_scene(film.FilmOptions(**base), n_points=args.demo_points, progress=lambda s: None)
-    print(f"demo scene loaded in {time.perf_counter() - t0:.1f} s")
+    if args.scene and Path(args.scene).is_file():
+        bpy.ops.wm.open_mainfile(filepath=str(Path(args.scene).resolve()))
+        print(f"demo scene opened from {args.scene} in {time.perf_counter() - t0:.1f} s")
+    else:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        film.build_demo_scene(film.FilmOptions(**base), n_points=args.demo_points, progress=lambda s: None)
+        print(f"demo scene loaded in {time.perf_counter() - t0:.1f} s")
+        if args.scene:      # the meshed demo, so the next run spends its time rendering
+            bpy.ops.wm.save_as_mainfile(filepath=str(Path(args.scene).resolve()))
+            print(f"saved the demo scene to {args.scene}")
+            if args.build_only:
+                return
     scene = bpy.context.scene
     path = cpath.read_path(args.path)
     film.build_film_scene(scene, path, film.FilmOptions(**base))
@@ -84,14 +101,15 @@ def main():
         return report.seconds[frame], film.load_frame_pixels(film.frame_path(work / name, frame, "png"))
 
     t_film, px = render("preset")
-    print(f"{args.quality} preset {w}x{h} {samples} spp, {bounces} bounces, denoise {denoise}: "
+    print(f"{args.quality} preset {w}x{h} {samples} spp, {bounces} bounces, denoise {denoise} "
+          f"{base['denoise_quality']}: "
           f"{t_film:.1f} s per frame on {args.threads} thread(s) (goal <= 60 s for film)")
     rw, rh = max(4, int(w * args.reference_scale)), max(4, int(h * args.reference_scale))
     t_ref, ref = render("reference", resolution=(rw, rh), samples=args.reference_samples, denoise=True,
-                        max_bounces=max(bounces, 8))
+                        denoise_quality="HIGH", max_bounces=max(bounces, 8))
     factor = int(round(w / rw))
     cmp = box_down(px, factor) if factor > 1 else px
-    print(f"reference {rw}x{rh} {args.reference_samples} spp, denoised, {max(bounces, 8)} bounces: "
+    print(f"reference {rw}x{rh} {args.reference_samples} spp, denoised HIGH, {max(bounces, 8)} bounces: "
           f"{t_ref:.1f} s")
     print(f"PSNR {args.quality} vs reference: {psnr(cmp[:ref.shape[0], :ref.shape[1]], ref):.2f} dB "
           f"(goal >= 32 dB{'; film frame box-filtered by %d' % factor if factor > 1 else ''})")

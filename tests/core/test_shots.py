@@ -206,3 +206,73 @@ def test_demo_theatre_bundled_and_auto_paths_keep_clear():
     for path in [auto] + [cp.read_path(f) for f in sorted((Path(__file__).parents[2] / "camera_paths").glob("*.json"))]:
         report = shots.check_clearance(path, site)
         assert report.ok, report.message(path.name)
+
+
+def _plane(side=2.0, n=120, z=0.0):
+    u = np.linspace(-side / 2, side / 2, n)
+    x, y = np.meshgrid(u, u)
+    return np.column_stack([x.ravel(), y.ravel(), np.full(x.size, z)])
+
+
+def test_frame_coverage_matches_a_square_seen_head_on_and_edge_on():
+    sq = _plane()                               # 2 x 2 m in z = 0, normal +Z
+    fp = shots.point_footprints(sq)
+    nrm = shots.point_normals(sq)
+    assert np.allclose(np.abs(nrm[:, 2]), 1.0)
+    th, tv = shots._tan_half_fov(35.0, 16 / 9)
+    for d in (3.0, 5.0, 9.0):
+        got = shots.frame_coverage(sq, fp, [0, 0, d], [0, 0, 0], 35.0, normals=nrm)
+        want = min(1.0, 2.0 / (2 * d * th)) * min(1.0, 2.0 / (2 * d * tv))
+        assert got == pytest.approx(want, rel=0.1, abs=0.01), d
+    edge = shots.frame_coverage(sq, fp, [5.0, 0, 0.0], [0, 0, 0], 35.0, normals=nrm)
+    assert edge < 0.05                          # a surface seen edge-on covers next to nothing
+    behind = shots.frame_coverage(sq, fp, [0, 0, 5.0], [0, 0, 10.0], 35.0, normals=nrm)
+    assert behind == 0.0
+
+
+def test_dense_core_drops_far_fragments_and_keeps_the_subject():
+    rng = np.random.default_rng(5)
+    subject = rng.normal(size=(20000, 3)) * 0.5
+    sliver = rng.normal(size=(2000, 3)) * 0.05 + [40.0, 0.0, 0.0]      # 9 % of the points, 40 m off
+    dust = rng.uniform(-20, 20, (300, 3))                                  # scattered fragments
+    pts = np.concatenate([subject, sliver, dust])
+    keep = shots.dense_core(pts)
+    assert keep[:20000].mean() > 0.9            # all but the thin tails of the blob
+    assert not keep[20000:22000].any()
+    assert keep[22000:].mean() < 0.2
+    site = shots.make_site(pts)
+    assert np.linalg.norm(site.centre) < 0.2        # the view is aimed at the subject
+    # two subjects of equal weight far apart are both kept
+    two = np.concatenate([subject, subject + [40.0, 0.0, 0.0]])
+    both = shots.dense_core(two)
+    assert both[:20000].mean() > 0.9 and both[20000:].mean() > 0.9
+
+
+def _estimated_cover(site, path):
+    from addon.core.rotation import quaternions_to_matrices
+    s = cp.sample_path(path)
+    view = -quaternions_to_matrices(s.rotations)[:, :, 2]
+    return [shots.frame_coverage(site.points, site.footprints, s.locations[i], s.locations[i] + view[i],
+                                 path.lens, normals=site.normals) for i in range(0, len(s.frames), 12)]
+
+
+def test_generated_shots_fill_the_frame_and_a_one_sided_scan_gets_an_arc():
+    rng = np.random.default_rng(6)
+    ball = rng.normal(size=(20000, 3))
+    ball = 0.1 * ball / np.linalg.norm(ball, axis=1, keepdims=True)       # a 20 cm sphere shell
+    site = shots.make_site(ball)
+    path = shots.turntable(site)
+    assert "full turn" in path.description
+    assert min(_estimated_cover(site, path)) >= shots.COVER_GOAL - 0.02
+    assert shots.check_clearance(path, site).ok
+    # a flat 2 x 2 m wall standing in x = 0 (one range image seen from +x): edge-on from +-y
+    wall = _plane()[:, [2, 0, 1]]
+    site = shots.make_site(wall)
+    path = shots.orbit(site, elevation=10.0)
+    assert "90 degrees" in path.description
+    s = cp.sample_path(path)
+    d = s.locations[:, :2] - site.centre[:2]
+    along_x = np.abs(d[:, 0]) / np.linalg.norm(d, axis=1)
+    assert along_x.min() > 0.6                   # the arc faces the wall, never edge-on
+    assert min(_estimated_cover(site, path)) >= 0.3
+    assert shots.check_clearance(path, site).ok

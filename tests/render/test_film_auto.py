@@ -9,21 +9,23 @@ import pytest
 
 from conftest import run_movie
 
-# sample -> the least share of the frame the scan covers in every rendered frame (measured: see
-# the issue 13 note). The goal is a quarter; below it, and why:
-# * the pump (E57 and its PTX copy): one scanner's view of a pump with scattered ceiling
-#   fragments; the orbit frames 97 % of the points, which leaves the pump itself 14-16 %;
-# * bun000: one range image of the bunny (a face of it), turned round: 19-29 %;
-# * libptx: 763 points over 44 m, a format test file; at 64x36 they cover under 1 % (the test
-#   still checks that the shot renders and keeps clear).
+# sample -> the least share of the frame the scan must cover in every rendered frame. The goal is a
+# quarter, for every sample that has a surface to show (measured 0.30-1.0 with the shots framed by
+# the coverage estimate, core/shots.cover_distance). The exception, and why:
+# * libptx: a PTX format test file whose 763 points are one scanner line along a floor, 17 m
+#   long, plus a 0.3 m patch 44 m away (its SOURCE.md). The mesher cannot surface it, so the film
+#   shows the points as discs of their footprint; a line of them covers 8-10 % of a 16:9 frame
+#   from the nearest clear orbit. It stays in the test so the sparse-cloud path (points shown in
+#   --mode mesh, the line framed rather than the void between the patches) keeps working.
+COVER_GOAL = 0.25
 SAMPLES = {
-    "stanford-bunny-mesh/bun_zipper_res2.ply": 0.25,
-    "las-autzen/autzen_trim.las": 0.25,
-    "las-autzen/autzen_trim.laz": 0.25,
-    "stanford-bunny-range/bun000.ply": 0.15,
-    "e57-pump/pumpAVisualReferenceImage.e57": 0.12,
-    "pump-ptx-pts-derived/pump_stride2.ptx": 0.12,
-    "ptx-libptx/points.ptx": 0.0,
+    "stanford-bunny-mesh/bun_zipper_res2.ply": COVER_GOAL,
+    "las-autzen/autzen_trim.las": COVER_GOAL,
+    "las-autzen/autzen_trim.laz": COVER_GOAL,
+    "stanford-bunny-range/bun000.ply": COVER_GOAL,
+    "e57-pump/pumpAVisualReferenceImage.e57": COVER_GOAL,
+    "pump-ptx-pts-derived/pump_stride2.ptx": COVER_GOAL,
+    "ptx-libptx/points.ptx": 0.05,
 }
 
 

@@ -13,7 +13,7 @@ import bpy
 
 from ..mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
 from ..scan_objects import SOURCE, get_offset, set_scan_properties
-from .options import CAMERA_PATHS_DIR, STATIONS, FilmError, FilmOptions
+from .options import CAMERA_PATHS_DIR, SHOW_POINTS, STATIONS, FilmError, FilmOptions
 from .scene import scene_offset
 
 # --------------------------------------------------------------------------- inputs and the film
@@ -116,12 +116,20 @@ def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float
                 raise FilmError(f"{p}: stations not registered: {exc}") from None
             progress(f"registered {len(scan_set.scans)} stations of {p.name} ({options.register}, "
                      f"{time.perf_counter() - t0:.1f} s)")
-        if options.mode in ("points", "both"):
-            t0 = time.perf_counter()
-            objects.extend(_scan_objects(scan_set, p, progress))
-            progress(f"created point objects ({time.perf_counter() - t0:.1f} s)")
+        mesh = None
         if options.mode in ("mesh", "both"):
-            objects.append(mesh_scans(scan_set, p.stem, target_ratio, progress=progress))
+            mesh = mesh_scans(scan_set, p.stem, target_ratio, progress=progress)
+            objects.append(mesh)
+        sparse = mesh is not None and not mesh.get("scanreel_surfaced", True)
+        if options.mode in ("points", "both") or sparse:
+            t0 = time.perf_counter()
+            made = _scan_objects(scan_set, p, progress)
+            if sparse:    # a film of the few triangles alone would show next to nothing
+                for obj in made:
+                    obj[SHOW_POINTS] = True
+                progress(f"{p.name}: the mesh covers little of the scan; the film shows its points too")
+            objects.extend(made)
+            progress(f"created point objects ({time.perf_counter() - t0:.1f} s)")
     return objects
 
 
@@ -129,7 +137,7 @@ def mesh_scans(scan_set, name: str, target_ratio: float = 0.25, progress=print):
     """Mesh a scan set (our Delaunay), simplify it (quadric) through
     :func:`addon.core.reconstruct.reconstruct`, and add it as a smooth mesh object carrying
     ``Col``/``intensity`` and ``scanreel_offset``."""
-    from ...core.reconstruct import reconstruct
+    from ...core.reconstruct import reconstruct, surfaced
     from ...formats import recentre_offset
     from ..mesh_bridge import new_mesh, new_object
 
@@ -150,6 +158,7 @@ def mesh_scans(scan_set, name: str, target_ratio: float = 0.25, progress=print):
         set_scan_properties(obj, scan_set, None, offset)
         # the stations, so generated shots (walkthrough, the scanner's side) work in mesh mode too
         obj[STATIONS] = {sc.name: [float(v) for v in sc.origin] for sc in scan_set.scans}
+        obj["scanreel_surfaced"] = surfaced(rec, scan_set.n_points)
     return obj
 
 

@@ -14,6 +14,8 @@ ENGINES = ("CYCLES", "EEVEE", "WORKBENCH")
 FORMATS = ("png", "exr", "mp4")
 MODES = ("points", "mesh", "both")
 STATIONS = "scanreel_stations"                # on a film mesh: {station name: origin}
+SHOW_POINTS = "scanreel_film_points"          # on a point object: shown in every mode (its
+                                              # scan could not be surfaced, reconstruct.surfaced)
 GPU_BACKENDS = ("OPTIX", "CUDA", "HIP", "METAL", "ONEAPI")       # Cycles' order of preference
 DEVICES = ("AUTO", "CPU", "GPU") + GPU_BACKENDS
 FRAME_EXT = {"png": ".png", "exr": ".exr", "mp4": ".png"}

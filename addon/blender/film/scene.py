@@ -16,7 +16,7 @@ from .. import camera_bridge
 from ..mesh_bridge import DataTransaction
 from ..scan_objects import get_offset
 from .look import add_lights, setup_color_management, setup_mesh, setup_points, setup_world
-from .options import STATIONS, FilmError, FilmOptions
+from .options import SHOW_POINTS, STATIONS, FilmError, FilmOptions
 from .render_settings import _fps_pair, configure_render
 
 # --------------------------------------------------------------------------- scene inspection
@@ -71,8 +71,15 @@ def scene_bounds(objects) -> tuple[np.ndarray, np.ndarray]:
     return allc.min(0), allc.max(0)
 
 
-def point_radius(obj, options: FilmOptions) -> float:
-    """Point radius for an object: the option, or ``point_radius_scale`` times its spacing."""
+def point_radius(obj, options: FilmOptions, voxel: float | None = None) -> float:
+    """Point radius for an object: the option, or ``point_radius_scale`` times its spacing.
+
+    ``voxel``: the scene's density voxel (:func:`addon.core.shots.voxel_side`). A sparse cloud
+    -- a few points strung along a line, spread over tens of metres -- is drawn with discs of
+    at least half the square of surface each point stands for at that scale
+    (:func:`addon.core.shots.point_footprints`, what the generated shots frame by), so it
+    still reads as a scene; a dense scan's footprint is about its spacing, which wins.
+    """
     if options.point_radius:
         return options.point_radius
     data = obj.data
@@ -80,8 +87,12 @@ def point_radius(obj, options: FilmOptions) -> float:
     pos = np.empty(n * 3, np.float32)
     data.attributes["position"].data.foreach_get("vector", pos)
     pos = pos.reshape(-1, 3) * np.array(obj.scale)
-    spacing = nearest_neighbour_spacing(pos)
-    return max(options.point_radius_scale * spacing, 1e-4)
+    radius = options.point_radius_scale * nearest_neighbour_spacing(pos)
+    if voxel is not None and n:
+        from ...core.shots import point_footprints
+
+        radius = max(radius, 0.5 * float(np.median(point_footprints(pos, voxel=voxel))))
+    return max(radius, 1e-4)
 
 
 # --------------------------------------------------------------------------- film scene
@@ -225,8 +236,12 @@ def build_film_scene(scene, path: cpath.CameraPath, options: FilmOptions) -> Fil
     if options.mode == "mesh" and not meshes:
         raise FilmError("--mode mesh: the scene has no mesh objects")
     visible = []
+    from ...core.shots import voxel_side
+
+    voxel = voxel_side(*scene_bounds([o for o in points + meshes if not _hidden_by_user(o)]))
     with DataTransaction() as tx:
-        for obj, show in [(o, options.mode in ("points", "both")) for o in points] + \
+        for obj, show in [(o, options.mode in ("points", "both") or bool(o.get(SHOW_POINTS)))
+                          for o in points] + \
                          [(o, options.mode in ("mesh", "both")) for o in meshes]:
             if _hidden_by_user(obj):
                 continue                  # e.g. the scan Triangulate hid: it stays hidden
@@ -234,7 +249,7 @@ def build_film_scene(scene, path: cpath.CameraPath, options: FilmOptions) -> Fil
             if not show:
                 continue
             if obj in points:
-                setup_points(obj, point_radius(obj, options), tx)
+                setup_points(obj, point_radius(obj, options, voxel), tx)
             else:
                 setup_mesh(obj, tx)
             visible.append(obj)
