@@ -108,8 +108,13 @@ def test_classify_and_auto_shot_kinds():
     terrain = np.column_stack([xy, 5 * np.sin(xy[:, 0] / 50)])
     assert shots.classify(shots.make_site(terrain)) == "aerial"
     assert shots.auto_shot(shots.make_site(terrain)).name == "Flyover"
-    assert shots.classify(shots.make_site(room)) == "site"
-    assert shots.auto_shot(shots.make_site(room)).name == "Orbit"
+    # a closed room without stations is an interior too (walked through its free space);
+    # an open scan (the room without its ceiling and two walls) is a site, orbited
+    assert shots.classify(shots.make_site(room)) == "interior"
+    assert shots.auto_shot(shots.make_site(room)).name == "Walkthrough"
+    open_room = room[(room[:, 2] < 2.99) & (room[:, 0] > 0.01) & (room[:, 1] > 0.01)]
+    assert shots.classify(shots.make_site(open_room)) == "site"
+    assert shots.auto_shot(shots.make_site(open_room)).name == "Orbit"
 
 
 def test_walkthrough_passes_the_stations_and_keeps_clear():
@@ -276,3 +281,88 @@ def test_generated_shots_fill_the_frame_and_a_one_sided_scan_gets_an_arc():
     assert along_x.min() > 0.6                   # the arc faces the wall, never edge-on
     assert min(_estimated_cover(site, path)) >= 0.3
     assert shots.check_clearance(path, site).ok
+
+
+def _l_room(n=40000, seed=7):
+    """Points on the floor, ceiling and walls of an L-shaped room 3 m high: a 12 x 4 m hall
+    (x 0..12, y 0..4) with a 4 x 8 m wing off its far end (x 8..12, y 4..12), and a 1 m pillar
+    in the hall at x 5..6, y 1.5..2.5."""
+    rng = np.random.default_rng(seed)
+    def rect(x0, x1, y0, y1, z, m):
+        return np.column_stack([rng.uniform(x0, x1, m), rng.uniform(y0, y1, m), np.full(m, z)])
+    def wall(a, b, m, h=3.0):
+        t = rng.random(m)[:, None]
+        xy = np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
+        return np.column_stack([xy, rng.uniform(0, h, m)])
+    parts = [rect(0, 12, 0, 4, 0.0, n // 5), rect(8, 12, 4, 12, 0.0, n // 8),
+             rect(0, 12, 0, 4, 3.0, n // 5), rect(8, 12, 4, 12, 3.0, n // 8)]
+    corners = [(0, 0), (12, 0), (12, 12), (8, 12), (8, 4), (0, 4), (0, 0)]
+    for a, b in zip(corners, corners[1:]):
+        parts.append(wall(a, b, n // 20))
+    for a, b in [((5, 1.5), (6, 1.5)), ((6, 1.5), (6, 2.5)), ((6, 2.5), (5, 2.5)), ((5, 2.5), (5, 1.5))]:
+        parts.append(wall(a, b, n // 80))
+    return np.concatenate(parts)
+
+
+def _inside_l_room(xy, margin):
+    x, y = xy[:, 0], xy[:, 1]
+    hall = (x > margin) & (x < 12 - margin) & (y > margin) & (y < 4 - margin)
+    wing = (x > 8 + margin) & (x < 12 - margin) & (y > margin) & (y < 12 - margin)
+    pillar = (x > 5 - margin) & (x < 6 + margin) & (y > 1.5 - margin) & (y < 2.5 + margin)
+    return (hall | wing) & ~pillar
+
+
+def test_free_space_walk_through_a_room_without_stations():
+    """No stations: the walk is planned through the room's free space, at eye height, from one
+    end of the L to the other, round the pillar, and passes the clearance check."""
+    pts = _l_room()
+    site = shots.make_site(pts)
+    space = shots.free_space(site)
+    assert space.eye == pytest.approx(1.5, abs=0.05)        # half the 3 m room (under 1.6 m)
+    assert shots.classify(site) == "interior"
+    path = shots.auto_shot(site)
+    assert path.name == "Walkthrough" and "free space" in path.description
+    s = cp.sample_path(path)
+    assert _inside_l_room(s.locations[:, :2], 0.3).all()    # never through a wall or the pillar
+    assert np.allclose(s.locations[:, 2], space.eye)
+    ends = s.locations[[0, -1], :2]
+    # the ends lie at the far ends of the L: one in the hall's west end, one in the wing's north
+    west, north = ends[np.argmin(ends[:, 0])], ends[np.argmax(ends[:, 1])]
+    assert west[0] < 3.0 and north[1] > 9.0
+    report = shots.check_clearance(path, site)
+    assert report.ok, report.message()
+    assert report.distances.min() >= 0.4
+    # the walk looks where it goes: the view turns with the route (into the wing)
+    from addon.core.rotation import quaternions_to_matrices
+    view = -quaternions_to_matrices(s.rotations)[:, :, 2]
+    step = np.diff(s.locations, axis=0)
+    moving = np.linalg.norm(step, axis=1) > 1e-6
+    cos = (view[:-1][moving, :2] * step[moving, :2]).sum(1) / (
+        np.linalg.norm(view[:-1][moving, :2], axis=1) * np.linalg.norm(step[moving, :2], axis=1))
+    assert np.median(cos) > 0.8
+
+
+def test_free_space_walk_through_the_demo_without_stations():
+    """The demo theatre with its stations removed is still an interior; the walk through its
+    free space keeps clear of the seats and walls and covers a good part of the hall."""
+    from addon.core.demo import simulate_demo
+
+    scan_set = simulate_demo(n_points=60_000).scan_set
+    site = shots.site_from_scan_set(scan_set, hint=None)
+    site.stations = {}
+    assert shots.classify(site) == "interior"
+    path = shots.auto_shot(site)
+    assert path.name == "Walkthrough" and "free space" in path.description
+    report = shots.check_clearance(path, site)
+    assert report.ok, report.message()
+    s = cp.sample_path(path)
+    walked = np.linalg.norm(np.diff(s.locations, axis=0), axis=1).sum()
+    assert walked > 0.5 * float(site.size[1])                # down the length of the hall
+    assert ((s.locations >= site.lo) & (s.locations <= site.hi)).all()
+
+
+def test_free_space_needs_room_to_walk():
+    rng = np.random.default_rng(8)
+    solid = rng.uniform(0, 4, (20000, 3))                   # a block of points: no free space
+    with pytest.raises(ValueError, match="free space"):
+        shots.plan_free_path(shots.make_site(solid))
