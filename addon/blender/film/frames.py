@@ -388,6 +388,14 @@ def render_frames(scene, out_dir, frames, fmt: str = "png", progress=print,
     todo = [f for f in frames if not is_complete(frame_path(out_dir, f, fmt), digests[f])]
     todo_set = set(todo)
     report.skipped.extend(f for f in frames if f not in todo_set)
+    for f in report.skipped:
+        # A render killed between finishing a frame and dropping its claim leaves the claim's
+        # file behind. Nobody holds its lock (the kernel dropped it with the process), so
+        # taking the claim here and letting it go removes the file; a live holder keeps it.
+        lock = out_dir / f".{frame_path(out_dir, f, fmt).name}.lock"
+        if lock.exists():
+            with FrameClaim(lock, blocking=False):
+                pass
     if report.skipped:
         progress(f"{len(report.skipped)} of {len(frames)} frames already done, skipping them")
     n_todo = len(todo)
