@@ -611,6 +611,7 @@ class FreeSpace:
 
     origin : (2,) x, y of cell (0, 0)'s corner; cell : side (m)
     free : (nx, ny) bool, no scan point near eye height and a scanned floor below
+    occupied : (nx, ny) bool, scan points near eye height (walls, furniture)
     clearance : (nx, ny) float64 m, distance from each cell centre to the nearest occupied
         cell at eye height (0 where not free)
     eye : float, the walking height (z)
@@ -619,6 +620,7 @@ class FreeSpace:
     origin: np.ndarray
     cell: float
     free: np.ndarray
+    occupied: np.ndarray
     clearance: np.ndarray
     eye: float
 
@@ -627,6 +629,17 @@ class FreeSpace:
         ij = np.asarray(ij, np.float64).reshape(-1, 2)
         xy = self.origin + (ij + 0.5) * self.cell
         return np.column_stack([xy, np.full(len(xy), self.eye)])
+
+
+def _grow(mask, r: int):
+    """``mask`` (nx, ny) bool dilated (r > 0) or eroded (r < 0) by a square of |r| cells."""
+    out = mask.copy()
+    nx, ny = mask.shape
+    for _ in range(abs(r)):
+        pad = np.pad(out, 1, constant_values=r < 0)
+        stack = [pad[1 + di:1 + di + nx, 1 + dj:1 + dj + ny] for di in (-1, 0, 1) for dj in (-1, 0, 1)]
+        out = np.logical_or.reduce(stack) if r > 0 else np.logical_and.reduce(stack)
+    return out
 
 
 def free_space(site: Site, eye_height: float = EYE_HEIGHT, cells: int = FREE_CELLS) -> FreeSpace:
@@ -653,6 +666,9 @@ def free_space(site: Site, eye_height: float = EYE_HEIGHT, cells: int = FREE_CEL
     occupied[ij[near_eye, 0], ij[near_eye, 1]] = True
     floor_seen = np.zeros((nx, ny), bool)
     floor_seen[ij[below, 0], ij[below, 1]] = True
+    # a sparse scan leaves cells of its floor without a point: close those gaps (dilate, then
+    # erode, by two cells) so they do not read as openings
+    floor_seen = _grow(_grow(floor_seen, 2) | occupied, -2) | floor_seen
     free = floor_seen & ~occupied
     clearance = np.zeros((nx, ny))
     occ = np.argwhere(occupied)
@@ -662,20 +678,19 @@ def free_space(site: Site, eye_height: float = EYE_HEIGHT, cells: int = FREE_CEL
         clearance[fr[:, 0], fr[:, 1]] = d
     elif len(fr):
         clearance[fr[:, 0], fr[:, 1]] = float(max(size[0], size[1]))
-    return FreeSpace(lo[:2].copy(), cell, free, clearance, eye)
+    return FreeSpace(lo[:2].copy(), cell, free, occupied, clearance, eye)
 
 
 def is_enclosed(site: Site, space: FreeSpace | None = None, rays: int = 16) -> bool:
     """Whether the scan surrounds its free space (an interior scanned without stations): from
     the most open free cell, at least three quarters of ``rays`` horizontal rays meet an
-    occupied cell before leaving the grid, and points lie above it (a ceiling)."""
+    occupied cell at eye height before they leave the scan's box, and points lie above it (a
+    ceiling). An open scan -- a facade, a pump on a floor -- lets most rays out."""
     space = free_space(site) if space is None else space
     if not space.free.any():
         return False
     start = np.unravel_index(int(np.argmax(space.clearance)), space.free.shape)
-    occupied = ~space.free & np.ones_like(space.free)
     nx, ny = space.free.shape
-    floor_or_wall = np.zeros_like(space.free)
     hits = 0
     for a in np.linspace(0.0, 2 * math.pi, rays, endpoint=False):
         step = np.array([math.cos(a), math.sin(a)]) * 0.5
@@ -685,10 +700,9 @@ def is_enclosed(site: Site, space: FreeSpace | None = None, rays: int = 16) -> b
             i, j = int(p[0]), int(p[1])
             if not (0 <= i < nx and 0 <= j < ny):
                 break
-            if not space.free[i, j]:
-                hits += 1
+            if space.occupied[i, j]:
+                hits += 1       # a wall stops the ray (floorless gaps, a pit, are crossed)
                 break
-    del occupied, floor_or_wall
     centre = space.centres([start])[0]
     column = (np.abs(site.points[:, :2] - centre[:2]) <= max(2 * space.cell, 0.5)).all(1)
     ceiling = bool((site.points[column, 2] > space.eye + max(space.cell, 0.3)).any())

@@ -57,6 +57,9 @@ def main():
                     help="a .blend of the meshed demo: opened when it exists, else built and saved "
                          "there (loading the demo takes minutes; each benchmark run then fits 10)")
     ap.add_argument("--build-only", action="store_true", help="with --scene: build and save, no renders")
+    ap.add_argument("--costs-only", action="store_true",
+                    help="only the preset's time and each setting's cost (no reference, no flicker)")
+    ap.add_argument("--flicker-full", action="store_true", help="measure flicker at the preset's size")
     args = ap.parse_args()
 
     import bpy
@@ -84,12 +87,16 @@ def main():
     scene = bpy.context.scene
     path = cpath.read_path(args.path)
     film.build_film_scene(scene, path, film.FilmOptions(**base))
-    scene.render.threads_mode = 'FIXED'
-    scene.render.threads = args.threads
 
-    def render(name, frame=args.frame, **changes):
+    def render(name, frame=args.frame, tweak=None, **changes):
+        """Render one frame with these option changes (and ``tweak(scene)`` after the film's
+        render settings); returns (seconds of the render alone, pixels)."""
         options = film.FilmOptions(**{**base, **changes})
         film.configure_render(scene, options, path.fps)
+        scene.render.threads_mode = 'FIXED'
+        scene.render.threads = args.threads
+        if tweak is not None:
+            tweak(scene)
         if not changes.get("area_lights", True):
             for obj in bpy.data.objects:
                 if obj.get("scanreel_light") and obj.data.type == 'AREA':
@@ -101,39 +108,63 @@ def main():
         return report.seconds[frame], film.load_frame_pixels(film.frame_path(work / name, frame, "png"))
 
     t_film, px = render("preset")
+    t_film, px = render("preset_again")     # the film's steady state: BVH kept (persistent data)
     print(f"{args.quality} preset {w}x{h} {samples} spp, {bounces} bounces, denoise {denoise} "
-          f"{base['denoise_quality']}: "
-          f"{t_film:.1f} s per frame on {args.threads} thread(s) (goal <= 60 s for film)")
-    rw, rh = max(4, int(w * args.reference_scale)), max(4, int(h * args.reference_scale))
-    t_ref, ref = render("reference", resolution=(rw, rh), samples=args.reference_samples, denoise=True,
-                        denoise_quality="HIGH", max_bounces=max(bounces, 8))
-    factor = int(round(w / rw))
-    cmp = box_down(px, factor) if factor > 1 else px
-    print(f"reference {rw}x{rh} {args.reference_samples} spp, denoised HIGH, {max(bounces, 8)} bounces: "
-          f"{t_ref:.1f} s")
-    print(f"PSNR {args.quality} vs reference: {psnr(cmp[:ref.shape[0], :ref.shape[1]], ref):.2f} dB "
-          f"(goal >= 32 dB{'; film frame box-filtered by %d' % factor if factor > 1 else ''})")
+          f"{base['denoise_quality']}: {t_film:.1f} s per frame on {args.threads} thread(s)"
+          f"{' (goal <= 60 s)' if args.quality == 'film' else ''}")
+    if not args.costs_only:
+        rw, rh = max(4, int(w * args.reference_scale)), max(4, int(h * args.reference_scale))
+        t_ref, ref = render("reference", resolution=(rw, rh), samples=args.reference_samples, denoise=True,
+                            denoise_quality="HIGH", max_bounces=max(bounces, 8))
+        factor = int(round(w / rw))
+        cmp = box_down(px, factor) if factor > 1 else px
+        print(f"reference {rw}x{rh} {args.reference_samples} spp, denoised HIGH, {max(bounces, 8)} bounces: "
+              f"{t_ref:.1f} s")
+        print(f"PSNR {args.quality} vs reference: {psnr(cmp[:ref.shape[0], :ref.shape[1]], ref):.2f} dB "
+              f"(goal >= 32 dB{'; film frame box-filtered by %d' % factor if factor > 1 else ''})")
 
-    # Flicker: the same view rendered at two frames (a still camera) must give the same pixels.
-    still = cpath.CameraPath(keyframes=[cpath.Keyframe(frame=1, location=k.location, look_at=k.look_at)
-                                        for k in path.keyframes[:1]] +
-                             [cpath.Keyframe(frame=3, location=path.keyframes[0].location,
-                                             look_at=path.keyframes[0].look_at)], fps=path.fps)
-    film.apply_path(scene, scene.camera, still)
-    _, a = render("still", frame=1, resolution=(w // 4, h // 4))
-    _, b = render("still", frame=2, resolution=(w // 4, h // 4))
-    print(f"flicker (still camera, frames 1 and 2): mean |difference| {np.abs(a - b).mean():.5f}, "
-          f"max {np.abs(a - b).max():.5f} (0 = none)")
-    film.apply_path(scene, scene.camera, path)
+        # Flicker: the same view rendered at two frames (a still camera) must give the same pixels.
+        still = cpath.CameraPath(keyframes=[cpath.Keyframe(frame=1, location=k.location, look_at=k.look_at)
+                                            for k in path.keyframes[:1]] +
+                                 [cpath.Keyframe(frame=3, location=path.keyframes[0].location,
+                                                 look_at=path.keyframes[0].look_at)], fps=path.fps)
+        film.apply_path(scene, scene.camera, still)
+        fw, fh = (w, h) if args.flicker_full else (w // 4, h // 4)
+        _, a = render("still", frame=1, resolution=(fw, fh))
+        _, b = render("still", frame=2, resolution=(fw, fh))
+        print(f"flicker (still camera, frames 1 and 2, {fw}x{fh}, the preset's samples and denoiser): "
+              f"mean |difference| {np.abs(a - b).mean():.5f}, max {np.abs(a - b).max():.5f} (0 = none)")
+        film.apply_path(scene, scene.camera, path)
 
-    if args.costs:
-        for label, changes in [("no denoise", {"denoise": False}), ("half samples", {"samples": max(1, samples // 2)}),
-                               ("double samples", {"samples": samples * 2}),
-                               ("half bounces", {"max_bounces": max(0, bounces // 2)}),
-                               ("double bounces", {"max_bounces": bounces * 2}),
-                               ("no area lights", {"area_lights": False})]:
-            t, _ = render(label.replace(" ", "_"), **changes)
-            print(f"  {label:15s} {t:6.1f} s per frame ({t / t_film:.2f}x the preset)")
+    if args.costs or args.costs_only:
+        def cycles(**kw):
+            def tweak(sc):
+                for k, v in kw.items():
+                    if hasattr(sc.cycles, k):
+                        setattr(sc.cycles, k, v)
+            return tweak
+
+        variations = [
+            ("no denoise", {"denoise": False}, None),
+            ("OIDN FAST", {"denoise_quality": "FAST"}, None),
+            ("OIDN BALANCED", {"denoise_quality": "BALANCED"}, None),
+            ("prefilter NONE", {}, cycles(denoising_prefilter='NONE')),
+            ("prefilter ACCURATE", {}, cycles(denoising_prefilter='ACCURATE')),
+            ("half samples", {"samples": max(1, samples // 2)}, None),
+            ("double samples", {"samples": samples * 2}, None),
+            ("half bounces", {"max_bounces": max(0, bounces // 2)}, None),
+            ("double bounces", {"max_bounces": bounces * 2}, None),
+            ("no area lights", {"area_lights": False}, None),
+            ("no light tree", {}, cycles(use_light_tree=False)),
+            ("tile 256", {}, cycles(tile_size=256)),
+            ("adaptive sampling", {}, cycles(use_adaptive_sampling=True, adaptive_threshold=0.05)),
+        ]
+        for label, changes, tweak in variations:
+            name = label.replace(" ", "_")
+            render(name, tweak=tweak, **changes)                  # the first builds the BVH
+            t, vpx = render(name + "_again", tweak=tweak, **changes)
+            print(f"  {label:18s} {t:6.2f} s per frame ({t / t_film:.2f}x the preset); "
+                  f"PSNR vs the preset {psnr(vpx, px):.1f} dB")
 
 
 if __name__ == "__main__":
