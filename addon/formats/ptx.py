@@ -76,20 +76,20 @@ def check_finite(path, values, what="point"):
 
 
 @njit(cache=True, nogil=True)
-def _station_rows(block, row0, n_rows, n_cols, pose, n_values, positions, grid_index, intensity, colors):
+def _station_rows(block, row0, n_rows, n_cols, pose, n_values, positions, grid_index, intensity, colors,
+                  m):
     """Keep the returns of one parsed block of a station's point lines, registered.
 
     ``block`` (k, w) float64 holds lines ``row0 ..``; a line ``0 0 0 ...`` is a miss. Returns go
-    to the first rows of ``positions`` (k, 3) float64 (``pose`` (4, 4) applied),
-    ``grid_index`` (k,) int64 (``row * n_cols + column``; lines run column by column, each column
-    bottom to top), ``intensity`` (k,) float32 and ``colors`` (k, 3) uint8 (RGB truncated), the
-    last two when ``n_values`` has them. Returns the number of returns, or -1 when RGB leaves
-    0..255.
+    to the rows from ``m`` on of ``positions`` (c, 3) float64 (``pose`` (4, 4) applied),
+    ``grid_index`` (c,) int64 (``row * n_cols + column``; lines run column by column, each column
+    bottom to top), ``intensity`` (c,) float32 and ``colors`` (c, 3) uint8 (RGB truncated), the
+    last two when ``n_values`` has them. Returns the row after the last return, or -1 when RGB
+    leaves 0..255.
     """
     has_i = n_values == 4 or n_values == 7
     has_rgb = n_values == 6 or n_values == 7
     first_rgb = n_values - 3
-    m = 0
     for i in range(block.shape[0]):
         x, y, z = block[i, 0], block[i, 1], block[i, 2]
         if x == 0.0 and y == 0.0 and z == 0.0:
@@ -113,47 +113,53 @@ def _station_rows(block, row0, n_rows, n_cols, pose, n_values, positions, grid_i
 
 class _StationSink:
     """Turns parsed point blocks of one station into registered returns, block by block, so the
-    full grid (returns and misses) is never held as float64."""
+    full grid (returns and misses) is never held as float64.
+
+    The arrays are made for every cell the header names (the file size bounds that), but only
+    the rows the returns fill are ever touched, so only they take memory."""
 
     def __init__(self, path, station, n_rows, n_cols, pose):
         self.path, self.station = path, station
         self.n_rows, self.n_cols = n_rows, n_cols
         self.pose = np.ascontiguousarray(pose, dtype=np.float64)
-        self.parts = []  # (positions, grid_index, intensity or None, colors or None)
-        self.count = 0
+        self.arrays = None      # positions, grid_index, intensity, colors (capacity rows)
+        self.kept = 0           # returns so far
+        self.count = 0          # lines so far
 
     def __call__(self, block, row0, n_values):
         if n_values not in (3, 4, 6, 7):
             raise ScanFormatError(self.path, f"station {self.station}: point lines have {n_values} "
                                   f"values; expected x y z [intensity] [r g b]")
-        self.count = row0 + len(block)
         k = len(block)
-        has_intensity, has_rgb = n_values in (4, 7), n_values in (6, 7)
-        registered = np.empty((k, 3), np.float64)
-        grid_index = np.empty(k, np.int64)
-        intensity = np.empty(k if has_intensity else 0, np.float32)
-        rgb = np.empty((k if has_rgb else 0, 3), np.uint8)
+        if self.arrays is None:
+            cap = max(self.n_rows * self.n_cols, row0 + k)
+            has_intensity, has_rgb = n_values in (4, 7), n_values in (6, 7)
+            self.arrays = (np.empty((cap, 3), np.float64), np.empty(cap, np.int64),
+                           np.empty(cap if has_intensity else 0, np.float32),
+                           np.empty((cap if has_rgb else 0, 3), np.uint8))
+        if self.kept + k > len(self.arrays[1]):            # more lines than the header said
+            grow = max(self.kept + k, 2 * len(self.arrays[1]))
+            self.arrays = tuple(np.resize(a, (grow,) + a.shape[1:]) if len(a) else a for a in self.arrays)
         m = _station_rows(block, row0, max(self.n_rows, 1), self.n_cols, self.pose, n_values,
-                          registered, grid_index, intensity, rgb)
+                          *self.arrays, self.kept)
         if m < 0:
             raise ScanFormatError(self.path, f"station {self.station}: RGB values must lie in 0..255")
-
-        def keep(a):
-            # A block of mostly misses would pin its full size until the station is joined.
-            return a[:m] if m >= 0.9 * k else a[:m].copy()
-
-        self.parts.append((keep(registered), keep(grid_index),
-                           keep(intensity) if has_intensity else None, keep(rgb) if has_rgb else None))
+        self.kept = m
+        self.count = row0 + k
 
     def joined(self, n_values):
         """(positions (k, 3), grid_index (k,), intensity (k,) or None, colors (k, 3) or None)."""
-        def join(k, empty):
-            return np.concatenate([part[k] for part in self.parts]) if self.parts else empty
-
         has_intensity, has_rgb = n_values in (4, 7), n_values in (6, 7)
-        return (join(0, np.empty((0, 3))), join(1, np.empty(0, np.int64)),
-                join(2, np.empty(0, np.float32)) if has_intensity else None,
-                join(3, np.empty((0, 3), np.uint8)) if has_rgb else None)
+        if self.arrays is None:
+            return (np.empty((0, 3)), np.empty(0, np.int64),
+                    np.empty(0, np.float32) if has_intensity else None,
+                    np.empty((0, 3), np.uint8) if has_rgb else None)
+        n = self.kept
+        # A station of mostly misses gives its capacity back (the rest never took memory).
+        trim = (lambda a: a[:n]) if n >= len(self.arrays[1]) // 2 else (lambda a: a[:n].copy())
+        positions, grid_index, intensity, colors = self.arrays
+        return (trim(positions), trim(grid_index), trim(intensity) if has_intensity else None,
+                trim(colors) if has_rgb else None)
 
 
 def _read_header(text: NumericText, station: int):
@@ -244,15 +250,17 @@ def read_ptx(path, *, progress=None) -> ScanSet:
             station += 1
     if not scans:
         raise ScanFormatError(path, "empty file: no PTX station found")
-    all_positions = np.concatenate(positions) if positions else np.empty((0, 3))
+    # One station (the usual PTX) is taken as it is, without a copy.
+    join = lambda parts: parts[0] if len(parts) == 1 else np.concatenate(parts)  # noqa: E731
+    all_positions = join(positions)
     metadata = {"format": "PTX", "scanner_axes": axes}
     intensity = None
     if all(i is not None for i in intensities):
-        intensity, metadata["intensity_encoding"] = _intensity_to_unit(np.concatenate(intensities),
+        intensity, metadata["intensity_encoding"] = _intensity_to_unit(join(intensities),
                                                                        inplace=True)
     color = None
     if all(c is not None for c in colors):
-        color = np.concatenate(colors).astype(np.uint8)
+        color = join(colors).astype(np.uint8, copy=False)
     scan_set = ScanSet(all_positions, color, intensity, None, scans, path, metadata)
     scan_set.validate()
     return scan_set
