@@ -148,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     # For cluster tasks and farm managers: the film options as a JSON file (written by the
     # cluster client; they replace the option arguments), and a JSON report of what was rendered.
     p.add_argument("--options-file", type=Path, help=argparse.SUPPRESS)
+    # A cluster worker's render server: tasks as JSON lines on stdin (addon.blender.film.cluster.serve).
+    p.add_argument("--serve", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--report", type=Path, metavar="JSON",
                    help="write the frames rendered and skipped per shot to this JSON file")
     p.add_argument("--register", choices=("markers", "icp", "both"),
@@ -199,6 +201,9 @@ def main(argv=None) -> int:
         return 3
     from addon.blender import film
 
+    if args.serve:
+        from addon.blender.film import cluster
+        return cluster.serve()
     try:
         options = options_from_args(args)
         paths = args.path or (["auto"] if args.input else [])

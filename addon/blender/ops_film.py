@@ -92,6 +92,10 @@ class FilmSettings(bpy.types.PropertyGroup):
     point_radius: FloatProperty(name="Point Radius", description="Point radius; 0 measures it from "
                                 "the point spacing", default=0.0, min=0.0, max=10.0, soft_max=0.1,
                                 subtype='DISTANCE', unit='LENGTH')
+    scheduler: StringProperty(name="Scheduler", description="Dask scheduler that renders the frames "
+                              "(tcp://HOST:8786, or local:N for N processes on this machine); empty "
+                              "renders here. Needs Dask in Blender's Python and an output folder the "
+                              "workers share", default="")
 
 
 def options_from_settings(settings, scene):
@@ -348,13 +352,29 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
         film.configure_render(scene, options, path.fps)
         return path, options, Path(options.output), film.shot_frames(path, options)
 
+    def _cluster_job(self, context, path, options, out_dir, frames):
+        from .film.cluster import ClusterFilmJob
+
+        return ClusterFilmJob(context.scene, path, options, out_dir, frames,
+                              context.scene.scanreel.film.scheduler, progress=print)
+
     def execute(self, context):
         """Synchronous: scripts and background mode (where modal operators never run)."""
         from . import film
 
         saved = film.save_render_settings(context.scene)
         try:
-            path, options, out_dir, _ = self._plan(context)
+            path, options, out_dir, frames = self._plan(context)
+            if context.scene.scanreel.film.scheduler.strip():
+                job = self._cluster_job(context, path, options, out_dir, frames)
+                try:
+                    job.start()
+                    job.wait()
+                finally:
+                    job.stop()
+                report = job.finish()
+                return finished(self, rpt_("{:d} frames rendered on the cluster, {:d} skipped into {:s}")
+                                .format(len(report.rendered), len(report.skipped), str(options.output)))
             wm = context.window_manager
             wm.progress_begin(*path.frame_range)
             try:
@@ -384,7 +404,43 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
         self._todo = list(frames)
         self._n_frames = len(frames)
         self._rendered = []
+        self._job = None
+        if context.scene.scanreel.film.scheduler.strip():
+            # On a cluster: a client subprocess renders, this session only watches the frames.
+            try:
+                self._job = self._cluster_job(context, self._path, self._options, self._out_dir, frames)
+                self._job.start()
+            except ValueError as exc:
+                film.restore_render_settings(context.scene, self._saved)
+                return cancelled(self, exc)
+            return begin_modal(self, context, 0.5, max(1, self._job.n_todo))
         return begin_modal(self, context, 0.05, max(1, self._n_frames))
+
+    def _modal_cluster(self, context, event):
+        job = self._job
+        if event.type == 'ESC':
+            job.stop()
+            self._end(context)
+            self.report({'WARNING'}, rpt_("Film stopped: {:d} frames rendered on the cluster, {:d} left "
+                                          "(Render Film again resumes)").format(job.n_done,
+                                                                               job.n_todo - job.n_done))
+            return {'CANCELLED'}
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        running = job.poll()
+        context.window_manager.progress_update(job.n_done)
+        set_status(context, f"ScanReel film on {job.scheduler}: {job.n_done}/{job.n_todo} frames, "
+                            f"Esc to stop")
+        if running:
+            return {'RUNNING_MODAL'}
+        try:
+            report = job.finish()
+        except ValueError as exc:
+            self._end(context)
+            return cancelled(self, exc)
+        self._end(context)
+        return finished(self, rpt_("{:d} frames rendered on the cluster, {:d} skipped into {:s}").format(
+            len(report.rendered), len(report.skipped), str(self._out_dir)))
 
     def _end(self, context):
         from . import film
@@ -395,6 +451,8 @@ class RENDER_OT_scanreel_film_render(bpy.types.Operator):
     def modal(self, context, event):
         from . import film
 
+        if getattr(self, "_job", None) is not None:
+            return self._modal_cluster(context, event)
         if event.type == 'ESC':
             self._end(context)
             self.report({'WARNING'}, rpt_("Film stopped: {:d} frames rendered, {:d} left (Render Film "
@@ -461,6 +519,7 @@ class VIEW3D_PT_scanreel_film(ScanReelSubPanelMixin, bpy.types.Panel):
         sub.active = settings.use_frame_range
         sub.prop(settings, "frame_start")
         sub.prop(settings, "frame_end", text="End")
+        layout.prop(settings, "scheduler")
         layout.operator("render.scanreel_film_setup", icon='SCENE')
         layout.operator("render.scanreel_film_render", icon='RENDER_ANIMATION')
 

@@ -10,6 +10,15 @@ Run as a plain script (not collected by pytest; needs dask and distributed)::
 
     .venv/bin/python tests/bench/bench_cluster.py [--frames 24] [--resolution 320x180]
                                                   [--samples 16] [--input scan-or-mesh]
+                                                  [--baseline-root OTHER_CHECKOUT]
+
+``--baseline-root`` adds a 1-worker cluster run of another checkout's ``render/movie.py`` (an
+older commit, e.g. ``git archive COMMIT | tar -x -C /tmp/base``) to the same run, right after
+the one-process run, for a before/after on one machine state.
+
+Before the long-lived worker Blenders (one fresh Blender and scene load per task), 12 frames
+320x180 16 spp on the 2-core machine at load about 1: one process 59.8 s, 1 worker 89.4 s
+(+49.5 %), 2 workers 94.6 s.
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ def main():
     ap.add_argument("--samples", type=int, default=16)
     ap.add_argument("--input", type=Path, help="a scan or mesh (default: a generated 6 x 4 x 3 m room)")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--baseline-root", type=Path, help="another checkout whose cluster path is timed too")
     args = ap.parse_args()
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -51,13 +61,19 @@ def main():
             scan = tmp / "room.ply"
             write_ply(scan, *room_geometry(n=60))
         path = write_path(tmp / "shot.json", n_frames=args.frames)
-        common = [sys.executable, str(ROOT / "render" / "movie.py"), "--input", str(scan), "--path",
-                  str(path), "--resolution", args.resolution, "--samples", str(args.samples),
-                  "--no-denoise", "--no-contact-sheet"]
+        def movie(root):
+            return [sys.executable, str(root / "render" / "movie.py"), "--input", str(scan), "--path",
+                    str(path), "--resolution", args.resolution, "--samples", str(args.samples),
+                    "--no-denoise", "--no-contact-sheet"]
+
+        runs = [("one movie.py process", movie(ROOT), []),
+                ("cluster, 1 local worker", movie(ROOT), ["--scheduler", "local:1"]),
+                ("cluster, 2 local workers", movie(ROOT), ["--scheduler", "local:2"])]
+        if args.baseline_root:
+            runs.insert(1, ("baseline: 1 local worker", movie(args.baseline_root.resolve()),
+                            ["--scheduler", "local:1"]))
         rows = []
-        for label, extra in (("one movie.py process", []),
-                             ("cluster, 1 local worker", ["--scheduler", "local:1"]),
-                             ("cluster, 2 local workers", ["--scheduler", "local:2"])):
+        for label, common, extra in runs:
             best = min(timed(common + ["--output", str(tmp / f"out-{len(rows)}-{i}")] + extra)
                        for i in range(args.repeat))
             rows.append((label, best))
@@ -66,7 +82,11 @@ def main():
         print(f"{'run':28s} {'seconds':>8s} {'frames/min':>11s} {'time / one process':>19s}")
         for label, seconds in rows:
             print(f"{label:28s} {seconds:8.1f} {args.frames / seconds * 60:11.1f} {seconds / base:19.3f}")
-        print(f"cluster overhead on 1 worker: {(rows[1][1] / base - 1) * 100:+.1f} % (goal: at most +10 %)")
+        one = dict(rows)["cluster, 1 local worker"]
+        print(f"cluster overhead on 1 worker: {(one / base - 1) * 100:+.1f} % (goal: at most +10 %)")
+        if args.baseline_root:
+            print(f"baseline ({args.baseline_root}) overhead on 1 worker: "
+                  f"{(dict(rows)['baseline: 1 local worker'] / base - 1) * 100:+.1f} %")
 
 
 if __name__ == "__main__":

@@ -169,3 +169,44 @@ def test_unreachable_scheduler_is_one_clear_line(tmp_path, room_ply):
     assert r.returncode == 1
     assert "cannot reach the Dask scheduler" in r.stderr
     assert not list((tmp_path / "o" / "shot").glob("frame_*"))
+
+
+def test_film_panel_scheduler_renders_on_a_local_cluster(tmp_path, room_ply, blender):
+    """Render Film with the Film panel's Scheduler set: the scene as it is, on ``local:1``
+    through the client subprocess; the same pixels as rendering here; a rerun renders only a
+    missing frame."""
+    bpy = blender
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.ply_import(filepath=str(room_ply))
+    settings = bpy.context.scene.scanreel.film
+    settings.camera_path = str(write_path(tmp_path / "shot.json", n_frames=3))
+    settings.engine, settings.samples, settings.denoise = 'CYCLES', 4, False
+    settings.resolution_x, settings.resolution_y, settings.sun_strength = 48, 27, 0.0
+    settings.mode = 'MESH'
+    assert bpy.ops.render.scanreel_film_setup() == {'FINISHED'}
+
+    settings.output = str(tmp_path / "here")
+    assert bpy.ops.render.scanreel_film_render() == {'FINISHED'}
+    settings.output = str(tmp_path / "cluster")
+    settings.scheduler = "local:1"
+    try:
+        assert bpy.ops.render.scanreel_film_render() == {'FINISHED'}
+        out = tmp_path / "cluster"
+        assert [p.name for p in _frames(out)] == [f"frame_{f:04d}.png" for f in (1, 2, 3)]
+        assert (out / "contact_sheet.png").is_file()
+        log = json.loads((out / ".cluster" / "tasks.json").read_text())["tasks"]
+        assert sorted(f for task in log for f in task["rendered"]) == [1, 2, 3]
+        assert all(task["pid"] != os.getpid() for task in log)        # rendered by the worker
+        for a, b in zip(_pixels(_frames(out)), _pixels(_frames(tmp_path / "here"))):
+            assert np.array_equal(a, b)
+
+        (out / "frame_0002.png").unlink()
+        assert bpy.ops.render.scanreel_film_render() == {'FINISHED'}
+        log = json.loads((out / ".cluster" / "tasks.json").read_text())["tasks"]
+        assert [f for task in log for f in task["rendered"]] == [2]
+
+        settings.scheduler = "local:0"
+        with pytest.raises(RuntimeError, match="local:N with N >= 1"):
+            bpy.ops.render.scanreel_film_render()
+    finally:
+        settings.scheduler = ""

@@ -3,13 +3,15 @@ fresh Blender process on a worker, written atomically into the shared output fol
 
 The client (``render/movie.py --scheduler ...``) loads the inputs once, exactly as a
 single-machine film does (:func:`.run.load_film`), and saves that scene as
-``<output>/.cluster/scene.blend`` with every resolved camera path beside it. Each task then runs
-``render/movie.py --input scene.blend --path <shot>.json --frames A-B`` in a process of its own
-(``render_chunk`` in :mod:`.farm_task`): the film scene is dressed there from the saved scene in seconds, and
-the frames are written and claimed by :mod:`.frames` as for any other process, so a task that
-is lost with its worker leaves no partial frame and its retry on another worker renders only
-what is still missing. When every frame exists the client makes each shot's contact sheet and
-movie, and the whole film, once.
+``<output>/.cluster/scene.blend`` with every resolved camera path beside it. Each task is a run
+of frames of one shot (``render_task`` in :mod:`.farm_task`), rendered by a Blender process the
+worker keeps between tasks (``render/movie.py --serve``, :func:`serve`): it loads the saved
+scene on its first task and dresses it for each shot as a single run does, so a task costs its
+frames, not a Blender start and a scene load. The workers start those Blenders while the client
+is still loading the film. The frames are written and claimed by :mod:`.frames` as for any
+other process, so a task that is lost with its worker leaves no partial frame and its retry on
+another worker renders only what is still missing. When every frame exists the client makes
+each shot's contact sheet and movie, and the whole film, once.
 
 Dask (``dask``, ``distributed``) is optional: only this module imports it, inside the run.
 ``scheduler`` is a Dask address (``tcp://host:8786``) or ``local:N`` for a local cluster of N
@@ -25,6 +27,7 @@ import dataclasses
 import json
 import math
 import os
+import select
 import shlex
 import sys
 import time
@@ -33,11 +36,12 @@ from pathlib import Path
 import bpy
 
 from ...formats.atomic import write_text
+from ...core.camera_path import read_path
 from ...formats.camera_path_file import write_path
-from .frames import FilmReport, frame_digest, frame_path, is_complete, scene_signature
+from .frames import FilmReport, frame_digest, frame_path, is_complete, render_frames, scene_signature
 from .options import REPO_ROOT, FilmError, FilmOptions
 from .run import (FilmResult, _encode_whole_film, dress_shot, film_metadata, finish_shot, frame_settings,
-                  load_film, shot_frames)
+                  load_film, prepare_paths, shot_frames)
 from .outputs import write_json
 
 MOVIE_SCRIPT = REPO_ROOT / "render" / "movie.py"
@@ -111,8 +115,9 @@ def plan_tasks(shots, n_workers: int, frames_per_task: int | None = None):
     [(shot name, first, last, [frames])], each a run of consecutive frames of one shot (on the
     shot's frame grid). Frames already finished with these settings are left out, so a stopped
     film resumes with only what is missing. Without ``frames_per_task``, each worker gets about
-    three tasks per shot: enough to balance and to retry little, few enough that starting
-    Blender costs little.
+    three tasks per shot: enough to balance and to retry little. A worker's Blender starts and
+    loads the scene once (:func:`serve`), so every task after its first costs only the dressing
+    of its shot.
     """
     tasks = []
     for name, report in shots:
@@ -128,24 +133,12 @@ def plan_tasks(shots, n_workers: int, frames_per_task: int | None = None):
 
 def _connect(scheduler: str):
     try:
-        from distributed import Client, LocalCluster
+        return farm_task().connect(scheduler)
     except ImportError:
         raise FilmError("--scheduler needs Dask: pip install dask distributed "
                         "(or `make cluster-deps`)") from None
-    if scheduler.startswith("local:"):
-        try:
-            n = int(scheduler.split(":", 1)[1])
-        except ValueError:
-            n = 0
-        if n < 1:
-            raise FilmError(f"scheduler {scheduler!r}: expected local:N with N >= 1 workers")
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, host="127.0.0.1")
-        return Client(cluster), cluster
-    try:
-        return Client(scheduler, timeout="20s"), None
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise FilmError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    except farm_task().SchedulerError as exc:
+        raise FilmError(str(exc)) from None
 
 
 def run_film_on_cluster(inputs, path_files, options: FilmOptions, scheduler: str, progress=print,
@@ -160,18 +153,69 @@ def run_film_on_cluster(inputs, path_files, options: FilmOptions, scheduler: str
     """
     t_all = time.perf_counter()
     options.validate()
-    client, cluster = _connect(scheduler)          # fail fast, before the inputs are loaded
+    prefix = worker_prefix(worker_command)
+    started = {}
+    if scheduler.startswith("local:"):
+        _local_workers(scheduler)                  # a malformed local:N fails before any work
+        # The local cluster starts, and its workers start their Blenders, while the inputs load.
+        from concurrent.futures import ThreadPoolExecutor
+        pool = ThreadPoolExecutor(1, thread_name_prefix="scanreel-cluster-start")
+        pending = pool.submit(_start, scheduler, prefix)
+        pool.shutdown(wait=False)
+    else:
+        pending = None
+        started["client"] = _start(scheduler, prefix)   # fail fast, before the inputs are loaded
+
+    def get_client():
+        if "client" not in started:
+            started["client"] = pending.result()
+        return started["client"][0]
+
     try:
-        return _run(client, scheduler, t_all, inputs, path_files, options, progress, demo_points,
-                    target_ratio, worker_command, frames_per_task, task_timeout)
+        return _run(get_client, scheduler, t_all, inputs, path_files, options, progress, demo_points,
+                    target_ratio, prefix, frames_per_task, task_timeout)
     finally:
+        if "client" not in started and pending is not None:
+            try:
+                started["client"] = pending.result()
+            except Exception:                      # noqa: BLE001 - the run's own error wins
+                pass
+        if "client" in started:
+            client, cluster = started["client"]
+            if cluster is None:
+                try:                               # a shared cluster: free the workers' Blenders
+                    client.run(farm_task().stop_servers)
+                except Exception:                  # noqa: BLE001 - best effort while closing
+                    pass
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _local_workers(scheduler: str) -> int:
+    """N of ``local:N``; raises :class:`FilmError` unless N >= 1."""
+    text = scheduler.split(":", 1)[1]
+    if not text.isdigit() or int(text) < 1:
+        raise FilmError(f"scheduler {scheduler!r}: expected local:N with N >= 1 workers")
+    return int(text)
+
+
+def _start(scheduler: str, prefix) -> tuple:
+    """Connect, send the task module, and have every worker start its render server now."""
+    client, cluster = _connect(scheduler)
+    try:
+        _upload_task(client)
+        client.run(farm_task().warm, prefix, wait=False)
+    except BaseException:
         client.close()
         if cluster is not None:
             cluster.close()
+        raise
+    return client, cluster
 
 
-def _run(client, scheduler, t_all, inputs, path_files, options, progress, demo_points, target_ratio,
-         worker_command, frames_per_task, task_timeout) -> FilmResult:
+def _run(get_client, scheduler, t_all, inputs, path_files, options, progress, demo_points, target_ratio,
+         prefix, frames_per_task, task_timeout) -> FilmResult:
     scene, paths, load_seconds = load_film(inputs, path_files, options, progress, demo_points, target_ratio)
     output = Path(options.output).resolve()
     job = output / JOB_FOLDER
@@ -203,21 +247,20 @@ def _run(client, scheduler, t_all, inputs, path_files, options, progress, demo_p
                                      for f in range(first, last + 1, options.frame_step)})
         shots.append((pf.stem, path, report, shot_file))
 
-    _upload_task(client)
-    render_chunk = farm_task().render_chunk
+    client = get_client()
+    render_task = farm_task().render_task
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
     tasks = plan_tasks([(n, r) for n, _, r, _ in shots], n_workers, frames_per_task)
     files = {n: f for n, _, _, f in shots}
-    prefix = worker_prefix(worker_command)
     n_frames = sum(len(t[3]) for t in tasks)
     progress(f"cluster {scheduler}: {n_workers} worker(s), {n_frames} frame(s) to render in "
              f"{len(tasks)} task(s)" + ("" if n_frames else ", nothing missing"))
     futures = {}
     for name, first, last, frames in tasks:
-        command = prefix + ["--input", str(blend), "--path", str(files[name]), "--frames",
-                            f"{first}-{last}", "--options-file", str(job / "options.json")]
+        task = {"input": str(blend), "path": str(files[name]), "frames": [first, last],
+                "options_file": str(job / "options.json")}
         key = f"scanreel-frames-{name}-{first}-{last}-{os.getpid()}-{time.time_ns()}"
-        futures[client.submit(render_chunk, command, task_timeout, key=key, pure=False,
+        futures[client.submit(render_task, prefix, task, task_timeout, key=key, pure=False,
                               retries=TASK_RETRIES)] = (name, frames)
     results, task_log = _watch(futures, shots, options, progress)
 
@@ -245,15 +288,87 @@ def _run(client, scheduler, t_all, inputs, path_files, options, progress, demo_p
     return FilmResult(reports, 0.0, load_seconds, total)
 
 
+# --------------------------------------------------------------------------- the worker's side
+
+def serve(stdin=None, stdout=None, idle_seconds: float | None = None) -> int:
+    """``render/movie.py --serve``: render the tasks a worker sends, one JSON line each.
+
+    A task is ``{"input": scene.blend, "path": shot.json, "frames": [first, last],
+    "options_file": options.json}`` (as :func:`run_film_on_cluster` writes them). The saved
+    scene is loaded on the first task and again only when the file or the options change; each
+    task dresses it for its shot (:func:`.run.dress_shot`, as a single run does for its shots)
+    and renders the frames still missing (:func:`.frames.render_frames`). After each task one
+    line ``SCANREEL-TASK-DONE {"rendered": [...], "skipped": [...]}`` goes to stdout; a task that
+    fails writes ``SCANREEL-TASK-FAILED <message>`` and ends the server (exit 1), so a retry
+    starts from a fresh one. Returns 0 at end of input or after ``idle_seconds`` without a task.
+    """
+    fm = farm_task()
+    stdin = stdin or sys.stdin
+    stdout = stdout or sys.stdout
+    idle_seconds = fm.IDLE_SECONDS if idle_seconds is None else idle_seconds
+    state = {}
+    print(fm.READY, file=stdout, flush=True)
+    while True:
+        if stdin is sys.stdin and not select.select([stdin], [], [], idle_seconds)[0]:
+            return 0
+        line = stdin.readline()
+        if not line:
+            return 0
+        if not line.strip():
+            continue
+        try:
+            done = _serve_task(json.loads(line), state)
+        except Exception as exc:                   # noqa: BLE001 - reported to the worker, then exit
+            print("\n" + fm.FAILED + " ".join(f"{type(exc).__name__}: {exc}".split())[:1500],
+                  file=stdout, flush=True)
+            return 1
+        print("\n" + fm.DONE + json.dumps(done), file=stdout, flush=True)
+
+
+def _serve_task(task: dict, state: dict) -> dict:
+    progress = lambda s: print(s, flush=True)      # noqa: E731
+    blend = Path(task["input"])
+    options_text = Path(task["options_file"]).read_text(encoding="utf-8")
+    stat = blend.stat()
+    key = (str(blend), stat.st_mtime_ns, stat.st_size, options_text, bool(task.get("dress", True)))
+    if not task.get("dress", True):
+        # A scene saved by the Film panel, dressed and configured already: rendered as it is.
+        if state.get("key") != key:
+            state.clear()
+            bpy.ops.wm.open_mainfile(filepath=str(blend))
+            state.update(key=key, options=options_from_json(json.loads(options_text)))
+        options = state["options"]
+        out_dir = Path(task["out_dir"])
+        out_dir.mkdir(parents=True, exist_ok=True)
+        report = render_frames(bpy.context.scene, out_dir, [int(f) for f in task["frame_list"]],
+                               options.format, progress, settings=frame_settings(options))
+        return {"rendered": report.rendered, "skipped": report.skipped}
+    path_file = Path(task["path"])
+    st = path_file.stat()
+    path_key = (str(path_file), st.st_mtime_ns, st.st_size)
+    if state.get("key") != key:
+        options = options_from_json(json.loads(options_text))
+        state.clear()
+        scene, paths, _ = load_film([blend], [path_file], options, progress)
+        state.update(key=key, scene=scene, options=options, film_scene=None, paths={path_key: paths[0][1]})
+    scene = state["scene"]
+    if path_key not in state["paths"]:
+        # Resolved once per shot: the clearance check samples the whole scan.
+        resolved = prepare_paths(scene, [(path_file, read_path(path_file))], state["options"], progress)
+        state["paths"][path_key] = resolved[0][1]
+    path = state["paths"][path_key]
+    options = dataclasses.replace(state["options"], frames=tuple(int(f) for f in task["frames"]))
+    state["film_scene"] = dress_shot(scene, state["film_scene"], path, options, progress)
+    out_dir = Path(options.output) / path_file.stem
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress,
+                           settings=frame_settings(options))
+    return {"rendered": report.rendered, "skipped": report.skipped}
+
+
 def _upload_task(client) -> None:
     """Send farm_task.py to every worker as the module ``scanreel_farm_task``."""
-    import shutil
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        copy = Path(tmp) / f"{FARM_TASK_MODULE}.py"
-        shutil.copyfile(FARM_TASK_FILE, copy)
-        client.upload_file(str(copy))
+    farm_task().upload(client)
 
 
 def _watch(futures: dict, shots, options: FilmOptions, progress) -> list:
@@ -307,3 +422,159 @@ def _watch(futures: dict, shots, options: FilmOptions, progress) -> list:
         poll()
     poll()
     return [(sorted(rendered[n]), sorted(skipped[n])) for n, _, _, _ in shots], task_log
+
+
+# --------------------------------------------------------------------------- from the Film panel
+
+class ClusterFilmJob:
+    """Render Film with a scheduler: the current scene, as it is, on a Dask cluster.
+
+    Blender's session stays free: :meth:`start` saves a copy of the scene (already dressed and
+    configured for the film) as ``<out_dir>/.cluster/scene.blend``, plans the missing frames
+    into tasks and starts ``farm_task.py PLAN.json`` (:func:`.farm_task.run_plan`) as a
+    subprocess of this Python, which needs Dask but not bpy. :meth:`poll` reads its lines and
+    counts the finished frames on disk (for a progress bar); :meth:`finish` checks that every
+    frame exists and makes the contact sheet and movie here; :meth:`stop` ends the client (the
+    frames rendered so far stay, and Render Film again renders only what is missing).
+    """
+
+    def __init__(self, scene, path, options: FilmOptions, out_dir: Path, frames, scheduler: str,
+                 frames_per_task: int | None = None, progress=print):
+        self.scene, self.path, self.options = scene, path, options
+        self.out_dir, self.frames = Path(out_dir), list(frames)
+        self.scheduler = scheduler.strip()
+        self.frames_per_task = frames_per_task
+        self.progress = progress
+        self.proc = None
+        self.error = None
+        self.task_log = []
+        self.tail = []
+        self._waiting = []
+
+    def start(self) -> int:
+        """Save the scene, write the plan, start the client. Returns the frames to render.
+        Raises :class:`FilmError` (no Dask, a malformed address)."""
+        import importlib.util
+        import queue
+        import subprocess
+        import threading
+
+        if not self.scheduler:
+            raise FilmError("no scheduler address given")
+        if importlib.util.find_spec("distributed") is None:
+            raise FilmError("a cluster film needs Dask in Blender's Python: pip install dask distributed")
+        n_workers = 0
+        if self.scheduler.startswith("local:"):
+            n_workers = _local_workers(self.scheduler)
+        elif "://" not in self.scheduler and ":" not in self.scheduler:
+            raise FilmError(f"scheduler {self.scheduler!r}: expected tcp://HOST:PORT or local:N")
+        job = self.out_dir / JOB_FOLDER
+        job.mkdir(parents=True, exist_ok=True)
+        blend = job / "scene.blend"
+        tmp_blend = job / f".scene.part-{os.getpid()}.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp_blend), copy=True, compress=False)
+        os.replace(tmp_blend, blend)
+        options = self.options
+        signature = scene_signature(self.scene, frame_settings(options))
+        first, last = self.path.frame_range
+        self.report = FilmReport(out_dir=self.out_dir, frames=self.frames, fmt=options.format,
+                                 signature=signature,
+                                 digests={f: frame_digest(self.scene, f, signature)
+                                          for f in range(first, last + 1, options.frame_step)})
+        worker_options = dataclasses.replace(options, output=self.out_dir, contact_sheet=False, frames=None)
+        options_file = job / "options.json"
+        write_text(options_file, json.dumps(options_to_json(worker_options), indent=1))
+        # Without a worker count (a remote scheduler), plan for a small studio's four machines.
+        tasks = plan_tasks([("film", self.report)], n_workers or 4, self.frames_per_task)
+        stamp = f"{os.getpid()}-{time.time_ns()}"
+        plan = {"scheduler": self.scheduler, "prefix": worker_prefix(), "retries": TASK_RETRIES,
+                "timeout": None,
+                "tasks": [{"key": f"scanreel-frames-{a}-{b}-{stamp}",
+                           "task": {"input": str(blend), "options_file": str(options_file),
+                                    "frames": [a, b], "frame_list": chunk, "out_dir": str(self.out_dir),
+                                    "dress": False}}
+                          for _, a, b, chunk in tasks]}
+        plan_file = job / "plan.json"
+        write_text(plan_file, json.dumps(plan, indent=1))
+        self._waiting = [f for _, _, _, chunk in tasks for f in chunk]
+        self.n_todo = len(self._waiting)
+        if not tasks:
+            return 0
+        self._lines = queue.Queue()
+        self.proc = subprocess.Popen([sys.executable, str(FARM_TASK_FILE), str(plan_file)], cwd=str(job),
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
+
+        def pump(stream, lines):
+            for line in stream:
+                lines.put(line.rstrip("\n"))
+
+        threading.Thread(target=pump, args=(self.proc.stdout, self._lines), daemon=True).start()
+        self.progress(f"cluster {self.scheduler}: {self.n_todo} frame(s) in {len(tasks)} task(s)")
+        return self.n_todo
+
+    @property
+    def n_done(self) -> int:
+        return self.n_todo - len(self._waiting)
+
+    def poll(self) -> bool:
+        """Read the client's output and look for finished frames; False once the client ended."""
+        import queue
+
+        fm = farm_task()
+        while True:
+            try:
+                line = self._lines.get_nowait()
+            except (queue.Empty, AttributeError):
+                break
+            kind, text = fm.marker(line)
+            if kind == fm.DONE:
+                self.task_log.append(json.loads(text))
+            elif kind == fm.FAILED:
+                self.error = text
+            else:
+                self.tail = (self.tail + [line])[-20:]
+        for f in list(self._waiting):
+            if is_complete(frame_path(self.out_dir, f, self.options.format), self.report.digests.get(f)):
+                self._waiting.remove(f)
+                self.progress(f"frame {f} done ({self.n_done}/{self.n_todo}) on the cluster")
+        return self.proc is not None and (self.proc.poll() is None or not self._lines.empty())
+
+    def wait(self, interval: float = 0.5) -> None:
+        """Block until the client ends (background mode, scripts)."""
+        while self.poll():
+            time.sleep(interval)
+        self.poll()
+
+    def stop(self) -> None:
+        """End the client and its cluster (a local one stops with it)."""
+        import signal
+        import subprocess
+
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGTERM)
+                self.proc.wait(20)
+            except (ProcessLookupError, subprocess.TimeoutExpired):
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+
+    def finish(self) -> FilmReport:
+        """After the client ended: the shot's report, its contact sheet and movie made here.
+        Raises :class:`FilmError` when the client failed or frames are missing."""
+        if self.proc is not None:
+            self.wait(0.1)
+            if self.proc.returncode != 0:
+                reason = self.error or " ".join(" | ".join(self.tail[-5:]).split())[:600]
+                raise FilmError(f"the cluster film failed (client exit {self.proc.returncode}): {reason}")
+        report = self.report
+        report.rendered = sorted(f for task in self.task_log for f in task.get("rendered", []))
+        report.skipped = [f for f in report.frames if f not in set(report.rendered)]
+        missing = report.missing
+        if missing:
+            raise FilmError(f"frames {missing[:10]} missing after the cluster run")
+        report.contact_sheet, report.movie = finish_shot(self.path, self.options, self.out_dir,
+                                                         bool(report.rendered), self.progress, report)
+        write_json(self.out_dir / JOB_FOLDER / "tasks.json", {"scheduler": self.scheduler,
+                                                              "tasks": self.task_log})
+        return report

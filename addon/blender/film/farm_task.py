@@ -1,18 +1,59 @@
-"""The task a Dask worker runs for a cluster film: one chunk of frames in a fresh process.
+"""The task a Dask worker runs for a cluster film: one chunk of frames, rendered by a Blender
+process that the worker keeps between tasks.
 
 Standard library only, and importable on its own: :mod:`.cluster` sends this file to every
 worker (``Client.upload_file``) as the module ``scanreel_farm_task``, so workers need Dask and
 a way to start Blender, not ScanReel or bpy on their Python path.
+
+A worker starts ``render/movie.py --serve`` once (:class:`RenderServer`) and hands it each task
+as one JSON line on its stdin; the server loads the film's saved scene on its first task and
+keeps it, so a task costs its frames, not a Blender start and a scene load. The server dies
+with its worker (``PR_SET_PDEATHSIG``); frames are written and claimed by the server exactly as
+by a one-shot ``movie.py`` (a frame is renamed into place whole, or not at all), so a worker
+lost mid-frame leaves no partial frame, and Dask's retry elsewhere renders what is missing.
+A task that fails or times out ends its server (the retry starts from a fresh one); a server
+left idle exits by itself after :data:`IDLE_SECONDS`.
+
+Run as a script, this file is also a cluster client that needs Dask but not bpy: ``python
+farm_task.py PLAN.json`` submits the tasks of a plan that Blender's Film panel wrote
+(:func:`run_plan`), so the Blender session that asked for the film never blocks on the cluster.
 """
 
+import collections
 import json
 import os
+import queue
 import signal
 import socket
 import subprocess
 import sys
-import tempfile
+import threading
 import time
+
+#: Lines the server writes on its stdout (see ``cluster.serve``).
+READY = "SCANREEL-SERVE-READY"
+DONE = "SCANREEL-TASK-DONE "
+FAILED = "SCANREEL-TASK-FAILED "
+
+#: A server without a task for this long exits (its worker's next task starts another).
+IDLE_SECONDS = 900
+
+#: The module name the workers import this file under (``Client.upload_file``).
+MODULE_NAME = "scanreel_farm_task"
+
+_idle = []                  # servers waiting for a task, newest last
+_idle_lock = threading.Lock()
+_spawn_requests = queue.Queue()
+_spawner = None
+
+
+def marker(line):
+    """``(DONE or FAILED or None, the text after it)`` for one line of a server's output."""
+    for kind in (DONE, FAILED):
+        at = line.find(kind)
+        if at >= 0:
+            return kind, line[at + len(kind):]
+    return None, line
 
 
 def _tie_to_parent():
@@ -25,30 +66,249 @@ def _tie_to_parent():
         pass
 
 
-def render_chunk(command, timeout=None):
-    """Run one task's render command and return what it did.
-
-    ``command``: the ``render/movie.py`` command line (a list of str) without ``--report``.
-    Returns ``{"host", "pid", "seconds", "rendered": [frames], "skipped": [frames]}`` from the
-    child's ``--report`` file. Raises ``RuntimeError`` with the end of the child's output when it
-    fails, so Dask retries the task (on another worker when this one is gone).
-    """
-    fd, report_file = tempfile.mkstemp(prefix="scanreel-task-", suffix=".json")
-    os.close(fd)
-    t0 = time.perf_counter()
-    try:
-        proc = subprocess.run(list(command) + ["--report", report_file], capture_output=True,
-                              text=True, timeout=timeout,
-                              preexec_fn=_tie_to_parent if sys.platform.startswith("linux") else None)
-        if proc.returncode != 0:
-            tail = (proc.stderr.strip() or proc.stdout.strip())[-1500:]
-            raise RuntimeError(f"render task exited {proc.returncode} on {socket.gethostname()}: {tail}")
-        with open(report_file, encoding="utf-8") as f:
-            done = json.load(f)
-    finally:
+def _spawn_loop():
+    while True:
+        command, reply = _spawn_requests.get()
         try:
-            os.unlink(report_file)
+            reply.put(subprocess.Popen(
+                command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                text=True, bufsize=1,
+                preexec_fn=_tie_to_parent if sys.platform.startswith("linux") else None))
+        except Exception as exc:             # noqa: BLE001 - handed to the caller
+            reply.put(exc)
+
+
+def _popen(command):
+    """Start ``command`` from one long-lived thread: PR_SET_PDEATHSIG fires when the *thread*
+    that started a child ends, and the thread a task runs in may be retired before the worker."""
+    global _spawner
+    with _idle_lock:
+        if _spawner is None or not _spawner.is_alive():
+            _spawner = threading.Thread(target=_spawn_loop, name="scanreel-spawner", daemon=True)
+            _spawner.start()
+    reply = queue.Queue()
+    _spawn_requests.put((list(command), reply))
+    result = reply.get()
+    if isinstance(result, Exception):
+        raise result
+    return result
+
+
+class RenderServer:
+    """One ``movie.py --serve`` process, its output read line by line on a thread of its own."""
+
+    def __init__(self, prefix):
+        self.prefix = tuple(prefix)
+        self.proc = _popen(list(prefix) + ["--serve"])
+        self.lines = queue.Queue()
+        self.tail = collections.deque(maxlen=30)
+        threading.Thread(target=self._pump, name="scanreel-server-output", daemon=True).start()
+
+    def _pump(self):
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+        self.lines.put(None)
+
+    def alive(self):
+        return self.proc.poll() is None
+
+    def _failure(self, what):
+        tail = "\n".join(self.tail)[-1500:]
+        return RuntimeError(f"render server {what} on {socket.gethostname()}: {tail}")
+
+    def run(self, task, timeout=None):
+        """Send one task, wait for its result ``{"rendered": [...], "skipped": [...]}``."""
+        try:
+            self.proc.stdin.write(json.dumps(task) + "\n")
+            self.proc.stdin.flush()
         except OSError:
-            pass
+            self.stop()
+            raise self._failure("could not take the task (it has exited)") from None
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            try:
+                wait = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+                line = self.lines.get(timeout=wait)
+            except queue.Empty:
+                self.stop()
+                raise self._failure(f"timed out after {timeout:g} s") from None
+            if line is None:
+                code = self.proc.wait()
+                raise self._failure(f"exited {code}")
+            # Blender's own (C) output shares the pipe and may end in a half line: the markers
+            # are looked for anywhere in a line, and the server starts them on a fresh one.
+            kind, text = marker(line)
+            if kind == DONE:
+                return json.loads(text)
+            if kind == FAILED:
+                self.stop()
+                raise RuntimeError(f"render task failed on {socket.gethostname()}: {text}")
+            self.tail.append(line)
+
+    def stop(self):
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()
+                self.proc.wait(10)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+
+
+def _take(prefix):
+    """An idle live server for ``prefix``, or a new one."""
+    prefix = tuple(prefix)
+    with _idle_lock:
+        for server in reversed(_idle):
+            if server.prefix == prefix:
+                _idle.remove(server)
+                if server.alive():
+                    return server
+        _idle[:] = [s for s in _idle if s.alive()]
+    return RenderServer(prefix)
+
+
+def _give_back(server):
+    if server.alive():
+        with _idle_lock:
+            _idle.append(server)
+
+
+async def warm(prefix):
+    """Start a server for ``prefix`` on this worker unless one is idle (the client calls this
+    while it loads the film, so Blender starts meanwhile). A coroutine, so that ``Client.run``
+    can start it without waiting; starting the process takes milliseconds."""
+    prefix = tuple(prefix)
+    with _idle_lock:
+        if any(s.prefix == prefix and s.alive() for s in _idle):
+            return False
+    _give_back(RenderServer(prefix))
+    return True
+
+
+def stop_servers():
+    """End this worker's idle servers (the client calls this when the film is rendered)."""
+    with _idle_lock:
+        servers, _idle[:] = list(_idle), []
+    for server in servers:
+        server.stop()
+    return len(servers)
+
+
+def render_task(prefix, task, timeout=None):
+    """Render one task on this worker's server and return what it did.
+
+    ``prefix``: the command that starts ``render/movie.py`` up to its own arguments; ``task``:
+    ``{"input": scene.blend, "path": shot.json, "frames": [first, last], "options_file": ...}``.
+    Returns ``{"host", "pid", "seconds", "rendered": [frames], "skipped": [frames]}``. Raises
+    ``RuntimeError`` with the end of the server's output when the task fails, so Dask retries it
+    (on another worker when this one is gone).
+    """
+    t0 = time.perf_counter()
+    server = _take(prefix)
+    done = server.run(task, timeout)
+    _give_back(server)
     return {"host": socket.gethostname(), "pid": os.getpid(), "seconds": time.perf_counter() - t0,
             "rendered": done.get("rendered", []), "skipped": done.get("skipped", [])}
+
+
+# --------------------------------------------------------------------------- the client's side
+
+class SchedulerError(RuntimeError):
+    """The scheduler cannot be reached, or ``local:N`` is malformed."""
+
+
+def connect(scheduler):
+    """``(Client, LocalCluster or None)`` for a Dask address or ``local:N``.
+
+    Raises ``ImportError`` without Dask and :class:`SchedulerError` for an unreachable scheduler.
+    """
+    from distributed import Client, LocalCluster
+
+    if scheduler.startswith("local:"):
+        try:
+            n = int(scheduler.split(":", 1)[1])
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise SchedulerError(f"scheduler {scheduler!r}: expected local:N with N >= 1 workers")
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, host="127.0.0.1")
+        return Client(cluster), cluster
+    try:
+        return Client(scheduler, timeout="20s"), None
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+
+
+def upload(client):
+    """Send this file to every worker as :data:`MODULE_NAME`; returns that module here."""
+    import importlib.util
+    import shutil
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = os.path.join(tmp, MODULE_NAME + ".py")
+        shutil.copyfile(__file__, copy)
+        client.upload_file(copy)
+    module = sys.modules.get(MODULE_NAME)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(MODULE_NAME, __file__)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        sys.modules[MODULE_NAME] = module
+    return module
+
+
+def run_plan(plan, out=None):
+    """Render a plan's tasks on its cluster, one stdout line per finished task.
+
+    ``plan``: ``{"scheduler", "prefix": [...], "tasks": [{"key", "task"}], "retries",
+    "timeout"}`` (written by ``cluster.ClusterFilmJob``). Prints ``SCANREEL-TASK-DONE {result}``
+    per task (:func:`render_task`'s dict with its ``key``), or one ``SCANREEL-TASK-FAILED
+    <message>`` and returns 1 when the cluster cannot be reached or a task fails after its
+    retries. Returns 0 when every task is done.
+    """
+    out = out or sys.stdout
+    say = lambda text: print(text, file=out, flush=True)      # noqa: E731
+    try:
+        client, cluster = connect(plan["scheduler"])
+    except ImportError:
+        say(FAILED + "a cluster film needs Dask in this Python: pip install dask distributed")
+        return 1
+    except SchedulerError as exc:
+        say(FAILED + str(exc))
+        return 1
+    prefix = list(plan["prefix"])
+    try:
+        module = upload(client)
+        client.run(module.warm, prefix, wait=False)
+        say(f"cluster {plan['scheduler']}: {len(client.scheduler_info().get('workers', {}))} worker(s), "
+            f"{len(plan['tasks'])} task(s)")
+        futures = {client.submit(module.render_task, prefix, t["task"], plan.get("timeout"),
+                                 key=t["key"], pure=False, retries=int(plan.get("retries", 3))): t["key"]
+                   for t in plan["tasks"]}
+        from distributed import as_completed
+        for fut in as_completed(list(futures)):
+            if fut.status == "error":
+                for other in futures:
+                    other.cancel()
+                say(FAILED + " ".join(f"task {futures[fut]} failed after its retries: "
+                                      f"{fut.exception()}".split())[:1500])
+                return 1
+            say(DONE + json.dumps(dict(fut.result(), key=futures[fut])))
+        return 0
+    finally:
+        if cluster is None:
+            try:
+                client.run(stop_servers)
+            except Exception:                  # noqa: BLE001 - best effort while closing
+                pass
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+if __name__ == "__main__":
+    with open(sys.argv[1], encoding="utf-8") as f:
+        sys.exit(run_plan(json.load(f)))

@@ -156,7 +156,7 @@ def _digest(value) -> str:
 def scene_signature(scene, extra: dict | None = None) -> str:
     """Digest of what decides a frame's pixels apart from the camera's animation: render
     settings, colour management, output format, lights, world, the visible objects (vertex
-    counts, transforms, materials, modifiers) and ``extra`` (the film's options)."""
+    counts, own transforms and parents, materials, modifiers) and ``extra`` (the film's options)."""
     r = scene.render
     engine = r.engine
     samples = None
@@ -171,7 +171,11 @@ def scene_signature(scene, extra: dict | None = None) -> str:
         if obj.hide_render or obj.type == "CAMERA":
             continue
         data = obj.data
-        item = [obj.name, obj.type, [round(v, 9) for row in obj.matrix_world for v in row],
+        # matrix_basis and the parent, not matrix_world (the depsgraph's last evaluation: see
+        # _camera_state); the parents are in this list with their own.
+        item = [obj.name, obj.type, [round(v, 9) for row in obj.matrix_basis for v in row],
+                obj.parent.name if obj.parent else None,
+                [round(v, 9) for row in obj.matrix_parent_inverse for v in row] if obj.parent else None,
                 [m.name for m in obj.modifiers], [s.material.name if s.material else "" for s in
                                                   obj.material_slots]]
         if obj.type == "MESH":
@@ -194,17 +198,47 @@ def scene_signature(scene, extra: dict | None = None) -> str:
         "objects": objects, "extra": extra or {}})
 
 
+#: The camera's own transform properties that enter a frame's digest where they are not animated.
+_CAMERA_PROPS = ("location", "rotation_mode", "rotation_quaternion", "rotation_euler",
+                 "rotation_axis_angle", "scale")
+
+
+def _static_values(owner, names, animated) -> list:
+    """``[name, values...]`` per property, ``None`` for each channel an F-curve drives (its
+    value is only the last evaluated frame's)."""
+    out = []
+    for name in names:
+        value = getattr(owner, name)
+        if isinstance(value, str):
+            out.append([name, value])
+            continue
+        values = list(value) if hasattr(value, "__len__") else [value]
+        out.append([name] + [None if (name, i) in animated else round(float(v), 9)
+                             for i, v in enumerate(values)])
+    return out
+
+
 def _camera_state(scene, frame: int):
-    """The camera's animated values at ``frame`` (F-curves evaluated, no scene update)."""
+    """The camera's animated values at ``frame`` (F-curves evaluated, no scene update).
+
+    The rest is the camera's own un-animated properties and its parent, not ``matrix_world``
+    (the depsgraph's last evaluation) nor an animated property's value (the last frame set):
+    both depend on which frame the process rendered last, so a cluster worker that keeps its
+    scene between tasks, or a UI session, would disagree with a fresh process on every digest.
+    """
     from ..camera_bridge import iter_fcurves
 
     cam_obj = scene.camera
     if cam_obj is None:
         return None
-    state = [[round(v, 9) for row in cam_obj.matrix_world for v in row], round(cam_obj.data.lens, 9)]
-    for owner in (cam_obj, cam_obj.data):
-        for fc in sorted(iter_fcurves(owner), key=lambda c: (c.data_path, c.array_index)):
+    state = []
+    for owner, names in ((cam_obj, _CAMERA_PROPS), (cam_obj.data, ("lens",))):
+        curves = sorted(iter_fcurves(owner), key=lambda c: (c.data_path, c.array_index))
+        animated = {(fc.data_path, fc.array_index) for fc in curves}
+        state.append(_static_values(owner, names, animated))
+        for fc in curves:
             state.append([fc.data_path, fc.array_index, round(float(fc.evaluate(frame)), 7)])
+    state.append(cam_obj.parent.name if cam_obj.parent else None)
     return state
 
 
