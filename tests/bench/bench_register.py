@@ -13,9 +13,23 @@ Goals, each printed with PASS/FAIL:
    targets, as Open3D has none) and from our target-only start, same distance and iterations.
 2. **bunny**: the ten Stanford bunny range scans with their ``bun.conf`` poses perturbed by up
    to 5 mm and 3 degrees: after ``register_stations(method="icp")`` the median nearest-neighbour
-   distance between overlapping scans is no worse than with the published poses. Peer: Open3D's
-   multiway registration (pairwise point-to-plane ICP + ``global_optimization``, the Open3D
-   tutorial's recipe) on the same perturbed scans.
+   distance between overlapping scans is no worse than with the published poses, in every
+   trial, with at least as many overlapping pairs. Peer: Open3D's multiway registration
+   (pairwise point-to-plane ICP + ``global_optimization``, the Open3D tutorial's recipe) on the
+   same perturbed scans.
+
+   The measure (:func:`tests.registration.overlap_nn`): for each ordered pair of scans (a, b),
+   the points of a whose nearest point of b lies within 1 mm and whose normals (oriented
+   towards each scan's sensor, along its local +z) agree within 45 degrees; the pair overlaps
+   when at least 10 % of a's points qualify, and its value is their median distance. The goal
+   compares the median over the overlapping pairs. A wider reach (the first version used 2 mm
+   and no normals: 0.405 mm for the published poses, pairs 0.31-0.79 mm) counts the rim of each
+   overlap and the far side of thin parts, which measure where scans end, not how well they
+   agree. With 1 mm and oriented normals the published poses give 0.362 mm (pairs
+   0.307-0.489 mm). The issue's 0.23-0.34 mm is not reproducible as a median of point
+   distances: two independent samplings of one surface on the scans' 0.56 x 0.82 mm grid are
+   about 0.27-0.3 mm apart however well they are aligned (even a 0.5 mm reach gives pair
+   medians of 0.29-0.35 mm); the figure most likely came from another statistic.
 3. **icp**: point-to-plane ICP on 1 M + 1 M points (the theatre's two stations, the second
    moved by a few centimetres and half a degree): ``icp_point_to_plane`` against Open3D's
    ``registration_icp`` with the same correspondence distance and iteration count. Goal: our time
@@ -38,7 +52,9 @@ ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
 from addon.core import demo, register, rotation, spatial_grid  # noqa: E402
-from addon.core.scanset import Scan, ScanSet, transform_points  # noqa: E402
+from addon.core.scanset import transform_points  # noqa: E402
+from tests.registration import (moved_station, overlap_nn, perturb_stations, perturbation,  # noqa: E402
+                                range_scan_view_axes)
 
 SHARED_DATA = Path(os.environ.get("SCANREEL_SHARED_DATA", ROOT.parent / "shared" / "data"))
 BUNNY = SHARED_DATA / "stanford-bunny-range" / "bun.conf"
@@ -59,30 +75,6 @@ def o3d_icp(source, target, init, max_distance, iterations):
     reg = o3d.pipelines.registration
     return reg.registration_icp(source, target, max_distance, init, reg.TransformationEstimationPointToPlane(),
                                 reg.ICPConvergenceCriteria(max_iteration=iterations))
-
-
-def perturbation(rng, shift, yaw_deg, tilt_deg, centre):
-    """Turn by yaw about z and tilt about a random horizontal axis, about ``centre``; then shift."""
-    yaw = rotation.rotation_vector_to_matrix([0.0, 0.0, math.radians(yaw_deg)])
-    a = rng.uniform(0, 2 * math.pi)
-    tilt = rotation.rotation_vector_to_matrix(np.array([math.cos(a), math.sin(a), 0.0]) * math.radians(tilt_deg))
-    turn = tilt @ yaw
-    direction = rng.normal(size=3)
-    direction /= np.linalg.norm(direction)
-    c = np.asarray(centre, np.float64)
-    return register.make_pose(turn, c + shift * direction - turn @ c)
-
-
-def moved_station(scan_set, k, delta):
-    """Copy of scan_set with station k shown at ``delta`` applied to where it really is."""
-    positions = scan_set.positions.copy()
-    scans = list(scan_set.scans)
-    sc = scans[k]
-    positions[sc.slice] = transform_points(delta, positions[sc.slice])
-    scans[k] = Scan(sc.name, delta @ sc.pose, transform_points(delta, sc.origin[None])[0], sc.start, sc.stop,
-                    sc.grid_shape, sc.grid_index)
-    normals = None
-    return ScanSet(positions, scan_set.colors, scan_set.intensity, normals, scans, scan_set.source)
 
 
 def verdict(ok: bool) -> str:
@@ -137,19 +129,6 @@ def bench_theatre(args, sim):
     return ok
 
 
-def median_nn(scan_set, reach=0.002, min_share=0.1):
-    """Median nearest-neighbour distance of every ordered pair of scans that overlap (metres)."""
-    index = [spatial_grid.build_point_index(scan_set.positions[s.slice], reach) for s in scan_set.scans]
-    medians = []
-    for i, a in enumerate(scan_set.scans):
-        for j in range(len(scan_set.scans)):
-            if i != j:
-                _, d = spatial_grid.nearest_points(index[j], scan_set.positions[a.slice], reach)
-                if np.isfinite(d).mean() >= min_share:
-                    medians.append(np.median(d[np.isfinite(d)]))
-    return np.array(medians)
-
-
 def o3d_multiway(scan_set, max_distance, iterations):
     """Open3D's multiway registration recipe; returns the per-scan correction poses."""
     import open3d as o3d
@@ -186,55 +165,59 @@ def o3d_multiway(scan_set, max_distance, iterations):
     return [np.asarray(node.pose) for node in graph.nodes]
 
 
+def bunny_measure(scan_set):
+    """:func:`tests.registration.overlap_nn` with each range scan's normals facing its sensor."""
+    return overlap_nn(scan_set, view_axes=range_scan_view_axes(scan_set))
+
+
 def bench_bunny(args):
     from addon.formats.ply import read_conf
 
     published = read_conf(BUNNY)
     print(f"\n== 2. bunny: {len(published.scans)} range scans, {published.n_points} points, poses perturbed "
           f"by up to 5 mm and 3 deg")
-    theirs = median_nn(published)
+    theirs = bunny_measure(published)
+    print(f"  measure: per ordered pair of scans, median distance to the other scan's nearest point over the "
+          f"points with one within 1 mm whose oriented normals agree within 45 deg; pairs with >= 10 % such "
+          f"points overlap; the goal compares the median over pairs")
     print(f"  published bun.conf: {len(theirs)} overlapping ordered pairs, median NN {np.median(theirs) * 1000:.3f} mm "
           f"(pairs {theirs.min() * 1000:.3f}-{theirs.max() * 1000:.3f})")
     rng = np.random.default_rng(args.seed)
     ok = True
     for trial in range(args.trials):
-        perturbed = published
-        for k in range(1, len(published.scans)):
-            sc = perturbed.scans[k]
-            axis = rng.normal(size=3)
-            axis /= np.linalg.norm(axis)
-            turn = rotation.rotation_vector_to_matrix(axis * math.radians(rng.uniform(1.5, 3.0)))
-            c = published.positions[sc.slice].mean(0)
-            shift = rng.normal(size=3)
-            shift *= rng.uniform(2.5, 5.0) / 1000 / np.linalg.norm(shift)
-            perturbed = moved_station(perturbed, k, register.make_pose(turn, c + shift - turn @ c))
-        before = median_nn(perturbed)
+        perturbed = perturb_stations(published, rng, 0.005, 3.0)
+        before = bunny_measure(perturbed)
         t = time.perf_counter()
         registered, report = register.register_stations(perturbed, "icp", initial_error=0.02)
         t_ours = time.perf_counter() - t
-        ours = median_nn(registered)
+        ours = bunny_measure(registered)
         errors = [register.pose_difference(a.pose, b.pose) for a, b in zip(published.scans, registered.scans)]
-        line = (f"  trial {trial}: perturbed median NN {np.median(before) * 1000:.3f} mm ({len(before)} pairs); "
+        before_text = (f"{np.median(before) * 1000:.3f} mm ({len(before)} pairs)" if len(before)
+                       else "no pair overlaps")
+        line = (f"  trial {trial}: perturbed median NN {before_text}; "
                 f"ours {t_ours:.1f} s -> {np.median(ours) * 1000:.3f} mm ({len(ours)} pairs, "
                 f"{ours.min() * 1000:.3f}-{ours.max() * 1000:.3f}); "
                 f"{sum(p.kind == 'icp' for p in report.pairs)} ICP pairs; "
                 f"pose vs bun.conf up to {max(e[0] for e in errors) * 1000:.2f} mm {max(e[1] for e in errors):.3f} deg")
         good = np.median(ours) <= np.median(theirs) and len(ours) >= len(theirs)
+        line += f"  {verdict(good)}"
         ok &= bool(good)
         if args.peer:
             d = [p.max_distance for p in report.pairs if p.kind == "icp"][0]
             t = time.perf_counter()
             corrections = o3d_multiway(perturbed, 4 * d, args.iterations)
             t_peer = time.perf_counter() - t
-            positions = perturbed.positions.copy()
-            for sc, pose in zip(perturbed.scans, corrections):
-                positions[sc.slice] = transform_points(pose, positions[sc.slice])
-            peer = median_nn(ScanSet(positions, None, None, None, perturbed.scans, "o3d"))
+            peer_set = perturbed
+            for k, pose in enumerate(corrections):
+                peer_set = moved_station(peer_set, k, pose)
+            peer = bunny_measure(peer_set)
             line += (f"\n      Open3D multiway (ICP within {4 * d * 1000:.1f} mm): {t_peer:.1f} s -> "
-                     f"{np.median(peer) * 1000:.3f} mm ({len(peer)} pairs); time ratio ours/Open3D "
-                     f"{t_ours / t_peer:.2f}")
+                     f"{np.median(peer) * 1000:.3f} mm ({len(peer)} pairs"
+                     + (f", {peer.min() * 1000:.3f}-{peer.max() * 1000:.3f}" if len(peer) else "")
+                     + f"); time ratio ours/Open3D {t_ours / t_peer:.2f}")
         print(line, flush=True)
-    print(f"  goal: median NN no worse than published ({np.median(theirs) * 1000:.3f} mm)  {verdict(ok)}")
+    print(f"  goal: median NN no worse than published ({np.median(theirs) * 1000:.3f} mm) and as many overlapping "
+          f"pairs, every trial  {verdict(ok)}")
     return ok
 
 

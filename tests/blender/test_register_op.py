@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from tests.core.test_register import MARKERS, ORIGINS, RADIUS, random_pose, scan_set_of, station
+from tests.registration import MARKERS, ORIGINS, RADIUS, random_pose, scan_set_of, station
 
 
 def two_stations(seed=21, markers=MARKERS):

@@ -11,81 +11,10 @@ import numpy as np
 import pytest
 
 from addon.core import demo, register, rotation, spatial_grid
-from addon.core.scanset import Scan, ScanSet, transform_points
-
-RADIUS = 0.1
-
-
-def random_pose(rng, max_shift, max_degrees, centre=(0.0, 0.0, 0.0)):
-    """A rigid motion turning by up to ``max_degrees`` about ``centre`` and shifting by up to ``max_shift``."""
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    turn = rotation.rotation_vector_to_matrix(axis * math.radians(rng.uniform(0.5, 1.0) * max_degrees))
-    shift = rng.normal(size=3)
-    shift *= rng.uniform(0.5, 1.0) * max_shift / np.linalg.norm(shift)
-    c = np.asarray(centre, np.float64)
-    return register.make_pose(turn, c + shift - turn @ c)
-
-
-def room_points(rng, n):
-    """(n, 3) points on a 10 x 8 x 4 m room with a pillar and a step (enough shape for ICP)."""
-    faces = [  # (origin, u, v) rectangles
-        ((0, 0, 0), (10, 0, 0), (0, 8, 0)), ((0, 0, 4), (10, 0, 0), (0, 8, 0)),
-        ((0, 0, 0), (10, 0, 0), (0, 0, 4)), ((0, 8, 0), (10, 0, 0), (0, 0, 4)),
-        ((0, 0, 0), (0, 8, 0), (0, 0, 4)), ((10, 0, 0), (0, 8, 0), (0, 0, 4)),
-        ((6, 3, 0), (0.6, 0, 0), (0, 0, 4)), ((6, 3, 0), (0, 0.6, 0), (0, 0, 4)),
-        ((1, 5, 0.5), (2, 0, 0), (0, 2, 0)), ((1, 5, 0), (2, 0, 0), (0, 0, 0.5)),
-    ]
-    area = np.array([np.linalg.norm(np.cross(u, v)) for _, u, v in faces])
-    pick = rng.choice(len(faces), n, p=area / area.sum())
-    o, u, v = (np.array([f[k] for f in faces], np.float64)[pick] for k in range(3))
-    a, b = rng.random((2, n, 1))
-    return o + a * u + b * v
-
-
-def sphere_cap(rng, centre, radius, viewpoint, n):
-    """(n, 3) points on the half of a sphere that faces ``viewpoint``."""
-    d = rng.normal(size=(n, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    towards = viewpoint - centre
-    d[d @ towards < 0] *= -1
-    return centre + radius * d
-
-
-MARKERS = np.array([[1.0, 0.2, 1.0], [9.0, 0.3, 2.5], [9.8, 6.0, 1.5], [0.3, 7.0, 3.0],
-                    [5.0, 7.8, 0.8], [3.0, 0.2, 3.2]]) + [[0, RADIUS, 0], [0, RADIUS, 0], [-RADIUS, 0, 0],
-                                                          [RADIUS, 0, 0], [0, -RADIUS, 0], [0, RADIUS, 0]]
-
-
-def station(rng, origin, file_error, markers=MARKERS, n_room=30_000, noise=0.0005, extra=None):
-    """One station's points (common frame, noise-free truth), intensity and its file pose error."""
-    parts = [room_points(rng, n_room)]
-    bright = [np.zeros(n_room)]
-    for c in markers:
-        parts.append(sphere_cap(rng, c, RADIUS, origin, 300))
-        bright.append(np.ones(300))
-    if extra is not None:
-        parts.append(extra)
-        bright.append(np.ones(len(extra)))
-    points = np.concatenate(parts)
-    points += rng.normal(scale=noise, size=points.shape)
-    intensity = np.where(np.concatenate(bright) > 0, 0.95, 0.3) + rng.normal(scale=0.01, size=len(points))
-    return points, intensity.astype(np.float32), file_error
-
-
-def scan_set_of(stations, origins):
-    """A ScanSet whose station k is shown at file_error_k (a wrong pose) applied to the truth."""
-    positions, intensity, scans, cursor = [], [], [], 0
-    for k, ((points, bright, error), origin) in enumerate(zip(stations, origins)):
-        positions.append(transform_points(error, points))
-        intensity.append(bright)
-        scans.append(Scan(f"s{k}", error.copy(), transform_points(error, np.asarray(origin, float)[None])[0],
-                          cursor, cursor + len(points)))
-        cursor += len(points)
-    return ScanSet(np.concatenate(positions), None, np.concatenate(intensity), None, scans, "synthetic")
-
-
-ORIGINS = [np.array([3.0, 3.0, 1.5]), np.array([7.5, 5.0, 1.6]), np.array([4.0, 6.0, 1.4])]
+from addon.core.scanset import ScanSet, transform_points
+from tests.registration import (MARKERS, ORIGINS, RADIUS, moved_station, overlap_nn, perturb_stations,
+                                random_pose, range_scan_view_axes, room_points, scan_set_of, sphere_cap,
+                                station)
 
 
 @pytest.fixture(scope="module")
@@ -324,29 +253,11 @@ def test_theatre_station_perturbed_by_metres_is_recovered(theatre):
     s = theatre.scan_set
     delta = register.make_pose(rotation.rotation_vector_to_matrix([math.radians(2.0), 0, 0])
                                @ rotation.rotation_vector_to_matrix([0, 0, math.radians(10.0)]), [1.2, -1.5, 0.3])
-    positions = s.positions.copy()
-    sc = s.scans[1]
-    positions[sc.slice] = transform_points(delta, positions[sc.slice])
-    scans = [s.scans[0], Scan(sc.name, delta @ sc.pose, transform_points(delta, sc.origin[None])[0],
-                              sc.start, sc.stop, sc.grid_shape, sc.grid_index)]
-    moved = ScanSet(positions, s.colors, s.intensity, None, scans, "theatre")
+    moved = moved_station(s, 1, delta)
     registered, report = register.register_stations(moved, "markers+icp")
-    dt, dr = register.pose_difference(sc.pose, registered.scans[1].pose)
+    dt, dr = register.pose_difference(s.scans[1].pose, registered.scans[1].pose)
     assert report.stations[0].n_markers == report.stations[1].n_markers == 6
     assert dt < 0.005 and dr < 0.02, (dt, dr)
-
-
-def median_nn_distances(scan_set, reach=0.002, min_share=0.1):
-    """Median nearest-neighbour distance of every ordered pair of overlapping scans (metres)."""
-    index = [spatial_grid.build_point_index(scan_set.positions[s.slice], reach) for s in scan_set.scans]
-    medians = []
-    for i, a in enumerate(scan_set.scans):
-        for j in range(len(scan_set.scans)):
-            if i != j:
-                _, d = spatial_grid.nearest_points(index[j], scan_set.positions[a.slice], reach)
-                if np.isfinite(d).mean() >= min_share:
-                    medians.append(np.median(d[np.isfinite(d)]))
-    return np.array(medians)
 
 
 def test_bunny_range_scans_perturbed_are_registered_as_well_as_published(shared_data):
@@ -361,18 +272,12 @@ def test_bunny_range_scans_perturbed_are_registered_as_well_as_published(shared_
         keep[sc.slice] = sc.name in names
     published = everything.subset(keep)
     published.scans = [s for s in published.scans if s.n_points]
-    rng = np.random.default_rng(11)
-    positions = published.positions.copy()
-    scans = [published.scans[0]]
-    for sc in published.scans[1:]:
-        delta = random_pose(rng, 0.005, 3.0, positions[sc.slice].mean(0))
-        positions[sc.slice] = transform_points(delta, positions[sc.slice])
-        scans.append(Scan(sc.name, delta @ sc.pose, transform_points(delta, sc.origin[None])[0], sc.start, sc.stop))
-    perturbed = ScanSet(positions, None, None, None, scans, "bunny perturbed")
+    perturbed = perturb_stations(published, np.random.default_rng(11), 0.005, 3.0)
     registered, report = register.register_stations(perturbed, "icp", initial_error=0.01, max_icp_points=15_000)
-    ours = median_nn_distances(registered)
-    theirs = median_nn_distances(published)
-    assert np.median(median_nn_distances(perturbed)) > 1.5 * np.median(theirs)     # the perturbation shows
+    axes = range_scan_view_axes(published)        # the measure's normals face each scan's sensor
+    ours = overlap_nn(registered, view_axes=range_scan_view_axes(registered))
+    theirs = overlap_nn(published, view_axes=axes)
+    assert np.median(overlap_nn(perturbed, reach=0.002)) > 1.5 * np.median(theirs)  # the perturbation shows
     assert np.median(ours) <= np.median(theirs) * 1.02
     assert len(ours) >= len(theirs)
     assert sum(p.kind == "icp" for p in report.pairs) >= 4                      # a loop, not a chain
