@@ -20,6 +20,7 @@ Ericson, *Real-Time Collision Detection* 2005, ch. 7 (uniform grids).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -289,18 +290,31 @@ def nearest_points(index: PointIndex, queries, max_distance: float):
     distance : (q,) float64
         Distance to it (``inf`` where ``nearest`` is -1).
     """
+    slot, d2 = nearest_slots(index, queries, max_distance)
+    found = slot >= 0
+    nearest = np.full(len(slot), -1, np.int64)
+    nearest[found] = index.grid.cell_items[slot[found]]
+    distance = np.full(len(slot), np.inf)
+    distance[found] = np.sqrt(d2[found])
+    return nearest, distance
+
+
+def nearest_slots(index: PointIndex, queries, max_distance: float):
+    """:func:`nearest_points` in the index's own order, for loops that query it many times.
+
+    Returns
+    -------
+    slot : (q,) int64
+        Row of ``index.sorted_points`` nearest to each query, or -1 when none is within reach.
+    d2 : (q,) float64
+        Squared distance to it (``inf`` where ``slot`` is -1).
+    """
     queries = np.ascontiguousarray(queries, dtype=np.float64).reshape(-1, 3)
     grid = index.grid
     reach = max(1, int(np.ceil(max_distance / grid.cell)))
-    slot, d2 = _nearest_kernel(index.sorted_points, grid.cell_start, np.asarray(grid.lo, np.float64),
-                               float(grid.cell), np.asarray(grid.dims, np.int64), queries,
-                               float(max_distance) ** 2, reach)
-    found = slot >= 0
-    nearest = np.full(len(queries), -1, np.int64)
-    nearest[found] = grid.cell_items[slot[found]]
-    distance = np.full(len(queries), np.inf)
-    distance[found] = np.sqrt(d2[found])
-    return nearest, distance
+    return _nearest_kernel(index.sorted_points, grid.cell_start, np.asarray(grid.lo, np.float64),
+                           float(grid.cell), np.asarray(grid.dims, np.int64), queries,
+                           float(max_distance) ** 2, reach)
 
 
 def estimate_normals(index: PointIndex, k: int = 16, radius: float | None = None, viewpoints=None,
@@ -331,17 +345,28 @@ def estimate_normals(index: PointIndex, k: int = 16, radius: float | None = None
     if k < 3:
         raise ValueError(f"normal estimation needs k >= 3 neighbours, got {k}")
     radius = float(grid.cell) if radius is None else float(radius)
+    points, order = index.sorted_points, grid.cell_items
+    # The kernel opens rings of cells nearest first and stops once k neighbours are certain, so
+    # it wants cells of a few times k points. An index built for a wide radius on a dense scan
+    # holds hundreds in the cells where most points are (its mean per point, sum c^2 / n, is
+    # what a search pays); such a grid is rebuilt finer, as far as the cell cap allows.
+    counts = np.diff(grid.cell_start).astype(np.float64)
+    crowd = float(counts @ counts) / max(len(points), 1)
+    if crowd > 8.0 * k:
+        fine = build_point_index(points, grid.cell * max(math.sqrt(2.0 * k / crowd), 0.125))
+        if fine.grid.cell < 0.75 * grid.cell:
+            points, order, grid = fine.sorted_points, order[fine.grid.cell_items], fine.grid
     reach = max(1, int(np.ceil(radius / grid.cell)))
     normals_sorted, curvature_sorted = _normals_kernel(
-        index.sorted_points, grid.cell_start, np.asarray(grid.lo, np.float64), float(grid.cell),
+        points, grid.cell_start, np.asarray(grid.lo, np.float64), float(grid.cell),
         np.asarray(grid.dims, np.int64), int(k), radius * radius, reach)
     normals = np.empty_like(normals_sorted)
     curvature = np.empty_like(curvature_sorted)
-    normals[grid.cell_items] = normals_sorted
-    curvature[grid.cell_items] = curvature_sorted
+    normals[order] = normals_sorted
+    curvature[order] = curvature_sorted
     if viewpoints is not None and point_view is not None:
         points = np.empty_like(index.sorted_points)
-        points[grid.cell_items] = index.sorted_points
+        points[index.grid.cell_items] = index.sorted_points
         towards = np.asarray(viewpoints, np.float64)[np.asarray(point_view)] - points
         flip = np.einsum("ij,ij->i", normals, towards) < 0
         normals[flip] *= -1.0
@@ -458,7 +483,13 @@ def _smallest_eigenvector(a00, a01, a02, a11, a12, a22):
 
 @njit(cache=True, parallel=True)
 def _normals_kernel(points, cell_start, lo, cell, dims, k, max_d2, reach):
-    """PCA normal and surface variation of each sorted point from its k nearest within reach."""
+    """PCA normal and surface variation of each sorted point from its k nearest within reach.
+
+    The cells are searched in growing rings (Chebyshev distance 0, 1, ... reach from the
+    point's cell) and the search stops once the k-th nearest found is nearer than anything an
+    unopened ring could hold, so a fine grid (a few points a cell) costs a few rings per point
+    instead of every cell within the radius.
+    """
     n = len(points)
     normals = np.zeros((n, 3))
     curvature = np.zeros(n)
@@ -467,28 +498,42 @@ def _normals_kernel(points, cell_start, lo, cell, dims, k, max_d2, reach):
         cx = min(max(int(np.floor((x - lo[0]) / cell)), 0), dims[0] - 1)
         cy = min(max(int(np.floor((y - lo[1]) / cell)), 0), dims[1] - 1)
         cz = min(max(int(np.floor((z - lo[2]) / cell)), 0), dims[2] - 1)
+        # the point's offsets inside its own cell: the nearest face of the ring-r block is at
+        # r * cell + the smallest of them
+        fx = x - (lo[0] + cx * cell)
+        fy = y - (lo[1] + cy * cell)
+        fz = z - (lo[2] + cz * cell)
+        inner = max(min(min(fx, cell - fx), min(min(fy, cell - fy), min(fz, cell - fz))), 0.0)
         # k best so far, kept sorted by distance (insertion into a short array)
         best_d2 = np.full(k, np.inf)
         best = np.full(k, -1, np.int64)
-        for ix in range(max(cx - reach, 0), min(cx + reach, dims[0] - 1) + 1):
-            for iy in range(max(cy - reach, 0), min(cy + reach, dims[1] - 1) + 1):
-                base = (ix * dims[1] + iy) * dims[2]
-                for iz in range(max(cz - reach, 0), min(cz + reach, dims[2] - 1) + 1):
-                    c = base + iz
-                    for s in range(cell_start[c], cell_start[c + 1]):
-                        dx = points[s, 0] - x
-                        dy = points[s, 1] - y
-                        dz = points[s, 2] - z
-                        d2 = dx * dx + dy * dy + dz * dz
-                        if d2 > max_d2 or d2 >= best_d2[k - 1]:
-                            continue
-                        j = k - 1
-                        while j > 0 and best_d2[j - 1] > d2:
-                            best_d2[j] = best_d2[j - 1]
-                            best[j] = best[j - 1]
-                            j -= 1
-                        best_d2[j] = d2
-                        best[j] = s
+        for r in range(reach + 1):
+            for ix in range(max(cx - r, 0), min(cx + r, dims[0] - 1) + 1):
+                ex = ix == cx - r or ix == cx + r
+                for iy in range(max(cy - r, 0), min(cy + r, dims[1] - 1) + 1):
+                    exy = ex or iy == cy - r or iy == cy + r
+                    base = (ix * dims[1] + iy) * dims[2]
+                    for iz in range(max(cz - r, 0), min(cz + r, dims[2] - 1) + 1):
+                        if not (exy or iz == cz - r or iz == cz + r):
+                            continue            # inside the ring: opened before
+                        c = base + iz
+                        for s in range(cell_start[c], cell_start[c + 1]):
+                            dx = points[s, 0] - x
+                            dy = points[s, 1] - y
+                            dz = points[s, 2] - z
+                            d2 = dx * dx + dy * dy + dz * dz
+                            if d2 > max_d2 or d2 >= best_d2[k - 1]:
+                                continue
+                            j = k - 1
+                            while j > 0 and best_d2[j - 1] > d2:
+                                best_d2[j] = best_d2[j - 1]
+                                best[j] = best[j - 1]
+                                j -= 1
+                            best_d2[j] = d2
+                            best[j] = s
+            bound = r * cell + inner             # nothing unopened is nearer than this
+            if best_d2[k - 1] <= bound * bound or bound * bound >= max_d2:
+                break
         m = 0
         mx = 0.0
         my = 0.0

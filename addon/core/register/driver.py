@@ -27,7 +27,8 @@ class _Station:
     points: np.ndarray         # (n, 3) current common-frame points
     origin: np.ndarray         # (3,) scanner position in the same frame
     intensity: np.ndarray | None
-    sample: np.ndarray = None  # (s, 3) points used as ICP source
+    sample: np.ndarray = None  # (s, 3) points used as ICP source (a subset of target)
+    sample_normals: np.ndarray = None  # (s, 3) their normals
     target: np.ndarray = None  # (t, 3) points used as ICP target
     normals: np.ndarray = None  # (t, 3) their normals
     spacing: float = 0.0
@@ -68,7 +69,7 @@ def _surface_spacing(points) -> float:
 def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_radius: float = 0.2,
                       intensity_threshold: float = 0.8, max_distance: float | None = None,
                       initial_error: float | None = None, iterations: int = 30, trim: float = 0.1,
-                      min_overlap: float = 0.05, max_icp_points: int = 100_000,
+                      min_overlap: float = 0.05, max_angle: float = 45.0, max_icp_points: int = 100_000,
                       max_target_points: int = 400_000, seed: int = 0):
     """Register every station of a scan set to the first one.
 
@@ -94,11 +95,14 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
         reaches ``max_distance``. Default: from the target residuals, or 16 x ``max_distance``
         when starting from the file poses.
     iterations : int
-        ICP steps at the final distance (half as many at each coarser one).
+        ICP steps at the final distance (a third as many, at least 5, at each coarser one).
     trim : float
         Fraction of ICP correspondences trimmed per step.
     min_overlap : float
-        Pairs where fewer of the sampled points find a partner are not constraints.
+        Pairs where fewer of the sampled points find a partner (within each level's distance,
+        normals agreeing) are not constraints at that level.
+    max_angle : float
+        ICP pairs points only where their normals differ by at most this (degrees).
     max_icp_points, max_target_points : int
         Random sample sizes of the ICP source and target per station.
     seed : int
@@ -158,11 +162,7 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
         marker_edges, problems = _marker_edges(found, names)
         for edge in marker_edges:
             pairs.append(PairReport(edge[0], edge[1], "markers", matches=[list(m) for m in edge[4]]))
-        graph = {k: set() for k in range(len(scans))}
-        for i, j, *_ in marker_edges:
-            graph[i].add(j)
-            graph[j].add(i)
-        reach = _connected(graph, 0)
+        reach = _connected(_graph_of(len(scans), marker_edges), 0)
         if method == "markers" and len(reach) < len(scans):
             missing = [names[k] for k in range(len(scans)) if k not in reach]
             found_text = "; ".join(f"{names[k]}: {len(m)} targets" for k, m in enumerate(found))
@@ -186,7 +186,6 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
 
     if use_icp:
         d_final = _prepare_icp(stations, max_distance, max_icp_points, max_target_points, rng)
-        icp_edges = []
         if method == "icp":
             if initial_error is None:
                 initial_error = 16 * d_final
@@ -204,41 +203,9 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
             if not placed[k]:
                 _coarse_start(stations, poses, placed, k, d_start, d_final, names, reports, notes)
                 placed[k] = True
-        # Every overlapping pair
-        for i, j in itertools.combinations(range(len(scans)), 2):
-            overlap = _overlap(stations, poses, i, j, d_start)
-            if overlap < min_overlap:
-                continue
-            init = invert_pose(poses[i]) @ poses[j]
-            result = _icp_schedule(stations[j].sample, stations[i], init, d_start, d_final,
-                                   iterations, trim)
-            if result.overlap_after < min_overlap:
-                continue
-            icp_edges.append((i, j, result.pose, result.information))
-            pairs.append(PairReport(i, j, "icp", rms_before=result.rms_before, rms_after=result.rms_after,
-                                    plane_rms_before=result.plane_rms_before,
-                                    plane_rms_after=result.plane_rms_after,
-                                    overlap=result.overlap_after, max_distance=d_final,
-                                    iterations=result.iterations, converged=result.converged))
-        graph = {k: set() for k in range(len(scans))}
-        for i, j, *_ in icp_edges:
-            graph[i].add(j)
-            graph[j].add(i)
-        reach = _connected(graph, 0)
-        if len(reach) < len(scans):
-            lonely = [k for k in range(len(scans)) if k not in reach]
-            text = []
-            for k in lonely:
-                best = max(((_overlap(stations, poses, i, k, d_start), names[i]) for i in range(len(scans))
-                            if i != k))
-                text.append(f"{names[k]} (best: {best[0]:.1%} of its points within "
-                            f"{d_start * 1000:.0f} mm of {best[1]})")
-            raise ValueError("stations do not overlap the others where their start puts them "
-                             f"({', '.join(text)}; needed {min_overlap:.0%}). Poses left unchanged")
-        poses, errors = adjust_pose_graph(poses, icp_edges, fixed=0)
-        icp_pairs = [p for p in pairs if p.kind == "icp"]
-        for p, (mm, deg) in zip(icp_pairs, errors):
-            p.graph_error = (mm * 1000, deg)
+        poses, icp_pairs = _refine(stations, poses, names, d_start, d_final, iterations, trim, min_overlap,
+                                   max_angle)
+        pairs += icp_pairs
 
     # Final per-target residuals in the reference frame
     marker_pairs = [p for p in pairs if p.kind == "markers"]
@@ -341,21 +308,32 @@ def _prepare_icp(stations, max_distance, max_icp_points, max_target_points, rng)
         raise ValueError("cannot choose an ICP distance: the stations' points coincide")
     for s in stations:
         target = _thin(s.points, max_target_points, rng)
-        s.sample = _thin(s.points, max_icp_points, rng)
         radius = max(4.0 * s.spacing * math.sqrt(max(len(s.points) / len(target), 1.0)), d_final)
         s.target = target
         s.normals, _ = spatial_grid.estimate_normals(spatial_grid.build_point_index(target, radius), k=16,
                                                      radius=radius)
+        # The ICP source is drawn from the target points, so it has their normals.
+        rows = np.arange(len(target))
+        if len(target) > max_icp_points:
+            rows = np.sort(rng.choice(len(target), max_icp_points, replace=False))
+        s.sample, s.sample_normals = target[rows], s.normals[rows]
     return d_final
 
 
-def _overlap(stations, poses, i, j, distance):
-    """Fraction of station j's ICP sample within ``distance`` of station i's target points."""
+def _overlap(stations, poses, i, j, distance, max_angle=None):
+    """Fraction of station j's ICP sample (at most 20 k of it) with a target point of station i
+    within ``distance`` and, with ``max_angle`` (degrees), normals that agree that well."""
     relative = invert_pose(poses[i]) @ poses[j]
-    sample = stations[j].sample[:: max(1, len(stations[j].sample) // 20_000)]
+    step = max(1, len(stations[j].sample) // 20_000)
+    sample = stations[j].sample[::step]
     nearest, _ = spatial_grid.nearest_points(stations[i].index_for(distance),
                                              transform_points(relative, sample), distance)
-    return float(np.mean(nearest >= 0))
+    found = nearest >= 0
+    if max_angle is not None and found.any():
+        turned = stations[j].sample_normals[::step][found] @ relative[:3, :3].T
+        dot = np.abs(np.einsum("ij,ij->i", turned, stations[i].normals[nearest[found]]))
+        found[np.flatnonzero(found)[dot < math.cos(math.radians(max_angle))]] = False
+    return float(np.mean(found))
 
 
 def _icp_schedule(source, target, init, d_start, d_final, iterations, trim):
@@ -386,6 +364,86 @@ def _icp_schedule(source, target, init, d_start, d_final, iterations, trim):
         except ValueError:   # nothing within the final distance at the start
             result.rms_before = result.plane_rms_before = float("inf")
     return result
+
+
+def _refine(stations, poses, names, d_start, d_final, iterations, trim, min_overlap, max_angle):
+    """Coarse to fine over the whole graph: at each correspondence distance from ``d_start``
+    halving down to ``d_final``, every pair that overlaps *at that distance* is registered by
+    ICP from the current poses, then one pose-graph adjustment moves all stations.
+
+    Deciding overlap at each level's own distance matters: at a coarse distance two views of
+    opposite sides of a thin part (a bunny's ear, a wall seen from both rooms) look like an
+    overlap, and as constraints at the final distance they would pull the two sides onto each
+    other. As the distance shrinks, such pairs fall below ``min_overlap`` and drop out, and
+    correspondences whose normals differ by more than ``max_angle`` never pair. Each edge is
+    weighted by its ICP information ``sum w a a^T / sigma^2``, which grows with the number of
+    correspondences (the overlap) and with the inverse square of the plane residual.
+
+    Returns the adjusted poses and one :class:`PairReport` per final constraint.
+    """
+    n = len(stations)
+    start = [p.copy() for p in poses]
+    distances = [d_start]
+    while distances[-1] > d_final * 1.0001:
+        distances.append(max(distances[-1] / 2, d_final))
+    for distance in distances:
+        final = distance == distances[-1]
+        edges, results = [], []
+        for i, j in itertools.combinations(range(n), 2):
+            if _overlap(stations, poses, i, j, distance, max_angle) < min_overlap:
+                continue
+            source, normals = stations[j].sample, stations[j].sample_normals
+            if not final:            # coarser levels only bring the clouds within the next one
+                step = max(1, len(source) // 20_000)
+                source, normals = source[::step], normals[::step]
+            try:
+                result = icp_point_to_plane(source, stations[i].index_for(distance), stations[i].normals,
+                                            invert_pose(poses[i]) @ poses[j], max_distance=distance,
+                                            iterations=iterations if final else max(iterations // 3, 5),
+                                            trim=trim, tolerance=1e-6 if final else 1e-5,
+                                            source_normals=normals, max_angle=max_angle)
+            except ValueError:
+                continue
+            if result.overlap_after < min_overlap:
+                continue
+            edges.append((i, j, result.pose, result.information))
+            results.append(result)
+        reach = _connected(_graph_of(n, edges), 0)
+        if len(reach) < n:
+            text = []
+            for k in sorted(set(range(n)) - reach):
+                best = max((_overlap(stations, poses, i, k, distance, max_angle), names[i])
+                           for i in range(n) if i != k)
+                text.append(f"{names[k]} (best: {best[0]:.1%} of its points within "
+                            f"{distance * 1000:.0f} mm of {best[1]})")
+            raise ValueError("stations do not overlap the others where their start puts them "
+                             f"({', '.join(text)}; needed {min_overlap:.0%}). Poses left unchanged")
+        poses, errors = adjust_pose_graph(poses, edges, fixed=0)
+    pairs = []
+    for (i, j, _, _), result, (mm, deg) in zip(edges, results, errors):
+        # "before": the final distance at the start poses
+        try:
+            before = icp_point_to_plane(stations[j].sample, stations[i].index_for(d_final), stations[i].normals,
+                                        invert_pose(start[i]) @ start[j], max_distance=d_final, iterations=1,
+                                        trim=trim, source_normals=stations[j].sample_normals,
+                                        max_angle=max_angle)
+            rms_before, plane_rms_before = before.rms_before, before.plane_rms_before
+        except ValueError:   # nothing within the final distance at the start
+            rms_before = plane_rms_before = float("inf")
+        pairs.append(PairReport(i, j, "icp", rms_before=rms_before, rms_after=result.rms_after,
+                                plane_rms_before=plane_rms_before, plane_rms_after=result.plane_rms_after,
+                                overlap=result.overlap_after, max_distance=d_final,
+                                iterations=result.iterations, converged=result.converged,
+                                graph_error=(mm * 1000, deg)))
+    return poses, pairs
+
+
+def _graph_of(n, edges):
+    graph = {k: set() for k in range(n)}
+    for i, j, *_ in edges:
+        graph[i].add(j)
+        graph[j].add(i)
+    return graph
 
 
 def _coarse_start(stations, poses, placed, k, d_start, d_final, names, reports, notes):
