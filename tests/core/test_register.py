@@ -174,19 +174,31 @@ def test_markers_alone_and_the_json_report(room):
     assert data["stations"][1]["n_markers"] == 6
 
 
-def test_two_targets_fall_back_to_a_coarse_search_reported_as_such():
+@pytest.mark.parametrize("n_targets, start", [(2, "two targets + level"), (1, "coarse search")])
+def test_fewer_than_three_targets_start_from_the_level_or_a_coarse_search(n_targets, start):
+    # Levelled stations (a yaw and a shift apart): two shared targets fix them, as in Cyclone;
+    # one target does not, and the coarse search takes over. Both are reported as such.
     rng = np.random.default_rng(8)
     error = register.make_pose(rotation.rotation_vector_to_matrix([0, 0, math.radians(35)]), [1.5, -2.0, 0.0])
-    few = MARKERS[:2]
+    few = MARKERS[:n_targets]
     stations = [station(rng, ORIGINS[0], np.eye(4), few), station(rng, ORIGINS[1], error, few)]
     scan_set = scan_set_of(stations, ORIGINS[:2])
-    with pytest.raises(ValueError, match=r"share 2 matching target\(s\), need 3"):
+    with pytest.raises(ValueError, match=rf"share {n_targets if n_targets > 1 else 0} matching target\(s\), need 3"):
         register.register_stations(scan_set, "markers", marker_radius=RADIUS)
     registered, report = register.register_stations(scan_set, "markers+icp", marker_radius=RADIUS)
     dt, dr = register.pose_difference(np.eye(4), registered.scans[1].pose)
     assert dt < 0.001 and dr < 0.01
-    assert report.stations[1].start == "coarse search"
-    assert any("coarse" in n for n in report.notes)
+    assert report.stations[1].start == start
+    assert any(("level" if n_targets == 2 else "coarse") in n for n in report.notes)
+
+
+def test_fit_level_recovers_a_yaw_and_shift_from_two_points():
+    rng = np.random.default_rng(12)
+    pose = register.make_pose(rotation.rotation_vector_to_matrix([0, 0, math.radians(-140)]), [3.0, -1.0, 0.4])
+    source = rng.random((2, 3)) * 10
+    assert np.allclose(register.fit_level(source, transform_points(pose, source)), pose, atol=1e-10)
+    with pytest.raises(ValueError, match="vertical line"):
+        register.fit_level([[1.0, 2.0, 0.0], [1.0, 2.0, 3.0]], [[0.0, 0.0, 0.0], [0.0, 0.0, 3.0]])
 
 
 # ---------------------------------------------------------------------------------------------

@@ -35,7 +35,7 @@ The package, one concern a module (every public name is importable from
 
 * :mod:`.targets`: :class:`Markers`, :func:`find_markers`, :func:`fit_sphere`;
 * :mod:`.matching`: :func:`match_markers`;
-* :mod:`.rigid`: :func:`fit_rigid`, :func:`line_spread`;
+* :mod:`.rigid`: :func:`fit_rigid`, :func:`fit_level`, :func:`line_spread`;
 * :mod:`.icp`: :class:`IcpResult`, :func:`icp_point_to_plane`;
 * :mod:`.graph`: :func:`adjust_pose_graph`, :func:`coarse_align`;
 * :mod:`.report`: :class:`StationReport`, :class:`PairReport`, :class:`RegistrationReport`,
@@ -50,10 +50,10 @@ from .icp import IcpResult, icp_point_to_plane
 from .matching import match_markers
 from .poses import invert_pose, make_pose, pose_difference
 from .report import PairReport, RegistrationReport, StationReport, report_path
-from .rigid import fit_rigid, line_spread
+from .rigid import fit_level, fit_rigid, line_spread
 from .targets import Markers, find_markers, fit_sphere
 
 __all__ = ["METHODS", "IcpResult", "Markers", "PairReport", "RegistrationReport", "StationReport",
-           "adjust_pose_graph", "coarse_align", "find_markers", "fit_rigid", "fit_sphere",
+           "adjust_pose_graph", "coarse_align", "find_markers", "fit_level", "fit_rigid", "fit_sphere",
            "icp_point_to_plane", "invert_pose", "line_spread", "make_pose", "match_markers",
            "pose_difference", "register_stations", "report_path"]

@@ -15,7 +15,7 @@ from .icp import icp_point_to_plane
 from .matching import match_markers
 from .poses import _thin, invert_pose
 from .report import PairReport, RegistrationReport, StationReport
-from .rigid import fit_rigid, line_spread
+from .rigid import fit_level, fit_rigid, line_spread
 from .targets import find_markers
 
 
@@ -145,7 +145,7 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
     placed = [False] * len(scans)
     placed[0] = True
     pairs: list[PairReport] = []
-    marker_edges = []
+    marker_edges, level_pairs, problems = [], [], []
     use_markers = method in ("markers", "markers+icp")
     use_icp = method in ("icp", "markers+icp")
 
@@ -159,7 +159,7 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
             reports[k].n_markers = len(markers)
             reports[k].marker_sigmas_mm = [round(float(v) * 1000, 3) for v in markers.sigmas]
             reports[k].rejected_groups = list(markers.rejected)
-        marker_edges, problems = _marker_edges(found, names)
+        marker_edges, level_pairs, problems = _marker_edges(found, names)
         for edge in marker_edges:
             pairs.append(PairReport(edge[0], edge[1], "markers", matches=[list(m) for m in edge[4]]))
         reach = _connected(_graph_of(len(scans), marker_edges), 0)
@@ -178,11 +178,6 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
                 placed[k] = True
                 if k:
                     reports[k].start = "markers"
-        for k in range(len(scans)):
-            if not placed[k]:
-                notes.append(f"station {names[k]}: fewer than 3 usable targets shared with a placed "
-                             f"station ({'; '.join(problems) or 'none found'}); start from a coarse "
-                             f"search")
 
     if use_icp:
         d_final = _prepare_icp(stations, max_distance, max_icp_points, max_target_points, rng)
@@ -199,8 +194,15 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
         # Stations with no start from targets: the coarse search ("icp" trusts the file poses,
         # as CloudCompare's ICP expects a rough alignment; where they overlap nothing, the
         # check after the pairs below says so).
+        # Two shared targets (or a row of them) and levelled stations fix a yaw and a shift, as
+        # Cyclone does; the rest start from the coarse search.
+        _level_starts(stations, poses, placed, level_pairs if method != "icp" else [], d_start, d_final,
+                      names, reports, notes, problems)
         for k in range(1, len(scans)):
             if not placed[k]:
+                notes.append(f"station {names[k]}: fewer than 3 usable targets shared with a placed "
+                             f"station ({'; '.join(problems) or 'none found'}); start from a coarse "
+                             f"search")
                 _coarse_start(stations, poses, placed, k, d_start, d_final, names, reports, notes)
                 placed[k] = True
         poses, icp_pairs = _refine(stations, poses, names, d_start, d_final, iterations, trim, min_overlap,
@@ -220,9 +222,10 @@ def register_stations(scan_set: ScanSet, method: str = "markers+icp", *, marker_
 
 
 def _marker_edges(found, names):
-    """Pairwise target constraints (i, j, T_ij, information, matches, centres_i, centres_j), and
-    texts saying why other pairs gave none."""
-    edges, problems = [], []
+    """Pairwise target constraints (i, j, T_ij, information, matches, centres_i, centres_j);
+    the pairs that share only two targets, or targets on one line, as (i, j, centres_i,
+    centres_j) for a levelled start; and texts saying why pairs gave no constraint."""
+    edges, level, problems = [], [], []
     for i, j in itertools.combinations(range(len(found)), 2):
         a, b = found[i], found[j]
         if len(a) == 0 or len(b) == 0:
@@ -237,10 +240,13 @@ def _marker_edges(found, names):
         if len(matches) < 3:
             problems.append(f"{names[i]} ({len(a)} targets) and {names[j]} ({len(b)}) share "
                             f"{len(matches)} matching target(s), need 3")
+            if len(matches) == 2:
+                level.append((i, j, a.centres[matches[:, 0]], b.centres[matches[:, 1]]))
             continue
         pa, pb = a.centres[matches[:, 0]], b.centres[matches[:, 1]]
         spread = line_spread(pa)
         if spread < 2.0 * a.radius:
+            level.append((i, j, pa, pb))
             problems.append(f"the {len(matches)} targets shared by {names[i]} and {names[j]} lie on one "
                             f"line (only {spread * 1000:.0f} mm off it), so the turn about it is unknown")
             continue
@@ -257,7 +263,7 @@ def _marker_edges(found, names):
             jac = np.hstack([-np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]]), np.eye(3)])
             info += jac.T @ w @ jac
         edges.append((i, j, t_ij, info, [tuple(int(v) for v in m) for m in matches], pa, pb))
-    return edges, problems
+    return edges, level, problems
 
 
 def _marker_errors(edge, poses, scale=1.0):
@@ -446,28 +452,80 @@ def _graph_of(n, edges):
     return graph
 
 
+def _level_starts(stations, poses, placed, level_pairs, d_start, d_final, names, reports, notes, problems):
+    """Place stations from two shared targets (or targets on one line) and the level.
+
+    A levelled station differs from another by a yaw and a shift (:func:`fit_level`). Two
+    targets can be paired two ways (their distance is the same either way; a height
+    difference tells the ways apart only when it is large), so both are tried, each with the
+    short ICP of the coarse search, and the one that ends with the largest overlap wins.
+    Stations placed this way can place others in turn.
+    """
+    changed = True
+    while changed:
+        changed = False
+        for k in range(1, len(stations)):
+            if placed[k]:
+                continue
+            guesses = []
+            for i, j, pa, pb in level_pairs:
+                if k not in (i, j) or not placed[j if k == i else i]:
+                    continue
+                other, mine, theirs = (j, pa, pb) if k == i else (i, pb, pa)
+                if float(np.ptp(theirs[:, :2], axis=0).max()) < 0.5:
+                    continue           # targets above one another: the yaw is unknown
+                orders = [np.arange(len(mine))]
+                if len(mine) == 2:
+                    orders.append(np.array([1, 0]))
+                for order in orders:
+                    try:
+                        guesses.append((other, fit_level(mine[order], theirs), len(mine)))
+                    except ValueError:
+                        continue
+            best = _best_start(stations, poses, k, guesses, d_start, d_final)
+            if best is None:
+                continue
+            _, pose_k, i, n_targets, overlap = best
+            poses[k] = pose_k
+            placed[k] = True
+            changed = True
+            reports[k].start = "two targets + level"
+            notes.append(f"station {names[k]}: start from {n_targets} targets shared with {names[i]} "
+                         f"({'on one line' if n_targets > 2 else 'fewer than 3'}) and the stations' "
+                         f"level (a yaw and a shift; then {overlap:.0%} overlap)")
+
+
+def _best_start(stations, poses, k, guesses, d_start, d_final):
+    """The best of candidate starts (i, T_ki, score) for station k against placed station i:
+    each gets a short ICP from a correspondence distance of half a metre; the largest overlap
+    at the end, then the smallest plane RMS, wins. Returns (key, pose_k, i, score, overlap) or
+    None when no candidate overlaps."""
+    best = None
+    for i, guess, score in guesses:
+        try:
+            result = _icp_schedule(stations[k].sample[::4], stations[i], guess, max(0.5, d_start),
+                                   max(d_final, 0.02), 10, 0.1)
+        except ValueError:
+            continue
+        key = (round(result.overlap_after, 2), -result.plane_rms_after)
+        if best is None or key > best[0]:
+            best = (key, poses[i] @ result.pose, i, score, result.overlap_after)
+    return best
+
+
 def _coarse_start(stations, poses, placed, k, d_start, d_final, names, reports, notes):
     """Place station k by the coarse yaw/plan search against the placed stations.
 
-    Each candidate (a few yaws per placed station) is tried with a short ICP from a
-    correspondence distance of half a metre; the one that ends with the largest overlap at the
-    final distance, then the smallest plane RMS, wins.
+    Each candidate (a few yaws per placed station) is tried by :func:`_best_start`.
     """
-    best = None
+    guesses = []
     for i in range(len(stations)):
         if i == k or not placed[i]:
             continue
-        candidates = coarse_align(stations[k].points, stations[i].points, stations[k].origin,
-                                  stations[i].origin)
-        for guess, score in candidates:
-            try:
-                result = _icp_schedule(stations[k].sample[::4], stations[i], guess, max(0.5, d_start),
-                                       max(d_final, 0.02), 10, 0.1)
-            except ValueError:
-                continue
-            key = (round(result.overlap_after, 2), -result.plane_rms_after)
-            if best is None or key > best[0]:
-                best = (key, poses[i] @ result.pose, i, score, result.overlap_after)
+        for guess, score in coarse_align(stations[k].points, stations[i].points, stations[k].origin,
+                                         stations[i].origin):
+            guesses.append((i, guess, score))
+    best = _best_start(stations, poses, k, guesses, d_start, d_final)
     if best is None:
         raise ValueError(f"station {names[k]}: the coarse search found no placement that overlaps "
                          f"another station. Poses left unchanged")

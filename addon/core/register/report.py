@@ -23,7 +23,7 @@ class StationReport:
     name: str
     pose_before: np.ndarray
     pose_after: np.ndarray
-    start: str                 # "reference", "markers", "coarse search", "file pose"
+    start: str                 # "reference", "markers", "two targets + level", "coarse search", "file pose"
     n_markers: int = 0
     marker_sigmas_mm: list = field(default_factory=list)
     rejected_groups: list = field(default_factory=list)

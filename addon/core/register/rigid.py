@@ -1,6 +1,9 @@
-"""Weighted closed-form rigid fit (Kabsch / Horn / Umeyama without scale) and a collinearity measure."""
+"""Weighted closed-form rigid fits (Kabsch / Horn / Umeyama without scale; yaw and shift for
+levelled stations) and a collinearity measure."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -46,3 +49,41 @@ def line_spread(points) -> float:
         return 0.0
     s = np.linalg.svd(points - points.mean(0), compute_uv=False)
     return float(np.sqrt(np.sum(s[1:] ** 2) / len(points)))
+
+
+def fit_level(source, target, weights=None) -> np.ndarray:
+    """Turn about the vertical (z) and translation minimising ``sum w_i |R_z s_i + t - d_i|^2``.
+
+    Two levelled stations (a surveyor's dual-axis compensator keeps each scanner's z vertical)
+    differ by a yaw and a shift only, so two targets fix them, as in Cyclone; so does a row of
+    targets on one line that is not vertical.
+
+    Parameters
+    ----------
+    source, target : (m, 3) float, m >= 2, not all on one vertical line
+    weights : (m,) float >= 0, optional
+
+    Returns
+    -------
+    (4, 4) float64
+        Pose mapping source points onto target points, its rotation about z only.
+    """
+    source = np.asarray(source, np.float64).reshape(-1, 3)
+    target = np.asarray(target, np.float64).reshape(-1, 3)
+    if len(source) != len(target) or len(source) < 2:
+        raise ValueError(f"a levelled fit needs at least 2 point pairs, got {len(source)}")
+    w = np.ones(len(source)) if weights is None else np.asarray(weights, np.float64).reshape(-1)
+    w = w / w.sum()
+    cs = w @ source
+    ct = w @ target
+    s = source[:, :2] - cs[:2]
+    d = target[:, :2] - ct[:2]
+    # 2D Kabsch in closed form: the yaw maximising sum w (s . R d)
+    cross = float(np.sum(w * (s[:, 0] * d[:, 1] - s[:, 1] * d[:, 0])))
+    dot = float(np.sum(w * (s[:, 0] * d[:, 0] + s[:, 1] * d[:, 1])))
+    if math.hypot(cross, dot) < 1e-12:
+        raise ValueError("the targets lie on one vertical line, so the turn about it is unknown")
+    yaw = math.atan2(cross, dot)
+    c, sn = math.cos(yaw), math.sin(yaw)
+    r = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+    return make_pose(r, ct - r @ cs)
