@@ -55,6 +55,23 @@ def test_normals_of_a_sphere_point_outwards_from_the_centre():
     assert (np.einsum("ij,ij->i", normals, d) < 0).all()          # turned towards the viewpoint
 
 
+def test_normals_on_a_crowded_grid_match_brute_force_nearest_neighbours():
+    # An index built for a wide radius on a dense cloud (hundreds of points a cell): the
+    # normals come from a finer grid searched ring by ring, and must be those of the k
+    # nearest neighbours exactly.
+    rng = np.random.default_rng(13)
+    xy = rng.random((20_000, 2))
+    points = np.c_[xy, 0.05 * np.sin(6 * xy[:, 0]) * np.cos(4 * xy[:, 1])]
+    index = spatial_grid.build_point_index(points, 0.25)
+    normals, curvature = spatial_grid.estimate_normals(index, k=12, radius=0.25)
+    for p in rng.choice(len(points), 200, replace=False):
+        near = points[np.argsort(np.sum((points - points[p]) ** 2, axis=1))[:12]]
+        _, sv, vt = np.linalg.svd(near - near.mean(0))
+        assert abs(vt[-1] @ normals[p]) > 0.9999
+        # the surface variation depends on exactly which 12 points were fitted
+        assert curvature[p] == pytest.approx(sv[-1] ** 2 / np.sum(sv ** 2), rel=1e-6, abs=1e-12)
+
+
 def test_fit_rigid_recovers_a_pose_and_weights_downplay_a_bad_pair():
     rng = np.random.default_rng(2)
     pose = random_pose(rng, 3.0, 40.0)
