@@ -39,9 +39,12 @@ class _Station:
 
         Cells are the search distance, but no wider than four point spacings: on a dense scan a
         cell as wide as a coarse search would hold thousands of points, and the search kernel
-        walks several narrow cells (nearest first) more cheaply. One index per power of two.
+        walks several narrow cells (nearest first) more cheaply. Nor narrower than a quarter of
+        the distance: a query with no partner walks every cell within reach, (2 reach + 1)^3 of
+        them, and at 32 mm on the bunny's 2.4 mm cells that was 15,625 per query, most of the
+        run's time. One index per power of two.
         """
-        cell = min(distance, max(4.0 * self.spacing, 1e-9))
+        cell = max(min(distance, max(4.0 * self.spacing, 1e-9)), distance / 4.0)
         key = math.ceil(math.log2(cell))
         if key not in self.indices:
             self.indices[key] = spatial_grid.build_point_index(self.target, 2.0 ** key)

@@ -190,57 +190,52 @@ def _plane_residuals(moved, target, normals, slot, source_normals, turn, cos_lim
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _normal_equations(moved, normals, slot, residual, d2, max_d2, scale, robust):
     """The linearised point-to-plane system of the pairs with a residual and ``d2 <= max_d2``.
 
     Row ``a = (p x n, n)``, weight 1 or Tukey's ``(1 - (r / scale)^2)^2`` (0 beyond ``scale``).
     Returns ``H = sum w a a^T`` (6, 6), ``g = sum w a r`` (6,), ``sum w``, ``sum w r^2`` and the
-    number of pairs with a positive weight. Summed in fixed chunks, so the result does not
-    depend on the thread count.
+    number of pairs with a positive weight. One sequential pass (about 0.2 microseconds a pair;
+    a parallel version with per-chunk sums measured 8 times slower on two cores).
     """
     n = len(moved)
-    n_chunks = 64
-    acc = np.zeros((n_chunks, 30))
-    for c in prange(n_chunks):
-        a = np.empty(6)
-        for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
-            r = residual[i]
-            if r != r or d2[i] > max_d2:
+    acc = np.zeros(30)
+    a = np.empty(6)
+    for i in range(n):
+        r = residual[i]
+        if r != r or d2[i] > max_d2:
+            continue
+        w = 1.0
+        if robust:
+            u = r / scale
+            if abs(u) >= 1.0:
                 continue
-            w = 1.0
-            if robust:
-                u = r / scale
-                if abs(u) >= 1.0:
-                    continue
-                w = (1.0 - u * u) ** 2
-            s = slot[i]
-            nx, ny, nz = normals[s, 0], normals[s, 1], normals[s, 2]
-            px, py, pz = moved[i, 0], moved[i, 1], moved[i, 2]
-            a[0] = py * nz - pz * ny
-            a[1] = pz * nx - px * nz
-            a[2] = px * ny - py * nx
-            a[3] = nx
-            a[4] = ny
-            a[5] = nz
-            k = 0
-            for j in range(6):
-                wa = w * a[j]
-                for m in range(j, 6):
-                    acc[c, k] += wa * a[m]
-                    k += 1
-                acc[c, 21 + j] += wa * r
-            acc[c, 27] += w
-            acc[c, 28] += w * r * r
-            acc[c, 29] += 1.0
-    total = np.zeros(30)
-    for c in range(n_chunks):
-        total += acc[c]
+            w = (1.0 - u * u) ** 2
+        s = slot[i]
+        nx, ny, nz = normals[s, 0], normals[s, 1], normals[s, 2]
+        px, py, pz = moved[i, 0], moved[i, 1], moved[i, 2]
+        a[0] = py * nz - pz * ny
+        a[1] = pz * nx - px * nz
+        a[2] = px * ny - py * nx
+        a[3] = nx
+        a[4] = ny
+        a[5] = nz
+        k = 0
+        for j in range(6):
+            wa = w * a[j]
+            for m in range(j, 6):
+                acc[k] += wa * a[m]
+                k += 1
+            acc[21 + j] += wa * r
+        acc[27] += w
+        acc[28] += w * r * r
+        acc[29] += 1.0
     h = np.empty((6, 6))
     k = 0
     for j in range(6):
         for m in range(j, 6):
-            h[j, m] = total[k]
-            h[m, j] = total[k]
+            h[j, m] = acc[k]
+            h[m, j] = acc[k]
             k += 1
-    return h, total[21:27].copy(), total[27], total[28], int(total[29])
+    return h, acc[21:27].copy(), acc[27], acc[28], int(acc[29])
