@@ -291,7 +291,9 @@ def main(argv=None) -> int:
     warm = np.random.default_rng(0).random((1000, 3))
     index = spatial_grid.build_point_index(warm, 0.1)
     spatial_grid.nearest_points(index, warm, 0.1)
-    spatial_grid.estimate_normals(index)
+    warm_normals, _ = spatial_grid.estimate_normals(index)
+    for robust in (False, True):
+        register.icp_point_to_plane(warm, index, warm_normals, max_distance=0.1, iterations=2, robust=robust)
     results = {}
     sim = None
     if "theatre" in parts or "icp" in parts:
