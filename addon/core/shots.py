@@ -5,12 +5,15 @@ points, its scanner stations and markers, and a hint of what it is (``aerial`` f
 LiDAR). The shot generators return ordinary :class:`~addon.core.camera_path.CameraPath`
 objects in site coordinates, so they sample, render and save to JSON like the bundled paths:
 
-* :func:`orbit` -- around the scan's centre at a raised angle, at the distance that keeps the
-  whole scan in frame from every side (a one-station scan is orbited only over the side its
-  scanner saw);
-* :func:`turntable` -- a full turn at a low angle around an object (the bunny);
+* :func:`orbit` -- around the centre of the scan's dense part (:func:`dense_core`) at a raised
+  angle, at the farthest distance from which the scan covers :data:`COVER_GOAL` of the frame
+  (:func:`frame_coverage`, :func:`cover_distance`), never farther than the one that keeps it
+  whole in frame (a one-station scan is orbited only over the side its scanner saw, a scan that
+  does not read from every side over its best side, :func:`readable_side`);
+* :func:`turntable` -- a full turn at a low angle around an object (the bunny), framed alike;
 * :func:`walkthrough` -- from scanner station to scanner station at their height, looking
-  where it goes (one station: a look round from it);
+  where it goes (one station: a look round from it; none: a walk planned through the scan's
+  free space at eye height, :func:`plan_free_path`);
 * :func:`flyover` -- aerial and terrain data: a forward flight along the long side, looking
   down at the ground ahead.
 
