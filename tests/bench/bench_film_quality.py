@@ -101,16 +101,23 @@ def main():
             for obj in bpy.data.objects:
                 if obj.get("scanreel_light") and obj.data.type == 'AREA':
                     obj.hide_render = True
+        cpu0 = time.process_time()
         report = film.render_frames(scene, work / name, [frame], "png", progress=lambda s: None)
+        cpu[name] = time.process_time() - cpu0
         for obj in bpy.data.objects:
             if obj.get("scanreel_light"):
                 obj.hide_render = False
         return report.seconds[frame], film.load_frame_pixels(film.frame_path(work / name, frame, "png"))
 
+    # CPU seconds of each render (all threads): on a shared, overloaded machine the wall time
+    # says little; CPU seconds / threads is what a quiet machine with that many cores would take
+    cpu = {}
+
     t_film, px = render("preset")
     t_film, px = render("preset_again")     # the film's steady state: BVH kept (persistent data)
     print(f"{args.quality} preset {w}x{h} {samples} spp, {bounces} bounces, denoise {denoise} "
-          f"{base['denoise_quality']}: {t_film:.1f} s per frame on {args.threads} thread(s)"
+          f"{base['denoise_quality']}: {t_film:.1f} s per frame on {args.threads} thread(s), "
+          f"{cpu['preset_again']:.1f} CPU s (quiet machine about {cpu['preset_again'] / args.threads:.1f} s)"
           f"{' (goal <= 60 s)' if args.quality == 'film' else ''}")
     if not args.costs_only:
         rw, rh = max(4, int(w * args.reference_scale)), max(4, int(h * args.reference_scale))
@@ -119,7 +126,7 @@ def main():
         factor = int(round(w / rw))
         cmp = box_down(px, factor) if factor > 1 else px
         print(f"reference {rw}x{rh} {args.reference_samples} spp, denoised HIGH, {max(bounces, 8)} bounces: "
-              f"{t_ref:.1f} s")
+              f"{t_ref:.1f} s ({cpu['reference']:.1f} CPU s)")
         print(f"PSNR {args.quality} vs reference: {psnr(cmp[:ref.shape[0], :ref.shape[1]], ref):.2f} dB "
               f"(goal >= 32 dB{'; film frame box-filtered by %d' % factor if factor > 1 else ''})")
 
@@ -163,8 +170,9 @@ def main():
             name = label.replace(" ", "_")
             render(name, tweak=tweak, **changes)                  # the first builds the BVH
             t, vpx = render(name + "_again", tweak=tweak, **changes)
-            print(f"  {label:18s} {t:6.2f} s per frame ({t / t_film:.2f}x the preset); "
-                  f"PSNR vs the preset {psnr(vpx, px):.1f} dB")
+            c = cpu[name + "_again"]
+            print(f"  {label:18s} {t:6.2f} s per frame ({t / t_film:.2f}x the preset), {c:6.2f} CPU s "
+                  f"({c / cpu['preset_again']:.2f}x); PSNR vs the preset {psnr(vpx, px):.1f} dB")
 
 
 if __name__ == "__main__":
