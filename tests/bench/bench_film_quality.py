@@ -60,6 +60,9 @@ def main():
     ap.add_argument("--costs-only", action="store_true",
                     help="only the preset's time and each setting's cost (no reference, no flicker)")
     ap.add_argument("--flicker-full", action="store_true", help="measure flicker at the preset's size")
+    ap.add_argument("--flicker-scale", type=float, default=0.25, help="flicker frames' size, a fraction")
+    ap.add_argument("--once", action="store_true",
+                    help="time the preset's first render only (BVH build included; a loaded machine)")
     args = ap.parse_args()
 
     import bpy
@@ -114,10 +117,13 @@ def main():
     cpu = {}
 
     t_film, px = render("preset")
-    t_film, px = render("preset_again")     # the film's steady state: BVH kept (persistent data)
+    first = "preset"
+    if not args.once:
+        t_film, px = render("preset_again")     # the film's steady state: BVH kept (persistent data)
+        first = "preset_again"
     print(f"{args.quality} preset {w}x{h} {samples} spp, {bounces} bounces, denoise {denoise} "
           f"{base['denoise_quality']}: {t_film:.1f} s per frame on {args.threads} thread(s), "
-          f"{cpu['preset_again']:.1f} CPU s (quiet machine about {cpu['preset_again'] / args.threads:.1f} s)"
+          f"{cpu[first]:.1f} CPU s (quiet machine about {cpu[first] / args.threads:.1f} s)"
           f"{' (goal <= 60 s)' if args.quality == 'film' else ''}")
     if not args.costs_only:
         rw, rh = max(4, int(w * args.reference_scale)), max(4, int(h * args.reference_scale))
@@ -136,7 +142,8 @@ def main():
                                  [cpath.Keyframe(frame=3, location=path.keyframes[0].location,
                                                  look_at=path.keyframes[0].look_at)], fps=path.fps)
         film.apply_path(scene, scene.camera, still)
-        fw, fh = (w, h) if args.flicker_full else (w // 4, h // 4)
+        fw, fh = (w, h) if args.flicker_full else (max(4, int(w * args.flicker_scale)),
+                                                    max(4, int(h * args.flicker_scale)))
         _, a = render("still", frame=1, resolution=(fw, fh))
         _, b = render("still", frame=2, resolution=(fw, fh))
         print(f"flicker (still camera, frames 1 and 2, {fw}x{fh}, the preset's samples and denoiser): "
@@ -172,7 +179,7 @@ def main():
             t, vpx = render(name + "_again", tweak=tweak, **changes)
             c = cpu[name + "_again"]
             print(f"  {label:18s} {t:6.2f} s per frame ({t / t_film:.2f}x the preset), {c:6.2f} CPU s "
-                  f"({c / cpu['preset_again']:.2f}x); PSNR vs the preset {psnr(vpx, px):.1f} dB")
+                  f"({c / cpu[first]:.2f}x); PSNR vs the preset {psnr(vpx, px):.1f} dB")
 
 
 if __name__ == "__main__":
