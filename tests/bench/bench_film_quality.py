@@ -61,6 +61,8 @@ def main():
                     help="only the preset's time and each setting's cost (no reference, no flicker)")
     ap.add_argument("--flicker-full", action="store_true", help="measure flicker at the preset's size")
     ap.add_argument("--flicker-scale", type=float, default=0.25, help="flicker frames' size, a fraction")
+    ap.add_argument("--variations", default="",
+                    help="with --costs/--costs-only: only these (comma-separated labels)")
     ap.add_argument("--once", action="store_true",
                     help="time the preset's first render only (BVH build included; a loaded machine)")
     args = ap.parse_args()
@@ -159,6 +161,7 @@ def main():
             return tweak
 
         variations = [
+            ("the preset", {}, None),          # the same again: how noisy the timing is
             ("no denoise", {"denoise": False}, None),
             ("OIDN FAST", {"denoise_quality": "FAST"}, None),
             ("OIDN BALANCED", {"denoise_quality": "BALANCED"}, None),
@@ -172,13 +175,18 @@ def main():
             ("no light tree", {}, cycles(use_light_tree=False)),
             ("tile 256", {}, cycles(tile_size=256)),
             ("adaptive sampling", {}, cycles(use_adaptive_sampling=True, adaptive_threshold=0.05)),
+            ("no light tree, half bounces", {"max_bounces": max(0, bounces // 2)},
+             cycles(use_light_tree=False)),
         ]
+        if args.variations:
+            wanted = {v.strip() for v in args.variations.split(",")}
+            variations = [v for v in variations if v[0] in wanted]
         for label, changes, tweak in variations:
             name = label.replace(" ", "_")
             render(name, tweak=tweak, **changes)                  # the first builds the BVH
             t, vpx = render(name + "_again", tweak=tweak, **changes)
             c = cpu[name + "_again"]
-            print(f"  {label:18s} {t:6.2f} s per frame ({t / t_film:.2f}x the preset), {c:6.2f} CPU s "
+            print(f"  {label:27s} {t:6.2f} s per frame ({t / t_film:.2f}x the preset), {c:6.2f} CPU s "
                   f"({c / cpu[first]:.2f}x); PSNR vs the preset {psnr(vpx, px):.1f} dB")
 
 

@@ -23,7 +23,10 @@ QUALITY = {
     # resolution, samples, denoise, max light bounces, frame step. Every preset renders every
     # frame (a film at the path's own fps) and denoises (OpenImageDenoise): at these sample counts
     # the denoiser, not more samples, is what makes a frame clean (see tests/bench/bench_film_quality.py)
-    "preview": ((640, 360), 2, True, 2, 1),
+    # preview: 1 bounce, not 2: on the demo frame (bench_film_quality --quality preview
+    # --costs-only) the second bounce cost 15 % of the frame's CPU time and changed the denoised
+    # frame by less than the eye sees (49.5 dB PSNR between the two)
+    "preview": ((640, 360), 2, True, 1, 1),
     "film": ((1280, 720), 16, True, 4, 1),
     "final": ((1920, 1080), 64, True, 8, 1),
 }
