@@ -209,38 +209,43 @@ def main(argv=None):
         child(args.child, cache, args.ratio)
         return 0
     rows = []
-    series = {"read": [], "mesh": [], "simplify": [], "tiled": []}
+    for earlier in args.merge:
+        rows += json.loads(Path(earlier).read_text())["runs"]
+
+    def report(final=False):
+        """Fit, plot and save after every run, so a run cut short by its time limit keeps the others."""
+        series = {"read": [], "mesh": [], "simplify": [], "tiled": []}
+        for r in rows:
+            for stage in series:
+                if stage in r:
+                    series[stage].append((r["points"], r[stage][0], r[stage][1]))
+        series = {k: v for k, v in series.items() if v}
+        exponents = {k: (fit_exponent([p[0] for p in v], [p[1] for p in v]),
+                         fit_exponent([p[0] for p in v], [p[2] for p in v])) for k, v in series.items()}
+        write_svg(args.out, series, exponents)
+        if args.json:
+            Path(args.json).write_text(json.dumps({"runs": rows, "exponents": exponents}, indent=1))
+        if final:
+            for stage, (et, em) in exponents.items():
+                print(f"fitted exponent {stage:>8}: time ~ points^{et:.2f}, peak memory ~ points^{em:.2f}")
+            print(f"plot: {args.out}")
+
     for m in [float(s) for s in args.sizes.split(",") if s]:
         r = run_in_memory(int(m * 1e6), cache, args.ratio, args.timeout)
         rows.append(r)
-        for stage in ("read", "mesh", "simplify"):
-            series[stage].append((r["points"], r[stage][0], r[stage][1]))
         print(f"in memory {r['points']:>11,} points, {r['faces']:,} faces -> {r['faces_out']:,}: " +
               ", ".join(f"{s} {r[s][0]:.1f} s / {r[s][1]:,.0f} MiB" for s in ("read", "mesh", "simplify")),
               flush=True)
+        report()
     with tempfile.TemporaryDirectory() as work:
         for m in [float(s) for s in args.tiled.split(",") if s]:
             r = run_tiled(int(m * 1e6), args.ratio, args.tile_size, args.timeout, work, args.margin)
             rows.append(r)
-            series["tiled"].append((r["points"], r["tiled"][0], r["tiled"][1]))
             print(f"tiled     {r['points']:>11,} points, {r['tiles']} tiles, {r['faces']:,} faces -> "
                   f"{r['faces_out']:,}: {r['tiled'][0]:.1f} s / {r['tiled'][1]:,.0f} MiB peak "
                   f"(split incl. simulation {r['split_seconds']:.1f} s)  [{r['command']}]", flush=True)
-    for earlier in args.merge:
-        for r in json.loads(Path(earlier).read_text())["runs"]:
-            rows.append(r)
-            for stage in series:
-                if stage in r:
-                    series[stage].append((r["points"], r[stage][0], r[stage][1]))
-    series = {k: v for k, v in series.items() if v}
-    exponents = {k: (fit_exponent([p[0] for p in v], [p[1] for p in v]),
-                     fit_exponent([p[0] for p in v], [p[2] for p in v])) for k, v in series.items()}
-    for stage, (et, em) in exponents.items():
-        print(f"fitted exponent {stage:>8}: time ~ points^{et:.2f}, peak memory ~ points^{em:.2f}")
-    write_svg(args.out, series, exponents)
-    print(f"plot: {args.out}")
-    if args.json:
-        Path(args.json).write_text(json.dumps({"runs": rows, "exponents": exponents}, indent=1))
+            report()
+    report(final=True)
     return 0
 
 
