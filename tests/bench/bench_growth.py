@@ -17,6 +17,22 @@ plot is written as SVG (no matplotlib here) with the fitted exponents (slope of 
 memory against log points, least squares) in its legend and printed.
 
     .venv/bin/python tests/bench/bench_growth.py --sizes 1,4,12 --tiled 4,12 --out growth.svg
+
+Notes (2026-12-17, shared 2-core machine, load about 9; ratio 0.1, tiles 6 m, margin 1 m, 20 tiles):
+
+=========  ==========  ============  ============  ==============  ==================
+points     read        mesh          simplify      in memory sum   tiled command
+=========  ==========  ============  ============  ==============  ==================
+286,861    1.7 s 196   13.0 s 537    12.7 s 499    27 s, 537 MiB   51.3 s, 284 MiB
+954,650    15.0 s 281  55.1 s 1,476  47.5 s 829    118 s, 1.5 GB   189.7 s, 567 MiB
+=========  ==========  ============  ============  ==============  ==================
+
+(MiB: the stage's peak RSS.) Fitted over these two sizes: read time ~ n^1.79 (the 1 M read was
+slowed by the load), mesh ~ n^1.20, simplify ~ n^1.09, tiled ~ n^1.09; tiled peak memory ~ n^0.57.
+The 4 M in-memory run did not finish inside its 280 s limit on the loaded machine and the heavy
+lock's queue left no turn for 4, 12, 40 or 100 M. Extrapolating the tiled exponent from 1 M gives
+about 190 s x 100^1.09 = 8 h for 100 M points here: not measured, and too slow; the per-tile cost
+(fusion and a Simplifier per tile) is the first thing to profile.
 """
 
 from __future__ import annotations
