@@ -528,3 +528,78 @@ def denoise_points(points: np.ndarray, origin: np.ndarray, offsets: np.ndarray,
     if len(points):
         _denoise_lists(offsets, neighbours, points, origin, int(iterations), *fit)
     return _accept(points, origin, fit, max_shift)
+
+
+@njit(cache=True, parallel=True)
+def _knn_kernel(points, cell_start, items, lo, cell, dims, k, max_d2, reach):
+    """(n, k) int64: the caller's ids of each sorted point's k nearest (itself included), -1 pad."""
+    n = len(points)
+    out = np.full((n, k), -1, np.int64)
+    for p in prange(n):
+        x, y, z = points[p, 0], points[p, 1], points[p, 2]
+        cx = min(max(int(np.floor((x - lo[0]) / cell)), 0), dims[0] - 1)
+        cy = min(max(int(np.floor((y - lo[1]) / cell)), 0), dims[1] - 1)
+        cz = min(max(int(np.floor((z - lo[2]) / cell)), 0), dims[2] - 1)
+        best_d2 = np.full(k, np.inf)
+        best = np.full(k, -1, np.int64)
+        for ix in range(max(cx - reach, 0), min(cx + reach, dims[0] - 1) + 1):
+            for iy in range(max(cy - reach, 0), min(cy + reach, dims[1] - 1) + 1):
+                base = (ix * dims[1] + iy) * dims[2]
+                for iz in range(max(cz - reach, 0), min(cz + reach, dims[2] - 1) + 1):
+                    c = base + iz
+                    for s in range(cell_start[c], cell_start[c + 1]):
+                        dx = points[s, 0] - x
+                        dy = points[s, 1] - y
+                        dz = points[s, 2] - z
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 > max_d2 or d2 >= best_d2[k - 1]:
+                            continue
+                        j = k - 1
+                        while j > 0 and best_d2[j - 1] > d2:
+                            best_d2[j] = best_d2[j - 1]
+                            best[j] = best[j - 1]
+                            j -= 1
+                        best_d2[j] = d2
+                        best[j] = s
+        for j in range(k):
+            if best[j] >= 0:
+                out[items[p], j] = items[best[j]]
+    return out
+
+
+def neighbour_lists(points: np.ndarray, k: int = 16, radius: float | None = None):
+    """The ``k`` nearest points of every point (itself included) as CSR lists for :func:`denoise_points`.
+
+    Parameters
+    ----------
+    points : (n, 3) float, n >= 1
+    k : int >= 1
+    radius : float, optional
+        Neighbours farther than this are left out (default: 4 median nearest-neighbour
+        spacings, :func:`addon.core.spacing.nearest_neighbour_spacing`), so a lone point gets a
+        short list rather than a far one.
+
+    Returns
+    -------
+    offsets : (n + 1,) int64, neighbours : (q,) int64
+        Neighbours of point ``i``: ``neighbours[offsets[i]:offsets[i + 1]]``, nearest first.
+    """
+    from .spacing import nearest_neighbour_spacing
+    from .spatial_grid import build_point_index
+
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return np.zeros(1, np.int64), np.zeros(0, np.int64)
+    if radius is None:
+        radius = 4.0 * nearest_neighbour_spacing(points)
+    if not radius > 0:
+        radius = 1.0
+    index = build_point_index(points, float(radius))
+    grid = index.grid
+    reach = max(1, int(np.ceil(radius / grid.cell)))
+    table = _knn_kernel(index.sorted_points, grid.cell_start, grid.cell_items.astype(np.int64),
+                        np.asarray(grid.lo, np.float64), float(grid.cell),
+                        np.asarray(grid.dims, np.int64), int(k), float(radius) ** 2, reach)
+    have = table >= 0
+    offsets = np.concatenate([[0], np.cumsum(have.sum(axis=1))]).astype(np.int64)
+    return offsets, table[have]

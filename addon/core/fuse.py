@@ -6,9 +6,15 @@ meshed in its own range image (:mod:`addon.core.scanmesh`). Triangles that bridg
 are dropped: an edge whose end points each lie off the other's fitted plane by more than the
 noise allows, and which runs along the beam, joins a surface to one behind it.
 
+Unstructured stations (no range image) are denoised the same way through their k nearest
+points (:func:`addon.core.denoise.neighbour_lists`, :func:`addon.core.denoise.denoise_points`)
+when their scanner position is known.
+
 Where stations overlap, each point is projected into every other structured station's range
 image (its angular grid is fitted from the points: :func:`fit_angular_grid`), as Turk and Levoy
-(1994) and Curless and Levoy (1996) look range images up. Another station *covers* the point
+(1994) and Curless and Levoy (1996) look range images up; a station without an angular grid
+(an unstructured one, or a range image that is not a panorama such as the Stanford bunny's
+Cyberware scans) is looked up through its nearest sample instead (:func:`_cover_nearest`). Another station *covers* the point
 when the pixel it falls on holds a fitted plane with the same orientation that passes within
 three combined noise sigmas of it. Each covered point is then owned by the station with the
 better measurement there, the larger ``cos(incidence) / range^2`` (Turk and Levoy's confidence
@@ -59,6 +65,12 @@ JUMP_BEAM_DEG = 45.0
 #: Where an edge end has no fitted plane, a climb in range of more than this many beam
 #: footprints (range x angular step; a plane seen at 72 degrees climbs 3) counts as a jump.
 JUMP_UNFITTED_FOOTPRINTS = 3.0
+#: Unstructured stations are denoised through this many nearest points (the point included):
+#: 16 left 10 % of the normals on the test room more than 11 degrees off, 32 within 3.
+UNSTRUCTURED_NEIGHBOURS = 32
+#: A station without an angular grid covers a point when its nearest sample is this many of its
+#: median point spacings away at most.
+COVER_SPACINGS = 1.5
 #: Half-width (pixels) of the box mean that smooths the confidences before the owners are chosen.
 OWNER_SMOOTHING = 3
 #: Confidence of a point without a fitted plane, as cos(incidence): below any real plane's.
@@ -282,8 +294,22 @@ def _cover_kernel(points, normals, sigma, weight, origin, rotation, a0, step_az,
         out_distance[q] = best_d
 
 
+def _origin_known(points, origin) -> bool:
+    """Whether a station's origin is a scanner position: PTS, XYZ and LAS give none (zeros)."""
+    if np.any(np.asarray(origin) != 0.0):
+        return True
+    low, high = points.min(axis=0), points.max(axis=0)
+    pad = 0.1 * (high - low)
+    return bool(((origin >= low - pad) & (origin <= high + pad)).all())
+
+
 def _station_parts(scan_set, positions, scan, half):
-    """Denoise one station; returns (StationFit, AngularGrid or None, image or None)."""
+    """Denoise one station: (StationFit or None, AngularGrid or None, image or None, lists or None).
+
+    Structured stations are fitted in their range image; unstructured ones through their
+    ``UNSTRUCTURED_NEIGHBOURS`` nearest points (``lists``: CSR offsets and neighbours), when
+    their scanner position is known (beams need an origin).
+    """
     points = positions[scan.start:scan.stop]
     origin = np.asarray(scan.origin, np.float64)
     structured = scan.grid_shape is not None and scan.grid_index is not None
@@ -292,8 +318,61 @@ def _station_parts(scan_set, positions, scan, half):
         grid = fit_angular_grid(points, scan)
         wrap = grid.wrap if grid is not None else False
         fit = dn.denoise_grid(points, origin, image, half=half, wrap=wrap)
-        return fit, grid, image
-    return None, None, None
+        return fit, grid, image, None
+    if half <= 0 or len(points) < 8:
+        return None, None, None, None
+    if not _origin_known(points, origin):
+        raise ValueError("no scanner position (origin 0 outside its points), so no beams to "
+                         "denoise along")
+    lists = dn.neighbour_lists(points, k=UNSTRUCTURED_NEIGHBOURS)
+    return dn.denoise_points(points, origin, *lists), None, None, lists
+
+
+def smooth_on_lists(values, valid, offsets, neighbours):
+    """Mean of per-point ``values`` (k,) over the ``valid`` ones among each point's neighbours.
+
+    The unstructured counterpart of :func:`smooth_on_image` (CSR lists as from
+    :func:`addon.core.denoise.neighbour_lists`); a point with no valid neighbour keeps its value.
+    """
+    values = np.asarray(values, np.float64)
+    ok = np.asarray(valid, bool)[neighbours]
+    owner = np.repeat(np.arange(len(values)), np.diff(offsets))
+    total = np.bincount(owner, np.where(ok, values[neighbours], 0.0), minlength=len(values))
+    count = np.bincount(owner, ok.astype(np.float64), minlength=len(values))
+    return np.where(count > 0, total / np.maximum(count, 1.0), values)
+
+
+def _cover_nearest(pa, na, noise_a, wa, index_b, radius, reach_b, pb, nb, ob, noise_b, wb, fitted_b,
+                   cover_sigmas, cos_normal):
+    """As :func:`_cover_kernel` for a station B without an angular grid: B's nearest point.
+
+    B covers a point of A when B's nearest measurement lies within ``reach_b`` (B's own point
+    spacing there, times :data:`COVER_SPACINGS`, so B has a sample there; searched up to
+    ``radius``) and has a fitted plane of the same orientation
+    passing within ``cover_sigmas`` combined noise sigmas. Returns (B's confidence there, 0
+    where not covered; the signed distance to B's plane, positive on the side A's normal
+    points to).
+    """
+    from .spatial_grid import nearest_points
+
+    out_w = np.zeros(len(pa))
+    out_d = np.zeros(len(pa))
+    j, dist = nearest_points(index_b, pa, radius)
+    q = np.flatnonzero((j >= 0) & (wa > 0))
+    j = j[q]
+    ok = fitted_b[j] & (wb[j] > 0) & (dist[q] <= reach_b[j])
+    na_q = na[q]
+    has_normal = np.abs(na_q).sum(axis=1) > 0
+    # without an angular grid a station's origin is what its file says (a range image's frame
+    # origin, not always a scanner position), so its normals may face the other way: the
+    # orientations are compared up to sign and B's distance is returned along A's normal
+    cos = np.einsum("ij,ij->i", na_q, nb[j])
+    ok &= ~has_normal | (np.abs(cos) >= cos_normal)
+    d = (np.einsum("ij,ij->i", nb[j], pa[q]) - ob[j]) * np.where(cos < 0, -1.0, 1.0)
+    ok &= np.abs(d) <= cover_sigmas * np.sqrt(noise_a[q] ** 2 + noise_b[j] ** 2)
+    out_w[q[ok]] = wb[j[ok]]
+    out_d[q[ok]] = d[ok]
+    return out_w, out_d
 
 
 @njit(cache=True, parallel=True)
@@ -614,14 +693,14 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     options = dict(mesh_options or {})
     report = FusionReport()
     moved = positions.copy()
-    fits, grids, images = [], [], []
+    fits, grids, images, lists = [], [], [], []
     for scan in scans:
-        fit = grid = image = None
+        fit = grid = image = neighbours = None
         if scan.n_points >= 3:
             try:
                 # the planes are fitted even without denoising: ownership and the depth-jump
                 # test need them
-                fit, grid, image = _station_parts(scan_set, positions, scan, window)
+                fit, grid, image, neighbours = _station_parts(scan_set, positions, scan, window)
             except ValueError as exc:
                 report.notes.append(f"station {scan.name!r}: not denoised ({exc})")
         if fit is not None and denoise:
@@ -630,6 +709,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         fits.append(fit)
         grids.append(grid)
         images.append(image)
+        lists.append(neighbours)
 
     # mesh each station on its denoised points
     local_tris, problems = [], []
@@ -673,11 +753,18 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
             # speckle of both stations' triangles (a second layer); a box mean over the range
             # image makes the owner regions whole
             w = np.where(fit.fitted, smooth_on_image(w, fit.fitted, images[k], OWNER_SMOOTHING), 0.0)
+        elif lists[k] is not None:
+            for _ in range(OWNER_SMOOTHING):       # about as far as the box mean reaches
+                w = np.where(fit.fitted, smooth_on_lists(w, fit.fitted, *lists[k]), 0.0)
         weights.append(np.where(fit.fitted, w, w_unfitted))
     n_stations = len(scans)
     usable = [k for k in range(n_stations) if weights[k] is not None and len(local_tris[k])]
     if remove_overlap and len(usable) > 1:
+        from .spacing import nearest_neighbour_spacing
+        from .spatial_grid import build_point_index
+
         cos_normal = math.cos(math.radians(COVER_NORMAL_DEG))
+        indices = {}      # point index of each station without an angular grid, built once
         for a in usable:
             sa = scans[a]
             pa = moved[sa.start:sa.stop]
@@ -686,16 +773,29 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
             best_other = np.zeros(len(pa))
             best_dist = np.zeros(len(pa))
             for b in usable:
-                if b == a or grids[b] is None:
+                if b == a:
                     continue
                 gb, fb = grids[b], fits[b]
                 wb = np.empty(len(pa))
                 db = np.empty(len(pa))
-                _cover_kernel(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64), wa,
-                              gb.origin, gb.rotation, gb.az0, gb.step_az, gb.el0, gb.step_el,
-                              gb.wrap, images[b], moved[scans[b].start:scans[b].stop],
-                              fb.normals.astype(np.float64), fb.offsets, fb.noise.astype(np.float64),
-                              weights[b], fb.fitted, COVER_SIGMAS, cos_normal, wb, db)
+                if gb is None:
+                    if b not in indices:
+                        pb = moved[scans[b].start:scans[b].stop]
+                        reach = np.full(len(pb), COVER_SPACINGS * nearest_neighbour_spacing(pb))
+                        radius = max(float(reach[0]), 1e-9)
+                        indices[b] = (build_point_index(pb, radius), radius, reach)
+                    wb, db = _cover_nearest(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64),
+                                            wa, indices[b][0], indices[b][1], indices[b][2],
+                                            moved[scans[b].start:scans[b].stop],
+                                            fb.normals.astype(np.float64), fb.offsets,
+                                            fb.noise.astype(np.float64), weights[b], fb.fitted,
+                                            COVER_SIGMAS, cos_normal)
+                else:
+                    _cover_kernel(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64), wa,
+                                  gb.origin, gb.rotation, gb.az0, gb.step_az, gb.el0, gb.step_el,
+                                  gb.wrap, images[b], moved[scans[b].start:scans[b].stop],
+                                  fb.normals.astype(np.float64), fb.offsets, fb.noise.astype(np.float64),
+                                  weights[b], fb.fitted, COVER_SIGMAS, cos_normal, wb, db)
                 # ties go to the earlier station, so exactly one owns a shared region
                 better = (wb > wa) | ((wb == wa) & (wb > 0) & (b < a))
                 owned[sa.start:sa.stop] &= ~better
@@ -757,7 +857,12 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         normals = np.zeros((len(positions), 3))
         noise = np.zeros(len(positions))
         for k, scan in enumerate(scans):
-            if fits[k] is not None:
+            # range-image windows surround their point; k nearest points of a scan sampled
+            # more densely along one axis than the other can be nearly collinear, a plane
+            # good for moving the point along its beam but with a normal too loose to place
+            # a corner (measured: crease points 42 mm off the room's corners). So only grid
+            # stations' planes place corners.
+            if fits[k] is not None and images[k] is not None:
                 normals[scan.start:scan.stop] = fits[k].normals
                 noise[scan.start:scan.stop] = fits[k].noise
         normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used])

@@ -249,25 +249,36 @@ def test_bad_input_single_empty_separate_and_broken_stations():
 # --- real scans ----------------------------------------------------------------------------------
 
 def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_data):
-    """The ten Cyberware range images through bun.conf: denoised along their beams the fused mesh
-    lies closer to Stanford's zippered reconstruction than the raw scans' meshes (measured: RMS
-    0.152 -> 0.133 mm, p95 0.319 -> 0.270 mm). Their grids are not angular panoramas, so the
-    overlap removal does not apply to them yet: both layers stay there."""
+    """The ten Cyberware range images through bun.conf: denoised along their beams and with the
+    redundant measurements dropped where another scan's nearest sample has the same plane, the
+    fused mesh lies closer to Stanford's zippered reconstruction than the raw scans' meshes
+    (measured: RMS 0.152 -> 0.127 mm, p95 0.319 -> 0.229 mm), covers it as well (99.8 % of
+    bun_zipper's vertices within 1 mm, raw 99.99 %) and keeps far fewer double layers (94 % ->
+    6 %; the issue's goal of 1 % is not met yet). Their grids are not angular panoramas, so the
+    overlap test is the nearest-point one."""
     from addon.core.distance import point_distances
     from addon.core.spatial_grid import build_grid
     from addon.formats import read
     from meshes import read_ascii_ply
 
     scans = read(shared_data / "stanford-bunny-range" / "bun.conf")
-    truth = build_grid(*read_ascii_ply(shared_data / "stanford-bunny-mesh" / "bun_zipper.ply"))
+    truth_p, truth_t = read_ascii_ply(shared_data / "stanford-bunny-mesh" / "bun_zipper.ply")
+    truth = build_grid(truth_p, truth_t)
     raw_p, raw_t, _ = mesh_scan_set(scans, fuse=False)
     positions, triangles, birth, report = fuse_scan_set(scans)
     assert report.n_denoised > 0.8 * scans.n_points
+    assert report.n_redundant_triangles > 0.5 * len(raw_t)
     raw = point_distances(raw_p, grid=truth)
     fused = point_distances(positions, grid=truth)
-    assert np.sqrt(np.mean(fused ** 2)) < 0.95 * np.sqrt(np.mean(raw ** 2))
-    assert np.percentile(fused, 95) < np.percentile(raw, 95)
-    assert len(triangles) > 0.9 * len(raw_t)
+    assert np.sqrt(np.mean(fused ** 2)) < 0.9 * np.sqrt(np.mean(raw ** 2))
+    assert np.percentile(fused, 95) < 0.8 * np.percentile(raw, 95)
+    # nothing the scans saw is lost: the Stanford surface is still covered
+    covered = point_distances(truth_p, grid=build_grid(positions, triangles)) <= 1e-3
+    assert covered.mean() > 0.995
+    # one layer where the scans overlap: 3 sigma of the scanner's range noise (0.28 mm)
+    thickness = 3 * 0.28e-3
+    assert double_layer_fraction(raw_p, raw_t, thickness, n_samples=40_000) > 0.5
+    assert double_layer_fraction(positions, triangles, thickness, n_samples=40_000) < 0.1
 
 
 def test_real_libptx_two_stations_fuse(shared_data):
@@ -364,3 +375,57 @@ def test_borrowed_planes_and_unsupported_triangles():
     assert np.array_equal(off, chamfer)
     # a noise as large as the chamfer keeps it
     assert not unsupported_triangles(positions, tris, got, anchors, np.full(len(positions), 0.05)).any()
+
+
+def _wall_distances(points):
+    """Distances of points inside the room to its nearest and its second-nearest wall plane."""
+    d = np.sort(np.abs(np.concatenate([points - ROOM_LO, ROOM_HI - points], axis=1)), axis=1)
+    return d[:, 0], d[:, 1]
+
+
+def test_unstructured_stations_are_denoised_in_the_chain_and_keep_their_corners():
+    rms = lambda d: float(np.sqrt(np.mean(d ** 2)))  # noqa: E731
+    first, _ = room_scan(60, 180, origin=(0, 0, 0), seed=1, structured=False)
+    second, _ = room_scan(60, 180, origin=(2, 1, 0.5), yaw=1.0, seed=2, structured=False)
+    both = concatenate([_noisy(first, 0.01, 5), _noisy(second, 0.01, 6)], "two unstructured")
+    assert all(s.grid_shape is None for s in both.scans)
+    scan = both.scans[0]
+    points = both.positions[scan.slice]
+    offsets, neighbours = dn.neighbour_lists(points, k=16)
+    assert len(offsets) == len(points) + 1 and np.all(np.diff(offsets) <= 16)
+    assert (neighbours[offsets[:-1]] == np.arange(len(points))).mean() > 0.99   # nearest: itself
+    fit = dn.denoise_points(points, scan.origin, offsets, neighbours)
+    raw_near, raw_second = _wall_distances(points)
+    near, _ = _wall_distances(fit.positions)
+    # flat walls come out flat: noise well below the scanner's
+    flat = raw_second > 0.3
+    assert rms(near[flat]) < 0.5 * rms(raw_near[flat])
+    # along the beams only
+    b0, b1 = points - scan.origin, fit.positions - scan.origin
+    assert (np.linalg.norm(np.cross(b0, b1), axis=1) / np.linalg.norm(b0, axis=1) ** 2).max() < 1e-9
+    # corners stay sharp: near an edge of the room the points are not pulled off both walls (a
+    # plain neighbour mean of the ranges rounds them: checked as the counterfactual)
+    corner = raw_second < 0.06
+    assert corner.sum() > 50
+    ranges = np.linalg.norm(b0, axis=1)
+    mean_range = np.add.reduceat(ranges[neighbours], offsets[:-1]) / np.diff(offsets)
+    rounded, _ = _wall_distances(scan.origin + b0 * (mean_range / ranges)[:, None])
+    assert rms(near[corner]) < rms(raw_near[corner])
+    assert rms(near[corner]) < 0.7 * rms(rounded[corner])
+    # the fusion chain denoises them and keeps one layer where they overlap
+    positions, triangles, birth, report = fuse_scan_set(both)
+    raw_p, raw_t, _ = mesh_scan_set(both, fuse=False)
+    assert report.n_denoised > 0.8 * both.n_points
+    assert report.n_redundant_triangles > 0.2 * len(raw_t)
+    assert rms(_box_distance(positions)) < 0.6 * rms(_box_distance(both.positions))
+    assert double_layer_fraction(raw_p, raw_t, 0.03, n_samples=40_000) > 0.3
+    # (measured 17 % here against 93 %, while grid stations come out under 1 %: the k-nearest
+    # planes are looser than the range-image ones, so the cover test misses more)
+    assert double_layer_fraction(positions, triangles, 0.03, n_samples=40_000) < 0.25
+    # a station without a scanner position (zeros outside its points) is meshed, not denoised
+    moved = ScanSet(both.positions + [0.0, 0.0, 50.0], both.colors, both.intensity, None,
+                    [Scan(s.name, np.eye(4), np.zeros(3), s.start, s.stop) for s in both.scans],
+                    "no origin")
+    _, t_none, _, rep_none = fuse_scan_set(moved)
+    assert rep_none.n_denoised == 0 and len(t_none) > 0
+    assert any("no scanner position" in note for note in rep_none.notes)
