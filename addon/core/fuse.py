@@ -620,21 +620,48 @@ def unsupported_triangles(positions, triangles, normals, anchors, noise, *, sigm
     finer than the beam spacing (a marker on a wall, a grazing soffit meeting a wall) and is
     better left out than kept as a chamfer. Triangles without any corner plane are kept.
     """
-    positions = np.asarray(positions, np.float64)
-    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
-    if len(triangles) == 0:
-        return np.zeros(0, bool)
-    p = positions[triangles]                                   # (m, 3, 3)
-    probes = np.stack([p.mean(axis=1), 0.5 * (p[:, 0] + p[:, 1]), 0.5 * (p[:, 1] + p[:, 2]),
-                       0.5 * (p[:, 2] + p[:, 0])], axis=1)     # (m, 4, 3)
-    n = np.asarray(normals, np.float64)[triangles]             # (m, 3, 3)
-    o = np.asarray(anchors, np.float64)[triangles]
-    has = np.abs(n).sum(axis=2) > 0                            # (m, 3)
-    d = np.abs(np.einsum("mkj,mqj->mqk", n, probes) - np.einsum("mkj,mkj->mk", n, o)[:, None, :])
-    d = np.where(has[:, None, :], d, np.inf).min(axis=2)       # (m, 4): nearest corner plane
-    worst = d.max(axis=1)
-    limit = sigmas * np.asarray(noise, np.float64)[triangles].max(axis=1)
-    return has.any(axis=1) & (worst > limit)
+    triangles = np.ascontiguousarray(triangles, np.int64).reshape(-1, 3)
+    out = np.zeros(len(triangles), np.bool_)
+    if len(triangles):
+        _unsupported_kernel(np.ascontiguousarray(positions, np.float64), triangles,
+                            np.ascontiguousarray(normals, np.float64),
+                            np.ascontiguousarray(anchors, np.float64),
+                            np.ascontiguousarray(noise, np.float64), float(sigmas), out)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _unsupported_kernel(positions, triangles, normals, anchors, noise, sigmas, out):
+    """out[t]: see :func:`unsupported_triangles` (a numpy version took 8 s of 33 on the demo)."""
+    probe = np.array([[1.0, 1.0, 1.0], [1.5, 1.5, 0.0], [0.0, 1.5, 1.5], [1.5, 0.0, 1.5]]) / 3.0
+    for t in prange(len(triangles)):
+        worst = 0.0
+        limit = 0.0
+        planes = 0
+        for k in range(3):
+            v = triangles[t, k]
+            limit = max(limit, sigmas * noise[v])
+            if normals[v, 0] != 0.0 or normals[v, 1] != 0.0 or normals[v, 2] != 0.0:
+                planes += 1
+        if planes == 0:
+            continue
+        for q in range(4):
+            x = y = z = 0.0
+            for k in range(3):
+                v = triangles[t, k]
+                x += probe[q, k] * positions[v, 0]
+                y += probe[q, k] * positions[v, 1]
+                z += probe[q, k] * positions[v, 2]
+            nearest = np.inf
+            for k in range(3):
+                v = triangles[t, k]
+                nx, ny, nz = normals[v, 0], normals[v, 1], normals[v, 2]
+                if nx == 0.0 and ny == 0.0 and nz == 0.0:
+                    continue
+                d = abs(nx * (x - anchors[v, 0]) + ny * (y - anchors[v, 1]) + nz * (z - anchors[v, 2]))
+                nearest = min(nearest, d)
+            worst = max(worst, nearest)
+        out[t] = worst > limit
 
 
 def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,

@@ -50,6 +50,10 @@ from addon.core.scanmesh import mesh_scan_set  # noqa: E402
 from addon.core.spatial_grid import build_grid  # noqa: E402
 
 
+#: Size of the demo scan the timed runs are warmed up on.
+WARMUP_POINTS = 20_000
+
+
 def peak_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
 
@@ -131,7 +135,10 @@ def scale_child(n_points: int, fuse: bool) -> dict:
 
     cache = ROOT / "out" / "cache" / f"bench_fusion_sim_{n_points}.pkl"
     with open(cache, "rb") as f:
-        scan_set = pickle.load(f)
+        scan_set = pickle.load(f).scan_set      # the cache holds the whole simulation
+    # a fresh process loads the numba caches on first call: do that on a small scan first,
+    # so the time is the meshing's
+    mesh_scan_set(simulate_cached(WARMUP_POINTS).scan_set, fuse=fuse)
     t0 = time.perf_counter()
     positions, triangles, _ = mesh_scan_set(scan_set, fuse=fuse)
     seconds = time.perf_counter() - t0
@@ -163,6 +170,8 @@ def main(argv=None) -> int:
     parser.add_argument("--simplify", action="store_true", help="also simplify to 10 %% and score")
     parser.add_argument("--scale", type=int, default=0, help="time and memory at this many points")
     parser.add_argument("--no-ablations", action="store_true", help="skip the runs with parts off")
+    parser.add_argument("--repeats", type=int, default=2,
+                        help="--scale: runs of each, alternated, best kept (default 2)")
     parser.add_argument("--child", nargs=2, metavar=("N", "FUSE"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
@@ -172,9 +181,9 @@ def main(argv=None) -> int:
     if args.scale:
         sim = simulate_cached(args.scale)
         del sim
-        # alternate the two, twice each, and keep each one's best (the machine is shared)
+        # alternate the two, --repeats times each, and keep each one's best (the machine is shared)
         res = {}
-        for fuse in (False, True, False, True):
+        for fuse in (False, True) * args.repeats:
             out = subprocess.run([sys.executable, __file__, "--child", str(args.scale), "1" if fuse else "0"],
                                  capture_output=True, text=True, check=True)
             res.setdefault(fuse, []).append(json.loads(out.stdout.strip().splitlines()[-1]))
@@ -203,12 +212,14 @@ def main(argv=None) -> int:
 
     raw = score(ss.positions, np.zeros((0, 3), int))
     row("raw points", raw)
-    # warm-up (numba cache load) on a small subset
-    mesh_scan_set(ss, fuse=False)
+    # warm-up (numba cache load, first-call compiles) on a small scan, so the timed runs below
+    # are each one call on the real one
+    small = simulate_cached(WARMUP_POINTS).scan_set
+    mesh_scan_set(small, fuse=False)
+    fuse_scan_set(small)
     t0 = time.perf_counter()
     p0, t0_, b0 = mesh_scan_set(ss, fuse=False)
     t_plain = time.perf_counter() - t0
-    fuse_scan_set(ss)
     t0 = time.perf_counter()
     p1, t1, b1, report = fuse_scan_set(ss)
     t_fused = time.perf_counter() - t0
