@@ -58,6 +58,7 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
                   max_incidence_deg: float | None = 85.0, use_grid: bool = True,
                   max_edge_length: float | None = None, progress=None, *, fuse: bool | None = None,
                   denoise: bool = True, remove_overlap: bool = True, average: bool = True,
+                  split_creases: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES):
     """Triangulate every station of a scan set and merge them into one mesh.
 
@@ -97,6 +98,11 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
     close_holes : int
         With ``fuse``: close holes of at most this many border edges (0 keeps them all;
         default 24, the scanner's dropouts).
+    split_creases : bool
+        With ``fuse``: split the edges that cut a corner at the crease of their ends' planes
+        and leave out triangles off every plane their corners measured
+        (:func:`addon.core.fuse.split_crease_edges`); the crease points are new vertices, born
+        of the nearer end of their edge. False keeps every vertex an input point.
 
     Returns
     -------
@@ -126,7 +132,8 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
                    "max_edge_length": max_edge_length}
         positions, triangles, birth, _ = fuse_scan_set(
             scan_set, denoise=denoise, remove_overlap=remove_overlap, average=average,
-            close_holes=close_holes, mesh_options=options, progress=progress)
+            close_holes=close_holes, split_creases=split_creases, mesh_options=options,
+            progress=progress)
         return positions, triangles, birth
     scans = scan_set.scans or [Scan("points", np.eye(4), np.zeros(3), 0, len(positions))]
     total = max(1, sum(s.n_points for s in scans))

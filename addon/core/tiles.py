@@ -331,6 +331,10 @@ def process_tile(store_folder, key, target_ratio: float = 1.0, mesh_options: dic
     notes = []
     options = dict(mesh_options or {})
     options.setdefault("fuse", store.manifest["fuse"])
+    # stitch() keys vertices by the scan point they continue: the fusion's crease points
+    # (new vertices born of a scan point) would merge with that point, so tiles keep every
+    # vertex a scan point
+    options.setdefault("split_creases", False)
     empty = (np.zeros((0, 3)), np.zeros((0, 3), np.int32), np.zeros(0, np.int32))
     try:
         positions, triangles, birth = mesh_scan_set(scan_set, **options)[:3]

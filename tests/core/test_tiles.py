@@ -84,7 +84,9 @@ def test_bad_arguments(demo, tmp_path):
 
 
 def test_unsimplified_tiles_give_the_in_memory_mesh(demo, grid, tmp_path):
-    positions, triangles, birth = mesh_scan_set(demo)[:3]
+    # the tiles mesh without the fusion's crease points (their vertices must be scan points to
+    # stitch), so the in-memory mesh they match is the one without them
+    positions, triangles, birth = mesh_scan_set(demo, split_creases=False)[:3]
     mesh = tiles.run_tiled(demo, tmp_path, TILE, 1.0)
     assert mesh.duplicates == 0
     faces = lambda b, t: set(map(tuple, np.sort(b[t], axis=1).tolist()))  # noqa: E731
@@ -98,7 +100,8 @@ def test_unsimplified_tiles_give_the_in_memory_mesh(demo, grid, tmp_path):
 
 
 def test_simplified_tiles_have_no_seams(demo, grid, tmp_path):
-    positions, triangles, birth = mesh_scan_set(demo)[:3]
+    # the same chain as the tiles: without the fusion's crease points (see above)
+    positions, triangles, birth = mesh_scan_set(demo, split_creases=False)[:3]
     colors = demo.colors[birth]
     p_mem, t_mem = simplify(positions, triangles, target_ratio=0.1, attributes={"colors": colors})[:2]
     mesh = tiles.run_tiled(demo, tmp_path, TILE, 0.1)
