@@ -137,8 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     cluster = p.add_argument_group("cluster", "render the frames on a Dask cluster (pip install dask "
                                    "distributed); see the README")
     cluster.add_argument("--scheduler", metavar="ADDRESS",
-                         help="Dask scheduler address (tcp://host:8786), or local:N for N local worker "
-                              "processes; the output folder must be shared with the workers")
+                         help="Dask scheduler address (tcp://host:8786), or local:N for N local workers "
+                              "(N Blender processes); the output folder must be shared with the workers")
     cluster.add_argument("--worker-command", metavar="CMD",
                          help="how a worker starts this script, e.g. \"blender -b --factory-startup "
                               "--python-exit-code 1 -P /shared/scanreel/render/movie.py --\" "

@@ -15,7 +15,7 @@ each shot's contact sheet and movie, and the whole film, once.
 
 Dask (``dask``, ``distributed``) is optional: only this module imports it, inside the run.
 ``scheduler`` is a Dask address (``tcp://host:8786``) or ``local:N`` for a local cluster of N
-worker processes. Workers need the output folder at the same path (a shared disk), and either
+workers (threads of the client, each rendering in a Blender process of its own). Workers need the output folder at the same path (a shared disk), and either
 this Python with the bpy module and the ScanReel checkout at the same path, or a command given
 as ``worker_command`` (for example ``blender -b --factory-startup --python-exit-code 1 -P
 /shared/scanreel/render/movie.py --``).

@@ -200,7 +200,8 @@ def render_task(prefix, task, timeout=None):
 
     ``prefix``: the command that starts ``render/movie.py`` up to its own arguments; ``task``:
     ``{"input": scene.blend, "path": shot.json, "frames": [first, last], "options_file": ...}``.
-    Returns ``{"host", "pid", "seconds", "rendered": [frames], "skipped": [frames]}``. Raises
+    Returns ``{"host", "pid" (the worker's), "server_pid" (its Blender's), "seconds",
+    "rendered": [frames], "skipped": [frames]}``. Raises
     ``RuntimeError`` with the end of the server's output when the task fails, so Dask retries it
     (on another worker when this one is gone).
     """
@@ -208,7 +209,8 @@ def render_task(prefix, task, timeout=None):
     server = _take(prefix)
     done = server.run(task, timeout)
     _give_back(server)
-    return {"host": socket.gethostname(), "pid": os.getpid(), "seconds": time.perf_counter() - t0,
+    return {"host": socket.gethostname(), "pid": os.getpid(), "server_pid": server.proc.pid,
+            "seconds": time.perf_counter() - t0,
             "rendered": done.get("rendered", []), "skipped": done.get("skipped", [])}
 
 
@@ -232,8 +234,11 @@ def connect(scheduler):
             n = 0
         if n < 1:
             raise SchedulerError(f"scheduler {scheduler!r}: expected local:N with N >= 1 workers")
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, host="127.0.0.1")
+        # Worker threads in this process, not worker processes: each renders in a Blender
+        # process of its own anyway (its server), and a thread needs no interpreter started and
+        # no Dask imported before the first render server can start (5-10 s on 2 busy cores).
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=False,
+                               dashboard_address=None)
         return Client(cluster), cluster
     try:
         return Client(scheduler, timeout="20s"), None
