@@ -15,8 +15,10 @@ checked again against the current mesh before it is applied:
   vertices is never collapsed (that would pinch the surface into a bow-tie);
 * geometry: no face around the moved vertex turns by more than ``MAX_FLIP_ANGLE`` or
   becomes degenerate (no normal flips, no fold-overs);
-* constraints: locked vertices never move, vertices on non-manifold edges or fans are locked
-  (the non-manifold part is left alone), and with ``keep_boundary`` a border vertex moves
+* constraints: locked vertices never move, vertices on non-manifold edges are locked (the
+  non-manifold part is left alone, and no collapse takes a face from such an edge), a vertex
+  where several fans touch is split into one vertex per fan first (quadric, ``_split_fans``;
+  Melax and random lock it), and with ``keep_boundary`` a border vertex moves
   only along the border (quadric: border planes keep it near the border line; Melax and
   random: it lands on its border neighbour), so holes neither grow nor close;
 * ``max_error``: no collapse whose quadric error exceeds it.
@@ -91,9 +93,13 @@ TURN_PENALTY = 2.0
 #: when popped, like the turn penalty). On the 300 k-point demo at 1 % with small holes closed
 #: (scored against the theatre, addon.core.demo.score_mesh): RMS 108 mm (off) -> 51 (1) -> 39
 #: (4) -> 36 (16) -> 33 (32) -> 31.8 (64) -> 35.8 (256) -> 43.8 mm (1024); at 10 % 11.2 ->
-#: 9.7 mm (unsimplified 9.4). Off by default for now: on, it reorders the cheap collapses
-#: and four tests of test_simplify.py (colour borders, the fin, progress, first-pass order)
-#: still need looking at before it can be the default
+#: 9.7 mm (unsimplified 9.4). With the fans split (``_split_fans``) and the span weighed in
+#: the passes too, 25.2 mm (2.68x) there and 25.4 mm on the fused mesh (4.4 mm unsimplified:
+#: 5.8x). Off by default for now: on, it weighs the border planes too (an edge from a border
+#: vertex inward strays from them by design), so on a flat patch split into two colours more
+#: faces straddle the colours (test_colours_are_kept_sharp: 0.206 against the bound 0.147);
+#: leaving out the edges with a border end passes that test but loses most of the gain (60.6
+#: and 72.4 mm). A border quadric kept apart from the face quadric would tell them apart
 SPAN_WEIGHT = 0.0
 #: ``close_holes="auto"``: see ``auto_hole_edges``
 AUTO_HOLE_FACTOR = 3.0
@@ -103,6 +109,12 @@ AUTO_HOLE_MAX_EDGES = 64
 MAX_FLIP_ANGLE = 89.0
 
 _INF = np.inf
+#: the span error (when ``SPAN_WEIGHT`` is on) also weighs in the passes: a proposal that
+#: it makes dearer than the pass's error goal waits for a later pass
+SPAN_IN_PASSES = True
+#: rows of the ``lim`` array of the checks (see ``_collapse_turn``)
+_L_MIN_COS, _L_MAX_ERR2 = 0, 1
+_N_LIMITS = 2
 #: what ``_collapse_turn`` returns for a collapse that may not be made (below any cosine)
 _REJECTED = -2.0
 
@@ -187,8 +199,10 @@ def _topology(T, n, R, tstart, tcount):
     """Boundary and non-manifold classification.
 
     Returns ``is_boundary`` (n,) bool, ``bad`` (n,) bool (vertex on a non-manifold or
-    inconsistently oriented edge, or a vertex whose faces form several fans) and the directed
-    boundary edges ``(edge_tri, edge_a, edge_b)``.
+    inconsistently oriented edge, or a vertex whose faces form several fans), ``fans`` (n,)
+    bool (of those, the vertices whose edges are all manifold: several fans touching at one
+    vertex, see :func:`_split_fans`) and the directed boundary edges
+    ``(edge_tri, edge_a, edge_b)``.
     """
     T, R, tstart, tcount = borrow(T), borrow(R), borrow(tstart), borrow(tcount)
     m = T.shape[0]
@@ -217,6 +231,7 @@ def _topology(T, n, R, tstart, tcount):
             elif same > 2 or directed > 1:
                 bad[a] = True
                 bad[b] = True
+    edge_bad = bad.copy()
     # a manifold vertex has one fan: E == F inside, E == F + 1 and two border edges on a border
     mark = np.full(n, -1, np.int64)
     for v in range(n):
@@ -250,7 +265,70 @@ def _topology(T, n, R, tstart, tcount):
             edge_a[k] = T[t, c]
             edge_b[k] = T[t, (c + 1) % 3]
             k += 1
-    return n_boundary > 0, bad, edge_tri, edge_a, edge_b
+    return n_boundary > 0, bad, bad & ~edge_bad, edge_tri, edge_a, edge_b
+
+
+@njit(cache=True, error_model="numpy")
+def _split_fans(T, n, R, tstart, tcount, fans):
+    """Give every fan of a vertex flagged in ``fans`` but its first a vertex of its own.
+
+    Scans, fused ones above all, have thousands of vertices where two patches touch at a
+    point (a bow-tie). Such a vertex is not manifold, so it is locked, and every locked vertex
+    keeps about two faces: on the 300 k-point demo's fused mesh its 2,214 of them alone held
+    the 4,430 faces of a 1 % target, so the rest of the surface was starved into slivers
+    (282 mm RMS against the theatre; split, 94 mm). Split, each fan is an ordinary border.
+    ``T`` (m, 3) int64 is rewritten in place (the corners of the later fans get the new
+    vertices ``n, n + 1, ...``); returns ``origin`` (k,) int64, the vertex each new one copies.
+    """
+    m = T.shape[0]
+    owner = np.full(m, -1, np.int64)
+    stack = np.empty(m, np.int64)
+    total = 0
+    for v in range(n):
+        if fans[v]:
+            total += tcount[v]
+    origin = np.empty(total, np.int64)
+    extra = 0
+    for v in range(n):
+        if not fans[v]:
+            continue
+        lo, hi = tstart[v], tstart[v] + tcount[v]
+        fan = 0
+        for i in range(lo, hi):
+            f0 = R[i]
+            if owner[f0] == v:
+                continue
+            # the faces around v reached from f0 across edges (v, w)
+            new = v if fan == 0 else n + extra
+            owner[f0] = v
+            top = 0
+            stack[top] = f0
+            top += 1
+            while top > 0:
+                top -= 1
+                f = stack[top]
+                for j in range(lo, hi):
+                    g = R[j]
+                    if owner[g] == v:
+                        continue
+                    joined = False
+                    for c in range(3):
+                        w = T[f, c]
+                        if w != v and w != new and _has(T, g, w):
+                            joined = True
+                    if joined:
+                        owner[g] = v
+                        stack[top] = g
+                        top += 1
+                if new != v:
+                    for c in range(3):
+                        if T[f, c] == v:
+                            T[f, c] = new
+            if fan > 0:
+                origin[extra] = v
+                extra += 1
+            fan += 1
+    return origin[:extra]
 
 
 @njit(cache=True, error_model="numpy")
@@ -462,14 +540,27 @@ def _edge_cost(a, b, method, P, Q, W, C, color_w2, T, tdead, R, tstart, tcount, 
 
 @njit(cache=True, error_model="numpy")
 def _collapse_turn(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2, stamp2,
-                   buf, buf2, mark, stamp, min_cos, max_err2, qbuf):
+                   buf, buf2, mark, stamp, lim, qbuf):
     """Checks a collapse of ``r`` into ``k`` placed at (px, py, pz) against the current mesh.
 
+    ``lim`` (2,) float64: the cosine of the largest turn of a face, the squared error bound.
     Returns ``_REJECTED`` when it may not be made, else the smallest cosine between a face's
     normal before and after it, over the faces that stay (1.0: nothing turns)."""
+    min_cos, max_err2 = lim[_L_MIN_COS], lim[_L_MAX_ERR2]
     shared = _shared(r, k, T, tdead, R, tstart, tcount)
     if shared == 0 or shared > 2:
         return _REJECTED
+    # a face that goes may not take one from a non-manifold edge: both ends of the edge are
+    # locked, so a collapse of a free neighbour into one of them is legal by roles alone
+    for i in range(tstart[r], tstart[r] + tcount[r]):
+        t = R[i]
+        if tdead[t] or not _has(T, t, k):
+            continue
+        for j in range(3):
+            c = T[t, j]
+            if c != r and c != k and (_shared(k, c, T, tdead, R, tstart, tcount) > 2
+                                      or _shared(r, c, T, tdead, R, tstart, tcount) > 2):
+                return _REJECTED
     if max_err2 < _INF:
         for j in range(10):
             qbuf[j] = Q[r, j] + Q[k, j]
@@ -879,7 +970,7 @@ def _fill_heap(H, E, F, state, method, P, Q, W, C, color_w2, T, tdead, vdead, ve
 @njit(cache=True, error_model="numpy")
 def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdead, version, moved, R,
                 tstart, tcount, locked, bnd, keep_boundary, H, E, F, state, mark, mark2, buf, buf2,
-                buf3, qbuf, pbuf, min_cos, max_err2, blocks, turn_cos, turn_penalty, span_weight):
+                buf3, qbuf, pbuf, lim, blocks, turn_cos, turn_penalty, span_weight):
     """Pop up to ``budget`` heap entries. ``state``: [refs fill, heap size, live faces, stamp,
     collapses, collapses at the last heap build, finished flag, free pool rows].
     Returns (R, H, E, F)."""
@@ -926,7 +1017,7 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
         px, py, pz = pbuf[0], pbuf[1], pbuf[2]
         state[3] += 2
         turn = _collapse_turn(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
-                              mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
+                              mark2, state[3], buf, buf2, mark, state[3] - 1, lim,
                               qbuf)
         if turn == _REJECTED:
             continue
@@ -978,7 +1069,7 @@ def _heap_steps(budget, target, method, P, Q, W, C, color_w2, T, N0, tdead, vdea
 @njit(cache=True, error_model="numpy")
 def _random_steps(order, picks, pos, budget, target, P, Q, W, T, N0, tdead, vdead, version, moved, R,
                   tstart, tcount, locked, bnd, keep_boundary, state, mark, mark2, buf, buf2,
-                  buf3, qbuf, min_cos, max_err2):
+                  buf3, qbuf, lim):
     """The seed paper's loop: for vertices ``order[pos:pos + budget]``, collapse each into a
     random neighbour (``picks`` in [0, 1) chooses where to start in its ring).
     Returns (R, new pos)."""
@@ -1016,7 +1107,7 @@ def _random_steps(order, picks, pos, budget, target, P, Q, W, T, N0, tdead, vdea
             px, py, pz = P[v, 0], P[v, 1], P[v, 2]
             # u's ring stays in buf while the checks use buf2 and buf3
             if _collapse_turn(u, v, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2,
-                              state[3], buf2, buf3, mark, state[3] - 1, min_cos, max_err2,
+                              state[3], buf2, buf3, mark, state[3] - 1, lim,
                               qbuf) != _REJECTED:
                 Rown = _collapse(u, v, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
                               moved, Rown, tstart, tcount, state)
@@ -1146,7 +1237,7 @@ def _pass_candidates(method, P, Q, W, C, color_w2, T, tdead, vdead, R, tstart, t
 @njit(cache=True, error_model="numpy")
 def _pass_apply(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, target, method, P, Q, W, C,
                 color_w2, T, N0, tdead, vdead, version, moved, R, tstart, tcount, locked, bnd, keep_boundary,
-                state, mark, mark2, touched, pass_id, buf, buf2, qbuf, pbuf, min_cos, max_err2):
+                state, mark, mark2, touched, pass_id, buf, buf2, qbuf, pbuf, lim, span_weight):
     """Apply the sorted proposals ``order`` of one pass; returns (R, collapses made)."""
     Rown = R  # reallocated by _collapse and returned: never borrowed
     R = borrow(Rown)
@@ -1173,9 +1264,13 @@ def _pass_apply(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, target, met
         px, py, pz = cpos[i, 0], cpos[i, 1], cpos[i, 2]
         state[3] += 2
         if _collapse_turn(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
-                          mark2, state[3], buf, buf2, mark, state[3] - 1, min_cos, max_err2,
+                          mark2, state[3], buf, buf2, mark, state[3] - 1, lim,
                           qbuf) == _REJECTED:
             continue
+        if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
+                remove, keep, px, py, pz, P, Q, W, T, tdead, R, tstart, tcount,
+                qbuf) > error_goal:
+            continue  # the span makes it dearer than this pass takes: a later pass sees it
         Rown = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
                       moved, Rown, tstart, tcount, state)
         R = borrow(Rown)
@@ -1203,7 +1298,7 @@ def _inside(a, b, lo, hi, T, tdead, R, tstart, tcount):
 @njit(cache=True, error_model="numpy", parallel=True)
 def _pass_apply_blocks(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, P, Q, W, T, N0, tdead,
                        vdead, version, moved, R, tstart, tcount, bnd, state, mark, mark2, touched,
-                       pass_id, min_cos, max_err2, blocks):
+                       pass_id, lim, span_weight, blocks):
     """Apply the proposals ``order`` of one pass on all threads; returns (R, made, deferred).
 
     The vertices are cut into ``blocks`` ranges of indices (scans and most meshes number their
@@ -1281,7 +1376,11 @@ def _pass_apply_blocks(order, ccost, ca, cb, ckeep, cpos, error_goal, goal, P, Q
             st[3] += 2
             if _collapse_turn(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T,
                               N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
-                              st[3] - 1, min_cos, max_err2, qbuf) == _REJECTED:
+                              st[3] - 1, lim, qbuf) == _REJECTED:
+                continue
+            if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
+                    remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead, R,
+                    tstart, tcount, qbuf) > error_goal:
                 continue
             _collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead,
                       vdead, version, bnd, moved, R, tstart, tcount, st)
@@ -1447,6 +1546,7 @@ class Simplifier:
             if locked.shape != (n,):
                 raise ValueError(f"{what}: locked must be ({n},) bool, got shape {locked.shape}")
 
+        n_input = n
         self.method = METHODS.index(method)
         self.target = target
         self.m0 = m
@@ -1458,7 +1558,24 @@ class Simplifier:
         self.P = (positions - lo) / scale
         self.T = triangles.astype(np.int64)
         self.R, self.tstart, self.tcount, used = _build_refs(self.T, n)
-        self.bnd, bad, et, ea, eb = _topology(self.T, n, self.R, self.tstart, self.tcount)
+        self.bnd, bad, fans, et, ea, eb = _topology(self.T, n, self.R, self.tstart, self.tcount)
+        # origin: the input vertex each vertex here stands for (copies of split fans past n)
+        self.origin = np.arange(n, dtype=np.int64)
+        # quadric only: Melax and random never move a vertex, so a copy that goes along its
+        # border would part two hole rims that touched, which they keep apart from the budget
+        if fans.any() and self.method == _QUADRIC:
+            copies = _split_fans(self.T, n, self.R, self.tstart, self.tcount, fans)
+            self.origin = np.concatenate([self.origin, copies])
+            n = len(self.origin)
+            self.original = self.original[self.origin]
+            self.P = self.P[self.origin]
+            if locked is not None:
+                locked = locked[self.origin]
+            self.R, self.tstart, self.tcount, used = _build_refs(self.T, n)
+            self.bnd, bad, fans, et, ea, eb = _topology(self.T, n, self.R, self.tstart,
+                                                        self.tcount)
+        #: vertices added by splitting fans (see ``_split_fans``)
+        self.n_split = n - n_input
         self.locked = bad.copy() if locked is None else (bad | locked)
         self.Q = np.zeros((n, 10))
         self.W = np.zeros(n)
@@ -1472,9 +1589,9 @@ class Simplifier:
         colors = (attributes or {}).get("colors")
         if colors is not None and self.method == _QUADRIC and color_weight > 0:
             colors = np.asarray(colors)
-            if colors.shape[0] != n or colors.ndim != 2 or colors.shape[1] < 3:
-                raise ValueError(f"{what}: colors must be ({n}, 3), got shape {colors.shape}")
-            c = colors[:, :3].astype(np.float64)
+            if colors.shape[0] != n_input or colors.ndim != 2 or colors.shape[1] < 3:
+                raise ValueError(f"{what}: colors must be ({n_input}, 3), got shape {colors.shape}")
+            c = colors[self.origin, :3].astype(np.float64)
             self.C = c / 255.0 if colors.dtype == np.uint8 else c
             self.color_w2 = float(color_weight) ** 2
         if self.color_w2 == 0.0:
@@ -1492,9 +1609,11 @@ class Simplifier:
         self.buf3 = np.empty(n + 1, np.int64)
         self.qbuf = np.zeros(10)
         self.pbuf = np.zeros(3)
-        self.min_cos = math.cos(math.radians(MAX_FLIP_ANGLE))
         err = _INF if max_error is None else float(max_error) / scale
-        self.max_err2 = err * err
+        self.lim = np.empty(_N_LIMITS)
+        self.lim[_L_MIN_COS] = math.cos(math.radians(MAX_FLIP_ANGLE))
+        self.lim[_L_MAX_ERR2] = err * err
+        self.pass_span = SPAN_WEIGHT if SPAN_IN_PASSES else 0.0
         # [refs fill, heap size, live faces, stamp, collapses, collapses at last build, done,
         #  free pool rows]
         self.state = np.array([used, 0, m, 0, 0, 0, 0, 0], np.int64)
@@ -1576,15 +1695,15 @@ class Simplifier:
                                                   goal, s.P, s.Q, s.W, s.T, s.N0, s.tdead,
                                                   s.vdead, s.version, s.moved, s.R, s.tstart,
                                                   s.tcount, s.bnd, s.state, s.mark, s.mark2,
-                                                  s.touched, s.pass_id, s.min_cos, s.max_err2,
-                                                  PASS_BLOCKS)
+                                                  s.touched, s.pass_id, s.lim,
+                                                  s.pass_span, PASS_BLOCKS)
             s.R, late = _pass_apply(order, costs, s.ca[:count], s.cb[:count], s.ckeep[:count],
                                     s.cpos[:count], error_goal, goal - made,
                                     s.target, s.method, s.P, s.Q, s.W, s.C, s.color_w2, s.T,
                                     s.N0, s.tdead, s.vdead, s.version, s.moved, s.R, s.tstart,
                                     s.tcount, s.locked, s.bnd, s.keep_boundary, s.state, s.mark,
                                     s.mark2, s.touched, s.pass_id, s.buf, s.buf2, s.qbuf,
-                                    s.pbuf, s.min_cos, s.max_err2)
+                                    s.pbuf, s.lim, s.pass_span)
             made += late
         if s.n_faces <= s.target:
             s.state[6] = 1
@@ -1628,7 +1747,7 @@ class Simplifier:
                                        s.T, s.N0, s.tdead, s.vdead, s.version, s.moved, s.R, s.tstart,
                                        s.tcount, s.locked, s.bnd, s.keep_boundary, s.state,
                                        s.mark, s.mark2, s.buf, s.buf2, s.buf3, s.qbuf,
-                                       s.min_cos, s.max_err2)
+                                       s.lim)
             if not s.done and s.pos >= len(s.order):
                 if s.state[4] == s.sweep_start:
                     s.state[6] = 1  # a whole sweep without a collapse: stuck
@@ -1640,7 +1759,7 @@ class Simplifier:
                                              s.moved, s.R, s.tstart, s.tcount, s.locked, s.bnd,
                                              s.keep_boundary, s.H, s.E, s.F, s.state, s.mark,
                                              s.mark2, s.buf, s.buf2, s.buf3, s.qbuf, s.pbuf,
-                                             s.min_cos, s.max_err2, s.blocks,
+                                             s.lim, s.blocks,
                                              math.cos(math.radians(TURN_ANGLE)), TURN_PENALTY,
                                              SPAN_WEIGHT)
         return self.done
@@ -1649,11 +1768,26 @@ class Simplifier:
         """The current mesh: ``(positions (n', 3) float64, triangles (m', 3) int32,
         birth_vertex (n',) int32)``; unmoved vertices keep their exact input coordinates."""
         tris = self.T[~self.tdead]
-        used, inverse = np.unique(tris.ravel(), return_inverse=True)
+        used = np.unique(tris.ravel())
+        P = self.P[used]
+        origin = self.origin[used]
+        # copies of a split fan that still coincide (within rounding: a corner is placed at the
+        # solution of its quadric) are one vertex again: ``key`` is the first such copy
+        key = np.arange(len(used))
+        if self.n_split:
+            order = np.argsort(origin, kind="stable")
+            first = np.r_[0, np.flatnonzero(np.diff(origin[order])) + 1]
+            head = np.repeat(order[first], np.diff(np.r_[first, len(order)]))
+            near = (np.abs(P[order] - P[head]).max(axis=1) <= 1e-12)
+            key[order[near]] = head[near]
+        reps, inverse = np.unique(key, return_inverse=True)
+        used, P = used[reps], P[reps]
         out = self.original[used].copy()
         moved = self.moved[used]
-        out[moved] = self.P[used[moved]] * self.scale + self.lo
-        return out, inverse.reshape(-1, 3).astype(np.int32), used.astype(np.int32)
+        out[moved] = P[moved] * self.scale + self.lo
+        remap = np.empty(len(self.origin), np.int64)
+        remap[np.unique(tris.ravel())] = inverse.ravel()
+        return out, remap[tris].astype(np.int32), self.origin[used].astype(np.int32)
 
 
 def simplify(positions, triangles, *, target_ratio=None, target_count=None, max_error=None,

@@ -36,7 +36,9 @@ def _warm_up_grid(k=GRID_SIDE):
     ``triangles`` (2 (k-1)^2, 3) int32 counter-clockwise from +Z, ``colors`` (k*k, 3) uint8.
 
     The bumps give the quadric and Melax costs real curvature to work on (a flat grid collapses
-    at zero cost and could skip branches); the open border makes the boundary kernels run.
+    at zero cost and could skip branches); the open border makes the boundary kernels run; one
+    more triangle touching only the grid's first corner makes that corner a bow-tie, so the
+    fan split runs (the two extra vertices make it ``k*k + 2`` positions).
     """
     x, y = np.meshgrid(np.linspace(0.0, 1.0, k), np.linspace(0.0, 1.0, k), indexing="xy")
     z = 0.08 * np.sin(2.5 * np.pi * x) * np.cos(2.0 * np.pi * y)
@@ -45,6 +47,9 @@ def _warm_up_grid(k=GRID_SIDE):
     a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
     c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
     triangles = np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32)
+    # a triangle on corner 0 alone, outside the grid: two fans meet there
+    positions = np.r_[positions, [[-0.1, -0.02, 0.0], [-0.02, -0.1, 0.0]]]
+    triangles = np.r_[triangles, [[0, k * k + 1, k * k]]].astype(np.int32)
     colors = np.where((positions[:, 0] < 0.5)[:, None], [[220, 40, 40]], [[40, 40, 220]])
     return positions, triangles, colors.astype(np.uint8)
 

@@ -40,7 +40,9 @@ def boundary_loops(triangles):
     return len({find(int(v)) for v in verts})
 
 
-def check_invariants(P_in, T_in, P, T, birth, up=None):
+def check_invariants(P_in, T_in, P, T, birth, up=None, unique_birth=True):
+    """``unique_birth`` False: the input has vertices where fans touch, which are split into
+    one per fan (each copy may come back as its own vertex, born of the same input vertex)."""
     n = len(P)
     assert T.dtype == np.int32 and birth.dtype == np.int32
     assert P.shape == (n, 3) and birth.shape == (n,)
@@ -50,7 +52,8 @@ def check_invariants(P_in, T_in, P, T, birth, up=None):
     assert not meshutil.duplicate_triangles(T).any()
     _, counts = meshutil.edge_use_counts(T)
     assert counts.max() <= 2
-    assert len(np.unique(birth)) == n and birth.min() >= 0 and birth.max() < len(P_in)
+    assert birth.min() >= 0 and birth.max() < len(P_in)
+    assert len(np.unique(birth)) == n or not unique_birth
     if up is not None:  # a height field: no face may look down (random leaves some upright
         normals = meshutil.triangle_normals(P, T)  # slivers along the border: z = 0)
         lengths = np.linalg.norm(normals, axis=1)
@@ -215,6 +218,46 @@ def test_non_manifold_input_is_left_alone():
     key = sorted((int(ia[0]), int(ib[0])))
     row = np.flatnonzero((edges[:, 0] == key[0]) & (edges[:, 1] == key[1]))
     assert len(row) == 1 and counts[row[0]] == 3
+
+
+@pytest.mark.parametrize("method", ["quadric", "melax"])
+def test_patches_touching_at_a_vertex_are_split_not_locked(method):
+    """Two patches that share one corner (a bow-tie; a fused scan has thousands): for quadric
+    the shared vertex is split into one per patch, so it is not locked and does not pin faces
+    (on the fused 300 k demo at 1 % they held the whole budget). The quadric copies drift
+    apart by a hair along their own borders (as in test_border_is_kept) and come back as two
+    vertices born of it. Melax (and random) lock it as before: they never move a vertex, so
+    a copy that went would part two hole rims (test_melax_beats_random_on_the_real_pump_scan)."""
+    P1, T1 = grid(9, bumps)
+    P2, T2 = grid(9, bumps)
+    P2 = P2 + [1.0, 1.0, 0.0]
+    shared = int(np.flatnonzero((P1[:, 0] == 1.0) & (P1[:, 1] == 1.0))[0])
+    corner = int(np.flatnonzero((P2[:, 0] == 1.0) & (P2[:, 1] == 1.0))[0])
+    keep2 = np.arange(len(P2)) != corner
+    index2 = np.full(len(P2), shared)
+    index2[keep2] = len(P1) + np.arange(keep2.sum())
+    P = np.vstack([P1, P2[keep2]])
+    T = np.vstack([T1, index2[T2]]).astype(np.int32)
+    s = Simplifier(P, T, target_ratio=0.1, method=method)
+    if method == "melax":
+        assert s.n_split == 0 and np.flatnonzero(s.locked).tolist() == [shared]
+    else:
+        assert s.n_split == 1 and not s.locked.any()
+    while not s.step():
+        pass
+    out_p, out_t, birth = s.result()
+    assert len(out_t) <= round(0.1 * len(T)) + 1
+    assert not meshutil.duplicate_triangles(out_t).any()
+    assert meshutil.edge_use_counts(out_t)[1].max() <= 2
+    at = np.flatnonzero(birth == shared)
+    assert len(np.unique(np.delete(birth, at))) == len(birth) - len(at)
+    assert len(at) == (1 if method == "melax" else 2)
+    assert np.abs(out_p[at, :2] - P[shared, :2]).max() < 0.02  # still the corner (z is free)
+    # no face joins the two patches, and the corner is used by both
+    x = out_p[out_t][:, :, 0]
+    assert ((x.max(axis=1) <= 1.0 + 0.05) | (x.min(axis=1) >= 1.0 - 0.05)).all()
+    left = np.isin(out_t, at).any(axis=1)
+    assert (x[left].mean(axis=1) < 1.0).any() and (x[left].mean(axis=1) > 1.0).any()
 
 
 def test_duplicate_and_inconsistent_faces_do_not_crash():
@@ -583,7 +626,7 @@ def test_demo_at_one_percent_stays_near_the_unsimplified_mesh(demo_mesh):
     P, T, colors, site = demo_mesh
     full = demo.score_mesh(P, T, site=site).rms_mm
     out_p, out_t, birth = simplify(P, T, target_ratio=0.01, attributes={"colors": colors})
-    check_invariants(P, T, out_p, out_t, birth)
+    check_invariants(P, T, out_p, out_t, birth, unique_birth=False)  # the scan has bow-ties
     assert len(out_t) <= round(0.0101 * len(T))  # of the faces after closing the small holes
     one = demo.score_mesh(out_p, out_t, site=site).rms_mm
     # measured: unsimplified 9.4 mm, 1 % about 100 mm (the issue's goal is 3x: with
