@@ -429,13 +429,21 @@ def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool
     if not parts:
         raise ValueError("tiled mesh: no tile gave a triangle")
     gid_all = np.concatenate([p["gid"] for p in parts])
-    gids, first, inverse = np.unique(gid_all, return_index=True, return_inverse=True)
+    border_all = np.concatenate([p["border"] for p in parts]).astype(bool)
+    # Tiles share a vertex by the scan point it continues, but only a point some tile locked at
+    # its cut: inside a tile the simplifier splits a vertex where fans touch into one copy per
+    # fan, all continuing the same scan point, and merging those back would make the edges
+    # their fans came to share non-manifold
+    shared = np.isin(gid_all, gid_all[border_all])
+    keys = np.where(shared, gid_all, -1 - np.arange(len(gid_all), dtype=np.int64))
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    gids = gid_all[first]
     offsets = np.cumsum([0] + [len(p["gid"]) for p in parts])
     triangles = np.concatenate([inverse[p["triangles"].astype(np.int64) + o]
                                 for p, o in zip(parts, offsets[:-1])])
     positions = np.concatenate([p["positions"] for p in parts])[first]
     border = np.zeros(len(gids), bool)
-    border[inverse[np.concatenate([p["border"] for p in parts])]] = True
+    border[inverse[border_all]] = True
     attributes = {}
     for name in ("colors", "intensity"):
         if all(name in p for p in parts):
@@ -486,19 +494,27 @@ def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool
                                   # the band's rim loops are not holes: the faces outside fill them
                                   close_holes=0)[:3]
             keep_out = triangles[~band]
-            # the seam's vertices continue old ones: outside vertices are locked, so they survive
+            # the seam's vertices continue old ones: outside vertices are locked, so they survive;
+            # the first vertex continuing an old one takes its place, further copies (a vertex
+            # split where fans touch) are appended
             old = used[b2]
-            alive = np.zeros(len(positions), bool)
+            _, first_copy = np.unique(old, return_index=True)
+            extra = np.ones(len(old), bool)
+            extra[first_copy] = False
+            n_old = len(positions)
+            slot = old.copy()
+            slot[extra] = n_old + np.arange(int(extra.sum()))
+            alive = np.zeros(n_old + int(extra.sum()), bool)
             alive[keep_out.ravel()] = True
-            alive[old] = True
-            new_index = np.full(len(positions), -1, np.int64)
+            alive[slot] = True
+            new_index = np.full(len(alive), -1, np.int64)
             new_index[np.flatnonzero(alive)] = np.arange(int(alive.sum()))
-            seam_positions = positions.copy()
-            seam_positions[old] = p2
-            triangles = np.concatenate([new_index[keep_out], new_index[old][t2]]).astype(np.int32)
+            seam_positions = np.concatenate([positions, p2[extra]])
+            seam_positions[slot] = p2
+            triangles = np.concatenate([new_index[keep_out], new_index[slot][t2]]).astype(np.int32)
             positions = seam_positions[alive]
-            gids = gids[alive]
-            attributes = {k: v[alive] for k, v in attributes.items()}
+            gids = np.concatenate([gids, gids[old[extra]]])[alive]
+            attributes = {k: np.concatenate([v, v[old[extra]]])[alive] for k, v in attributes.items()}
         seconds["seam"] = time.perf_counter() - t1
     return TiledMesh(positions, triangles, gids, attributes, n_meshed, n_seam, duplicates,
                      conflicts, seconds=seconds)
