@@ -23,7 +23,7 @@ the seams reach the same density as the tiles. The output has the form of
 the input points), colours and intensity.
 
 :func:`run_tiled` is the whole job on one machine; :mod:`addon.core.tiles_dask` runs the same
-:func:`process_tile` calls as Dask tasks. ``python -m addon.core.tiles INPUT OUTPUT.ply`` is the
+:func:`process_tile` calls as Dask tasks. ``python -m addon.formats.tiled INPUT OUTPUT.ply`` (:mod:`addon.formats.tiled`) is the
 command line (see ``--help``).
 
 Peak memory is about one tile's meshing and simplification plus the simplified output: choose
@@ -637,76 +637,3 @@ def split_demo(n_points: int, folder, tile_size: float, margin: float = DEFAULT_
     for chunk in stream_demo(n_points, seed):
         writer.add(chunk)
     return writer.close()
-
-
-def main(argv=None) -> int:
-    """``python -m addon.core.tiles INPUT OUTPUT.ply --tile-size M [--ratio R] [--scheduler ...]``."""
-    import argparse
-
-    parser = argparse.ArgumentParser(
-        prog="python -m addon.core.tiles",
-        description="Mesh and simplify a scan too large for memory, in spatial tiles (optionally on a Dask cluster)")
-    parser.add_argument("input", help="a scan file (.ptx .e57 .pts .las ...), a tile folder made "
-                        "earlier, or demo:N for the demo theatre at N points (streamed)")
-    parser.add_argument("output", help="the mesh, .ply")
-    parser.add_argument("--tile-size", type=float, default=8.0, help="tile edge in metres (default 8)")
-    parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
-                        help=f"overlap margin in metres (default {DEFAULT_MARGIN:g})")
-    parser.add_argument("--ratio", type=float, default=0.1, help="fraction of the faces kept (default 0.1)")
-    parser.add_argument("--work", default=None, help="folder for the tiles and results (default: "
-                        "OUTPUT's folder/OUTPUT.tiles; must be on a disk every worker sees)")
-    parser.add_argument("--scheduler", default=None, help="tcp://HOST:PORT or local:N: run the tiles "
-                        "as Dask tasks")
-    parser.add_argument("--keep", action="store_true", help="keep the tile folder")
-    args = parser.parse_args(argv)
-    if not 0.0 < args.ratio <= 1.0:
-        parser.error(f"--ratio must be in (0, 1], got {args.ratio}")
-    output = Path(args.output)
-    if output.suffix.lower() != ".ply":
-        parser.error(f"output must be a .ply file, got {output}")
-    work = Path(args.work) if args.work else output.with_name(output.name + ".tiles")
-    t0 = time.perf_counter()
-    try:
-        if Path(args.input).is_dir():
-            store = TileStore(args.input)
-            made = False
-        else:
-            if work.exists():
-                shutil.rmtree(work)
-            if args.input.startswith("demo:"):
-                store = split_demo(int(float(args.input[5:])), work / "tiles", args.tile_size, args.margin)
-            else:
-                from ..formats import read
-
-                scan_set = read(args.input)        # the readers hold one file in memory
-                store = split_scan_set(scan_set, work / "tiles", args.tile_size, args.margin)
-                del scan_set
-            made = True
-        print(f"split {store.n_points:,} points into {len(store.counts)} tiles "
-              f"({time.perf_counter() - t0:.1f} s)", flush=True)
-        if args.scheduler:
-            from .tiles_dask import run_tiled_on_cluster
-
-            mesh = run_tiled_on_cluster(store, work, args.scheduler, args.ratio,
-                                        progress=lambda m: print(m, flush=True))
-        else:
-            mesh = run_tiled(store, work, args.tile_size, args.ratio, args.margin, keep=True,
-                             progress=lambda m: print(m, flush=True))
-    except ValueError as exc:
-        print(f"error: {exc}", file=__import__("sys").stderr)
-        return 1
-    from ..formats.ply import write_ply_mesh
-
-    output.parent.mkdir(parents=True, exist_ok=True)
-    write_ply_mesh(output, mesh.positions, mesh.triangles, vertex_colors=mesh.attributes.get("colors"),
-                   comment=f"ScanReel tiled mesh of {args.input}")
-    if made and not args.keep:
-        shutil.rmtree(work, ignore_errors=True)
-    print(f"{output}: {mesh.n_meshed:,} meshed -> {len(mesh.triangles):,} faces, "
-          f"{mesh.n_seam_faces:,} in the seam band, {mesh.duplicates} duplicate and "
-          f"{mesh.conflicts} conflicting border faces dropped ({time.perf_counter() - t0:.1f} s)")
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

@@ -6,7 +6,7 @@ fusion included) and simplified to ``--ratio`` (:func:`addon.core.simplify.simpl
 peak resident memory is the process's own (``/proc/self/clear_refs`` resets the high-water mark
 before it, so the peak counts what earlier stages still hold, as a user's session would).
 
-Tiled (``--tiled``): ``python -m addon.core.tiles demo:N OUT.ply`` under ``/usr/bin/time -v``: the
+Tiled (``--tiled``): ``python -m addon.formats.tiled demo:N OUT.ply`` under ``/usr/bin/time -v``: the
 demo streamed from the simulator into tiles, meshed and simplified tile by tile and stitched; its
 wall time and peak RSS are the whole command's (the simulation included: a 100 M-point PTX file
 is not something to read whole).
@@ -121,7 +121,7 @@ def run_in_memory(n_points, cache, ratio, timeout):
 def run_tiled(n_points, ratio, tile_size, timeout, work, margin=None):
     out = Path(work) / f"tiled_{n_points}.ply"
     cmd = LOCKED + ["/usr/bin/time", "-v", "timeout", str(timeout), sys.executable, "-m",
-           "addon.core.tiles", f"demo:{n_points}", str(out), "--tile-size", str(tile_size), "--ratio", str(ratio)]
+           "addon.formats.tiled", f"demo:{n_points}", str(out), "--tile-size", str(tile_size), "--ratio", str(ratio)]
     if margin is not None:
         cmd += ["--margin", str(margin)]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)

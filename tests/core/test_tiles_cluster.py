@@ -118,7 +118,7 @@ def test_cluster_equals_single_machine(store, single, dask_cluster, tmp_path):
 def test_worker_killed_mid_tile_is_redone(store, single, dask_cluster, tmp_path):
     job = tmp_path / "job"
     out = tmp_path / "site.ply"
-    cmd = [sys.executable, "-m", "addon.core.tiles", str(store.folder), str(out), "--ratio", str(RATIO),
+    cmd = [sys.executable, "-m", "addon.formats.tiled", str(store.folder), str(out), "--ratio", str(RATIO),
            "--work", str(job), "--scheduler", dask_cluster.address]
     client = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     started = job / "results" / "started"
