@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from addon.core import tiles
+from addon.formats import tiled
 from addon.core.demo import score_mesh, simulate_demo
 from addon.core.scanmesh import mesh_scan_set
 from addon.core.simplify import simplify
@@ -145,11 +146,11 @@ def test_command_line_writes_the_tiled_mesh(tmp_path, capsys):
     from addon.formats.ply import read_ply
 
     out = tmp_path / "site.ply"
-    assert tiles.main(["demo:40000", str(out), "--tile-size", "6", "--ratio", "0.5"]) == 0
+    assert tiled.main(["demo:40000", str(out), "--tile-size", "6", "--ratio", "0.5"]) == 0
     mesh = read_ply(out)
     assert mesh.triangles is not None and len(mesh.triangles) > 1000
     assert mesh.colors is not None
     assert not (tmp_path / "site.ply.tiles").exists()
     assert "faces" in capsys.readouterr().out
     with pytest.raises(SystemExit):
-        tiles.main(["demo:40000", str(tmp_path / "x.obj")])
+        tiled.main(["demo:40000", str(tmp_path / "x.obj")])
