@@ -87,12 +87,12 @@ def row(name, report, seconds=None, extra=""):
 
 
 def peers(sim, score, truth_samples, depth):
-    """Screened Poisson of pymeshlab and Open3D on the raw points; rows of (name, report, seconds)."""
+    """Screened Poisson of pymeshlab and Open3D on the raw points: yields (name, report, seconds,
+    completeness) as each is done (a run cut short by its time limit still shows the first)."""
     import open3d as o3d
     import pymeshlab
 
     ss = sim.scan_set
-    out = []
     t0 = time.perf_counter()
     normals = np.zeros_like(ss.positions)
     for scan in ss.scans:
@@ -110,12 +110,12 @@ def peers(sim, score, truth_samples, depth):
     t_o3d = time.perf_counter() - t0 + t_normals
     p = np.asarray(mesh.vertices)
     t = np.asarray(mesh.triangles)
-    out.append((f"Open3D Poisson depth {depth}", score(p, t), t_o3d, completeness(p, t, truth_samples)))
+    yield ((f"Open3D Poisson depth {depth}", score(p, t), t_o3d, completeness(p, t, truth_samples)))
     densities = np.asarray(densities)
     mesh.remove_vertices_by_mask(densities < np.quantile(densities, 0.05))
     p = np.asarray(mesh.vertices)
     t = np.asarray(mesh.triangles)
-    out.append((f"Open3D Poisson d{depth} trim 5 %", score(p, t), t_o3d, completeness(p, t, truth_samples)))
+    yield ((f"Open3D Poisson d{depth} trim 5 %", score(p, t), t_o3d, completeness(p, t, truth_samples)))
 
     t0 = time.perf_counter()
     ms = pymeshlab.MeshSet()
@@ -125,8 +125,7 @@ def peers(sim, score, truth_samples, depth):
     t_ml = time.perf_counter() - t0 + t_normals
     p = m.vertex_matrix()
     t = m.face_matrix()
-    out.append((f"pymeshlab screened Poisson d{depth}", score(p, t), t_ml, completeness(p, t, truth_samples)))
-    return out
+    yield ((f"pymeshlab screened Poisson d{depth}", score(p, t), t_ml, completeness(p, t, truth_samples)))
 
 
 def scale_child(n_points: int, fuse: bool) -> dict:
@@ -264,6 +263,7 @@ def main(argv=None) -> int:
         depth = args.depth or (10 if ss.n_points < 1_000_000 else 11)
         for name, rep, seconds, comp in peers(sim, score, truth, depth):
             row(name, rep, seconds, f"complete {100 * comp:.1f} %")
+            sys.stdout.flush()
             if "trim" not in name:
                 goals.append((f"RMS <= {name}", fused.rms_mm <= rep.rms_mm, f"{fused.rms_mm:.2f} vs {rep.rms_mm:.2f} mm"))
                 goals.append((f"time <= {name}", t_fused <= seconds, f"{t_fused:.1f} vs {seconds:.1f} s "
