@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# simplify.py takes njit, prange and get_num_threads from here too.
+# the simplify package takes njit, prange and get_num_threads from here too.
 from numba import get_num_threads, njit, prange  # noqa: F401
 from numba.core import cgutils, types
 from numba.extending import intrinsic
@@ -53,12 +53,11 @@ def borrow(typingctx, arr):
     return arr(arr), codegen
 
 
-#: weight of a boundary plane relative to the squared length of its edge. Scan borders are
-#: jagged (dropouts on the scanner grid) and every border vertex gathers the planes of two
-#: edges at an angle, so a heavy weight pins them and the face budget goes to the borders.
-#: Measured (tests/bench/bench_simplify.py, RMS): pump scan at 1 % 2.854e-3 (10) -> 2.430e-3
-#: (3), at 10 % 1.957e-4 -> 1.976e-4; bunny at 1 % 1.794e-3 -> 1.813e-3, at 10 % unchanged;
-#: 1 and 2 gave 2.418e-3 and 2.503e-3 at 1 % but 2.074e-4 and 2.000e-4 at 10 %
+#: weight of a boundary plane relative to the squared length of its edge (the simplifier's
+#: default ``SimplifyOptions.boundary_weight``). Scan borders are jagged (dropouts on the
+#: scanner grid) and every border vertex gathers the planes of two edges at an angle, so a
+#: heavy weight pins them and the face budget goes to the borders (figures: the notes of
+#: tests/bench/bench_simplify.py)
 BOUNDARY_WEIGHT = 3.0
 
 

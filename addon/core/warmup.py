@@ -2,8 +2,9 @@
 
 :mod:`addon.core.simplify` runs ``@njit(cache=True)`` kernels. In a fresh install nothing is
 cached, so the first simplification compiles them (about half a minute for the heap path, and
-about twenty seconds more the first time a mesh of over ``simplify.PASS_SWITCH_FACES`` faces
-takes the pass path); later runs load them from numba's cache in under a second.
+about twenty seconds more the first time a mesh of over ``pass_switch_faces`` faces (see
+:class:`simplify.SimplifyOptions`) takes the pass path); later runs load them from numba's
+cache in under a second.
 :func:`warm_up` triggers all of those compiles at once by simplifying a small generated grid
 (``positions`` (n, 3) float64, ``triangles`` (m, 3) int32) with the real :class:`Simplifier`,
 so every kernel is compiled for exactly the argument types a real run passes. :class:`WarmUp`
@@ -19,13 +20,15 @@ import numpy as np
 from . import simplify
 
 #: vertices along each side of the warm-up grid: 2 * 23 * 23 = 1058 faces, enough for a pass to
-#: run once the pass switch is lowered (see ``_pass_path_forced``), small enough to cost
+#: run once the pass switch is lowered (see ``_new_simplifier``), small enough to cost
 #: milliseconds once the kernels are cached
 GRID_SIDE = 24
 
+#: the options that make the warm-up grid take the pass path (the heap finishes it)
+PASS_PATH = simplify.SimplifyOptions(pass_switch_faces=0)
+
 _warm = False
-# warm_up lowers and restores a module constant of simplify: two overlapping warm-ups could
-# restore each other's lowered value, so they run one at a time
+# two overlapping warm-ups would only compile the same kernels twice: one at a time
 _warm_up_lock = threading.Lock()
 _shared_lock = threading.Lock()
 _shared = None
@@ -56,27 +59,19 @@ def _warm_up_grid(k=GRID_SIDE):
 
 def _new_simplifier(positions, triangles, colors, method, force_passes):
     """A :class:`simplify.Simplifier` to 10 % of the faces; with ``force_passes`` one that
-    starts with the pass stage although the grid is far below ``PASS_SWITCH_FACES``.
-
-    ``Simplifier.__init__`` reads ``simplify.PASS_SWITCH_FACES`` (a module global read by the
-    Python driver, never by a kernel) once, into ``self.switch``, and decides there whether to
-    run passes. So the constant only needs to be low while the object is built; it is put back
-    straight after, which keeps the window in which another thread could see it short.
+    starts with the pass stage although the grid is far below the pass switch
+    (:data:`PASS_PATH`: the switch at 0, passed as the simplifier's options, so nothing global
+    changes and a simplification running meanwhile in another thread is unaffected).
     """
     kwargs = dict(target_ratio=0.1, method=method, attributes={"colors": colors},
                   what="warm-up grid")
     if not force_passes:
         return simplify.Simplifier(positions, triangles, **kwargs)
-    saved = simplify.PASS_SWITCH_FACES
-    simplify.PASS_SWITCH_FACES = 0
-    try:
-        job = simplify.Simplifier(positions, triangles, **kwargs)
-    finally:
-        simplify.PASS_SWITCH_FACES = saved
+    job = simplify.Simplifier(positions, triangles, options=PASS_PATH, **kwargs)
     if not job.passes:
-        # simplify.py decides differently now: the warm-up would silently miss the pass kernels
+        # the driver decides differently now: the warm-up would silently miss the pass kernels
         raise RuntimeError(f"warm-up: the {method} simplifier did not take the pass path with "
-                           "PASS_SWITCH_FACES lowered; update addon/core/warmup.py")
+                           "pass_switch_faces=0; update addon/core/warmup.py")
     return job
 
 

@@ -23,6 +23,51 @@ ours / peer in the same run; on the 2 M-face case ours and fast-simplification a
 the median of ``--repeat`` runs. Numba compilation is warmed up first. ``--memory`` measures
 the peak resident memory of ours and fast-simplification instead, one fresh process per tool
 and size, above what the process held with the input loaded.
+
+Notes: what the defaults of ``addon.core.simplify.SimplifyOptions`` (and the quadric's
+``BOUNDARY_WEIGHT``) were chosen from. Figures are RMS (fraction of the diagonal) from this
+benchmark unless said otherwise; "demo" is the 300 k-point theatre scored against the ground
+truth (``addon.core.demo.score_mesh``).
+
+* ``turn_angle = 30``, ``turn_penalty = 2`` (quadric heap): bunny at 1 % 1.904e-3 -> 1.794e-3,
+  pump scan at 10 % 1.967e-4 -> 1.957e-4, torus unchanged; 45 degrees or a factor of 4 gained
+  less, and on border vertices it cost the pump scan at 1 % 19 % (so border vertices are left
+  out). Melax does without: its cost is already the bend, and the penalty made it worse
+  everywhere (Melax/random RMS, pump at 1 % 0.535 -> 0.545, bunny at 1 % 0.325 -> 0.336).
+* ``span_weight = 0`` (off): on the demo at 1 % with small holes closed, RMS 108 mm (off) -> 51
+  (1) -> 39 (4) -> 36 (16) -> 33 (32) -> 31.8 (64) -> 35.8 (256) -> 43.8 mm (1024); at 10 % 11.2
+  -> 9.7 mm (unsimplified 9.4). With the fans split and the span weighed in the passes too
+  (``span_in_passes``), 25.2 mm (2.68x) there and 25.4 mm on the fused mesh (4.4 mm
+  unsimplified: 5.8x). Off by default: on, it weighs the border planes too (an edge from a
+  border vertex inward strays from them by design), so on a flat patch split into two colours
+  more faces straddle the colours (test_colours_are_kept_sharp: 0.206 against the bound
+  0.147); leaving out the edges with a border end passes that test but loses most of the gain
+  (60.6 and 72.4 mm). A border quadric kept apart from the face quadric would tell them apart.
+* ``auto_hole_factor = 3`` (``close_holes="auto"``): the demo at 1 % scored 648 mm with every
+  hole kept, 54 mm with holes of up to 16 edges closed.
+* ``melax_border_bend = 0.5``: at full weight Melax kept the jagged scan borders and spent the
+  face budget there (Melax/random RMS, pump at 1 %: 0.535 -> 0.409; at 10 % 0.315 -> 0.325;
+  bunny at 1 % 0.325 -> 0.330; weights 0.25, 0.39, 0.63 gave 0.488, 0.435, 0.429 at 1 %).
+* Melax's square root of the curvature: Melax/random RMS, pump at 1 % 0.567 -> 0.545, at 10 %
+  0.342 -> 0.324; bunny at 10 % 0.252 -> 0.220. ``melax_curvature_floor = 0.25``: pump at 1 %
+  0.93 -> 0.60 of random's when it came in; 0.1 and 0.5 (with the square root) gave 0.634 and
+  0.565.
+* ``pass_steps_per_octave = 1``, ``pass_steps_later = 2``: strict cost order jumps around
+  memory (a cache miss per face read), vertex order within a step follows the input's
+  locality. On the 2 M torus to 10 % two steps in the later passes cut 0.4 s for +0.2 % RMS;
+  one step there too raised the Hausdorff distance by 12 %.
+* ``pass_shuffle_bits = 4``: on a mesh numbered row by row plain vertex order collapses in a
+  regular pattern (the same edge direction all along a row, the rows in step). On the 2 M
+  torus RMS at 10 % 3.720e-6 -> 3.619e-6 (Decimate 3.679e-6), at 1 % 3.352e-5 -> 3.339e-5,
+  time +0.1 s; pump scan within +-1 % (with close_holes=16 at 1 % +4 %, still 0.72 of
+  Decimate's). Shuffling the later passes too gave 3.61e-6 but 25 % more time (an irregular
+  order packs fewer collapses into a pass); a random order over the whole mesh loses the
+  memory locality.
+* ``BOUNDARY_WEIGHT = 3`` (``boundary_weight``): scan borders are jagged and every border
+  vertex gathers the planes of two edges at an angle, so a heavy weight pins them. Pump at 1 %
+  2.854e-3 (10) -> 2.430e-3 (3), at 10 % 1.957e-4 -> 1.976e-4; bunny at 1 % 1.794e-3 ->
+  1.813e-3, at 10 % unchanged; 1 and 2 gave 2.418e-3 and 2.503e-3 at 1 % but 2.074e-4 and
+  2.000e-4 at 10 %.
 """
 
 import argparse
@@ -37,8 +82,7 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
 from addon.core.distance import mesh_distance  # noqa: E402
-import addon.core.simplify as simplify_module  # noqa: E402
-from addon.core.simplify import simplify  # noqa: E402
+from addon.core.simplify import SimplifyOptions, simplify  # noqa: E402
 from tests import meshes  # noqa: E402
 from tests.meshes import read_ascii_ply  # noqa: E402
 
@@ -187,9 +231,7 @@ def main():
     for m in args.methods.split(","):
         simplify(wp, wt, target_ratio=0.5, method=m)
     # and the pass path big meshes take (forced on the small mesh)
-    switch, simplify_module.PASS_SWITCH_FACES = simplify_module.PASS_SWITCH_FACES, 0
-    simplify(wp, wt, target_ratio=0.1)
-    simplify_module.PASS_SWITCH_FACES = switch
+    simplify(wp, wt, target_ratio=0.1, options=SimplifyOptions(pass_switch_faces=0))
     mesh_distance(wp, wt, wp, wt, n_samples=1000)
 
     cases = [("bunny", bunny), ("pump-scan", pump_scan)]

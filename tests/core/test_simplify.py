@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from addon.core.distance import mesh_distance
-from addon.core.simplify import METHODS, SimplifyCancelled, Simplifier, simplify
+from addon.core.simplify import METHODS, SimplifyCancelled, Simplifier, SimplifyOptions, simplify
 from tests import meshes as meshutil
 from tests.meshes import grid, read_ascii_ply
 
@@ -411,19 +411,37 @@ def test_target_equal_to_count_changes_nothing():
     np.testing.assert_array_equal(out_p, P)
 
 
+
+def test_options_reach_the_kernels_and_are_checked():
+    """The tuning is an options object handed to each call (no module constant is patched):
+    one the kernels read changes the result, the defaults give the default result, and
+    anything but a SimplifyOptions is refused."""
+    import dataclasses
+
+    P, T = grid(21, bumps)
+    base = simplify(P, T, target_ratio=0.2, method="melax")
+    same = simplify(P, T, target_ratio=0.2, method="melax", options=SimplifyOptions())
+    for a, b in zip(base, same):
+        np.testing.assert_array_equal(a, b)
+    flat = simplify(P, T, target_ratio=0.2, method="melax",
+                    options=SimplifyOptions(melax_curvature_floor=0.0))
+    assert len(flat[1]) != len(base[1]) or not np.array_equal(flat[1], base[1])
+    with pytest.raises(ValueError, match="mesh: options must be a SimplifyOptions"):
+        simplify(P, T, target_ratio=0.2, options={"pass_blocks": 2})
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        SimplifyOptions().pass_blocks = 2
+
+
 # ---------------------------------------------------------------- passes (big meshes)
 
 @pytest.mark.parametrize("until", [1.5, 1.0])
-def test_passes_keep_the_invariants_and_the_quality_of_the_heap(monkeypatch, until):
+def test_passes_keep_the_invariants_and_the_quality_of_the_heap(until):
     """Big meshes run the bulk of a quadric reduction in passes; force them on a small one
     (``until`` 1.0: passes all the way to the target, no heap at all)."""
-    import addon.core.simplify as simplify_module
-
     P, T = grid(61, bumps)
     heap_p, heap_t, _ = simplify(P, T, target_ratio=0.05)
-    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
-    monkeypatch.setattr(simplify_module, "PASS_UNTIL", until)
-    s = Simplifier(P, T, target_ratio=0.05)
+    forced = SimplifyOptions(pass_switch_faces=0, pass_until=until)
+    s = Simplifier(P, T, target_ratio=0.05, options=forced)
     assert s.passes
     n_passes = 0
     while s.passes and not s.step():
@@ -438,7 +456,7 @@ def test_passes_keep_the_invariants_and_the_quality_of_the_heap(monkeypatch, unt
     rms_pass = mesh_distance(P, T, out_p, out_t, n_samples=20_000)["rms"]
     assert rms_pass < 1.5 * rms_heap
     # deterministic too
-    again = simplify_module.simplify(P, T, target_ratio=0.05)
+    again = simplify(P, T, target_ratio=0.05, options=forced)
     assert np.array_equal(again[1], out_t) and np.array_equal(again[0], out_p)
 
 
@@ -466,17 +484,14 @@ def test_close_holes_fills_small_holes_first():
     assert boundary_loops(out[1]) == 2
 
 
-def test_passes_do_not_depend_on_the_thread_count(monkeypatch):
+def test_passes_do_not_depend_on_the_thread_count():
     """The pass proposals are costed in one block of vertices per thread; any number of
     blocks (more than the threads, too) must give the very same mesh."""
-    import addon.core.simplify as simplify_module
-
-    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
     P, T = grid(41, bumps)
     results = []
     for blocks in (1, 2, 5):
-        monkeypatch.setattr(simplify_module, "get_num_threads", lambda blocks=blocks: blocks)
-        s = Simplifier(P, T, target_ratio=0.1)
+        s = Simplifier(P, T, target_ratio=0.1,
+                       options=SimplifyOptions(pass_switch_faces=0, cost_blocks=blocks))
         assert s.low_cost.shape == (blocks, len(P))
         while not s.step():
             pass
@@ -486,14 +501,12 @@ def test_passes_do_not_depend_on_the_thread_count(monkeypatch):
             np.testing.assert_array_equal(a, b)
 
 
-def test_melax_passes_keep_the_invariants(monkeypatch):
+def test_melax_passes_keep_the_invariants():
     """Melax runs passes on big meshes too (proposals carry the endpoint kept)."""
-    import addon.core.simplify as simplify_module
-
     P, T = grid(41, bumps)
     heap = simplify(P, T, target_ratio=0.1, method="melax")
-    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
-    s = Simplifier(P, T, target_ratio=0.1, method="melax")
+    s = Simplifier(P, T, target_ratio=0.1, method="melax",
+                   options=SimplifyOptions(pass_switch_faces=0))
     assert s.passes
     while not s.step():
         pass
@@ -507,19 +520,17 @@ def test_melax_passes_keep_the_invariants(monkeypatch):
     assert rms_pass < 1.5 * rms_heap
 
 
-def test_passes_on_shuffled_vertices(monkeypatch):
+def test_passes_on_shuffled_vertices():
     """Passes apply proposals in ranges of vertex indices at once and hand proposals across
     ranges to a sequential step. With the vertices shuffled almost every proposal crosses
     ranges: the result must still keep every invariant and about the same quality."""
-    import addon.core.simplify as simplify_module
-
-    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+    forced = SimplifyOptions(pass_switch_faces=0)
     P, T = grid(61, bumps)
-    ordered = simplify(P, T, target_ratio=0.05)
+    ordered = simplify(P, T, target_ratio=0.05, options=forced)
     perm = np.random.default_rng(3).permutation(len(P))
     inverse = np.argsort(perm)
     P2, T2 = P[perm], inverse[T].astype(np.int32)
-    out_p, out_t, birth = simplify(P2, T2, target_ratio=0.05)
+    out_p, out_t, birth = simplify(P2, T2, target_ratio=0.05, options=forced)
     check_invariants(P2, T2, out_p, out_t, birth, up=(0, 0, 1))
     assert len(out_t) <= round(0.05 * len(T)) + 1
     rms_ordered = mesh_distance(P, T, ordered[0], ordered[1], n_samples=20_000)["rms"]
@@ -539,20 +550,17 @@ def test_shuffled_runs_is_a_bijection_inside_each_run():
     np.testing.assert_array_equal(_shuffled_runs(vertex[::-3], 4), keys[::-3])
 
 
-def test_first_pass_order_does_not_follow_the_numbering(monkeypatch):
+def test_first_pass_order_does_not_follow_the_numbering():
     """In plain vertex order the first pass of a mesh numbered row by row collapses in a
     regular pattern, so the result depends on how the input happens to be numbered (here it
     is better, on the bench's torus 3 % worse). With the shuffled runs the result is that of
     a randomly renumbered copy."""
-    import addon.core.simplify as simplify_module
-
-    assert simplify_module.PASS_SHUFFLE_BITS > 0  # on by default
-    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+    assert SimplifyOptions().pass_shuffle_bits > 0  # on by default
     P, T = torus(200, 200)
 
     def rms(P, T, bits):
-        monkeypatch.setattr(simplify_module, "PASS_SHUFFLE_BITS", bits)
-        out_p, out_t, birth = simplify(P, T, target_ratio=0.1)
+        options = SimplifyOptions(pass_switch_faces=0, pass_shuffle_bits=bits)
+        out_p, out_t, birth = simplify(P, T, target_ratio=0.1, options=options)
         check_invariants(P, T, out_p, out_t, birth)
         return mesh_distance(P, T, out_p, out_t, n_samples=50_000)["rms"]
 
@@ -566,14 +574,12 @@ def test_first_pass_order_does_not_follow_the_numbering(monkeypatch):
     assert abs(shuffled - typical) < 0.3 * abs(plain - typical)  # ... and is gone
 
 
-def test_passes_respect_locked_vertices_and_borders(monkeypatch):
-    import addon.core.simplify as simplify_module
-
-    monkeypatch.setattr(simplify_module, "PASS_SWITCH_FACES", 0)
+def test_passes_respect_locked_vertices_and_borders():
     P, T = grid(41, bumps)
     locked = np.zeros(len(P), bool)
     locked[::7] = True
-    out_p, out_t, birth = simplify(P, T, target_ratio=0.1, locked=locked)
+    out_p, out_t, birth = simplify(P, T, target_ratio=0.1, locked=locked,
+                                   options=SimplifyOptions(pass_switch_faces=0))
     check_invariants(P, T, out_p, out_t, birth, up=(0, 0, 1))
     kept = np.flatnonzero(locked)
     assert np.isin(kept, birth).all()
@@ -630,7 +636,7 @@ def test_demo_at_one_percent_stays_near_the_unsimplified_mesh(demo_mesh):
     assert len(out_t) <= round(0.0101 * len(T))  # of the faces after closing the small holes
     one = demo.score_mesh(out_p, out_t, site=site).rms_mm
     # measured: unsimplified 9.4 mm, 1 % about 100 mm (the issue's goal is 3x: with
-    # simplify_module.SPAN_WEIGHT = 64, 31.8 mm); every hole kept, 648 mm
+    # SimplifyOptions(span_weight=64), 31.8 mm); every hole kept, 648 mm
     assert one < 13 * full, (one, full)
     out_p, out_t, _ = simplify(P, T, target_ratio=0.1, attributes={"colors": colors})
     assert demo.score_mesh(out_p, out_t, site=site).rms_mm < 1.5 * full

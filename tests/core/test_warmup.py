@@ -1,5 +1,6 @@
 """First-use warm-up of the simplifier: it compiles every kernel the driver calls, forces the
-pass path without leaving the pass switch changed, and its thread reports done and failures."""
+pass path through the simplifier's options (nothing global changes), and its thread reports done
+and failures."""
 
 import json
 import os
@@ -21,11 +22,12 @@ FRESH_PROCESS_CHECK = r"""
 import inspect, json, re
 from numba.core.registry import CPUDispatcher
 from addon.core import simplify, warmup
+from addon.core.simplify import driver
 
 # the kernels the Python driver calls; helpers called only from inside kernels are compiled
 # into their callers (and, loaded from the cache, never get signatures of their own)
-source = inspect.getsource(simplify.Simplifier)
-kernels = {name: obj for name, obj in vars(simplify).items()
+source = inspect.getsource(driver.Simplifier)
+kernels = {name: obj for name, obj in vars(driver).items()
            if isinstance(obj, CPUDispatcher) and re.search(r"\b%s\(" % name, source)}
 before = sorted(name for name, obj in kernels.items() if obj.signatures)
 was_warm = warmup.is_warm()
@@ -33,7 +35,7 @@ warmup.warm_up()
 print(json.dumps({"kernels": sorted(kernels), "compiled_before": before,
                   "missing_after": sorted(n for n, o in kernels.items() if not o.signatures),
                   "was_warm": was_warm, "is_warm": warmup.is_warm(),
-                  "switch": simplify.PASS_SWITCH_FACES}))
+                  "switch": simplify.DEFAULT_OPTIONS.pass_switch_faces}))
 """
 
 
@@ -49,7 +51,7 @@ def test_warm_up_compiles_every_kernel_the_driver_calls():
     assert got["compiled_before"] == []
     assert got["missing_after"] == []
     assert not got["was_warm"] and got["is_warm"]
-    assert got["switch"] == simplify.PASS_SWITCH_FACES == 100_000
+    assert got["switch"] == simplify.DEFAULT_OPTIONS.pass_switch_faces == 100_000
 
 
 def test_warm_up_runs_every_method_on_the_heap_and_the_pass_path(monkeypatch):
@@ -67,15 +69,16 @@ def test_warm_up_runs_every_method_on_the_heap_and_the_pass_path(monkeypatch):
     assert sorted(built) == [("melax", False), ("melax", True), ("quadric", False),
                              ("quadric", True), ("random", False)]
     assert warmup.is_warm()
-    assert simplify.PASS_SWITCH_FACES == 100_000
+    assert simplify.DEFAULT_OPTIONS == simplify.SimplifyOptions()
 
 
-def test_pass_switch_is_restored_when_the_warm_up_fails(monkeypatch):
+def test_a_failing_warm_up_raises_and_changes_nothing(monkeypatch):
+    # the pass path is forced with the warm-up's own options object, never a global: a failure
+    # there leaves the defaults (the options every other simplification gets) as they were
     real = simplify.Simplifier
-    saved = simplify.PASS_SWITCH_FACES
 
     def failing_on_the_pass_path(*args, **kwargs):
-        if simplify.PASS_SWITCH_FACES != saved:
+        if kwargs.get("options") is warmup.PASS_PATH:
             raise RuntimeError("kernel failed to compile")
         return real(*args, **kwargs)
 
@@ -83,18 +86,19 @@ def test_pass_switch_is_restored_when_the_warm_up_fails(monkeypatch):
     monkeypatch.setattr(warmup, "_warm", False)
     with pytest.raises(RuntimeError, match="failed to compile"):
         warmup.warm_up()
-    assert simplify.PASS_SWITCH_FACES == saved
+    assert simplify.DEFAULT_OPTIONS == simplify.SimplifyOptions()
+    assert simplify.DEFAULT_OPTIONS.pass_switch_faces == 100_000
     assert not warmup.is_warm()
 
 
 def test_warm_up_refuses_to_miss_the_pass_path(monkeypatch):
-    # a driver that no longer switches on PASS_SWITCH_FACES alone (here: the target keeps the
+    # a driver that no longer switches on pass_switch_faces alone (here: the target keeps the
     # grid below the switch) must make the warm-up fail loudly, not skip the pass kernels
-    monkeypatch.setattr(simplify, "PASS_UNTIL", 1e9)
+    monkeypatch.setattr(warmup, "PASS_PATH", simplify.SimplifyOptions(pass_switch_faces=0,
+                                                                      pass_until=1e9))
     monkeypatch.setattr(warmup, "_warm", False)
     with pytest.raises(RuntimeError, match="did not take the pass path"):
         warmup.warm_up()
-    assert simplify.PASS_SWITCH_FACES == 100_000
     assert not warmup.is_warm()
 
 

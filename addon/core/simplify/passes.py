@@ -1,0 +1,340 @@
+"""Passes for the bulk of a big reduction (quadric and Melax).
+
+A global heap pays ~10 pops per collapse (every collapse leaves the old entries of both
+endpoints stale) and each pop walks a multi-megabyte heap: on 2 M faces that is memory bound
+and several times slower than fast-simplification. For the bulk of a big reduction the driver
+therefore runs passes (meshoptimizer's scheme): every live vertex proposes its cheapest edge
+(:func:`_pass_candidates`), the proposals are sorted once, and the pass applies them cheapest
+first (:func:`_pass_apply_blocks`, then :func:`_pass_apply` for those across blocks), skipping
+any whose endpoint already changed in this pass, up to an error goal. An edge whose endpoints
+are both untouched has exactly the cost it was sorted by (its two quadrics did not change) and
+every other check runs on the live mesh, so a pass differs from the heap only in not seeing
+the new, cheaper-than-later edges around a kept vertex until the next pass. The last part of
+the reduction, where order matters most, still runs on the exact heap. Bundles: see
+:mod:`.options`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..quadric import borrow, njit, prange
+from .checks import _collapse_turn, _span_error
+from .collapse import _collapse, _compact_refs
+from .costs import _edge_cost
+from .options import INF as _INF, P_SPAN_PASS, REJECTED as _REJECTED
+from .topology import _ring
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _pass_candidates(opts, geom, flags, refs, work, props):
+    """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``, with the vertex
+    it keeps and that vertex's new position in ``ckeep, cpos``; returns the count.
+
+    The edge costs are the bulk of a pass and independent, so they run on all threads: the
+    vertices are cut into one contiguous block per thread and every edge is costed once, by
+    the block of its lower endpoint. That endpoint keeps its cheapest (upper) edge in ``best,
+    other, bkeep, bpos`` ((n,) float64, (n,) int64, (n,) int64, (n, 3) float64); the cheapest
+    edge seen from below is kept per block in ``low_cost, low_from`` ((blocks, n) float64 and
+    int64, no two threads write the same row) and merged afterwards. Ties go to the lower
+    vertex, as a sequential scan would, so the result does not depend on the thread count.
+    ``work`` is ``(best, other, bkeep, bpos, low_cost, low_from)``, ``props`` the proposals
+    ``(ccost, ca, cb, ckeep, cpos)`` ((n,) float64, int64 x 3, (n, 3) float64).
+    """
+    method, keep_boundary, params = opts
+    P, Q, W, C, T, N0 = geom
+    tdead, vdead, version, moved, bnd, locked = flags
+    R, tstart, tcount = refs
+    best, other, bkeep, bpos, low_cost, low_from = work
+    ccost, ca, cb, ckeep, cpos = props
+    params = borrow(params)
+    P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
+                                   borrow(tdead), borrow(vdead))
+    R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
+                                      borrow(locked), borrow(bnd))
+    best, other, bkeep, bpos = borrow(best), borrow(other), borrow(bkeep), borrow(bpos)
+    low_cost, low_from = borrow(low_cost), borrow(low_from)
+    ccost, ca, cb, ckeep, cpos = borrow(ccost), borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
+    n = P.shape[0]
+    blocks = low_cost.shape[0]
+    for block in prange(blocks):
+        lo = block * n // blocks
+        hi = (block + 1) * n // blocks
+        mark = np.full(n, -1, np.int64)
+        buf = np.empty(n + 1, np.int64)
+        qbuf = np.empty(10)
+        pbuf = np.empty(3)
+        lc = low_cost[block]
+        lf = low_from[block]
+        for v in range(n):
+            lc[v] = _INF
+            lf[v] = -1
+        for v in range(lo, hi):
+            best[v] = _INF
+            other[v] = -1
+            if vdead[v] or tcount[v] == 0:
+                continue
+            nv = _ring(v, T, tdead, R, tstart, tcount, mark, v, buf)
+            for i in range(nv):
+                w = buf[i]
+                if w < v:
+                    continue  # each edge once, from its lower endpoint
+                cost, keep, remove = _edge_cost(v, w, method, keep_boundary, params, P, Q, W, C, T,
+                                                tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
+                if cost < best[v]:
+                    best[v] = cost
+                    other[v] = w
+                    bkeep[v] = keep
+                    bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
+                if cost < lc[w]:
+                    lc[w] = cost
+                    lf[w] = v
+    # merge: the cheapest edge from below (blocks in vertex order, so ties keep the lowest v),
+    # then the vertex's own upper edges, which lose ties to it
+    for v in prange(n):
+        if vdead[v] or tcount[v] == 0:
+            other[v] = -1
+            continue
+        cost = _INF
+        frm = -1
+        for block in range(blocks):
+            if low_cost[block, v] < cost:
+                cost = low_cost[block, v]
+                frm = low_from[block, v]
+        if frm >= 0 and cost <= best[v]:
+            best[v] = cost
+            other[v] = frm
+            bkeep[v] = -2  # from below: keep and position are not at v
+    k = 0
+    redo = 0
+    for v in range(n):
+        w = other[v]
+        if w < 0 or (w < v and other[w] == v):
+            continue  # no edge, or the same edge already proposed by w
+        ccost[k] = best[v]
+        ca[k] = v
+        cb[k] = w
+        ckeep[k] = bkeep[v]
+        if bkeep[v] == -2:
+            # an edge from below that its lower endpoint did not propose: costed again
+            # below so that the proposal carries its keep and position; low_from's first
+            # row is free now and lists these proposals
+            low_from[0, redo] = k
+            redo += 1
+        else:
+            cpos[k, 0], cpos[k, 1], cpos[k, 2] = bpos[v, 0], bpos[v, 1], bpos[v, 2]
+        k += 1
+    for block in prange(blocks):
+        qbuf = np.empty(10)
+        pbuf = np.empty(3)
+        for j in range(block * redo // blocks, (block + 1) * redo // blocks):
+            i = low_from[0, j]
+            cost, keep, remove = _edge_cost(cb[i], ca[i], method, keep_boundary, params, P, Q,
+                                            W, C, T, tdead, R, tstart, tcount, locked, bnd,
+                                            qbuf, pbuf)
+            ckeep[i] = keep
+            cpos[i, 0], cpos[i, 1], cpos[i, 2] = pbuf[0], pbuf[1], pbuf[2]
+    return k
+
+
+@njit(cache=True, error_model="numpy")
+def _pass_apply(order, props, error_goal, goal, target, opts, geom, flags, refs, state, scratch,
+                touched, pass_id):
+    """Apply the sorted proposals ``order`` of one pass, up to ``goal`` collapses, the cost
+    ``error_goal`` or ``target`` live faces; returns ``(R, collapses made)``. ``touched`` (n,)
+    int64: the pass that last kept each vertex (``pass_id`` is this one)."""
+    method, keep_boundary, params = opts
+    P, Q, W, C, T, N0 = geom
+    tdead, vdead, version, moved, bnd, locked = flags
+    R, tstart, tcount = refs
+    mark, mark2, buf, buf2, buf3, qbuf, pbuf = scratch
+    ccost, ca, cb, ckeep, cpos = props
+    span_weight = params[P_SPAN_PASS]
+    params = borrow(params)
+    Rown = R  # reallocated by _collapse and returned: never borrowed
+    R = borrow(Rown)
+    P, Q, W, C = borrow(P), borrow(Q), borrow(W), borrow(C)
+    T, tdead, vdead, version = borrow(T), borrow(tdead), borrow(vdead), borrow(version)
+    tstart, tcount, locked, bnd = borrow(tstart), borrow(tcount), borrow(locked), borrow(bnd)
+    state, mark, buf, qbuf = borrow(state), borrow(mark), borrow(buf), borrow(qbuf)
+    pbuf, N0, moved, mark2 = borrow(pbuf), borrow(N0), borrow(moved), borrow(mark2)
+    buf2, touched, order, ccost = borrow(buf2), borrow(touched), borrow(order), borrow(ccost)
+    ca, cb, ckeep, cpos = borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
+    made = 0
+    for j in range(order.shape[0]):
+        i = order[j]
+        if ccost[i] > error_goal or made >= goal or state[2] <= target:
+            break
+        a = ca[i]
+        b = cb[i]
+        if vdead[a] or vdead[b] or touched[a] == pass_id or touched[b] == pass_id:
+            continue
+        # both ends are untouched in this pass, so their quadrics, positions, border flags and
+        # shared faces are those the proposal saw: its cost, kept vertex and position still hold
+        keep = ckeep[i]
+        remove = b if keep == a else a
+        px, py, pz = cpos[i, 0], cpos[i, 1], cpos[i, 2]
+        state[3] += 2
+        if _collapse_turn(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
+                          mark2, state[3], buf, buf2, mark, state[3] - 1, params,
+                          qbuf) == _REJECTED:
+            continue
+        if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
+                remove, keep, px, py, pz, P, Q, W, T, tdead, R, tstart, tcount,
+                qbuf) > error_goal:
+            continue  # the span makes it dearer than this pass takes: a later pass sees it
+        Rown = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
+                      moved, Rown, tstart, tcount, state)
+        R = borrow(Rown)
+        touched[keep] = pass_id
+        made += 1
+    return Rown, made
+
+
+@njit(cache=True, error_model="numpy")
+def _inside(a, b, lo, hi, T, tdead, R, tstart, tcount):
+    """True when every live face around ``a`` and ``b`` has all its vertices in [lo, hi)."""
+    for d in range(2):
+        v = a if d == 0 else b
+        for i in range(tstart[v], tstart[v] + tcount[v]):
+            t = R[i]
+            if tdead[t]:
+                continue
+            for c in range(3):
+                x = T[t, c]
+                if x < lo or x >= hi:
+                    return False
+    return True
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def _pass_apply_blocks(order, props, error_goal, goal, opts, geom, flags, refs, state, scratch,
+                       touched, pass_id, blocks):
+    """Apply the proposals ``order`` of one pass on all threads; returns (R, made, deferred).
+
+    The vertices are cut into ``blocks`` ranges of indices (scans and most meshes number their
+    vertices along the surface, so a range is a patch). A block applies, in the pass's order,
+    the proposals whose every face around both ends lies inside its range: no other block
+    reads or writes those faces and vertices, so the blocks run at the same time without
+    locks. Each block appends face lists to its own stretch of ``R`` and stamps ``mark`` only
+    at its own vertices. The others (across a seam, or when a block's share ``goal`` is spent)
+    come back as ``deferred``, in order, for :func:`_pass_apply`. ``blocks`` is fixed (not the
+    thread count), so the result is the same on every machine. Of ``scratch`` only the stamps
+    are used (each block has its own ring buffers)."""
+    params = opts[2]
+    P, Q, W, C, T, N0 = geom
+    tdead, vdead, version, moved, bnd, locked = flags
+    R, tstart, tcount = refs
+    mark, mark2 = scratch[0], scratch[1]
+    ccost, ca, cb, ckeep, cpos = props
+    span_weight = params[P_SPAN_PASS]
+    n = P.shape[0]
+    # the proposals below the error goal, dealt to the block of their first vertex in order
+    count = np.zeros(blocks + 1, np.int64)
+    k = 0
+    for j in range(order.shape[0]):
+        i = order[j]
+        if ccost[i] <= error_goal:
+            count[ca[i] * blocks // n + 1] += 1
+            k += 1
+    for b in range(blocks):
+        count[b + 1] += count[b]
+    listed = np.empty(k, np.int64)
+    fill = count[:blocks].copy()
+    need = np.zeros(blocks + 1, np.int64)
+    for j in range(order.shape[0]):
+        i = order[j]
+        if ccost[i] <= error_goal:
+            b = ca[i] * blocks // n
+            listed[fill[b]] = j
+            fill[b] += 1
+            need[b + 1] += tcount[ca[i]] + tcount[cb[i]]
+    for b in range(blocks):
+        need[b + 1] += need[b]
+    # room in R for every block's appends, compacting first when short
+    if state[0] + need[blocks] > R.shape[0]:
+        R, state[0] = _compact_refs(R, tstart, tcount, vdead, tdead, need[blocks])
+    base = state[0]
+    quota = np.empty(blocks, np.int64)
+    for b in range(blocks):
+        quota[b] = goal * (count[b + 1] - count[b]) // max(k, 1)
+    bstate = np.zeros((blocks, 8), np.int64)
+    deferred_count = np.zeros(blocks, np.int64)
+    deferred = np.empty(k, np.int64)
+    stamp0 = state[3]
+    for b in prange(blocks):
+        lo = b * n // blocks
+        hi = (b + 1) * n // blocks
+        st = bstate[b]
+        st[0] = base + need[b]
+        st[3] = stamp0
+        end = base + need[b + 1]
+        buf = np.empty(hi - lo + 1, np.int64)
+        buf2 = np.empty(hi - lo + 1, np.int64)
+        qbuf = np.empty(10)
+        made = 0
+        nd = 0
+        for j in range(count[b], count[b + 1]):
+            i = order[listed[j]]
+            if made >= quota[b]:
+                break  # the block's share is done; the next pass sees the rest
+            a = ca[i]
+            o = cb[i]
+            if o < lo or o >= hi or not _inside(a, o, lo, hi, T, tdead, R, tstart, tcount):
+                deferred[count[b] + nd] = listed[j]
+                nd += 1
+                continue
+            if vdead[a] or vdead[o] or touched[a] == pass_id or touched[o] == pass_id:
+                continue
+            keep = ckeep[i]
+            remove = o if keep == a else a
+            if st[0] + tcount[keep] + tcount[remove] > end:
+                deferred[count[b] + nd] = listed[j]
+                nd += 1
+                continue
+            st[3] += 2
+            if _collapse_turn(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T,
+                              N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
+                              st[3] - 1, params, qbuf) == _REJECTED:
+                continue
+            if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
+                    remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead, R,
+                    tstart, tcount, qbuf) > error_goal:
+                continue
+            _collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead,
+                      vdead, version, bnd, moved, R, tstart, tcount, st)
+            touched[keep] = pass_id
+            made += 1
+        deferred_count[b] = nd
+    made = 0
+    for b in range(blocks):
+        made += bstate[b, 4]
+        state[2] += bstate[b, 2]  # faces removed (counted down from 0)
+        state[4] += bstate[b, 4]
+        state[3] = max(state[3], bstate[b, 3])
+    state[0] = base + need[blocks] if made else state[0]
+    # deferred proposals in the pass's order (a merge of the blocks' ordered lists)
+    out = np.empty(k, np.int64)
+    nout = 0
+    for b in range(blocks):
+        for j in range(deferred_count[b]):
+            out[nout] = deferred[count[b] + j]
+            nout += 1
+    positions = np.sort(out[:nout])
+    result = np.empty(nout, np.int64)
+    for j in range(nout):
+        result[j] = order[positions[j]]
+    return R, made, result
+
+
+def _shuffled_runs(vertex, bits):
+    """Sort keys for vertex indices ``vertex`` ((k,) int64): the same runs of ``2**bits``
+    consecutive indices in the same order, each run's members in a scrambled order.
+
+    The low bits go through ``x -> (37 x + c) mod 2**bits`` with an offset ``c`` hashed from the
+    run: a bijection, so the keys stay distinct and the result deterministic.
+    """
+    mask = (1 << bits) - 1
+    run = vertex >> bits
+    low = ((vertex & mask) * 37 + ((run * 2654435761) >> 11)) & mask
+    return (run << bits) | low
