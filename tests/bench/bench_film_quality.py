@@ -1,12 +1,18 @@
 """Film preset quality and cost: time per frame, PSNR against a many-sample reference, flicker.
 
 Goals (issue 13): the ``film`` preset (1280x720) renders a demo frame in at most 60 s on 2 cores
-with a PSNR of at least 32 dB against the same frame rendered with at least 512 samples (the
-reference may be rendered at a reduced resolution: the film frame is then box-filtered down to
-it, which is said in the output); frames of a still camera do not flicker (the sampling seed is
-fixed, so the same view renders the same noise). Also prints what each setting costs: the
-preset's frame time with the denoiser off, with half and double samples and bounces, and
-without the area lights.
+with a PSNR of at least 32 dB against the same frame rendered with at least 512 samples; frames
+of a still camera do not flicker (the sampling seed is fixed, so the same view renders the same
+noise). Also prints what each setting costs: the preset's frame time with the denoiser off, with
+half and double samples and bounces, without the area lights, ... and each variation's PSNR
+against the reference, so a cheaper preset can be chosen by its noise.
+
+The reference is a border (crop) render of a region of the full-resolution frame
+(``--reference-crop``, default the middle quarter of the width and of the height: 320x180
+pixels of a 1280x720 frame), so the film frame's own pixels are compared, at full resolution, with the same pixels
+rendered at 512 samples (denoised HIGH, 8 bounces). ``--reference-scale`` instead renders the
+whole frame at a reduced resolution and box-filters the film frame down to it (a weaker test:
+filtering hides noise). ``--reference-cache`` keeps the reference between runs.
 
 Run as a plain script, under the heavy lock on a shared machine (not collected by pytest)::
 
@@ -14,7 +20,8 @@ Run as a plain script, under the heavy lock on a shared machine (not collected b
         --scene /tmp/demo_film.blend --build-only      # once: mesh the demo, save it
     flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_film_quality.py \\
         --scene /tmp/demo_film.blend [--quality film] [--reference-samples 512] \\
-        [--reference-scale 0.25] [--threads 2] [--costs]
+        [--reference-crop 0.375,0.375,0.625,0.625] [--reference-cache /tmp/ref.npy] \\
+        [--threads 2] [--costs] [--try samples=10,max_bounces=2 ...]
 """
 
 from __future__ import annotations
@@ -46,8 +53,18 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quality", default="film", choices=("preview", "film", "final"))
     ap.add_argument("--reference-samples", type=int, default=512)
-    ap.add_argument("--reference-scale", type=float, default=0.25,
-                    help="reference resolution as a fraction of the preset's (1: same size)")
+    ap.add_argument("--reference-scale", type=float, default=None,
+                    help="instead of a crop: the whole frame at this fraction of the preset's size "
+                         "(the film frame box-filtered down to it)")
+    ap.add_argument("--reference-crop", default="0.375,0.375,0.625,0.625", metavar="X0,Y0,X1,Y1",
+                    help="the reference's region of the full-size frame, fractions from the top left")
+    ap.add_argument("--reference-cache", default=None, metavar="NPY",
+                    help="load the reference pixels from here when they were rendered with the same "
+                         "scene, frame, crop and samples; else render and save them")
+    ap.add_argument("--try", dest="tries", action="append", default=[], metavar="K=V,...",
+                    help="a candidate preset: FilmOptions fields (samples, max_bounces, denoise, "
+                         "denoise_quality) or cycles.NAME settings, timed and compared like the "
+                         "--costs variations (repeatable)")
     ap.add_argument("--threads", type=int, default=2, help="Cycles threads (a 2-core laptop: 2)")
     ap.add_argument("--frame", type=int, default=36)
     ap.add_argument("--path", default=str(ROOT / "camera_paths" / "stalls_crane.json"))
@@ -64,7 +81,8 @@ def main():
     ap.add_argument("--variations", default="",
                     help="with --costs/--costs-only: only these (comma-separated labels)")
     ap.add_argument("--once", action="store_true",
-                    help="time the preset's first render only (BVH build included; a loaded machine)")
+                    help="render the preset and each variation once (the preset's time then "
+                         "includes the BVH build; for a loaded machine)")
     args = ap.parse_args()
 
     import bpy
@@ -126,40 +144,101 @@ def main():
     print(f"{args.quality} preset {w}x{h} {samples} spp, {bounces} bounces, denoise {denoise} "
           f"{base['denoise_quality']}: {t_film:.1f} s per frame on {args.threads} thread(s), "
           f"{cpu[first]:.1f} CPU s (quiet machine about {cpu[first] / args.threads:.1f} s)"
-          f"{' (goal <= 60 s)' if args.quality == 'film' else ''}")
-    if not args.costs_only:
-        rw, rh = max(4, int(w * args.reference_scale)), max(4, int(h * args.reference_scale))
-        t_ref, ref = render("reference", resolution=(rw, rh), samples=args.reference_samples, denoise=True,
-                            denoise_quality="HIGH", max_bounces=max(bounces, 8))
-        factor = int(round(w / rw))
-        cmp = box_down(px, factor) if factor > 1 else px
-        print(f"reference {rw}x{rh} {args.reference_samples} spp, denoised HIGH, {max(bounces, 8)} bounces: "
-              f"{t_ref:.1f} s ({cpu['reference']:.1f} CPU s)")
-        print(f"PSNR {args.quality} vs reference: {psnr(cmp[:ref.shape[0], :ref.shape[1]], ref):.2f} dB "
-              f"(goal >= 32 dB{'; film frame box-filtered by %d' % factor if factor > 1 else ''})")
+          f"{' (goal <= 60 s)' if args.quality == 'film' else ''}", flush=True)
 
-        # Flicker: the same view rendered at two frames (a still camera) must give the same pixels.
-        still = cpath.CameraPath(keyframes=[cpath.Keyframe(frame=1, location=k.location, look_at=k.look_at)
-                                            for k in path.keyframes[:1]] +
-                                 [cpath.Keyframe(frame=3, location=path.keyframes[0].location,
-                                                 look_at=path.keyframes[0].look_at)], fps=path.fps)
-        film.apply_path(scene, scene.camera, still)
-        fw, fh = (w, h) if args.flicker_full else (max(4, int(w * args.flicker_scale)),
-                                                    max(4, int(h * args.flicker_scale)))
-        _, a = render("still", frame=1, resolution=(fw, fh))
-        _, b = render("still", frame=2, resolution=(fw, fh))
-        print(f"flicker (still camera, frames 1 and 2, {fw}x{fh}, the preset's samples and denoiser): "
-              f"mean |difference| {np.abs(a - b).mean():.5f}, max {np.abs(a - b).max():.5f} (0 = none)")
-        film.apply_path(scene, scene.camera, path)
+    ref_bounces = max(bounces, 8)
+    ref_changes = dict(samples=args.reference_samples, denoise=True, denoise_quality="HIGH",
+                       max_bounces=ref_bounces)
+    if args.reference_scale:
+        rw, rh = max(4, int(w * args.reference_scale)), max(4, int(h * args.reference_scale))
+        factor = int(round(w / rw))
+        ref_what = f"{rw}x{rh} (whole frame, the film frame box-filtered by {factor})"
+
+        def to_ref(pixels):
+            small = box_down(pixels, factor) if factor > 1 else pixels
+            return small[:rh, :rw]
+        ref_changes["resolution"] = (rw, rh)
+        ref_tweak = None
+    else:
+        x0, y0, x1, y1 = (float(v) for v in args.reference_crop.split(","))
+        if not (0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1):
+            ap.error("--reference-crop needs 0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1")
+        # whole pixels, so the crop holds exactly the film frame's pixels [r0:r1, c0:c1]
+        c0, c1, r0, r1 = round(x0 * w), round(x1 * w), round(y0 * h), round(y1 * h)
+        ref_what = f"{c1 - c0}x{r1 - r0} crop (columns {c0}-{c1}, rows {r0}-{r1}) of the {w}x{h} frame"
+
+        def to_ref(pixels):
+            return pixels[r0:r1, c0:c1]
+
+        def ref_tweak(sc):
+            r = sc.render
+            r.use_border, r.use_crop_to_border = True, True
+            # Blender's border is measured from the bottom left
+            r.border_min_x, r.border_max_x = c0 / w, c1 / w
+            r.border_min_y, r.border_max_y = 1 - r1 / h, 1 - r0 / h
+
+    ref = None
+    key = np.array(repr((Path(args.scene or "").name, Path(args.path).name, args.frame, ref_what,
+                         args.reference_samples, ref_bounces)))
+    cache = Path(args.reference_cache) if args.reference_cache else None
+    if not args.costs_only:
+        if cache is not None and cache.is_file():
+            stored = np.load(cache)
+            if str(stored["key"]) == str(key):
+                ref = stored["ref"]
+                print(f"reference {ref_what} {args.reference_samples} spp from {cache}")
+        if ref is None:
+            t_ref, ref = render("reference", tweak=ref_tweak, **ref_changes)
+            print(f"reference {ref_what} {args.reference_samples} spp, denoised HIGH, {ref_bounces} bounces: "
+                  f"{t_ref:.1f} s ({cpu['reference']:.1f} CPU s)", flush=True)
+            if cache is not None:
+                with open(cache, "wb") as f:
+                    np.savez(f, key=key, ref=ref)
+        cmp = to_ref(px)
+        if cmp.shape != ref.shape:
+            raise SystemExit(f"the reference is {ref.shape[1]}x{ref.shape[0]} pixels, the film frame's "
+                             f"region {cmp.shape[1]}x{cmp.shape[0]}: Blender cropped differently")
+        print(f"PSNR {args.quality} vs reference: {psnr(cmp, ref):.2f} dB (goal >= 32 dB; {ref_what})",
+              flush=True)
+
+    def variation(label, changes, tweak):
+        name = label.replace(" ", "_").replace("=", "").replace(",", "_")
+        if args.once:       # one render each (the scene's BVH is already built; a loaded machine)
+            t, vpx = render(name, tweak=tweak, **changes)
+            c = cpu[name]
+        else:
+            render(name, tweak=tweak, **changes)        # the first builds what the setting changes
+            t, vpx = render(name + "_again", tweak=tweak, **changes)
+            c = cpu[name + "_again"]
+        against = "" if ref is None else f", vs the reference {psnr(to_ref(vpx), ref):.1f} dB"
+        print(f"  {label:27s} {t:6.2f} s per frame ({t / t_film:.2f}x the preset), {c:6.2f} CPU s "
+              f"({c / cpu[first]:.2f}x); PSNR vs the preset {psnr(vpx, px):.1f} dB{against}", flush=True)
+
+    def cycles(**kw):
+        def tweak(sc):
+            for k, v in kw.items():
+                if hasattr(sc.cycles, k):
+                    setattr(sc.cycles, k, v)
+        return tweak
+
+    for spec in args.tries:
+        changes, settings = {}, {}
+        for item in spec.split(","):
+            k, _, v = item.partition("=")
+            k, v = k.strip(), v.strip()
+            value = {"true": True, "false": False}.get(v.lower(), v)
+            if isinstance(value, str):
+                try:
+                    value = float(v) if "." in v else int(v)
+                except ValueError:
+                    pass
+            if k.startswith("cycles."):
+                settings[k[len("cycles."):]] = value
+            else:
+                changes[k] = value
+        variation(spec, changes, cycles(**settings) if settings else None)
 
     if args.costs or args.costs_only:
-        def cycles(**kw):
-            def tweak(sc):
-                for k, v in kw.items():
-                    if hasattr(sc.cycles, k):
-                        setattr(sc.cycles, k, v)
-            return tweak
-
         variations = [
             ("the preset", {}, None),          # the same again: how noisy the timing is
             ("no denoise", {"denoise": False}, None),
@@ -182,12 +261,22 @@ def main():
             wanted = {v.strip() for v in args.variations.split(",")}
             variations = [v for v in variations if v[0] in wanted]
         for label, changes, tweak in variations:
-            name = label.replace(" ", "_")
-            render(name, tweak=tweak, **changes)                  # the first builds the BVH
-            t, vpx = render(name + "_again", tweak=tweak, **changes)
-            c = cpu[name + "_again"]
-            print(f"  {label:27s} {t:6.2f} s per frame ({t / t_film:.2f}x the preset), {c:6.2f} CPU s "
-                  f"({c / cpu[first]:.2f}x); PSNR vs the preset {psnr(vpx, px):.1f} dB")
+            variation(label, changes, tweak)
+
+    if not args.costs_only:
+        # Flicker: the same view rendered at two frames (a still camera) must give the same pixels.
+        still = cpath.CameraPath(keyframes=[cpath.Keyframe(frame=1, location=k.location, look_at=k.look_at)
+                                            for k in path.keyframes[:1]] +
+                                 [cpath.Keyframe(frame=3, location=path.keyframes[0].location,
+                                                 look_at=path.keyframes[0].look_at)], fps=path.fps)
+        film.apply_path(scene, scene.camera, still)
+        fw, fh = (w, h) if args.flicker_full else (max(4, int(w * args.flicker_scale)),
+                                                    max(4, int(h * args.flicker_scale)))
+        _, a = render("still", frame=1, resolution=(fw, fh))
+        _, b = render("still", frame=2, resolution=(fw, fh))
+        print(f"flicker (still camera, frames 1 and 2, {fw}x{fh}, the preset's samples and denoiser): "
+              f"mean |difference| {np.abs(a - b).mean():.5f}, max {np.abs(a - b).max():.5f} (0 = none)")
+        film.apply_path(scene, scene.camera, path)
 
 
 if __name__ == "__main__":

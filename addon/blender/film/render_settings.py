@@ -128,6 +128,7 @@ def configure_render(scene, options: FilmOptions, fps: float = 24.0) -> None:
     r.use_placeholder = False
     r.film_transparent = options.transparent
     r.use_motion_blur = False
+    r.use_border = r.use_crop_to_border = False     # a .blend's render region would crop every frame
     if hasattr(r, "use_persistent_data"):
         r.use_persistent_data = True        # keep the BVH between frames: only the camera moves
     r.threads_mode = 'FIXED' if options.threads > 0 else 'AUTO'
@@ -196,7 +197,8 @@ def _fps_pair(fps: float) -> tuple[int, float]:
 _SAVED = {
     "render": ("engine", "resolution_x", "resolution_y", "resolution_percentage", "pixel_aspect_x",
                "pixel_aspect_y", "fps", "fps_base", "use_stamp", "use_file_extension", "use_overwrite",
-               "use_placeholder", "film_transparent", "use_motion_blur", "use_persistent_data", "filepath"),
+               "use_placeholder", "film_transparent", "use_motion_blur", "use_border", "use_crop_to_border",
+               "use_persistent_data", "filepath"),
     "render.image_settings": ("media_type", "file_format", "color_mode", "color_depth", "compression",
                               "exr_codec"),
     "cycles": ("device", "samples", "use_adaptive_sampling", "seed", "use_animated_seed", "max_bounces",
