@@ -146,6 +146,11 @@ def main():
           f"{cpu[first]:.1f} CPU s (quiet machine about {cpu[first] / args.threads:.1f} s)"
           f"{' (goal <= 60 s)' if args.quality == 'film' else ''}", flush=True)
 
+    def no_adaptive(sc):
+        # every pixel gets all the reference's samples (configure_render turns adaptive sampling
+        # on from 64 samples, which stops at a noise threshold: not a reference)
+        sc.cycles.use_adaptive_sampling = False
+
     ref_bounces = max(bounces, 8)
     ref_changes = dict(samples=args.reference_samples, denoise=True, denoise_quality="HIGH",
                        max_bounces=ref_bounces)
@@ -158,7 +163,7 @@ def main():
             small = box_down(pixels, factor) if factor > 1 else pixels
             return small[:rh, :rw]
         ref_changes["resolution"] = (rw, rh)
-        ref_tweak = None
+        ref_tweak = no_adaptive
     else:
         x0, y0, x1, y1 = (float(v) for v in args.reference_crop.split(","))
         if not (0 <= x0 < x1 <= 1 and 0 <= y0 < y1 <= 1):
@@ -171,6 +176,7 @@ def main():
             return pixels[r0:r1, c0:c1]
 
         def ref_tweak(sc):
+            no_adaptive(sc)
             r = sc.render
             r.use_border, r.use_crop_to_border = True, True
             # Blender's border is measured from the bottom left
@@ -179,7 +185,7 @@ def main():
 
     ref = None
     key = np.array(repr((Path(args.scene or "").name, Path(args.path).name, args.frame, ref_what,
-                         args.reference_samples, ref_bounces)))
+                         args.reference_samples, ref_bounces, "no adaptive sampling")))
     cache = Path(args.reference_cache) if args.reference_cache else None
     if not args.costs_only:
         if cache is not None and cache.is_file():
