@@ -193,6 +193,12 @@ def write_report(path: Path, result) -> None:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(script_args(argv))
+    if not args.serve and args.options_file is None and args.simplify_ratio < 1.0:
+        # the first film after an install compiles the simplifier (about a minute): a child
+        # process fills numba's cache while this one loads Blender, scans and meshes, and
+        # reconstruct() waits for it before simplifying (a second or two when already cached)
+        from addon.core import warmup
+        warmup.compile_in_background(["quadric"])
     try:
         import bpy  # noqa: F401
     except ImportError:

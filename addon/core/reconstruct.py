@@ -94,6 +94,12 @@ def reconstruct(scan_set, target_ratio: float = 1.0, name: str = "scan", method:
     simplify_seconds = 0.0
     if target_ratio < 1.0:
         t0 = time.perf_counter()
+        from . import warmup
+
+        # a script that started the simplifier's compile in a child process before reading
+        # (render/movie.py does) waits for it here, so this call loads the kernels from numba's
+        # cache instead of compiling them again; nothing to wait for otherwise
+        warmup.wait_for_background(timeout=600)
         positions, triangles, birth2 = simplify(positions, triangles, target_ratio=target_ratio,
                                                 method=method, attributes=dict(attrs), what=name)[:3]
         attrs = {k: v[birth2] for k, v in attrs.items()}

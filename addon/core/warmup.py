@@ -7,13 +7,23 @@ about twenty seconds more the first time a mesh of over ``pass_switch_faces`` fa
 cache in under a second.
 :func:`warm_up` triggers all of those compiles at once by simplifying a small generated grid
 (``positions`` (n, 3) float64, ``triangles`` (m, 3) int32) with the real :class:`Simplifier`,
-so every kernel is compiled for exactly the argument types a real run passes. :class:`WarmUp`
-runs it in a daemon thread, so that the Blender operator can keep its UI alive meanwhile.
+so every kernel is compiled for exactly the argument types a real run passes; it can be limited
+to the methods (and the path) a caller needs. :class:`WarmUp` runs it in a daemon thread, so
+that the Blender operator can keep its UI alive meanwhile. :func:`compile_in_background` runs it
+in a child process (``python -m addon.core.warmup``) that fills numba's on-disk cache while the
+caller does something else (a script reading and meshing a scan); :func:`wait_for_background`,
+called just before the first simplification, waits for it, so that call loads the kernels from
+the cache instead of compiling them a second time.
 """
 
 from __future__ import annotations
 
+import argparse
+import os
+import subprocess
+import sys
 import threading
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +42,10 @@ _warm = False
 _warm_up_lock = threading.Lock()
 _shared_lock = threading.Lock()
 _shared = None
+#: the methods (``"quadric"``...) :func:`warm_up` finished in this process, with the pass path
+_warmed = set()
+#: the child process started by :func:`compile_in_background`, until waited for
+_background = None
 
 
 def _warm_up_grid(k=GRID_SIDE):
@@ -75,38 +89,106 @@ def _new_simplifier(positions, triangles, colors, method, force_passes):
     return job
 
 
-def warm_up():
-    """Compile (or load from numba's cache) every kernel the simplifier uses.
+def _check_methods(methods):
+    methods = tuple(simplify.METHODS if methods is None else methods)
+    bad = [m for m in methods if m not in simplify.METHODS]
+    if bad:
+        raise ValueError(f"warm-up: unknown simplification method {bad[0]!r}, expected one of "
+                         f"{', '.join(simplify.METHODS)}")
+    return methods
 
-    Runs the real simplifier on a small grid for each method (quadric, Melax, random) on the
-    heap path, and for quadric and Melax on the pass path too (which ends on the heap). Costs
-    about a minute when nothing is cached and well under a few seconds when it is. Safe to
-    call from any thread and more than once; :func:`is_warm` is True once a call has finished.
+
+def warm_up(methods=None, passes=True):
+    """Compile (or load from numba's cache) the kernels the simplifier uses for ``methods``.
+
+    Runs the real simplifier on a small grid for each method (default: quadric, Melax and
+    random) on the heap path, and with ``passes`` for quadric and Melax on the pass path too
+    (which big meshes take; it ends on the heap). All of it costs about a minute when nothing
+    is cached (quadric alone about two thirds of that, see ``tests/bench/bench_coldstart.py``)
+    and about a second when it is. Safe to call from any thread and more than once;
+    :func:`is_warm` is True once a call has finished.
 
     Raises
     ------
+    ValueError
+        An unknown method.
     RuntimeError
         When the pass path could not be forced (``simplify.Simplifier`` changed how it decides).
     Exception
         Whatever numba raises when a kernel fails to compile.
     """
     global _warm
+    methods = _check_methods(methods)
     positions, triangles, colors = _warm_up_grid()
     with _warm_up_lock:
-        for method in simplify.METHODS:
+        for method in methods:
             for force_passes in (False, True):
-                if force_passes and method == "random":
+                if force_passes and (method == "random" or not passes):
                     continue  # random never runs passes
                 job = _new_simplifier(positions, triangles, colors, method, force_passes)
                 while not job.step(20_000):
                     pass
                 job.result()
-    _warm = True
+            if passes or method == "random":
+                _warmed.add(method)
+    if passes and set(methods) == set(simplify.METHODS):
+        _warm = True
 
 
-def is_warm() -> bool:
-    """True once :func:`warm_up` has finished in this process (the kernels are compiled)."""
-    return _warm
+def is_warm(methods=None) -> bool:
+    """True once :func:`warm_up` has finished in this process for every method (or for every
+    one of ``methods``), pass path included: their kernels are compiled."""
+    if methods is None:
+        return _warm
+    return _warm or set(_check_methods(methods)) <= _warmed
+
+
+def compile_in_background(methods=("quadric",), passes=True):
+    """Start a child process that compiles the kernels for ``methods`` into numba's on-disk
+    cache (:func:`warm_up` there); returns the ``subprocess.Popen``.
+
+    For scripts that read and mesh a scan before they simplify it: the compile (a minute on a
+    fresh install) runs meanwhile on another core, and :func:`wait_for_background` before the
+    first simplification makes that call load the kernels from the cache. The child inherits
+    the environment (``NUMBA_CACHE_DIR`` too) and this process's module path; its output is
+    discarded. With a warm cache it only loads the kernels and exits after a second or two.
+    A child already running is returned as it is.
+    """
+    global _background
+    methods = _check_methods(methods)
+    if _background is not None and _background.poll() is None:
+        return _background
+    # the package this module lives in may be nested (an installed extension): the child runs
+    # it under the same name from the folder that holds its top package
+    parts = __name__.split(".")
+    root = Path(__file__).resolve().parents[len(parts) - 1]
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(root)] + [p for p in sys.path if p])
+    cmd = [sys.executable, "-m", __name__, "--methods", ",".join(methods)]
+    if not passes:
+        cmd.append("--no-passes")
+    _background = subprocess.Popen(cmd, cwd=str(root), env=env, stdin=subprocess.DEVNULL,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return _background
+
+
+def wait_for_background(timeout=None):
+    """Wait for the child of :func:`compile_in_background`, at most ``timeout`` seconds.
+
+    Returns None when none was started, True when it filled the cache, False when it failed
+    or is still running after ``timeout`` (the caller then simply compiles what it needs
+    itself; a child still running is left to finish).
+    """
+    global _background
+    job = _background
+    if job is None:
+        return None
+    try:
+        rc = job.wait(timeout)
+    except subprocess.TimeoutExpired:
+        return False
+    _background = None
+    return rc == 0
 
 
 class WarmUp:
@@ -163,6 +245,19 @@ class WarmUp:
             raise self.error
 
 
+def main(argv=None) -> int:
+    """``python -m addon.core.warmup [--methods quadric,melax] [--no-passes]``: fill numba's
+    on-disk cache for those methods (all by default) and exit 0."""
+    ap = argparse.ArgumentParser(prog="python -m addon.core.warmup", description=main.__doc__)
+    ap.add_argument("--methods", default=",".join(simplify.METHODS),
+                    help="comma-separated simplification methods (default: all)")
+    ap.add_argument("--no-passes", action="store_true",
+                    help="only the heap path (meshes under the pass switch)")
+    args = ap.parse_args(argv)
+    warm_up([m for m in args.methods.split(",") if m], passes=not args.no_passes)
+    return 0
+
+
 def start_warm_up() -> WarmUp:
     """The warm-up thread of this process: the one already running, or a new one.
 
@@ -175,3 +270,7 @@ def start_warm_up() -> WarmUp:
         if _shared is None or _shared.failed:
             _shared = WarmUp().start()
         return _shared
+
+
+if __name__ == "__main__":
+    sys.exit(main())

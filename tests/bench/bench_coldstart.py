@@ -12,7 +12,9 @@ counted apart from the kernel that called them:
 ``--work``: ``warm-up`` (:func:`addon.core.warmup.warm_up`, every method and path), ``quadric``
 (the default ``simplify`` on a 1,058-face grid, the heap path), ``quadric-passes`` (a 2 M-face
 torus's path: passes, then the heap; on a 220 k-face grid). It prints one line per compiled
-function (inclusive and self seconds, the number of signatures) and the wall time of the work.
+function (inclusive and self seconds, the number of signatures; wall-clock, so they grow with
+the machine's load) and the wall and CPU time of the work (compiling is single-threaded, so the
+CPU time is the figure to compare on a shared machine).
 """
 
 import argparse
@@ -50,9 +52,9 @@ def main(argv=None):
             simplify(positions, triangles, target_ratio=0.1, attributes={"colors": colors})
 
     with event.install_recorder("numba:compile") as rec:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         work()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     # inclusive and self time per dispatcher from the nested START/END events
     stack, incl, own, sigs = [], {}, {}, {}
     for ts, ev in rec.buffer:
@@ -73,7 +75,7 @@ def main(argv=None):
     for nm in sorted(own, key=own.get, reverse=True):
         print(f"{nm:42s} {incl[nm]:7.2f} {own[nm]:7.2f} {sigs[nm]:4d}")
     print(f"compiles {sum(sigs.values())}, self total {sum(own.values()):.1f} s; "
-          f"wall {wall:.1f} s")
+          f"wall {wall:.1f} s, CPU {cpu:.1f} s")
 
 
 if __name__ == "__main__":

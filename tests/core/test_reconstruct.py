@@ -44,3 +44,20 @@ def test_reconstruct_simplifies_and_birth_maps_back_to_the_scan():
 def test_reconstruct_rejects_a_bad_ratio():
     with pytest.raises(ValueError, match="target ratio"):
         reconstruct(_terrain(10), 0.0)
+
+
+def test_reconstruct_waits_for_a_background_compile_before_simplifying(monkeypatch):
+    """render/movie.py starts the simplifier's compile in a child process before it reads and
+    meshes; reconstruct() waits for that child before the first simplification (so it loads
+    the kernels from the cache instead of compiling them again), and only when it simplifies."""
+    import subprocess
+    import sys
+
+    from addon.core import warmup
+
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.5)"])
+    monkeypatch.setattr(warmup, "_background", child)
+    reconstruct(_terrain(), 1.0)                 # no simplification: nothing waited for
+    assert warmup._background is child
+    reconstruct(_terrain(), 0.25)
+    assert child.returncode == 0 and warmup._background is None

@@ -46,8 +46,9 @@ def test_warm_up_compiles_every_kernel_the_driver_calls():
     assert run.returncode == 0, run.stderr
     got = json.loads(run.stdout.strip().splitlines()[-1])
     # the pass kernels and the random sweep are in the list, so each path is checked
-    assert {"_fill_heap", "_heap_steps", "_random_steps", "_pass_candidates",
-            "_pass_apply_blocks", "_pass_apply", "face_quadrics"} <= set(got["kernels"])
+    assert {"_fill_heap", "_heap_steps", "_random_steps", "_candidates_block",
+            "_candidates_collect", "_blocks_plan", "_apply_block", "_blocks_finish",
+            "_pass_apply", "face_quadrics"} <= set(got["kernels"])
     assert got["compiled_before"] == []
     assert got["missing_after"] == []
     assert not got["was_warm"] and got["is_warm"]
@@ -152,3 +153,60 @@ def test_one_shared_warm_up_and_a_new_one_after_a_failure(monkeypatch):
     second = warmup.start_warm_up()
     assert second is not first and second.wait(10) and not second.failed
     assert warmup.start_warm_up() is second and len(calls) == 2
+
+
+def test_warm_up_for_one_method_compiles_only_its_path(monkeypatch):
+    real = simplify.Simplifier
+    built = []
+
+    def recording(*args, **kwargs):
+        job = real(*args, **kwargs)
+        built.append((kwargs["method"], job.passes))
+        return job
+
+    monkeypatch.setattr(simplify, "Simplifier", recording)
+    monkeypatch.setattr(warmup, "_warm", False)
+    monkeypatch.setattr(warmup, "_warmed", set())
+    warmup.warm_up(["quadric"], passes=False)
+    assert built == [("quadric", False)]
+    assert not warmup.is_warm(["quadric"])  # the pass path is still cold
+    warmup.warm_up(["quadric"])
+    assert built[1:] == [("quadric", False), ("quadric", True)]
+    assert warmup.is_warm(["quadric"]) and not warmup.is_warm(["melax"])
+    assert not warmup.is_warm()  # every method: not yet
+    with pytest.raises(ValueError, match="unknown simplification method 'qem'"):
+        warmup.warm_up(["qem"])
+
+
+def test_background_compile_fills_the_cache_for_another_process(tmp_path):
+    """The child of compile_in_background runs ``python -m addon.core.warmup`` and exits 0;
+    with nothing started, waiting returns None at once. (The cache is shared with the rest of
+    the suite, so the child only loads the kernels: the cold-start figures are in
+    tests/bench/bench_coldstart.py.)"""
+    assert warmup.wait_for_background(0) is None
+    job = warmup.compile_in_background(["random"], passes=False)
+    assert warmup.compile_in_background(["random"], passes=False) is job  # still running
+    assert warmup.wait_for_background(600) is True
+    assert job.returncode == 0 and warmup.wait_for_background(0) is None
+    with pytest.raises(ValueError, match="unknown simplification method"):
+        warmup.compile_in_background(["qem"])
+
+
+def test_background_compile_reports_a_failing_child(monkeypatch):
+    # a child that failed (here one that exits 3) is reported as False, never raised: the
+    # caller then compiles what it needs itself
+    monkeypatch.setattr(warmup, "_background", subprocess.Popen(
+        [sys.executable, "-c", "import sys; sys.exit(3)"]))
+    assert warmup.wait_for_background(600) is False
+    assert warmup.wait_for_background(0) is None
+
+
+def test_warm_up_command_line(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    run = subprocess.run([sys.executable, "-m", "addon.core.warmup", "--methods", "qem"],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode != 0 and "unknown simplification method 'qem'" in run.stderr
+    run = subprocess.run([sys.executable, "-m", "addon.core.warmup", "--methods", "random",
+                          "--no-passes"], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=600)
+    assert run.returncode == 0, run.stderr

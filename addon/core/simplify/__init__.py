@@ -41,7 +41,9 @@ numba passes (every vertex proposes its cheapest edge, proposals applied cheapes
 ``passes.py``) and keeps the heap for the last part, where order matters most. The
 passes use every core: the proposals are costed in one block of vertices per thread, and
 applied in ranges of vertices whose collapses cannot touch each other
-(``passes._pass_apply_blocks``); the heap is sequential.
+(``passes._apply_block``), each block a sequential kernel that releases the GIL, run on a
+pool of threads (``parallel=True`` kernels ran as fast but took several times as long to
+compile on a fresh install); the heap is sequential.
 Positions are rescaled to a unit box inside, as meshoptimizer does, so thresholds do not
 depend on units.
 

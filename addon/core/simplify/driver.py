@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -13,10 +15,35 @@ from ..quadric import boundary_quadrics, face_quadrics, get_num_threads
 from .heap import _fill_heap, _heap_steps, _new_heap
 from .options import (DEFAULT_OPTIONS, INF as _INF, MELAX as _MELAX, METHODS,
                       QUADRIC as _QUADRIC, RANDOM as _RANDOM, SimplifyOptions, kernel_params)
-from .passes import _pass_apply, _pass_apply_blocks, _pass_candidates, _shuffled_runs
+from .passes import (_apply_block, _blocks_finish, _blocks_plan, _candidates_block,
+                     _candidates_collect, _pass_apply, _shuffled_runs)
 from .prepare import _close_inner_holes, auto_hole_edges
 from .sweep import _random_steps
 from .topology import _build_refs, _face_normals, _split_fans, _topology
+
+
+_pool_lock = threading.Lock()
+_pool = None
+_pool_size = 0
+
+
+def _each_block(work, blocks):
+    """``work(b)`` for every block ``b`` in ``range(blocks)``, on numba's thread count of
+    threads (the pass kernels release the GIL); one after the other with one thread. Any
+    exception a block raised is raised here, after all blocks ran."""
+    threads = min(get_num_threads(), blocks)
+    if threads <= 1:
+        for b in range(blocks):
+            work(b)
+        return
+    global _pool, _pool_size
+    with _pool_lock:
+        if _pool is None or _pool_size < threads:
+            _pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="scanreel-simplify")
+            _pool_size = threads
+        pool = _pool
+    for future in [pool.submit(work, b) for b in range(blocks)]:
+        future.result()
 
 
 class SimplifyCancelled(Exception):
@@ -232,9 +259,11 @@ class Simplifier:
             s._drop_pass_arrays()
             s._start_heap()
             return
-        count = _pass_candidates(s._opts(), s._geom(), s._flags(), s._refs(),
-                                 (s.best, s.other, s.bkeep, s.bpos, s.low_cost, s.low_from),
-                                 (s.ccost, s.ca, s.cb, s.ckeep, s.cpos))
+        opts, geom, flags, refs = s._opts(), s._geom(), s._flags(), s._refs()
+        work = (s.best, s.other, s.bkeep, s.bpos, s.low_cost, s.low_from)
+        _each_block(lambda b: _candidates_block(b, opts, geom, flags, refs, work), s.blocks)
+        count = _candidates_collect(opts, geom, flags, refs, work,
+                                    (s.ccost, s.ca, s.cb, s.ckeep, s.cpos))
         made = 0
         if count and goal > 0:
             costs = s.ccost[:count]
@@ -252,10 +281,13 @@ class Simplifier:
                 order = sel[np.argsort(step * len(s.P) + vertex, kind="stable")]
             s.pass_id += 1
             props = (costs, s.ca[:count], s.cb[:count], s.ckeep[:count], s.cpos[:count])
-            s.R, made, order = _pass_apply_blocks(order, props, error_goal, goal, s._opts(),
-                                                  s._geom(), s._flags(), s._refs(), s.state,
-                                                  s._scratch(), s.touched, s.pass_id,
-                                                  opt.pass_blocks)
+            s.R, plan = _blocks_plan(order, props, error_goal, goal, geom, flags, s._refs(),
+                                     s.state, opt.pass_blocks)
+            refs, scratch, touched, pass_id = s._refs(), s._scratch(), s.touched, s.pass_id
+            _each_block(lambda b: _apply_block(b, order, props, error_goal, opts, geom, flags,
+                                               refs, scratch, touched, pass_id, plan),
+                        opt.pass_blocks)
+            made, order = _blocks_finish(order, s.state, plan)
             s.R, late = _pass_apply(order, props, error_goal, goal - made, s.target, s._opts(),
                                     s._geom(), s._flags(), s._refs(), s.state, s._scratch(),
                                     s.touched, s.pass_id)

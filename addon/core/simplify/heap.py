@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..quadric import borrow, njit, prange
+from ..quadric import borrow, njit
 from .checks import _collapse_turn, _span_error
 from .collapse import _collapse
 from .costs import _edge_cost
@@ -119,9 +119,16 @@ def _push(H, E, F, state, a, b, cost, version, vdead):
     return H, E, F
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
+@njit(cache=True, error_model="numpy")
 def _all_edge_costs(opts, geom, flags, refs, blocks):
-    """Cost of every live edge, each once from its lower endpoint, on all threads.
+    """Cost of every live edge, each once from its lower endpoint, in ``blocks`` blocks of
+    vertices (one after the other).
+
+    Sequential: it runs once per heap build, on at most ``pass_switch_faces`` faces when the
+    passes ran first (tens of milliseconds), and ``parallel=True`` made it the third most
+    expensive kernel to compile on a fresh install (4.5 s of its own, plus the parallel
+    machinery; ``tests/bench/bench_coldstart.py``). The blocks stay so that the edges come in
+    the same order as before (the heap's ties, hence the result, do not change).
 
     Returns ``(start, cost, other)``: the edges of vertex v are ``(v, other[j])`` for j in
     ``start[v]:start[v + 1]`` with ``other[j] >= 0`` ((n + 1,) int64, (s,) float64 and int64;
@@ -145,7 +152,7 @@ def _all_edge_costs(opts, geom, flags, refs, blocks):
     start[n] = acc
     cost = np.empty(acc)
     other = np.full(acc, -1, np.int64)
-    for block in prange(blocks):
+    for block in range(blocks):
         mark = np.full(n, -1, np.int64)
         buf = np.empty(n + 1, np.int64)
         qbuf = np.empty(10)

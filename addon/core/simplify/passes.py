@@ -4,8 +4,10 @@ A global heap pays ~10 pops per collapse (every collapse leaves the old entries 
 endpoints stale) and each pop walks a multi-megabyte heap: on 2 M faces that is memory bound
 and several times slower than fast-simplification. For the bulk of a big reduction the driver
 therefore runs passes (meshoptimizer's scheme): every live vertex proposes its cheapest edge
-(:func:`_pass_candidates`), the proposals are sorted once, and the pass applies them cheapest
-first (:func:`_pass_apply_blocks`, then :func:`_pass_apply` for those across blocks), skipping
+(:func:`_candidates_block` for each block of vertices, in threads, then
+:func:`_candidates_collect`), the proposals are sorted once, and the pass applies them cheapest
+first (:func:`_blocks_plan`, :func:`_apply_block` for each range of vertices, in threads, and
+:func:`_blocks_finish`; then :func:`_pass_apply` for those across ranges), skipping
 any whose endpoint already changed in this pass, up to an error goal. An edge whose endpoints
 are both untouched has exactly the cost it was sorted by (its two quadrics did not change) and
 every other check runs on the live mesh, so a pass differs from the heap only in not seeing
@@ -18,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..quadric import borrow, njit, prange
+from ..quadric import borrow, njit
 from .checks import _collapse_turn, _span_error
 from .collapse import _collapse, _compact_refs
 from .costs import _edge_cost
@@ -26,27 +28,26 @@ from .options import INF as _INF, P_SPAN_PASS, REJECTED as _REJECTED
 from .topology import _ring
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def _pass_candidates(opts, geom, flags, refs, work, props):
-    """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``, with the vertex
-    it keeps and that vertex's new position in ``ckeep, cpos``; returns the count.
+@njit(cache=True, error_model="numpy", nogil=True)
+def _candidates_block(block, opts, geom, flags, refs, work):
+    """The edge costs of one block of vertices for :func:`_candidates_collect` (one call per
+    block, each in a thread of its own: it releases the GIL).
 
-    The edge costs are the bulk of a pass and independent, so they run on all threads: the
-    vertices are cut into one contiguous block per thread and every edge is costed once, by
-    the block of its lower endpoint. That endpoint keeps its cheapest (upper) edge in ``best,
-    other, bkeep, bpos`` ((n,) float64, (n,) int64, (n,) int64, (n, 3) float64); the cheapest
-    edge seen from below is kept per block in ``low_cost, low_from`` ((blocks, n) float64 and
-    int64, no two threads write the same row) and merged afterwards. Ties go to the lower
-    vertex, as a sequential scan would, so the result does not depend on the thread count.
-    ``work`` is ``(best, other, bkeep, bpos, low_cost, low_from)``, ``props`` the proposals
-    ``(ccost, ca, cb, ckeep, cpos)`` ((n,) float64, int64 x 3, (n, 3) float64).
+    The edge costs are the bulk of a pass and independent: the vertices are cut into
+    ``blocks`` contiguous blocks and every edge is costed once, by the block of its lower
+    endpoint. That endpoint keeps its cheapest (upper) edge in ``best, other, bkeep, bpos``
+    ((n,) float64, (n,) int64, (n,) int64, (n, 3) float64); the cheapest edge seen from below is
+    kept per block in ``low_cost, low_from`` ((blocks, n) float64 and int64, no two blocks write
+    the same row). ``work`` is ``(best, other, bkeep, bpos, low_cost, low_from)``; the number of
+    blocks is its rows. Threads rather than ``parallel=True``: the same speed, and a parallel
+    kernel cost several times its compile time on a fresh install
+    (``tests/bench/bench_coldstart.py``).
     """
     method, keep_boundary, params = opts
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
     best, other, bkeep, bpos, low_cost, low_from = work
-    ccost, ca, cb, ckeep, cpos = props
     params = borrow(params)
     P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
                                    borrow(tdead), borrow(vdead))
@@ -54,44 +55,69 @@ def _pass_candidates(opts, geom, flags, refs, work, props):
                                       borrow(locked), borrow(bnd))
     best, other, bkeep, bpos = borrow(best), borrow(other), borrow(bkeep), borrow(bpos)
     low_cost, low_from = borrow(low_cost), borrow(low_from)
-    ccost, ca, cb, ckeep, cpos = borrow(ccost), borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
     n = P.shape[0]
     blocks = low_cost.shape[0]
-    for block in prange(blocks):
-        lo = block * n // blocks
-        hi = (block + 1) * n // blocks
-        mark = np.full(n, -1, np.int64)
-        buf = np.empty(n + 1, np.int64)
-        qbuf = np.empty(10)
-        pbuf = np.empty(3)
-        lc = low_cost[block]
-        lf = low_from[block]
-        for v in range(n):
-            lc[v] = _INF
-            lf[v] = -1
-        for v in range(lo, hi):
-            best[v] = _INF
-            other[v] = -1
-            if vdead[v] or tcount[v] == 0:
-                continue
-            nv = _ring(v, T, tdead, R, tstart, tcount, mark, v, buf)
-            for i in range(nv):
-                w = buf[i]
-                if w < v:
-                    continue  # each edge once, from its lower endpoint
-                cost, keep, remove = _edge_cost(v, w, method, keep_boundary, params, P, Q, W, C, T,
-                                                tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
-                if cost < best[v]:
-                    best[v] = cost
-                    other[v] = w
-                    bkeep[v] = keep
-                    bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
-                if cost < lc[w]:
-                    lc[w] = cost
-                    lf[w] = v
+    lo = block * n // blocks
+    hi = (block + 1) * n // blocks
+    mark = np.full(n, -1, np.int64)
+    buf = np.empty(n + 1, np.int64)
+    qbuf = np.empty(10)
+    pbuf = np.empty(3)
+    lc = low_cost[block]
+    lf = low_from[block]
+    for v in range(n):
+        lc[v] = _INF
+        lf[v] = -1
+    for v in range(lo, hi):
+        best[v] = _INF
+        other[v] = -1
+        if vdead[v] or tcount[v] == 0:
+            continue
+        nv = _ring(v, T, tdead, R, tstart, tcount, mark, v, buf)
+        for i in range(nv):
+            w = buf[i]
+            if w < v:
+                continue  # each edge once, from its lower endpoint
+            cost, keep, remove = _edge_cost(v, w, method, keep_boundary, params, P, Q, W, C, T,
+                                            tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
+            if cost < best[v]:
+                best[v] = cost
+                other[v] = w
+                bkeep[v] = keep
+                bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
+            if cost < lc[w]:
+                lc[w] = cost
+                lf[w] = v
+
+
+@njit(cache=True, error_model="numpy")
+def _candidates_collect(opts, geom, flags, refs, work, props):
+    """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``, with the vertex
+    it keeps and that vertex's new position in ``ckeep, cpos``; returns the count. Runs after
+    :func:`_candidates_block` for every block: merges the blocks' edges seen from below. Ties go
+    to the lower vertex, as a sequential scan would, so the result does not depend on the
+    number of blocks. ``props`` is ``(ccost, ca, cb, ckeep, cpos)`` ((n,) float64, int64 x 3,
+    (n, 3) float64).
+    """
+    method, keep_boundary, params = opts
+    P, Q, W, C, T, N0 = geom
+    tdead, vdead, version, moved, bnd, locked = flags
+    R, tstart, tcount = refs
+    best, other, bkeep, bpos, low_cost, low_from = work
+    params = borrow(params)
+    P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
+                                   borrow(tdead), borrow(vdead))
+    R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
+                                      borrow(locked), borrow(bnd))
+    best, other, bkeep, bpos = borrow(best), borrow(other), borrow(bkeep), borrow(bpos)
+    low_cost, low_from = borrow(low_cost), borrow(low_from)
+    n = P.shape[0]
+    blocks = low_cost.shape[0]
+    ccost, ca, cb, ckeep, cpos = props
+    ccost, ca, cb, ckeep, cpos = borrow(ccost), borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
     # merge: the cheapest edge from below (blocks in vertex order, so ties keep the lowest v),
     # then the vertex's own upper edges, which lose ties to it
-    for v in prange(n):
+    for v in range(n):
         if vdead[v] or tcount[v] == 0:
             other[v] = -1
             continue
@@ -124,16 +150,14 @@ def _pass_candidates(opts, geom, flags, refs, work, props):
         else:
             cpos[k, 0], cpos[k, 1], cpos[k, 2] = bpos[v, 0], bpos[v, 1], bpos[v, 2]
         k += 1
-    for block in prange(blocks):
-        qbuf = np.empty(10)
-        pbuf = np.empty(3)
-        for j in range(block * redo // blocks, (block + 1) * redo // blocks):
-            i = low_from[0, j]
-            cost, keep, remove = _edge_cost(cb[i], ca[i], method, keep_boundary, params, P, Q,
-                                            W, C, T, tdead, R, tstart, tcount, locked, bnd,
-                                            qbuf, pbuf)
-            ckeep[i] = keep
-            cpos[i, 0], cpos[i, 1], cpos[i, 2] = pbuf[0], pbuf[1], pbuf[2]
+    qbuf = np.empty(10)
+    pbuf = np.empty(3)
+    for j in range(redo):
+        i = low_from[0, j]
+        cost, keep, remove = _edge_cost(cb[i], ca[i], method, keep_boundary, params, P, Q, W, C,
+                                        T, tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
+        ckeep[i] = keep
+        cpos[i, 0], cpos[i, 1], cpos[i, 2] = pbuf[0], pbuf[1], pbuf[2]
     return k
 
 
@@ -207,27 +231,26 @@ def _inside(a, b, lo, hi, T, tdead, R, tstart, tcount):
     return True
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def _pass_apply_blocks(order, props, error_goal, goal, opts, geom, flags, refs, state, scratch,
-                       touched, pass_id, blocks):
-    """Apply the proposals ``order`` of one pass on all threads; returns (R, made, deferred).
+@njit(cache=True, error_model="numpy")
+def _blocks_plan(order, props, error_goal, goal, geom, flags, refs, state, blocks):
+    """Deal the proposals ``order`` of one pass to ``blocks`` ranges of vertices for
+    :func:`_apply_block`; returns ``(R, plan)``.
 
     The vertices are cut into ``blocks`` ranges of indices (scans and most meshes number their
     vertices along the surface, so a range is a patch). A block applies, in the pass's order,
     the proposals whose every face around both ends lies inside its range: no other block
     reads or writes those faces and vertices, so the blocks run at the same time without
-    locks. Each block appends face lists to its own stretch of ``R`` and stamps ``mark`` only
-    at its own vertices. The others (across a seam, or when a block's share ``goal`` is spent)
-    come back as ``deferred``, in order, for :func:`_pass_apply`. ``blocks`` is fixed (not the
-    thread count), so the result is the same on every machine. Of ``scratch`` only the stamps
-    are used (each block has its own ring buffers)."""
-    params = opts[2]
+    locks. Each block appends face lists to its own stretch of ``R`` (made room for here,
+    compacting ``R`` first when short) and stamps ``mark`` only at its own vertices. The others
+    (across a seam, or when a block's share ``goal`` is spent) come back from
+    :func:`_blocks_finish` as deferred, in order, for :func:`_pass_apply`. ``blocks`` is fixed
+    (not the thread count), so the result is the same on every machine. ``plan``: ``(count,
+    listed, need, quota, bstate, deferred, deferred_count, base_stamp)`` (int64 arrays; the
+    last is (2,): the fill of ``R`` the blocks start from and the stamp they count from)."""
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
-    mark, mark2 = scratch[0], scratch[1]
     ccost, ca, cb, ckeep, cpos = props
-    span_weight = params[P_SPAN_PASS]
     n = P.shape[0]
     # the proposals below the error goal, dealt to the block of their first vertex in order
     count = np.zeros(blocks + 1, np.int64)
@@ -262,50 +285,82 @@ def _pass_apply_blocks(order, props, error_goal, goal, opts, geom, flags, refs, 
     deferred_count = np.zeros(blocks, np.int64)
     deferred = np.empty(k, np.int64)
     stamp0 = state[3]
-    for b in prange(blocks):
-        lo = b * n // blocks
-        hi = (b + 1) * n // blocks
-        st = bstate[b]
-        st[0] = base + need[b]
-        st[3] = stamp0
-        end = base + need[b + 1]
-        buf = np.empty(hi - lo + 1, np.int64)
-        buf2 = np.empty(hi - lo + 1, np.int64)
-        qbuf = np.empty(10)
-        made = 0
-        nd = 0
-        for j in range(count[b], count[b + 1]):
-            i = order[listed[j]]
-            if made >= quota[b]:
-                break  # the block's share is done; the next pass sees the rest
-            a = ca[i]
-            o = cb[i]
-            if o < lo or o >= hi or not _inside(a, o, lo, hi, T, tdead, R, tstart, tcount):
-                deferred[count[b] + nd] = listed[j]
-                nd += 1
-                continue
-            if vdead[a] or vdead[o] or touched[a] == pass_id or touched[o] == pass_id:
-                continue
-            keep = ckeep[i]
-            remove = o if keep == a else a
-            if st[0] + tcount[keep] + tcount[remove] > end:
-                deferred[count[b] + nd] = listed[j]
-                nd += 1
-                continue
-            st[3] += 2
-            if _collapse_turn(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T,
-                              N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
-                              st[3] - 1, params, qbuf) == _REJECTED:
-                continue
-            if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
-                    remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead, R,
-                    tstart, tcount, qbuf) > error_goal:
-                continue
-            _collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead,
-                      vdead, version, bnd, moved, R, tstart, tcount, st)
-            touched[keep] = pass_id
-            made += 1
-        deferred_count[b] = nd
+    base_stamp = np.array([base, stamp0], np.int64)
+    return R, (count, listed, need, quota, bstate, deferred, deferred_count, base_stamp)
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _apply_block(b, order, props, error_goal, opts, geom, flags, refs, scratch, touched,
+                 pass_id, plan):
+    """Apply block ``b``'s share of a pass (see :func:`_blocks_plan`; ``refs`` holds the ``R``
+    it returned). One call per block, each in a thread of its own (it releases the GIL); the
+    blocks touch disjoint faces and vertices. Of ``scratch`` only the stamps are used (each
+    block has its own ring buffers)."""
+    params = opts[2]
+    P, Q, W, C, T, N0 = geom
+    tdead, vdead, version, moved, bnd, locked = flags
+    R, tstart, tcount = refs
+    mark, mark2 = scratch[0], scratch[1]
+    ccost, ca, cb, ckeep, cpos = props
+    count, listed, need, quota, bstate, deferred, deferred_count, base_stamp = plan
+    span_weight = params[P_SPAN_PASS]
+    base, stamp0 = base_stamp[0], base_stamp[1]
+    n = P.shape[0]
+    blocks = quota.shape[0]
+    lo = b * n // blocks
+    hi = (b + 1) * n // blocks
+    st = bstate[b]
+    st[0] = base + need[b]
+    st[3] = stamp0
+    end = base + need[b + 1]
+    buf = np.empty(hi - lo + 1, np.int64)
+    buf2 = np.empty(hi - lo + 1, np.int64)
+    qbuf = np.empty(10)
+    made = 0
+    nd = 0
+    for j in range(count[b], count[b + 1]):
+        i = order[listed[j]]
+        if made >= quota[b]:
+            break  # the block's share is done; the next pass sees the rest
+        a = ca[i]
+        o = cb[i]
+        if o < lo or o >= hi or not _inside(a, o, lo, hi, T, tdead, R, tstart, tcount):
+            deferred[count[b] + nd] = listed[j]
+            nd += 1
+            continue
+        if vdead[a] or vdead[o] or touched[a] == pass_id or touched[o] == pass_id:
+            continue
+        keep = ckeep[i]
+        remove = o if keep == a else a
+        if st[0] + tcount[keep] + tcount[remove] > end:
+            deferred[count[b] + nd] = listed[j]
+            nd += 1
+            continue
+        st[3] += 2
+        if _collapse_turn(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T,
+                          N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
+                          st[3] - 1, params, qbuf) == _REJECTED:
+            continue
+        if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
+                remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead, R,
+                tstart, tcount, qbuf) > error_goal:
+            continue
+        _collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead,
+                  vdead, version, bnd, moved, R, tstart, tcount, st)
+        touched[keep] = pass_id
+        made += 1
+    deferred_count[b] = nd
+
+
+@njit(cache=True, error_model="numpy")
+def _blocks_finish(order, state, plan):
+    """After :func:`_apply_block` ran for every block: adds the blocks' counts to ``state`` and
+    returns ``(made, deferred)``, the proposals left for :func:`_pass_apply` in the pass's
+    order."""
+    count, listed, need, quota, bstate, deferred, deferred_count, base_stamp = plan
+    base = base_stamp[0]
+    blocks = quota.shape[0]
+    k = deferred.shape[0]
     made = 0
     for b in range(blocks):
         made += bstate[b, 4]
@@ -324,7 +379,7 @@ def _pass_apply_blocks(order, props, error_goal, goal, opts, geom, flags, refs, 
     result = np.empty(nout, np.int64)
     for j in range(nout):
         result[j] = order[positions[j]]
-    return R, made, result
+    return made, result
 
 
 def _shuffled_runs(vertex, bits):
