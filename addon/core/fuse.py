@@ -437,6 +437,14 @@ def drop_depth_jumps(points, triangles, fit: dn.StationFit, origin) -> np.ndarra
                         math.cos(math.radians(JUMP_BEAM_DEG)), step, JUMP_UNFITTED_FOOTPRINTS)
 
 
+#: Rounds of :func:`borrow_planes`: a point up to this many edges from a fitted plane takes it
+#: (the band of unfitted points along a crease is about a window wide, 2 half + 1 beams).
+BORROW_PASSES = 4
+#: Support test: slack for the fitted planes' tilt error, as a share of the longest edge (1 degree).
+SUPPORT_TILT_SLACK = 0.0175
+#: A denoised point's range error as a share of the scanner's noise: the 5 x 5 Gaussian window
+#: averages about 16 beams' worth (1/4); twice that leaves room for the plane's bias.
+FITTED_ERROR_SHARE = 0.5
 #: Crease edges: an edge whose end planes differ by more than this angle (degrees), each end
 #: off the other's plane by more than JUMP_SIGMAS noise sigmas, is split at the planes' crease.
 CREASE_MIN_DEG = 30.0
@@ -446,7 +454,7 @@ CREASE_MAX_REACH = 0.6
 
 
 def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER_SIGMAS,
-                  passes: int = 2):
+                  passes: int = BORROW_PASSES):
     """Give vertices without a fitted plane the plane of a mesh neighbour they lie on.
 
     A point within two pixels of a corner often has no trusted plane (its window holds both
@@ -610,48 +618,74 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
     return (np.concatenate([positions, x]), np.concatenate(out).astype(np.int32), parent)
 
 
-def unsupported_triangles(positions, triangles, normals, anchors, noise, *, sigmas: float = JUMP_SIGMAS):
+def unsupported_triangles(positions, triangles, normals, anchors, noise, *, sigmas: float = JUMP_SIGMAS,
+                          error=None, tilt_slack: float = SUPPORT_TILT_SLACK):
     """(m,) bool: triangles off every plane their corners measured, by more than the noise allows.
 
     The centroid and the edge midpoints of each triangle are compared with the planes of its
     corners (fitted or borrowed, :func:`borrow_planes`); each such point takes its distance to
-    the nearest of those planes. A triangle whose worst point is more than ``sigmas`` times its
-    corners' largest noise off is not what any of its corners saw: it cuts a corner that is
-    finer than the beam spacing (a marker on a wall, a grazing soffit meeting a wall) and is
-    better left out than kept as a chamfer. Triangles without any corner plane are kept.
+    the nearest of those planes. A triangle whose worst point is off by more than its own error
+    allows is not what any of its corners saw: it cuts a corner that is finer than the beam
+    spacing (a marker on a wall, a grazing soffit meeting a wall) and is better left out than
+    kept as a chamfer. Triangles without any corner plane are kept.
+
+    The allowance of a probe point ``sum_k w_k p_k`` is ``sigmas`` times its own error,
+    ``sqrt(sum_k (w_k e_k)^2)`` for the corners' position errors ``e_k`` (a denoised corner is
+    known better than the scanner's noise, a raw one only to it), plus ``tilt_slack`` times the
+    longest edge for the planes' own tilt error. A fixed ``sigmas`` x noise would let chamfers
+    of up to 9 cm through at the demo's 23 m ranges (noise 22.6 mm).
+
+    Parameters
+    ----------
+    positions : (n, 3) float, triangles : (m, 3) int
+    normals : (n, 3) float
+        Plane normal per vertex, zero where none.
+    anchors : (n, 3) float
+        A point on each vertex's plane.
+    noise : (n,) float
+        The scanner's range noise at each vertex.
+    error : (n,) float, optional
+        Position error of each vertex along the surface normal (default: ``noise``).
     """
     triangles = np.ascontiguousarray(triangles, np.int64).reshape(-1, 3)
     out = np.zeros(len(triangles), np.bool_)
+    error = noise if error is None else error
     if len(triangles):
         _unsupported_kernel(np.ascontiguousarray(positions, np.float64), triangles,
                             np.ascontiguousarray(normals, np.float64),
                             np.ascontiguousarray(anchors, np.float64),
-                            np.ascontiguousarray(noise, np.float64), float(sigmas), out)
+                            np.ascontiguousarray(error, np.float64), float(sigmas),
+                            float(tilt_slack), out)
     return out
 
 
 @njit(cache=True, parallel=True)
-def _unsupported_kernel(positions, triangles, normals, anchors, noise, sigmas, out):
+def _unsupported_kernel(positions, triangles, normals, anchors, error, sigmas, tilt_slack, out):
     """out[t]: see :func:`unsupported_triangles` (a numpy version took 8 s of 33 on the demo)."""
     probe = np.array([[1.0, 1.0, 1.0], [1.5, 1.5, 0.0], [0.0, 1.5, 1.5], [1.5, 0.0, 1.5]]) / 3.0
     for t in prange(len(triangles)):
-        worst = 0.0
-        limit = 0.0
         planes = 0
+        longest = 0.0
         for k in range(3):
             v = triangles[t, k]
-            limit = max(limit, sigmas * noise[v])
+            w = triangles[t, (k + 1) % 3]
             if normals[v, 0] != 0.0 or normals[v, 1] != 0.0 or normals[v, 2] != 0.0:
                 planes += 1
+            longest = max(longest, math.sqrt((positions[w, 0] - positions[v, 0]) ** 2
+                                             + (positions[w, 1] - positions[v, 1]) ** 2
+                                             + (positions[w, 2] - positions[v, 2]) ** 2))
         if planes == 0:
             continue
+        off = False
         for q in range(4):
             x = y = z = 0.0
+            var = 0.0
             for k in range(3):
                 v = triangles[t, k]
                 x += probe[q, k] * positions[v, 0]
                 y += probe[q, k] * positions[v, 1]
                 z += probe[q, k] * positions[v, 2]
+                var += (probe[q, k] * error[v]) ** 2
             nearest = np.inf
             for k in range(3):
                 v = triangles[t, k]
@@ -660,8 +694,10 @@ def _unsupported_kernel(positions, triangles, normals, anchors, noise, sigmas, o
                     continue
                 d = abs(nx * (x - anchors[v, 0]) + ny * (y - anchors[v, 1]) + nz * (z - anchors[v, 2]))
                 nearest = min(nearest, d)
-            worst = max(worst, nearest)
-        out[t] = worst > limit
+            if nearest > sigmas * math.sqrt(var) + tilt_slack * longest:
+                off = True
+                break
+        out[t] = off
 
 
 def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
@@ -883,6 +919,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     if split_creases:
         normals = np.zeros((len(positions), 3))
         noise = np.zeros(len(positions))
+        fitted_all = np.zeros(len(positions), bool)
         for k, scan in enumerate(scans):
             # range-image windows surround their point; k nearest points of a scan sampled
             # more densely along one axis than the other can be nearly collinear, a plane
@@ -892,6 +929,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
             if fits[k] is not None and images[k] is not None:
                 normals[scan.start:scan.stop] = fits[k].normals
                 noise[scan.start:scan.stop] = fits[k].noise
+                fitted_all[scan.start:scan.stop] = fits[k].fitted
         normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used])
         out_positions, out_triangles, parent = split_crease_edges(
             out_positions, out_triangles, normals, noise[used], anchors=anchors)
@@ -900,7 +938,12 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         normals = np.concatenate([normals, np.zeros((len(parent), 3))])
         anchors = np.concatenate([anchors, out_positions[len(anchors):]])
         noise_out = np.concatenate([noise[used[:len(used) - len(parent)]], noise[used[len(used) - len(parent):]]])
-        off = unsupported_triangles(out_positions, out_triangles, normals, anchors, noise_out)
+        # denoised points and the crease points (on two fitted planes) are known to a share of
+        # the noise, raw ones only to it
+        fitted_out = np.concatenate([fitted_all[used[:len(used) - len(parent)]],
+                                     np.ones(len(parent), bool)])
+        error = noise_out * np.where(fitted_out, FITTED_ERROR_SHARE, 1.0)
+        off = unsupported_triangles(out_positions, out_triangles, normals, anchors, noise_out, error=error)
         report.n_unsupported_triangles = int(off.sum())
         out_triangles = out_triangles[~off]
     if progress is not None:

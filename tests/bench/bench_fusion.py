@@ -168,6 +168,9 @@ def main(argv=None) -> int:
     parser.add_argument("--depth", type=int, default=None, help="Poisson octree depth (10 or 11 by size)")
     parser.add_argument("--simplify", action="store_true", help="also simplify to 10 %% and score")
     parser.add_argument("--scale", type=int, default=0, help="time and memory at this many points")
+    parser.add_argument("--peers-only", action="store_true",
+                        help="only the raw points and the Poisson peers (a 4 M run of everything "
+                             "does not fit one ~10 minute hold of the shared machine's lock)")
     parser.add_argument("--no-ablations", action="store_true", help="skip the runs with parts off")
     parser.add_argument("--repeats", type=int, default=2,
                         help="--scale: runs of each, alternated, best kept (default 2)")
@@ -211,6 +214,12 @@ def main(argv=None) -> int:
 
     raw = score(ss.positions, np.zeros((0, 3), int))
     row("raw points", raw)
+    depth = args.depth or (10 if ss.n_points < 1_000_000 else 11)
+    if args.peers_only:
+        for name, rep, seconds, comp in peers(sim, score, truth, depth):
+            row(name, rep, seconds, f"complete {100 * comp:.1f} %")
+        print(f"peak memory {peak_gb():.2f} GB")
+        return 0
     # warm-up (numba cache load, first-call compiles) on a small scan, so the timed runs below
     # are each one call on the real one
     small = simulate_cached(WARMUP_POINTS).scan_set
@@ -260,7 +269,6 @@ def main(argv=None) -> int:
                       f"{simp.rms_mm:.2f} vs {raw.rms_mm:.2f} mm"))
 
     if args.peers:
-        depth = args.depth or (10 if ss.n_points < 1_000_000 else 11)
         for name, rep, seconds, comp in peers(sim, score, truth, depth):
             row(name, rep, seconds, f"complete {100 * comp:.1f} %")
             sys.stdout.flush()

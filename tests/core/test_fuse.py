@@ -429,3 +429,28 @@ def test_unstructured_stations_are_denoised_in_the_chain_and_keep_their_corners(
     _, t_none, _, rep_none = fuse_scan_set(moved)
     assert rep_none.n_denoised == 0 and len(t_none) > 0
     assert any("no scanner position" in note for note in rep_none.notes)
+
+
+def test_unsupported_triangles_allow_each_probe_its_corners_error():
+    """The allowance follows the corners' own position errors: a chamfer shallower than four
+    noise sigmas, cut by denoised corners (known to half the noise), is found; with raw corners
+    (the default, error = noise) it is within what they allow; and a flat mesh whose corners
+    scatter by exactly that error keeps (nearly) every triangle."""
+    from addon.core.fuse import FITTED_ERROR_SHARE, borrow_planes, unsupported_triangles
+
+    positions, tris, normals, floor = _chamfered_corner()
+    noise = np.full(len(positions), 0.03)         # the chamfer's edge midpoints are 0.05 off
+    got, anchors = borrow_planes(positions, tris, normals, noise)
+    centroids = positions[tris].mean(axis=1)
+    chamfer = (centroids[:, 0] > 0) & (centroids[:, 2] > 0)
+    assert not unsupported_triangles(positions, tris, got, anchors, noise).any()
+    off = unsupported_triangles(positions, tris, got, anchors, noise, error=FITTED_ERROR_SHARE * noise)
+    assert np.array_equal(off, chamfer)
+    # a flat, noisy grid: corners scattered along the normal by their error, planes through them
+    rng = np.random.default_rng(3)
+    flat_p, flat_t = _plane_grid(40, 0.0)
+    error = np.full(len(flat_p), 0.01)
+    flat_p[:, 2] += rng.normal(0.0, 0.01, len(flat_p))
+    up = np.tile([0.0, 0.0, 1.0], (len(flat_p), 1))
+    off = unsupported_triangles(flat_p, flat_t, up, flat_p, error / FITTED_ERROR_SHARE, error=error)
+    assert off.mean() < 0.01
