@@ -22,18 +22,27 @@ FRAME_EXT = {"png": ".png", "exr": ".exr", "mp4": ".png"}
 QUALITY = {
     # resolution, samples, denoise, max light bounces, frame step. Every preset renders every
     # frame (a film at the path's own fps) and denoises (OpenImageDenoise): at these sample counts
-    # the denoiser, not more samples, is what makes a frame clean (see tests/bench/bench_film_quality.py)
-    # preview: 1 bounce, not 2: on the demo frame (bench_film_quality --quality preview
-    # --costs-only) the second bounce cost 15 % of the frame's CPU time and changed the denoised
-    # frame by less than the eye sees (49.5 dB PSNR between the two)
-    "preview": ((640, 360), 2, True, 1, 1),
-    "film": ((1280, 720), 16, True, 4, 1),
+    # the denoiser, not more samples, is what makes a frame clean. Measured on the demo frame with
+    # tests/bench/bench_film_quality.py (PSNR against the same pixels, a crop of the full-size
+    # frame, at 512 spp, 8 bounces, denoised HIGH; CPU seconds, 2 threads, shared machine):
+    # * preview: 1 sample, 1 bounce. Path tracing is the frame's cost (a 64x36 frame of the same
+    #   scene, sync, denoise and PNG included, takes 0.3 s), so samples are the lever: 1 spp
+    #   with OIDN BALANCED took 0.64x the CPU time of 2 spp with FAST, at 41.3 dB against 43.0
+    #   (both far above the film preset's 32 dB goal); that is what fits the demo film's 216
+    #   frames in 10 minutes on 2 cores. A second bounce cost 15 % and changed the denoised frame
+    #   by 49.5 dB PSNR (less than the eye sees).
+    # * film: 10 samples, 2 bounces (was 16 and 4: 127 CPU s, 49.7 dB). 12 spp / 2 bounces took
+    #   0.75x the CPU time at 49.1 dB, 8 / 2 0.55x at 48.8 dB: noise hardly changes with samples
+    #   once denoised, while the time goal (60 s a frame on 2 cores) needs the cut.
+    "preview": ((640, 360), 1, True, 1, 1),
+    "film": ((1280, 720), 10, True, 2, 1),
     "final": ((1920, 1080), 64, True, 8, 1),
 }
 # OpenImageDenoise quality per preset: at 640x360 on 2 cores HIGH (with the ACCURATE prefilter)
 # took 20-38 s a frame against 3-4 s for FAST/BALANCED (bunny, shared machine): the denoiser,
-# not the samples, set the preview's cost
-DENOISE_QUALITY = {"preview": "FAST", "film": "BALANCED", "final": "HIGH"}
+# not the samples, set the preview's cost. BALANCED costs about what FAST does (3.04 against
+# 2.94 CPU s at 1 spp) and cleans a 1-sample frame better (41.3 against 40.3 dB).
+DENOISE_QUALITY = {"preview": "BALANCED", "film": "BALANCED", "final": "HIGH"}
 DENOISE_QUALITIES = ("HIGH", "BALANCED", "FAST")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
