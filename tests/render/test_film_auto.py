@@ -15,8 +15,15 @@ from conftest import run_movie
 # * libptx: a PTX format test file whose 763 points are one scanner line along a floor, 17 m
 #   long, plus a 0.3 m patch 44 m away (its SOURCE.md). The mesher cannot surface it, so the film
 #   shows the points as discs of their footprint; a line of them covers 8-10 % of a 16:9 frame
-#   from the nearest clear orbit. It stays in the test so the sparse-cloud path (points shown in
-#   --mode mesh, the line framed rather than the void between the patches) keeps working.
+#   from the nearest clear orbit. That is near the bound: the line is 17.5 m long and 2 mm wide
+#   (points 14 mm apart), its discs about 12 cm across (half the footprint estimate,
+#   core/shots.point_footprints), so even seen straight down with the line along the frame's
+#   width it covers at most 11 % of a frame that holds it all. A quarter needs a frame spanning
+#   under 8 m of the line (less than half the scan), or a camera looking along the line from
+#   about 0.2 m above it, closer than the clearance check allows; discs wider than the points'
+#   footprint would show a band that was not scanned. It stays in the test so the sparse-cloud
+#   path (points shown in --mode mesh, the line framed rather than the void between the patches)
+#   keeps working.
 COVER_GOAL = 0.25
 SAMPLES = {
     "stanford-bunny-mesh/bun_zipper_res2.ply": COVER_GOAL,
