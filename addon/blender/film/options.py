@@ -31,7 +31,8 @@ QUALITY = {
     #   (both far above the film preset's 32 dB goal); that is what fits the demo film's 216
     #   frames in 10 minutes on 2 cores. A second bounce cost 15 % and changed the denoised frame
     #   by 49.5 dB PSNR (less than the eye sees).
-    # * film: 10 samples, 2 bounces (was 16 and 4: 127 CPU s, 49.7 dB). 12 spp / 2 bounces took
+    # * film: 10 samples, 2 bounces (was 16 and 4: 127 CPU s, 63 s a frame on 2 quiet cores,
+    #   49.7 dB against a 512-spp crop rendered with adaptive sampling). 12 spp / 2 bounces took
     #   0.75x the CPU time at 49.1 dB, 8 / 2 0.55x at 48.8 dB: noise hardly changes with samples
     #   once denoised, while the time goal (60 s a frame on 2 cores) needs the cut.
     "preview": ((640, 360), 1, True, 1, 1),
