@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render only these frames (inclusive), e.g. to share a film between machines")
     p.add_argument("--quality", choices=("preview", "film", "final"),
                    help="preset for resolution/samples/bounces, every frame, denoised: preview 640x360 "
-                        "2 spp 2 bounces, film 1280x720 16 spp 4 bounces, final 1920x1080 64 spp 8 bounces "
+                        "1 spp 1 bounce, film 1280x720 10 spp 2 bounces, final 1920x1080 64 spp 8 bounces "
                         "(default: preview with no arguments, else film)")
     p.add_argument("--resolution", type=_resolution, metavar="WxH")
     p.add_argument("--samples", type=_positive_int, metavar="N", help="render samples per pixel")
@@ -126,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="Cycles sampling seed")
     p.add_argument("--bounces", type=int, metavar="N", help="Cycles max light bounces (default from --quality)")
     p.add_argument("--frame-step", type=_positive_int, metavar="N",
-                   help="render every N-th frame (default from --quality: preview 4, else 1)")
+                   help="render every N-th frame (default 1: every frame, at the path's fps)")
     p.add_argument("--demo-points", type=_positive_int, metavar="N",
                    help="points in the demo scan (default: the demo site's own)")
     p.add_argument("--simplify-ratio", type=float, default=0.25,

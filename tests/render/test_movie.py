@@ -134,14 +134,17 @@ def test_defaults_and_dashdash_parsing():
     assert movie.script_args(["blender", "-b", "-P", "movie.py", "--", "--samples", "3"]) == ["--samples", "3"]
     demo = movie.options_from_args(movie.build_parser().parse_args([]))
     assert (demo.resolution, demo.samples, demo.mode, demo.format, demo.engine) == \
-        ((640, 360), 2, "mesh", "png", "CYCLES")
+        ((640, 360), 1, "mesh", "png", "CYCLES")
     assert (demo.denoise, demo.frame_step, demo.device) == (True, 1, "AUTO")
     assert demo.output == ROOT / "out" / "film"
     args = movie.build_parser().parse_args(["--input", "a.ptx", "--frames", "5-9", "--engine", "eevee",
                                             "--resolution", "640x360", "--denoise", "--format", "EXR"])
     opts = movie.options_from_args(args)
     assert (opts.frames, opts.engine, opts.resolution, opts.denoise, opts.format, opts.mode, opts.samples) == \
-        ((5, 9), "EEVEE", (640, 360), True, "exr", "both", 16)
+        ((5, 9), "EEVEE", (640, 360), True, "exr", "both", 10)
+    # the presets as tuned with tests/bench/bench_film_quality.py (options.QUALITY)
+    assert (demo.denoise_quality, demo.max_bounces, opts.denoise_quality, opts.max_bounces) == \
+        ("BALANCED", 1, "BALANCED", 2)
 
 
 # --------------------------------------------------------------------------- PNG frames
