@@ -41,12 +41,12 @@ def script_args(argv=None) -> list[str]:
     argv = list(sys.argv if argv is None else argv)
     if "--" in argv:
         return argv[argv.index("--") + 1:]
-    try:
-        import bpy
-        if bpy.app.binary_path:      # inside the Blender executable: the rest is Blender's
-            return []
-    except ImportError:
-        pass
+    # Inside the Blender executable (the rest is Blender's) bpy is loaded before any script
+    # runs; it is not imported here, so that --scheduler local:N can start its workers'
+    # Blenders before this process spends its first second importing bpy (start_local_servers).
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and bpy.app.binary_path:
+        return []
     return argv[1:]
 
 
@@ -191,8 +191,34 @@ def write_report(path: Path, result) -> None:
     write_text(path, json.dumps(doc, indent=1))
 
 
+def start_local_servers(args) -> None:
+    """``--scheduler local:N`` with the bpy module: start the N workers' Blender render servers
+    first of all, before this process imports bpy, Dask and the film, so that they start while
+    it loads; its local workers (threads of this process) take them. See
+    addon/blender/film/cluster.py; inside Blender, bpy is loaded already and the workers warm
+    their own."""
+    kind, _, n = (args.scheduler or "").partition(":")
+    if kind != "local" or not n.isdigit() or int(n) < 1 or args.serve or "bpy" in sys.modules:
+        return
+    import importlib.util
+    import shlex
+
+    name = "scanreel_farm_task"                # the module name cluster.farm_task() uses
+    module = sys.modules.get(name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(
+            name, ROOT / "addon" / "blender" / "film" / "farm_task.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        sys.modules[name] = module
+    prefix = (shlex.split(args.worker_command) if args.worker_command
+              else [sys.executable, str(ROOT / "render" / "movie.py")])     # cluster.worker_prefix()
+    module.start_servers(prefix, int(n))
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(script_args(argv))
+    start_local_servers(args)
     if not args.serve and args.options_file is None and args.simplify_ratio < 1.0:
         # the first film after an install compiles the simplifier (about a minute): a child
         # process fills numba's cache while this one loads Blender, scans and meshes, and

@@ -210,3 +210,77 @@ def test_film_panel_scheduler_renders_on_a_local_cluster(tmp_path, room_ply, ble
             bpy.ops.render.scanreel_film_render()
     finally:
         settings.scheduler = ""
+
+
+FAKE_SERVER = """
+import sys
+print("SCANREEL-SERVE-READY", flush=True)
+for line in sys.stdin:
+    print("GOT " + line.strip(), flush=True)
+    if '"frames"' in line:
+        print("SCANREEL-TASK-DONE " + '{"rendered": [1], "skipped": []}', flush=True)
+"""
+
+
+def test_servers_started_early_survive_the_upload_and_are_preloaded_once(tmp_path, monkeypatch):
+    """What hides a worker's Blender start: ``movie.py --scheduler local:N`` starts the servers
+    before Dask is up (farm_task.start_servers); Dask's upload_file then reloads the module in
+    that process, which must keep them; warm() counts the threads of each in-process worker;
+    preload() asks each idle server once, ahead of its first task. (A stand-in server here:
+    a Python that echoes what it is sent.)"""
+    import asyncio
+    import importlib
+    import shutil
+    from types import SimpleNamespace
+
+    name = "scanreel_farm_task_under_test"
+    shutil.copyfile(ROOT / "addon" / "blender" / "film" / "farm_task.py", tmp_path / f"{name}.py")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    fm = importlib.import_module(name)
+    prefix = [sys.executable, "-c", FAKE_SERVER]
+    try:
+        assert fm.start_servers(prefix, 2) == 2
+        first = list(fm._idle)
+        fm = importlib.reload(fm)                      # as distributed.utils.import_file does
+        assert fm._idle == first and all(s.alive() for s in first)
+        assert fm.start_servers(prefix, 2) == 0
+
+        def worker(address, threads):
+            return SimpleNamespace(address=address, state=SimpleNamespace(nthreads=threads))
+        assert asyncio.run(fm.warm(prefix, dask_worker=worker("w1", 1))) is False
+        assert asyncio.run(fm.warm(prefix, dask_worker=worker("w2", 1))) is False
+        assert asyncio.run(fm.warm(prefix, dask_worker=worker("w3", 1))) is True   # a third thread
+        assert len(fm._idle) == 3
+
+        scene = {"input": "scene.blend", "path": "shot.json", "options_file": "options.json"}
+        assert fm.preload(prefix, scene) == 3
+        assert fm.preload(prefix, scene) == 0          # once per server
+        done = fm.render_task(prefix, dict(scene, frames=[1, 1]))
+        assert done["rendered"] == [1]
+        server = next(s for s in fm._idle if s.proc.pid == done["server_pid"])
+        got = [line for line in server.tail if line.startswith("GOT ")]
+        assert json.loads(got[0][4:]) == {"preload": scene}          # the scene came first
+        assert json.loads(got[1][4:]) == dict(scene, frames=[1, 1])
+    finally:
+        servers = list(fm._idle)
+        assert fm.stop_servers() == len(servers)
+    assert all(s.proc.poll() is not None for s in servers)
+
+
+def test_server_reads_lines_that_arrive_together(blender, monkeypatch):
+    """A worker writes the scene's preload and the first task back to back: the server must see
+    both, though select() cannot see a line that a buffered sys.stdin has read already."""
+    from addon.blender.film import cluster
+
+    r, w = os.pipe()
+    os.write(w, b'{"preload": {"input": "a"}}\n{"input": "a", "frames": [1, 2]}\n')
+    with os.fdopen(r) as stdin:
+        monkeypatch.setattr(sys, "stdin", stdin)
+        lines = cluster._stdin_lines(idle_seconds=2.0)
+        assert json.loads(next(lines)) == {"preload": {"input": "a"}}
+        assert json.loads(next(lines)) == {"input": "a", "frames": [1, 2]}
+        t0 = time.monotonic()
+        os.write(w, b'{"last": true}')                 # no newline, then the end of input
+        os.close(w)
+        assert json.loads(next(lines)) == {"last": True}
+        assert list(lines) == [] and time.monotonic() - t0 < 1.9

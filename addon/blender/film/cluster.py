@@ -6,12 +6,15 @@ single-machine film does (:func:`.run.load_film`), and saves that scene as
 ``<output>/.cluster/scene.blend`` with every resolved camera path beside it. Each task is a run
 of frames of one shot (``render_task`` in :mod:`.farm_task`), rendered by a Blender process the
 worker keeps between tasks (``render/movie.py --serve``, :func:`serve`): it loads the saved
-scene on its first task and dresses it for each shot as a single run does, so a task costs its
-frames, not a Blender start and a scene load. The workers start those Blenders while the client
-is still loading the film. The frames are written and claimed by :mod:`.frames` as for any
-other process, so a task that is lost with its worker leaves no partial frame and its retry on
-another worker renders only what is still missing. When every frame exists the client makes
-each shot's contact sheet and movie, and the whole film, once.
+scene once and dresses it for each shot as a single run does, so a task costs its frames, not a
+Blender start and a scene load. The start is hidden: the workers start those Blenders while the
+client is still loading the film (``local:N``: movie.py starts them before it imports bpy,
+:func:`.farm_task.start_servers`), and the client has them load and dress the scene as soon as
+it is saved (:func:`.farm_task.preload`), while it dresses its own copy and plans. The frames
+are written and claimed by :mod:`.frames` as for any other process, so a task that is lost
+with its worker leaves no partial frame and its retry on another worker renders only what is
+still missing. When every frame exists the client makes each shot's contact sheet and movie,
+and the whole film, once.
 
 Dask (``dask``, ``distributed``) is optional: only this module imports it, inside the run.
 ``scheduler`` is a Dask address (``tcp://host:8786``) or ``local:N`` for a local cluster of N
@@ -182,11 +185,15 @@ def run_film_on_cluster(inputs, path_files, options: FilmOptions, scheduler: str
                 pass
         if "client" in started:
             client, cluster = started["client"]
-            if cluster is None:
-                try:                               # a shared cluster: free the workers' Blenders
+            try:
+                if cluster is None:                # a shared cluster: free the workers' Blenders
                     client.run(farm_task().stop_servers)
-                except Exception:                  # noqa: BLE001 - best effort while closing
-                    pass
+                else:
+                    # A local cluster's workers are threads of this process: end their Blenders
+                    # here and wait for them, rather than leave them to die with this process.
+                    farm_task().stop_servers()
+            except Exception:                      # noqa: BLE001 - best effort while closing
+                pass
             client.close()
             if cluster is not None:
                 cluster.close()
@@ -214,6 +221,16 @@ def _start(scheduler: str, prefix) -> tuple:
     return client, cluster
 
 
+def _preload(get_client, scheduler: str, prefix, task: dict) -> None:
+    """Ask the workers' idle servers to load the saved scene (:func:`.farm_task.preload`): a
+    local cluster's here and now (its workers are threads of this process, and servers that
+    movie.py started before Dask need no Dask), a shared cluster's through the scheduler."""
+    if scheduler.startswith("local:"):
+        farm_task().preload(prefix, task)
+    else:
+        get_client().run(farm_task().preload, prefix, task)     # a write to each server: ms
+
+
 def _run(get_client, scheduler, t_all, inputs, path_files, options, progress, demo_points, target_ratio,
          prefix, frames_per_task, task_timeout) -> FilmResult:
     scene, paths, load_seconds = load_film(inputs, path_files, options, progress, demo_points, target_ratio)
@@ -227,12 +244,19 @@ def _run(get_client, scheduler, t_all, inputs, path_files, options, progress, de
     os.replace(tmp_blend, blend)
     worker_options = dataclasses.replace(options, output=output, contact_sheet=False, frames=None)
     write_text(job / "options.json", json.dumps(options_to_json(worker_options), indent=1))
+    shot_files = []
+    for pf, path in paths:
+        shot_files.append(job / f"{pf.stem}.json")
+        write_path(path, shot_files[-1])
+    if shot_files:
+        # The workers' Blenders load and dress the scene now, while this process dresses its
+        # own and plans the tasks: their first task renders at once.
+        _preload(get_client, scheduler, prefix, {"input": str(blend), "path": str(shot_files[0]),
+                                                 "options_file": str(job / "options.json")})
     shots = []
     film_scene = None
     settings = frame_settings(options)
-    for pf, path in paths:
-        shot_file = job / f"{pf.stem}.json"
-        write_path(path, shot_file)
+    for (pf, path), shot_file in zip(paths, shot_files):
         out_dir = output / pf.stem
         out_dir.mkdir(parents=True, exist_ok=True)
         write_path(path, out_dir / "camera_path.json")
@@ -295,9 +319,11 @@ def serve(stdin=None, stdout=None, idle_seconds: float | None = None) -> int:
 
     A task is ``{"input": scene.blend, "path": shot.json, "frames": [first, last],
     "options_file": options.json}`` (as :func:`run_film_on_cluster` writes them). The saved
-    scene is loaded on the first task and again only when the file or the options change; each
-    task dresses it for its shot (:func:`.run.dress_shot`, as a single run does for its shots)
-    and renders the frames still missing (:func:`.frames.render_frames`). After each task one
+    scene is loaded once and again only when the file or the options change; it is dressed for
+    each shot (:func:`.run.dress_shot`, as a single run does for its shots) and each task
+    renders the frames still missing (:func:`.frames.render_frames`). A line ``{"preload":
+    task without frames}`` loads and dresses the scene ahead of the tasks, with no reply (a
+    worker sends it as soon as the client has saved the scene). After each task one
     line ``SCANREEL-TASK-DONE {"rendered": [...], "skipped": [...]}`` goes to stdout; a task that
     fails writes ``SCANREEL-TASK-FAILED <message>`` and ends the server (exit 1), so a retry
     starts from a fresh one. Returns 0 at end of input or after ``idle_seconds`` without a task.
@@ -308,24 +334,65 @@ def serve(stdin=None, stdout=None, idle_seconds: float | None = None) -> int:
     idle_seconds = fm.IDLE_SECONDS if idle_seconds is None else idle_seconds
     state = {}
     print(fm.READY, file=stdout, flush=True)
-    while True:
-        if stdin is sys.stdin and not select.select([stdin], [], [], idle_seconds)[0]:
-            return 0
-        line = stdin.readline()
-        if not line:
-            return 0
+    lines = _stdin_lines(idle_seconds) if stdin is sys.stdin else iter(stdin.readline, "")
+    for line in lines:
         if not line.strip():
             continue
         try:
-            done = _serve_task(json.loads(line), state)
+            doc = json.loads(line)
+            if "preload" in doc:                   # the scene, before any task: no reply
+                _serve_scene(doc["preload"], state)
+                continue
+            done = _serve_task(doc, state)
         except Exception as exc:                   # noqa: BLE001 - reported to the worker, then exit
             print("\n" + fm.FAILED + " ".join(f"{type(exc).__name__}: {exc}".split())[:1500],
                   file=stdout, flush=True)
             return 1
         print("\n" + fm.DONE + json.dumps(done), file=stdout, flush=True)
+    return 0
+
+
+def _stdin_lines(idle_seconds: float):
+    """This process's stdin, line by line, until its end or ``idle_seconds`` without a line.
+    Read from the descriptor itself: ``select`` cannot see lines that ``sys.stdin`` has
+    buffered already, and a worker sends the scene's preload and the first task together."""
+    fd = sys.stdin.fileno()
+    buf = b""
+    while True:
+        while b"\n" not in buf:
+            if not select.select([fd], [], [], idle_seconds)[0]:
+                return
+            chunk = os.read(fd, 1 << 16)
+            if not chunk:
+                if buf:
+                    yield buf.decode("utf-8", "replace")
+                return
+            buf += chunk
+        line, buf = buf.split(b"\n", 1)
+        yield line.decode("utf-8", "replace") + "\n"
 
 
 def _serve_task(task: dict, state: dict) -> dict:
+    progress = lambda s: print(s, flush=True)      # noqa: E731
+    scene, path, options = _serve_scene(task, state)
+    if not task.get("dress", True):
+        out_dir = Path(task["out_dir"])
+        out_dir.mkdir(parents=True, exist_ok=True)
+        report = render_frames(scene, out_dir, [int(f) for f in task["frame_list"]],
+                               options.format, progress, settings=frame_settings(options))
+        return {"rendered": report.rendered, "skipped": report.skipped}
+    options = dataclasses.replace(options, frames=tuple(int(f) for f in task["frames"]))
+    out_dir = Path(options.output) / Path(task["path"]).stem
+    out_dir.mkdir(parents=True, exist_ok=True)
+    report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress,
+                           settings=frame_settings(options))
+    return {"rendered": report.rendered, "skipped": report.skipped}
+
+
+def _serve_scene(task: dict, state: dict) -> tuple:
+    """The server's scene, loaded (once per saved scene and options) and dressed for the shot
+    of ``task``: ``(scene, resolved CameraPath or None, FilmOptions)``. A preload (the client's,
+    as soon as it has saved the scene) runs only this, so the first task renders at once."""
     progress = lambda s: print(s, flush=True)      # noqa: E731
     blend = Path(task["input"])
     options_text = Path(task["options_file"]).read_text(encoding="utf-8")
@@ -337,12 +404,7 @@ def _serve_task(task: dict, state: dict) -> dict:
             state.clear()
             bpy.ops.wm.open_mainfile(filepath=str(blend))
             state.update(key=key, options=options_from_json(json.loads(options_text)))
-        options = state["options"]
-        out_dir = Path(task["out_dir"])
-        out_dir.mkdir(parents=True, exist_ok=True)
-        report = render_frames(bpy.context.scene, out_dir, [int(f) for f in task["frame_list"]],
-                               options.format, progress, settings=frame_settings(options))
-        return {"rendered": report.rendered, "skipped": report.skipped}
+        return bpy.context.scene, None, state["options"]
     path_file = Path(task["path"])
     st = path_file.stat()
     path_key = (str(path_file), st.st_mtime_ns, st.st_size)
@@ -357,13 +419,11 @@ def _serve_task(task: dict, state: dict) -> dict:
         resolved = prepare_paths(scene, [(path_file, read_path(path_file))], state["options"], progress)
         state["paths"][path_key] = resolved[0][1]
     path = state["paths"][path_key]
-    options = dataclasses.replace(state["options"], frames=tuple(int(f) for f in task["frames"]))
-    state["film_scene"] = dress_shot(scene, state["film_scene"], path, options, progress)
-    out_dir = Path(options.output) / path_file.stem
-    out_dir.mkdir(parents=True, exist_ok=True)
-    report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress,
-                           settings=frame_settings(options))
-    return {"rendered": report.rendered, "skipped": report.skipped}
+    if state.get("dressed") != path_key:
+        # Dressed again only for another shot: the dressing does not depend on the frames.
+        state["film_scene"] = dress_shot(scene, state["film_scene"], path, state["options"], progress)
+        state["dressed"] = path_key
+    return scene, path, state["options"]
 
 
 def _upload_task(client) -> None:

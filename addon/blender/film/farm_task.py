@@ -41,10 +41,16 @@ IDLE_SECONDS = 900
 #: The module name the workers import this file under (``Client.upload_file``).
 MODULE_NAME = "scanreel_farm_task"
 
-_idle = []                  # servers waiting for a task, newest last
-_idle_lock = threading.Lock()
-_spawn_requests = queue.Queue()
-_spawner = None
+# This process's servers. Dask's upload_file reloads this module on a worker that has it
+# already (importlib.reload runs it again in the same namespace): so does a local cluster's
+# worker thread, in the client whose movie.py started servers before Dask was up. A reload must
+# not forget running servers, so the state is made only once.
+if "_idle" not in globals():
+    _idle = []                  # servers waiting for a task, newest last
+    _idle_lock = threading.Lock()
+    _spawn_requests = queue.Queue()
+    _spawner = None
+    _warm_threads = {}          # Dask worker address -> its threads (see warm)
 
 
 def marker(line):
@@ -100,6 +106,7 @@ class RenderServer:
     def __init__(self, prefix):
         self.prefix = tuple(prefix)
         self.proc = _popen(list(prefix) + ["--serve"])
+        self.preloaded = None
         self.lines = queue.Queue()
         self.tail = collections.deque(maxlen=30)
         threading.Thread(target=self._pump, name="scanreel-server-output", daemon=True).start()
@@ -116,14 +123,28 @@ class RenderServer:
         tail = "\n".join(self.tail)[-1500:]
         return RuntimeError(f"render server {what} on {socket.gethostname()}: {tail}")
 
-    def run(self, task, timeout=None):
-        """Send one task, wait for its result ``{"rendered": [...], "skipped": [...]}``."""
+    def _send(self, doc):
         try:
-            self.proc.stdin.write(json.dumps(task) + "\n")
+            self.proc.stdin.write(json.dumps(doc) + "\n")
             self.proc.stdin.flush()
         except OSError:
             self.stop()
             raise self._failure("could not take the task (it has exited)") from None
+
+    def preload(self, task):
+        """Have the server load and dress the scene of ``task`` (a task without frames) now,
+        while it has nothing to render, so that its first task renders at once. No reply: a
+        preload that fails ends the server with a failure line, which the next :meth:`run`
+        reports. Returns False when this server has preloaded ``task`` already."""
+        if self.preloaded == task:
+            return False
+        self._send({"preload": task})
+        self.preloaded = task
+        return True
+
+    def run(self, task, timeout=None):
+        """Send one task, wait for its result ``{"rendered": [...], "skipped": [...]}``."""
+        self._send(task)
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             try:
@@ -174,22 +195,55 @@ def _give_back(server):
             _idle.append(server)
 
 
-async def warm(prefix):
-    """Start a server for ``prefix`` on this worker unless one is idle (the client calls this
-    while it loads the film, so Blender starts meanwhile). A coroutine, so that ``Client.run``
-    can start it without waiting; starting the process takes milliseconds."""
-    prefix = tuple(prefix)
+def _live_idle(prefix):
     with _idle_lock:
-        if any(s.prefix == prefix and s.alive() for s in _idle):
-            return False
-    _give_back(RenderServer(prefix))
-    return True
+        return [s for s in _idle if s.prefix == prefix and s.alive()]
+
+
+def start_servers(prefix, n):
+    """Start servers for ``prefix`` in this process until ``n`` are idle; returns how many were
+    started. ``render/movie.py --scheduler local:N`` calls this first thing, before it imports
+    bpy or Dask, so the N Blenders start while the client loads the film; its local workers
+    (threads of the same process) then take them."""
+    prefix = tuple(prefix)
+    started = 0
+    for _ in range(max(0, n - len(_live_idle(prefix)))):
+        _give_back(RenderServer(prefix))
+        started += 1
+    return started
+
+
+async def warm(prefix, dask_worker=None):
+    """Start a server for each thread of this worker unless enough are idle (the client calls
+    this while it loads the film, so Blender starts meanwhile). The workers of a local cluster
+    are threads of one process and share the idle servers, so each counts its own threads.
+    A coroutine, so that ``Client.run`` can start it without waiting; starting the process
+    takes milliseconds."""
+    threads = getattr(getattr(dask_worker, "state", None), "nthreads", None) or 1
+    with _idle_lock:
+        _warm_threads[getattr(dask_worker, "address", None)] = threads
+        wanted = sum(_warm_threads.values())
+    return start_servers(prefix, wanted) > 0
+
+
+def preload(prefix, task):
+    """Have every idle server for ``prefix`` in this process load the scene of ``task`` (see
+    :meth:`RenderServer.preload`): the client calls this as soon as it has saved the scene.
+    Returns how many servers were asked."""
+    n = 0
+    for server in _live_idle(tuple(prefix)):
+        try:
+            n += server.preload(task)
+        except RuntimeError:                 # it has exited: the next task starts another
+            pass
+    return n
 
 
 def stop_servers():
     """End this worker's idle servers (the client calls this when the film is rendered)."""
     with _idle_lock:
         servers, _idle[:] = list(_idle), []
+        _warm_threads.clear()
     for server in servers:
         server.stop()
     return len(servers)
