@@ -8,13 +8,34 @@ counted apart from the kernel that called them:
     .venv/bin/python tests/bench/bench_coldstart.py                    # warmup.warm_up()
     .venv/bin/python tests/bench/bench_coldstart.py --work quadric     # one simplify() call
     .venv/bin/python tests/bench/bench_coldstart.py --cache /tmp/c     # then again: warm
+    .venv/bin/python tests/bench/bench_coldstart.py --work film [--background]
 
 ``--work``: ``warm-up`` (:func:`addon.core.warmup.warm_up`, every method and path), ``quadric``
 (the default ``simplify`` on a 1,058-face grid, the heap path), ``quadric-passes`` (a 2 M-face
-torus's path: passes, then the heap; on a 220 k-face grid). It prints one line per compiled
+torus's path: passes, then the heap; on a 220 k-face grid), ``film`` (the README main
+command's chain without Blender: the cached 300 k-point demo scan read, meshed and simplified to
+25 % by ``addon.core.reconstruct``; with ``--background`` the simplifier's compile starts in a
+child process first, as ``render/movie.py`` does; prints the step times, the simplify step is
+the one the issue's 15 s goal is about; everything compiles cold here, the reader and the mesher
+too, as on a fresh clone). It prints one line per compiled
 function (inclusive and self seconds, the number of signatures; wall-clock, so they grow with
 the machine's load) and the wall and CPU time of the work (compiling is single-threaded, so the
 CPU time is the figure to compare on a shared machine).
+
+Notes (issue 18 item 5; 2-core machine shared with other jobs, load 6-10 unless said):
+
+* Before the package (7623948), warm_up() cold: 96.8 s wall on a quiet machine; the three
+  ``parallel=True`` kernels compiled for 14.0 (_pass_apply_blocks), 10.1 (_pass_candidates) and
+  4.5 s (_all_edge_costs) of their own, the cost function 10.8 s, the heap loop 9.8 s.
+* Side by side (one after the other, fresh caches): before CPU 101.8 s (213 s wall), with the
+  pass kernels on a thread pool and the heap's costing sequential (31c1253) CPU 88.8 s
+  (164 s wall). ``warm_up(["quadric"])`` alone: CPU 72.0 s (107 s wall).
+* A second process on the filled cache: 0 compiles, 2.5 s wall plus 2 s of imports.
+* The film chain (measured with the same steps in a script, before ``--work film`` existed):
+  simplify step 124.8 s cold (mesh step 89.7 s, also compiling); with
+  ``--background`` 47.0 s (mesh step 112.5 s: the child shares the two cores), total 229.6 ->
+  172.1 s. The goal (15 s) is not met: the child needs about 90 s of CPU and got about half
+  of it during reading and meshing.
 """
 
 import argparse
@@ -30,7 +51,10 @@ sys.path.insert(0, str(ROOT))
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--work", default="warm-up", choices=["warm-up", "quadric", "quadric-passes"])
+    ap.add_argument("--work", default="warm-up",
+                    choices=["warm-up", "quadric", "quadric-passes", "film"])
+    ap.add_argument("--background", action="store_true",
+                    help="film: compile the simplifier in a child process meanwhile")
     ap.add_argument("--cache", help="numba cache folder (default: a new empty one)")
     args = ap.parse_args(argv)
     cache = args.cache or tempfile.mkdtemp(prefix="scanreel-numba-")
@@ -46,7 +70,18 @@ def main(argv=None):
         positions, triangles, colors = warmup._warm_up_grid(333)
 
     def work():
-        if args.work == "warm-up":
+        if args.work == "film":
+            if args.background:
+                warmup.compile_in_background(["quadric"])
+            from addon.core.reconstruct import reconstruct
+            from addon.formats import demo_scan, read
+
+            t = time.perf_counter()
+            scan_set = read(demo_scan.default_scan_path())
+            print(f"read the demo scan ({time.perf_counter() - t:.1f} s)", flush=True)
+            rec = reconstruct(scan_set, 0.25, name="demo", progress=lambda m: print(m, flush=True))
+            print(f"mesh step {rec.mesh_seconds:.1f} s, simplify step {rec.simplify_seconds:.1f} s")
+        elif args.work == "warm-up":
             warmup.warm_up()
         else:
             simplify(positions, triangles, target_ratio=0.1, attributes={"colors": colors})
