@@ -212,14 +212,15 @@ def main(argv=None) -> int:
     # parts no station saw count against every mesh alike
     truth = sample_surface(site.positions, site.triangles, 200_000, seed=1)
 
-    raw = score(ss.positions, np.zeros((0, 3), int))
-    row("raw points", raw)
     depth = args.depth or (10 if ss.n_points < 1_000_000 else 11)
     if args.peers_only:
+        # the raw points' row is in every full run (scoring 4 M points takes minutes)
         for name, rep, seconds, comp in peers(sim, score, truth, depth):
             row(name, rep, seconds, f"complete {100 * comp:.1f} %")
         print(f"peak memory {peak_gb():.2f} GB")
         return 0
+    raw = score(ss.positions, np.zeros((0, 3), int))
+    row("raw points", raw)
     # warm-up (numba cache load, first-call compiles) on a small scan, so the timed runs below
     # are each one call on the real one
     small = simulate_cached(WARMUP_POINTS).scan_set
