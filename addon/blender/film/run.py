@@ -158,7 +158,8 @@ def prepare_paths(scene, paths, options: FilmOptions, progress=print) -> list:
     for pf, path in paths:
         if path is None:
             path = shots.make_shot(pf.name, site)
-            progress(f"generated shot {pf.name}: {path.name} for a {kind} scan, {path.description}")
+            article = "an" if str(kind)[:1].lower() in tuple("aeiou") else "a"
+            progress(f"generated shot {pf.name}: {path.name} for {article} {kind} scan, {path.description}")
         path = resolve_for_scene(scene, path)
         report = shots.check_clearance(path, site)
         if not report.ok:
