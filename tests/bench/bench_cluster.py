@@ -27,6 +27,14 @@ before/after on one machine state.
 Before the long-lived worker Blenders (one fresh Blender and scene load per task), 12 frames
 320x180 16 spp on the 2-core machine at load about 1: one process 59.8 s, 1 worker 89.4 s
 (+49.5 %), 2 workers 94.6 s.
+
+With the servers started before the client imports bpy and preloaded with the scene (d51fc7d),
+``--frames 12 --resolution 320x180 --samples 16`` under the heavy lock, load 1.3-3.5 (rising
+during the run, neighbours' unlocked tests): to the last frame one process 59.5 s, 1 worker
+78.2 s (+31 %), 2 workers 70.6 s. The start is hidden (first frame on disk 7.4 s vs 7.9 s); the
+gap is in the steady state (4.74 vs 6.40 s per frame), which alone, server against one
+process rendering the same 4 frames back to back, was equal within the noise (13.3-15.4 s vs
+13.0-14.6 s per frame at load 4): read it as the load rising, not as a measured cost.
 """
 
 from __future__ import annotations
