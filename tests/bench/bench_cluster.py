@@ -35,6 +35,9 @@ during the run, neighbours' unlocked tests): to the last frame one process 59.5 
 gap is in the steady state (4.74 vs 6.40 s per frame), which alone, server against one
 process rendering the same 4 frames back to back, was equal within the noise (13.3-15.4 s vs
 13.0-14.6 s per frame at load 4): read it as the load rising, not as a measured cost.
+Two unlocked back-to-back pairs (6 frames 160x90 16 spp, nice 5, load about 4), last frame
+on disk, 1 worker against one process: 23.4 s vs 27.7 s (one process first), 29.9 s vs
+30.5 s (the cluster first); first frame 11.0 vs 9.0 s and 8.3 vs 9.8 s.
 """
 
 from __future__ import annotations
