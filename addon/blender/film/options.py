@@ -29,8 +29,11 @@ QUALITY = {
     #   scene, sync, denoise and PNG included, takes 0.3 s), so samples are the lever: 1 spp
     #   with OIDN BALANCED took 0.64x the CPU time of 2 spp with FAST, at 41.3 dB against 43.0
     #   (both far above the film preset's 32 dB goal); that is what fits the demo film's 216
-    #   frames in 10 minutes on 2 cores. A second bounce cost 15 % and changed the denoised frame
-    #   by 49.5 dB PSNR (less than the eye sees).
+    #   frames in 10 minutes on 2 cores: `render/movie.py --format mp4` (make film's command)
+    #   rendered them at 1.29-1.48 s a frame while the machine was otherwise quiet (2.3 s median
+    #   with other jobs beside it), after 38.6 s of loading; the shots' sheets and MP4s and
+    #   film.mp4 took about 45 s. A second bounce cost 15 % and changed the denoised frame by
+    #   49.5 dB PSNR (less than the eye sees).
     # * film: 10 samples, 2 bounces (was 16 and 4: 127 CPU s, 63 s a frame on 2 quiet cores,
     #   49.7 dB against a 512-spp crop rendered with adaptive sampling). 12 spp / 2 bounces took
     #   0.75x the CPU time at 49.1 dB, 8 / 2 0.55x at 48.8 dB: noise hardly changes with samples
