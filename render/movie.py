@@ -219,7 +219,9 @@ def start_local_servers(args) -> None:
 def main(argv=None) -> int:
     args = build_parser().parse_args(script_args(argv))
     start_local_servers(args)
-    if not args.serve and args.options_file is None and args.simplify_ratio < 1.0:
+    meshes_a_scan = not any(Path(f).suffix.lower() == ".blend" for f in args.input)
+    if (not args.serve and args.options_file is None and args.simplify_ratio < 1.0
+            and meshes_a_scan):
         # the first film after an install compiles the simplifier (about a minute): a child
         # process fills numba's cache while this one loads Blender, scans and meshes, and
         # reconstruct() waits for it before simplifying (a second or two when already cached)

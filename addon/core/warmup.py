@@ -19,6 +19,7 @@ the cache instead of compiling them a second time.
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import subprocess
 import sys
@@ -169,7 +170,25 @@ def compile_in_background(methods=("quadric",), passes=True):
         cmd.append("--no-passes")
     _background = subprocess.Popen(cmd, cwd=str(root), env=env, stdin=subprocess.DEVNULL,
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # a caller that ends before it simplifies (a mesh or .blend input, an error, Ctrl-C) must
+    # not leave a compiler running for minutes behind it: numba writes each cache file to a
+    # temporary name and renames it, so stopping the child mid-compile leaves no broken entry
+    atexit.register(stop_background)
     return _background
+
+
+def stop_background(timeout=5.0):
+    """Stop the child of :func:`compile_in_background` if it is still running (no-op else)."""
+    global _background
+    job, _background = _background, None
+    if job is None or job.poll() is not None:
+        return
+    job.terminate()
+    try:
+        job.wait(timeout)
+    except subprocess.TimeoutExpired:
+        job.kill()
+        job.wait()
 
 
 def wait_for_background(timeout=None):

@@ -201,6 +201,20 @@ def test_background_compile_reports_a_failing_child(monkeypatch):
     assert warmup.wait_for_background(0) is None
 
 
+def test_background_compile_ends_with_its_caller(tmp_path):
+    """A caller that exits before it simplifies (a mesh input, an error) takes its compiling
+    child with it: on an empty cache the child would otherwise compile for a minute or more."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    run = subprocess.run([sys.executable, "-c",
+                          "from addon.core import warmup; "
+                          "print(warmup.compile_in_background(['quadric']).pid)"],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    pid = int(run.stdout.split()[-1])
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+
+
 def test_warm_up_command_line(tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     run = subprocess.run([sys.executable, "-m", "addon.core.warmup", "--methods", "qem"],
