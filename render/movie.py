@@ -216,10 +216,27 @@ def start_local_servers(args) -> None:
     module.start_servers(prefix, int(n))
 
 
+MESH_SUFFIXES = {".blend", ".obj", ".stl", ".glb", ".gltf"}
+
+
+def needs_meshing(inputs) -> bool:
+    """Whether this film meshes a scan (the demo, or any input that is not a mesh or a .blend):
+    only then is the simplifier's background compile worth a core. Decided before bpy loads."""
+    from addon.formats.ply import ply_has_faces
+    if not inputs:
+        return True
+    for name in inputs:
+        path = Path(name)
+        suffix = path.suffix.lower()
+        if suffix not in MESH_SUFFIXES and not (suffix == ".ply" and ply_has_faces(path)):
+            return True
+    return False
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(script_args(argv))
     start_local_servers(args)
-    meshes_a_scan = not any(Path(f).suffix.lower() == ".blend" for f in args.input)
+    meshes_a_scan = needs_meshing(args.input)
     if (not args.serve and args.options_file is None and args.simplify_ratio < 1.0
             and meshes_a_scan):
         # the first film after an install compiles the simplifier (about a minute): a child

@@ -57,6 +57,25 @@ class _Element:
         return any(isinstance(t, tuple) for _, t in self.properties)
 
 
+def ply_has_faces(path) -> bool:
+    """True when a PLY header declares a non-empty face element (a mesh, not a scan).
+
+    Reads only the first 4 KiB; a file that is not PLY, or cannot be read, is not a mesh (the
+    reader then reports what is wrong with it)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    if not head.startswith(b"ply"):
+        return False
+    for line in head.split(b"end_header")[0].splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
+            return parts[2].isdigit() and int(parts[2]) > 0
+    return False
+
+
 def _read_header(path):
     """Parse the header. Returns (format, elements, obj_info dict, byte offset of the body, lines,
     {comment key: text} for ``comment crs_wkt`` / ``comment crs_epsg`` lines)."""

@@ -272,3 +272,14 @@ def test_e57_two_rotated_stations(tmp_path):
         np.testing.assert_allclose(back.positions[b.slice][ob], src.positions[a.slice][oa], atol=1e-5)
         np.testing.assert_array_equal(back.colors[b.slice][ob], src.colors[a.slice][oa])
         np.testing.assert_allclose(back.intensity[b.slice][ob], src.intensity[a.slice][oa], atol=1e-4)
+
+
+def test_ply_has_faces_reads_only_the_header(tmp_path):
+    from addon.formats.ply import ply_has_faces
+    head = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n"
+    (tmp_path / "mesh.ply").write_bytes(head + b"element face 1\nend_header\n")
+    (tmp_path / "noface.ply").write_bytes(head + b"element face 0\nend_header\n")
+    (tmp_path / "points.ply").write_bytes(head + b"end_header\n")
+    (tmp_path / "junk.ply").write_bytes(b"not a ply at all")
+    assert ply_has_faces(tmp_path / "mesh.ply")
+    assert not any(ply_has_faces(tmp_path / n) for n in ("noface.ply", "points.ply", "junk.ply", "missing.ply"))

@@ -374,3 +374,19 @@ def test_two_processes_share_a_range(tmp_path, room_ply):
     assert len(list((out / "two").glob("frame_*.png"))) == n
     # Started together, both get work (each frame takes about as long as a process start).
     assert a and b, f"one process rendered everything: {a} / {b}"
+
+
+def test_background_compile_only_for_films_that_mesh_a_scan(tmp_path):
+    """The simplifier's background compile costs a core for a minute on a fresh install: it is
+    started for the demo and scan inputs, never for meshes or a .blend (nothing to simplify)."""
+    movie = load_movie_module()
+    mesh_ply, scan_ply = tmp_path / "room.ply", tmp_path / "scan.ply"
+    mesh_ply.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                         b"property float z\nelement face 1\nproperty list uchar int vertex_indices\n"
+                         b"end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    scan_ply.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"
+                         b"property float z\nend_header\n0 0 0\n")
+    assert movie.needs_meshing([])                                   # the demo theatre
+    assert movie.needs_meshing(["site.ptx"]) and movie.needs_meshing([str(scan_ply)])
+    assert movie.needs_meshing(["model.obj", "site.e57"])
+    assert not movie.needs_meshing([str(mesh_ply), "model.obj", "scene.blend", "a.GLB"])

@@ -43,7 +43,7 @@ from .frames import (FilmReport, FrameClaim, FrameWriteError, _fmt_time, _lock, 
                      scene_signature, sidecar_path)
 from .outputs import (contact_sheet, encode_mp4, extension_folder, extension_package, exr_camera_matrices,
                       load_frame_pixels, output_folder, save_png, user_folder, write_exr_header, write_json)
-from .inputs import (MESH_IMPORTERS, _import_with_blender, _ply_has_faces, _scan_objects,
+from .inputs import (MESH_IMPORTERS, _import_with_blender, _scan_objects,
                      build_demo_scene, camera_path_files, load_inputs, mesh_scans)
 from .run import (FilmResult, _encode_whole_film, film_metadata, finish_shot, frame_settings, is_generated, prepare_paths,
                   render_shot, run_film, shot_frames)

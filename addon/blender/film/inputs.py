@@ -11,6 +11,7 @@ import numpy as np
 
 import bpy
 
+from ...formats.ply import ply_has_faces
 from ..mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
 from ..scan_objects import SOURCE, get_offset, set_scan_properties
 from .options import CAMERA_PATHS_DIR, SHOW_POINTS, STATIONS, FilmError, FilmOptions
@@ -24,19 +25,6 @@ MESH_IMPORTERS = {
     ".glb": ("import_scene", "gltf"),
     ".gltf": ("import_scene", "gltf"),
 }
-
-
-def _ply_has_faces(path: Path) -> bool:
-    """True when a PLY header declares a non-empty face element (a mesh, not a scan)."""
-    with open(path, "rb") as f:
-        head = f.read(4096)
-    if not head.startswith(b"ply"):
-        return False
-    for line in head.split(b"end_header")[0].splitlines():
-        parts = line.split()
-        if len(parts) == 3 and parts[0] == b"element" and parts[1] == b"face":
-            return int(parts[2]) > 0
-    return False
 
 
 def _import_with_blender(path: Path, kind: str):
@@ -93,7 +81,7 @@ def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float
         if ext == ".blend":
             continue
         t0 = time.perf_counter()
-        if ext in MESH_IMPORTERS or (ext == ".ply" and _ply_has_faces(p)):
+        if ext in MESH_IMPORTERS or (ext == ".ply" and ply_has_faces(p)):
             made = _import_with_blender(p, "ply" if ext == ".ply" else "mesh")
             for obj in made:
                 obj[SOURCE] = str(p)          # a film object (film_objects), like imported scans
