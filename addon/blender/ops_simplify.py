@@ -204,14 +204,19 @@ def _start(op, context):
     very freeze the warm-up avoids, so bad options on a cold start are reported once it is done.
     """
     from ..core import warmup
+    from ..core.simplify import DEFAULT_OPTIONS
 
     _read(op, context)
     op._simplifier = None
     op._warm_up = None
-    if warmup.is_warm():
+    # only the method in use, and the pass path only for a mesh that may take it (closing
+    # holes adds faces, hence the margin): all three methods cost a third more compile time
+    method = op.method.lower()
+    passes = method != "random" and 2 * op._n_before > DEFAULT_OPTIONS.pass_switch_faces
+    if warmup.is_warm([method], passes=passes):
         _build(op)
     else:
-        op._warm_up = warmup.start_warm_up()
+        op._warm_up = warmup.start_warm_up([method], passes=passes)
 
 
 def _apply(op, context):

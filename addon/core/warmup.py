@@ -45,6 +45,8 @@ _shared_lock = threading.Lock()
 _shared = None
 #: the methods (``"quadric"``...) :func:`warm_up` finished in this process, with the pass path
 _warmed = set()
+#: the methods it finished on the heap path only (``passes=False``)
+_warmed_heap = set()
 #: the child process started by :func:`compile_in_background`, until waited for
 _background = None
 
@@ -132,16 +134,20 @@ def warm_up(methods=None, passes=True):
                 job.result()
             if passes or method == "random":
                 _warmed.add(method)
+            else:
+                _warmed_heap.add(method)
     if passes and set(methods) == set(simplify.METHODS):
         _warm = True
 
 
-def is_warm(methods=None) -> bool:
+def is_warm(methods=None, passes=True) -> bool:
     """True once :func:`warm_up` has finished in this process for every method (or for every
-    one of ``methods``), pass path included: their kernels are compiled."""
+    one of ``methods``), pass path included (or, with ``passes=False``, at least the heap
+    path): their kernels are compiled."""
     if methods is None:
         return _warm
-    return _warm or set(_check_methods(methods)) <= _warmed
+    done = _warmed if passes else _warmed | _warmed_heap
+    return _warm or set(_check_methods(methods)) <= done
 
 
 def compile_in_background(methods=("quadric",), passes=True):
@@ -220,17 +226,33 @@ class WarmUp:
     Parameters
     ----------
     work : callable() -> None, optional
-        What to run; :func:`warm_up` when omitted (looked up when the thread starts).
+        What to run; ``warm_up(methods, passes)`` when omitted (looked up when the thread
+        starts).
+    methods, passes
+        What the default work warms (see :func:`warm_up`; None: every method).
     """
 
-    def __init__(self, work=None):
+    def __init__(self, work=None, methods=None, passes=True):
         self._work = work
+        self.methods = None if methods is None else _check_methods(methods)
+        self.passes = bool(passes)
         self.error = None
         self._thread = threading.Thread(target=self._run, name="scanreel-warm-up", daemon=True)
 
+    def covers(self, methods=None, passes=True) -> bool:
+        """True when this warm-up compiles at least what ``warm_up(methods, passes)`` would."""
+        if self._work is not None:
+            return True  # a caller's own work: taken to be what it asked for
+        mine = set(simplify.METHODS if self.methods is None else self.methods)
+        wanted = set(simplify.METHODS if methods is None else _check_methods(methods))
+        return wanted <= mine and (self.passes or not passes)
+
     def _run(self):
         try:
-            (self._work or warm_up)()
+            if self._work is not None:
+                self._work()
+            else:
+                warm_up(self.methods, self.passes)
         except BaseException as exc:  # noqa: BLE001 - kept for the main thread to report
             self.error = exc
 
@@ -277,17 +299,22 @@ def main(argv=None) -> int:
     return 0
 
 
-def start_warm_up() -> WarmUp:
-    """The warm-up thread of this process: the one already running, or a new one.
+def start_warm_up(methods=None, passes=True) -> WarmUp:
+    """The warm-up thread of this process for ``methods`` (None: all) and ``passes`` (see
+    :func:`warm_up`): the one already running or finished when it covers them, or a new one.
 
-    A cancelled operator leaves its warm-up running; the next one picks it up here instead of
-    compiling the same kernels twice. A finished one is returned as it is only when it
-    succeeded, so a failed warm-up is tried again on the next call.
+    The Blender operator warms only the method it runs, and the pass path only for a mesh
+    big enough to take it: quadric alone is most of the compile (``bench_coldstart.py``), so
+    all three methods cost a first use about a third more. A cancelled operator leaves its
+    warm-up running; the next one picks it up here instead of compiling the same kernels
+    twice. A finished one is returned as it is only when it succeeded, so a failed warm-up is
+    tried again on the next call. A request the current one does not cover starts a new one
+    (two at once compile one after the other: :func:`warm_up` holds a lock).
     """
     global _shared
     with _shared_lock:
-        if _shared is None or _shared.failed:
-            _shared = WarmUp().start()
+        if _shared is None or _shared.failed or not _shared.covers(methods, passes):
+            _shared = WarmUp(methods=methods, passes=passes).start()
         return _shared
 
 

@@ -71,6 +71,7 @@ truth (``addon.core.demo.score_mesh``).
 """
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -79,7 +80,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
-DATA = ROOT.parent / "shared" / "data"
+# the shared real data: SCANREEL_SHARED_DATA as for the tests (a worktree is not next to it)
+DATA = Path(os.environ.get("SCANREEL_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
 from addon.core.distance import mesh_distance  # noqa: E402
 from addon.core.simplify import SimplifyOptions, simplify  # noqa: E402
@@ -211,7 +213,12 @@ def main():
                         help="only measure peak memory (ours and fast-simplification, tori of "
                              "0.5, 2 and 4 M faces to 10 %%, one process each)")
     parser.add_argument("--memory-child", nargs=2, metavar=("TOOL", "K"), help=argparse.SUPPRESS)
+    parser.add_argument("--profile", action="store_true",
+                        help="only time the stages of ours (quadric) on the 2 M-face torus at "
+                             "each of --ratios, each numba kernel apart")
     args = parser.parse_args()
+    if args.profile:
+        return profile([float(r) for r in args.ratios.split(",")], args.repeat)
     if args.memory_child:
         return memory_child(args.memory_child[0], int(args.memory_child[1]))
     if args.memory:
@@ -300,6 +307,61 @@ def report(rows, suffix):
         ratio_mr = melax[1] / rand[1]
         print(f"{'':<12}{'':>6} melax{suffix}/random{suffix} RMS x{ratio_mr:.3f} "
               f"(goal <= 0.5: {'MET' if ratio_mr <= 0.5 else 'NOT MET'})")
+
+
+def profile(ratios, repeat):
+    """Where ours spends its time on the 2 M-face torus: every stage the driver calls (each
+    numba kernel apart, the pass kernels' blocks summed over their threads, so their sum may
+    exceed the wall time) and the wall time of the whole call, the best of ``repeat`` runs."""
+    from collections import defaultdict
+
+    from addon.core.simplify import driver
+
+    names = ("_build_refs", "_topology", "_split_fans", "face_quadrics", "boundary_quadrics",
+             "_face_normals", "_close_inner_holes", "_candidates_block", "_candidates_collect",
+             "_blocks_plan", "_apply_block", "_blocks_finish", "_pass_apply", "_shuffled_runs",
+             "_fill_heap", "_heap_steps", "_each_block")
+    spent = defaultdict(float)
+
+    def wrap(name, fn):
+        def timed_call(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[name] += time.perf_counter() - t
+        return timed_call
+
+    originals = {name: getattr(driver, name) for name in names}
+    original_result = driver.Simplifier.result
+    wp, wt = torus(40, 20)
+    simplify(wp, wt, target_ratio=0.1, options=SimplifyOptions(pass_switch_faces=0))
+    P, T = torus()
+    print(f"# torus: {len(P):,} vertices, {len(T):,} faces")
+    try:
+        for name, fn in originals.items():
+            setattr(driver, name, wrap(name, fn))
+        driver.Simplifier.result = wrap("result", original_result)
+        for ratio in ratios:
+            best = None
+            for _ in range(repeat):
+                spent.clear()
+                t = time.perf_counter()
+                simplify(P, T, target_ratio=ratio)
+                wall = time.perf_counter() - t
+                if best is None or wall < best[0]:
+                    best = (wall, dict(spent))
+            wall, stages = best
+            print(f"ratio {ratio}: {wall:.2f} s wall (best of {repeat})")
+            for name, seconds in sorted(stages.items(), key=lambda kv: -kv[1]):
+                print(f"  {name:<22}{seconds:>8.3f} s {100 * seconds / wall:>6.1f} %")
+            inside = sum(v for k, v in stages.items()
+                         if k not in ("_candidates_block", "_apply_block"))
+            print(f"  {'(rest: numpy/Python)':<22}{wall - inside:>8.3f} s")
+    finally:
+        for name, fn in originals.items():
+            setattr(driver, name, fn)
+        driver.Simplifier.result = original_result
 
 
 def _rss_mib():

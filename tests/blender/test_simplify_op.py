@@ -418,15 +418,16 @@ def cold_kernels(monkeypatch):
     from addon.core import warmup
 
     real_warm_up = warmup.warm_up
-    state = types.SimpleNamespace(gate=threading.Event(), fail=None, statuses=[])
+    state = types.SimpleNamespace(gate=threading.Event(), fail=None, statuses=[], calls=[])
 
-    def gated_warm_up():
+    def gated_warm_up(*args, **kwargs):
+        state.calls.append((args, kwargs))
         assert state.gate.wait(60)
         if state.fail is not None:
             raise state.fail
-        real_warm_up()
+        real_warm_up(*args, **kwargs)
 
-    monkeypatch.setattr(warmup, "is_warm", lambda: False)
+    monkeypatch.setattr(warmup, "is_warm", lambda *args, **kwargs: False)
     monkeypatch.setattr(warmup, "warm_up", gated_warm_up)
     monkeypatch.setattr(warmup, "_shared", None)
     monkeypatch.setattr(ops_simplify, "TICK_SECONDS", 0.0)
@@ -467,6 +468,8 @@ def test_modal_first_use_warms_up_in_a_thread_then_simplifies(clean_scene, cold_
 
     cold_kernels.gate.set()
     assert op._warm_up.wait(600)
+    # only the method in use, and the heap path only: this mesh is far below the pass switch
+    assert cold_kernels.calls == [((("quadric",), False), {})]
     results = timer_ticks(op, bpy.context, 1)
     while results[-1] == {'RUNNING_MODAL'} and len(results) < 10_000:
         results += timer_ticks(op, bpy.context, 1)

@@ -55,17 +55,26 @@ def test_warm_up_compiles_every_kernel_the_driver_calls():
     assert got["switch"] == simplify.DEFAULT_OPTIONS.pass_switch_faces == 100_000
 
 
-def test_warm_up_runs_every_method_on_the_heap_and_the_pass_path(monkeypatch):
+@pytest.fixture
+def built(monkeypatch):
+    """``(method, takes the pass path)`` of every simplifier the warm-up builds, in order;
+    nothing counts as warmed at the start."""
     real = simplify.Simplifier
-    built = []
+    jobs = []
 
     def recording(*args, **kwargs):
         job = real(*args, **kwargs)
-        built.append((kwargs["method"], job.passes))
+        jobs.append((kwargs["method"], job.passes))
         return job
 
     monkeypatch.setattr(simplify, "Simplifier", recording)
     monkeypatch.setattr(warmup, "_warm", False)
+    monkeypatch.setattr(warmup, "_warmed", set())
+    monkeypatch.setattr(warmup, "_warmed_heap", set())
+    return jobs
+
+
+def test_warm_up_runs_every_method_on_the_heap_and_the_pass_path(built):
     warmup.warm_up()
     assert sorted(built) == [("melax", False), ("melax", True), ("quadric", False),
                              ("quadric", True), ("random", False)]
@@ -138,8 +147,8 @@ def test_one_shared_warm_up_and_a_new_one_after_a_failure(monkeypatch):
     gate = threading.Event()
     calls = []
 
-    def gated():
-        calls.append(1)
+    def gated(*args):
+        calls.append(args)
         gate.wait()
         if len(calls) == 1:
             raise RuntimeError("first try fails")
@@ -155,21 +164,12 @@ def test_one_shared_warm_up_and_a_new_one_after_a_failure(monkeypatch):
     assert warmup.start_warm_up() is second and len(calls) == 2
 
 
-def test_warm_up_for_one_method_compiles_only_its_path(monkeypatch):
-    real = simplify.Simplifier
-    built = []
-
-    def recording(*args, **kwargs):
-        job = real(*args, **kwargs)
-        built.append((kwargs["method"], job.passes))
-        return job
-
-    monkeypatch.setattr(simplify, "Simplifier", recording)
-    monkeypatch.setattr(warmup, "_warm", False)
-    monkeypatch.setattr(warmup, "_warmed", set())
+def test_warm_up_for_one_method_compiles_only_its_path(built):
     warmup.warm_up(["quadric"], passes=False)
     assert built == [("quadric", False)]
     assert not warmup.is_warm(["quadric"])  # the pass path is still cold
+    assert warmup.is_warm(["quadric"], passes=False)
+    assert not warmup.is_warm(["melax"], passes=False)
     warmup.warm_up(["quadric"])
     assert built[1:] == [("quadric", False), ("quadric", True)]
     assert warmup.is_warm(["quadric"]) and not warmup.is_warm(["melax"])
@@ -224,3 +224,19 @@ def test_warm_up_command_line(tmp_path):
                           "--no-passes"], cwd=ROOT, env=env, capture_output=True, text=True,
                          timeout=600)
     assert run.returncode == 0, run.stderr
+
+
+def test_shared_warm_up_for_the_method_in_use(built, monkeypatch):
+    """The operator's thread warms one method (and the pass path only when asked); a later
+    request it does not cover gets a thread of its own, one it covers reuses it."""
+    monkeypatch.setattr(warmup, "_shared", None)
+    first = warmup.start_warm_up(["melax"], passes=False)
+    assert first.wait(600) and not first.failed, first.error
+    assert built == [("melax", False)]
+    assert warmup.start_warm_up(["melax"], passes=False) is first
+    second = warmup.start_warm_up(["melax"])  # the pass path too: not covered
+    assert second is not first and second.wait(600) and not second.failed
+    assert built[1:] == [("melax", False), ("melax", True)]
+    assert warmup.start_warm_up(["melax"], passes=False) is second  # covers the heap path
+    assert warmup.start_warm_up(["random"]) is not second
+    assert warmup.is_warm(["melax"]) and not warmup.is_warm(["quadric"], passes=False)
