@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                         ".stl, .glb) or one .blend; default: the demo theatre")
     p.add_argument("--path", "-p", nargs="+", default=[], metavar="JSON",
                    help="camera path file(s), one shot each, or a generated shot: auto (picked from "
-                        "the data), orbit, turntable, walkthrough, flyover; default: auto with --input, "
+                        "the data), orbit, turntable, walkthrough, flyover, tracking; default: auto with --input, "
                         "else every camera_paths/*.json (the demo film)")
     p.add_argument("--frames", type=_frames, metavar="A-B",
                    help="render only these frames (inclusive), e.g. to share a film between machines")

@@ -35,11 +35,12 @@ DEVICE_ITEMS = (
     ('ONEAPI', "oneAPI", "Intel (oneAPI)"),
 )
 SHOT_ITEMS = (
-    ('AUTO', "Automatic", "Pick the shot from the data: walkthrough, turntable, flyover or orbit"),
+    ('AUTO', "Automatic", "Pick the shot from the data: walkthrough, turntable, flyover, tracking or orbit"),
     ('ORBIT', "Orbit", "Round the scan's center, the whole scan in frame"),
     ('TURNTABLE', "Turntable", "A full turn at a low angle round an object"),
     ('WALKTHROUGH', "Walkthrough", "From scanner station to scanner station"),
     ('FLYOVER', "Flyover", "A forward flight over aerial or terrain data"),
+    ('TRACKING', "Tracking", "Along a long, thin scan (a scan line, a road), a short stretch at a time"),
 )
 MODE_ITEMS = (
     ('POINTS', "Points", "Render scan points as point clouds"),
@@ -196,7 +197,7 @@ def generate_shot(scene, shot="AUTO", objects=None):
 
 
 class OBJECT_OT_scanreel_frame_scan(bpy.types.Operator):
-    """Generate a camera path that frames the active scan (or every scan object): walkthrough, turntable, flyover or orbit, saved as JSON"""
+    """Generate a camera path that frames the active scan (or every scan object): walkthrough, turntable, flyover, tracking or orbit, saved as JSON"""
 
     bl_idname = "object.scanreel_frame_scan"
     bl_label = "Frame Scan"

@@ -12,7 +12,7 @@ from addon.formats import read
 SAMPLES = {
     "e57-pump/pumpAVisualReferenceImage.e57": "site",
     "pump-ptx-pts-derived/pump_stride2.ptx": "site",
-    "ptx-libptx/points.ptx": "site",
+    "ptx-libptx/points.ptx": "line",
     "stanford-bunny-mesh/bun_zipper.ply": "object",
     "stanford-bunny-range/bun000.ply": "object",
     "las-autzen/autzen_trim.las": "aerial",
@@ -115,6 +115,58 @@ def test_classify_and_auto_shot_kinds():
     open_room = room[(room[:, 2] < 2.99) & (room[:, 0] > 0.01) & (room[:, 1] > 0.01)]
     assert shots.classify(shots.make_site(open_room)) == "site"
     assert shots.auto_shot(shots.make_site(open_room)).name == "Orbit"
+
+
+def _scan_line(seed=8):
+    """A scanner line along a floor (17 m along x from x = 10, rising 0.5 m over its last metre
+    as it meets a wall), points 1 cm apart near the scanner and 10 cm apart at the far end
+    (a 20-60 cm gap-strewn tail beyond x = 24), plus a 90-point patch 43 m away: libptx's
+    shape (tests/render/test_film_auto.py renders the real one)."""
+    rng = np.random.default_rng(seed)
+    x = 10.0 + np.cumsum(np.linspace(0.01, 0.1, 600))               # spacing grows away from it
+    x = x[x < 24.0]
+    tail = 24.0 + np.cumsum(rng.uniform(0.2, 0.6, 6))
+    x = np.concatenate([x, tail[tail < 27.0]])
+    z = -2.8 + 0.5 * np.clip(x - 26.0, 0.0, 1.0) + rng.normal(0, 0.002, len(x))
+    line = np.column_stack([x, -28.0 + 0.23 * (x - 10.0), z])
+    patch = rng.normal(size=(90, 3)) * 0.1 + [-16.0, -5.0, 1.0]
+    return np.concatenate([line, patch]), len(line)
+
+
+def test_a_long_thin_scan_is_tracked_along_its_dense_part():
+    pts, n_line = _scan_line()
+    site = shots.make_site(pts, {"s0": [8.0, -30.0, 0.15]})
+    assert shots.is_line(site) and shots.classify(site) == "line"
+    path = shots.auto_shot(site)
+    assert path.name == "Tracking" and path.lens == 85.0
+    assert shots.check_clearance(path, site).ok
+    s = cp.sample_path(path)
+    from addon.core.rotation import quaternions_to_matrices
+    view = -quaternions_to_matrices(s.rotations)[:, :, 2]
+    line = pts[:n_line]
+    # every frame looks down at the line, at a point on it (never at the patch 43 m away or the
+    # void between them), from its scanner's side
+    for loc, v in zip(s.locations, view):
+        rel = line - loc
+        along = rel @ v
+        off = np.linalg.norm(rel - along[:, None] * v, axis=1)
+        assert off.min() < 0.05 and along[np.argmin(off)] > 0
+    assert (view[:, 2] < -0.9).all()                       # nearly straight down
+    assert (s.locations[:, 1] < line[:, 1].max()).all()
+    # the camera travels along the dense part only: not over the gap-strewn tail
+    assert s.locations[:, 0].min() < 11.0 and 18.0 < s.locations[:, 0].max() < 24.0
+    assert np.ptp(np.linalg.norm(s.locations - _nearest_on(line, s.locations), axis=1)) < 0.05
+    # the scan fills the frame (estimated, squares half its discs' size) all along
+    assert min(_estimated_cover(site, path)) >= 0.15
+    # a compact site, an object and a slab are not lines
+    assert not shots.is_line(shots.make_site(_box_room()))
+    assert not shots.is_line(shots.make_site(np.random.default_rng(1).normal(size=(5000, 3))))
+
+
+def _nearest_on(points, locations):
+    """(k, 3) the point of ``points`` nearest each of ``locations``."""
+    d = ((locations[:, None, :] - points[None, :, :]) ** 2).sum(-1)
+    return points[np.argmin(d, axis=1)]
 
 
 def test_walkthrough_passes_the_stations_and_keeps_clear():

@@ -9,21 +9,11 @@ import pytest
 
 from conftest import run_movie
 
-# sample -> the least share of the frame the scan must cover in every rendered frame. The goal is a
-# quarter, for every sample that has a surface to show (measured 0.30-1.0 with the shots framed by
-# the coverage estimate, core/shots.cover_distance). The exception, and why:
-# * libptx: a PTX format test file whose 763 points are one scanner line along a floor, 17 m
-#   long, plus a 0.3 m patch 44 m away (its SOURCE.md). The mesher cannot surface it, so the film
-#   shows the points as discs of their footprint; a line of them covers 8-10 % of a 16:9 frame
-#   from the nearest clear orbit. That is near the bound: the line is 17.5 m long and 2 mm wide
-#   (points 14 mm apart), its discs about 12 cm across (half the footprint estimate,
-#   core/shots.point_footprints), so even seen straight down with the line along the frame's
-#   width it covers at most 11 % of a frame that holds it all. A quarter needs a frame spanning
-#   under 8 m of the line (less than half the scan), or a camera looking along the line from
-#   about 0.2 m above it, closer than the clearance check allows; discs wider than the points'
-#   footprint would show a band that was not scanned. It stays in the test so the sparse-cloud
-#   path (points shown in --mode mesh, the line framed rather than the void between the patches)
-#   keeps working.
+# sample -> the least share of the frame the scan must cover in every rendered frame: a quarter, for
+# every sample. libptx (a PTX format test file whose dense part is one scanner line along a floor,
+# 17 m long and 2 mm wide, plus a 90-point patch 43 m away, its SOURCE.md) held only 8-10 % from
+# an orbit that kept the whole line in frame; --path auto now tracks along the line
+# (core/shots.tracking), a short stretch at a time, and reaches the quarter like the others.
 COVER_GOAL = 0.25
 SAMPLES = {
     "stanford-bunny-mesh/bun_zipper_res2.ply": COVER_GOAL,
@@ -32,7 +22,7 @@ SAMPLES = {
     "stanford-bunny-range/bun000.ply": COVER_GOAL,
     "e57-pump/pumpAVisualReferenceImage.e57": COVER_GOAL,
     "pump-ptx-pts-derived/pump_stride2.ptx": COVER_GOAL,
-    "ptx-libptx/points.ptx": 0.05,
+    "ptx-libptx/points.ptx": COVER_GOAL,
 }
 
 
@@ -64,6 +54,8 @@ def test_auto_path_frames_every_real_sample(shared_data, tmp_path, name):
     frames = sorted((out / "auto").glob("frame_*.png"))
     assert len(frames) >= 3
     cover = [alpha_coverage(f) for f in frames]
+    print(f"{name}: {r.stdout.split('generated shot auto: ')[1].split(',')[0]}; "
+          f"coverage {min(cover):.2f}-{max(cover):.2f} over {len(cover)} frames")   # seen with -s
     assert min(cover) >= SAMPLES[name], cover
     assert (out / "auto" / "camera_path.json").is_file()
 
