@@ -115,8 +115,10 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
     ``(ux, uy, uz)`` is the centre beam (unit), ``ri`` its range; ``gx..gz`` (m,) unit
     directions and ``gr`` (m,) ranges of the neighbours (centre included), ``w0`` (m,) their
     prior weights (modified: they become the final weights). ``out`` (8,): g (3), new range,
-    MAD sigma, effective neighbour count, ok flag, residual of the centre. ``res`` (>= m,) is
-    scratch space.
+    MAD sigma, effective neighbour count, ok flag, residual of the centre. ``res`` (>= 5 m,) is
+    scratch space: the residuals, then each beam's coordinates in the local basis and its
+    inverse range, computed once rather than three times per re-weighting step (the fit was
+    about half of the denoising's time).
     """
     # local basis (u, e1, e2) around the centre beam: the columns of the normal equations are
     # then of similar size once the tangential ones are scaled (conditioning)
@@ -128,16 +130,27 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
     n1 = math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
     e1x, e1y, e1z = e1x / n1, e1y / n1, e1z / n1
     e2x, e2y, e2z = uy * e1z - uz * e1y, uz * e1x - ux * e1z, ux * e1y - uy * e1x
+    ca = res[m:2 * m]
+    cb = res[2 * m:3 * m]
+    cc = res[3 * m:4 * m]
+    cy = res[4 * m:5 * m]
     # scale of the tangential offsets
     spread = 0.0
     for j in range(m):
         b = gx[j] * e1x + gy[j] * e1y + gz[j] * e1z
         c = gx[j] * e2x + gy[j] * e2y + gz[j] * e2z
+        cb[j] = b
+        cc[j] = c
         spread = max(spread, abs(b), abs(c))
     out[6] = 0.0
     if spread <= 0.0:
         return
     inv_s = 1.0 / spread
+    for j in range(m):
+        ca[j] = gx[j] * ux + gy[j] * uy + gz[j] * uz
+        cb[j] = cb[j] * inv_s
+        cc[j] = cc[j] * inv_s
+        cy[j] = 1.0 / gr[j]
     g0 = g1 = g2 = 0.0
     sigma = 0.0
     wsum = 0.0
@@ -149,13 +162,13 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
             w = w0[j]
             if w <= 0.0:
                 continue
-            a = gx[j] * ux + gy[j] * uy + gz[j] * uz
-            b = (gx[j] * e1x + gy[j] * e1y + gz[j] * e1z) * inv_s
-            c = (gx[j] * e2x + gy[j] * e2y + gz[j] * e2z) * inv_s
+            a = ca[j]
+            b = cb[j]
+            c = cc[j]
             # residuals in 1/r are residuals in r divided by r^2; the window's ranges are close
             # to the centre's once the prior has cut depth jumps, so one factor ri^4 (dropped)
             # stands for all (a per-sample r^4 would hand a far outlier 16x the weight at 2x)
-            y = 1.0 / gr[j]
+            y = cy[j]
             ww = w
             s00 += ww * a * a
             s01 += ww * a * b
@@ -183,9 +196,9 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
         for j in range(m):
             if w0[j] <= 0.0:
                 continue
-            a = gx[j] * ux + gy[j] * uy + gz[j] * uz
-            b = (gx[j] * e1x + gy[j] * e1y + gz[j] * e1z) * inv_s
-            c = (gx[j] * e2x + gy[j] * e2y + gz[j] * e2z) * inv_s
+            a = ca[j]
+            b = cb[j]
+            c = cc[j]
             q = g0 * a + g1 * b + g2 * c
             res[k] = abs(gr[j] - 1.0 / q) if q > 0.0 else math.inf
             k += 1
@@ -200,9 +213,9 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
         for j in range(m):
             if w0[j] <= 0.0:
                 continue
-            a = gx[j] * ux + gy[j] * uy + gz[j] * uz
-            b = (gx[j] * e1x + gy[j] * e1y + gz[j] * e1z) * inv_s
-            c = (gx[j] * e2x + gy[j] * e2y + gz[j] * e2z) * inv_s
+            a = ca[j]
+            b = cb[j]
+            c = cc[j]
             q = g0 * a + g1 * b + g2 * c
             e = abs(gr[j] - 1.0 / q) / cut if q > 0.0 else 2.0
             w0[j] = w0[j] * (1.0 - e * e) ** 2 if e < 1.0 else 0.0
@@ -271,6 +284,11 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
     ox, oy, oz = origin[0], origin[1], origin[2]
     # pixel Gaussian: the window edge at 1.5 sigma
     pix_sigma2 = (max(half, 1) / 1.5) ** 2
+    width = 2 * half + 1
+    pix_weight = np.empty(size)
+    for dr in range(-half, half + 1):
+        for dc in range(-half, half + 1):
+            pix_weight[(dr + half) * width + dc + half] = math.exp(-0.5 * (dr * dr + dc * dc) / pix_sigma2)
     slope = math.tan(math.radians(MAX_PLAUSIBLE_INCIDENCE_DEG))
     for r in prange(rows):
         gx = np.empty(size)
@@ -280,7 +298,7 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
         w0 = np.empty(size)
         d1 = np.empty(8)
         out = np.empty(8)
-        res = np.empty(size)
+        res = np.empty(5 * size)
         for c in range(cols):
             i = image[r, c]
             if i < 0:
@@ -315,7 +333,7 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
                     if rj <= 0.0:
                         continue
                     gx[m], gy[m], gz[m], gr[m] = qx / rj, qy / rj, qz / rj, rj
-                    w0[m] = math.exp(-0.5 * (dr * dr + dc * dc) / pix_sigma2)
+                    w0[m] = pix_weight[(dr + half) * width + dc + half]
                     if max(abs(dr), abs(dc)) == 1:
                         # only differences a surface could make count (see _prior_weights)
                         dot = min(1.0, (qx * ux + qy * uy + qz * uz) / rj)
@@ -356,7 +374,7 @@ def _denoise_lists(offsets, neighbours, points, origin, iterations,
         w0 = np.empty(m_all + 1)
         d1 = np.empty(m_all + 1)
         out = np.empty(8)
-        res = np.empty(m_all + 1)
+        res = np.empty(5 * (m_all + 1))
         px, py, pz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
         ri = math.sqrt(px * px + py * py + pz * pz)
         out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = points[i, 0], points[i, 1], points[i, 2]

@@ -488,7 +488,11 @@ def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER
     b = np.concatenate([np.roll(triangles, -1, axis=1).ravel(), triangles.ravel()])
     for _ in range(int(passes)):
         has = np.abs(normals).sum(1) > 0
-        pick = ~has[a] & has[b]
+        # a vertex with a plane keeps it: only edges from the planeless ones are looked at again
+        # (every pass went over all 6 m half-edges)
+        open_ = ~has[a]
+        a, b = a[open_], b[open_]
+        pick = has[b]
         if not pick.any():
             break
         qa, qb = a[pick], b[pick]
@@ -547,16 +551,24 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
     empty = (positions, triangles.astype(np.int32), np.zeros(0, np.int64))
     if len(triangles) == 0:
         return empty
+    anchors = positions if anchors is None else np.asarray(anchors, np.float64)
+    # a loose first pass per half-edge (a numba loop, no (3m, 3) temporaries) keeps the few
+    # edges that may cut a corner; the exact test below then runs on those only. At 4 M points
+    # sorting every edge and testing it took 19.6 s of a 130 s fusion.
+    maybe = _crease_candidates(triangles, np.ascontiguousarray(positions),
+                               np.ascontiguousarray(normals), np.ascontiguousarray(anchors),
+                               np.ascontiguousarray(noise), float(sigmas),
+                               math.cos(math.radians(min_angle_deg)))
     a = triangles.ravel()
     b = np.roll(triangles, -1, axis=1).ravel()
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    codes, edge_of = np.unique(lo * n + hi, return_inverse=True)
+    pick = np.flatnonzero(maybe.ravel())
+    lo, hi = np.minimum(a[pick], b[pick]), np.maximum(a[pick], b[pick])
+    codes = np.unique(lo * n + hi)
     u, v = codes // n, codes % n
     nu, nv = normals[u], normals[v]
     has = (np.abs(nu).sum(1) > 0) & (np.abs(nv).sum(1) > 0)
     c = np.einsum("ij,ij->i", nu, nv)
     pu, pv = positions[u], positions[v]
-    anchors = positions if anchors is None else np.asarray(anchors, np.float64)
     du = np.einsum("ij,ij->i", nu, anchors[u])
     dv = np.einsum("ij,ij->i", nv, anchors[v])
     off_v = np.abs(np.einsum("ij,ij->i", nu, pv) - du) > sigmas * noise[u]
@@ -585,7 +597,10 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
     split = np.full(len(codes), -1, np.int64)
     split[cand] = n + np.arange(len(cand))
     parent = np.where(along <= 0.5, u[cand], v[cand])
-    sx = split[edge_of].reshape(-1, 3)         # crease vertex on edge k = (c_k, c_k+1), or -1
+    # crease vertex on edge k = (c_k, c_k+1), or -1 (codes are sorted and unique)
+    sx = np.full(len(a), -1, np.int64)
+    sx[pick] = split[np.searchsorted(codes, lo * n + hi)]
+    sx = sx.reshape(-1, 3)
     count = (sx >= 0).sum(axis=1)
     rows = np.arange(len(triangles))
     out = [triangles[count == 0]]
@@ -616,6 +631,40 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
                 np.column_stack([xs[:, 2], xs[:, 1], cs[:, 2]]),
                 np.column_stack([xs[:, 0], xs[:, 1], xs[:, 2]])]
     return (np.concatenate([positions, x]), np.concatenate(out).astype(np.int32), parent)
+
+
+@njit(cache=True)
+def _crease_candidates(triangles, positions, normals, anchors, noise, sigmas, cos_min):
+    """(m, 3) bool: half-edge (c_k, c_k+1) may pass :func:`split_crease_edges`' test.
+
+    The same test with a relative margin of 1e-6, so rounding differences to the exact numpy
+    test there can only add candidates, never lose one.
+    """
+    m = len(triangles)
+    out = np.zeros((m, 3), np.bool_)
+    for t in range(m):
+        for k in range(3):
+            u = triangles[t, k]
+            v = triangles[t, (k + 1) % 3]
+            if (normals[u, 0] == 0.0 and normals[u, 1] == 0.0 and normals[u, 2] == 0.0) or \
+                    (normals[v, 0] == 0.0 and normals[v, 1] == 0.0 and normals[v, 2] == 0.0):
+                continue
+            c = normals[u, 0] * normals[v, 0] + normals[u, 1] * normals[v, 1] + normals[u, 2] * normals[v, 2]
+            if abs(c) >= cos_min + 1e-6:
+                continue
+            off_v = abs(normals[u, 0] * (positions[v, 0] - anchors[u, 0])
+                        + normals[u, 1] * (positions[v, 1] - anchors[u, 1])
+                        + normals[u, 2] * (positions[v, 2] - anchors[u, 2]))
+            off_u = abs(normals[v, 0] * (positions[u, 0] - anchors[v, 0])
+                        + normals[v, 1] * (positions[u, 1] - anchors[v, 1])
+                        + normals[v, 2] * (positions[u, 2] - anchors[v, 2]))
+            slack_u = 1e-6 * (1.0 + abs(positions[v, 0]) + abs(positions[v, 1]) + abs(positions[v, 2])
+                              + abs(anchors[u, 0]) + abs(anchors[u, 1]) + abs(anchors[u, 2]))
+            slack_v = 1e-6 * (1.0 + abs(positions[u, 0]) + abs(positions[u, 1]) + abs(positions[u, 2])
+                              + abs(anchors[v, 0]) + abs(anchors[v, 1]) + abs(anchors[v, 2]))
+            if off_v > sigmas * noise[u] - slack_u and off_u > sigmas * noise[v] - slack_v:
+                out[t, k] = True
+    return out
 
 
 def unsupported_triangles(positions, triangles, normals, anchors, noise, *, sigmas: float = JUMP_SIGMAS,
