@@ -200,17 +200,12 @@ def start_local_servers(args) -> None:
     kind, _, n = (args.scheduler or "").partition(":")
     if kind != "local" or not n.isdigit() or int(n) < 1 or args.serve or "bpy" in sys.modules:
         return
-    import importlib.util
     import shlex
 
-    name = "scanreel_farm_task"                # the module name cluster.farm_task() uses
-    module = sys.modules.get(name)
-    if module is None:
-        spec = importlib.util.spec_from_file_location(
-            name, ROOT / "addon" / "blender" / "film" / "farm_task.py")
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        sys.modules[name] = module
+    from addon.core.dask_cluster import import_file   # standard library only, as farm_task.py
+
+    # The module name cluster.farm_task() uses, so its local workers find these servers.
+    module = import_file(ROOT / "addon" / "blender" / "film" / "farm_task.py", "scanreel_farm_task")
     prefix = (shlex.split(args.worker_command) if args.worker_command
               else [sys.executable, str(ROOT / "render" / "movie.py")])     # cluster.worker_prefix()
     module.start_servers(prefix, int(n))

@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
+
+from . import dask_cluster
 
 TASK_RETRIES = 3
 REPO_ROOT = str(Path(__file__).resolve().parents[2])
@@ -30,48 +31,13 @@ TASK_FILE = Path(__file__).with_name("tiles_task.py")
 TASK_MODULE = "scanreel_tiles_task"
 
 
-def _task_module():
-    """:mod:`.tiles_task` imported as the top-level module the workers get."""
-    import importlib.util
-
-    module = sys.modules.get(TASK_MODULE)
-    if module is None:
-        spec = importlib.util.spec_from_file_location(TASK_MODULE, TASK_FILE)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        sys.modules[TASK_MODULE] = module
-    return module
-
-
-def _upload_task(client) -> None:
-    import shutil
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        copy = Path(tmp) / f"{TASK_MODULE}.py"
-        shutil.copyfile(TASK_FILE, copy)
-        client.upload_file(str(copy))
-
-
 def _connect(scheduler: str):
+    """``(Client, LocalCluster or None)``; ``local:N`` is N worker processes on 127.0.0.1 (the
+    tiles' meshing is numpy and numba work that needs a process each). Raises ``ValueError``."""
     try:
-        from distributed import Client, LocalCluster
+        return dask_cluster.connect(scheduler, processes=True, host="127.0.0.1")
     except ImportError:
         raise ValueError("--scheduler needs Dask: pip install dask distributed (or `make cluster-deps`)") from None
-    if scheduler.startswith("local:"):
-        try:
-            n = int(scheduler.split(":", 1)[1])
-        except ValueError:
-            n = 0
-        if n < 1:
-            raise ValueError(f"scheduler {scheduler!r}: expected local:N with N >= 1 workers")
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, host="127.0.0.1")
-        return Client(cluster), cluster
-    try:
-        return Client(scheduler, timeout="20s"), None
-    except (OSError, TimeoutError) as exc:
-        raise ValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
 
 
 def run_tiled_on_cluster(store, output_folder, scheduler: str, target_ratio: float = 1.0,
@@ -93,8 +59,7 @@ def run_tiled_on_cluster(store, output_folder, scheduler: str, target_ratio: flo
     client, cluster = _connect(scheduler)
     t0 = time.perf_counter()
     try:
-        _upload_task(client)
-        run_tile = _task_module().run_tile
+        run_tile = dask_cluster.upload(client, TASK_FILE, TASK_MODULE).run_tile
         keys = store.keys()
         futures = {}
         for key in keys:

@@ -56,7 +56,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "render"))
 
-from conftest import room_geometry, write_path, write_ply  # noqa: E402
+from conftest import image_pixels, room_geometry, write_path, write_ply  # noqa: E402
 
 
 def children_cpu() -> float:
@@ -91,20 +91,6 @@ def timed(cmd, out: Path, n_frames: int, n_workers: int) -> dict:
     steady = (done[-1] - done[k]) / (n_frames - 1 - k) if n_frames - 1 > k else float("nan")
     return {"last_frame": done[-1], "exit": t_exit, "first_frame": done[0], "steady": steady,
             "cpu": cpu, "frames": frames}
-
-
-def pixels(paths) -> list[np.ndarray]:
-    """Decoded RGBA pixels of PNG files (with bpy, imported only after the timed runs)."""
-    import bpy
-
-    out = []
-    for p in paths:
-        img = bpy.data.images.load(str(p))
-        buf = np.empty(len(img.pixels), np.float32)
-        img.pixels.foreach_get(buf)
-        bpy.data.images.remove(img)
-        out.append(buf)
-    return out
 
 
 def main():
@@ -153,10 +139,10 @@ def main():
                       f"(load {loads[-1]:.2f})", flush=True)
 
         # The same pixels as one process, frame for frame, in every run.
-        reference = pixels(results[runs[0][0]][0]["frames"])
+        reference = image_pixels(results[runs[0][0]][0]["frames"])
         for label, rs in results.items():
             for r in rs:
-                for a, b, p in zip(reference, pixels(r["frames"]), r["frames"]):
+                for a, b, p in zip(reference, image_pixels(r["frames"]), r["frames"]):
                     if not np.array_equal(a, b):
                         raise SystemExit(f"{label}: {p.name} differs from the one-process render")
 

@@ -127,3 +127,18 @@ def run_movie(args, timeout=180, via_dashdash=False, env=None):
     cmd = [sys.executable, str(MOVIE)] + (["--"] if via_dashdash else []) + [str(a) for a in args]
     full_env = dict(os.environ, **(env or {}))
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=full_env)
+
+
+def image_pixels(paths):
+    """The decoded RGBA pixels of image files, one flat float32 array each (Blender decodes them:
+    bpy is imported here, so a benchmark can time its renders before loading it)."""
+    import bpy
+
+    out = []
+    for p in paths:
+        img = bpy.data.images.load(str(p))
+        buf = np.empty(len(img.pixels), np.float32)
+        img.pixels.foreach_get(buf)
+        bpy.data.images.remove(img)
+        out.append(buf)
+    return out

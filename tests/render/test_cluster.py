@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import MOVIE, ROOT, TINY, run_movie, write_path
+from conftest import MOVIE, ROOT, TINY, image_pixels, run_movie, write_path
 
 pytest.importorskip("distributed")
 pytestmark = pytest.mark.slow
@@ -85,18 +85,6 @@ def dask_cluster(tmp_path):
     cluster.close()
 
 
-def _pixels(paths):
-    import bpy
-    out = []
-    for p in paths:
-        img = bpy.data.images.load(str(p))
-        buf = np.empty(len(img.pixels), np.float32)
-        img.pixels.foreach_get(buf)
-        bpy.data.images.remove(img)
-        out.append(buf)
-    return out
-
-
 def _frames(folder):
     return sorted(folder.glob("frame_*.png"))
 
@@ -120,7 +108,7 @@ def test_cluster_film_equals_single_process_and_resumes(tmp_path, room_ply, dask
 
     single = run_movie(common + ["--output", tmp_path / "single"], timeout=600)
     assert single.returncode == 0, single.stderr[-2000:]
-    for a, b in zip(_pixels(_frames(shot)), _pixels(_frames(tmp_path / "single" / "shot"))):
+    for a, b in zip(image_pixels(_frames(shot)), image_pixels(_frames(tmp_path / "single" / "shot"))):
         assert np.array_equal(a, b)                        # the same pixels as one process
 
     # Stopped half way: only the missing frames are rendered again.
@@ -155,7 +143,7 @@ def test_worker_killed_mid_frame_is_redone_elsewhere(tmp_path, room_ply, dask_cl
     assert client.returncode == 0, output[-3000:]
     assert [p.name for p in _frames(shot)] == [f"frame_{f:04d}.png" for f in range(1, 5)]
     for p in _frames(shot):
-        assert _pixels([p])[0].std() > 0.01                 # whole, decodable frames
+        assert image_pixels([p])[0].std() > 0.01                 # whole, decodable frames
     assert not list(shot.glob(".*part*"))
     log = json.loads((out / ".cluster" / "tasks.json").read_text())["tasks"]
     rendered = [f for task in log for f in task["rendered"]]
@@ -173,8 +161,8 @@ def test_unreachable_scheduler_is_one_clear_line(tmp_path, room_ply):
 
 def test_film_panel_scheduler_renders_on_a_local_cluster(tmp_path, room_ply, blender):
     """Render Film with the Film panel's Scheduler set: the scene as it is, on ``local:1``
-    through the client subprocess; the same pixels as rendering here; a rerun renders only a
-    missing frame."""
+    through the client subprocess, its worker's Blender preloaded with the scene; the same
+    pixels as rendering here; a rerun renders only a missing frame."""
     bpy = blender
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.wm.ply_import(filepath=str(room_ply))
@@ -197,7 +185,10 @@ def test_film_panel_scheduler_renders_on_a_local_cluster(tmp_path, room_ply, ble
         log = json.loads((out / ".cluster" / "tasks.json").read_text())["tasks"]
         assert sorted(f for task in log for f in task["rendered"]) == [1, 2, 3]
         assert all(task["pid"] != os.getpid() for task in log)        # rendered by the worker
-        for a, b in zip(_pixels(_frames(out)), _pixels(_frames(tmp_path / "here"))):
+        # The worker's Blender loaded the scene before its first task came (the plan's preload),
+        # as movie.py --scheduler's do: no task waited for a scene load.
+        assert [task["scene_ready"] for task in log] == [True] * len(log)
+        for a, b in zip(image_pixels(_frames(out)), image_pixels(_frames(tmp_path / "here"))):
             assert np.array_equal(a, b)
 
         (out / "frame_0002.png").unlink()

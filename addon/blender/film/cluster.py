@@ -38,6 +38,7 @@ from pathlib import Path
 
 import bpy
 
+from ...core import dask_cluster
 from ...formats.atomic import write_text
 from ...core.camera_path import read_path
 from ...formats.camera_path_file import write_path
@@ -61,15 +62,7 @@ FARM_TASK_MODULE = "scanreel_farm_task"
 
 def farm_task():
     """:mod:`.farm_task` imported as the top-level module the workers get (see above)."""
-    import importlib.util
-
-    module = sys.modules.get(FARM_TASK_MODULE)
-    if module is None:
-        spec = importlib.util.spec_from_file_location(FARM_TASK_MODULE, FARM_TASK_FILE)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        sys.modules[FARM_TASK_MODULE] = module
-    return module
+    return dask_cluster.import_file(FARM_TASK_FILE, FARM_TASK_MODULE)
 
 
 # --------------------------------------------------------------------------- the client's side
@@ -135,12 +128,17 @@ def plan_tasks(shots, n_workers: int, frames_per_task: int | None = None):
 
 
 def _connect(scheduler: str):
+    """``(Client, LocalCluster or None)``. ``local:N`` is N worker threads in this process: each
+    renders in a Blender process of its own anyway (its server), and a thread needs no
+    interpreter started and no Dask imported before the first server can start (5-10 s on 2
+    busy cores). Quiet (:data:`~addon.core.dask_cluster.QUIET_CONFIG`): with Dask's defaults
+    this process, waiting beside its Blenders, woke about 120 times a second."""
     try:
-        return farm_task().connect(scheduler)
+        return dask_cluster.connect(scheduler, processes=False, quiet=True)
     except ImportError:
         raise FilmError("--scheduler needs Dask: pip install dask distributed "
                         "(or `make cluster-deps`)") from None
-    except farm_task().SchedulerError as exc:
+    except dask_cluster.SchedulerError as exc:
         raise FilmError(str(exc)) from None
 
 
@@ -199,19 +197,19 @@ def run_film_on_cluster(inputs, path_files, options: FilmOptions, scheduler: str
                 cluster.close()
 
 
-def _local_workers(scheduler: str) -> int:
-    """N of ``local:N``; raises :class:`FilmError` unless N >= 1."""
-    text = scheduler.split(":", 1)[1]
-    if not text.isdigit() or int(text) < 1:
-        raise FilmError(f"scheduler {scheduler!r}: expected local:N with N >= 1 workers")
-    return int(text)
+def _local_workers(scheduler: str) -> int | None:
+    """N of ``local:N`` (None for an address); raises :class:`FilmError` unless N >= 1."""
+    try:
+        return dask_cluster.local_workers(scheduler)
+    except dask_cluster.SchedulerError as exc:
+        raise FilmError(str(exc)) from None
 
 
 def _start(scheduler: str, prefix) -> tuple:
     """Connect, send the task module, and have every worker start its render server now."""
     client, cluster = _connect(scheduler)
     try:
-        _upload_task(client)
+        dask_cluster.upload(client, FARM_TASK_FILE, FARM_TASK_MODULE)
         client.run(farm_task().warm, prefix, wait=False)
     except BaseException:
         client.close()
@@ -373,20 +371,24 @@ def _stdin_lines(idle_seconds: float):
 
 
 def _serve_task(task: dict, state: dict) -> dict:
+    """One task's frames: ``{"rendered", "skipped", "scene_ready"}``, ``scene_ready`` when the
+    scene was loaded and dressed for it before it came (a preload or an earlier task)."""
     progress = lambda s: print(s, flush=True)      # noqa: E731
+    state["changed"] = False
     scene, path, options = _serve_scene(task, state)
+    ready = not state["changed"]
     if not task.get("dress", True):
         out_dir = Path(task["out_dir"])
         out_dir.mkdir(parents=True, exist_ok=True)
         report = render_frames(scene, out_dir, [int(f) for f in task["frame_list"]],
                                options.format, progress, settings=frame_settings(options))
-        return {"rendered": report.rendered, "skipped": report.skipped}
+        return {"rendered": report.rendered, "skipped": report.skipped, "scene_ready": ready}
     options = dataclasses.replace(options, frames=tuple(int(f) for f in task["frames"]))
     out_dir = Path(options.output) / Path(task["path"]).stem
     out_dir.mkdir(parents=True, exist_ok=True)
     report = render_frames(scene, out_dir, shot_frames(path, options), options.format, progress,
                            settings=frame_settings(options))
-    return {"rendered": report.rendered, "skipped": report.skipped}
+    return {"rendered": report.rendered, "skipped": report.skipped, "scene_ready": ready}
 
 
 def _serve_scene(task: dict, state: dict) -> tuple:
@@ -403,7 +405,7 @@ def _serve_scene(task: dict, state: dict) -> tuple:
         if state.get("key") != key:
             state.clear()
             bpy.ops.wm.open_mainfile(filepath=str(blend))
-            state.update(key=key, options=options_from_json(json.loads(options_text)))
+            state.update(key=key, options=options_from_json(json.loads(options_text)), changed=True)
         return bpy.context.scene, None, state["options"]
     path_file = Path(task["path"])
     st = path_file.stat()
@@ -412,7 +414,8 @@ def _serve_scene(task: dict, state: dict) -> tuple:
         options = options_from_json(json.loads(options_text))
         state.clear()
         scene, paths, _ = load_film([blend], [path_file], options, progress)
-        state.update(key=key, scene=scene, options=options, film_scene=None, paths={path_key: paths[0][1]})
+        state.update(key=key, scene=scene, options=options, film_scene=None, paths={path_key: paths[0][1]},
+                     changed=True)
     scene = state["scene"]
     if path_key not in state["paths"]:
         # Resolved once per shot: the clearance check samples the whole scan.
@@ -422,13 +425,8 @@ def _serve_scene(task: dict, state: dict) -> tuple:
     if state.get("dressed") != path_key:
         # Dressed again only for another shot: the dressing does not depend on the frames.
         state["film_scene"] = dress_shot(scene, state["film_scene"], path, state["options"], progress)
-        state["dressed"] = path_key
+        state.update(dressed=path_key, changed=True)
     return scene, path, state["options"]
-
-
-def _upload_task(client) -> None:
-    """Send farm_task.py to every worker as the module ``scanreel_farm_task``."""
-    farm_task().upload(client)
 
 
 def _watch(futures: dict, shots, options: FilmOptions, progress) -> list:
@@ -547,12 +545,14 @@ class ClusterFilmJob:
         # Without a worker count (a remote scheduler), plan for a small studio's four machines.
         tasks = plan_tasks([("film", self.report)], n_workers or 4, self.frames_per_task)
         stamp = f"{os.getpid()}-{time.time_ns()}"
+        # The scene part of every task: each worker's servers load it before the first task
+        # is submitted (farm_task.run_plan), as movie.py --scheduler's are preloaded.
+        scene_task = {"input": str(blend), "options_file": str(options_file), "dress": False}
         plan = {"scheduler": self.scheduler, "prefix": worker_prefix(), "retries": TASK_RETRIES,
-                "timeout": None,
+                "timeout": None, "preload": scene_task,
                 "tasks": [{"key": f"scanreel-frames-{a}-{b}-{stamp}",
-                           "task": {"input": str(blend), "options_file": str(options_file),
-                                    "frames": [a, b], "frame_list": chunk, "out_dir": str(self.out_dir),
-                                    "dress": False}}
+                           "task": dict(scene_task, frames=[a, b], frame_list=chunk,
+                                        out_dir=str(self.out_dir))}
                           for _, a, b, chunk in tasks]}
         plan_file = job / "plan.json"
         write_text(plan_file, json.dumps(plan, indent=1))

@@ -17,6 +17,8 @@ left idle exits by itself after :data:`IDLE_SECONDS`.
 Run as a script, this file is also a cluster client that needs Dask but not bpy: ``python
 farm_task.py PLAN.json`` submits the tasks of a plan that Blender's Film panel wrote
 (:func:`run_plan`), so the Blender session that asked for the film never blocks on the cluster.
+That client's side connects with ``addon/core/dask_cluster.py`` from the same checkout (also
+standard library only); the workers' side never imports it.
 """
 
 import collections
@@ -213,17 +215,21 @@ def start_servers(prefix, n):
     return started
 
 
-async def warm(prefix, dask_worker=None):
+async def warm(prefix, preload_task=None, dask_worker=None):
     """Start a server for each thread of this worker unless enough are idle (the client calls
-    this while it loads the film, so Blender starts meanwhile). The workers of a local cluster
-    are threads of one process and share the idle servers, so each counts its own threads.
+    this while it loads the film, so Blender starts meanwhile), and have the idle ones load the
+    scene of ``preload_task`` when given (:func:`preload`). The workers of a local cluster are
+    threads of one process and share the idle servers, so each counts its own threads.
     A coroutine, so that ``Client.run`` can start it without waiting; starting the process
     takes milliseconds."""
     threads = getattr(getattr(dask_worker, "state", None), "nthreads", None) or 1
     with _idle_lock:
         _warm_threads[getattr(dask_worker, "address", None)] = threads
         wanted = sum(_warm_threads.values())
-    return start_servers(prefix, wanted) > 0
+    started = start_servers(prefix, wanted) > 0
+    if preload_task is not None:
+        preload(prefix, preload_task)
+    return started
 
 
 def preload(prefix, task):
@@ -255,7 +261,9 @@ def render_task(prefix, task, timeout=None):
     ``prefix``: the command that starts ``render/movie.py`` up to its own arguments; ``task``:
     ``{"input": scene.blend, "path": shot.json, "frames": [first, last], "options_file": ...}``.
     Returns ``{"host", "pid" (the worker's), "server_pid" (its Blender's), "seconds",
-    "rendered": [frames], "skipped": [frames]}``. Raises
+    "rendered": [frames], "skipped": [frames], "scene_ready"}``; ``scene_ready``: the server had
+    the task's scene loaded and dressed before the task came (a preload, or an earlier task of
+    the shot). Raises
     ``RuntimeError`` with the end of the server's output when the task fails, so Dask retries it
     (on another worker when this one is gone).
     """
@@ -265,83 +273,50 @@ def render_task(prefix, task, timeout=None):
     _give_back(server)
     return {"host": socket.gethostname(), "pid": os.getpid(), "server_pid": server.proc.pid,
             "seconds": time.perf_counter() - t0,
-            "rendered": done.get("rendered", []), "skipped": done.get("skipped", [])}
+            "rendered": done.get("rendered", []), "skipped": done.get("skipped", []),
+            "scene_ready": done.get("scene_ready")}
 
 
 # --------------------------------------------------------------------------- the client's side
 
-class SchedulerError(RuntimeError):
-    """The scheduler cannot be reached, or ``local:N`` is malformed."""
-
-
-def connect(scheduler):
-    """``(Client, LocalCluster or None)`` for a Dask address or ``local:N``.
-
-    Raises ``ImportError`` without Dask and :class:`SchedulerError` for an unreachable scheduler.
-    """
-    from distributed import Client, LocalCluster
-
-    if scheduler.startswith("local:"):
-        try:
-            n = int(scheduler.split(":", 1)[1])
-        except ValueError:
-            n = 0
-        if n < 1:
-            raise SchedulerError(f"scheduler {scheduler!r}: expected local:N with N >= 1 workers")
-        # Worker threads in this process, not worker processes: each renders in a Blender
-        # process of its own anyway (its server), and a thread needs no interpreter started and
-        # no Dask imported before the first render server can start (5-10 s on 2 busy cores).
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=False,
-                               dashboard_address=None)
-        return Client(cluster), cluster
-    try:
-        return Client(scheduler, timeout="20s"), None
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
-
-
-def upload(client):
-    """Send this file to every worker as :data:`MODULE_NAME`; returns that module here."""
-    import importlib.util
-    import shutil
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        copy = os.path.join(tmp, MODULE_NAME + ".py")
-        shutil.copyfile(__file__, copy)
-        client.upload_file(copy)
-    module = sys.modules.get(MODULE_NAME)
-    if module is None:
-        spec = importlib.util.spec_from_file_location(MODULE_NAME, __file__)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        sys.modules[MODULE_NAME] = module
-    return module
+def _dask_cluster():
+    """``addon/core/dask_cluster.py`` of this checkout, for the client's side only (a worker
+    runs this file without ScanReel on its path, and never needs it)."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    from addon.core import dask_cluster
+    return dask_cluster
 
 
 def run_plan(plan, out=None):
     """Render a plan's tasks on its cluster, one stdout line per finished task.
 
     ``plan``: ``{"scheduler", "prefix": [...], "tasks": [{"key", "task"}], "retries",
-    "timeout"}`` (written by ``cluster.ClusterFilmJob``). Prints ``SCANREEL-TASK-DONE {result}``
+    "timeout", "preload": the scene part of a task}`` (written by ``cluster.ClusterFilmJob``). Prints ``SCANREEL-TASK-DONE {result}``
     per task (:func:`render_task`'s dict with its ``key``), or one ``SCANREEL-TASK-FAILED
     <message>`` and returns 1 when the cluster cannot be reached or a task fails after its
     retries. Returns 0 when every task is done.
     """
     out = out or sys.stdout
     say = lambda text: print(text, file=out, flush=True)      # noqa: E731
+    dask_cluster = _dask_cluster()
     try:
-        client, cluster = connect(plan["scheduler"])
+        # Quiet: a local cluster's workers are threads of this process, beside the renders.
+        client, cluster = dask_cluster.connect(plan["scheduler"], processes=False, quiet=True)
     except ImportError:
         say(FAILED + "a cluster film needs Dask in this Python: pip install dask distributed")
         return 1
-    except SchedulerError as exc:
+    except dask_cluster.SchedulerError as exc:
         say(FAILED + str(exc))
         return 1
     prefix = list(plan["prefix"])
     try:
-        module = upload(client)
-        client.run(module.warm, prefix, wait=False)
+        module = dask_cluster.upload(client, __file__, MODULE_NAME)
+        # Every worker starts its servers and has them load the saved scene before the first
+        # task is submitted (waited for: starting a process takes milliseconds), so each
+        # server's first task renders at once, as movie.py --scheduler's do (its preload).
+        client.run(module.warm, prefix, plan.get("preload"))
         say(f"cluster {plan['scheduler']}: {len(client.scheduler_info().get('workers', {}))} worker(s), "
             f"{len(plan['tasks'])} task(s)")
         futures = {client.submit(module.render_task, prefix, t["task"], plan.get("timeout"),
