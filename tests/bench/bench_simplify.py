@@ -322,9 +322,11 @@ def profile(ratios, repeat):
              "_blocks_plan", "_apply_block", "_blocks_finish", "_pass_apply", "_shuffled_runs",
              "_fill_heap", "_heap_steps", "_each_block")
     spent = defaultdict(float)
+    calls = defaultdict(int)
 
     def wrap(name, fn):
         def timed_call(*args, **kwargs):
+            calls[name] += 1
             t = time.perf_counter()
             try:
                 return fn(*args, **kwargs)
@@ -346,15 +348,19 @@ def profile(ratios, repeat):
             best = None
             for _ in range(repeat):
                 spent.clear()
+                calls.clear()
                 t = time.perf_counter()
                 simplify(P, T, target_ratio=ratio)
                 wall = time.perf_counter() - t
                 if best is None or wall < best[0]:
-                    best = (wall, dict(spent))
-            wall, stages = best
-            print(f"ratio {ratio}: {wall:.2f} s wall (best of {repeat})")
+                    best = (wall, dict(spent), dict(calls))
+            wall, stages, counts = best
+            print(f"ratio {ratio}: {wall:.2f} s wall (best of {repeat}); "
+                  f"{counts.get('_candidates_collect', 0)} passes, "
+                  f"{counts.get('_heap_steps', 0)} heap steps")
             for name, seconds in sorted(stages.items(), key=lambda kv: -kv[1]):
-                print(f"  {name:<22}{seconds:>8.3f} s {100 * seconds / wall:>6.1f} %")
+                print(f"  {name:<22}{seconds:>8.3f} s {100 * seconds / wall:>6.1f} %"
+                      f"{counts[name]:>6} calls")
             inside = sum(v for k, v in stages.items()
                          if k not in ("_candidates_block", "_apply_block"))
             print(f"  {'(rest: numpy/Python)':<22}{wall - inside:>8.3f} s")
@@ -372,34 +378,57 @@ def _rss_mib():
     raise RuntimeError("no VmRSS in /proc/self/status (Linux only)")
 
 
-def memory_child(tool, k):
-    """In a fresh process: simplify a k x k torus to 10 % and print the peak resident memory
-    above what the process held before (the input mesh and the loaded libraries)."""
+def _status_mib(key):
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith(key + ":"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError(f"no {key} in /proc/self/status (Linux only)")
+
+
+def memory_child(tool, k, ratio=0.1):
+    """In a fresh process: simplify a k x k torus to ``ratio`` and print the faces, the peak
+    resident memory above what the process held before (the input mesh and the loaded
+    libraries) and the whole peak, in MiB.
+
+    The high-water mark (VmHWM: numpy's and numba's allocations too, which tracemalloc may not
+    see) is reset once the input is built, so the torus's own temporaries do not count."""
     import resource
 
     fn = {"ours": ours("quadric"), "fast-simplification": fqms}[tool]
     wp, wt = torus(40, 20)
     fn(wp, wt, 0.5)  # load numba's compiled kernels (or the C++ module) first
     P, T = torus(k, k)
+    try:
+        with open("/proc/self/clear_refs", "w") as clear:
+            clear.write("5")  # resets VmHWM to the current RSS
+        reset = True
+    except OSError:
+        reset = False
     before = _rss_mib()
-    fn(P, T, 0.1)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
-    print(f"{len(T)} {peak - before:.1f}")
+    fn(P, T, ratio)
+    if reset:
+        peak = _status_mib("VmHWM")
+    else:
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    print(f"{len(T)} {peak - before:.1f} {peak:.1f}")
 
 
 def memory():
     """Peak memory of ours and fast-simplification, side by side, at three mesh sizes."""
     import subprocess
 
-    print(f"{'faces':>10} {'tool':<22}{'peak MiB':>9}{'bytes/face':>11}")
+    print(f"{'faces':>10} {'tool':<22}{'peak MiB':>9}{'bytes/face':>11}"
+          f"{'whole peak MiB':>15}{'bytes/face':>11}")
     for k in (500, 1000, 1414):
         peaks = {}
         for tool in ("ours", "fast-simplification"):
             out = subprocess.run([sys.executable, __file__, "--memory-child", tool, str(k)],
                                  check=True, capture_output=True, text=True).stdout.split()
-            faces, peaks[tool] = int(out[-2]), float(out[-1])
+            faces, peaks[tool], whole = int(out[-3]), float(out[-2]), float(out[-1])
             print(f"{faces:>10,} {tool:<22}{peaks[tool]:>9.0f}"
-                  f"{peaks[tool] * 2**20 / faces:>11.0f}", flush=True)
+                  f"{peaks[tool] * 2**20 / faces:>11.0f}{whole:>15.0f}"
+                  f"{whole * 2**20 / faces:>11.0f}", flush=True)
         ratio = peaks["ours"] / peaks["fast-simplification"]
         print(f"{'':>10} ours/fast-simplification peak memory x{ratio:.2f}")
 

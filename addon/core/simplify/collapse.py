@@ -33,7 +33,7 @@ def _compact_refs(R, tstart, tcount, vdead, tdead, extra):
             if not tdead[R[i]]:
                 total += 1
     cap = max(R.shape[0], 2 * (total + extra) + 16)
-    R2 = np.empty(cap, np.int64)
+    R2 = np.empty(cap, np.int32)
     used = 0
     for v in range(n):
         if vdead[v]:

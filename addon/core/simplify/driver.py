@@ -123,13 +123,15 @@ class Simplifier:
         self.method = METHODS.index(method)
         self.target = target
         self.m0 = m
-        self.original = positions
+        self.original = positions  # the input's coordinates, read through origin in result()
         lo = positions.min(axis=0)
         scale = float((positions.max(axis=0) - lo).max())
         scale = scale if scale > 0.0 else 1.0
         self.lo, self.scale = lo, scale
         self.P = (positions - lo) / scale
-        self.T = triangles.astype(np.int64)
+        # int32 indices (vertex and face ids fit: check_triangles gives int32): T and the face
+        # lists R are the biggest per-face arrays (R has room for twice the references)
+        self.T = triangles.astype(np.int32)
         self.R, self.tstart, self.tcount, used = _build_refs(self.T, n)
         self.bnd, bad, fans, et, ea, eb = _topology(self.T, n, self.R, self.tstart, self.tcount)
         # origin: the input vertex each vertex here stands for (copies of split fans past n)
@@ -140,7 +142,6 @@ class Simplifier:
             copies = _split_fans(self.T, n, self.R, self.tstart, self.tcount, fans)
             self.origin = np.concatenate([self.origin, copies])
             n = len(self.origin)
-            self.original = self.original[self.origin]
             self.P = self.P[self.origin]
             if locked is not None:
                 locked = locked[self.origin]
@@ -167,8 +168,7 @@ class Simplifier:
             c = colors[self.origin, :3].astype(np.float64)
             self.C = c / 255.0 if colors.dtype == np.uint8 else c
             self.color_w2 = float(color_weight) ** 2
-        if self.color_w2 == 0.0:
-            self.C = np.zeros((n, 3))
+        # without colours C stays (1, 3): only the quadric cost reads it, when color_w2 > 0
 
         self.tdead = np.zeros(m, bool)
         self.N0 = _face_normals(self.P, self.T)
@@ -360,7 +360,7 @@ class Simplifier:
             key[order[near]] = head[near]
         reps, inverse = np.unique(key, return_inverse=True)
         used, P = used[reps], P[reps]
-        out = self.original[used].copy()
+        out = self.original[self.origin[used]]  # a copy (fancy indexing)
         moved = self.moved[used]
         out[moved] = P[moved] * self.scale + self.lo
         remap = np.empty(len(self.origin), np.int64)

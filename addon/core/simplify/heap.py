@@ -18,7 +18,7 @@ from .collapse import _collapse
 from .costs import _edge_cost
 from .options import (INF as _INF, MELAX, P_SPAN_HEAP, P_TURN_COS, P_TURN_PENALTY, QUADRIC,
                       REJECTED as _REJECTED)
-from .topology import _ring
+from .topology import _borrowed, _borrowed_scratch, _ring, _ring_buffer, _ring_local
 
 
 @njit(cache=True, error_model="numpy")
@@ -69,6 +69,25 @@ def _new_heap(cap):
 
 
 @njit(cache=True, error_model="numpy")
+def _grown(H, E, F, size, state):
+    """``(H, E, F)`` at twice the capacity: the first ``size`` heap rows and every pool row
+    kept, the ``state[7]`` free rows still free and the new pool rows added to them (taken
+    highest first, as :func:`_new_heap` hands them out)."""
+    cap = H.shape[0]
+    H2 = np.empty((2 * cap, 2), np.float64)
+    E2 = np.empty((2 * cap, 4), np.int64)
+    F2 = np.empty(2 * cap, np.int64)
+    H2[:size] = H[:size]
+    E2[:cap] = E
+    nf = state[7]
+    F2[:nf] = F[:nf]
+    for j in range(cap):
+        F2[nf + j] = 2 * cap - 1 - j
+    state[7] = nf + cap
+    return H2, E2, F2
+
+
+@njit(cache=True, error_model="numpy")
 def _stale(E, slot, version, vdead):
     a = E[slot, 0]
     b = E[slot, 1]
@@ -94,18 +113,7 @@ def _push(H, E, F, state, a, b, cost, version, vdead):
             _sift_down(H, i, k)
         size = k
         if size > H.shape[0] // 2:
-            cap = H.shape[0]
-            H2 = np.empty((2 * cap, 2), np.float64)
-            E2 = np.empty((2 * cap, 4), np.int64)
-            F2 = np.empty(2 * cap, np.int64)
-            H2[:size] = H[:size]
-            E2[:cap] = E
-            nf = state[7]
-            F2[:nf] = F[:nf]
-            for j in range(cap):
-                F2[nf + j] = 2 * cap - 1 - j
-            state[7] = nf + cap
-            H, E, F = H2, E2, F2
+            H, E, F = _grown(H, E, F, size, state)
     state[7] -= 1
     slot = F[state[7]]
     E[slot, 0] = a
@@ -134,14 +142,11 @@ def _all_edge_costs(opts, geom, flags, refs, blocks):
     ``start[v]:start[v + 1]`` with ``other[j] >= 0`` ((n + 1,) int64, (s,) float64 and int64;
     a vertex gets as many slots as it could have neighbours, twice its faces)."""
     method, keep_boundary, params = opts
+    params = borrow(params)
+    geom, flags, refs = _borrowed(geom, flags, refs)
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
-    P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
-                                   borrow(tdead), borrow(vdead))
-    R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
-                                      borrow(locked), borrow(bnd))
-    params = borrow(params)
     n = P.shape[0]
     start = np.empty(n + 1, np.int64)
     acc = 0
@@ -152,16 +157,15 @@ def _all_edge_costs(opts, geom, flags, refs, blocks):
     start[n] = acc
     cost = np.empty(acc)
     other = np.full(acc, -1, np.int64)
+    buf = _ring_buffer(tcount, 0, n)
+    qbuf = np.empty(10)
+    pbuf = np.empty(3)
     for block in range(blocks):
-        mark = np.full(n, -1, np.int64)
-        buf = np.empty(n + 1, np.int64)
-        qbuf = np.empty(10)
-        pbuf = np.empty(3)
         for v in range(block * n // blocks, (block + 1) * n // blocks):
             if vdead[v] or tcount[v] == 0:
                 continue
             j = start[v]
-            nv = _ring(v, T, tdead, R, tstart, tcount, mark, v, buf)
+            nv = _ring_local(v, T, tdead, R, tstart, tcount, buf)
             for i in range(nv):
                 w = buf[i]
                 if w < v:
@@ -196,14 +200,8 @@ def _fill_heap(heap, state, opts, geom, flags, refs, blocks):
             if w < 0:
                 break
             if size >= H.shape[0]:
-                H2, E2, F2 = _new_heap(2 * H.shape[0])
-                H2[:size] = H[:size]
-                E2[:H.shape[0]] = E
-                H, E, F = H2, E2, F2
-                # rows [0, size) are taken: free only the new ones
-                state[7] = H.shape[0] - size
-                for k in range(state[7]):
-                    F[k] = H.shape[0] - 1 - k
+                # every row is taken (state[7] is 0): only the new ones are free
+                H, E, F = _grown(H, E, F, size, state)
             state[7] -= 1
             slot = F[state[7]]
             E[slot, 0] = v
@@ -224,21 +222,17 @@ def _heap_steps(budget, target, opts, geom, flags, refs, heap, state, scratch, b
     """Pop up to ``budget`` heap entries, stopping at ``target`` live faces. ``state``: see
     :data:`.options.STATE_FIELDS`. Returns ``(R, heap)``, both possibly reallocated."""
     method, keep_boundary, params = opts
+    H, E, F = heap
+    turn_cos, turn_penalty = params[P_TURN_COS], params[P_TURN_PENALTY]
+    span_weight = params[P_SPAN_HEAP]
+    params = borrow(params)
+    Rown = refs[0]  # reallocated by _collapse and returned: never borrowed
+    geom, flags, refs = _borrowed(geom, flags, refs)
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
-    H, E, F = heap
-    mark, mark2, buf, buf2, buf3, qbuf, pbuf = scratch
-    turn_cos, turn_penalty = params[P_TURN_COS], params[P_TURN_PENALTY]
-    span_weight = params[P_SPAN_HEAP]
-    Rown = R  # reallocated by _collapse and returned: never borrowed
-    R = borrow(Rown)
-    P, Q, W, C = borrow(P), borrow(Q), borrow(W), borrow(C)
-    T, tdead, vdead, version = borrow(T), borrow(tdead), borrow(vdead), borrow(version)
-    tstart, tcount, locked, bnd = borrow(tstart), borrow(tcount), borrow(locked), borrow(bnd)
-    state, mark, buf, qbuf = borrow(state), borrow(mark), borrow(buf), borrow(qbuf)
-    pbuf, N0, moved, mark2 = borrow(pbuf), borrow(N0), borrow(moved), borrow(mark2)
-    buf2, buf3, params = borrow(buf2), borrow(buf3), borrow(params)
+    mark, mark2, buf, buf2, buf3, qbuf, pbuf = _borrowed_scratch(scratch)
+    state = borrow(state)
     steps = 0
     while steps < budget:
         if state[2] <= target:

@@ -12,11 +12,11 @@ positional arguments (every kernel unpacks them at entry, in this order):
 =========== ===========================================================================
 ``geom``    ``(P, Q, W, C, T, N0)``: positions (n, 3) float64 in the unit box, quadrics
             (n, 10) float64, plane weights (n,) float64, colours (n, 3) float64 (zeros when
-            unused), triangles (m, 3) int64, the input face normals (m, 3) float64
+            unused: (1, 3)), triangles (m, 3) int32, the input face normals (m, 3) float64
 ``flags``   ``(tdead, vdead, version, moved, bnd, locked)``: (m,) bool, (n,) bool, (n,)
             int64, (n,) bool, (n,) bool, (n,) bool
 ``refs``    ``(R, tstart, tcount)``: vertex -> faces lists, ``R[tstart[v]:tstart[v] +
-            tcount[v]]`` (int64); ``R`` may be reallocated, so kernels return it
+            tcount[v]]`` (int32, int64, int64); ``R`` may be reallocated, so kernels return it
 ``scratch`` ``(mark, mark2, buf, buf2, buf3, qbuf, pbuf)``: (n,) int64 stamps, (n + 1,)
             int64 ring buffers, (10,) and (3,) float64
 ``opts``    ``(method, keep_boundary, params)``: the method's code, bool, and the float64

@@ -25,7 +25,15 @@ from .checks import _collapse_turn, _span_error
 from .collapse import _collapse, _compact_refs
 from .costs import _edge_cost
 from .options import INF as _INF, P_SPAN_PASS, REJECTED as _REJECTED
-from .topology import _ring
+from .topology import _borrowed, _borrowed_scratch, _ring_buffer, _ring_local
+
+
+@njit(cache=True, error_model="numpy")
+def _borrowed_work(work):
+    """A pass's ``work`` bundle (see :func:`_candidates_block`) with every array borrowed."""
+    best, other, bkeep, bpos, low_cost, low_from = work
+    return (borrow(best), borrow(other), borrow(bkeep), borrow(bpos), borrow(low_cost),
+            borrow(low_from))
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -44,23 +52,17 @@ def _candidates_block(block, opts, geom, flags, refs, work):
     (``tests/bench/bench_coldstart.py``).
     """
     method, keep_boundary, params = opts
+    params = borrow(params)
+    geom, flags, refs = _borrowed(geom, flags, refs)
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
-    best, other, bkeep, bpos, low_cost, low_from = work
-    params = borrow(params)
-    P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
-                                   borrow(tdead), borrow(vdead))
-    R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
-                                      borrow(locked), borrow(bnd))
-    best, other, bkeep, bpos = borrow(best), borrow(other), borrow(bkeep), borrow(bpos)
-    low_cost, low_from = borrow(low_cost), borrow(low_from)
+    best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
     n = P.shape[0]
     blocks = low_cost.shape[0]
     lo = block * n // blocks
     hi = (block + 1) * n // blocks
-    mark = np.full(n, -1, np.int64)
-    buf = np.empty(n + 1, np.int64)
+    buf = _ring_buffer(tcount, lo, hi)
     qbuf = np.empty(10)
     pbuf = np.empty(3)
     lc = low_cost[block]
@@ -73,7 +75,7 @@ def _candidates_block(block, opts, geom, flags, refs, work):
         other[v] = -1
         if vdead[v] or tcount[v] == 0:
             continue
-        nv = _ring(v, T, tdead, R, tstart, tcount, mark, v, buf)
+        nv = _ring_local(v, T, tdead, R, tstart, tcount, buf)
         for i in range(nv):
             w = buf[i]
             if w < v:
@@ -100,17 +102,12 @@ def _candidates_collect(opts, geom, flags, refs, work, props):
     (n, 3) float64).
     """
     method, keep_boundary, params = opts
+    params = borrow(params)
+    geom, flags, refs = _borrowed(geom, flags, refs)
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
-    best, other, bkeep, bpos, low_cost, low_from = work
-    params = borrow(params)
-    P, Q, W, C, T, tdead, vdead = (borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T),
-                                   borrow(tdead), borrow(vdead))
-    R, tstart, tcount, locked, bnd = (borrow(R), borrow(tstart), borrow(tcount),
-                                      borrow(locked), borrow(bnd))
-    best, other, bkeep, bpos = borrow(best), borrow(other), borrow(bkeep), borrow(bpos)
-    low_cost, low_from = borrow(low_cost), borrow(low_from)
+    best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
     n = P.shape[0]
     blocks = low_cost.shape[0]
     ccost, ca, cb, ckeep, cpos = props
@@ -168,21 +165,16 @@ def _pass_apply(order, props, error_goal, goal, target, opts, geom, flags, refs,
     ``error_goal`` or ``target`` live faces; returns ``(R, collapses made)``. ``touched`` (n,)
     int64: the pass that last kept each vertex (``pass_id`` is this one)."""
     method, keep_boundary, params = opts
+    span_weight = params[P_SPAN_PASS]
+    params = borrow(params)
+    Rown = refs[0]  # reallocated by _collapse and returned: never borrowed
+    geom, flags, refs = _borrowed(geom, flags, refs)
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
-    mark, mark2, buf, buf2, buf3, qbuf, pbuf = scratch
+    mark, mark2, buf, buf2, buf3, qbuf, pbuf = _borrowed_scratch(scratch)
     ccost, ca, cb, ckeep, cpos = props
-    span_weight = params[P_SPAN_PASS]
-    params = borrow(params)
-    Rown = R  # reallocated by _collapse and returned: never borrowed
-    R = borrow(Rown)
-    P, Q, W, C = borrow(P), borrow(Q), borrow(W), borrow(C)
-    T, tdead, vdead, version = borrow(T), borrow(tdead), borrow(vdead), borrow(version)
-    tstart, tcount, locked, bnd = borrow(tstart), borrow(tcount), borrow(locked), borrow(bnd)
-    state, mark, buf, qbuf = borrow(state), borrow(mark), borrow(buf), borrow(qbuf)
-    pbuf, N0, moved, mark2 = borrow(pbuf), borrow(N0), borrow(moved), borrow(mark2)
-    buf2, touched, order, ccost = borrow(buf2), borrow(touched), borrow(order), borrow(ccost)
+    state, touched, order, ccost = borrow(state), borrow(touched), borrow(order), borrow(ccost)
     ca, cb, ckeep, cpos = borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
     made = 0
     for j in range(order.shape[0]):

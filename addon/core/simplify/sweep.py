@@ -7,7 +7,7 @@ from ..quadric import borrow, njit
 from .checks import _collapse_turn, _roles
 from .collapse import _collapse
 from .options import REJECTED as _REJECTED
-from .topology import _ring, _shared
+from .topology import _borrowed, _borrowed_scratch, _ring, _shared
 
 
 @njit(cache=True, error_model="numpy")
@@ -16,18 +16,13 @@ def _random_steps(order, picks, pos, budget, target, opts, geom, flags, refs, st
     random neighbour (``picks`` (n,) float64 in [0, 1) chooses where to start in its ring),
     stopping at ``target`` live faces. Returns ``(R, new pos)``."""
     method, keep_boundary, params = opts
+    Rown = refs[0]  # reallocated by _collapse and returned: never borrowed
+    geom, flags, refs = _borrowed(geom, flags, refs)
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
-    mark, mark2, buf, buf2, buf3, qbuf, pbuf = scratch
-    Rown = R  # reallocated by _collapse and returned: never borrowed
-    R = borrow(Rown)
-    P, Q, W, T = borrow(P), borrow(Q), borrow(W), borrow(T)
-    tdead, vdead, version, tstart = borrow(tdead), borrow(vdead), borrow(version), borrow(tstart)
-    tcount, locked, bnd, state = borrow(tcount), borrow(locked), borrow(bnd), borrow(state)
-    mark, buf, qbuf, N0 = borrow(mark), borrow(buf), borrow(qbuf), borrow(N0)
-    moved, mark2, buf2, buf3 = borrow(moved), borrow(mark2), borrow(buf2), borrow(buf3)
-    order, picks, params = borrow(order), borrow(picks), borrow(params)
+    mark, mark2, buf, buf2, buf3, qbuf, pbuf = _borrowed_scratch(scratch)
+    order, picks, params, state = borrow(order), borrow(picks), borrow(params), borrow(state)
     end = min(pos + budget, order.shape[0])
     i = pos
     while i < end:

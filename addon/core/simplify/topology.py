@@ -1,8 +1,9 @@
 """Mesh topology on flat arrays: vertex -> face lists, boundary and non-manifold vertices, the
 split of touching fans, and the small ring/shared-face helpers every other kernel uses.
 
-``T`` (m, 3) int64 triangles; the vertex -> faces lists are CSR rows ``R[tstart[v]:tstart[v] +
-tcount[v]]`` (int64), with dead faces (``tdead``) skipped by the readers.
+``T`` (m, 3) int32 triangles; the vertex -> faces lists are CSR rows ``R[tstart[v]:tstart[v] +
+tcount[v]]`` (int32 face ids, int64 ``tstart`` and ``tcount``), with dead faces (``tdead``)
+skipped by the readers.
 """
 
 from __future__ import annotations
@@ -10,6 +11,28 @@ from __future__ import annotations
 import numpy as np
 
 from ..quadric import borrow, njit, triangle_normal
+
+
+@njit(cache=True, error_model="numpy")
+def _borrowed(geom, flags, refs):
+    """The ``geom``, ``flags`` and ``refs`` bundles (see :mod:`.options`) with every array
+    borrowed (:func:`addon.core.quadric.borrow`): what every kernel hands its helpers. A kernel
+    that reallocates ``R`` keeps its own reference to the real one."""
+    P, Q, W, C, T, N0 = geom
+    tdead, vdead, version, moved, bnd, locked = flags
+    R, tstart, tcount = refs
+    return ((borrow(P), borrow(Q), borrow(W), borrow(C), borrow(T), borrow(N0)),
+            (borrow(tdead), borrow(vdead), borrow(version), borrow(moved), borrow(bnd),
+             borrow(locked)),
+            (borrow(R), borrow(tstart), borrow(tcount)))
+
+
+@njit(cache=True, error_model="numpy")
+def _borrowed_scratch(scratch):
+    """The ``scratch`` bundle with every array borrowed (see :func:`_borrowed`)."""
+    mark, mark2, buf, buf2, buf3, qbuf, pbuf = scratch
+    return (borrow(mark), borrow(mark2), borrow(buf), borrow(buf2), borrow(buf3), borrow(qbuf),
+            borrow(pbuf))
 
 
 @njit(cache=True, error_model="numpy")
@@ -26,7 +49,7 @@ def _build_refs(T, n):
         tstart[v] = acc
         acc += tcount[v]
     # twice the space so collapses can append new lists before a compaction is needed
-    R = np.empty(max(2 * acc, 16), np.int64)
+    R = np.empty(max(2 * acc, 16), np.int32)
     fill = tstart.copy()
     for t in range(m):
         for c in range(3):
@@ -133,7 +156,7 @@ def _split_fans(T, n, R, tstart, tcount, fans):
     keeps about two faces: on the 300 k-point demo's fused mesh its 2,214 of them alone held
     the 4,430 faces of a 1 % target, so the rest of the surface was starved into slivers
     (282 mm RMS against the theatre; split, 94 mm). Split, each fan is an ordinary border.
-    ``T`` (m, 3) int64 is rewritten in place (the corners of the later fans get the new
+    ``T`` (m, 3) int32 is rewritten in place (the corners of the later fans get the new
     vertices ``n, n + 1, ...``); returns ``origin`` (k,) int64, the vertex each new one copies.
     """
     m = T.shape[0]
@@ -202,6 +225,42 @@ def _ring(v, T, tdead, R, tstart, tcount, mark, stamp, buf):
                 buf[k] = w
                 k += 1
     return k
+
+
+@njit(cache=True, error_model="numpy")
+def _ring_local(v, T, tdead, R, tstart, tcount, buf):
+    """:func:`_ring` without a stamp array: the same neighbours in the same order (first
+    seen first), deduplicated against those found so far. ``buf`` needs ``2 * tcount[v]``
+    rows. A ring has about six members, so the scan is as cheap as the stamps, and a block
+    of vertices costed in a thread of its own needs no (n,) stamp and ring arrays."""
+    k = 0
+    for i in range(tstart[v], tstart[v] + tcount[v]):
+        t = R[i]
+        if tdead[t]:
+            continue
+        for c in range(3):
+            w = T[t, c]
+            if w == v:
+                continue
+            seen = False
+            for j in range(k):
+                if buf[j] == w:
+                    seen = True
+                    break
+            if not seen:
+                buf[k] = w
+                k += 1
+    return k
+
+
+@njit(cache=True, error_model="numpy")
+def _ring_buffer(tcount, lo, hi):
+    """A buffer for :func:`_ring_local` of any vertex in ``[lo, hi)``: (2 max tcount + 1,)."""
+    most = 0
+    for v in range(lo, hi):
+        if tcount[v] > most:
+            most = tcount[v]
+    return np.empty(2 * most + 1, np.int64)
 
 
 @njit(cache=True, error_model="numpy")
