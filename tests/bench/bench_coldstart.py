@@ -10,8 +10,10 @@ counted apart from the kernel that called them:
     .venv/bin/python tests/bench/bench_coldstart.py --cache /tmp/c     # then again: warm
     .venv/bin/python tests/bench/bench_coldstart.py --work film [--background]
 
-``--work``: ``warm-up`` (:func:`addon.core.warmup.warm_up`, every method and path), ``quadric``
-(the default ``simplify`` on a 1,058-face grid, the heap path), ``quadric-passes`` (a 2 M-face
+``--work``: ``warm-up`` (:func:`addon.core.warmup.warm_up`, every method and path),
+``warm-up-quadric`` (``warm_up(["quadric"])``: what the Simplify button warms for a mesh that
+may take the pass path), ``quadric`` (the default ``simplify`` on a 1,058-face grid, the heap
+path: about what the button warms for a smaller mesh), ``quadric-passes`` (a 2 M-face
 torus's path: passes, then the heap; on a 220 k-face grid), ``film`` (the README main
 command's chain without Blender: the cached 300 k-point demo scan read, meshed and simplified to
 25 % by ``addon.core.reconstruct``; with ``--background`` the simplifier's compile starts in a
@@ -52,7 +54,7 @@ sys.path.insert(0, str(ROOT))
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--work", default="warm-up",
-                    choices=["warm-up", "quadric", "quadric-passes", "film"])
+                    choices=["warm-up", "warm-up-quadric", "quadric", "quadric-passes", "film"])
     ap.add_argument("--background", action="store_true",
                     help="film: compile the simplifier in a child process meanwhile")
     ap.add_argument("--cache", help="numba cache folder (default: a new empty one)")
@@ -83,6 +85,8 @@ def main(argv=None):
             print(f"mesh step {rec.mesh_seconds:.1f} s, simplify step {rec.simplify_seconds:.1f} s")
         elif args.work == "warm-up":
             warmup.warm_up()
+        elif args.work == "warm-up-quadric":
+            warmup.warm_up(["quadric"])  # what the Simplify button warms for a big mesh
         else:
             simplify(positions, triangles, target_ratio=0.1, attributes={"colors": colors})
 

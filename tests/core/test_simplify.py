@@ -640,3 +640,45 @@ def test_demo_at_one_percent_stays_near_the_unsimplified_mesh(demo_mesh):
     assert one < 13 * full, (one, full)
     out_p, out_t, _ = simplify(P, T, target_ratio=0.1, attributes={"colors": colors})
     assert demo.score_mesh(out_p, out_t, site=site).rms_mm < 1.5 * full
+
+
+# ---------------------------------------------------------------- memory layout
+
+def test_ring_local_lists_the_ring_in_the_stamped_order():
+    """The costing blocks deduplicate a ring in place (no (n,) stamp array per block): the same
+    neighbours in the same order as the stamped ring, on a mesh with borders, dead faces and a
+    vertex of high valence, so the proposals and their ties do not change."""
+    from addon.core.simplify.topology import _build_refs, _ring, _ring_buffer, _ring_local
+
+    P, T = grid(9)
+    apex = len(P)
+    rim = np.r_[np.arange(9), 9 * np.arange(1, 9) + 8]  # a fan over two sides of the grid
+    T = np.r_[T, np.c_[rim[:-1], rim[1:], np.full(len(rim) - 1, apex)]].astype(np.int32)
+    R, tstart, tcount, _ = _build_refs(T, apex + 1)
+    tdead = np.zeros(len(T), bool)
+    tdead[np.random.default_rng(3).choice(len(T), 20, replace=False)] = True
+    mark = np.full(apex + 1, -1, np.int64)
+    stamped = np.empty(apex + 2, np.int64)
+    buf = _ring_buffer(tcount, 0, apex + 1)
+    assert len(buf) == 2 * tcount.max() + 1
+    for v in range(apex + 1):
+        k = _ring(v, T, tdead, R, tstart, tcount, mark, v, stamped)
+        assert _ring_local(v, T, tdead, R, tstart, tcount, buf) == k
+        np.testing.assert_array_equal(buf[:k], stamped[:k])
+
+
+def test_the_big_arrays_use_four_byte_indices():
+    """Triangles and face lists are int32 (36 bytes per input face less than int64) and the
+    colours of a mesh without colours are one row, not (n, 3) zeros."""
+    P, T = torus()
+    job = Simplifier(P, T, target_ratio=0.1)
+    assert job.T.dtype == np.int32 and job.R.dtype == np.int32
+    assert job.C.shape == (1, 3)
+    while not job.step(50_000):
+        pass
+    from addon.core.simplify.collapse import _compact_refs
+
+    compacted, _ = _compact_refs(job.R, job.tstart, job.tcount, job.vdead, job.tdead, 0)
+    assert compacted.dtype == np.int32  # a compaction keeps the type (and the kernels' types)
+    colors = (np.random.default_rng(0).random((len(P), 3)) * 255).astype(np.uint8)
+    assert Simplifier(P, T, target_ratio=0.1, attributes={"colors": colors}).C.shape == (len(P), 3)
