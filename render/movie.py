@@ -211,19 +211,18 @@ def start_local_servers(args) -> None:
     module.start_servers(prefix, int(n))
 
 
-MESH_SUFFIXES = {".blend", ".obj", ".stl", ".glb", ".gltf"}
-
-
 def needs_meshing(inputs) -> bool:
     """Whether this film meshes a scan (the demo, or any input that is not a mesh or a .blend):
     only then is the simplifier's background compile worth a core. Decided before bpy loads."""
+    from addon.formats.mesh_files import MESH_IMPORTERS
     from addon.formats.ply import ply_has_faces
     if not inputs:
         return True
     for name in inputs:
         path = Path(name)
         suffix = path.suffix.lower()
-        if suffix not in MESH_SUFFIXES and not (suffix == ".ply" and ply_has_faces(path)):
+        mesh = suffix == ".blend" or suffix in MESH_IMPORTERS or (suffix == ".ply" and ply_has_faces(path))
+        if not mesh:
             return True
     return False
 

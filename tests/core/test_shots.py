@@ -8,6 +8,7 @@ import pytest
 from addon.core import camera_path as cp
 from addon.core import shots
 from addon.formats import read
+from tests.rooms import inside_l_room, l_room_points
 
 SAMPLES = {
     "e57-pump/pumpAVisualReferenceImage.e57": "site",
@@ -335,39 +336,10 @@ def test_generated_shots_fill_the_frame_and_a_one_sided_scan_gets_an_arc():
     assert shots.check_clearance(path, site).ok
 
 
-def _l_room(n=40000, seed=7):
-    """Points on the floor, ceiling and walls of an L-shaped room 3 m high: a 12 x 4 m hall
-    (x 0..12, y 0..4) with a 4 x 8 m wing off its far end (x 8..12, y 4..12), and a 1 m pillar
-    in the hall at x 5..6, y 1.5..2.5."""
-    rng = np.random.default_rng(seed)
-    def rect(x0, x1, y0, y1, z, m):
-        return np.column_stack([rng.uniform(x0, x1, m), rng.uniform(y0, y1, m), np.full(m, z)])
-    def wall(a, b, m, h=3.0):
-        t = rng.random(m)[:, None]
-        xy = np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
-        return np.column_stack([xy, rng.uniform(0, h, m)])
-    parts = [rect(0, 12, 0, 4, 0.0, n // 5), rect(8, 12, 4, 12, 0.0, n // 8),
-             rect(0, 12, 0, 4, 3.0, n // 5), rect(8, 12, 4, 12, 3.0, n // 8)]
-    corners = [(0, 0), (12, 0), (12, 12), (8, 12), (8, 4), (0, 4), (0, 0)]
-    for a, b in zip(corners, corners[1:]):
-        parts.append(wall(a, b, n // 20))
-    for a, b in [((5, 1.5), (6, 1.5)), ((6, 1.5), (6, 2.5)), ((6, 2.5), (5, 2.5)), ((5, 2.5), (5, 1.5))]:
-        parts.append(wall(a, b, n // 80))
-    return np.concatenate(parts)
-
-
-def _inside_l_room(xy, margin):
-    x, y = xy[:, 0], xy[:, 1]
-    hall = (x > margin) & (x < 12 - margin) & (y > margin) & (y < 4 - margin)
-    wing = (x > 8 + margin) & (x < 12 - margin) & (y > margin) & (y < 12 - margin)
-    pillar = (x > 5 - margin) & (x < 6 + margin) & (y > 1.5 - margin) & (y < 2.5 + margin)
-    return (hall | wing) & ~pillar
-
-
 def test_free_space_walk_through_a_room_without_stations():
     """No stations: the walk is planned through the room's free space, at eye height, from one
     end of the L to the other, round the pillar, and passes the clearance check."""
-    pts = _l_room()
+    pts = l_room_points()
     site = shots.make_site(pts)
     space = shots.free_space(site)
     assert space.eye == pytest.approx(1.5, abs=0.05)        # half the 3 m room (under 1.6 m)
@@ -375,7 +347,7 @@ def test_free_space_walk_through_a_room_without_stations():
     path = shots.auto_shot(site)
     assert path.name == "Walkthrough" and "free space" in path.description
     s = cp.sample_path(path)
-    assert _inside_l_room(s.locations[:, :2], 0.3).all()    # never through a wall or the pillar
+    assert inside_l_room(s.locations[:, :2], 0.3).all()    # never through a wall or the pillar
     assert np.allclose(s.locations[:, 2], space.eye)
     ends = s.locations[[0, -1], :2]
     # the ends lie at the far ends of the L: one in the hall's west end, one in the wing's north

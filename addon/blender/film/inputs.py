@@ -11,6 +11,7 @@ import numpy as np
 
 import bpy
 
+from ...formats.mesh_files import MESH_IMPORTERS
 from ...formats.ply import ply_has_faces
 from ..mesh_bridge import COLOR_ATTRIBUTE, DataTransaction
 from ..scan_objects import SOURCE, get_offset, set_scan_properties
@@ -18,14 +19,6 @@ from .options import CAMERA_PATHS_DIR, SHOW_POINTS, STATIONS, FilmError, FilmOpt
 from .scene import scene_offset
 
 # --------------------------------------------------------------------------- inputs and the film
-
-MESH_IMPORTERS = {
-    ".obj": ("wm", "obj_import"),
-    ".stl": ("wm", "stl_import"),
-    ".glb": ("import_scene", "gltf"),
-    ".gltf": ("import_scene", "gltf"),
-}
-
 
 def _import_with_blender(path: Path, kind: str):
     """Run one of Blender's importers; return the objects it created."""

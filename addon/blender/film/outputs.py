@@ -96,6 +96,12 @@ def load_frame_pixels(path: Path) -> np.ndarray:
             px = np.asarray(ch[name].pixels, np.float32)[..., :3]
         lin = np.clip(px, 0, None)
         return np.clip((lin / (1 + lin)) ** (1 / 2.2) * 1.6, 0, 1)   # quick-look tone map
+    return image_pixels(path)[:, :, :3]
+
+
+def image_pixels(path: Path) -> np.ndarray:
+    """(h, w, 4) float32 RGBA pixels of an image file read through Blender, top row first
+    (the image is removed from ``bpy.data`` again)."""
     img = bpy.data.images.load(str(path))
     try:
         w, h = img.size
@@ -103,7 +109,7 @@ def load_frame_pixels(path: Path) -> np.ndarray:
         img.pixels.foreach_get(buf)
     finally:
         bpy.data.images.remove(img)
-    return buf.reshape(h, w, 4)[::-1, :, :3]
+    return buf.reshape(h, w, 4)[::-1]
 
 
 def contact_sheet(paths, out_path: Path, columns: int = 6, thumb_width: int = 160) -> Path | None:
