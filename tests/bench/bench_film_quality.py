@@ -27,6 +27,7 @@ Run as a plain script, under the heavy lock on a shared machine (not collected b
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import tempfile
 import time
@@ -84,13 +85,22 @@ def main():
                     help="render the preset and each variation once (the preset's time then "
                          "includes the BVH build; for a loaded machine)")
     args = ap.parse_args()
+    # the frames rendered go to a scratch folder removed at the end (the reference that
+    # --reference-cache keeps is written to its own path, not in here)
+    work = Path(tempfile.mkdtemp(prefix="bench_quality_"))
+    try:
+        _bench(args, work)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
+
+def _bench(args, work: Path):
+    """The benchmark proper (:func:`main`'s options ``args``), rendering into ``work``."""
     import bpy
     from addon.blender import film
     from addon.core import camera_path as cpath
 
     (w, h), samples, denoise, bounces, _ = film.QUALITY[args.quality]
-    work = Path(tempfile.mkdtemp(prefix="bench_quality_"))
     # the preset exactly as render/movie.py --quality sets it (its denoiser quality included)
     base = dict(resolution=(w, h), samples=samples, denoise=denoise, max_bounces=bounces, mode="mesh",
                 output=work, device="CPU", denoise_quality=film.DENOISE_QUALITY[args.quality])
