@@ -63,6 +63,22 @@ truth (``addon.core.demo.score_mesh``).
   Decimate's). Shuffling the later passes too gave 3.61e-6 but 25 % more time (an irregular
   order packs fewer collapses into a pass); a random order over the whole mesh loses the
   memory locality.
+* Memory (``--memory``, peak RSS above the loaded input, VmHWM reset after building the
+  torus; 10 %): 2 M faces 530.8 MiB = 278 B/face before befeaad, 441 MiB = 231 B/face after
+  (int32 triangles and face lists, no (n, 3) colour zeros, no per-block (n,) stamp and ring
+  arrays); FQMS 672 MiB = 352 B/face (x0.66); 0.5 M 258 against 369 B/face, 4 M 238 against
+  366. What is left, per input face (n = m / 2 vertices): Q 40, N0 24, R 24 (room for twice
+  the references), T 12, P 12, the three ring buffers and two stamp arrays 20, version and
+  origin 8, W 4, flags 3; the pass stage adds 56 (proposals and per-vertex best edges) plus
+  8 per costing block (2 on this machine, up to 8). 100 B/face needs float32 normals, int32
+  pass arrays and versions, proposals kept per block rather than per vertex, and the face
+  quadrics recomputed rather than stored.
+* Profile (``--profile``, 2 M torus to 10 %, before befeaad, load about 4): 12.2 s wall;
+  the pass kernels' edge costing 8.1 s and applying 4.2 s summed over 2 threads (6.4 s of
+  wall), the heap 1.1 s, merging proposals 0.9 s, closing holes 0.8 s, topology 0.4 s, face
+  quadrics 0.3 s, numpy/Python between the kernels 1.1 s. Every pass costs every edge of the
+  mesh again although most of them did not change: keeping each vertex's cost from the last
+  pass unless it or a neighbour was kept in it (FQMS's dirty flags) is the next step.
 * ``BOUNDARY_WEIGHT = 3`` (``boundary_weight``): scan borders are jagged and every border
   vertex gathers the planes of two edges at an angle, so a heavy weight pins them. Pump at 1 %
   2.854e-3 (10) -> 2.430e-3 (3), at 10 % 1.957e-4 -> 1.976e-4; bunny at 1 % 1.794e-3 ->
