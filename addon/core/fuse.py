@@ -110,6 +110,7 @@ class FusionReport:
     n_holes_closed: int = 0
     n_crease_points: int = 0
     n_unsupported_triangles: int = 0
+    n_reselected_planes: int = 0
     notes: list = field(default_factory=list)
 
 
@@ -453,8 +454,120 @@ CREASE_MIN_DEG = 30.0
 CREASE_MAX_REACH = 0.6
 
 
+#: Plane re-selection near creases (:func:`crease_side_planes`): candidate planes lie this many
+#: pixels away along the rows and columns (just outside a 5 x 5 window, so on one side only) ...
+RESELECT_REACH = (3, 4, 5)
+#: ... a point takes one when it lies within this many noise sigmas of it ...
+RESELECT_SIGMAS = 2.0
+#: ... and its own plane is tilted from the candidate's by more than this (degrees).
+RESELECT_MIN_DEG = 15.0
+#: ... and the candidate's plane is that of a whole side: the fitted point two pixels further out
+#: is within this angle of it (degrees).
+RESELECT_AGREE_DEG = 5.0
+
+
+def crease_side_planes(points, fit: dn.StationFit, image, *, wrap: bool = False,
+                       reach=RESELECT_REACH, sigmas: float = RESELECT_SIGMAS,
+                       min_angle_deg: float = RESELECT_MIN_DEG, agree_deg: float = RESELECT_AGREE_DEG):
+    """Replace the planes fitted across a crease by the plane of the side each point is on.
+
+    A point up to two pixels from a concave corner has the corner in its 5 x 5 window, and its
+    robust fit often settles on a plane tilted 20-35 degrees between the two sides, close to
+    perpendicular to the beam, with a scatter near the noise (the near-corner points agree with
+    it): the crease test of :func:`split_crease_edges` then sees two similar planes and leaves
+    the chamfer (the demo's worst triangles, 60-80 mm off). Points a few pixels further along a
+    row or a column have windows on one side only. Each fitted point therefore looks at the
+    fitted planes ``reach`` pixels away in the four image directions and takes, of those it lies
+    within ``sigmas`` of its noise and that are tilted from its own by more than
+    ``min_angle_deg``, the one with the smallest fit scatter, when that scatter is below its
+    own (a flat wall's neighbours agree with it and change nothing). A candidate counts only
+    when the point two pixels further out has a plane within ``agree_deg`` of it: a plane
+    fitted across the crease has no such neighbour (without this check a point beside the
+    band took a tilted plane from inside it), and a point keeps its plane when one of those
+    whole-side candidates agrees with it.
+
+    Parameters
+    ----------
+    points : (k, 3) float64
+        The station's (denoised) points.
+    fit : StationFit
+        Of those points.
+    image : (rows, cols) int32
+        Point index per pixel, -1 where empty.
+
+    Returns
+    -------
+    normals : (k, 3) float64
+        Own or re-selected plane normal (zero where none was fitted).
+    source : (k,) int64
+        Index of the point whose plane it is (itself where unchanged); the plane passes through
+        that point.
+    """
+    points = np.asarray(points, np.float64)
+    normals = fit.normals.astype(np.float64)
+    k = len(points)
+    source = np.arange(k, dtype=np.int64)
+    if k == 0:
+        return normals, source
+    rows, cols = image.shape
+    have = image >= 0
+    r_of = np.empty(k, np.int64)
+    c_of = np.empty(k, np.int64)
+    rr, cc = np.nonzero(have)
+    r_of[image[rr, cc]] = rr
+    c_of[image[rr, cc]] = cc
+    fitted = fit.fitted
+    sigma = fit.sigma.astype(np.float64)
+    noise = fit.noise.astype(np.float64)
+    offsets = fit.offsets
+    me = np.flatnonzero(fitted)
+    best = source.copy()
+    best_sigma = sigma.copy()
+    cos_min = math.cos(math.radians(min_angle_deg))
+    cos_agree = math.cos(math.radians(agree_deg))
+    side = np.zeros(k, bool)
+
+    def along(q, dr, dc):
+        """Fitted point (dr, dc) pixels from each of the points q, or -1."""
+        r = r_of[q] + dr
+        c = c_of[q] + dc
+        ok = (r >= 0) & (r < rows)
+        if wrap:
+            c = c % cols
+        else:
+            ok &= (c >= 0) & (c < cols)
+        j = np.full(len(q), -1, np.int64)
+        j[ok] = image[r[ok], c[ok]]
+        j[j >= 0] = np.where(fitted[j[j >= 0]], j[j >= 0], -1)
+        return j
+
+    for d in reach:
+        for sr, sc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            j = along(me, sr * d, sc * d)
+            # the candidate's plane must be that of a whole side: the point two pixels further
+            # out agrees with it (a plane fitted across the crease does not)
+            j2 = along(me, sr * (d + 2), sc * (d + 2))
+            ok = (j >= 0) & (j2 >= 0)
+            q, j, j2 = me[ok], j[ok], j2[ok]
+            nj = normals[j]
+            ok = np.einsum("ij,ij->i", nj, normals[j2]) >= cos_agree
+            q, j, nj = q[ok], j[ok], nj[ok]
+            dist = np.abs(np.einsum("ij,ij->i", nj, points[q]) - offsets[j])
+            cos_own = np.einsum("ij,ij->i", nj, normals[q])
+            # the own plane agrees with a whole side's: it is one (keep it)
+            side[q[cos_own >= cos_agree]] = True
+            tilt = cos_own < cos_min
+            take = tilt & (dist <= sigmas * noise[q]) & (sigma[j] < best_sigma[q])
+            best[q[take]] = j[take]
+            best_sigma[q[take]] = sigma[j[take]]
+    moved = (best != source) & ~side
+    best[~moved] = source[~moved]
+    normals[moved] = normals[best[moved]]
+    return normals, best
+
+
 def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER_SIGMAS,
-                  passes: int = BORROW_PASSES):
+                  passes: int = BORROW_PASSES, anchors=None):
     """Give vertices without a fitted plane the plane of a mesh neighbour they lie on.
 
     A point within two pixels of a corner often has no trusted plane (its window holds both
@@ -468,6 +581,8 @@ def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER
     normals : (n, 3) float
         Zero rows where no plane was fitted.
     noise : (n,) float
+    anchors : (n, 3) float, optional
+        A point on each vertex's own plane (default: the vertex).
 
     Returns
     -------
@@ -481,7 +596,7 @@ def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER
     triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
     normals = np.array(normals, np.float64)
     noise = np.asarray(noise, np.float64)
-    anchors = positions.copy()
+    anchors = positions.copy() if anchors is None else np.array(anchors, np.float64)
     if len(triangles) == 0:
         return normals, anchors
     a = np.concatenate([triangles.ravel(), np.roll(triangles, -1, axis=1).ravel()])
@@ -752,6 +867,7 @@ def _unsupported_kernel(positions, triangles, normals, anchors, error, sigmas, t
 def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
+                  reselect_planes: bool = True,
                   mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
@@ -773,6 +889,9 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     split_creases : bool
         Split the edges that cut a corner at the crease of their ends' fitted planes
         (:func:`split_crease_edges`), so corners stay sharp instead of chamfered.
+    reselect_planes : bool
+        Before that, give the points whose plane was fitted across a crease the plane of the
+        side they are on (:func:`crease_side_planes`).
     mesh_options : dict or None
         Keyword options of :func:`addon.core.scanmesh.mesh_station` (``max_edge_factor``,
         ``max_incidence_deg``, ``use_grid``, ``max_edge_length``, ``projection``).
@@ -969,6 +1088,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         normals = np.zeros((len(positions), 3))
         noise = np.zeros(len(positions))
         fitted_all = np.zeros(len(positions), bool)
+        plane_anchor = moved.copy()
         for k, scan in enumerate(scans):
             # range-image windows surround their point; k nearest points of a scan sampled
             # more densely along one axis than the other can be nearly collinear, a plane
@@ -976,10 +1096,18 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
             # a corner (measured: crease points 42 mm off the room's corners). So only grid
             # stations' planes place corners.
             if fits[k] is not None and images[k] is not None:
-                normals[scan.start:scan.stop] = fits[k].normals
+                if reselect_planes:
+                    nk, src_k = crease_side_planes(fits[k].positions, fits[k], images[k],
+                                                   wrap=grids[k].wrap if grids[k] is not None else False)
+                    normals[scan.start:scan.stop] = nk
+                    plane_anchor[scan.start:scan.stop] = moved[scan.start + src_k]
+                    report.n_reselected_planes += int((src_k != np.arange(len(src_k))).sum())
+                else:
+                    normals[scan.start:scan.stop] = fits[k].normals
                 noise[scan.start:scan.stop] = fits[k].noise
                 fitted_all[scan.start:scan.stop] = fits[k].fitted
-        normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used])
+        normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used],
+                                         anchors=plane_anchor[used])
         out_positions, out_triangles, parent = split_crease_edges(
             out_positions, out_triangles, normals, noise[used], anchors=anchors)
         used = np.concatenate([used, used[parent]]).astype(np.int32)

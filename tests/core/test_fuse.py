@@ -454,3 +454,38 @@ def test_unsupported_triangles_allow_each_probe_its_corners_error():
     up = np.tile([0.0, 0.0, 1.0], (len(flat_p), 1))
     off = unsupported_triangles(flat_p, flat_t, up, flat_p, error / FITTED_ERROR_SHARE, error=error)
     assert off.mean() < 0.01
+
+
+def test_crease_side_planes_give_points_beside_a_corner_the_plane_of_their_side():
+    # the room's concave edges: a 5 x 5 fit near them may settle on a plane tilted between the
+    # two walls; the plane of a point a few pixels along the row or column, on one side only,
+    # is the wall's. Flat walls keep their own planes.
+    from addon.core.fuse import crease_side_planes
+
+    exact, _ = room_scan(90, 270)
+    noisy = _noisy(exact, 0.02, seed=4)
+    scan = noisy.scans[0]
+    image = dn.range_image(scan.grid_shape, scan.grid_index, scan.n_points)
+    fit = dn.denoise_grid(noisy.positions, scan.origin, image, half=2, wrap=True)
+    normals, source = crease_side_planes(fit.positions, fit, image, wrap=True)
+
+    def off_axis(n):
+        return np.degrees(np.arccos(np.clip(np.abs(n).max(axis=1), 0.0, 1.0)))
+
+    f = fit.fitted
+    before = int((off_axis(fit.normals[f]) > 15).sum())
+    after = int((off_axis(normals[f]) > 15).sum())
+    assert before > 200
+    assert after < 0.7 * before
+    # a changed plane is its source point's, and that source is fitted
+    changed = np.flatnonzero(source != np.arange(len(source)))
+    assert len(changed) > 0 and fit.fitted[source[changed]].all()
+    assert np.array_equal(normals[changed], fit.normals[source[changed]].astype(np.float64))
+    # the changes mend planes: beside the edges and on the noisiest grazing stretches (2 cm
+    # noise) a changed plane is nearly always closer to its wall's than the point's own was
+    worse = off_axis(normals[changed]) > off_axis(fit.normals[changed])
+    assert worse.mean() < 0.2
+    assert np.median(off_axis(normals[changed])) < 0.4 * np.median(off_axis(fit.normals[changed]))
+    # a point whose own plane is its wall's keeps it (measured: 1 of 8,423 changes)
+    good = f & (off_axis(fit.normals) < 2.0)
+    assert good.sum() > 5000 and (source[good] != np.flatnonzero(good)).mean() < 0.002
