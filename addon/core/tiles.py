@@ -122,7 +122,16 @@ class TileWriter:
         half the tile size, so a point goes to at most four tiles.
     """
 
-    def __init__(self, folder, grid: TileGrid, margin: float = DEFAULT_MARGIN, source: str = ""):
+    def __init__(self, folder, grid: TileGrid | None, margin: float = DEFAULT_MARGIN, source: str = "",
+                 tile_size: float | None = None):
+        if grid is None:
+            # An open grid, for a scan whose extent is known only once it has all been read (a
+            # file streamed in chunks): cells of ``tile_size`` on multiples of it, unbounded;
+            # :meth:`close` fixes the grid to the cells that hold points.
+            grid = TileGrid.covering((0.0, 0.0), (tile_size, tile_size), tile_size if tile_size else -1.0)
+            self.open = True
+        else:
+            self.open = False
         if not (0 <= margin <= grid.size / 2):
             raise ValueError(f"tile margin must be in [0, tile size / 2] = [0, {grid.size / 2:g}], got {margin}")
         self.folder = Path(folder)
@@ -134,6 +143,14 @@ class TileWriter:
         self.counts: dict[tuple[int, int], int] = {}
         self.n_points = 0
         self.has = None                  # (colors, intensity) fixed by the first chunk
+        self.own_lo = self.own_hi = None  # open grid: the cells points lie in (not their margins)
+
+    def _cells(self, xy):
+        """Cell indices (ix, iy) of ``xy`` (k, 2+): clipped to the grid, or unbounded when open."""
+        if not self.open:
+            return self.grid.cell_of(xy)
+        return (np.floor(xy[:, 0] / self.grid.size).astype(np.int64),
+                np.floor(xy[:, 1] / self.grid.size).astype(np.int64))
 
     def _station_id(self, scan: Scan) -> int:
         for k, s in enumerate(self.stations):
@@ -175,8 +192,14 @@ class TileWriter:
         if has[1]:
             columns["intensity"] = np.asarray(chunk.intensity, np.float32)
         g, m = self.grid, self.margin
-        lo_x, lo_y = g.cell_of(positions - m)
-        hi_x, hi_y = g.cell_of(positions + m)
+        if self.open:
+            own_x, own_y = self._cells(positions)
+            lo = np.array([own_x.min(), own_y.min()])
+            hi = np.array([own_x.max(), own_y.max()])
+            self.own_lo = lo if self.own_lo is None else np.minimum(self.own_lo, lo)
+            self.own_hi = hi if self.own_hi is None else np.maximum(self.own_hi, hi)
+        lo_x, lo_y = self._cells(positions - m)
+        hi_x, hi_y = self._cells(positions + m)
         # a point goes to each distinct (x, y) pair of its low/high cells: at most four tiles
         for use_hi_x in (False, True):
             for use_hi_y in (False, True):
@@ -188,13 +211,13 @@ class TileWriter:
                 ix = np.where(use_hi_x, hi_x, lo_x)[sel]
                 iy = np.where(use_hi_y, hi_y, lo_y)[sel]
                 rows = np.flatnonzero(sel)
-                flat = ix * g.ny + iy
-                order = np.argsort(flat, kind="stable")
-                flat, rows = flat[order], rows[order]
-                starts = np.flatnonzero(np.r_[True, flat[1:] != flat[:-1]])
-                ends = np.r_[starts[1:], len(flat)]
+                # one sort key per cell; an open grid's cells may be negative or far apart
+                order = np.lexsort((iy, ix))
+                ix, iy, rows = ix[order], iy[order], rows[order]
+                starts = np.flatnonzero(np.r_[True, (ix[1:] != ix[:-1]) | (iy[1:] != iy[:-1])])
+                ends = np.r_[starts[1:], len(ix)]
                 for a, b in zip(starts, ends):
-                    key = (int(flat[a] // g.ny), int(flat[a] % g.ny))
+                    key = (int(ix[a]), int(iy[a]))
                     pick = rows[a:b]
                     folder = self.folder / tile_name(key)
                     folder.mkdir(exist_ok=True)
@@ -204,19 +227,56 @@ class TileWriter:
                     self.counts[key] = self.counts.get(key, 0) + len(pick)
         self.n_points += n
 
-    def close(self, fuse: bool | None = None) -> "TileStore":
-        """Write the manifest and return the store. ``fuse``: None fuses when there are several stations."""
+    def close(self, fuse: bool | None = None, intensity_transform=None) -> "TileStore":
+        """Write the manifest and return the store. ``fuse``: None fuses when there are several stations.
+
+        ``intensity_transform`` (shift, scale): the tiles hold raw intensities (a streamed file's,
+        whose encoding depends on its whole range) and :meth:`TileStore.load` gives
+        ``clip((raw + shift) * scale, 0, 1)``.
+        """
         if self.n_points == 0:
             raise ValueError(f"{self.source or 'scan'}: no points to tile")
+        if self.open:
+            self._fix_open_grid()
         manifest = {"version": 1, "grid": self.grid.to_json(), "margin": self.margin,
                     "source": self.source, "n_points": self.n_points, "stations": self.stations,
                     "colors": bool(self.has[0]), "intensity": bool(self.has[1]),
                     "fuse": bool(len(self.stations) > 1 if fuse is None else fuse),
                     "tiles": [[k[0], k[1], c] for k, c in sorted(self.counts.items())]}
+        if intensity_transform is not None:
+            manifest["intensity_transform"] = [float(v) for v in intensity_transform]
         tmp = self.folder / (MANIFEST + ".tmp")
         tmp.write_text(json.dumps(manifest, indent=1))
         os.replace(tmp, self.folder / MANIFEST)
         return TileStore(self.folder)
+
+
+    def _fix_open_grid(self):
+        """Fix an open grid to the cells the points lie in: renumber their folders from (0, 0)
+        and drop the tiles that only hold margins beyond the outer cells (the outer cells of a
+        fixed grid reach to infinity, so those points are in the outer cells already)."""
+        lo, hi = self.own_lo, self.own_hi
+        n = hi - lo + 1
+        if int(n[0]) * int(n[1]) > 100_000:
+            raise ValueError(f"tile size {self.grid.size} gives {n[0]} x {n[1]} tiles; use a larger tile size")
+        size = self.grid.size
+        self.grid = TileGrid(float(lo[0] * size), float(lo[1] * size), size, int(n[0]), int(n[1]))
+        moves, counts = [], {}
+        for key, count in self.counts.items():
+            folder = self.folder / tile_name(key)
+            new = (key[0] - int(lo[0]), key[1] - int(lo[1]))
+            if not (0 <= new[0] < n[0] and 0 <= new[1] < n[1]):
+                shutil.rmtree(folder)
+                continue
+            # through a temporary name: a tile's new name may still be another tile's old one
+            tmp = self.folder / ("move_" + tile_name(key))
+            folder.rename(tmp)
+            moves.append((tmp, new))
+            counts[new] = count
+        for tmp, new in moves:
+            tmp.rename(self.folder / tile_name(new))
+        self.counts = counts
+        self.open = False
 
 
 class TileStore:
@@ -245,6 +305,13 @@ class TileStore:
         if not path.is_file():
             return None
         values = np.fromfile(path, dtype=dtype) if path.stat().st_size else np.zeros(0, dtype)
+        transform = self.manifest.get("intensity_transform")
+        if name == "intensity" and transform is not None:
+            shift, scale = transform
+            if shift:
+                values += np.float32(shift)
+            values *= np.float32(scale)
+            np.clip(values, 0.0, 1.0, out=values)
         return values.reshape(-1, 3) if width == 3 else values
 
     def scan_set(self, key) -> tuple[ScanSet, np.ndarray]:

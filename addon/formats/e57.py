@@ -184,3 +184,28 @@ def read_e57(path, *, scans=None) -> ScanSet:
         None, records, path, {"format": "E57", "scan_count": count})
     scan_set.validate()
     return scan_set
+
+
+def stream_e57(path, emit):
+    """Read an E57 file one scan at a time: ``emit(chunk)`` gets one ScanSet per scan, as
+    :func:`read_e57` reads it (registered, intensity already 0..1), so peak memory is the largest
+    scan's, not the file's (libE57Format decodes a scan whole). Scans with no records are
+    skipped; returns None (no intensity transform is left to do).
+    """
+    path = str(path)
+    try:
+        import pye57
+    except ImportError as exc:
+        raise ScanFormatError(path, f"reading E57 needs the pye57 package ({exc})") from None
+    try:
+        e57 = pye57.E57(path)
+        counts = [int(e57.get_header(k).point_count) for k in range(e57.scan_count)]
+    except Exception as exc:
+        reason = next((ln.strip() for ln in str(exc).splitlines() if ln.strip()), type(exc).__name__)
+        raise ScanFormatError(path, f"not a readable E57 file: {reason}") from None
+    if not any(counts):
+        raise ScanFormatError(path, "the E57 file holds no points")
+    for index, count in enumerate(counts):
+        if count:
+            emit(read_e57(path, scans=[index]))
+    return None

@@ -271,3 +271,80 @@ def coordinate_system(path, vlrs) -> georef.CoordinateSystem:
     if keys:
         return georef.from_geokeys(keys, doubles)
     return georef.CoordinateSystem()
+
+
+def stream_las(path, emit, *, convert_units=True, chunk_points=1 << 20):
+    """Read a LAS or LAZ file chunk by chunk, never whole: ``emit(chunk)`` gets ScanSets of at
+    most ``chunk_points`` points (one identity-pose Scan named as :func:`read_las` names it,
+    continued over chunks) with positions (metres as in :func:`read_las`), colours and the raw
+    16-bit intensity as float32.
+
+    Colours are 8- or 16-bit by the whole file's largest value (as :func:`read_las` decides),
+    so a file with RGB is read twice: first only for that maximum. Returns ``(0, 1 / top)``
+    with ``top`` 255 or 65535 as :func:`read_las` scales intensity (see
+    :func:`addon.formats.pts.stream_pts`). Raises what :func:`read_las` raises.
+    """
+    path = str(path)
+    try:
+        import laspy
+    except ImportError as exc:
+        raise ScanFormatError(path, f"reading LAS needs the laspy package ({exc})") from None
+    _check_header_layout(path)
+
+    def chunks():
+        try:
+            reader = laspy.open(path)
+        except Exception as exc:
+            raise ScanFormatError(path, f"not a readable LAS/LAZ file ({exc})") from None
+        with reader:
+            cursor = 0
+            try:
+                for chunk in reader.chunk_iterator(chunk_points):
+                    yield reader, cursor, chunk
+                    cursor += len(chunk)
+            except ScanFormatError:
+                raise
+            except Exception as exc:
+                raise ScanFormatError(path, f"cannot decode point {cursor} ({exc})") from None
+
+    try:
+        reader = laspy.open(path)
+    except Exception as exc:
+        raise ScanFormatError(path, f"not a readable LAS/LAZ file ({exc})") from None
+    with reader:
+        header = reader.header
+        n = _checked_point_count(path, header, [])
+        has_rgb = {"red", "green", "blue"} <= set(header.point_format.dimension_names)
+        cs = coordinate_system(path, list(header.vlrs) + list(getattr(reader, "evlrs", None) or []))
+    rgb_top = 0
+    if has_rgb:
+        for _, _, chunk in chunks():
+            rgb_top = max(rgb_top, int(np.max(chunk.red, initial=0)), int(np.max(chunk.green, initial=0)),
+                          int(np.max(chunk.blue, initial=0)))
+    shift = 0 if rgb_top <= 255 else 8
+    name = Path(path).stem
+    intensity_top = 0
+    cursor = 0
+    for _, _, chunk in chunks():
+        k = len(chunk)
+        if cursor + k > n:
+            raise ScanFormatError(path, f"holds more points than its header's {n}")
+        positions = np.column_stack([np.asarray(chunk.x, np.float64), np.asarray(chunk.y, np.float64),
+                                     np.asarray(chunk.z, np.float64)])
+        if not np.isfinite(positions).all():
+            raise ScanFormatError(path, "non-finite coordinates")
+        if convert_units:
+            georef.convert_to_metres(positions, cs)
+        raw_intensity = np.asarray(chunk.intensity)
+        intensity_top = max(intensity_top, int(raw_intensity.max(initial=0)))
+        colors = None
+        if has_rgb:
+            colors = (np.column_stack([chunk.red, chunk.green, chunk.blue]).astype(np.uint16) >> shift) \
+                .astype(np.uint8)
+        emit(ScanSet(positions, colors, raw_intensity.astype(np.float32), None,
+                     [Scan(name, np.eye(4), np.zeros(3), 0, k)], path,
+                     {"format": "LAZ" if path.lower().endswith(".laz") else "LAS"}))
+        cursor += k
+    if cursor < n:
+        raise ScanFormatError(path, f"truncated: header says {n} points, the file holds {cursor}")
+    return 0.0, 1.0 / (255.0 if intensity_top <= 255 else 65535.0)

@@ -22,7 +22,7 @@ from numba import njit
 from ..core.scanset import Scan, ScanSet
 from .atomic import atomic_open
 from .errors import ScanFormatError
-from .ptx import _intensity_to_unit, _write_rows
+from .ptx import IntensityRange, _intensity_to_unit, _write_rows
 from .text import NumericText
 
 #: Shortest possible point line, ``0 0 0\n``: bounds what a header count can claim.
@@ -56,8 +56,9 @@ def _store_block(block, row0, positions, intensity, colors, has_intensity, has_c
 class _Columns:
     """Final arrays of one block, filled chunk by chunk from the parser's (k, w) blocks."""
 
-    def __init__(self, path, capacity):
+    def __init__(self, path, capacity, base=0):
         self.path = path
+        self.base = base            # the file's row of this object's row 0 (a streamed block's first)
         self.capacity = capacity
         self.n_values = None
         self.positions = np.empty((capacity, 3), np.float64)
@@ -86,6 +87,7 @@ class _Columns:
             if n_values in (6, 7):
                 self.colors = np.empty((self.capacity, 3), np.uint8)
         k = len(block)
+        row0 -= self.base
         self.grow(row0 + k)
         # The parser only returns finite values, so one copy pass is all that is left.
         bad = _store_block(block, row0, self.positions,
@@ -93,13 +95,95 @@ class _Columns:
                            self.colors if self.colors is not None else _NO_BYTES,
                            self.intensity is not None, self.colors is not None)
         if bad >= 0:
-            raise ScanFormatError(self.path, f"RGB values must be integers in 0..255 (point {bad})")
+            raise ScanFormatError(self.path, f"RGB values must be integers in 0..255 (point {bad + self.base})")
         self.count = row0 + k
 
     def trimmed(self):
         n = self.count
         pick = lambda a: None if a is None else a[:n]  # noqa: E731
         return self.positions[:n], pick(self.intensity), pick(self.colors)
+
+
+def _read_blocks(path, progress=None, emit=None, ranges=None):
+    """The blocks of a PTS file: a list of (positions, raw intensity or None, colors or None),
+    one per count line, or with ``emit`` their point counts, each parsed block handed to
+    ``emit`` as a ScanSet chunk instead (see :func:`stream_pts`)."""
+    parts = []
+    stem = Path(path).stem
+    with NumericText(path, "PTS", progress=progress) as text:
+        if text.at_end():
+            raise ScanFormatError(path, "empty file: no PTS points")
+        last_count = None
+        text.skip_comment_lines()
+        while not text.at_end():
+            count_line = text.line + 1
+            first = text.read_line(0, what="count")
+            if len(first) == 1:
+                count = first[0]
+                if count != int(count) or count < 0:
+                    raise ScanFormatError(path, f"the point count must be a non-negative integer, got "
+                                          f"{count:g}", line=count_line)
+                count = int(count)
+                if count > text.size:
+                    raise ScanFormatError(path, f"header says {count} points, more than a "
+                                          f"{text.size}-byte file can hold", line=count_line)
+                last_count = (count_line, count)
+                # Trust the count only as far as the file size allows (a bogus header must not
+                # allocate gigabytes); the arrays grow if lines are shorter than expected.
+                columns = (_Emitter(path, emit, _block_name(stem, len(parts)), ranges) if emit else
+                           _Columns(path, min(count, text.size // MIN_LINE_BYTES + 1)))
+                text.read_rows(count, 0, width=7, sink=columns)
+                if columns.count < count:
+                    raise ScanFormatError(path, f"truncated: the count on line {count_line} says {count} "
+                                          f"points, the file ends after {columns.count}", line=text.line)
+            else:
+                if parts:
+                    raise ScanFormatError(path, f"the count on line {last_count[0]} says "
+                                          f"{last_count[1]} points, but more point lines follow",
+                                          line=count_line)
+                # No count line: the first point is already parsed, the rest go to the end.
+                columns = (_Emitter(path, emit, stem, ranges) if emit else
+                           _Columns(path, max(1024, text.size // 40)))
+                columns(first[None, :], 0, len(first))
+                remaining = _Shifted(columns, 1)
+                text.read_rows(-1, len(first), width=7, sink=remaining)
+            parts.append(columns.count if emit else columns.trimmed())
+    return parts
+
+
+def _block_name(stem, k):
+    return stem if k == 0 else f"{stem}_{k}"
+
+
+class _Emitter:
+    """Sink that hands each parsed block on as a ScanSet chunk (raw intensity) instead of
+    collecting it; the checks and messages are :class:`_Columns`' own."""
+
+    def __init__(self, path, emit, name, ranges):
+        self.path, self.emit, self.name, self.ranges = path, emit, name, ranges
+        self.count = 0
+
+    def __call__(self, block, row0, n_values):
+        columns = _Columns(self.path, len(block), base=row0)
+        columns(block, row0, n_values)
+        positions, intensity, colors = columns.trimmed()
+        if intensity is not None:
+            self.ranges.add(intensity)
+        self.emit(ScanSet(positions, colors, intensity, None,
+                          [Scan(self.name, np.eye(4), np.zeros(3), 0, len(positions))], self.path,
+                          {"format": "PTS"}))
+        self.count = row0 + len(block)
+
+
+def stream_pts(path, emit, *, progress=None):
+    """Read a PTS file block by block, never whole: ``emit(chunk)`` gets ScanSets of at most a
+    parse block of points each (one identity-pose Scan per count-line block, continued over
+    chunks), with the raw intensity of the file. Returns ``(shift, scale)``: ``clip((raw + shift) * scale, 0, 1)`` is the
+    intensity :func:`read_pts` gives (None without intensity). Raises what :func:`read_pts` raises.
+    """
+    ranges = IntensityRange()
+    _read_blocks(str(path), progress, emit, ranges)
+    return ranges.transform()
 
 
 def read_pts(path, *, progress=None) -> ScanSet:
@@ -122,44 +206,7 @@ def read_pts(path, *, progress=None) -> ScanSet:
         values on a line, non-numeric tokens, NaN/inf, RGB outside 0..255.
     """
     path = str(path)
-    stem = Path(path).stem
-    parts = []
-    with NumericText(path, "PTS", progress=progress) as text:
-        if text.at_end():
-            raise ScanFormatError(path, "empty file: no PTS points")
-        last_count = None
-        text.skip_comment_lines()
-        while not text.at_end():
-            count_line = text.line + 1
-            first = text.read_line(0, what="count")
-            if len(first) == 1:
-                count = first[0]
-                if count != int(count) or count < 0:
-                    raise ScanFormatError(path, f"the point count must be a non-negative integer, got "
-                                          f"{count:g}", line=count_line)
-                count = int(count)
-                if count > text.size:
-                    raise ScanFormatError(path, f"header says {count} points, more than a "
-                                          f"{text.size}-byte file can hold", line=count_line)
-                last_count = (count_line, count)
-                # Trust the count only as far as the file size allows (a bogus header must not
-                # allocate gigabytes); the arrays grow if lines are shorter than expected.
-                columns = _Columns(path, min(count, text.size // MIN_LINE_BYTES + 1))
-                text.read_rows(count, 0, width=7, sink=columns)
-                if columns.count < count:
-                    raise ScanFormatError(path, f"truncated: the count on line {count_line} says {count} "
-                                          f"points, the file ends after {columns.count}", line=text.line)
-            else:
-                if parts:
-                    raise ScanFormatError(path, f"the count on line {last_count[0]} says "
-                                          f"{last_count[1]} points, but more point lines follow",
-                                          line=count_line)
-                # No count line: the first point is already parsed, the rest go to the end.
-                columns = _Columns(path, max(1024, text.size // 40))
-                columns(first[None, :], 0, len(first))
-                remaining = _Shifted(columns, 1)
-                text.read_rows(-1, len(first), width=7, sink=remaining)
-            parts.append(columns.trimmed())
+    parts = _read_blocks(path, progress)
     positions = np.concatenate([p[0] for p in parts]) if len(parts) > 1 else parts[0][0]
     intensity = colors = None
     metadata = {"format": "PTS"}
@@ -168,6 +215,7 @@ def read_pts(path, *, progress=None) -> ScanSet:
         intensity, metadata["intensity_encoding"] = _intensity_to_unit(raw, inplace=True)
     if all(p[2] is not None for p in parts):
         colors = np.concatenate([p[2] for p in parts]) if len(parts) > 1 else parts[0][2]
+    stem = Path(path).stem
     scans, cursor = [], 0
     for k, part in enumerate(parts):
         n = len(part[0])

@@ -37,32 +37,57 @@ from .text import NumericText, format_rows
 MISSING_LINE = "0 0 0 0.500000 0 0 0"
 
 
-def _intensity_to_unit(raw: np.ndarray, inplace: bool = False) -> tuple[np.ndarray, str]:
-    """Scale raw intensities to 0..1 and name the encoding that was detected.
+def intensity_encoding(lo: float, hi: float) -> tuple[float, float, str]:
+    """(shift, scale, name) for raw intensities in ``lo .. hi``: 0..1 is ``clip((raw + shift) * scale)``.
 
     Leica writes -2048..2047 in PTS (and a few PTX writers do too); others write 0..1, 0..255
-    or 0..65535. The range decides, since no header says. With ``inplace`` a float32 input is
-    overwritten instead of copied (readers pass their own buffers: no extra array at peak).
+    or 0..65535. The range decides, since no header says.
+    """
+    if lo < 0.0:
+        return 2048.0, 1.0 / 4095.0, "leica_12bit"
+    if hi <= 1.0:
+        return 0.0, 1.0, "unit"
+    if hi <= 255.0:
+        return 0.0, 1.0 / 255.0, "8bit"
+    if hi <= 4095.0:
+        return 0.0, 1.0 / 4095.0, "12bit"
+    return 0.0, 1.0 / 65535.0, "16bit"
+
+
+class IntensityRange:
+    """The range of raw intensities seen over a file read in chunks (:func:`intensity_encoding`
+    needs the whole file's, so a streamed reader keeps the raw values and this range)."""
+
+    def __init__(self):
+        self.lo, self.hi, self.seen = np.inf, -np.inf, False
+
+    def add(self, values):
+        if len(values):
+            self.lo = min(self.lo, float(values.min()))
+            self.hi = max(self.hi, float(values.max()))
+            self.seen = True
+
+    def transform(self):
+        """(shift, scale) of :func:`intensity_encoding`, or None when no intensity was seen."""
+        return intensity_encoding(self.lo, self.hi)[:2] if self.seen else None
+
+
+def _intensity_to_unit(raw: np.ndarray, inplace: bool = False) -> tuple[np.ndarray, str]:
+    """Scale raw intensities to 0..1 and name the encoding that was detected
+    (:func:`intensity_encoding`). With ``inplace`` a float32 input is overwritten instead of
+    copied (readers pass their own buffers: no extra array at peak).
     """
     values = np.asarray(raw, dtype=np.float32)
     if values is raw and not inplace:
         values = values.copy()
     if values.size == 0:
         return values, "unit"
-    lo, hi = float(values.min()), float(values.max())
-    if lo < 0.0:
-        shift, scale, encoding = 2048.0, 4095.0, "leica_12bit"
-    elif hi <= 1.0:
-        return values, "unit"
-    elif hi <= 255.0:
-        shift, scale, encoding = 0.0, 255.0, "8bit"
-    elif hi <= 4095.0:
-        shift, scale, encoding = 0.0, 4095.0, "12bit"
-    else:
-        shift, scale, encoding = 0.0, 65535.0, "16bit"
+    shift, scale, encoding = intensity_encoding(float(values.min()), float(values.max()))
+    if encoding == "unit":
+        return values, encoding
     if shift:
         values += np.float32(shift)
-    values *= np.float32(1.0 / scale)
+    values *= np.float32(scale)
     np.clip(values, 0.0, 1.0, out=values)
     return values, encoding
 
@@ -223,6 +248,51 @@ def read_ptx(path, *, progress=None) -> ScanSet:
         Empty or binary file, truncated station, wrong value counts, non-numeric tokens, NaN.
     """
     path = str(path)
+    return _read_stations(path, progress)
+
+
+def stream_ptx(path, emit, *, progress=None):
+    """Read a PTX file block by block, never a whole station: ``emit(chunk)`` gets ScanSets of
+    one station's returns from one parse block each, registered, with their Scan (pose, origin,
+    grid shape, grid indices; a station continues over chunks) and raw intensity. Returns the raw intensities'
+    ``(shift, scale)`` (see :func:`stream_pts`), or None. Raises what :func:`read_ptx` raises.
+    """
+    ranges = IntensityRange()
+    _read_stations(str(path), progress, emit, ranges)
+    return ranges.transform()
+
+
+class _StationEmitter:
+    """Sink that registers each parsed block of a station and hands its returns on as a chunk."""
+
+    def __init__(self, path, station, n_rows, n_cols, pose, name, origin, emit, ranges):
+        self.path, self.station, self.n_rows, self.n_cols = path, station, n_rows, n_cols
+        self.pose = np.ascontiguousarray(pose, dtype=np.float64)
+        self.name, self.origin, self.emit, self.ranges = name, np.asarray(origin, float), emit, ranges
+        self.count = 0
+
+    def __call__(self, block, row0, n_values):
+        if n_values not in (3, 4, 6, 7):
+            raise ScanFormatError(self.path, f"station {self.station}: point lines have {n_values} "
+                                  f"values; expected x y z [intensity] [r g b]")
+        k = len(block)
+        has_intensity, has_rgb = n_values in (4, 7), n_values in (6, 7)
+        arrays = (np.empty((k, 3), np.float64), np.empty(k, np.int64),
+                  np.empty(k if has_intensity else 0, np.float32), np.empty((k if has_rgb else 0, 3), np.uint8))
+        m = _station_rows(block, row0, max(self.n_rows, 1), self.n_cols, self.pose, n_values, *arrays, 0)
+        if m < 0:
+            raise ScanFormatError(self.path, f"station {self.station}: RGB values must lie in 0..255")
+        positions, grid_index, intensity, colors = (a[:m] for a in arrays)
+        if has_intensity:
+            self.ranges.add(intensity)
+        self.emit(ScanSet(positions, colors if has_rgb else None, intensity if has_intensity else None,
+                          None, [Scan(self.name, self.pose, self.origin, 0, m, (self.n_rows, self.n_cols),
+                                      grid_index)], self.path, {"format": "PTX"}))
+        self.count = row0 + k
+
+
+def _read_stations(path, progress=None, emit=None, ranges=None):
+    """:func:`read_ptx`, or with ``emit`` :func:`stream_ptx` (returns None then)."""
     positions, intensities, colors, scans, axes = [], [], [], [], []
     with NumericText(path, "PTX", progress=progress) as text:
         station = 0
@@ -232,24 +302,32 @@ def read_ptx(path, *, progress=None) -> ScanSet:
                 break
             n_cols, n_rows, position, axis_rows, pose, header_line = header
             n_cells = n_cols * n_rows
-            station_sink = _StationSink(path, station, n_rows, n_cols, pose)
+            name = f"{Path(path).stem}_{station}"
+            station_sink = (_StationEmitter(path, station, n_rows, n_cols, pose, name, position, emit,
+                                            ranges) if emit else
+                            _StationSink(path, station, n_rows, n_cols, pose))
             _, n_values = text.read_rows(n_cells, 0, width=7, what=f"station {station} point",
                                          sink=station_sink)
             if station_sink.count < n_cells:
                 raise ScanFormatError(path, f"station {station} is truncated: header (line {header_line}) "
                                       f"says {n_cols} x {n_rows} = {n_cells} points, found "
                                       f"{station_sink.count}", line=text.line)
+            if emit:
+                station += 1
+                continue
             registered, grid_index, intensity, rgb = station_sink.joined(n_values)
             start = sum(len(p) for p in positions)
             positions.append(registered)
             intensities.append(intensity)
             colors.append(rgb)
-            scans.append(Scan(f"{Path(path).stem}_{station}", pose, position, start,
+            scans.append(Scan(name, pose, position, start,
                               start + len(registered), (n_rows, n_cols), grid_index))
             axes.append(axis_rows)
             station += 1
-    if not scans:
+    if not scans and not (emit and station):
         raise ScanFormatError(path, "empty file: no PTX station found")
+    if emit:
+        return None
     # One station (the usual PTX) is taken as it is, without a copy.
     join = lambda parts: parts[0] if len(parts) == 1 else np.concatenate(parts)  # noqa: E731
     all_positions = join(positions)
@@ -330,9 +408,88 @@ def write_ptx(path, scan_set: ScanSet) -> None:
             # A real point at exactly (0, 0, 0) would read back as missing: nudge it.
             at_zero = np.flatnonzero(~np.any(table[line, :3] != 0.0, axis=1))
             table[line[at_zero], 0] = 1e-6
-            origin = np.asarray(scan.origin, dtype=np.float64)
-            header = [f"{n_cols}", f"{n_rows}", "%.6f %.6f %.6f" % tuple(origin)]
-            header += ["%.9f %.9f %.9f" % tuple(axis) for axis in pose[:3, :3].T]
-            header += ["%.9f %.9f %.9f %.9f" % tuple(row) for row in pose.T]
-            out.write(("\n".join(header) + "\n").encode("ascii"))
+            out.write(_station_header(scan, n_rows, n_cols))
             _write_rows(out, table, decimals)
+
+
+def _station_header(scan: Scan, n_rows: int, n_cols: int) -> bytes:
+    """The 10 header lines of one station (origin, axes, the 4x4 in row-vector layout)."""
+    pose = np.asarray(scan.pose, dtype=np.float64)
+    origin = np.asarray(scan.origin, dtype=np.float64)
+    header = [f"{n_cols}", f"{n_rows}", "%.6f %.6f %.6f" % tuple(origin)]
+    header += ["%.9f %.9f %.9f" % tuple(axis) for axis in pose[:3, :3].T]
+    header += ["%.9f %.9f %.9f %.9f" % tuple(row) for row in pose.T]
+    return ("\n".join(header) + "\n").encode("ascii")
+
+
+def write_ptx_chunks(path, chunks) -> int:
+    """Write PTX from ScanSet chunks, never holding more than one (a scan too large for memory,
+    e.g. :func:`addon.core.tiles.stream_demo` at 100 M points).
+
+    Every chunk's scans need ``grid_shape`` and ``grid_index``; a station's chunks come one
+    after another, in column order (each chunk's columns after the previous chunk's), as a
+    scanner and :func:`~addon.core.tiles.stream_demo` produce them. Cells without a point are
+    written as :func:`write_ptx` writes them, intensity as 0..1, RGB when the first chunk has
+    colours. Returns the number of points written.
+
+    Raises ValueError for a chunk without a grid or out of column order (the file is not
+    left half-written: it is renamed into place only when complete).
+    """
+    path = str(path)
+    state = {"scan": None, "next": 0, "rgb": None, "points": 0}
+
+    def finish(out):
+        scan = state["scan"]
+        if scan is not None:
+            n_rows, n_cols = scan.grid_shape
+            write_columns(out, scan, state["next"], n_cols, np.zeros((0, 3)), np.zeros(0, np.int64),
+                          None, None)
+
+    def write_columns(out, scan, c0, c1, local, cells, intensity, colors):
+        n_rows, n_cols = (int(v) for v in scan.grid_shape)
+        if c1 <= c0:
+            return
+        width = 7 if state["rgb"] else 4
+        table = np.zeros(((c1 - c0) * n_rows, width), np.float64)
+        table[:, 3] = 0.5
+        row, column = np.divmod(cells, n_cols)
+        line = (column - c0) * n_rows + row
+        table[line, :3] = local
+        if intensity is not None:
+            table[line, 3] = intensity
+        if state["rgb"]:
+            table[line, 4:7] = colors
+        # a real point at exactly (0, 0, 0) would read back as missing: nudge it (as write_ptx)
+        at_zero = np.flatnonzero(~np.any(table[line, :3] != 0.0, axis=1))
+        table[line[at_zero], 0] = 1e-6
+        _write_rows(out, table, (6, 6, 6, 6, 0, 0, 0) if state["rgb"] else (6, 6, 6, 6))
+
+    with atomic_open(path, "wb") as out:
+        for chunk in chunks:
+            if state["rgb"] is None:
+                state["rgb"] = chunk.colors is not None
+            for scan in chunk.scans:
+                if scan.grid_shape is None or scan.grid_index is None:
+                    raise ValueError(f"{path}: station {scan.name!r} has no grid; PTX needs one")
+                if state["scan"] is None or scan.name != state["scan"].name:
+                    finish(out)
+                    state["scan"], state["next"] = scan, 0
+                    out.write(_station_header(scan, *(int(v) for v in scan.grid_shape)))
+                n_rows, n_cols = (int(v) for v in scan.grid_shape)
+                cells = np.asarray(scan.grid_index, np.int64)
+                if len(cells) == 0:
+                    continue
+                column = cells % n_cols
+                if column.min() < state["next"]:
+                    raise ValueError(f"{path}: station {scan.name!r}: chunks out of column order")
+                sl = scan.slice
+                inverse = np.linalg.inv(np.asarray(scan.pose, np.float64))
+                local = chunk.positions[sl] @ inverse[:3, :3].T + inverse[:3, 3]
+                c1 = int(column.max()) + 1
+                write_columns(out, scan, state["next"], c1, local, cells,
+                              None if chunk.intensity is None else chunk.intensity[sl],
+                              None if chunk.colors is None else chunk.colors[sl])
+                state["next"] = c1
+                state["points"] += len(cells)
+        finish(out)
+    return state["points"]

@@ -8,7 +8,29 @@ import shutil
 import time
 from pathlib import Path
 
-from ..core.tiles import DEFAULT_MARGIN, TileStore, run_tiled, split_demo, split_scan_set
+from ..core.tiles import DEFAULT_MARGIN, TileStore, TileWriter, run_tiled, split_demo, split_scan_set
+
+
+def split_file(path, folder, tile_size: float, margin: float = DEFAULT_MARGIN, **options) -> TileStore:
+    """Spill a scan file into tiles (:class:`addon.core.tiles.TileWriter`).
+
+    PTS, PTX, ASCII tables, LAS/LAZ and E57 are streamed (:func:`addon.formats.stream.stream_scan`):
+    the file is never whole in memory, so peak memory is a parse block plus the writer's
+    per-chunk sort, whatever the file's size (E57: its largest scan). Other formats are read
+    whole and split. The tiles differ from a split of the same scan in memory only in where the
+    grid starts (on multiples of ``tile_size``: the extent is known only at the end); global
+    point indices are the file's point order either way.
+    """
+    from .stream import STREAMED, stream_scan
+
+    if Path(path).suffix.lower() not in STREAMED:
+        from . import read
+
+        scan_set = read(path, **options)
+        return split_scan_set(scan_set, folder, tile_size, margin)
+    writer = TileWriter(folder, None, margin, str(path), tile_size=tile_size)
+    transform = stream_scan(path, writer.add, **options)
+    return writer.close(intensity_transform=transform)
 
 
 def main(argv=None) -> int:
@@ -20,7 +42,8 @@ def main(argv=None) -> int:
         description="Mesh and simplify a scan too large for memory, in spatial tiles (optionally on a Dask cluster)")
     parser.add_argument("input", help="a scan file (.ptx .e57 .pts .las ...), a tile folder made "
                         "earlier, or demo:N for the demo theatre at N points (streamed)")
-    parser.add_argument("output", help="the mesh, .ply")
+    parser.add_argument("output", help="the mesh, .ply; with demo:N INPUT and a .ptx OUTPUT, the demo "
+                        "scan is written as a PTX file instead (streamed, for a scan too large for memory)")
     parser.add_argument("--tile-size", type=float, default=8.0, help="tile edge in metres (default 8)")
     parser.add_argument("--margin", type=float, default=DEFAULT_MARGIN,
                         help=f"overlap margin in metres (default {DEFAULT_MARGIN:g})")
@@ -34,8 +57,17 @@ def main(argv=None) -> int:
     if not 0.0 < args.ratio <= 1.0:
         parser.error(f"--ratio must be in (0, 1], got {args.ratio}")
     output = Path(args.output)
+    if output.suffix.lower() == ".ptx" and args.input.startswith("demo:"):
+        # the demo written as a scan file, streamed (a 100 M-point scan never in memory)
+        from ..core.tiles import stream_demo
+        from .ptx import write_ptx_chunks
+
+        t0 = time.perf_counter()
+        n = write_ptx_chunks(output, stream_demo(int(float(args.input[5:]))))
+        print(f"{output}: {n:,} points of the demo theatre ({time.perf_counter() - t0:.1f} s)")
+        return 0
     if output.suffix.lower() != ".ply":
-        parser.error(f"output must be a .ply file, got {output}")
+        parser.error(f"output must be a .ply file (or .ptx for a demo:N input), got {output}")
     work = Path(args.work) if args.work else output.with_name(output.name + ".tiles")
     t0 = time.perf_counter()
     try:
@@ -48,11 +80,7 @@ def main(argv=None) -> int:
             if args.input.startswith("demo:"):
                 store = split_demo(int(float(args.input[5:])), work / "tiles", args.tile_size, args.margin)
             else:
-                from . import read
-
-                scan_set = read(args.input)        # the readers hold one file in memory
-                store = split_scan_set(scan_set, work / "tiles", args.tile_size, args.margin)
-                del scan_set
+                store = split_file(args.input, work / "tiles", args.tile_size, args.margin)
             made = True
         print(f"split {store.n_points:,} points into {len(store.counts)} tiles "
               f"({time.perf_counter() - t0:.1f} s)", flush=True)
@@ -66,6 +94,8 @@ def main(argv=None) -> int:
                              progress=lambda m: print(m, flush=True))
     except ValueError as exc:
         print(f"error: {exc}", file=__import__("sys").stderr)
+        if not Path(args.input).is_dir():
+            shutil.rmtree(work, ignore_errors=True)     # nothing half-made is left
         return 1
     from .ply import write_ply_mesh
 

@@ -20,7 +20,7 @@ from numba import njit
 
 from ..core.scanset import Scan, ScanSet
 from .errors import ScanFormatError
-from .ptx import _intensity_to_unit
+from .ptx import IntensityRange, _intensity_to_unit
 from .text import NumericText, _looks_binary
 
 ROLES = ("x", "y", "z", "r", "g", "b", "i", "nx", "ny", "nz", "_")
@@ -118,7 +118,41 @@ def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None,
     ScanFormatError
         Empty/binary file, fewer than 3 columns, inconsistent column counts, non-numeric values.
     """
-    path = str(path)
+    return _read_table(str(path), columns, delimiter, decimal_comma, progress)
+
+
+def stream_xyz(path, emit, *, columns=None, delimiter=None, decimal_comma=None, progress=None):
+    """Read an ASCII point table block by block, never whole: ``emit(chunk)`` gets ScanSets of
+    one parse block each (one identity-pose Scan, continued over chunks; raw intensity).
+    Returns the raw intensities'
+    ``(shift, scale)`` (see :func:`addon.formats.pts.stream_pts`), or None. Options and
+    errors as :func:`read_xyz`.
+    """
+    ranges = IntensityRange()
+    _read_table(str(path), columns, delimiter, decimal_comma, progress, emit, ranges)
+    return ranges.transform()
+
+
+class _Emitter:
+    """Sink that hands each parsed block on as a ScanSet chunk (checks and messages :class:`_Sink`'s)."""
+
+    def __init__(self, path, name, emit, ranges, layout):
+        self.path, self.name, self.emit, self.ranges, self.layout = path, name, emit, ranges, layout
+        self.count = 0
+
+    def __call__(self, block, row0, n_values):
+        sink = _Sink(self.path, len(block), *self.layout)
+        sink(block, 0, n_values)
+        if sink.intensity is not None:
+            self.ranges.add(sink.intensity)
+        self.emit(ScanSet(sink.positions, sink.colors, sink.intensity, sink.normals,
+                          [Scan(self.name, np.eye(4), np.zeros(3), 0, len(block))], self.path,
+                          {"format": "XYZ"}))
+        self.count = row0 + len(block)
+
+
+def _read_table(path, columns, delimiter, decimal_comma, progress, emit=None, ranges=None):
+    """:func:`read_xyz`, or with ``emit`` :func:`stream_xyz` (returns None then)."""
     with open(path, "rb") as f:
         head = f.read(1 << 16)
     if not head.strip():
@@ -192,13 +226,17 @@ def read_xyz(path, *, columns=None, delimiter=None, decimal_comma=None,
     has_i = "i" in where
     has_n = all(c in where for c in ("nx", "ny", "nz"))
     size = Path(path).stat().st_size
-    sink = _Sink(path, max(1024, size // 30), where, has_rgb, has_i, has_n)
+    layout = (where, has_rgb, has_i, has_n)
+    sink = (_Emitter(path, Path(path).stem, emit, ranges, layout) if emit else
+            _Sink(path, max(1024, size // 30), *layout))
     with NumericText(path, "XYZ", start=skip_bytes, first_line=skip_lines,
                      decimal_comma=decimal_comma, progress=progress) as text:
         text.read_rows(-1, n_cols, sink=sink)
     n = sink.count
     if n == 0:
         raise ScanFormatError(path, "no points")
+    if emit:
+        return None
     metadata = {"format": "XYZ", "columns": roles, "decimal_comma": bool(decimal_comma)}
     intensity = None
     if has_i:

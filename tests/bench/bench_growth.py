@@ -6,10 +6,11 @@ fusion included) and simplified to ``--ratio`` (:func:`addon.core.simplify.simpl
 peak resident memory is the process's own (``/proc/self/clear_refs`` resets the high-water mark
 before it, so the peak counts what earlier stages still hold, as a user's session would).
 
-Tiled (``--tiled``): ``python -m addon.formats.tiled demo:N OUT.ply`` under ``/usr/bin/time -v``: the
-demo streamed from the simulator into tiles, meshed and simplified tile by tile and stitched; its
-wall time and peak RSS are the whole command's (the simulation included: a 100 M-point PTX file
-is not something to read whole).
+Tiled (``--tiled``): ``python -m addon.formats.tiled FILE.ptx OUT.ply`` under ``/usr/bin/time -v``:
+the same PTX file streamed into tiles (never read whole), meshed and simplified tile by tile and
+stitched; its wall time and peak RSS are the whole command's, the reading included. With
+``--tiled-from demo`` the input is ``demo:N``, streamed from the simulator (the simulation is
+then in the time).
 
 Every run takes ``/tmp/heavy.lock`` (shared machine; ``--no-lock`` when the whole benchmark runs
 under ``flock``) and gets ``--timeout`` seconds; the PTX files are generated niced, outside it. The log-log
@@ -101,14 +102,7 @@ def child(n_points: int, cache: str, ratio: float) -> None:
 
 
 def run_in_memory(n_points, cache, ratio, timeout):
-    from addon.formats.demo_scan import default_scan_path
-
-    # generate the file first (niced, not timed)
-    subprocess.run(["nice", "-n", "10", sys.executable, "-c",
-                    f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
-                    f"from addon.formats.demo_scan import default_scan_path; "
-                    f"print(default_scan_path({cache!r}, {n_points}))"], check=True, timeout=timeout)
-    assert Path(default_scan_path(cache, n_points)).is_file()
+    _scan_file(n_points, cache, timeout)
     proc = subprocess.run(LOCKED + ["timeout", str(timeout), sys.executable, __file__, "--child",
                            str(n_points), "--cache", cache, "--ratio", str(ratio)],
                           capture_output=True, text=True)
@@ -118,10 +112,25 @@ def run_in_memory(n_points, cache, ratio, timeout):
     raise RuntimeError(f"in-memory run at {n_points} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
 
 
-def run_tiled(n_points, ratio, tile_size, timeout, work, margin=None):
+def _scan_file(n_points, cache, timeout):
+    """The demo PTX file of ``n_points`` in ``cache``, generated first (niced, not timed)."""
+    from addon.formats.demo_scan import default_scan_path
+
+    subprocess.run(["nice", "-n", "10", sys.executable, "-c",
+                    f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
+                    f"from addon.formats.demo_scan import default_scan_path; "
+                    f"print(default_scan_path({cache!r}, {n_points}))"], check=True, timeout=timeout)
+    path = Path(default_scan_path(cache, n_points))
+    assert path.is_file()
+    return path
+
+
+def run_tiled(n_points, ratio, tile_size, timeout, work, margin=None, source=None):
+    """The tiled command on ``source`` (a scan file, streamed into the tiles) or ``demo:N``."""
     out = Path(work) / f"tiled_{n_points}.ply"
     cmd = LOCKED + ["/usr/bin/time", "-v", "timeout", str(timeout), sys.executable, "-m",
-           "addon.formats.tiled", f"demo:{n_points}", str(out), "--tile-size", str(tile_size), "--ratio", str(ratio)]
+           "addon.formats.tiled", str(source or f"demo:{n_points}"), str(out), "--tile-size", str(tile_size),
+           "--ratio", str(ratio)]
     if margin is not None:
         cmd += ["--margin", str(margin)]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
@@ -207,6 +216,9 @@ def main(argv=None):
     parser.add_argument("--tiled", default="", help="tiled sizes, millions of points")
     parser.add_argument("--tile-size", type=float, default=6.0)
     parser.add_argument("--margin", type=float, default=None, help="tile margin (m); default the command's")
+    parser.add_argument("--tiled-from", choices=("file", "demo"), default="file",
+                        help="tiled input: the same demo PTX file the in-memory run reads, streamed "
+                        "into the tiles (default), or demo:N streamed from the simulator")
     parser.add_argument("--ratio", type=float, default=0.1)
     parser.add_argument("--cache", default=None, help="folder of the demo PTX files (kept)")
     parser.add_argument("--timeout", type=int, default=600, help="seconds per run")
@@ -255,7 +267,8 @@ def main(argv=None):
         report()
     with tempfile.TemporaryDirectory() as work:
         for m in [float(s) for s in args.tiled.split(",") if s]:
-            r = run_tiled(int(m * 1e6), args.ratio, args.tile_size, args.timeout, work, args.margin)
+            source = _scan_file(int(m * 1e6), cache, args.timeout) if args.tiled_from == "file" else None
+            r = run_tiled(int(m * 1e6), args.ratio, args.tile_size, args.timeout, work, args.margin, source)
             rows.append(r)
             print(f"tiled     {r['points']:>11,} points, {r['tiles']} tiles, {r['faces']:,} faces -> "
                   f"{r['faces_out']:,}: {r['tiled'][0]:.1f} s / {r['tiled'][1]:,.0f} MiB peak "
