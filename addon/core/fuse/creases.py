@@ -1,0 +1,329 @@
+"""Corners: planes fitted across a crease re-selected, planes borrowed along the mesh, edges
+that cut a corner split at the crease of their end planes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .. import denoise as dn
+from .options import (BORROW_PASSES, COVER_SIGMAS, CREASE_MAX_REACH, CREASE_MIN_DEG, JUMP_SIGMAS,
+                      RESELECT_AGREE_DEG, RESELECT_MIN_DEG, RESELECT_REACH, RESELECT_SIGMAS)
+
+
+def crease_side_planes(points, fit: dn.StationFit, image, *, wrap: bool = False,
+                       reach=RESELECT_REACH, sigmas: float = RESELECT_SIGMAS,
+                       min_angle_deg: float = RESELECT_MIN_DEG, agree_deg: float = RESELECT_AGREE_DEG):
+    """Replace the planes fitted across a crease by the plane of the side each point is on.
+
+    A point up to two pixels from a concave corner has the corner in its 5 x 5 window, and its
+    robust fit often settles on a plane tilted 20-35 degrees between the two sides, close to
+    perpendicular to the beam, with a scatter near the noise (the near-corner points agree with
+    it): the crease test of :func:`split_crease_edges` then sees two similar planes and leaves
+    the chamfer (the demo's worst triangles, 60-80 mm off). Points a few pixels further along a
+    row or a column have windows on one side only. Each fitted point therefore looks at the
+    fitted planes ``reach`` pixels away in the four image directions and takes, of those it lies
+    within ``sigmas`` of its noise and that are tilted from its own by more than
+    ``min_angle_deg``, the one with the smallest fit scatter, when that scatter is below its
+    own (a flat wall's neighbours agree with it and change nothing). A candidate counts only
+    when the point two pixels further out has a plane within ``agree_deg`` of it: a plane
+    fitted across the crease has no such neighbour (without this check a point beside the
+    band took a tilted plane from inside it), and a point keeps its plane when one of those
+    whole-side candidates agrees with it.
+
+    Parameters
+    ----------
+    points : (k, 3) float64
+        The station's (denoised) points.
+    fit : StationFit
+        Of those points.
+    image : (rows, cols) int32
+        Point index per pixel, -1 where empty.
+
+    Returns
+    -------
+    normals : (k, 3) float64
+        Own or re-selected plane normal (zero where none was fitted).
+    source : (k,) int64
+        Index of the point whose plane it is (itself where unchanged); the plane passes through
+        that point.
+    """
+    points = np.asarray(points, np.float64)
+    normals = fit.normals.astype(np.float64)
+    k = len(points)
+    source = np.arange(k, dtype=np.int64)
+    if k == 0:
+        return normals, source
+    rows, cols = image.shape
+    have = image >= 0
+    r_of = np.empty(k, np.int64)
+    c_of = np.empty(k, np.int64)
+    rr, cc = np.nonzero(have)
+    r_of[image[rr, cc]] = rr
+    c_of[image[rr, cc]] = cc
+    fitted = fit.fitted
+    sigma = fit.sigma.astype(np.float64)
+    noise = fit.noise.astype(np.float64)
+    offsets = fit.offsets
+    me = np.flatnonzero(fitted)
+    best = source.copy()
+    best_sigma = sigma.copy()
+    cos_min = math.cos(math.radians(min_angle_deg))
+    cos_agree = math.cos(math.radians(agree_deg))
+    side = np.zeros(k, bool)
+
+    def along(q, dr, dc):
+        """Fitted point (dr, dc) pixels from each of the points q, or -1."""
+        r = r_of[q] + dr
+        c = c_of[q] + dc
+        ok = (r >= 0) & (r < rows)
+        if wrap:
+            c = c % cols
+        else:
+            ok &= (c >= 0) & (c < cols)
+        j = np.full(len(q), -1, np.int64)
+        j[ok] = image[r[ok], c[ok]]
+        j[j >= 0] = np.where(fitted[j[j >= 0]], j[j >= 0], -1)
+        return j
+
+    for d in reach:
+        for sr, sc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            j = along(me, sr * d, sc * d)
+            # the candidate's plane must be that of a whole side: the point two pixels further
+            # out agrees with it (a plane fitted across the crease does not)
+            j2 = along(me, sr * (d + 2), sc * (d + 2))
+            ok = (j >= 0) & (j2 >= 0)
+            q, j, j2 = me[ok], j[ok], j2[ok]
+            nj = normals[j]
+            ok = np.einsum("ij,ij->i", nj, normals[j2]) >= cos_agree
+            q, j, nj = q[ok], j[ok], nj[ok]
+            dist = np.abs(np.einsum("ij,ij->i", nj, points[q]) - offsets[j])
+            cos_own = np.einsum("ij,ij->i", nj, normals[q])
+            # the own plane agrees with a whole side's: it is one (keep it)
+            side[q[cos_own >= cos_agree]] = True
+            tilt = cos_own < cos_min
+            take = tilt & (dist <= sigmas * noise[q]) & (sigma[j] < best_sigma[q])
+            best[q[take]] = j[take]
+            best_sigma[q[take]] = sigma[j[take]]
+    moved = (best != source) & ~side
+    best[~moved] = source[~moved]
+    normals[moved] = normals[best[moved]]
+    return normals, best
+
+
+def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER_SIGMAS,
+                  passes: int = BORROW_PASSES, anchors=None):
+    """Give vertices without a fitted plane the plane of a mesh neighbour they lie on.
+
+    A point within two pixels of a corner often has no trusted plane (its window holds both
+    sides), yet it lies on one of them. Each such vertex takes, of its neighbours' planes
+    (through the neighbour, along its normal), the one it is closest to, if within ``sigmas``
+    noise sigmas; ``passes`` rounds let planes spread that many edges.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64, triangles : (m, 3) int
+    normals : (n, 3) float
+        Zero rows where no plane was fitted.
+    noise : (n,) float
+    anchors : (n, 3) float, optional
+        A point on each vertex's own plane (default: the vertex).
+
+    Returns
+    -------
+    normals : (n, 3) float64
+        A copy, with borrowed normals filled in; the plane of vertex ``i`` is the plane with that
+        normal through ``anchors[i]``.
+    anchors : (n, 3) float64
+        A point on each vertex's plane (the vertex itself where it had one).
+    """
+    positions = np.asarray(positions, np.float64)
+    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+    normals = np.array(normals, np.float64)
+    noise = np.asarray(noise, np.float64)
+    anchors = positions.copy() if anchors is None else np.array(anchors, np.float64)
+    if len(triangles) == 0:
+        return normals, anchors
+    a = np.concatenate([triangles.ravel(), np.roll(triangles, -1, axis=1).ravel()])
+    b = np.concatenate([np.roll(triangles, -1, axis=1).ravel(), triangles.ravel()])
+    for _ in range(int(passes)):
+        has = np.abs(normals).sum(1) > 0
+        # a vertex with a plane keeps it: only edges from the planeless ones are looked at again
+        # (every pass went over all 6 m half-edges)
+        open_ = ~has[a]
+        a, b = a[open_], b[open_]
+        pick = has[b]
+        if not pick.any():
+            break
+        qa, qb = a[pick], b[pick]
+        resid = np.abs(np.einsum("ij,ij->i", normals[qb], positions[qa] - anchors[qb]))
+        good = resid <= sigmas * np.maximum(noise[qa], 1e-12)
+        qa, qb, resid = qa[good], qb[good], resid[good]
+        if len(qa) == 0:
+            break
+        order = np.lexsort((resid, qa))
+        first = np.r_[True, qa[order][1:] != qa[order][:-1]]
+        take_a, take_b = qa[order][first], qb[order][first]
+        normals[take_a] = normals[take_b]
+        anchors[take_a] = anchors[take_b]
+    return normals, anchors
+
+
+def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
+                       min_angle_deg: float = CREASE_MIN_DEG, sigmas: float = JUMP_SIGMAS,
+                       max_reach: float = CREASE_MAX_REACH):
+    """Split the edges that cut a corner at the crease of their end points' fitted planes.
+
+    A mesh whose vertices are measured points chamfers every corner: an edge from a wall to
+    the ceiling runs up to half its length inside the room, and a triangle on it is off the
+    surface by up to a quarter of an edge (8 cm at 17 m on the demo scan, the mesh's worst error).
+    Each end of such an edge lies on a fitted plane the other end is far from; the corner itself
+    is on both planes. The edge is split at the point of the planes' intersection line nearest
+    the edge's midpoint, and every triangle on a split edge is cut into two to four (the usual
+    red-green patterns), so both sides end on the crease.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64
+    triangles : (m, 3) int
+        Counter-clockwise.
+    normals : (n, 3) float
+        Fitted plane normal per vertex (unit; zero where none was fitted).
+    noise : (n,) float
+        Range-noise sigma at each vertex (the depth-jump tolerance).
+    anchors : (n, 3) float, optional
+        A point on each vertex's plane (default: the vertex; see :func:`borrow_planes`).
+
+    Returns
+    -------
+    positions : (n + s, 3) float64
+        The inputs, then the ``s`` crease points.
+    triangles : (m', 3) int32
+        Same orientation.
+    parent : (s,) int64
+        For each crease point, the edge end it takes its attributes from (the nearer end).
+    """
+    positions = np.asarray(positions, np.float64)
+    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+    normals = np.asarray(normals, np.float64)
+    noise = np.asarray(noise, np.float64)
+    n = len(positions)
+    empty = (positions, triangles.astype(np.int32), np.zeros(0, np.int64))
+    if len(triangles) == 0:
+        return empty
+    anchors = positions if anchors is None else np.asarray(anchors, np.float64)
+    # a loose first pass per half-edge (a numba loop, no (3m, 3) temporaries) keeps the few
+    # edges that may cut a corner; the exact test below then runs on those only. At 4 M points
+    # sorting every edge and testing it took 19.6 s of a 130 s fusion.
+    maybe = _crease_candidates(triangles, np.ascontiguousarray(positions),
+                               np.ascontiguousarray(normals), np.ascontiguousarray(anchors),
+                               np.ascontiguousarray(noise), float(sigmas),
+                               math.cos(math.radians(min_angle_deg)))
+    a = triangles.ravel()
+    b = np.roll(triangles, -1, axis=1).ravel()
+    pick = np.flatnonzero(maybe.ravel())
+    lo, hi = np.minimum(a[pick], b[pick]), np.maximum(a[pick], b[pick])
+    codes = np.unique(lo * n + hi)
+    u, v = codes // n, codes % n
+    nu, nv = normals[u], normals[v]
+    has = (np.abs(nu).sum(1) > 0) & (np.abs(nv).sum(1) > 0)
+    c = np.einsum("ij,ij->i", nu, nv)
+    pu, pv = positions[u], positions[v]
+    du = np.einsum("ij,ij->i", nu, anchors[u])
+    dv = np.einsum("ij,ij->i", nv, anchors[v])
+    off_v = np.abs(np.einsum("ij,ij->i", nu, pv) - du) > sigmas * noise[u]
+    off_u = np.abs(np.einsum("ij,ij->i", nv, pu) - dv) > sigmas * noise[v]
+    cand = np.flatnonzero(has & off_u & off_v & (np.abs(c) < math.cos(math.radians(min_angle_deg))))
+    if len(cand) == 0:
+        return empty
+    # nearest point to the midpoint m on both planes: x = m + s nu + t nv with
+    # [1 c; c 1] [s t] = [du - nu.m, dv - nv.m]
+    m = 0.5 * (pu[cand] + pv[cand])
+    cc = c[cand]
+    r1 = du[cand] - np.einsum("ij,ij->i", nu[cand], m)
+    r2 = dv[cand] - np.einsum("ij,ij->i", nv[cand], m)
+    det = 1.0 - cc * cc
+    s = (r1 - cc * r2) / det
+    t = (r2 - cc * r1) / det
+    x = m + s[:, None] * nu[cand] + t[:, None] * nv[cand]
+    e = pv[cand] - pu[cand]
+    length2 = np.einsum("ij,ij->i", e, e)
+    along = np.einsum("ij,ij->i", x - pu[cand], e) / np.maximum(length2, 1e-300)
+    reach2 = np.einsum("ij,ij->i", x - m, x - m)
+    ok = (reach2 <= max_reach ** 2 * length2) & (along > 0.05) & (along < 0.95) & np.isfinite(x).all(1)
+    cand, x, along = cand[ok], x[ok], along[ok]
+    if len(cand) == 0:
+        return empty
+    split = np.full(len(codes), -1, np.int64)
+    split[cand] = n + np.arange(len(cand))
+    parent = np.where(along <= 0.5, u[cand], v[cand])
+    # crease vertex on edge k = (c_k, c_k+1), or -1 (codes are sorted and unique)
+    sx = np.full(len(a), -1, np.int64)
+    sx[pick] = split[np.searchsorted(codes, lo * n + hi)]
+    sx = sx.reshape(-1, 3)
+    count = (sx >= 0).sum(axis=1)
+    rows = np.arange(len(triangles))
+    out = [triangles[count == 0]]
+
+    def rolled(sel, k):
+        """Corners and crease points of the triangles ``sel`` rotated so edge k comes first."""
+        idx = (k[:, None] + np.arange(3)) % 3
+        return (np.take_along_axis(triangles[sel], idx, axis=1),
+                np.take_along_axis(sx[sel], idx, axis=1))
+
+    one = rows[count == 1]
+    if len(one):
+        cs, xs = rolled(one, np.argmax(sx[one] >= 0, axis=1))
+        out += [np.column_stack([cs[:, 0], xs[:, 0], cs[:, 2]]),
+                np.column_stack([xs[:, 0], cs[:, 1], cs[:, 2]])]
+    two = rows[count == 2]
+    if len(two):
+        # the unsplit edge first: edges 1 (c1 c2) and 2 (c2 c0) carry x1 and x2
+        cs, xs = rolled(two, np.argmin(sx[two] >= 0, axis=1))
+        out += [np.column_stack([xs[:, 1], cs[:, 2], xs[:, 2]]),
+                np.column_stack([cs[:, 0], cs[:, 1], xs[:, 1]]),
+                np.column_stack([cs[:, 0], xs[:, 1], xs[:, 2]])]
+    three = rows[count == 3]
+    if len(three):
+        cs, xs = triangles[three], sx[three]
+        out += [np.column_stack([cs[:, 0], xs[:, 0], xs[:, 2]]),
+                np.column_stack([xs[:, 0], cs[:, 1], xs[:, 1]]),
+                np.column_stack([xs[:, 2], xs[:, 1], cs[:, 2]]),
+                np.column_stack([xs[:, 0], xs[:, 1], xs[:, 2]])]
+    return (np.concatenate([positions, x]), np.concatenate(out).astype(np.int32), parent)
+
+
+@njit(cache=True)
+def _crease_candidates(triangles, positions, normals, anchors, noise, sigmas, cos_min):
+    """(m, 3) bool: half-edge (c_k, c_k+1) may pass :func:`split_crease_edges`' test.
+
+    The same test with a relative margin of 1e-6, so rounding differences to the exact numpy
+    test there can only add candidates, never lose one.
+    """
+    m = len(triangles)
+    out = np.zeros((m, 3), np.bool_)
+    for t in range(m):
+        for k in range(3):
+            u = triangles[t, k]
+            v = triangles[t, (k + 1) % 3]
+            if (normals[u, 0] == 0.0 and normals[u, 1] == 0.0 and normals[u, 2] == 0.0) or \
+                    (normals[v, 0] == 0.0 and normals[v, 1] == 0.0 and normals[v, 2] == 0.0):
+                continue
+            c = normals[u, 0] * normals[v, 0] + normals[u, 1] * normals[v, 1] + normals[u, 2] * normals[v, 2]
+            if abs(c) >= cos_min + 1e-6:
+                continue
+            off_v = abs(normals[u, 0] * (positions[v, 0] - anchors[u, 0])
+                        + normals[u, 1] * (positions[v, 1] - anchors[u, 1])
+                        + normals[u, 2] * (positions[v, 2] - anchors[u, 2]))
+            off_u = abs(normals[v, 0] * (positions[u, 0] - anchors[v, 0])
+                        + normals[v, 1] * (positions[u, 1] - anchors[v, 1])
+                        + normals[v, 2] * (positions[u, 2] - anchors[v, 2]))
+            slack_u = 1e-6 * (1.0 + abs(positions[v, 0]) + abs(positions[v, 1]) + abs(positions[v, 2])
+                              + abs(anchors[u, 0]) + abs(anchors[u, 1]) + abs(anchors[u, 2]))
+            slack_v = 1e-6 * (1.0 + abs(positions[u, 0]) + abs(positions[u, 1]) + abs(positions[u, 2])
+                              + abs(anchors[v, 0]) + abs(anchors[v, 1]) + abs(anchors[v, 2]))
+            if off_v > sigmas * noise[u] - slack_u and off_u > sigmas * noise[v] - slack_v:
+                out[t, k] = True
+    return out

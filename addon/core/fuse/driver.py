@@ -1,0 +1,299 @@
+"""The fusion chain: denoise and mesh every station, choose owners where they overlap, average,
+close dropouts, sharpen corners, drop unsupported triangles (see the package docstring)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..scanset import Scan, ScanSet
+from .creases import borrow_planes, crease_side_planes, split_crease_edges
+from .jumps import drop_depth_jumps
+from .options import (COVER_NORMAL_DEG, COVER_SIGMAS, COVER_SPACINGS, DROPOUT_HOLE_EDGES,
+                      FITTED_ERROR_SHARE, OWNER_SMOOTHING, UNFITTED_CONFIDENCE)
+from .overlap import _cover_kernel, _cover_nearest, confidence
+from .stations import _station_parts, check_pose, smooth_on_image, smooth_on_lists
+from .support import unsupported_triangles
+
+
+@dataclass
+class FusionReport:
+    """What the fusion did, per station and overall (counts of points or triangles)."""
+
+    stations: list = field(default_factory=list)
+    n_denoised: int = 0
+    n_jump_triangles: int = 0
+    n_redundant_points: int = 0
+    n_redundant_triangles: int = 0
+    n_averaged: int = 0
+    n_holes_closed: int = 0
+    n_crease_points: int = 0
+    n_unsupported_triangles: int = 0
+    n_reselected_planes: int = 0
+    notes: list = field(default_factory=list)
+
+
+def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
+                  remove_overlap: bool = True, average: bool = True,
+                  close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
+                  reselect_planes: bool = True,
+                  mesh_options: dict | None = None, progress=None):
+    """Mesh a multi-station scan set into one surface (see the module docstring).
+
+    Parameters
+    ----------
+    scan_set : ScanSet
+        Not modified.
+    denoise : bool
+        Move each structured station's points along their beams onto their fitted planes
+        (:func:`addon.core.denoise.denoise_grid`). The planes are fitted either way.
+    window : int
+        Half-width of the denoising window in pixels (2: 5 x 5).
+    remove_overlap : bool
+        Where stations overlap keep the better measurement's triangles only.
+    average : bool
+        Move kept points towards the other stations' planes by their share of the confidence.
+    close_holes : int
+        Close holes with at most this many border edges after meshing (0 keeps every hole).
+    split_creases : bool
+        Split the edges that cut a corner at the crease of their ends' fitted planes
+        (:func:`split_crease_edges`), so corners stay sharp instead of chamfered.
+    reselect_planes : bool
+        Before that, give the points whose plane was fitted across a crease the plane of the
+        side they are on (:func:`crease_side_planes`).
+    mesh_options : dict or None
+        Keyword options of :func:`addon.core.scanmesh.mesh_station` (``max_edge_factor``,
+        ``max_incidence_deg``, ``use_grid``, ``max_edge_length``, ``projection``).
+    progress : callable(fraction: float, message: str), optional
+        Called as stations are done (:mod:`addon.core.progress`).
+
+    Returns
+    -------
+    positions : (n', 3) float64
+        Output vertices: input points moved along their beams, then the crease points
+        (``split_creases``), which take the attributes of the nearer end of their edge.
+    triangles : (m, 3) int32
+        Facing the scanners.
+    birth_vertex : (n',) int32
+        Index in ``scan_set.positions`` of each vertex.
+    report : FusionReport
+
+    Raises
+    ------
+    ValueError
+        Bad positions, or no station gives a triangle (the message says why per station).
+    """
+    from ..holes import close_small_holes
+    from ..scanmesh import check_scan_positions, mesh_station
+
+    positions = check_scan_positions(scan_set)
+    scans = scan_set.scans or [Scan("points", np.eye(4), np.zeros(3), 0, len(positions))]
+    for scan in scans:
+        check_pose(scan, scan_set.source or "scan")
+    options = dict(mesh_options or {})
+    report = FusionReport()
+    moved = positions.copy()
+    fits, grids, images, lists = [], [], [], []
+    for scan in scans:
+        fit = grid = image = neighbours = None
+        if scan.n_points >= 3:
+            try:
+                # the planes are fitted even without denoising: ownership and the depth-jump
+                # test need them
+                fit, grid, image, neighbours = _station_parts(scan_set, positions, scan, window)
+            except ValueError as exc:
+                report.notes.append(f"station {scan.name!r}: not denoised ({exc})")
+        if fit is not None and denoise:
+            moved[scan.start:scan.stop] = fit.positions
+            report.n_denoised += int(fit.fitted.sum())
+        fits.append(fit)
+        grids.append(grid)
+        images.append(image)
+        lists.append(neighbours)
+
+    # mesh each station on its denoised points
+    local_tris, problems = [], []
+    total = max(1, sum(s.n_points for s in scans))
+    done = 0
+    for k, scan in enumerate(scans):
+        points = moved[scan.start:scan.stop]
+        try:
+            tris = mesh_station(points, scan, **options)
+        except ValueError as exc:
+            problems.append(f"station {scan.name!r}: {exc}")
+            tris = np.zeros((0, 3), np.int64)
+        if len(tris) and fits[k] is not None and fits[k].fitted.any():
+            keep = drop_depth_jumps(points, tris, fits[k], scan.origin)
+            report.n_jump_triangles += int((~keep).sum())
+            tris = tris[keep]
+        if len(tris) == 0 and scan.n_points >= 3 and not any(p.startswith(f"station {scan.name!r}") for p in problems):
+            problems.append(f"station {scan.name!r}: every triangle was filtered out")
+        local_tris.append(tris)
+        done += scan.n_points
+        if progress is not None:
+            progress(0.8 * done / total, f"station {scan.name} denoised and meshed")
+
+    # ownership: who has the better measurement where stations overlap
+    owned = np.ones(len(positions), bool)
+    weights = []
+    for k, scan in enumerate(scans):
+        fit = fits[k]
+        if fit is None:
+            weights.append(None)
+            continue
+        w = np.where(fit.fitted, confidence(moved[scan.start:scan.stop], fit.normals, scan.origin), 0.0)
+        # a point without a fitted plane (clutter, a lone return) is the worst measurement of
+        # its spot: any station with a plane there takes it over
+        beams = moved[scan.start:scan.stop] - np.asarray(scan.origin, np.float64)
+        r2 = np.maximum(np.einsum("ij,ij->i", beams, beams), 1e-300)
+        w_unfitted = UNFITTED_CONFIDENCE / r2
+        if images[k] is not None:
+            # the normals carry noise: where two stations see a spot about equally well the
+            # raw confidences would hand it to either at random, point by point, and leave a
+            # speckle of both stations' triangles (a second layer); a box mean over the range
+            # image makes the owner regions whole
+            w = np.where(fit.fitted, smooth_on_image(w, fit.fitted, images[k], OWNER_SMOOTHING), 0.0)
+        elif lists[k] is not None:
+            for _ in range(OWNER_SMOOTHING):       # about as far as the box mean reaches
+                w = np.where(fit.fitted, smooth_on_lists(w, fit.fitted, *lists[k]), 0.0)
+        weights.append(np.where(fit.fitted, w, w_unfitted))
+    n_stations = len(scans)
+    usable = [k for k in range(n_stations) if weights[k] is not None and len(local_tris[k])]
+    if remove_overlap and len(usable) > 1:
+        from ..spacing import nearest_neighbour_spacing
+        from ..spatial_grid import build_point_index
+
+        cos_normal = math.cos(math.radians(COVER_NORMAL_DEG))
+        indices = {}      # point index of each station without an angular grid, built once
+        for a in usable:
+            sa = scans[a]
+            pa = moved[sa.start:sa.stop]
+            fa = fits[a]
+            wa = weights[a]
+            best_other = np.zeros(len(pa))
+            best_dist = np.zeros(len(pa))
+            for b in usable:
+                if b == a:
+                    continue
+                gb, fb = grids[b], fits[b]
+                wb = np.empty(len(pa))
+                db = np.empty(len(pa))
+                if gb is None:
+                    if b not in indices:
+                        pb = moved[scans[b].start:scans[b].stop]
+                        reach = np.full(len(pb), COVER_SPACINGS * nearest_neighbour_spacing(pb))
+                        radius = max(float(reach[0]), 1e-9)
+                        indices[b] = (build_point_index(pb, radius), radius, reach)
+                    wb, db = _cover_nearest(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64),
+                                            wa, indices[b][0], indices[b][1], indices[b][2],
+                                            moved[scans[b].start:scans[b].stop],
+                                            fb.normals.astype(np.float64), fb.offsets,
+                                            fb.noise.astype(np.float64), weights[b], fb.fitted,
+                                            COVER_SIGMAS, cos_normal)
+                else:
+                    _cover_kernel(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64), wa,
+                                  gb.origin, gb.rotation, gb.az0, gb.step_az, gb.el0, gb.step_el,
+                                  gb.wrap, images[b], moved[scans[b].start:scans[b].stop],
+                                  fb.normals.astype(np.float64), fb.offsets, fb.noise.astype(np.float64),
+                                  weights[b], fb.fitted, COVER_SIGMAS, cos_normal, wb, db)
+                # ties go to the earlier station, so exactly one owns a shared region
+                better = (wb > wa) | ((wb == wa) & (wb > 0) & (b < a))
+                owned[sa.start:sa.stop] &= ~better
+                if average:
+                    take = (wb > 0) & ~better & fa.fitted
+                    # accumulate the weighted pull of every covering station
+                    best_dist[take] += wb[take] * db[take]
+                    best_other[take] += wb[take]
+            if average:
+                pull = (best_other > 0) & owned[sa.start:sa.stop]
+                if pull.any():
+                    # move along the own beam so the distance to the others' planes shrinks by
+                    # their share of the total confidence (signed distance d along their normal)
+                    beams = pa[pull] - np.asarray(sa.origin, np.float64)
+                    ranges = np.linalg.norm(beams, axis=1)
+                    u = beams / ranges[:, None]
+                    n = fa.normals[pull].astype(np.float64)
+                    cos = np.abs(np.einsum("ij,ij->i", u, n))
+                    share = best_other[pull] / (best_other[pull] + wa[pull])
+                    mean_d = best_dist[pull] / best_other[pull]
+                    # the other plane's normal faces its own scanner; project the shift onto
+                    # the beam through the own normal (both normals agree within 60 degrees)
+                    # d > 0: in front of the other plane (towards the scanners), so the point
+                    # moves away from its own scanner, t = share * d / |cos|
+                    step = share * mean_d / np.maximum(cos, 0.2)
+                    pa_new = pa[pull] + step[:, None] * u
+                    idx = np.flatnonzero(pull) + sa.start
+                    moved[idx] = pa_new
+                    report.n_averaged += int(pull.sum())
+            report.n_redundant_points += int((~owned[sa.start:sa.stop]).sum())
+
+    parts = []
+    for k, scan in enumerate(scans):
+        tris = local_tris[k] + scan.start
+        if remove_overlap and len(tris):
+            count = owned[tris].sum(axis=1)
+            keep = count >= 2
+            report.n_redundant_triangles += int((~keep).sum())
+            tris = tris[keep]
+        parts.append(tris)
+        report.stations.append({"name": scan.name, "points": scan.n_points, "triangles": len(tris),
+                                "denoised": 0 if fits[k] is None else int(fits[k].fitted.sum()),
+                                "angular_grid": grids[k] is not None})
+    triangles = np.concatenate(parts) if parts else np.zeros((0, 3), np.int64)
+    if len(triangles) == 0:
+        where = scan_set.source or "scan"
+        raise ValueError(f"{where}: no triangles: " + "; ".join(problems or ["no station has points"]))
+    report.notes.extend(problems)
+    used_mask = np.zeros(len(positions), bool)
+    used_mask[triangles.ravel()] = True
+    used = np.flatnonzero(used_mask).astype(np.int32)
+    new_index = (np.cumsum(used_mask, dtype=np.int64) - 1).astype(np.int32)
+    out_positions = moved[used]
+    out_triangles = new_index[triangles]
+    if close_holes and close_holes >= 3:
+        out_triangles, n_closed = close_small_holes(out_positions, out_triangles, int(close_holes))
+        report.n_holes_closed = int(n_closed)
+    if split_creases:
+        normals = np.zeros((len(positions), 3))
+        noise = np.zeros(len(positions))
+        fitted_all = np.zeros(len(positions), bool)
+        plane_anchor = moved.copy()
+        for k, scan in enumerate(scans):
+            # range-image windows surround their point; k nearest points of a scan sampled
+            # more densely along one axis than the other can be nearly collinear, a plane
+            # good for moving the point along its beam but with a normal too loose to place
+            # a corner (measured: crease points 42 mm off the room's corners). So only grid
+            # stations' planes place corners.
+            if fits[k] is not None and images[k] is not None:
+                if reselect_planes:
+                    nk, src_k = crease_side_planes(fits[k].positions, fits[k], images[k],
+                                                   wrap=grids[k].wrap if grids[k] is not None else False)
+                    normals[scan.start:scan.stop] = nk
+                    plane_anchor[scan.start:scan.stop] = moved[scan.start + src_k]
+                    report.n_reselected_planes += int((src_k != np.arange(len(src_k))).sum())
+                else:
+                    normals[scan.start:scan.stop] = fits[k].normals
+                noise[scan.start:scan.stop] = fits[k].noise
+                fitted_all[scan.start:scan.stop] = fits[k].fitted
+        normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used],
+                                         anchors=plane_anchor[used])
+        out_positions, out_triangles, parent = split_crease_edges(
+            out_positions, out_triangles, normals, noise[used], anchors=anchors)
+        used = np.concatenate([used, used[parent]]).astype(np.int32)
+        report.n_crease_points = int(len(parent))
+        normals = np.concatenate([normals, np.zeros((len(parent), 3))])
+        anchors = np.concatenate([anchors, out_positions[len(anchors):]])
+        noise_out = np.concatenate([noise[used[:len(used) - len(parent)]], noise[used[len(used) - len(parent):]]])
+        # denoised points and the crease points (on two fitted planes) are known to a share of
+        # the noise, raw ones only to it
+        fitted_out = np.concatenate([fitted_all[used[:len(used) - len(parent)]],
+                                     np.ones(len(parent), bool)])
+        error = noise_out * np.where(fitted_out, FITTED_ERROR_SHARE, 1.0)
+        off = unsupported_triangles(out_positions, out_triangles, normals, anchors, noise_out, error=error)
+        report.n_unsupported_triangles = int(off.sum())
+        out_triangles = out_triangles[~off]
+    if progress is not None:
+        progress(1.0, "stations fused")
+    return out_positions, np.ascontiguousarray(out_triangles, dtype=np.int32), used, report
