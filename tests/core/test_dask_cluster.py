@@ -64,3 +64,13 @@ def test_quiet_local_cluster_wakes_rarely_and_leaves_the_config_alone():
     assert quiet["tick"] >= 1000 and quiet["memory_monitor"] >= 1000 and quiet["monitor"] >= 5000
     assert quiet["heartbeat"] == loud["heartbeat"]              # the cluster's own work is unchanged
 
+
+
+def test_readme_starts_workers_with_the_quiet_environment():
+    """The README's `dask worker` environment is QUIET_CONFIG's, every variable of it."""
+    import re
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    documented = dict(re.findall(r"\b(DASK_DISTRIBUTED__[A-Z_]+)=(\S+?)\s", readme))
+    assert documented == dask_cluster.quiet_environment()
