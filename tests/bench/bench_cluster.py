@@ -38,6 +38,24 @@ process rendering the same 4 frames back to back, was equal within the noise (13
 Two unlocked back-to-back pairs (6 frames 160x90 16 spp, nice 5, load about 4), last frame
 on disk, 1 worker against one process: 23.4 s vs 27.7 s (one process first), 29.9 s vs
 30.5 s (the cluster first); first frame 11.0 vs 9.0 s and 8.3 vs 9.8 s.
+
+The lead's quiet run at e2d0a92 (``--frames 12 --resolution 320x180 --samples 16 --repeat
+2``, nothing else running): one process 92.2 s to the last frame (7.36 s a frame, 174.7 CPU
+s), 1 worker 115.3 s (+25 %; 9.24 s a frame, 220.1 CPU s), 2 workers 110.8 s. Per process
+(/proc utime + stime between the first and the last frame, load about 4): the client took
+0.08 of a core while its server rendered, the server's own render CPU per frame (Blender's
+render_pre/render_post, load about 9) was no higher than one process's (11.9 against 14.4 CPU
+s), and the render settings in effect
+(every scene.render, scene.cycles, image and view setting, the objects, threads, affinity,
+nice, environment) were the same in both. The client's Dask was what ran: an idle in-process
+worker wakes about 120 times a second (profiler every 10 ms, tick 20 ms, memory monitor
+100 ms) for 6.6 % of a core, 10 times a second and 0.7 % with dask_cluster.QUIET_CONFIG (the
+film client's setting since dc3a267). ``--frames 8 --repeat 1 --baseline-root e2d0a92`` after
+it, under the heavy lock but at load 6.6-10.4 (neighbours' unlocked test suites): to the
+last frame one process 312.2 s, 1 worker 409.1 s, 2 workers 373.4 s, the e2d0a92 1 worker
+326.9 s; CPU s 127.3, 142.6 (1.12x), 134.8, 156.0 (1.23x). At that load the wall times are
+noise (a frame took 37-50 s instead of 7.4 s); the CPU, 1.12x against e2d0a92's 1.23x, is the
+part that says something. The quiet figure is still to be taken.
 """
 
 from __future__ import annotations

@@ -315,8 +315,9 @@ def run_plan(plan, out=None):
         module = dask_cluster.upload(client, __file__, MODULE_NAME)
         # Every worker starts its servers and has them load the saved scene before the first
         # task is submitted (waited for: starting a process takes milliseconds), so each
-        # server's first task renders at once, as movie.py --scheduler's do (its preload).
-        client.run(module.warm, prefix, plan.get("preload"))
+        # server's first task renders at once, as movie.py --scheduler's do (its preload). A
+        # worker that cannot start one is left to its tasks, which fail and retry with the reason.
+        client.run(module.warm, prefix, plan.get("preload"), on_error="ignore")
         say(f"cluster {plan['scheduler']}: {len(client.scheduler_info().get('workers', {}))} worker(s), "
             f"{len(plan['tasks'])} task(s)")
         futures = {client.submit(module.render_task, prefix, t["task"], plan.get("timeout"),
