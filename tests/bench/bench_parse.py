@@ -20,6 +20,25 @@ with each one's peak RSS growth during the read (VmHWM after it minus VmRSS befo
 high-water mark reset through ``/proc/self/clear_refs``) against the size of what it returns.
 Each timing is the best of ``--repeat`` runs. The ratio printed is polars' time over ours
 (>= 1.0 is the goal of issue 18).
+
+Notes (2026-12-17, ``flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_parse.py --sizes 2,12
+--repeat 2 --no-cold``, shared 2-core machine, load 7.4 at the start and 9.3 at the end: other
+engineers' test suites ran beside it, so only the side-by-side ratios mean anything). Polars'
+time / ours, above 1 means ours is faster; peak RSS growth in MiB:
+
+=====  ==================  ==================  ===============================
+file   2 M lines           12 M lines          12 M peak: ours / polars / pandas
+=====  ==================  ==================  ===============================
+PTS    1.13 (was 1.00)     1.74 (was 0.87)     400 / 720 / 1,283
+XYZ    1.21 (was 0.96)     1.37 (was 0.93)     448 / 712 / 1,283
+PTX    1.20                1.84 (was 1.01)     492 / 735 / 1,283
+=====  ==================  ==================  ===============================
+
+What changed: the pieces (whole lines, each ending in a newline) go through a kernel without
+end-of-range tests (every loop stops at the closing newline), separators are one table load,
+the newline count is a branch instead of a bool sum (5x), and the sink's copy into the final
+arrays runs on its own thread beside the next block's parse. CPU of the kernel alone for 2 M PTS
+lines: 0.95 -> 0.60 s.
 """
 
 from __future__ import annotations
