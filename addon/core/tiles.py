@@ -57,6 +57,13 @@ MANIFEST = "manifest.json"
 #: Width of the seam band in rings of faces around the border vertices: the tiles leave the
 #: border strip dense, and the seam pass needs room on both sides to bring it to the target.
 SEAM_RINGS = 3
+#: With ``final="global"`` (the default) each tile simplifies only to this multiple of the target
+#: ratio, and :func:`stitch` makes the last collapses over the stitched mesh at once: the collapses
+#: that decide where detail stays then compete for one budget by error, as in memory. With every
+#: tile at the ratio itself (``final="seam"``) flat tiles kept as many faces as detailed ones and
+#: the RMS against the theatre was 1.35x the in-memory mesh's. The price is memory: that pass
+#: holds this multiple of the output in the simplifier.
+GLOBAL_FACTOR = 2.0
 
 
 @dataclass(frozen=True)
@@ -378,8 +385,12 @@ def result_path(store_folder, key, out_folder=None) -> Path:
 
 
 def process_tile(store_folder, key, target_ratio: float = 1.0, mesh_options: dict | None = None,
-                 out_folder=None, method: str = "quadric") -> TileResult:
+                 out_folder=None, method: str = "quadric", final: str = "global") -> TileResult:
     """Mesh, cut and simplify one tile; write its result file atomically and describe it.
+
+    ``final`` is :func:`stitch`'s: with ``"global"`` the tile is simplified to
+    ``GLOBAL_FACTOR * target_ratio`` only (the stitched mesh gets the rest), with ``"seam"`` to
+    ``target_ratio``.
 
     The result (``out_folder/tile_IX_IY.npz``, default ``store_folder/results``) holds
     ``positions`` (n, 3) float64, ``triangles`` (m, 3) int32, ``gid`` (n,) int64 (global scan
@@ -433,6 +444,10 @@ def process_tile(store_folder, key, target_ratio: float = 1.0, mesh_options: dic
     if scan_set.intensity is not None:
         attrs["intensity"] = scan_set.intensity[birth]
     n_meshed = len(tri)
+    if final not in ("global", "seam"):
+        raise ValueError(f"final must be 'global' or 'seam', got {final!r}")
+    if final == "global":
+        target_ratio = min(1.0, GLOBAL_FACTOR * target_ratio)
     if target_ratio < 1.0 and n_meshed >= 8 and not border.all():
         # the faces at the cut keep their density until the seam pass: the interior alone gets
         # the ratio, or it would pay for the locked strip and end coarser than the in-memory mesh
@@ -477,13 +492,19 @@ class TiledMesh:
     seconds: dict = field(default_factory=dict)
 
 
-def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool = True) -> TiledMesh:
-    """Merge the tiles' result files into one mesh and simplify the seam band.
+def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool = True,
+           final: str = "global") -> TiledMesh:
+    """Merge the tiles' result files into one mesh and simplify it to ``target_ratio``.
 
     Vertices with the same global index are one vertex (the locked border vertices two tiles
-    share); a face two tiles both made is kept once. With ``target_ratio`` < 1 and ``seam``, the
-    faces within one ring of a border vertex are simplified with every other vertex locked,
-    towards ``target_ratio`` of all the meshed faces.
+    share); a face two tiles both made is kept once. With ``target_ratio`` < 1:
+
+    * ``final="global"`` (tiles from :func:`process_tile` with the same ``final``): the whole
+      stitched mesh is simplified to ``target_ratio`` of all the meshed faces, borders free
+      (peak memory: the simplifier on ``GLOBAL_FACTOR`` times the output);
+    * ``final="seam"`` (and ``seam``): only the faces within ``SEAM_RINGS`` rings of a border
+      vertex are simplified, every other vertex locked, towards ``target_ratio`` of all the
+      meshed faces (peak memory: the band).
     """
     from .simplify import simplify
 
@@ -530,7 +551,19 @@ def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool
     triangles, conflicts = _resolve_conflicts(triangles, tile_of_face[unique_rows])
     seconds = {"merge": time.perf_counter() - t0}
     n_seam = 0
-    if seam and target_ratio < 1.0 and border.any():
+    if final == "global" and target_ratio < 1.0:
+        t1 = time.perf_counter()
+        target = int(round(target_ratio * n_meshed))
+        if target < len(triangles) and len(triangles) >= 8:
+            sub_attrs = {"colors": attributes["colors"]} if "colors" in attributes else None
+            positions, triangles, b2 = simplify(positions, triangles, target_count=target, method=method,
+                                                attributes=sub_attrs, what="tiled mesh")[:3]
+            gids = gids[b2]
+            attributes = {k: v[b2] for k, v in attributes.items()}
+        seconds["global"] = time.perf_counter() - t1
+    elif final != "seam":
+        raise ValueError(f"final must be 'global' or 'seam', got {final!r}")
+    elif seam and target_ratio < 1.0 and border.any():
         t1 = time.perf_counter()
         # the band: faces within SEAM_RINGS rings of a border vertex
         ring = border.copy()
@@ -620,11 +653,12 @@ def _resolve_conflicts(triangles, tile_of_face):
 
 def run_tiled(source, output_folder, tile_size: float, target_ratio: float = 1.0,
               margin: float = DEFAULT_MARGIN, mesh_options: dict | None = None, method: str = "quadric",
-              progress=None, keep: bool = False) -> TiledMesh:
+              progress=None, keep: bool = False, final: str = "global") -> TiledMesh:
     """The whole tiled job on this machine: split (unless ``source`` is a TileStore), tiles, stitch.
 
     source : ScanSet or TileStore. ``output_folder`` holds the tiles and results (removed
     afterwards unless ``keep``, or when ``source`` is a store made elsewhere).
+    final : "global" or "seam", see :func:`stitch`.
     progress : callable(str) or None, one line per tile.
     """
     say = progress or (lambda message: None)
@@ -635,11 +669,11 @@ def run_tiled(source, output_folder, tile_size: float, target_ratio: float = 1.0
     split_seconds = time.perf_counter() - t0
     results = []
     for k, key in enumerate(store.keys()):
-        r = process_tile(store.folder, key, target_ratio, mesh_options, folder / "results", method)
+        r = process_tile(store.folder, key, target_ratio, mesh_options, folder / "results", method, final)
         results.append(r)
         say(f"tile {k + 1}/{len(store.counts)} {tile_name(key)}: {r.n_points:,} points -> "
             f"{r.n_meshed:,} -> {r.n_faces:,} faces ({r.seconds:.1f} s)")
-    mesh = stitch([r.path for r in results], target_ratio, method)
+    mesh = stitch([r.path for r in results], target_ratio, method, final=final)
     mesh.tiles = results
     mesh.seconds["split"] = split_seconds
     mesh.seconds["tiles"] = sum(r.seconds for r in results)

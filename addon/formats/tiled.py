@@ -52,8 +52,15 @@ def main(argv=None) -> int:
                         "OUTPUT's folder/OUTPUT.tiles; must be on a disk every worker sees)")
     parser.add_argument("--scheduler", default=None, help="tcp://HOST:PORT or local:N: run the tiles "
                         "as Dask tasks")
+    parser.add_argument("--final", choices=("global", "seam"), default="global",
+                        help="global (default): the tiles simplify to twice the ratio and the stitched "
+                        "mesh to the ratio, one error budget for the whole scan (the in-memory "
+                        "quality; the simplifier then holds twice the output); seam: each tile to the "
+                        "ratio and only the seam band after (memory bounded by one tile)")
     parser.add_argument("--keep", action="store_true", help="keep the tile folder")
     args = parser.parse_args(argv)
+    if args.scheduler and args.final != "global":
+        parser.error("--final seam runs on one machine only (the cluster tasks use the global final pass)")
     if not 0.0 < args.ratio <= 1.0:
         parser.error(f"--ratio must be in (0, 1], got {args.ratio}")
     output = Path(args.output)
@@ -91,7 +98,7 @@ def main(argv=None) -> int:
                                         progress=lambda m: print(m, flush=True))
         else:
             mesh = run_tiled(store, work, args.tile_size, args.ratio, args.margin, keep=True,
-                             progress=lambda m: print(m, flush=True))
+                             progress=lambda m: print(m, flush=True), final=args.final)
     except ValueError as exc:
         print(f"error: {exc}", file=__import__("sys").stderr)
         if not Path(args.input).is_dir():

@@ -10,6 +10,7 @@ from addon.core.scanmesh import mesh_scan_set
 from addon.core.simplify import simplify
 
 TILE = 8.0          # metres: the 300 k demo theatre (20 x 26 m) in 3 x 4 tiles
+GLOBAL_RMS_BOUND = 1.5
 
 
 @pytest.fixture(scope="module")
@@ -100,12 +101,21 @@ def test_unsimplified_tiles_give_the_in_memory_mesh(demo, grid, tmp_path):
     assert not (tmp_path / "tiles").exists() and not (tmp_path / "results").exists()
 
 
-def test_simplified_tiles_have_no_seams(demo, grid, tmp_path):
+@pytest.fixture(scope="module")
+def in_memory_10(demo):
     # the same chain as the tiles: without the fusion's crease points (see above)
     positions, triangles, birth = mesh_scan_set(demo, split_creases=False)[:3]
     colors = demo.colors[birth]
-    p_mem, t_mem = simplify(positions, triangles, target_ratio=0.1, attributes={"colors": colors})[:2]
-    mesh = tiles.run_tiled(demo, tmp_path, TILE, 0.1)
+    return simplify(positions, triangles, target_ratio=0.1, attributes={"colors": colors})[:2]
+
+
+# "global": one error budget over the stitched mesh (the default); "seam": each tile at the ratio,
+# then the seam band (bounded memory), whose RMS is allowed more: flat tiles keep as many faces
+# as detailed ones there
+@pytest.mark.parametrize("final, rms_bound", [("global", GLOBAL_RMS_BOUND), ("seam", 1.5)])
+def test_simplified_tiles_have_no_seams(demo, grid, in_memory_10, tmp_path, final, rms_bound):
+    p_mem, t_mem = in_memory_10
+    mesh = tiles.run_tiled(demo, tmp_path, TILE, 0.1, final=final)
     mem = seam_report(p_mem, t_mem, grid)
     tiled = seam_report(mesh.positions, mesh.triangles, grid)
     # the seam band is simplified: no dense strip of faces along the tile borders
@@ -120,7 +130,7 @@ def test_simplified_tiles_have_no_seams(demo, grid, tmp_path):
     np.testing.assert_array_equal(mesh.attributes["colors"], demo.colors[mesh.birth_vertex])
     rms_mem = score_mesh(p_mem, t_mem).rms_mm
     rms_tiled = score_mesh(mesh.positions, mesh.triangles).rms_mm
-    assert rms_tiled <= 1.5 * rms_mem, (rms_tiled, rms_mem)
+    assert rms_tiled <= rms_bound * rms_mem, (rms_tiled, rms_mem)
 
 
 def test_streamed_demo_is_the_in_memory_demo(tmp_path):
