@@ -60,8 +60,9 @@ SEAM_RINGS = 3
 #: With ``final="global"`` (the default) each tile simplifies only to this multiple of the target
 #: ratio, and :func:`stitch` makes the last collapses over the stitched mesh at once: the collapses
 #: that decide where detail stays then compete for one budget by error, as in memory. With every
-#: tile at the ratio itself (``final="seam"``) flat tiles kept as many faces as detailed ones and
-#: the RMS against the theatre was 1.35x the in-memory mesh's. The price is memory: that pass
+#: tile at the ratio itself (``final="seam"``) flat tiles keep as many faces as detailed ones.
+#: 300 k demo, 8 m tiles, 10 %, RMS against the theatre: in memory 8.24 mm, global 9.09 mm
+#: (53.7 s), seam 11.19 mm (84.5 s; the tiles simplify further). The price is memory: that pass
 #: holds this multiple of the output in the simplifier.
 GLOBAL_FACTOR = 2.0
 

@@ -10,7 +10,7 @@ from addon.core.scanmesh import mesh_scan_set
 from addon.core.simplify import simplify
 
 TILE = 8.0          # metres: the 300 k demo theatre (20 x 26 m) in 3 x 4 tiles
-GLOBAL_RMS_BOUND = 1.5
+GLOBAL_RMS_BOUND = 1.2     # measured 9.09 / 8.24 mm = 1.10 (each tile at the ratio: 11.19 mm, 1.36)
 
 
 @pytest.fixture(scope="module")
