@@ -82,21 +82,21 @@ def child(n_points: int, cache: str, ratio: float) -> None:
     path = default_scan_path(cache, n_points)
     out = {"points": n_points}
     _peak_reset()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     scan_set = read(path)
-    out["read"] = (time.perf_counter() - t, _peak_mib())
+    out["read"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
     out["points"] = scan_set.n_points
     _peak_reset()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     positions, triangles, birth = mesh_scan_set(scan_set)[:3]
-    out["mesh"] = (time.perf_counter() - t, _peak_mib())
+    out["mesh"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
     out["faces"] = len(triangles)
     colors = scan_set.colors[birth]
     del scan_set
     _peak_reset()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     result = simplify(positions, triangles, target_ratio=ratio, attributes={"colors": colors})
-    out["simplify"] = (time.perf_counter() - t, _peak_mib())
+    out["simplify"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
     out["faces_out"] = len(result[1])
     print("RESULT " + json.dumps(out), flush=True)
 
@@ -140,12 +140,14 @@ def run_tiled(n_points, ratio, tile_size, timeout, work, margin=None, source=Non
     rss = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1)) / 1024.0
     wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)", proc.stderr).group(1)
     seconds = sum(float(x) * 60 ** i for i, x in enumerate(reversed(wall.split(":"))))
+    cpu = sum(float(re.search(rf"{kind} time \(seconds\): ([\d.]+)", proc.stderr).group(1))
+              for kind in ("User", "System"))
     split = re.search(r"split ([\d,]+) points into (\d+) tiles \(([\d.]+) s\)", proc.stdout)
     last = proc.stdout.strip().splitlines()[-1]
     faces = re.search(r"([\d,]+) meshed -> ([\d,]+) faces", last)
     out.unlink(missing_ok=True)
     return {"points": int(split.group(1).replace(",", "")), "tiles": int(split.group(2)),
-            "split_seconds": float(split.group(3)), "tiled": (seconds, rss),
+            "split_seconds": float(split.group(3)), "tiled": (seconds, rss, cpu),
             "faces": int(faces.group(1).replace(",", "")), "faces_out": int(faces.group(2).replace(",", "")),
             "command": " ".join(cmd[len(LOCKED):])}
 
@@ -255,14 +257,20 @@ def main(argv=None):
             Path(args.json).write_text(json.dumps({"runs": rows, "exponents": exponents}, indent=1))
         if final:
             for stage, (et, em) in exponents.items():
-                print(f"fitted exponent {stage:>8}: time ~ points^{et:.2f}, peak memory ~ points^{em:.2f}")
+                # CPU seconds (all threads) where the runs recorded them: on a shared machine the
+                # wall time follows the load, the CPU time much less
+                cpu = [(r["points"], r[stage][2]) for r in rows if stage in r and len(r[stage]) > 2]
+                ec = fit_exponent([p[0] for p in cpu], [p[1] for p in cpu])
+                print(f"fitted exponent {stage:>8}: time ~ points^{et:.2f}, CPU time ~ points^{ec:.2f} "
+                      f"({len(cpu)} sizes), peak memory ~ points^{em:.2f}")
             print(f"plot: {args.out}")
 
     for m in [float(s) for s in args.sizes.split(",") if s]:
         r = run_in_memory(int(m * 1e6), cache, args.ratio, args.timeout)
         rows.append(r)
         print(f"in memory {r['points']:>11,} points, {r['faces']:,} faces -> {r['faces_out']:,}: " +
-              ", ".join(f"{s} {r[s][0]:.1f} s / {r[s][1]:,.0f} MiB" for s in ("read", "mesh", "simplify")),
+              ", ".join(f"{s} {r[s][0]:.1f} s ({r[s][2]:.1f} CPU s) / {r[s][1]:,.0f} MiB"
+                        for s in ("read", "mesh", "simplify")),
               flush=True)
         report()
     with tempfile.TemporaryDirectory() as work:
@@ -271,7 +279,8 @@ def main(argv=None):
             r = run_tiled(int(m * 1e6), args.ratio, args.tile_size, args.timeout, work, args.margin, source)
             rows.append(r)
             print(f"tiled     {r['points']:>11,} points, {r['tiles']} tiles, {r['faces']:,} faces -> "
-                  f"{r['faces_out']:,}: {r['tiled'][0]:.1f} s / {r['tiled'][1]:,.0f} MiB peak "
+                  f"{r['faces_out']:,}: {r['tiled'][0]:.1f} s ({r['tiled'][2]:.1f} CPU s) / "
+                  f"{r['tiled'][1]:,.0f} MiB peak "
                   f"(split incl. simulation {r['split_seconds']:.1f} s)  [{r['command']}]", flush=True)
             report()
     report(final=True)
