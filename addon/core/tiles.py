@@ -509,6 +509,8 @@ def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool
     """
     from .simplify import simplify
 
+    if final not in ("global", "seam"):
+        raise ValueError(f"final must be 'global' or 'seam', got {final!r}")
     t0 = time.perf_counter()
     parts = [dict(np.load(p)) for p in paths]
     parts = [p for p in parts if len(p["triangles"])]
@@ -562,9 +564,7 @@ def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool
             gids = gids[b2]
             attributes = {k: v[b2] for k, v in attributes.items()}
         seconds["global"] = time.perf_counter() - t1
-    elif final != "seam":
-        raise ValueError(f"final must be 'global' or 'seam', got {final!r}")
-    elif seam and target_ratio < 1.0 and border.any():
+    elif final == "seam" and seam and target_ratio < 1.0 and border.any():
         t1 = time.perf_counter()
         # the band: faces within SEAM_RINGS rings of a border vertex
         ring = border.copy()

@@ -34,6 +34,27 @@ The 4 M in-memory run did not finish inside its 280 s limit on the loaded machin
 lock's queue left no turn for 4, 12, 40 or 100 M. Extrapolating the tiled exponent from 1 M gives
 about 190 s x 100^1.09 = 8 h for 100 M points here: not measured, and too slow; the per-tile cost
 (fusion and a Simplifier per tile) is the first thing to profile.
+
+Notes (2026-12-17, later; load 9-11 on 2 cores all along, so wall times are 3-10x the CPU
+times and only the CPU seconds, all threads, compare; 10 %, 6 m tiles, 1 m margin, tiled input
+the same PTX file, streamed, with the global final pass):
+
+=========  =======================================  ===============================
+points     in memory: read / mesh / simplify CPU s  tiled command: CPU s, peak RSS
+=========  =======================================  ===============================
+95,973     0.9 / 2.5 / 3.0 (peak 246 MiB)           9.8 s, 196 MiB (24 tiles)
+286,861    1.1 / 6.1 / 6.0 (peak 383 MiB)           25.1 s, 239 MiB (24 tiles)
+954,650    1.6 / 21.5 / 34.1 (peak 893 MiB; wall    not measured (the heavy lock's
+           3.9 / 53.3 / 60.9 s, under the lock)      queue)
+=========  =======================================  ===============================
+
+CPU exponents 0.1 -> 1 M: mesh ~ n^0.94, simplify ~ n^1.06, read ~ n^0.25 (a fixed cost of
+about 0.8 s, the numba cache and imports, dominates below 1 M; the parse itself is linear).
+The tiled command at 0.1 -> 0.3 M: ~ n^0.86 (fixed costs: 24 tiles, imports). The points
+crowd around the stations, so the largest tile holds a fixed share of the scan at any density
+(of all points: 6 m tiles with a 1 m margin 25.6 %, 1.61x stored; 2 m with 0.5 m 7.0 %, 2.28x
+stored; 2 m with 0.25 m 5.4 %, 1.59x): the tile size must shrink as the scan grows, and the
+margin with it, or the largest tile outgrows the memory.
 """
 
 from __future__ import annotations
