@@ -55,7 +55,9 @@ it, under the heavy lock but at load 6.6-10.4 (neighbours' unlocked test suites)
 last frame one process 312.2 s, 1 worker 409.1 s, 2 workers 373.4 s, the e2d0a92 1 worker
 326.9 s; CPU s 127.3, 142.6 (1.12x), 134.8, 156.0 (1.23x). At that load the wall times are
 noise (a frame took 37-50 s instead of 7.4 s); the CPU, 1.12x against e2d0a92's 1.23x, is the
-part that says something. The quiet figure is still to be taken.
+part that says something. The client's own CPU between its first and last frame (/proc, 4
+frames, local:1, nice 10, load about 8.5): e2d0a92 6.21 CPU s in 102 s (0.06 of a core), now
+0.89 s in 110 s (0.008). The quiet figure is still to be taken.
 """
 
 from __future__ import annotations
