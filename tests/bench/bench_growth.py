@@ -55,6 +55,21 @@ crowd around the stations, so the largest tile holds a fixed share of the scan a
 (of all points: 6 m tiles with a 1 m margin 25.6 %, 1.61x stored; 2 m with 0.5 m 7.0 %, 2.28x
 stored; 2 m with 0.25 m 5.4 %, 1.59x): the tile size must shrink as the scan grows, and the
 margin with it, or the largest tile outgrows the memory.
+
+Estimate for 100 M points (not run; from the CPU figures above, so rough): the command
+
+    .venv/bin/python -m addon.formats.tiled demo:100000000 /tmp/theatre_100M.ptx
+    /usr/bin/time -v .venv/bin/python -m addon.formats.tiled /tmp/theatre_100M.ptx \
+        /tmp/theatre_100M.ply --tile-size 2 --margin 0.5 --ratio 0.1
+
+(tested at 0.3 M with the default tile and margin) meshes 2.28x the points in 154 tiles: mesh
+21.5 CPU s x 100^0.94 x 2.28, about 3,700 CPU s; simplify 34.1 x 100^1.06, about 4,500 CPU s plus
+the final pass; reading and spilling a few hundred; about 2.5 CPU hours, 1.5-2.5 h of wall time on
+two quiet cores; the PTX (about 5 GB) takes 10-20 min to simulate and write. Peak memory: the
+largest tile, 7 M points, about 6-7 GB in meshing (0.9 KB a point at 1 M); the global final pass
+holds 20 % of about 155 M faces, 31 M, at about 330 B a face, 11-14 GB: within 24 GB, with
+``--final seam`` about 7 GB. The 0.5 m margin (half the default at 18x the density) is not
+validated at that density: the seam test runs at 0.3 M with 1 m.
 """
 
 from __future__ import annotations
