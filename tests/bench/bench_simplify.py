@@ -73,6 +73,13 @@ truth (``addon.core.demo.score_mesh``).
   8 per costing block (2 on this machine, up to 8). 100 B/face needs float32 normals, int32
   pass arrays and versions, proposals kept per block rather than per vertex, and the face
   quadrics recomputed rather than stored.
+* Side by side after befeaad (``--cases torus-2M --ratios 0.1,0.01 --peers
+  fast-simplification,pymeshlab --methods quadric --no-blender --repeat 3 --samples 100000``
+  under the heavy lock, machine shared at load 8-9, 2 M torus to 10 %; the 1 % rows ran past
+  the 420 s limit): ours 31.68 s, FQMS 7.76 s (x4.08), pymeshlab 110.2 s (x0.29); RMS 3.666e-6
+  against 1.748e-5 and 4.051e-6 (unchanged: the results are identical). With one core busy
+  (``python -c 'while 1: pass'`` beside it): ours 57.46 s, FQMS 11.54 s (x4.98). Our two
+  threads lose most when the cores are shared; at load about 6 last session it was x3.1-3.5.
 * Profile (``--profile``, 2 M torus to 10 %, before befeaad, load about 4): 12.2 s wall;
   the pass kernels' edge costing 8.1 s and applying 4.2 s summed over 2 threads (6.4 s of
   wall), the heap 1.1 s, merging proposals 0.9 s, closing holes 0.8 s, topology 0.4 s, face
