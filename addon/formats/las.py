@@ -135,6 +135,14 @@ def _grown(array, rows):
     return out
 
 
+def _open_reader(laspy, path):
+    """``laspy.open(path)``, with any failure turned into the reader's one clear error."""
+    try:
+        return laspy.open(path)
+    except Exception as exc:
+        raise ScanFormatError(path, f"not a readable LAS/LAZ file ({exc})") from None
+
+
 def read_las(path, *, progress=None, convert_units=True) -> ScanSet:
     """Read a LAS or LAZ file.
 
@@ -167,10 +175,7 @@ def read_las(path, *, progress=None, convert_units=True) -> ScanSet:
     except ImportError as exc:
         raise ScanFormatError(path, f"reading LAS needs the laspy package ({exc})") from None
     _check_header_layout(path)
-    try:
-        reader = laspy.open(path)
-    except Exception as exc:
-        raise ScanFormatError(path, f"not a readable LAS/LAZ file ({exc})") from None
+    reader = _open_reader(laspy, path)
     with reader:
         header = reader.header
         warnings = []
@@ -292,10 +297,7 @@ def stream_las(path, emit, *, convert_units=True, chunk_points=1 << 20):
     _check_header_layout(path)
 
     def chunks():
-        try:
-            reader = laspy.open(path)
-        except Exception as exc:
-            raise ScanFormatError(path, f"not a readable LAS/LAZ file ({exc})") from None
+        reader = _open_reader(laspy, path)
         with reader:
             cursor = 0
             try:
@@ -307,10 +309,7 @@ def stream_las(path, emit, *, convert_units=True, chunk_points=1 << 20):
             except Exception as exc:
                 raise ScanFormatError(path, f"cannot decode point {cursor} ({exc})") from None
 
-    try:
-        reader = laspy.open(path)
-    except Exception as exc:
-        raise ScanFormatError(path, f"not a readable LAS/LAZ file ({exc})") from None
+    reader = _open_reader(laspy, path)
     with reader:
         header = reader.header
         n = _checked_point_count(path, header, [])
