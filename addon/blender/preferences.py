@@ -12,7 +12,8 @@
 
 numba writes its cache next to the compiled module unless ``NUMBA_CACHE_DIR`` says otherwise;
 inside an installed extension that would be the extension's folder, so :func:`register` points
-``NUMBA_CACHE_DIR`` at the cache folder (unless the user set it already).
+``NUMBA_CACHE_DIR`` at the cache folder (unless the user set it already), then seeds it from the
+kernels the extension ships (:func:`seed_numba_cache`).
 """
 
 from __future__ import annotations
@@ -106,7 +107,22 @@ def point_numba_cache_here() -> None:
 classes = (SCANREEL_AP_preferences,)
 
 
+def seed_numba_cache() -> None:
+    """Fill numba's cache from the kernels shipped in the extension (``kernel_seed/``, built by
+    ``make extension`` for Linux), once per installed version, so the first import, mesh and
+    simplification load their kernels instead of compiling them for minutes
+    (:func:`..core.kernel_cache.use_shipped_seed`; its report is ``kernel_cache.LAST_SEED``).
+    Without a seed (other platforms) or with one that does not fit, the kernels compile on
+    first use as before; the Simplify button does that in a background thread."""
+    folder = os.environ.get("NUMBA_CACHE_DIR")
+    if not folder:
+        return
+    from ..core import kernel_cache
+    kernel_cache.use_shipped_seed(folder, package=ROOT_PACKAGE)
+
+
 def register_hooks():
     # Only where ScanReel is an installed extension: a checkout keeps numba's default cache.
     if ROOT_PACKAGE.startswith("bl_ext."):
         point_numba_cache_here()
+        seed_numba_cache()

@@ -9,6 +9,16 @@ counted apart from the kernel that called them:
     .venv/bin/python tests/bench/bench_coldstart.py --work quadric     # one simplify() call
     .venv/bin/python tests/bench/bench_coldstart.py --cache /tmp/c     # then again: warm
     .venv/bin/python tests/bench/bench_coldstart.py --work film [--background]
+    .venv/bin/python -m addon.core.kernel_cache build /tmp/seed --package ''   # a checkout seed
+    .venv/bin/python tests/bench/bench_coldstart.py --work film --seed /tmp/seed
+    .venv/bin/python tests/bench/bench_coldstart.py --work film --compare /tmp/seed
+
+``--seed DIR`` fills the fresh cache from a seed first (``addon.core.kernel_cache.seed_cache``,
+as the installed extension does at first use) and runs with the seed's CPU name; the seed must
+be built for the checkout's module names (``--package ''``; the extension's own seed is built
+for ``bl_ext.user_default.scanreel`` and only fits an installed extension). ``--compare DIR``
+runs the work twice, each in a new process on a new cache, cold then seeded from DIR, and
+prints both results and a summary.
 
 ``--work``: ``warm-up`` (:func:`addon.core.warmup.warm_up`, every method and path),
 ``warm-up-quadric`` (``warm_up(["quadric"])``: what the Simplify button warms for a mesh that
@@ -58,9 +68,26 @@ def main(argv=None):
     ap.add_argument("--background", action="store_true",
                     help="film: compile the simplifier in a child process meanwhile")
     ap.add_argument("--cache", help="numba cache folder (default: a new empty one)")
+    ap.add_argument("--seed", help="seed the cache from this kernel seed folder first")
+    ap.add_argument("--compare", metavar="SEED",
+                    help="run the work cold and seeded from SEED, each in a new process")
     args = ap.parse_args(argv)
+    if args.compare:
+        return compare(args)
     cache = args.cache or tempfile.mkdtemp(prefix="scanreel-numba-")
     os.environ["NUMBA_CACHE_DIR"] = cache  # read when numba is first imported, below
+    seeded = ""
+    if args.seed:
+        import json
+        cpu = json.loads((Path(args.seed) / "manifest.json").read_text())["cpu_name"]
+        os.environ["NUMBA_CPU_NAME"] = cpu     # before numba's import: the seed's entries' key
+        from addon.core import kernel_cache
+        t = time.perf_counter()
+        report = kernel_cache.seed_cache(args.seed, cache, package="")
+        if not report["used"]:
+            raise SystemExit(f"bench_coldstart: the seed does not fit: {report['why']}")
+        seeded = (f"  seeded {report['kernels']} kernels ({cpu} CPU) in "
+                  f"{time.perf_counter() - t:.1f} s")
     t_import = time.perf_counter()
     from numba.core import event
 
@@ -70,6 +97,8 @@ def main(argv=None):
     positions, triangles, colors = warmup._warm_up_grid()
     if args.work == "quadric-passes":
         positions, triangles, colors = warmup._warm_up_grid(333)
+
+    steps = {}
 
     def work():
         if args.work == "film":
@@ -81,7 +110,9 @@ def main(argv=None):
             t = time.perf_counter()
             scan_set = read(demo_scan.default_scan_path())
             print(f"read the demo scan ({time.perf_counter() - t:.1f} s)", flush=True)
+            steps["read"] = time.perf_counter() - t
             rec = reconstruct(scan_set, 0.25, name="demo", progress=lambda m: print(m, flush=True))
+            steps.update(mesh=rec.mesh_seconds, simplify=rec.simplify_seconds)
             print(f"mesh step {rec.mesh_seconds:.1f} s, simplify step {rec.simplify_seconds:.1f} s")
         elif args.work == "warm-up":
             warmup.warm_up()
@@ -109,12 +140,41 @@ def main(argv=None):
             sigs[nm] = sigs.get(nm, 0) + 1
             if stack:
                 stack[-1][2] += dt
-    print(f"cache {cache}  work {args.work}  import {t_import:.1f} s")
+    print(f"cache {cache}  work {args.work}  import {t_import:.1f} s{seeded}")
     print(f"{'function':42s} {'incl s':>7s} {'self s':>7s} {'sigs':>4s}")
     for nm in sorted(own, key=own.get, reverse=True):
         print(f"{nm:42s} {incl[nm]:7.2f} {own[nm]:7.2f} {sigs[nm]:4d}")
     print(f"compiles {sum(sigs.values())}, self total {sum(own.values()):.1f} s; "
           f"wall {wall:.1f} s, CPU {cpu:.1f} s")
+    import json
+    print("RESULT " + json.dumps({"compiles": sum(sigs.values()), "compile_s": sum(own.values()),
+                                  "wall": wall, "cpu": cpu, "import": t_import, **steps}))
+
+
+def compare(args):
+    """``--compare SEED``: the work cold, then seeded from SEED, each in a new process and cache."""
+    import json
+    import subprocess
+    rows = []
+    for label, extra in (("cold", []), ("seeded", ["--seed", args.compare])):
+        cmd = [sys.executable, __file__, "--work", args.work] + extra
+        if args.background:
+            cmd.append("--background")
+        print(f"== {label}: {' '.join(cmd[1:])}", flush=True)
+        env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_NAME", "NUMBA_CACHE_DIR")}
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        print(proc.stdout + proc.stderr, flush=True)
+        if proc.returncode != 0:
+            raise SystemExit(f"bench_coldstart: the {label} run failed")
+        line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
+        rows.append((label, json.loads(line.split(" ", 1)[1])))
+    keys = [k for k in ("read", "mesh", "simplify") if k in rows[0][1]]
+    print(f"{'run':8s} {'compiles':>8s} {'compile s':>9s} " + " ".join(f"{k + ' s':>10s}" for k in keys)
+          + f" {'wall s':>7s} {'CPU s':>7s} {'import s':>8s}")
+    for label, r in rows:
+        print(f"{label:8s} {r['compiles']:8d} {r['compile_s']:9.1f} "
+              + " ".join(f"{r[k]:10.1f}" for k in keys)
+              + f" {r['wall']:7.1f} {r['cpu']:7.1f} {r['import']:8.1f}")
 
 
 if __name__ == "__main__":

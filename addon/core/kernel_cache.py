@@ -1,0 +1,519 @@
+"""numba's compiled kernels, built ahead of time, and a user's kernel cache seeded from them.
+
+A fresh install compiles every ``@njit(cache=True)`` kernel the scan -> mesh -> simplify -> film
+chain uses the first time it runs (about two minutes of CPU on a 2-core laptop, most of it the
+simplifier and the fusion's denoising). Two ways round that, both built on :func:`warm_chain`,
+which runs every one of those kernels once on small generated data, so each compiles for
+exactly the argument types a real run passes:
+
+* **A checkout** (``make film``, ``make test``): ``python -m addon.core.kernel_cache warm``
+  fills the checkout's own cache (numba's default ``__pycache__`` folders, code for this
+  machine's CPU) in two processes at once, before the first real run.
+* **The extension zip**: ``python -m addon.core.kernel_cache build OUT`` compiles them under
+  the module names Blender gives an installed extension (``bl_ext.user_default.scanreel``) into
+  a scratch cache and copies the files to ``OUT/<source folder>/``, with a manifest (numba,
+  llvmlite and Python versions, target, CPU name, the SHA-256 of every source file and of every
+  cache file). ``make extension`` ships that folder in the Linux zip as ``kernel_seed/``. At
+  first use :func:`seed_cache` copies the files into ``NUMBA_CACHE_DIR`` under the folder numba
+  computes for where the sources really are (:func:`numba_subpath`), never into the extension's
+  own folder.
+
+numba keys a cache entry on the signature, the LLVM target triple, the CPU name and features
+and the SHA-256 of the source file's content, and rebuilds a loaded entry's globals by
+importing the module by name. So a seed is used only when all of these match; :func:`check_seed`
+refuses any other (another numba, another package name, a changed source file, a file whose
+checksum is wrong) and the kernels then simply compile as without a seed. A code for a
+portable seed must not assume the builder's CPU: the shipped seed is built with
+``NUMBA_CPU_NAME=generic`` (features empty, numba's own default for ``generic``), and only a
+process that runs with that CPU name finds it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+#: the folder of the extension (and of a checkout) that holds the package ``addon``
+ROOT = Path(__file__).resolve().parents[2]
+#: the seed's folder inside an installed extension (``make extension`` adds it to the Linux zip)
+SEED_FOLDER = "kernel_seed"
+MANIFEST = "manifest.json"
+#: bump when the seed's layout or manifest changes meaning
+SEED_FORMAT = 1
+#: the package name Blender gives the extension installed from a zip (Install from Disk)
+EXTENSION_PACKAGE = "bl_ext.user_default.scanreel"
+#: the groups of :func:`warm_chain`: reading and meshing, and the simplifier (about equal
+#: compile times, run side by side with ``jobs=2``), then the film's own chain, which finds
+#: both in the cache and compiles only what they missed
+GROUPS = ("scan", "simplify", "film")
+#: a small group on its own (not part of the chain's default): the text parsers only, on a
+#: four-line PTS file (a few seconds; the extension's first-use test seeds just these)
+READ_GROUP = "read"
+
+
+def root_package() -> str:
+    """The package this code runs under: ``""`` in a checkout (the top package is ``addon``),
+    ``bl_ext.<repo>.scanreel`` in an installed extension."""
+    name = __spec__.name if __spec__ is not None else __name__   # also under ``python -m``
+    suffix = ".addon.core.kernel_cache"
+    return name[:-len(suffix)] if name.endswith(suffix) else ""
+
+
+def numba_subpath(source_dir) -> str:
+    """The folder (relative to ``NUMBA_CACHE_DIR``) numba keeps the cache of the Python files in
+    ``source_dir`` in: numba's own function, fed a file path in that folder."""
+    from numba.core.caching import _CacheLocator
+    return _CacheLocator.get_suitable_cache_subpath(os.path.join(os.path.abspath(source_dir),
+                                                                 "x.py"))
+
+
+def _sha256(path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _source_files(root) -> dict:
+    """``{relative posix path: sha256}`` of every Python file of the package under ``root``."""
+    root = Path(root)
+    return {p.relative_to(root).as_posix(): _sha256(p)
+            for p in sorted((root / "addon").rglob("*.py")) if "__pycache__" not in p.parts}
+
+
+def _target() -> dict:
+    """What numba's cache key holds besides the signature, for this process."""
+    import llvmlite
+    import numba
+    from numba.core import config
+    import llvmlite.binding as ll
+    from numba.core.codegen import get_host_cpu_features
+    return {"numba": numba.__version__, "llvmlite": llvmlite.__version__,
+            "python": sys.implementation.cache_tag, "abiflags": getattr(sys, "abiflags", ""),
+            "triple": ll.get_process_triple(), "machine": platform.machine().lower(),
+            "system": sys.platform,
+            "cpu_name": config.CPU_NAME or ll.get_host_cpu_name(),
+            "cpu_features": (config.CPU_FEATURES if config.CPU_FEATURES is not None
+                             else get_host_cpu_features())}
+
+
+# ---------------------------------------------------------------- compiling the chain
+
+def warm_chain(group=None, work_dir=None, progress=None) -> None:
+    """Run every numba kernel of the scan -> mesh -> simplify -> film chain once, so that each
+    compiles (or loads from the cache) for the argument types a real run passes.
+
+    ``group`` ``"scan"``: a 20 k-cell demo scan generated (the scanner kernels) and written as
+    PTX, PTS, PLY and XYZ, each read back (the parsers), the PTX meshed with fusion as the film
+    does and the PTS without a grid (Delaunay, normals); ``"simplify"``:
+    :func:`warmup.warm_up` for every method and both paths; ``"film"``: the demo read, meshed
+    and simplified to 25 % by :func:`reconstruct.reconstruct`, as ``render/movie.py`` does.
+    None: all three. ``work_dir`` holds the generated files, shared by the groups (default: a
+    temporary folder, removed).
+    """
+    say = progress or (lambda message: None)
+    if group not in (None, READ_GROUP) + GROUPS:
+        raise ValueError(f"kernel warm-up: unknown group {group!r}, expected one of {GROUPS}")
+    if work_dir is None:
+        with tempfile.TemporaryDirectory(prefix="scanreel-warm-") as tmp:
+            return warm_chain(group, tmp, progress)
+    from ..formats import demo_scan, read, write
+    from .reconstruct import reconstruct
+    from .scanmesh import mesh_scan_set
+
+    work = Path(work_dir)
+    if group == READ_GROUP:
+        (work / "tiny.pts").write_text("3\n0 0 0 0.5 10 20 30\n1 0 0 0.5 40 50 60\n"
+                                       "0 1 0 0.5 70 80 90\n", encoding="ascii")
+        _points_to_blender(read(work / "tiny.pts"))
+        return
+    if group in (None, "scan", "film"):
+        t = time.perf_counter()
+        # written atomically: the film group, started after the scan group, finds it whole
+        scan_set = read(demo_scan.default_scan_path(work, n_points=20_000))
+        say(f"demo scan generated and read ({time.perf_counter() - t:.1f} s)")
+    if group in (None, "scan"):
+        t = time.perf_counter()
+        for name in ("demo.pts", "demo.ply"):
+            write(work / name, scan_set)
+            unstructured = read(work / name)
+        xyz = work / "demo.xyz"
+        xyz.write_text("".join(f"{x:.4f} {y:.4f} {z:.4f}\n" for x, y, z in
+                               unstructured.positions[:2000]), encoding="ascii")
+        read(xyz)
+        _points_to_blender(unstructured)
+        mesh_scan_set(unstructured)
+        reconstruct(scan_set, 1.0, name="warm-up demo")
+        say(f"PTS, PLY, XYZ read, demo meshed with and without its grid "
+            f"({time.perf_counter() - t:.1f} s)")
+    if group in (None, "simplify"):
+        from . import warmup
+        t = time.perf_counter()
+        warmup.warm_up()
+        say(f"simplifier warmed up ({time.perf_counter() - t:.1f} s)")
+    if group in (None, "film"):
+        t = time.perf_counter()
+        reconstruct(scan_set, 0.25, name="warm-up demo")
+        say(f"demo meshed and simplified to 25 % ({time.perf_counter() - t:.1f} s)")
+
+
+def _points_to_blender(scan_set) -> None:
+    """The kernels the Blender import runs on a scan's points (bounds, float32 recentring)."""
+    from ..formats.filters import bounding_box, recentred_float32
+    positions = scan_set.positions
+    low, _ = bounding_box(positions)
+    recentred_float32(positions, low)
+
+
+_CHILD = """\
+import importlib, importlib.util, sys, types
+root, package, work, groups = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
+if package:
+    # an installed extension's names (bl_ext.<repo>.scanreel) without Blender: empty parents,
+    # then the extension's own root package from its folder
+    parts = package.split(".")
+    for i in range(1, len(parts)):
+        name = ".".join(parts[:i])
+        sys.modules.setdefault(name, types.ModuleType(name)).__path__ = []
+    spec = importlib.util.spec_from_file_location(package, root + "/__init__.py",
+                                                  submodule_search_locations=[root])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[package] = module
+    spec.loader.exec_module(module)
+    prefix = package + "."
+else:
+    sys.path.insert(0, root)
+    prefix = ""
+kc = importlib.import_module(prefix + "addon.core.kernel_cache")
+for group in groups:
+    kc.warm_chain(group, work, progress=lambda m: print(m, flush=True))
+"""
+
+
+def compile_chain(jobs=2, package="", env=None, root=ROOT, quiet=False, groups=None) -> float:
+    """Run :func:`warm_chain` in child processes under ``package``'s module names (``""``: as a
+    checkout): with ``jobs`` 1 one process runs every group; with 2 the scan and simplify
+    groups run side by side, then the film group.
+
+    ``env`` is the children's environment (default: this process's; ``NUMBA_CACHE_DIR`` and
+    ``NUMBA_CPU_NAME`` there decide where and for which CPU they compile). Returns the wall
+    seconds. ``groups`` (one process, in order) replaces the chain's groups. Raises
+    RuntimeError with the child's output when one fails.
+    """
+    t0 = time.perf_counter()
+    if groups is not None:
+        rounds = [[tuple(groups)]]
+    elif jobs <= 1:
+        rounds = [[GROUPS]]
+    else:
+        rounds = [[("scan",), ("simplify",)], [("film",)]]
+    with tempfile.TemporaryDirectory(prefix="scanreel-warm-") as work:
+        for procs in rounds:
+            started = [(groups, subprocess.Popen(
+                [sys.executable, "-c", _CHILD, str(root), package, work, *groups],
+                env=dict(os.environ if env is None else env), stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+                for groups in procs]
+            failed = []
+            for groups, p in started:
+                out, _ = p.communicate()
+                if not quiet:
+                    for line in out.splitlines():
+                        print(f"  [{','.join(groups)}] {line}", flush=True)
+                if p.returncode != 0:
+                    failed.append(f"{','.join(groups)} exited {p.returncode}:\n{out[-3000:]}")
+            if failed:
+                raise RuntimeError("kernel warm-up failed: " + "\n".join(failed))
+    return time.perf_counter() - t0
+
+
+# ---------------------------------------------------------------- building a seed
+
+def build_seed(out_dir, cpu_name="generic", package=EXTENSION_PACKAGE, jobs=2, root=ROOT,
+               groups=None) -> dict:
+    """Compile the chain (:func:`compile_chain`) under ``package``'s module names into a scratch
+    cache and make it a seed in ``out_dir`` (:func:`collect_seed`). ``cpu_name`` None compiles
+    for this machine's CPU (not portable); ``groups`` as in :func:`compile_chain`. Returns the
+    manifest.
+    """
+    with tempfile.TemporaryDirectory(prefix="scanreel-seed-") as tmp:
+        env = {k: v for k, v in os.environ.items()
+               if k not in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")}
+        env["NUMBA_CACHE_DIR"] = str(Path(tmp) / "cache")
+        if cpu_name:
+            env["NUMBA_CPU_NAME"] = cpu_name
+        seconds = compile_chain(jobs, package, env, root, groups=groups)
+        target = json.loads(subprocess.run(
+            [sys.executable, "-c", "import json, sys; sys.path.insert(0, sys.argv[1]); "
+             "from addon.core.kernel_cache import _target; print(json.dumps(_target()))",
+             str(root)], env=env, capture_output=True, text=True, check=True).stdout)
+        return collect_seed(env["NUMBA_CACHE_DIR"], out_dir, root, package, target,
+                            compile_seconds=round(seconds, 1))
+
+
+def collect_seed(cache_dir, out_dir, root, package, target, **extra) -> dict:
+    """Copy the cache files numba wrote into ``cache_dir`` (its ``NUMBA_CACHE_DIR``) for the
+    sources under ``root`` to ``out_dir`` (replaced): ``<source folder relative to
+    root>/<numba's file name>``, plus :data:`MANIFEST` with ``target`` (:func:`_target` of the
+    compiling process), ``package``, the SHA-256 of every source and cache file and ``extra``.
+    Returns the manifest.
+    """
+    cache, out, root = Path(cache_dir), Path(out_dir), Path(root)
+    sources = _source_files(root)
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    files = {}
+    for folder in sorted({Path(rel).parent.as_posix() for rel in sources}):
+        src = cache / numba_subpath(root / folder)
+        if not src.is_dir():
+            continue
+        for f in sorted(src.iterdir()):
+            if f.suffix in (".nbi", ".nbc"):
+                (out / folder).mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(f, out / folder / f.name)
+                files[f"{folder}/{f.name}"] = _sha256(f)
+    if not files:
+        raise RuntimeError(f"kernel seed: no cache files in {cache} for the sources in {root}")
+    manifest = {"format": SEED_FORMAT, "package": package, **target, "sources": sources,
+                "files": files, **extra}
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True), encoding="utf-8")
+    return manifest
+
+
+# ---------------------------------------------------------------- using a seed
+
+def check_seed(seed_dir, root=ROOT, package=None) -> tuple[dict | None, str]:
+    """``(manifest, "")`` when the seed in ``seed_dir`` fits this process and the sources under
+    ``root``, else ``(None, why)``: no or unreadable manifest, another seed format, numba,
+    llvmlite, Python, target triple, CPU name (``NUMBA_CPU_NAME``), package name, or a source
+    file that differs from the one the seed was compiled from."""
+    try:
+        manifest = json.loads((Path(seed_dir) / MANIFEST).read_text(encoding="utf-8"))
+        if not isinstance(manifest, dict) or manifest.get("format") != SEED_FORMAT:
+            return None, "another seed format"
+        mine = _target()
+        for key in ("numba", "llvmlite", "python", "abiflags", "triple", "cpu_name", "cpu_features"):
+            if manifest.get(key) != mine[key]:
+                return None, f"{key} {manifest.get(key)!r}, this process {mine[key]!r}"
+        wanted = root_package() if package is None else package
+        if manifest.get("package") != wanted:
+            return None, f"built for package {manifest.get('package')!r}, running as {wanted!r}"
+        if manifest.get("sources") != _source_files(root):
+            return None, "the sources differ from the ones the seed was compiled from"
+        if not isinstance(manifest.get("files"), dict) or not manifest["files"]:
+            return None, "no files listed"
+    except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
+        return None, f"unreadable manifest ({exc.__class__.__name__}: {exc})"
+    return manifest, ""
+
+
+def _index_is_fresh(index_path, source_path) -> bool:
+    """Whether numba's index file at ``index_path`` is readable and made from the current
+    ``source_path`` (its stamp is the SHA-256 of the source, as numba's own check)."""
+    import pickle
+
+    import numba
+    try:
+        with open(index_path, "rb") as f:
+            version = pickle.load(f)
+            data = f.read()
+        if version != numba.__version__:
+            return False
+        stamp, _ = pickle.loads(data)
+        return stamp == hashlib.sha256(Path(source_path).read_bytes()).digest()
+    except Exception:   # noqa: BLE001 - any unreadable index is as good as none
+        return False
+
+
+def seed_cache(seed_dir, cache_dir, root=ROOT, package=None) -> dict:
+    """Copy a seed's cache files into ``cache_dir`` (``NUMBA_CACHE_DIR``), under the folder
+    numba computes for each source folder under ``root``.
+
+    Only a seed :func:`check_seed` accepts is used. A kernel whose files do not match their
+    checksums is left out, so it compiles normally; a kernel whose index in ``cache_dir`` is
+    already fresh (compiled or seeded before) is left as it is. Each file is written under a
+    temporary name and renamed, data files before the index that points at them. Nothing is
+    written under ``root``.
+
+    Returns ``{"used": bool, "why": str, "kernels": seeded, "skipped": already there,
+    "bad": failed checksums}``.
+    """
+    manifest, why = check_seed(seed_dir, root, package)
+    report = {"used": False, "why": why, "kernels": 0, "skipped": 0, "bad": 0}
+    if manifest is None:
+        return report
+    seed_dir, cache_dir, root = Path(seed_dir), Path(cache_dir), Path(root)
+    kernels = {}       # (folder, file name base) -> [relative paths], index last
+    for rel in manifest["files"]:
+        folder, _, name = rel.rpartition("/")
+        base = name.rsplit(".", 2)[0] if name.endswith(".nbc") else name[:-len(".nbi")]
+        kernels.setdefault((folder, base), []).append(rel)
+    for (folder, base), rels in sorted(kernels.items()):
+        rels.sort(key=lambda r: r.endswith(".nbi"))
+        if not any(r.endswith(".nbi") for r in rels):
+            report["bad"] += 1
+            continue
+        if any(not (seed_dir / r).is_file() or _sha256(seed_dir / r) != manifest["files"][r]
+               for r in rels):
+            report["bad"] += 1
+            continue
+        dest = cache_dir / numba_subpath(root / folder)
+        index = dest / Path(next(r for r in rels if r.endswith(".nbi"))).name
+        source = root / folder / (base.split(".", 1)[0] + ".py")
+        if index.exists() and _index_is_fresh(index, source):
+            report["skipped"] += 1
+            continue
+        dest.mkdir(parents=True, exist_ok=True)
+        for r in rels:
+            target = dest / Path(r).name
+            tmp = target.with_name(target.name + f".seed-{os.getpid()}")
+            shutil.copyfile(seed_dir / r, tmp)
+            os.replace(tmp, target)
+        report["kernels"] += 1
+    report["used"] = True
+    return report
+
+
+#: the report of the last :func:`use_shipped_seed` in this process (None: not called)
+LAST_SEED = None
+
+
+def _numba_started() -> bool:
+    """Whether numba in this process has created its CPU code generator (then its CPU name can
+    no longer change: code and cache keys would disagree)."""
+    if "numba" not in sys.modules:
+        return False
+    from numba.core.registry import cpu_target
+    return "_toplevel_target_context" in vars(cpu_target)
+
+
+def _set_cpu_name(name) -> None:
+    if name is None:
+        os.environ.pop("NUMBA_CPU_NAME", None)
+    else:
+        os.environ["NUMBA_CPU_NAME"] = name
+    if "numba" in sys.modules:          # imported already: make it read the setting again
+        sys.modules["numba"].config.reload_config()
+
+
+def use_shipped_seed(cache_dir, root=ROOT, package=None) -> dict:
+    """At first use of an installed extension: seed ``cache_dir`` (the ``NUMBA_CACHE_DIR`` in
+    use) from ``root/kernel_seed`` and make this process use the seed's CPU name.
+
+    The seed is compiled for a portable CPU (``generic``), and numba finds an entry only under
+    the CPU name it runs with, so a usable seed sets ``NUMBA_CPU_NAME`` for this process (and
+    the processes it starts). Nothing changes when there is no seed (platforms built
+    elsewhere), when ``NUMBA_CPU_NAME`` is set to another name, when numba already compiles
+    in this process for another CPU, or when :func:`seed_cache` refuses the seed: the kernels
+    then compile for this CPU on first use, as without a seed. The copying runs once per seed:
+    a marker file in ``cache_dir`` names the manifest's digest, so later starts only set the
+    CPU name (no numba import). Never raises for a bad seed; the reason is in the report
+    (also kept in :data:`LAST_SEED`).
+    """
+    global LAST_SEED
+    seed, cache_dir = Path(root) / SEED_FOLDER, Path(cache_dir)
+    report = {"used": False, "why": "", "kernels": 0, "skipped": 0, "bad": 0}
+    LAST_SEED = report
+    try:
+        raw = (seed / MANIFEST).read_bytes()
+        cpu = json.loads(raw)["cpu_name"]
+    except FileNotFoundError:
+        report["why"] = "no kernel seed shipped for this platform"
+        return report
+    except (OSError, ValueError, TypeError, KeyError) as exc:
+        report["why"] = f"unreadable manifest ({exc.__class__.__name__})"
+        return report
+    before = os.environ.get("NUMBA_CPU_NAME") or None
+    if before not in (None, cpu):
+        report["why"] = f"NUMBA_CPU_NAME is {before!r}, the seed is for {cpu!r}"
+        return report
+    if before is None and _numba_started():
+        from numba.core import config
+        if config.CPU_NAME != cpu:
+            report["why"] = "numba already compiles for this CPU in this process"
+            return report
+    marker = cache_dir / f"kernel-seed-{hashlib.sha256(raw).hexdigest()[:16]}.json"
+    if marker.is_file():
+        _set_cpu_name(cpu)
+        report.update(used=True, why="seeded at an earlier start")
+        return report
+    _set_cpu_name(cpu)
+    try:
+        report.update(seed_cache(seed, cache_dir, root, package))
+    except Exception as exc:     # noqa: BLE001 - a seed must never stop the add-on loading
+        report.update(used=False, why=f"seeding failed ({exc.__class__.__name__}: {exc})")
+    LAST_SEED = report
+    if not report["used"]:
+        _set_cpu_name(before)
+        return report
+    try:
+        marker.write_text(json.dumps(report), encoding="utf-8")
+    except OSError:
+        pass                       # seeded again next time: a second or two, nothing breaks
+    return report
+
+
+def main(argv=None) -> int:
+    """``python -m addon.core.kernel_cache warm [--jobs N]`` fills this checkout's kernel cache;
+    ``build OUT [--cpu generic|host] [--package NAME]`` writes a seed; ``seed SEED CACHE`` copies
+    a seed into a cache folder; ``check SEED`` says whether a seed fits."""
+    ap = argparse.ArgumentParser(prog="python -m addon.core.kernel_cache",
+                                 description=main.__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+    w = sub.add_parser("warm", help="compile the chain's kernels into this checkout's cache")
+    w.add_argument("--jobs", type=int, default=2)
+    w.add_argument("--stamp", default=None,
+                   help="file recording what was compiled: skip the warm-up while the sources, "
+                        "numba and the CPU are the same as then")
+    b = sub.add_parser("build", help="write a seed folder")
+    b.add_argument("out")
+    b.add_argument("--cpu", default="generic", help="CPU name, or 'host' (default: generic)")
+    b.add_argument("--package", default=EXTENSION_PACKAGE,
+                   help=f"module names to compile under (default {EXTENSION_PACKAGE}; '' for a checkout)")
+    b.add_argument("--jobs", type=int, default=2)
+    b.add_argument("--groups", default=None,
+                   help=f"comma-separated warm-up groups ({', '.join(GROUPS + (READ_GROUP,))}; "
+                        "default: the whole chain)")
+    s = sub.add_parser("seed", help="copy a seed into a numba cache folder")
+    s.add_argument("seed")
+    s.add_argument("cache")
+    s.add_argument("--package", default=None)
+    c = sub.add_parser("check", help="whether a seed fits this process and checkout")
+    c.add_argument("seed")
+    c.add_argument("--package", default=None)
+    args = ap.parse_args(argv)
+    if args.command == "warm":
+        stamp = Path(args.stamp) if args.stamp else None
+        digest = hashlib.sha256(json.dumps([_source_files(ROOT), _target()],
+                                           sort_keys=True).encode()).hexdigest()
+        if stamp is not None and stamp.is_file() and stamp.read_text().strip() == digest:
+            print("kernel warm-up: up to date (sources, numba and CPU unchanged)")
+            return 0
+        seconds = compile_chain(args.jobs)
+        print(f"kernel warm-up: {seconds:.1f} s")
+        if stamp is not None:
+            stamp.write_text(digest + "\n")
+    elif args.command == "build":
+        m = build_seed(args.out, None if args.cpu == "host" else args.cpu, args.package, args.jobs,
+                       groups=args.groups.split(",") if args.groups else None)
+        print(f"kernel seed: {len(m['files'])} files for {m['cpu_name']} ({m['triple']}, numba "
+              f"{m['numba']}, package {m['package']!r}) in {args.out}, compiled in "
+              f"{m['compile_seconds']} s")
+    elif args.command == "seed":
+        print(json.dumps(seed_cache(args.seed, args.cache, package=args.package)))
+    else:
+        manifest, why = check_seed(args.seed, package=args.package)
+        print("fits" if manifest else f"does not fit: {why}")
+        return 0 if manifest else 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,157 @@
+"""Seeding numba's kernel cache from a shipped seed (addon.core.kernel_cache).
+
+A tiny package with one ``@njit(cache=True)`` kernel stands in for the add-on: it is compiled in
+a child process into one cache, the files are made a seed, the package is copied elsewhere (as
+an install puts the sources at another path) and a fresh cache is seeded for the copy. Each
+check runs the kernel in a new process and reads numba's own counters: a cache hit and no
+compile when the seed was used, a compile (and the right answer) when it was refused.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from addon.core import kernel_cache
+
+KERNEL = '''from numba import njit
+
+
+@njit(cache=True)
+def twice(x):
+    return 2.0 * x
+'''
+
+RUN = """
+import json, sys
+sys.path.insert(0, sys.argv[1])
+from addon.core.tiny import twice
+value = twice(21.0)
+print(json.dumps({"value": value, "hits": sum(twice.stats.cache_hits.values()),
+                  "misses": sum(twice.stats.cache_misses.values())}))
+"""
+
+
+def _package(root):
+    (root / "addon" / "core").mkdir(parents=True)
+    (root / "addon" / "__init__.py").write_text("")
+    (root / "addon" / "core" / "__init__.py").write_text("")
+    (root / "addon" / "core" / "tiny.py").write_text(KERNEL)
+    return root
+
+
+def _run(root, cache, **env):
+    environ = {k: v for k, v in os.environ.items()
+               if k not in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")}
+    environ.update(NUMBA_CACHE_DIR=str(cache), PYTHONDONTWRITEBYTECODE="1", **env)
+    proc = subprocess.run([sys.executable, "-c", RUN, str(root)], capture_output=True, text=True,
+                          env=environ, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _files(folder):
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """(seed folder, package it was built from): the tiny kernel compiled for this machine."""
+    base = tmp_path_factory.mktemp("seed")
+    root = _package(base / "built")
+    cache = base / "cache"
+    first = _run(root, cache)
+    assert first == {"value": 42.0, "hits": 0, "misses": 1}
+    seed = kernel_cache.collect_seed(cache, base / "seed", root, "", kernel_cache._target())
+    assert sorted(seed["files"]) == ["addon/core/tiny.twice-4.py311.1.nbc",
+                                     "addon/core/tiny.twice-4.py311.nbi"]
+    return base / "seed", root
+
+
+@pytest.fixture
+def installed(built, tmp_path):
+    """The tiny package copied to another folder, as an install places it."""
+    root = tmp_path / "installed"
+    shutil.copytree(built[1], root)
+    return root
+
+
+@pytest.fixture
+def seed(built, tmp_path):
+    """A writable copy of the seed, for tests that spoil it."""
+    return shutil.copytree(built[0], tmp_path / "seed")
+
+
+def test_seeded_cache_loads_the_kernel_without_compiling(seed, installed, tmp_path):
+    before = _files(installed)
+    cache = tmp_path / "cache"
+    report = kernel_cache.seed_cache(seed, cache, installed, package="")
+    assert report == {"used": True, "why": "", "kernels": 1, "skipped": 0, "bad": 0}
+    # under the folder numba computes for where the sources are, nothing beside the sources
+    sub = cache / kernel_cache.numba_subpath(installed / "addon" / "core")
+    assert sorted(p.name for p in sub.iterdir()) == ["tiny.twice-4.py311.1.nbc",
+                                                     "tiny.twice-4.py311.nbi"]
+    assert _files(installed) == before
+    assert _run(installed, cache) == {"value": 42.0, "hits": 1, "misses": 0}
+    # seeding again leaves the (now fresh) entry alone
+    assert kernel_cache.seed_cache(seed, cache, installed, package="")["skipped"] == 1
+
+
+def test_without_a_seed_the_kernel_compiles(installed, tmp_path):
+    assert _run(installed, tmp_path / "cache") == {"value": 42.0, "hits": 0, "misses": 1}
+
+
+def test_a_corrupt_cache_file_is_left_out_and_the_kernel_compiles(seed, installed, tmp_path):
+    data = seed / "addon" / "core" / "tiny.twice-4.py311.1.nbc"
+    raw = bytearray(data.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    data.write_bytes(bytes(raw))
+    cache = tmp_path / "cache"
+    report = kernel_cache.seed_cache(seed, cache, installed, package="")
+    assert report["used"] and report["bad"] == 1 and report["kernels"] == 0
+    assert not (cache / kernel_cache.numba_subpath(installed / "addon" / "core")).exists()
+    assert _run(installed, cache) == {"value": 42.0, "hits": 0, "misses": 1}
+
+
+@pytest.mark.parametrize("spoil, why", [
+    (lambda m: "{not json", "unreadable manifest"),
+    (lambda m: json.dumps({**m, "numba": "0.1.0"}), "numba '0.1.0'"),
+    (lambda m: json.dumps({**m, "cpu_name": "generic", "cpu_features": ""}), "cpu_name 'generic'"),
+    (lambda m: json.dumps({**m, "package": "bl_ext.user_default.scanreel"}), "built for package"),
+    (lambda m: json.dumps({**m, "format": 0}), "another seed format"),
+])
+def test_a_seed_that_does_not_fit_is_refused(seed, installed, tmp_path, spoil, why):
+    manifest = seed / kernel_cache.MANIFEST
+    manifest.write_text(spoil(json.loads(manifest.read_text())))
+    cache = tmp_path / "cache"
+    report = kernel_cache.seed_cache(seed, cache, installed, package="")
+    assert not report["used"] and why in report["why"] and report["kernels"] == 0
+    assert not cache.exists()
+    assert _run(installed, cache) == {"value": 42.0, "hits": 0, "misses": 1}
+
+
+def test_a_seed_for_other_sources_is_refused(seed, installed, tmp_path):
+    (installed / "addon" / "core" / "tiny.py").write_text(KERNEL.replace("2.0 * x", "3.0 * x"))
+    report = kernel_cache.seed_cache(seed, tmp_path / "cache", installed, package="")
+    assert not report["used"] and "sources differ" in report["why"]
+    assert _run(installed, tmp_path / "cache") == {"value": 63.0, "hits": 0, "misses": 1}
+
+
+def test_a_stale_entry_in_the_cache_is_replaced_by_the_seed(seed, installed, tmp_path):
+    """An index left by other sources (an older version at the same path) is replaced; numba
+    would ignore it anyway, and the seed's entry is the one that fits."""
+    cache = tmp_path / "cache"
+    old = installed / "addon" / "core" / "tiny.py"
+    old.write_text(KERNEL.replace("2.0 * x", "3.0 * x"))
+    assert _run(installed, cache)["value"] == 63.0       # a stale entry for the other source
+    old.write_text(KERNEL)
+    report = kernel_cache.seed_cache(seed, cache, installed, package="")
+    assert report["kernels"] == 1 and report["skipped"] == 0
+    assert _run(installed, cache) == {"value": 42.0, "hits": 1, "misses": 0}
+
+
+def test_checkout_package_name():
+    assert kernel_cache.root_package() == ""
