@@ -216,9 +216,11 @@ class TileWriter:
                     sel &= hi_x != lo_x
                 if use_hi_y:
                     sel &= hi_y != lo_y
+                rows = np.flatnonzero(sel)
+                if len(rows) == 0:          # no point of this chunk crosses that way
+                    continue
                 ix = np.where(use_hi_x, hi_x, lo_x)[sel]
                 iy = np.where(use_hi_y, hi_y, lo_y)[sel]
-                rows = np.flatnonzero(sel)
                 # one sort key per cell; an open grid's cells may be negative or far apart
                 order = np.lexsort((iy, ix))
                 ix, iy, rows = ix[order], iy[order], rows[order]

@@ -72,6 +72,29 @@ def test_writer_streams_chunks_like_one_split(demo, tmp_path):
             assert (np.maximum(dx, dy)[outside & interior] <= tiles.DEFAULT_MARGIN + 1e-9).all()
 
 
+@pytest.mark.parametrize("open_grid", [False, True])
+def test_chunk_that_crosses_no_border(tmp_path, open_grid):
+    """A chunk wholly inside one cell's interior (so no point reaches a neighbour through the
+    margin) is stored whole; it used to raise IndexError (met by the 100 M-point PTX, whose 256 k
+    line blocks often lie inside one 2 m tile)."""
+    from addon.core.scanset import ScanSet
+
+    rng = np.random.default_rng(3)
+    inner = np.c_[rng.uniform(0.7, 1.3, (500, 2)), rng.uniform(0, 3, 500)]       # cell (0, 0), 2 m tiles
+    crossing = np.c_[rng.uniform(1.7, 2.3, (500, 2)), rng.uniform(0, 3, 500)]    # near the corner (1, 1)
+    grid = None if open_grid else tiles.TileGrid.covering((0.0, 0.0), (4.0, 4.0), 2.0)
+    writer = tiles.TileWriter(tmp_path / "t", grid, margin=0.5, source="synthetic", tile_size=2.0)
+    writer.add(ScanSet(inner))
+    writer.add(ScanSet(crossing))
+    store = writer.close()
+    counts = store.counts
+    assert writer.n_points == 1000
+    # the inner points are in cell (0, 0) only; the crossing ones in all four tiles at the corner
+    assert sum(counts.values()) == 500 + 4 * 500
+    _, gid = store.scan_set(min(counts))
+    assert set(range(500)) <= set(gid.tolist())
+
+
 def test_bad_arguments(demo, tmp_path):
     with pytest.raises(ValueError, match="margin"):
         tiles.split_scan_set(demo, tmp_path / "m", 2.0, margin=1.5)
