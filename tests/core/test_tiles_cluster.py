@@ -4,8 +4,6 @@ killed mid-tile must have its tile redone on the other."""
 
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -13,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.dask_local import LocalDaskCluster, free_port
 
 from addon.core import tiles
 
@@ -25,63 +25,11 @@ TILE = 6.0
 RATIO = 0.2
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class LocalDaskCluster:
-    """``dask scheduler`` and N ``dask worker`` processes (no nanny: a killed worker stays dead),
-    each in its own process group, started outside the checkout with a bare environment path."""
-
-    def __init__(self, n_workers, tmp_path):
-        self.address = f"tcp://127.0.0.1:{_free_port()}"
-        self.log = tmp_path / "dask.log"
-        self._log = open(self.log, "w")
-        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-        port = self.address.rsplit(":", 1)[1]
-        self.scheduler = self._start([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
-                                      "127.0.0.1", "--port", port, "--no-dashboard"], env)
-        self.workers = [self._start([sys.executable, "-m", "distributed.cli.dask_worker", self.address,
-                                     "--nthreads", "1", "--no-nanny", "--no-dashboard", "--name", f"w{i}",
-                                     "--local-directory", str(tmp_path / f"w{i}")], env)
-                        for i in range(n_workers)]
-        from distributed import Client
-
-        deadline = time.time() + 120
-        while True:
-            try:
-                with Client(self.address, timeout="5s") as c:
-                    c.wait_for_workers(n_workers, timeout=max(1, deadline - time.time()))
-                    return
-            except (OSError, TimeoutError):
-                if time.time() > deadline:
-                    raise RuntimeError("Dask cluster did not start:\n" + self.log.read_text()[-3000:])
-                time.sleep(1)
-
-    def _start(self, cmd, env):
-        return subprocess.Popen(cmd, cwd="/", env=env, stdout=self._log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-
-    def kill_worker(self, i):
-        os.killpg(self.workers[i].pid, signal.SIGKILL)
-        self.workers[i].wait(30)
-
-    def close(self):
-        for p in self.workers + [self.scheduler]:
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGTERM)
-                    p.wait(20)
-                except (ProcessLookupError, subprocess.TimeoutExpired):
-                    os.killpg(p.pid, signal.SIGKILL)
-        self._log.close()
-
-
 @pytest.fixture
 def dask_cluster(tmp_path):
-    cluster = LocalDaskCluster(2, tmp_path)
+    # a bare environment path: the workers must find the job without PYTHONPATH
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    cluster = LocalDaskCluster(2, tmp_path, env=env)
     yield cluster
     cluster.close()
 

@@ -3,8 +3,6 @@ stopped here, and ``render/movie.py --scheduler`` run as users run it (tiny Cycl
 
 import json
 import os
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -12,70 +10,12 @@ import time
 import numpy as np
 import pytest
 
+from tests.dask_local import LocalDaskCluster, free_port
+
 from conftest import MOVIE, ROOT, TINY, image_pixels, run_movie, write_path
 
 pytest.importorskip("distributed")
 pytestmark = pytest.mark.slow
-
-
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class LocalDaskCluster:
-    """``dask scheduler`` and N ``dask worker`` processes (no nanny: a killed worker stays dead),
-    each in a process group of its own so a test can kill one with everything it started."""
-
-    def __init__(self, n_workers, tmp_path):
-        self.port = _free_port()
-        self.address = f"tcp://127.0.0.1:{self.port}"
-        self.log = tmp_path / "dask.log"
-        self._log = open(self.log, "w")
-        self.scheduler = self._start([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host",
-                                      "127.0.0.1", "--port", str(self.port), "--no-dashboard"])
-        self.workers = [self._start([sys.executable, "-m", "distributed.cli.dask_worker", self.address,
-                                     "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                                     "--name", f"w{i}", "--local-directory", str(tmp_path / f"w{i}")])
-                        for i in range(n_workers)]
-        self._wait_for_workers(n_workers)
-
-    def _start(self, cmd):
-        return subprocess.Popen(cmd, cwd=tmp_cwd(), stdout=self._log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-
-    def _wait_for_workers(self, n, timeout=120):
-        from distributed import Client
-        deadline = time.time() + timeout
-        while True:
-            try:
-                with Client(self.address, timeout="5s") as c:
-                    c.wait_for_workers(n, timeout=max(1, deadline - time.time()))
-                    return
-            except (OSError, TimeoutError):
-                if time.time() > deadline:
-                    raise RuntimeError("Dask cluster did not start:\n" + self.log.read_text()[-3000:])
-                time.sleep(1)
-
-    def kill_worker(self, i):
-        os.killpg(self.workers[i].pid, signal.SIGKILL)
-        self.workers[i].wait(30)
-
-    def close(self):
-        for p in self.workers + [self.scheduler]:
-            if p.poll() is None:
-                try:
-                    os.killpg(p.pid, signal.SIGTERM)
-                    p.wait(20)
-                except (ProcessLookupError, subprocess.TimeoutExpired):
-                    os.killpg(p.pid, signal.SIGKILL)
-        self._log.close()
-
-
-def tmp_cwd():
-    # Workers must not need the checkout on their path: start them outside it.
-    return "/"
 
 
 @pytest.fixture
@@ -153,7 +93,7 @@ def test_worker_killed_mid_frame_is_redone_elsewhere(tmp_path, room_ply, dask_cl
 def test_unreachable_scheduler_is_one_clear_line(tmp_path, room_ply):
     path = write_path(tmp_path / "shot.json", n_frames=2)
     r = run_movie(["--input", room_ply, "--path", path, *TINY, "--output", tmp_path / "o",
-                   "--scheduler", f"tcp://127.0.0.1:{_free_port()}"], timeout=300)
+                   "--scheduler", f"tcp://127.0.0.1:{free_port()}"], timeout=300)
     assert r.returncode == 1
     assert "cannot reach the Dask scheduler" in r.stderr
     assert not list((tmp_path / "o" / "shot").glob("frame_*"))
