@@ -314,7 +314,11 @@ def test_mp4_joins_the_shots_into_one_film(tmp_path, room_ply, blender):
     r = check(run_movie(["--input", room_ply, "--path", first, second, "--output", out,
                          "--format", "mp4"] + TINY))
     assert (out / "first" / "first.mp4").is_file() and (out / "second" / "second.mp4").is_file()
-    assert "encoding film.mp4 (5 frames from 2 shots)" in r.stdout
+    # the shots' movies joined without encoding again: the film holds their compressed frames
+    assert "joined film.mp4 (5 frames from 2 shots, the shots' movies without re-encoding)" in r.stdout
+    from addon.formats.mp4_join import _Part
+    assert _Part(out / "film.mp4").media == (_Part(out / "first" / "first.mp4").media
+                                            + _Part(out / "second" / "second.mp4").media)
     clip = blender.data.movieclips.load(str(out / "film.mp4"))
     try:
         assert clip.frame_duration == 5 and tuple(clip.size) == (48, 26)   # H.264 needs even sizes

@@ -11,6 +11,7 @@ import bpy
 
 from ...core import camera_path as cpath
 from ...formats.camera_path_file import write_path
+from ...formats.mp4_join import join_mp4
 from .frames import FilmReport, FrameWriteError, frame_path, is_complete, render_frames
 from .inputs import build_demo_scene, camera_path_files, load_inputs
 from .options import FilmError, FilmOptions, check_target_ratio
@@ -123,7 +124,8 @@ class FilmResult:
 
 
 def _encode_whole_film(reports, camera_paths, step: int, out_path: Path, progress=print) -> Path | None:
-    """Join the shots' frames, in path order, into one MP4 once every shot's movie exists."""
+    """Join the shots, in path order, into one MP4 once every shot's movie exists: their movies
+    joined without re-encoding (:func:`join_mp4`), else their frames encoded again."""
     if not all(r.movie for r in reports):
         progress(f"{out_path.name}: not written, some shots are incomplete")
         return None
@@ -135,6 +137,13 @@ def _encode_whole_film(reports, camera_paths, step: int, out_path: Path, progres
     for report, path in zip(reports, camera_paths):
         first, last = path.frame_range
         frames += [frame_path(report.out_dir, f, "mp4") for f in range(first, last + 1, step)]
+    # The shots' movies hold exactly these frames, encoded alike: put their compressed frames one
+    # after another (milliseconds) instead of encoding every frame again (216 demo frames: about
+    # 19 CPU s); encode only when they cannot be joined so (e.g. movies of another encoder).
+    if join_mp4([r.movie for r in reports], out_path):
+        progress(f"joined {out_path.name} ({len(frames)} frames from {len(reports)} shots, "
+                 f"the shots' movies without re-encoding)")
+        return out_path
     progress(f"encoding {out_path.name} ({len(frames)} frames from {len(reports)} shots)")
     return encode_mp4(frames, out_path, rates.pop() / step)
 
