@@ -86,9 +86,10 @@ def row(name, report, seconds=None, extra=""):
           f"  {t}  {extra}")
 
 
-def peers(sim, score, truth_samples, depth):
+def peers(sim, score, truth_samples, depth, which=("open3d", "pymeshlab")):
     """Screened Poisson of pymeshlab and Open3D on the raw points: yields (name, report, seconds,
-    completeness) as each is done (a run cut short by its time limit still shows the first)."""
+    completeness) as each is done (a run cut short by its time limit still shows the first).
+    ``which``: the peers to run, in that order."""
     import open3d as o3d
     import pymeshlab
 
@@ -103,29 +104,35 @@ def peers(sim, score, truth_samples, depth):
     t_normals = time.perf_counter() - t0
     print(f"  peer normals (Open3D, 30 NN, towards each scanner): {t_normals:.1f} s")
 
-    t0 = time.perf_counter()
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(ss.positions))
-    cloud.normals = o3d.utility.Vector3dVector(normals)
-    mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(cloud, depth=depth)
-    t_o3d = time.perf_counter() - t0 + t_normals
-    p = np.asarray(mesh.vertices)
-    t = np.asarray(mesh.triangles)
-    yield ((f"Open3D Poisson depth {depth}", score(p, t), t_o3d, completeness(p, t, truth_samples)))
-    densities = np.asarray(densities)
-    mesh.remove_vertices_by_mask(densities < np.quantile(densities, 0.05))
-    p = np.asarray(mesh.vertices)
-    t = np.asarray(mesh.triangles)
-    yield ((f"Open3D Poisson d{depth} trim 5 %", score(p, t), t_o3d, completeness(p, t, truth_samples)))
-
-    t0 = time.perf_counter()
-    ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=ss.positions, v_normals_matrix=normals))
-    ms.generate_surface_reconstruction_screened_poisson(depth=depth, preclean=True)
-    m = ms.current_mesh()
-    t_ml = time.perf_counter() - t0 + t_normals
-    p = m.vertex_matrix()
-    t = m.face_matrix()
-    yield ((f"pymeshlab screened Poisson d{depth}", score(p, t), t_ml, completeness(p, t, truth_samples)))
+    for peer in which:
+        # a run killed by its time limit still shows how far each peer got
+        print(f"  {peer}: started at {time.strftime('%H:%M:%S')}", flush=True)
+        if peer == "open3d":
+            t0 = time.perf_counter()
+            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(ss.positions))
+            cloud.normals = o3d.utility.Vector3dVector(normals)
+            mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(cloud, depth=depth)
+            t_o3d = time.perf_counter() - t0 + t_normals
+            p = np.asarray(mesh.vertices)
+            t = np.asarray(mesh.triangles)
+            yield ((f"Open3D Poisson depth {depth}", score(p, t), t_o3d, completeness(p, t, truth_samples)))
+            densities = np.asarray(densities)
+            mesh.remove_vertices_by_mask(densities < np.quantile(densities, 0.05))
+            p = np.asarray(mesh.vertices)
+            t = np.asarray(mesh.triangles)
+            yield ((f"Open3D Poisson d{depth} trim 5 %", score(p, t), t_o3d, completeness(p, t, truth_samples)))
+        elif peer == "pymeshlab":
+            t0 = time.perf_counter()
+            ms = pymeshlab.MeshSet()
+            ms.add_mesh(pymeshlab.Mesh(vertex_matrix=ss.positions, v_normals_matrix=normals))
+            ms.generate_surface_reconstruction_screened_poisson(depth=depth, preclean=True)
+            m = ms.current_mesh()
+            t_ml = time.perf_counter() - t0 + t_normals
+            p = m.vertex_matrix()
+            t = m.face_matrix()
+            yield ((f"pymeshlab screened Poisson d{depth}", score(p, t), t_ml, completeness(p, t, truth_samples)))
+        else:
+            raise ValueError(f"unknown peer {peer!r} (open3d, pymeshlab)")
 
 
 def scale_child(n_points: int, fuse: bool) -> dict:
@@ -171,6 +178,8 @@ def main(argv=None) -> int:
     parser.add_argument("--peers-only", action="store_true",
                         help="only the raw points and the Poisson peers (a 4 M run of everything "
                              "does not fit one ~10 minute hold of the shared machine's lock)")
+    parser.add_argument("--peer-list", default="open3d,pymeshlab",
+                        help="comma-separated peers to run, in order (default open3d,pymeshlab)")
     parser.add_argument("--no-ablations", action="store_true", help="skip the runs with parts off")
     parser.add_argument("--repeats", type=int, default=2,
                         help="--scale: runs of each, alternated, best kept (default 2)")
@@ -215,7 +224,7 @@ def main(argv=None) -> int:
     depth = args.depth or (10 if ss.n_points < 1_000_000 else 11)
     if args.peers_only:
         # the raw points' row is in every full run (scoring 4 M points takes minutes)
-        for name, rep, seconds, comp in peers(sim, score, truth, depth):
+        for name, rep, seconds, comp in peers(sim, score, truth, depth, args.peer_list.split(",")):
             row(name, rep, seconds, f"complete {100 * comp:.1f} %")
         print(f"peak memory {peak_gb():.2f} GB")
         return 0
@@ -270,7 +279,7 @@ def main(argv=None) -> int:
                       f"{simp.rms_mm:.2f} vs {raw.rms_mm:.2f} mm"))
 
     if args.peers:
-        for name, rep, seconds, comp in peers(sim, score, truth, depth):
+        for name, rep, seconds, comp in peers(sim, score, truth, depth, args.peer_list.split(",")):
             row(name, rep, seconds, f"complete {100 * comp:.1f} %")
             sys.stdout.flush()
             if "trim" not in name:

@@ -489,3 +489,53 @@ def test_crease_side_planes_give_points_beside_a_corner_the_plane_of_their_side(
     # a point whose own plane is its wall's keeps it (measured: 1 of 8,423 changes)
     good = f & (off_axis(fit.normals) < 2.0)
     assert good.sum() > 5000 and (source[good] != np.flatnonzero(good)).mean() < 0.002
+
+
+def test_blend_planes_are_the_tilted_planes_beside_edges_not_noisy_walls():
+    # a plane fitted across a concave edge settles between the two walls; the 2 cm noise of the
+    # room also gives single planes 30 degrees apart on its grazing walls, far from any edge,
+    # which must not count as sides
+    from addon.core.fuse import blend_planes
+
+    exact, _ = room_scan(90, 270)
+    noisy = _noisy(exact, 0.02, seed=4)
+    scan = noisy.scans[0]
+    image = dn.range_image(scan.grid_shape, scan.grid_index, scan.n_points)
+    fit = dn.denoise_grid(noisy.positions, scan.origin, image, half=2, wrap=True)
+    side = blend_planes(noisy.positions, fit, image, wrap=True)
+    blend = side >= 0
+    off_axis = np.degrees(np.arccos(np.clip(np.abs(fit.normals).max(axis=1), 0.0, 1.0)))
+    # distance to the nearest edge of the box: the second smallest wall distance
+    edge = np.sort(np.minimum(exact.positions - ROOM_LO, ROOM_HI - exact.positions), axis=1)[:, 1]
+    assert blend.sum() > 200 and fit.fitted[blend].all()
+    # measured: 93 % within 0.4 m of an edge (9 % of all fitted points), median tilt 12.9 degrees
+    assert (edge[blend] < 0.4).mean() > 0.8
+    assert np.median(off_axis[blend]) > 8.0
+    # a point whose plane is its wall's is never one (measured: 0 of 8,423)
+    good = fit.fitted & (off_axis < 2.0)
+    assert good.sum() > 5000 and blend[good].mean() < 0.002
+    # the side is a fitted plane nearer to the axes than the blend's own
+    assert fit.fitted[side[blend]].all()
+    assert np.median(off_axis[side[blend]]) < 0.5 * np.median(off_axis[blend])
+    # a flat wall without noise has none
+    clean = dn.denoise_grid(exact.positions, scan.origin, image, half=2, wrap=True)
+    assert (blend_planes(exact.positions, clean, image, wrap=True) >= 0).mean() < 0.01
+
+
+def test_fusion_drops_blend_planes_and_keeps_the_room_accurate():
+    # on the noisy two-station room: blend planes are found and dropped, the surface (sampled)
+    # is no farther from the box than with them; drop_blends=False keeps the old chain
+    from addon.core.distance import sample_surface
+
+    both, _ = _two_stations(sigma=0.02)
+    p1, t1, _, r1 = fuse_scan_set(both)
+    p0, t0, _, r0 = fuse_scan_set(both, drop_blends=False)
+    assert r1.n_blend_planes > 0 and r0.n_blend_planes == 0
+    rms = lambda d: float(np.sqrt(np.mean(d ** 2)))  # noqa: E731
+    with_blends = rms(_box_distance(sample_surface(p0, t0, 50_000, seed=1)))
+    without = rms(_box_distance(sample_surface(p1, t1, 50_000, seed=1)))
+    worst_with = np.quantile(_box_distance(sample_surface(p0, t0, 50_000, seed=1)), 0.999)
+    worst_without = np.quantile(_box_distance(sample_surface(p1, t1, 50_000, seed=1)), 0.999)
+    # measured: RMS 6.80 against 6.90 mm, 99.9th percentile 47.8 against 50.6 mm
+    assert without <= with_blends and worst_without <= worst_with
+    assert len(t1) > 0.97 * len(t0)

@@ -46,6 +46,7 @@ re-selection, borrowing, crease splitting), :mod:`.support` (unsupported triangl
 
 from __future__ import annotations
 
+from .blends import _blend_kernel, blend_planes
 from .creases import _crease_candidates, borrow_planes, crease_side_planes, split_crease_edges
 from .driver import FusionReport, fuse_scan_set
 from .jumps import _jump_kernel, drop_depth_jumps
@@ -60,6 +61,6 @@ from .stations import (AngularGrid, _origin_known, _station_parts, check_pose, f
                        smooth_on_image, smooth_on_lists)
 from .support import _unsupported_kernel, unsupported_triangles
 
-__all__ = ["AngularGrid", "FusionReport", "borrow_planes", "check_pose", "confidence", "crease_side_planes",
+__all__ = ["AngularGrid", "FusionReport", "blend_planes", "borrow_planes", "check_pose", "confidence", "crease_side_planes",
            "double_layer_fraction", "drop_depth_jumps", "fit_angular_grid", "fuse_scan_set", "smooth_on_image",
            "smooth_on_lists", "split_crease_edges", "unsupported_triangles"]

@@ -9,10 +9,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..scanset import Scan, ScanSet
+from .blends import blend_planes
 from .creases import borrow_planes, crease_side_planes, split_crease_edges
 from .jumps import drop_depth_jumps
 from .options import (COVER_NORMAL_DEG, COVER_SIGMAS, COVER_SPACINGS, DROPOUT_HOLE_EDGES,
-                      FITTED_ERROR_SHARE, OWNER_SMOOTHING, UNFITTED_CONFIDENCE)
+                      FITTED_ERROR_SHARE, MIN_CORNER_PLANES, OWNER_SMOOTHING, UNFITTED_CONFIDENCE)
 from .overlap import _cover_kernel, _cover_nearest, confidence
 from .stations import _station_parts, check_pose, smooth_on_image, smooth_on_lists
 from .support import unsupported_triangles
@@ -32,13 +33,14 @@ class FusionReport:
     n_crease_points: int = 0
     n_unsupported_triangles: int = 0
     n_reselected_planes: int = 0
+    n_blend_planes: int = 0
     notes: list = field(default_factory=list)
 
 
 def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
-                  reselect_planes: bool = True,
+                  reselect_planes: bool = True, drop_blends: bool = True,
                   mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
@@ -63,6 +65,9 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     reselect_planes : bool
         Before that, give the points whose plane was fitted across a crease the plane of the
         side they are on (:func:`crease_side_planes`).
+    drop_blends : bool
+        Then drop the planes still tilted between the two sides of a crease
+        (:func:`addon.core.fuse.blend_planes`), so those points borrow a side's plane.
     mesh_options : dict or None
         Keyword options of :func:`addon.core.scanmesh.mesh_station` (``max_edge_factor``,
         ``max_incidence_deg``, ``use_grid``, ``max_edge_length``, ``projection``).
@@ -223,6 +228,12 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                     # d > 0: in front of the other plane (towards the scanners), so the point
                     # moves away from its own scanner, t = share * d / |cos|
                     step = share * mean_d / np.maximum(cos, 0.2)
+                    # never farther along the beam than the point's own noise allows: where the
+                    # own plane is seen nearly edge-on (an ill-conditioned fit straight above the
+                    # scanner, where the panorama's columns meet) 1 / cos multiplied the pull
+                    # up to 5 times (4 M demo: ceiling points moved 6-9 cm, the mesh's worst 101 mm)
+                    limit = COVER_SIGMAS * fa.noise[pull].astype(np.float64)
+                    step = np.clip(step, -limit, limit)
                     pa_new = pa[pull] + step[:, None] * u
                     idx = np.flatnonzero(pull) + sa.start
                     moved[idx] = pa_new
@@ -259,6 +270,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         normals = np.zeros((len(positions), 3))
         noise = np.zeros(len(positions))
         fitted_all = np.zeros(len(positions), bool)
+        places = np.zeros(len(positions), bool)      # of a station whose planes place corners
         plane_anchor = moved.copy()
         for k, scan in enumerate(scans):
             # range-image windows surround their point; k nearest points of a scan sampled
@@ -267,16 +279,23 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
             # a corner (measured: crease points 42 mm off the room's corners). So only grid
             # stations' planes place corners.
             if fits[k] is not None and images[k] is not None:
+                wrap = grids[k].wrap if grids[k] is not None else False
                 if reselect_planes:
-                    nk, src_k = crease_side_planes(fits[k].positions, fits[k], images[k],
-                                                   wrap=grids[k].wrap if grids[k] is not None else False)
-                    normals[scan.start:scan.stop] = nk
+                    nk, src_k = crease_side_planes(fits[k].positions, fits[k], images[k], wrap=wrap)
                     plane_anchor[scan.start:scan.stop] = moved[scan.start + src_k]
                     report.n_reselected_planes += int((src_k != np.arange(len(src_k))).sum())
                 else:
-                    normals[scan.start:scan.stop] = fits[k].normals
+                    nk, src_k = fits[k].normals.astype(np.float64), np.arange(scan.n_points)
+                if drop_blends:
+                    side = blend_planes(positions[scan.start:scan.stop], fits[k], images[k], wrap=wrap)
+                    # a plane re-selected from a side is that side's: only own planes can blend
+                    blend = np.flatnonzero((side >= 0) & (src_k == np.arange(len(src_k))))
+                    report.n_blend_planes += len(blend)
+                    nk[blend] = 0.0
+                normals[scan.start:scan.stop] = nk
                 noise[scan.start:scan.stop] = fits[k].noise
                 fitted_all[scan.start:scan.stop] = fits[k].fitted
+                places[scan.start:scan.stop] = True
         normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used],
                                          anchors=plane_anchor[used])
         out_positions, out_triangles, parent = split_crease_edges(
@@ -292,8 +311,16 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                                      np.ones(len(parent), bool)])
         error = noise_out * np.where(fitted_out, FITTED_ERROR_SHARE, 1.0)
         off = unsupported_triangles(out_positions, out_triangles, normals, anchors, noise_out, error=error)
+        if MIN_CORNER_PLANES > 0:
+            # a triangle with fewer planed corners is vouched for by too few measurements
+            # (see MIN_CORNER_PLANES); crease points lie on two planes
+            planed = (np.abs(normals).sum(axis=1) > 0)
+            planed[len(planed) - len(parent):] = True
+            judged = places[used][out_triangles].all(axis=1)
+            off |= judged & (planed[out_triangles].sum(axis=1) < MIN_CORNER_PLANES)
         report.n_unsupported_triangles = int(off.sum())
         out_triangles = out_triangles[~off]
     if progress is not None:
         progress(1.0, "stations fused")
     return out_positions, np.ascontiguousarray(out_triangles, dtype=np.int32), used, report
+

@@ -55,3 +55,26 @@ RESELECT_MIN_DEG = 15.0
 #: ... and the candidate's plane is that of a whole side: the fitted point two pixels further out
 #: is within this angle of it (degrees).
 RESELECT_AGREE_DEG = 5.0
+
+#: Blend planes (:func:`addon.core.fuse.blend_planes`): the sides are looked for in this
+#: half-width of the range image (7 x 7: beyond the 5 x 5 fitting window, so whole-side planes
+#: are in it) ...
+BLEND_HALF = 3
+#: ... they differ by at least this much (degrees; as CREASE_MIN_DEG) ...
+BLEND_MIN_SIDES_DEG = 30.0
+#: ... each is a side: this many other planes of the window agree with it within
+#: BLEND_AGREE_DEG (on the 2 cm noisy test room, unconfirmed sides made 60 % of the blends
+#: lie over 0.4 m from any edge) ...
+BLEND_MIN_AGREE = 2
+BLEND_AGREE_DEG = 5.0
+#: ... the point's plane is this far from either at least (degrees) ...
+BLEND_MIN_TILT_DEG = 8.0
+#: ... and between them within this slack (degrees) ...
+BLEND_BETWEEN_SLACK_DEG = 5.0
+#: ... and the measured point lies on one of them within this many noise sigmas.
+BLEND_SIGMAS = 3.0
+
+#: Triangles of stations whose planes place corners need a plane (fitted or borrowed) at this
+#: many corners. Measured on the 300 k demo: 1.5 % of the triangles have fewer than 3, but 19 of
+#: the 32 more than 50 mm off (concave corners where one side is seen grazing and has no plane).
+MIN_CORNER_PLANES = 2
