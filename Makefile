@@ -13,6 +13,10 @@ BLENDER_EXT := .ci/blender_ext.py
 
 .PHONY: cluster-deps film test test-core test-blender test-42 system venv venv42 venv-bench wheels extension bench clean
 
+# The demo film: the theatre scanned, meshed and simplified, then 216 frames (three 72-frame
+# shots at 24 fps) at 640x360, 1 sample, 1 bounce, OpenImageDenoise FAST (about 3.8 CPU s a frame
+# on 2 threads), one MP4 per shot and out/film/film.mp4 joined from them without re-encoding.
+# What each setting costs: README.md, "Render films headless".
 film: system venv
 	$(PY) render/movie.py --format mp4
 

@@ -144,7 +144,7 @@ def test_defaults_and_dashdash_parsing():
         ((5, 9), "EEVEE", (640, 360), True, "exr", "both", 10)
     # the presets as tuned with tests/bench/bench_film_quality.py (options.QUALITY)
     assert (demo.denoise_quality, demo.max_bounces, opts.denoise_quality, opts.max_bounces) == \
-        ("BALANCED", 1, "BALANCED", 2)
+        ("FAST", 1, "BALANCED", 2)
 
 
 # --------------------------------------------------------------------------- PNG frames

@@ -25,15 +25,18 @@ QUALITY = {
     # the denoiser, not more samples, is what makes a frame clean. Measured on the demo frame with
     # tests/bench/bench_film_quality.py (PSNR against the same pixels, a crop of the full-size
     # frame, at 512 spp, 8 bounces, denoised HIGH; CPU seconds, 2 threads, shared machine):
-    # * preview: 1 sample, 1 bounce. Path tracing is the frame's cost (a 64x36 frame of the same
-    #   scene, sync, denoise and PNG included, takes 0.3 s), so samples are the lever: 1 spp
-    #   with OIDN BALANCED took 0.64x the CPU time of 2 spp with FAST, at 41.3 dB against 43.0
-    #   (both far above the film preset's 32 dB goal); that is what fits the demo film's 216
-    #   frames in 10 minutes on 2 cores: `render/movie.py --format mp4` (make film's command)
-    #   rendered them at 1.29-1.48 s a frame while the machine was otherwise quiet (2.3 s median
-    #   with other jobs beside it), after 38.6 s of loading; the shots' sheets and MP4s and
-    #   film.mp4 took about 45 s. A second bounce cost 15 % and changed the denoised frame by
-    #   49.5 dB PSNR (less than the eye sees).
+    # * preview: 1 sample, 1 bounce, OIDN FAST: what fits the demo film's 216 frames in 10
+    #   minutes on 2 cores (`render/movie.py --format mp4`, make film's command). A frame by part
+    #   (tests/bench/bench_film.py --parts, CPU s of the process on 2 threads; persistent data,
+    #   so after the first frame nothing re-syncs: 0.001 s): path tracing 2.35, the denoiser
+    #   about 1.7 at BALANCED and 1.1 at FAST, Blender's write-back and PNG save 0.11, our frame
+    #   loop (claims, checks, sidecars, renames) 0.02. Side by side on one warm scene: with the
+    #   160x90 middle crop at 512 spp, FAST 4.0 CPU s at 40.9 dB, BALANCED 4.9 (1.24x) at 41.7
+    #   dB; with an 80x44 crop (--once) FAST 3.77 at 42.2 dB, BALANCED 42.0 dB, 2 spp 7.58 at
+    #   43.7 dB, 2 bounces 4.48 at 42.0 dB, no area lights 4.38 but a dark frame (15.5 dB), no
+    #   denoiser 2.68 at 17.4 dB. Still camera: identical frames (no flicker). Path tracing is
+    #   the rest and 1 spp, 1 bounce its floor (the light tree and the world's importance
+    #   sampling made no measurable difference).
     # * film: 10 samples, 2 bounces (was 16 and 4: 127 CPU s, 63 s a frame on 2 quiet cores,
     #   49.7 dB against a 512-spp crop rendered with adaptive sampling). 12 spp / 2 bounces took
     #   0.75x the CPU time at 49.1 dB, 8 / 2 0.55x at 48.8 dB: noise hardly changes with samples
@@ -46,10 +49,12 @@ QUALITY = {
     "final": ((1920, 1080), 64, True, 8, 1),
 }
 # OpenImageDenoise quality per preset: at 640x360 on 2 cores HIGH (with the ACCURATE prefilter)
-# took 20-38 s a frame against 3-4 s for FAST/BALANCED (bunny, shared machine): the denoiser,
-# not the samples, set the preview's cost. BALANCED costs about what FAST does (3.04 against
-# 2.94 CPU s at 1 spp) and cleans a 1-sample frame better (41.3 against 40.3 dB).
-DENOISE_QUALITY = {"preview": "BALANCED", "film": "BALANCED", "final": "HIGH"}
+# took 20-38 s a frame against 3-4 s for FAST/BALANCED (bunny, shared machine). At 1 spp on the
+# demo FAST saves 0.6-0.9 of BALANCED's 1.7 CPU s a frame for at most 0.8 dB (40.9 against 41.7
+# dB on the 160x90 crop, 42.2 against 42.0 on the 80x44 one; see preview above: both far above
+# the 32 dB goal), so the preview, whose 216 frames are the demo film's time, denoises FAST; the
+# film preset keeps BALANCED (its 10 spp frames cost 40 s, the denoiser little of it).
+DENOISE_QUALITY = {"preview": "FAST", "film": "BALANCED", "final": "HIGH"}
 DENOISE_QUALITIES = ("HIGH", "BALANCED", "FAST")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 EXR_MAGIC = b"\x76\x2f\x31\x01"
