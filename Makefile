@@ -11,16 +11,16 @@ PY42 := $(VENV42)/bin/python
 # `make extension` needs only a Python 3.11 with pip, not the 1 GB bpy venv.
 BLENDER_EXT := .ci/blender_ext.py
 
-.PHONY: cluster-deps film test test-core test-blender test-42 system venv venv42 venv-bench wheels extension bench clean
+.PHONY: cluster-deps film test test-core test-blender test-42 system venv venv42 venv-bench wheels kernels extension bench clean
 
 # The demo film: the theatre scanned, meshed and simplified, then 216 frames (three 72-frame
 # shots at 24 fps) at 640x360, 1 sample, 1 bounce, OpenImageDenoise FAST (about 3.8 CPU s a frame
 # on 2 threads), one MP4 per shot and out/film/film.mp4 joined from them without re-encoding.
 # What each setting costs: README.md, "Render films headless".
-film: system venv
+film: system venv kernels
 	$(PY) render/movie.py --format mp4
 
-test: system venv venv42 wheels
+test: system venv venv42 wheels kernels
 	$(PY) -m pytest -q --no-bpy tests/core tests/formats
 	$(PY) -m pytest -q tests --ignore=tests/core --ignore=tests/formats --ignore=tests/bench
 	$(PY42) -m pytest -q -m smoke tests --ignore=tests/bench
@@ -56,12 +56,30 @@ cluster-deps: $(VENV)/.installed
 wheels:
 	$(WHEELS_PY) .ci/fetch_wheels.py
 
+# numba's kernels for the scan -> mesh -> simplify -> film chain, compiled for this machine into
+# the checkout's own cache (numba's __pycache__ folders) by two processes side by side, so the
+# first film or test run loads them instead of compiling for minutes; skipped while the sources,
+# numba and the CPU are unchanged (the stamp). numba itself recompiles whatever changed later.
+kernels: venv
+	$(PY) -m addon.core.kernel_cache warm --jobs 2 --stamp $(VENV)/.kernels
+
+# The Linux zip carries those kernels compiled for a generic x86-64 CPU (kernel_seed/, about
+# 2 min to build); the extension seeds the user's cache from them at first use. The macOS and
+# Windows zips have none (they cannot be compiled here) and compile at first use.
+SEED := dist/kernel_seed-linux_x64
+HOST_PLATFORM := $(shell uname -sm)
+
 # One validated zip per manifest platform: dist/scanreel-<version>-{linux_x64,macos_arm64,windows_x64}.zip
 extension: wheels
 	mkdir -p dist
 	rm -f dist/scanreel-*.zip
 	$(PYTHON) $(BLENDER_EXT) validate .
 	$(PYTHON) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
+ifeq ($(HOST_PLATFORM),Linux x86_64)
+	$(MAKE) venv
+	$(PY) -m addon.core.kernel_cache build $(SEED) --cpu generic --jobs 2
+	$(PYTHON) .ci/add_kernel_seed.py dist/scanreel-*-linux_x64.zip $(SEED)
+endif
 	for z in dist/scanreel-*.zip; do $(PYTHON) $(BLENDER_EXT) validate $$z || exit 1; done
 
 bench: venv-bench

@@ -143,9 +143,13 @@ def warm_chain(group=None, work_dir=None, progress=None) -> None:
         for name in ("demo.pts", "demo.ply"):
             write(work / name, scan_set)
             unstructured = read(work / name)
+        # over two parse pieces (text.PIECE_BYTES), so the threaded whole-line kernels run
+        # too, as on any real scan file of a few MB
+        import numpy as np
+        from ..formats import text
         xyz = work / "demo.xyz"
-        xyz.write_text("".join(f"{x:.4f} {y:.4f} {z:.4f}\n" for x, y, z in
-                               unstructured.positions[:2000]), encoding="ascii")
+        rows = np.tile(unstructured.positions[:1000], (3 * text.PIECE_BYTES // 25_000 + 1, 1))
+        np.savetxt(xyz, rows, fmt="%.4f")
         read(xyz)
         _points_to_blender(unstructured)
         mesh_scan_set(unstructured)
@@ -172,8 +176,10 @@ def _points_to_blender(scan_set) -> None:
 
 
 _CHILD = """\
-import importlib, importlib.util, sys, types
+import importlib, importlib.util, os, sys, tempfile, types
 root, package, work, groups = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
+if os.environ.get("SCANREEL_KERNEL_NICE") and hasattr(os, "nice"):
+    os.nice(int(os.environ["SCANREEL_KERNEL_NICE"]))
 if package:
     # an installed extension's names (bl_ext.<repo>.scanreel) without Blender: empty parents,
     # then the extension's own root package from its folder
@@ -191,8 +197,12 @@ else:
     sys.path.insert(0, root)
     prefix = ""
 kc = importlib.import_module(prefix + "addon.core.kernel_cache")
-for group in groups:
-    kc.warm_chain(group, work, progress=lambda m: print(m, flush=True))
+with tempfile.TemporaryDirectory(prefix="scanreel-warm-") as scratch:
+    for group in groups:
+        kc.warm_chain(group, work or scratch, progress=lambda m: print(m, flush=True))
+if os.environ.get("SCANREEL_KERNEL_MARKER"):
+    with open(os.environ["SCANREEL_KERNEL_MARKER"], "w") as f:
+        f.write(" ".join(groups) + "\\n")
 """
 
 
@@ -383,6 +393,62 @@ def seed_cache(seed_dir, cache_dir, root=ROOT, package=None) -> dict:
 
 #: the report of the last :func:`use_shipped_seed` in this process (None: not called)
 LAST_SEED = None
+#: the child of :func:`start_background_compile`, until it is stopped
+BACKGROUND = None
+
+
+def host_marker(cache_dir, root=ROOT) -> Path:
+    """The file a finished :func:`start_background_compile` leaves in ``cache_dir``: it names
+    the sources' digest and this machine's CPU, so an update or another CPU compiles again."""
+    import llvmlite.binding as ll
+    digest = hashlib.sha256(json.dumps(_source_files(root), sort_keys=True).encode()).hexdigest()
+    return Path(cache_dir) / f"kernel-host-{digest[:16]}-{ll.get_host_cpu_name()}.done"
+
+
+def start_background_compile(cache_dir, root=ROOT, package=None, groups=GROUPS, nice=10):
+    """Compile the chain's kernels (:func:`warm_chain` ``groups``) for this machine's CPU into
+    ``cache_dir`` in a child process at low priority (``nice``, POSIX), unless a finished one left its
+    :func:`host_marker`; returns the ``subprocess.Popen`` (None: nothing to do, or no Python
+    to run it with).
+
+    For a first use without a usable seed (macOS and Windows zips carry none) and, after a
+    first use on the portable seed, to replace it with code for this CPU at the next start.
+    The child runs this package under its own name (``package``, default this process's) with
+    this process's module path, ``NUMBA_CPU_NAME`` removed; its output is discarded. It is
+    stopped when this process exits: numba writes each kernel's files whole, so what it
+    compiled so far stays cached and the next start carries on from there.
+    """
+    global BACKGROUND
+    if BACKGROUND is not None and BACKGROUND.poll() is None:
+        return BACKGROUND
+    marker = host_marker(cache_dir, root)
+    if marker.is_file() or Path(sys.executable).stem.lower().startswith("blender"):
+        return None         # done; or an old Blender whose sys.executable is not a Python
+    import atexit
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")}
+    env.update(NUMBA_CACHE_DIR=str(cache_dir), SCANREEL_KERNEL_MARKER=str(marker),
+               SCANREEL_KERNEL_NICE=str(int(nice)),
+               PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+    package = root_package() if package is None else package
+    BACKGROUND = subprocess.Popen([sys.executable, "-c", _CHILD, str(root), package, "", *groups],
+                                  env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+    atexit.register(stop_background_compile)
+    return BACKGROUND
+
+
+def stop_background_compile(timeout=5.0) -> None:
+    """Stop the child of :func:`start_background_compile` if it still runs."""
+    global BACKGROUND
+    job, BACKGROUND = BACKGROUND, None
+    if job is None or job.poll() is not None:
+        return
+    job.terminate()
+    try:
+        job.wait(timeout)
+    except subprocess.TimeoutExpired:
+        job.kill()
+        job.wait()
 
 
 def _numba_started() -> bool:
@@ -403,33 +469,51 @@ def _set_cpu_name(name) -> None:
         sys.modules["numba"].config.reload_config()
 
 
-def use_shipped_seed(cache_dir, root=ROOT, package=None) -> dict:
+#: after a first use on the portable (generic) seed, compile the kernels for this machine's
+#: CPU in the background, and run on those from the next start: decided by measurement (see
+#: tests/bench/bench_coldstart.py's notes: generic code is slower on the mesh and simplify steps)
+RECOMPILE_FOR_HOST = True
+
+
+def use_shipped_seed(cache_dir, root=ROOT, package=None, background=True) -> dict:
     """At first use of an installed extension: seed ``cache_dir`` (the ``NUMBA_CACHE_DIR`` in
-    use) from ``root/kernel_seed`` and make this process use the seed's CPU name.
+    use) from ``root/kernel_seed`` and make this process use the seed's CPU name; with
+    ``background``, compile for this machine's CPU in a child process meanwhile
+    (:func:`start_background_compile`).
 
     The seed is compiled for a portable CPU (``generic``), and numba finds an entry only under
     the CPU name it runs with, so a usable seed sets ``NUMBA_CPU_NAME`` for this process (and
-    the processes it starts). Nothing changes when there is no seed (platforms built
-    elsewhere), when ``NUMBA_CPU_NAME`` is set to another name, when numba already compiles
-    in this process for another CPU, or when :func:`seed_cache` refuses the seed: the kernels
-    then compile for this CPU on first use, as without a seed. The copying runs once per seed:
-    a marker file in ``cache_dir`` names the manifest's digest, so later starts only set the
-    CPU name (no numba import). Never raises for a bad seed; the reason is in the report
-    (also kept in :data:`LAST_SEED`).
+    the processes it starts). The seed is not used when there is none (the macOS and Windows
+    zips), when ``NUMBA_CPU_NAME`` is set to another name, when numba already compiles in this
+    process for another CPU, when :func:`seed_cache` refuses it, or when the background
+    compile for this CPU has finished at an earlier start (:func:`host_marker`, with
+    :data:`RECOMPILE_FOR_HOST`): the kernels then load or compile for this CPU as without a
+    seed, and the background compile starts when not finished yet. The copying runs once per
+    seed: a marker file in ``cache_dir`` names the manifest's digest. Never raises for a bad
+    seed; the reason is in the report (kept in :data:`LAST_SEED`), and ``report["background"]``
+    says whether a background compile was started.
     """
     global LAST_SEED
     seed, cache_dir = Path(root) / SEED_FOLDER, Path(cache_dir)
-    report = {"used": False, "why": "", "kernels": 0, "skipped": 0, "bad": 0}
+    report = {"used": False, "why": "", "kernels": 0, "skipped": 0, "bad": 0, "background": False}
     LAST_SEED = report
+
+    def compile_for_host():
+        try:
+            report["background"] = start_background_compile(cache_dir, root, package) is not None
+        except Exception as exc:   # noqa: BLE001 - only a missed speed-up; never stop loading
+            report["why"] += f"; no background compile ({exc.__class__.__name__}: {exc})"
+        return report
+
     try:
         raw = (seed / MANIFEST).read_bytes()
         cpu = json.loads(raw)["cpu_name"]
     except FileNotFoundError:
         report["why"] = "no kernel seed shipped for this platform"
-        return report
+        return compile_for_host() if background else report
     except (OSError, ValueError, TypeError, KeyError) as exc:
         report["why"] = f"unreadable manifest ({exc.__class__.__name__})"
-        return report
+        return compile_for_host() if background else report
     before = os.environ.get("NUMBA_CPU_NAME") or None
     if before not in (None, cpu):
         report["why"] = f"NUMBA_CPU_NAME is {before!r}, the seed is for {cpu!r}"
@@ -438,25 +522,28 @@ def use_shipped_seed(cache_dir, root=ROOT, package=None) -> dict:
         from numba.core import config
         if config.CPU_NAME != cpu:
             report["why"] = "numba already compiles for this CPU in this process"
-            return report
+            return compile_for_host() if background else report
+    if before is None and RECOMPILE_FOR_HOST and host_marker(cache_dir, root).is_file():
+        report["why"] = "the kernels were compiled for this CPU at an earlier start"
+        return report
     marker = cache_dir / f"kernel-seed-{hashlib.sha256(raw).hexdigest()[:16]}.json"
-    if marker.is_file():
-        _set_cpu_name(cpu)
-        report.update(used=True, why="seeded at an earlier start")
-        return report
     _set_cpu_name(cpu)
-    try:
-        report.update(seed_cache(seed, cache_dir, root, package))
-    except Exception as exc:     # noqa: BLE001 - a seed must never stop the add-on loading
-        report.update(used=False, why=f"seeding failed ({exc.__class__.__name__}: {exc})")
-    LAST_SEED = report
-    if not report["used"]:
-        _set_cpu_name(before)
-        return report
-    try:
-        marker.write_text(json.dumps(report), encoding="utf-8")
-    except OSError:
-        pass                       # seeded again next time: a second or two, nothing breaks
+    if marker.is_file():
+        report.update(used=True, why="seeded at an earlier start")
+    else:
+        try:
+            report.update(seed_cache(seed, cache_dir, root, package))
+        except Exception as exc:     # noqa: BLE001 - a seed must never stop the add-on loading
+            report.update(used=False, why=f"seeding failed ({exc.__class__.__name__}: {exc})")
+        if not report["used"]:
+            _set_cpu_name(before)
+            return compile_for_host() if background else report
+        try:
+            marker.write_text(json.dumps(report), encoding="utf-8")
+        except OSError:
+            pass                     # seeded again next time: a second or two, nothing breaks
+    if background and RECOMPILE_FOR_HOST and before is None:
+        compile_for_host()
     return report
 
 

@@ -64,7 +64,8 @@ sys.path.insert(0, str(ROOT))
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--work", default="warm-up",
-                    choices=["warm-up", "warm-up-quadric", "quadric", "quadric-passes", "film"])
+                    choices=["warm-up", "warm-up-quadric", "quadric", "quadric-passes", "film",
+                             "blender"])
     ap.add_argument("--background", action="store_true",
                     help="film: compile the simplifier in a child process meanwhile")
     ap.add_argument("--cache", help="numba cache folder (default: a new empty one)")
@@ -114,6 +115,8 @@ def main(argv=None):
             rec = reconstruct(scan_set, 0.25, name="demo", progress=lambda m: print(m, flush=True))
             steps.update(mesh=rec.mesh_seconds, simplify=rec.simplify_seconds)
             print(f"mesh step {rec.mesh_seconds:.1f} s, simplify step {rec.simplify_seconds:.1f} s")
+        elif args.work == "blender":
+            blender_first_use(steps)
         elif args.work == "warm-up":
             warmup.warm_up()
         elif args.work == "warm-up-quadric":
@@ -148,7 +151,35 @@ def main(argv=None):
           f"wall {wall:.1f} s, CPU {cpu:.1f} s")
     import json
     print("RESULT " + json.dumps({"compiles": sum(sigs.values()), "compile_s": sum(own.values()),
-                                  "wall": wall, "cpu": cpu, "import": t_import, **steps}))
+                                  "wall": wall, "cpu": cpu, "import s": t_import, **steps}))
+
+
+def blender_first_use(steps):
+    """``--work blender``: the first use of the add-on in Blender (the bpy module, the checkout
+    registered as the add-on): import the cached 300 k-point demo PTX, Triangulate Scan (the
+    stations fused), the Simplify button's warm-up (``warmup.warm_up(["quadric"])``, what the
+    button waits for before it starts on a mesh this size: the "ready" time), then Simplify to
+    25 %. Each step's wall time goes in ``steps``."""
+    import bpy
+
+    import addon
+    from addon.core import warmup
+    from addon.formats import demo_scan
+
+    addon.register()
+    path = demo_scan.default_scan_path()
+    bpy.data.batch_remove(list(bpy.data.objects) + list(bpy.data.meshes))
+    for step, run in (
+            ("import", lambda: bpy.ops.import_scene.scanreel_points(filepath=path)),
+            ("triangulate", lambda: bpy.ops.object.scanreel_triangulate(fuse_stations=True)),
+            ("button ready", lambda: warmup.warm_up(["quadric"])),
+            ("simplify", lambda: bpy.ops.object.scanreel_simplify('EXEC_DEFAULT',
+                                                                  target_ratio=0.25))):
+        t = time.perf_counter()
+        result = run()
+        steps[step] = time.perf_counter() - t
+        print(f"{step}: {steps[step]:.1f} s {result or ''}", flush=True)
+    addon.unregister()
 
 
 def compare(args):
@@ -168,13 +199,14 @@ def compare(args):
             raise SystemExit(f"bench_coldstart: the {label} run failed")
         line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
         rows.append((label, json.loads(line.split(" ", 1)[1])))
-    keys = [k for k in ("read", "mesh", "simplify") if k in rows[0][1]]
+    keys = [k for k in ("read", "mesh", "import", "triangulate", "button ready", "simplify")
+            if k in rows[0][1]]
     print(f"{'run':8s} {'compiles':>8s} {'compile s':>9s} " + " ".join(f"{k + ' s':>10s}" for k in keys)
           + f" {'wall s':>7s} {'CPU s':>7s} {'import s':>8s}")
     for label, r in rows:
         print(f"{label:8s} {r['compiles']:8d} {r['compile_s']:9.1f} "
               + " ".join(f"{r[k]:10.1f}" for k in keys)
-              + f" {r['wall']:7.1f} {r['cpu']:7.1f} {r['import']:8.1f}")
+              + f" {r['wall']:7.1f} {r['cpu']:7.1f} {r['import s']:8.1f}")
 
 
 if __name__ == "__main__":

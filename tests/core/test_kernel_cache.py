@@ -36,10 +36,12 @@ print(json.dumps({"value": value, "hits": sum(twice.stats.cache_hits.values()),
 
 
 def _package(root):
+    """The tiny package, with a copy of kernel_cache.py (its ROOT is then this folder)."""
     (root / "addon" / "core").mkdir(parents=True)
     (root / "addon" / "__init__.py").write_text("")
     (root / "addon" / "core" / "__init__.py").write_text("")
     (root / "addon" / "core" / "tiny.py").write_text(KERNEL)
+    shutil.copyfile(kernel_cache.__file__, root / "addon" / "core" / "kernel_cache.py")
     return root
 
 
@@ -151,6 +153,70 @@ def test_a_stale_entry_in_the_cache_is_replaced_by_the_seed(seed, installed, tmp
     report = kernel_cache.seed_cache(seed, cache, installed, package="")
     assert report["kernels"] == 1 and report["skipped"] == 0
     assert _run(installed, cache) == {"value": 42.0, "hits": 1, "misses": 0}
+
+
+FIRST_USE = """
+import json, os, sys
+sys.path.insert(0, sys.argv[1])
+from addon.core import kernel_cache
+report = kernel_cache.use_shipped_seed(sys.argv[2], background=False)
+from addon.core.tiny import twice
+twice(21.0)
+print(json.dumps({"report": report, "cpu": os.environ.get("NUMBA_CPU_NAME"),
+                  "hits": sum(twice.stats.cache_hits.values())}))
+"""
+
+
+def _first_use(root, cache):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")}
+    env.update(NUMBA_CACHE_DIR=str(cache), PYTHONDONTWRITEBYTECODE="1")
+    proc = subprocess.run([sys.executable, "-c", FIRST_USE, str(root), str(cache)],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_first_use_seeds_once_then_prefers_the_host_compile(built, installed, tmp_path):
+    """use_shipped_seed as the extension calls it at register: the seed in root/kernel_seed is
+    copied once and its CPU name set for the process; once a background compile for this CPU
+    has finished (its marker), the seed is no longer used."""
+    shutil.copytree(built[0], installed / kernel_cache.SEED_FOLDER)
+    cache = tmp_path / "cache"
+    first = _first_use(installed, cache)
+    assert first["report"]["used"] and first["report"]["kernels"] == 1, first
+    assert first["cpu"] == kernel_cache._target()["cpu_name"] and first["hits"] == 1, first
+    again = _first_use(installed, cache)
+    assert again["report"]["why"] == "seeded at an earlier start" and again["hits"] == 1, again
+    marker = kernel_cache.host_marker(cache, installed)
+    marker.write_text("scan simplify film\n")
+    host = _first_use(installed, cache)
+    assert not host["report"]["used"] and "compiled for this CPU" in host["report"]["why"], host
+    assert host["cpu"] is None, host
+
+
+def test_no_seed_shipped(installed, tmp_path):
+    result = _first_use(installed, tmp_path / "cache")
+    assert result["report"]["why"] == "no kernel seed shipped for this platform", result
+    assert result["cpu"] is None and result["hits"] == 0, result
+
+
+def test_background_compile_fills_the_cache_and_leaves_its_marker(tmp_path, monkeypatch):
+    """start_background_compile runs the warm-up groups in a child (here only the text
+    parsers, a few seconds) into the cache, for this CPU, and leaves the marker at the end."""
+    monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    job = kernel_cache.start_background_compile(cache, package="", groups=["read"], nice=0)
+    try:
+        assert job is not None and job.wait(600) == 0
+    finally:
+        kernel_cache.stop_background_compile()
+    assert kernel_cache.host_marker(cache).is_file()
+    names = [p.name for p in (cache / kernel_cache.numba_subpath(kernel_cache.ROOT / "addon" / "formats")).iterdir()]
+    assert any(n.startswith("text._parse_block") and n.endswith(".nbi") for n in names), names
+    # finished: nothing more to start
+    assert kernel_cache.start_background_compile(cache, package="", groups=["read"]) is None
 
 
 def test_checkout_package_name():
