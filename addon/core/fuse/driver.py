@@ -188,8 +188,14 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 if gb is None:
                     if b not in indices:
                         pb = moved[scans[b].start:scans[b].stop]
-                        reach = np.full(len(pb), COVER_SPACINGS * nearest_neighbour_spacing(pb))
-                        radius = max(float(reach[0]), 1e-9)
+                        spacing = nearest_neighbour_spacing(pb)
+                        # B's own sample spacing around each of its points (its mesh edges):
+                        # with one global spacing a stretch B samples sparsely (grazing) was
+                        # not covered by B from A's side while B's points there were covered by
+                        # A, so where B had the better confidence both kept their triangles
+                        local = _local_spacing(len(pb), local_tris[b], pb, spacing)
+                        reach = COVER_SPACINGS * local
+                        radius = max(float(reach.max()), 1e-9)
                         indices[b] = (build_point_index(pb, radius), radius, reach)
                     wb, db = _cover_nearest(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64),
                                             wa, indices[b][0], indices[b][1], indices[b][2],
@@ -324,3 +330,20 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         progress(1.0, "stations fused")
     return out_positions, np.ascontiguousarray(out_triangles, dtype=np.int32), used, report
 
+
+
+def _local_spacing(n, triangles, points, spacing, cap: float = 1.5):
+    """(n,) float64: mean length of each point's mesh edges, ``spacing`` where it has none,
+    at most ``cap`` x ``spacing`` (a long edge left over at a jump must not stretch the reach)."""
+    out = np.full(n, float(spacing))
+    if len(triangles) == 0:
+        return out
+    tri = np.asarray(triangles, np.int64)
+    a = tri.ravel()
+    b = np.roll(tri, -1, axis=1).ravel()
+    length = np.linalg.norm(points[a] - points[b], axis=1)
+    total = np.bincount(a, length, minlength=n) + np.bincount(b, length, minlength=n)
+    count = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    have = count > 0
+    out[have] = np.minimum(total[have] / count[have], cap * spacing)
+    return np.maximum(out, spacing)
