@@ -644,11 +644,14 @@ def test_demo_at_one_percent_stays_near_the_unsimplified_mesh(demo_mesh):
 
 # ---------------------------------------------------------------- memory layout
 
-def test_ring_local_lists_the_ring_in_the_stamped_order():
+def test_ring_shared_lists_the_ring_in_the_stamped_order_with_face_counts():
     """The costing blocks deduplicate a ring in place (no (n,) stamp array per block): the same
     neighbours in the same order as the stamped ring, on a mesh with borders, dead faces and a
-    vertex of high valence, so the proposals and their ties do not change."""
-    from addon.core.simplify.topology import _build_refs, _ring, _ring_buffer, _ring_local
+    vertex of high valence, so the proposals and their ties do not change; and each
+    neighbour's count of shared live faces is ``_shared``'s (the edge costs take it from
+    there)."""
+    from addon.core.simplify.topology import (_build_refs, _ring, _ring_buffer, _ring_shared,
+                                              _shared)
 
     P, T = grid(9)
     apex = len(P)
@@ -660,11 +663,17 @@ def test_ring_local_lists_the_ring_in_the_stamped_order():
     mark = np.full(apex + 1, -1, np.int64)
     stamped = np.empty(apex + 2, np.int64)
     buf = _ring_buffer(tcount, 0, apex + 1)
+    cnt = np.empty_like(buf)
     assert len(buf) == 2 * tcount.max() + 1
+    counts = set()
     for v in range(apex + 1):
         k = _ring(v, T, tdead, R, tstart, tcount, mark, v, stamped)
-        assert _ring_local(v, T, tdead, R, tstart, tcount, buf) == k
+        assert _ring_shared(v, T, tdead, R, tstart, tcount, buf, cnt) == k
         np.testing.assert_array_equal(buf[:k], stamped[:k])
+        for i in range(k):
+            assert cnt[i] == _shared(v, buf[i], T, tdead, R, tstart, tcount), (v, buf[i])
+            counts.add(int(cnt[i]))
+    assert {1, 2} <= counts  # border and interior edges both seen
 
 
 def test_the_big_arrays_use_four_byte_indices():

@@ -38,6 +38,37 @@ def _roles(a, b, shared, locked, bnd, keep_boundary):
 
 
 @njit(cache=True, error_model="numpy")
+def _face_with(v, a, b, without, T, tdead, R, tstart, tcount):
+    """True when a live face of ``v`` holds ``a`` and ``b`` but not ``without``."""
+    for i in range(tstart[v], tstart[v] + tcount[v]):
+        t = R[i]
+        if not tdead[t] and not _has(T, t, without) and _has(T, t, a) and _has(T, t, b):
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def _duplicate_after(r, k, T, tdead, R, tstart, tcount):
+    """True when merging ``r`` into ``k`` would make a face of ``r`` a copy of one of ``k``
+    (every pair of their faces off the edge compared)."""
+    for i in range(tstart[r], tstart[r] + tcount[r]):
+        t = R[i]
+        if tdead[t] or _has(T, t, k):
+            continue
+        a = -1
+        b = -1
+        for c in range(3):
+            if T[t, c] != r:
+                if a < 0:
+                    a = T[t, c]
+                else:
+                    b = T[t, c]
+        if _face_with(k, a, b, r, T, tdead, R, tstart, tcount):
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def _collapse_turn(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, mark2, stamp2,
                    buf, buf2, mark, stamp, params, qbuf):
     """Checks a collapse of ``r`` into ``k`` placed at (px, py, pz) against the current mesh.
@@ -91,23 +122,32 @@ def _collapse_turn(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, m
         if (_shared(r, c, T, tdead, R, tstart, tcount) == 1
                 and _shared(k, c, T, tdead, R, tstart, tcount) == 1):
             return _REJECTED
-    # no two faces may end on the same vertices (a tetrahedron collapsing onto itself)
-    for i in range(tstart[r], tstart[r] + tcount[r]):
-        t = R[i]
-        if tdead[t] or _has(T, t, k):
-            continue
-        a = -1
-        b = -1
-        for c in range(3):
-            if T[t, c] != r:
-                if a < 0:
-                    a = T[t, c]
-                else:
-                    b = T[t, c]
-        for j in range(tstart[k], tstart[k] + tcount[k]):
-            s = R[j]
-            if not tdead[s] and not _has(T, s, r) and _has(T, s, a) and _has(T, s, b):
+    # no two faces may end on the same vertices (a tetrahedron collapsing onto itself). A face
+    # (r, a, b) turns into a copy of a face (k, a, b) only if a and b are both common
+    # neighbours of r and k; after the link condition those are exactly the opposite corners
+    # c1, c2 of the faces on the edge, so with one face on the edge (one common neighbour)
+    # there is nothing to check, and with two only the faces (r, c1, c2) and (k, c1, c2)
+    if shared == 2:
+        c1 = -1
+        c2 = -1
+        for i in range(tstart[r], tstart[r] + tcount[r]):
+            t = R[i]
+            if not tdead[t] and _has(T, t, k):
+                for j in range(3):
+                    c = T[t, j]
+                    if c != r and c != k:
+                        if c1 < 0:
+                            c1 = c
+                        else:
+                            c2 = c
+        if c1 == c2:
+            # the two faces on the edge share their third corner too (a doubled face):
+            # every face pair is checked
+            if _duplicate_after(r, k, T, tdead, R, tstart, tcount):
                 return _REJECTED
+        elif (_face_with(r, c1, c2, k, T, tdead, R, tstart, tcount)
+              and _face_with(k, c1, c2, r, T, tdead, R, tstart, tcount)):
+            return _REJECTED
     # no face around either end may flip, fold over or collapse to zero area
     worst = 1.0
     for d in range(2):

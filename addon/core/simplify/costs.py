@@ -40,21 +40,26 @@ def _quadric_cost(a, b, shared, role, params, P, Q, W, C, T, tdead, R, tstart, t
         ex, ey, ez = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1], P[b, 2] - P[a, 2]
         elen2 = ex * ex + ey * ey + ez * ez
         mx, my, mz = 0.5 * (P[a, 0] + P[b, 0]), 0.5 * (P[a, 1] + P[b, 1]), 0.5 * (P[a, 2] + P[b, 2])
-        best = quadric_error(qbuf, mx, my, mz)
-        bx, by, bz = mx, my, mz
-        e = quadric_error(qbuf, P[a, 0], P[a, 1], P[a, 2])
-        if e < best:
-            best, bx, by, bz = e, P[a, 0], P[a, 1], P[a, 2]
-        e = quadric_error(qbuf, P[b, 0], P[b, 1], P[b, 2])
-        if e < best:
-            best, bx, by, bz = e, P[b, 0], P[b, 1], P[b, 2]
+        near = False
         if optimal_point(qbuf, pbuf):
             dx, dy, dz = pbuf[0] - mx, pbuf[1] - my, pbuf[2] - mz
             # an optimum far from the edge comes from a nearly singular system
-            if dx * dx + dy * dy + dz * dz <= 4.0 * elen2:
-                e = quadric_error(qbuf, pbuf[0], pbuf[1], pbuf[2])
-                if e < best:
-                    best, bx, by, bz = e, pbuf[0], pbuf[1], pbuf[2]
+            near = dx * dx + dy * dy + dz * dz <= 4.0 * elen2
+        if near:
+            # A is positive definite here (the solve passed its determinant test), so the
+            # optimum is the minimum of the quadric over all points: no endpoint or midpoint
+            # can cost less, and this, the usual case inside a surface, needs one evaluation
+            bx, by, bz = pbuf[0], pbuf[1], pbuf[2]
+            best = quadric_error(qbuf, bx, by, bz)
+        else:
+            best = quadric_error(qbuf, mx, my, mz)
+            bx, by, bz = mx, my, mz
+            e = quadric_error(qbuf, P[a, 0], P[a, 1], P[a, 2])
+            if e < best:
+                best, bx, by, bz = e, P[a, 0], P[a, 1], P[a, 2]
+            e = quadric_error(qbuf, P[b, 0], P[b, 1], P[b, 2])
+            if e < best:
+                best, bx, by, bz = e, P[b, 0], P[b, 1], P[b, 2]
         pbuf[0], pbuf[1], pbuf[2] = bx, by, bz
         cost = best
         da = (P[a, 0] - bx) ** 2 + (P[a, 1] - by) ** 2 + (P[a, 2] - bz) ** 2
@@ -164,6 +169,15 @@ def _edge_cost(a, b, method, keep_boundary, params, P, Q, W, C, T, tdead, R, tst
     remove)``; the new position of ``keep`` is written to ``pbuf``. ``cost`` is inf when the
     edge may not collapse."""
     shared = _shared(a, b, T, tdead, R, tstart, tcount)
+    return _edge_cost_shared(a, b, shared, method, keep_boundary, params, P, Q, W, C, T, tdead,
+                             R, tstart, tcount, locked, bnd, qbuf, pbuf)
+
+
+@njit(cache=True, error_model="numpy")
+def _edge_cost_shared(a, b, shared, method, keep_boundary, params, P, Q, W, C, T, tdead, R,
+                      tstart, tcount, locked, bnd, qbuf, pbuf):
+    """:func:`_edge_cost` with the live faces on the edge, ``shared``, already counted (by
+    :func:`topology._ring_shared`)."""
     role = _roles(a, b, shared, locked, bnd, keep_boundary)
     if role == 0:
         return _INF, -1, -1

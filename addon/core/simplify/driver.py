@@ -16,7 +16,7 @@ from .heap import _fill_heap, _heap_steps, _new_heap
 from .options import (DEFAULT_OPTIONS, INF as _INF, MELAX as _MELAX, METHODS,
                       QUADRIC as _QUADRIC, RANDOM as _RANDOM, SimplifyOptions, kernel_params)
 from .passes import (_apply_block, _blocks_finish, _blocks_plan, _candidates_block,
-                     _candidates_collect, _pass_apply, _shuffled_runs)
+                     _candidates_collect, _pass_apply, _redo_block, _shuffled_runs)
 from .prepare import _close_inner_holes, auto_hole_edges
 from .sweep import _random_steps
 from .topology import _build_refs, _face_normals, _split_fans, _topology
@@ -262,8 +262,11 @@ class Simplifier:
         opts, geom, flags, refs = s._opts(), s._geom(), s._flags(), s._refs()
         work = (s.best, s.other, s.bkeep, s.bpos, s.low_cost, s.low_from)
         _each_block(lambda b: _candidates_block(b, opts, geom, flags, refs, work), s.blocks)
-        count = _candidates_collect(opts, geom, flags, refs, work,
-                                    (s.ccost, s.ca, s.cb, s.ckeep, s.cpos))
+        props = (s.ccost, s.ca, s.cb, s.ckeep, s.cpos)
+        count, redo = _candidates_collect(opts, geom, flags, refs, work, props)
+        if redo:
+            _each_block(lambda b: _redo_block(b, s.blocks, redo, opts, geom, flags, refs, work,
+                                              props), s.blocks)
         made = 0
         if count and goal > 0:
             costs = s.ccost[:count]

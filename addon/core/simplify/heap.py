@@ -15,10 +15,10 @@ import numpy as np
 from ..quadric import borrow, njit
 from .checks import _collapse_turn, _span_error
 from .collapse import _collapse
-from .costs import _edge_cost
+from .costs import _edge_cost, _edge_cost_shared
 from .options import (INF as _INF, MELAX, P_SPAN_HEAP, P_TURN_COS, P_TURN_PENALTY, QUADRIC,
                       REJECTED as _REJECTED)
-from .topology import _borrowed, _borrowed_scratch, _ring, _ring_buffer, _ring_local
+from .topology import _borrowed, _borrowed_scratch, _ring, _ring_buffer, _ring_shared
 
 
 @njit(cache=True, error_model="numpy")
@@ -158,6 +158,7 @@ def _all_edge_costs(opts, geom, flags, refs, blocks):
     cost = np.empty(acc)
     other = np.full(acc, -1, np.int64)
     buf = _ring_buffer(tcount, 0, n)
+    cnt = np.empty_like(buf)
     qbuf = np.empty(10)
     pbuf = np.empty(3)
     for block in range(blocks):
@@ -165,13 +166,14 @@ def _all_edge_costs(opts, geom, flags, refs, blocks):
             if vdead[v] or tcount[v] == 0:
                 continue
             j = start[v]
-            nv = _ring_local(v, T, tdead, R, tstart, tcount, buf)
+            nv = _ring_shared(v, T, tdead, R, tstart, tcount, buf, cnt)
             for i in range(nv):
                 w = buf[i]
                 if w < v:
                     continue
-                c, keep, remove = _edge_cost(v, w, method, keep_boundary, params, P, Q, W, C, T,
-                                             tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
+                c, keep, remove = _edge_cost_shared(v, w, cnt[i], method, keep_boundary, params,
+                                                    P, Q, W, C, T, tdead, R, tstart, tcount,
+                                                    locked, bnd, qbuf, pbuf)
                 if c < _INF:
                     cost[j] = c
                     other[j] = w

@@ -5,7 +5,7 @@ endpoints stale) and each pop walks a multi-megabyte heap: on 2 M faces that is 
 and several times slower than fast-simplification. For the bulk of a big reduction the driver
 therefore runs passes (meshoptimizer's scheme): every live vertex proposes its cheapest edge
 (:func:`_candidates_block` for each block of vertices, in threads, then
-:func:`_candidates_collect`), the proposals are sorted once, and the pass applies them cheapest
+:func:`_candidates_collect` and :func:`_redo_block`, in threads), the proposals are sorted once, and the pass applies them cheapest
 first (:func:`_blocks_plan`, :func:`_apply_block` for each range of vertices, in threads, and
 :func:`_blocks_finish`; then :func:`_pass_apply` for those across ranges), skipping
 any whose endpoint already changed in this pass, up to an error goal. An edge whose endpoints
@@ -23,9 +23,9 @@ import numpy as np
 from ..quadric import borrow, njit
 from .checks import _collapse_turn, _span_error
 from .collapse import _collapse, _compact_refs
-from .costs import _edge_cost
+from .costs import _edge_cost, _edge_cost_shared
 from .options import INF as _INF, P_SPAN_PASS, REJECTED as _REJECTED
-from .topology import _borrowed, _borrowed_scratch, _ring_buffer, _ring_local
+from .topology import _borrowed, _borrowed_scratch, _ring_buffer, _ring_shared
 
 
 @njit(cache=True, error_model="numpy")
@@ -63,6 +63,7 @@ def _candidates_block(block, opts, geom, flags, refs, work):
     lo = block * n // blocks
     hi = (block + 1) * n // blocks
     buf = _ring_buffer(tcount, lo, hi)
+    cnt = np.empty_like(buf)
     qbuf = np.empty(10)
     pbuf = np.empty(3)
     lc = low_cost[block]
@@ -75,13 +76,14 @@ def _candidates_block(block, opts, geom, flags, refs, work):
         other[v] = -1
         if vdead[v] or tcount[v] == 0:
             continue
-        nv = _ring_local(v, T, tdead, R, tstart, tcount, buf)
+        nv = _ring_shared(v, T, tdead, R, tstart, tcount, buf, cnt)
         for i in range(nv):
             w = buf[i]
             if w < v:
                 continue  # each edge once, from its lower endpoint
-            cost, keep, remove = _edge_cost(v, w, method, keep_boundary, params, P, Q, W, C, T,
-                                            tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
+            cost, keep, remove = _edge_cost_shared(v, w, cnt[i], method, keep_boundary, params,
+                                                   P, Q, W, C, T, tdead, R, tstart, tcount,
+                                                   locked, bnd, qbuf, pbuf)
             if cost < best[v]:
                 best[v] = cost
                 other[v] = w
@@ -95,11 +97,13 @@ def _candidates_block(block, opts, geom, flags, refs, work):
 @njit(cache=True, error_model="numpy")
 def _candidates_collect(opts, geom, flags, refs, work, props):
     """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``, with the vertex
-    it keeps and that vertex's new position in ``ckeep, cpos``; returns the count. Runs after
-    :func:`_candidates_block` for every block: merges the blocks' edges seen from below. Ties go
-    to the lower vertex, as a sequential scan would, so the result does not depend on the
-    number of blocks. ``props`` is ``(ccost, ca, cb, ckeep, cpos)`` ((n,) float64, int64 x 3,
-    (n, 3) float64).
+    it keeps and that vertex's new position in ``ckeep, cpos``; returns ``(count, redo)``. Runs
+    after :func:`_candidates_block` for every block: merges the blocks' edges seen from below.
+    Ties go to the lower vertex, as a sequential scan would, so the result does not depend on
+    the number of blocks. ``props`` is ``(ccost, ca, cb, ckeep, cpos)`` ((n,) float64, int64 x
+    3, (n, 3) float64). The ``redo`` proposals listed in ``low_from[0, :redo]`` (an edge seen
+    from below that its lower end did not propose) have no keep and position yet:
+    :func:`_redo_block` costs them again, in threads.
     """
     method, keep_boundary, params = opts
     params = borrow(params)
@@ -140,22 +144,38 @@ def _candidates_collect(opts, geom, flags, refs, work, props):
         ckeep[k] = bkeep[v]
         if bkeep[v] == -2:
             # an edge from below that its lower endpoint did not propose: costed again
-            # below so that the proposal carries its keep and position; low_from's first
-            # row is free now and lists these proposals
+            # (_redo_block) so that the proposal carries its keep and position; low_from's
+            # first row is free now and lists these proposals
             low_from[0, redo] = k
             redo += 1
         else:
             cpos[k, 0], cpos[k, 1], cpos[k, 2] = bpos[v, 0], bpos[v, 1], bpos[v, 2]
         k += 1
+    return k, redo
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _redo_block(block, blocks, redo, opts, geom, flags, refs, work, props):
+    """Cost again, for their keep and position, the proposals :func:`_candidates_collect`
+    listed in ``low_from[0, :redo]`` (edges seen from below), block ``block`` of ``blocks``
+    of that list; one call per block, each in a thread of its own (it releases the GIL)."""
+    method, keep_boundary, params = opts
+    params = borrow(params)
+    geom, flags, refs = _borrowed(geom, flags, refs)
+    P, Q, W, C, T, N0 = geom
+    tdead, vdead, version, moved, bnd, locked = flags
+    R, tstart, tcount = refs
+    low_from = borrow(work[5])
+    ccost, ca, cb, ckeep, cpos = props
+    ca, cb, ckeep, cpos = borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
     qbuf = np.empty(10)
     pbuf = np.empty(3)
-    for j in range(redo):
+    for j in range(block * redo // blocks, (block + 1) * redo // blocks):
         i = low_from[0, j]
         cost, keep, remove = _edge_cost(cb[i], ca[i], method, keep_boundary, params, P, Q, W, C,
                                         T, tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
         ckeep[i] = keep
         cpos[i, 0], cpos[i, 1], cpos[i, 2] = pbuf[0], pbuf[1], pbuf[2]
-    return k
 
 
 @njit(cache=True, error_model="numpy")

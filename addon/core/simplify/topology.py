@@ -228,11 +228,15 @@ def _ring(v, T, tdead, R, tstart, tcount, mark, stamp, buf):
 
 
 @njit(cache=True, error_model="numpy")
-def _ring_local(v, T, tdead, R, tstart, tcount, buf):
-    """:func:`_ring` without a stamp array: the same neighbours in the same order (first
-    seen first), deduplicated against those found so far. ``buf`` needs ``2 * tcount[v]``
-    rows. A ring has about six members, so the scan is as cheap as the stamps, and a block
-    of vertices costed in a thread of its own needs no (n,) stamp and ring arrays."""
+def _ring_shared(v, T, tdead, R, tstart, tcount, buf, cnt):
+    """:func:`_ring` without a stamp array, and with the number of live faces of ``v`` that
+    hold each neighbour: ``buf[:k]`` the same neighbours in the same order (first seen first),
+    deduplicated against those found so far, and ``cnt[i] == _shared(v, buf[i], ...)``.
+    A ring has about six members, so the scan is as cheap as the stamps, and a block of
+    vertices costed in a thread of its own needs no (n,) stamp and ring arrays. Costing an edge
+    needs its face count (border, interior or non-manifold); counted here, from the faces the
+    ring reads anyway, it saves a second walk over ``v``'s faces per edge (``_shared``).
+    ``buf`` and ``cnt`` need ``2 * tcount[v]`` rows; returns ``k``."""
     k = 0
     for i in range(tstart[v], tstart[v] + tcount[v]):
         t = R[i]
@@ -245,17 +249,19 @@ def _ring_local(v, T, tdead, R, tstart, tcount, buf):
             seen = False
             for j in range(k):
                 if buf[j] == w:
+                    cnt[j] += 1
                     seen = True
                     break
             if not seen:
                 buf[k] = w
+                cnt[k] = 1
                 k += 1
     return k
 
 
 @njit(cache=True, error_model="numpy")
 def _ring_buffer(tcount, lo, hi):
-    """A buffer for :func:`_ring_local` of any vertex in ``[lo, hi)``: (2 max tcount + 1,)."""
+    """A buffer for :func:`_ring_shared` of any vertex in ``[lo, hi)``: (2 max tcount + 1,)."""
     most = 0
     for v in range(lo, hi):
         if tcount[v] > most:
