@@ -270,10 +270,15 @@ class Simplifier:
         made = 0
         if count and goal > 0:
             costs = s.ccost[:count]
-            order = np.argsort(costs, kind="stable")
             at = min(goal, max(1, int(count * opt.pass_share))) - 1
-            error_goal = opt.pass_error_factor * costs[order[at]]
             steps = opt.pass_steps_per_octave if s.pass_id == 0 else opt.pass_steps_later
+            if steps:
+                # only the cost at ``at`` is needed before the order by steps: a partition,
+                # not a sort of all proposals
+                error_goal = opt.pass_error_factor * np.partition(costs, at)[at]
+            else:
+                order = np.argsort(costs, kind="stable")
+                error_goal = opt.pass_error_factor * costs[order[at]]
             if steps:
                 sel = np.flatnonzero(costs <= error_goal)
                 step = np.floor(np.log2(np.maximum(costs[sel], 1e-300)) * steps)
@@ -281,7 +286,8 @@ class Simplifier:
                 vertex = s.ca[sel]
                 if s.pass_id == 0 and opt.pass_shuffle_bits:
                     vertex = _shuffled_runs(vertex, opt.pass_shuffle_bits)
-                order = sel[np.argsort(step * len(s.P) + vertex, kind="stable")]
+                # the keys are distinct (a vertex proposes once): any sort gives this order
+                order = sel[np.argsort(step * len(s.P) + vertex)]
             s.pass_id += 1
             props = (costs, s.ca[:count], s.cb[:count], s.ckeep[:count], s.cpos[:count])
             s.R, plan = _blocks_plan(order, props, error_goal, goal, geom, flags, s._refs(),
