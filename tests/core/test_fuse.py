@@ -540,3 +540,25 @@ def test_fusion_drops_blend_planes_and_keeps_the_room_accurate():
     # measured: RMS 6.80 against 6.90 mm, 99.9th percentile 47.8 against 50.6 mm
     assert without <= with_blends and worst_without <= worst_with
     assert len(t1) > 0.97 * len(t0)
+
+
+def test_fused_points_stay_within_their_noise_along_the_beam():
+    # a fused vertex is its measured point moved along the beam by the denoising (at most 3
+    # noise sigmas, denoise.denoise_grid's max_shift) and the averaging pull (at most 3 more);
+    # uncapped, the pull's 1 / cos moved points whose own plane was seen nearly edge-on up to
+    # 10 sigmas (the 20 k demo; 6-9 cm on the 4 M demo's ceiling above the scanners)
+    from addon.core import demo
+    from addon.core.fuse import fuse_scan_set
+    from addon.core.fuse.stations import _station_parts
+
+    ss = demo.simulate_demo(20_000).scan_set
+    positions, _, birth, report = fuse_scan_set(ss)
+    m = len(positions) - report.n_crease_points
+    starts = np.array([s.start for s in ss.scans])
+    origins = np.array([s.origin for s in ss.scans])[np.searchsorted(starts, birth[:m], side="right") - 1]
+    shift = np.abs(np.linalg.norm(positions[:m] - origins, axis=1)
+                   - np.linalg.norm(ss.positions[birth[:m]] - origins, axis=1))
+    noise = np.concatenate([_station_parts(ss, ss.positions, s, 2)[0].noise for s in ss.scans])[birth[:m]]
+    assert report.n_averaged > 0
+    # measured: at most 4.3 sigmas (10.3 without the cap)
+    assert (shift <= 6.0 * noise + 1e-9).all()
