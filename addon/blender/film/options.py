@@ -36,7 +36,9 @@ QUALITY = {
     #   43.7 dB, 2 bounces 4.48 at 42.0 dB, no area lights 4.38 but a dark frame (15.5 dB), no
     #   denoiser 2.68 at 17.4 dB. Still camera: identical frames (no flicker). Path tracing is
     #   the rest and 1 spp, 1 bounce its floor (the light tree and the world's importance
-    #   sampling made no measurable difference).
+    #   sampling made no measurable difference). The same movie.py command (the meshed demo
+    #   as a .blend, --quality preview --frames 1-6: 18 frames) with FAST and with BALANCED,
+    #   alternating, twice each: 68.1 against 83.7 CPU s in all (0.81x; startup included).
     # * film: 10 samples, 2 bounces (was 16 and 4: 127 CPU s, 63 s a frame on 2 quiet cores,
     #   49.7 dB against a 512-spp crop rendered with adaptive sampling). 12 spp / 2 bounces took
     #   0.75x the CPU time at 49.1 dB, 8 / 2 0.55x at 48.8 dB: noise hardly changes with samples
