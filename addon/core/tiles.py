@@ -338,14 +338,54 @@ class TileStore:
             if b == a:
                 continue
             shape = None if info["grid_shape"] is None else tuple(info["grid_shape"])
+            index = None
+            if shape is not None:
+                shape, index = crop_grid(shape, cells[order[a:b]])
             scans.append(Scan(info["name"], np.array(info["pose"]), np.array(info["origin"]), a, b,
-                              shape, None if shape is None else cells[order[a:b]]))
+                              shape, index))
         colors = self.load(key, "colors")
         intensity = self.load(key, "intensity")
         scan_set = ScanSet(positions[order], None if colors is None else colors[order],
                            None if intensity is None else intensity[order], None, scans,
                            f"{self.manifest['source'] or 'scan'} {tile_name(key)}")
         return scan_set, gid[order]
+
+
+#: columns a cropped tile keeps clear of a range image's first and last: more than the widest
+#: range-image window (the 5x5 fits, the crease look-up 5 pixels away)
+CROP_HALO = 16
+
+
+def crop_grid(grid_shape, grid_index: np.ndarray) -> tuple[tuple[int, int], np.ndarray]:
+    """The smallest window of a station's range image that holds a tile's cells.
+
+    A tile sees a small part of each station, but its cells index the station's whole range
+    image; every range-image step (denoising, plane fits, the grid triangulation) costs the
+    image's pixels, so on a 100 M-point scan each tile paid for two 50 M-pixel images. Rows are
+    always cropped (they do not wrap); columns only when the tile's cells stay ``CROP_HALO``
+    columns clear of the first and the last, so no window of a full turn's wrap-around reaches
+    across the cut (a tile near the seam keeps the whole width). Empty pixels outside the window
+    never contribute to a window's result.
+
+    Parameters
+    ----------
+    grid_shape : (rows, columns)
+    grid_index : (k,) int64 flat cells ``row * columns + column``
+
+    Returns
+    -------
+    ((rows', columns'), (k,) int64 cells in the window)
+    """
+    rows, cols = (int(v) for v in grid_shape)
+    cells = np.asarray(grid_index, np.int64)
+    if len(cells) == 0 or cells.min() < 0 or cells.max() >= rows * cols:
+        return (rows, cols), cells          # the mesher reports a bad index with its message
+    r, c = np.divmod(cells, cols)
+    r0, r1 = int(r.min()), int(r.max()) + 1
+    c0, c1 = int(c.min()), int(c.max()) + 1
+    if c0 < CROP_HALO or c1 > cols - CROP_HALO:
+        c0, c1 = 0, cols
+    return (r1 - r0, c1 - c0), (r - r0) * (c1 - c0) + (c - c0)
 
 
 def split_scan_set(scan_set: ScanSet, folder, tile_size: float, margin: float = DEFAULT_MARGIN,

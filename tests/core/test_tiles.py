@@ -59,7 +59,12 @@ def test_writer_streams_chunks_like_one_split(demo, tmp_path):
         assert [(s.name, s.n_points) for s in a.scans] == [(s.name, s.n_points) for s in b.scans]
         for scan in a.scans:
             src = next(s for s in demo.scans if s.name == scan.name)
-            np.testing.assert_array_equal(scan.grid_index, src.grid_index[ga[scan.slice] - src.start])
+            # a tile's cells are the station's, in a window of its range image (crop_grid)
+            src_r, src_c = np.divmod(src.grid_index[ga[scan.slice] - src.start], src.grid_shape[1])
+            r, c = np.divmod(scan.grid_index, scan.grid_shape[1])
+            assert scan.grid_shape[0] <= src.grid_shape[0] and scan.grid_shape[1] <= src.grid_shape[1]
+            assert len(np.unique(src_r - r)) == 1 and len(np.unique(src_c - c)) == 1
+            assert r.min() == 0 and c.max() < scan.grid_shape[1] and r.max() == scan.grid_shape[0] - 1
         ix, iy = whole.grid.cell_of(a.positions)
         # a tile holds points outside its cell only within the margin
         outside = (ix != key[0]) | (iy != key[1])
@@ -93,6 +98,39 @@ def test_chunk_that_crosses_no_border(tmp_path, open_grid):
     assert sum(counts.values()) == 500 + 4 * 500
     _, gid = store.scan_set(min(counts))
     assert set(range(500)) <= set(gid.tolist())
+
+
+def test_crop_grid_keeps_cells_and_the_seam():
+    rows, cols = 100, 400
+    r = np.array([10, 12, 30]); c = np.array([50, 80, 60])
+    shape, cells = tiles.crop_grid((rows, cols), r * cols + c)
+    assert shape == (21, 31)
+    np.testing.assert_array_equal(np.c_[np.divmod(cells, shape[1])], np.c_[r - 10, c - 50])
+    # near the first or last column (a full turn's seam): the whole width stays
+    for c_near in ([3, 80], [50, cols - 5]):
+        shape, cells = tiles.crop_grid((rows, cols), r[:2] * cols + np.array(c_near))
+        assert shape == (3, cols)
+        np.testing.assert_array_equal(cells % cols, c_near)
+
+
+def test_cropped_tile_meshes_like_the_whole_image(demo, tmp_path):
+    """Cropping a tile's range images changes nothing but their size: the same mesh."""
+    from dataclasses import replace
+
+    store = tiles.split_scan_set(demo, tmp_path / "t", TILE)
+    key = max(store.counts, key=store.counts.get)
+    cropped, gid = store.scan_set(key)
+    whole_scans = []
+    for scan in cropped.scans:
+        src = next(s for s in demo.scans if s.name == scan.name)
+        whole_scans.append(replace(scan, grid_shape=src.grid_shape,
+                                   grid_index=src.grid_index[gid[scan.slice] - src.start]))
+    whole = replace(cropped, scans=whole_scans)
+    assert any(np.prod(s.grid_shape) < np.prod(w.grid_shape) for s, w in zip(cropped.scans, whole_scans))
+    a = mesh_scan_set(cropped, split_creases=False)
+    b = mesh_scan_set(whole, split_creases=False)
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_allclose(a[0], b[0], atol=1e-9)
 
 
 def test_bad_arguments(demo, tmp_path):
