@@ -85,7 +85,46 @@ truth (``addon.core.demo.score_mesh``).
   wall), the heap 1.1 s, merging proposals 0.9 s, closing holes 0.8 s, topology 0.4 s, face
   quadrics 0.3 s, numpy/Python between the kernels 1.1 s. Every pass costs every edge of the
   mesh again although most of them did not change: keeping each vertex's cost from the last
-  pass unless it or a neighbour was kept in it (FQMS's dirty flags) is the next step.
+  pass unless it or a neighbour was kept in it (FQMS's dirty flags) looked like the next
+  step (measured below: it saves little in passes).
+* Dirty flags (FQMS's) measured before building them: on a 500 k-face torus to 10 % the
+  vertices kept by a pass and their 1-ring were 86, 93, 85 and 85 % of the live vertices after
+  each of the 4 passes (with the 2-ring, which a flip check reads: 88, 98, 94, 93 %). A pass
+  collapses 25-39 % of the vertices, so nearly every vertex is next to a change: re-costing
+  only dirty vertices would save at most about a tenth of the costing. Not built.
+* Where the costing goes (CPU seconds of one thread, ``time.thread_time``, 490 k vertices,
+  1.47 M edges): one ``_candidates_block`` over all vertices 0.85-1.0 s (1.8 us a vertex);
+  a loop calling ``_edge_cost_shared`` per edge 0.82 s, ``_quadric_cost`` alone 0.44 s, while the
+  same arithmetic written out in one loop (sum of two quadrics, 3x3 solve, one evaluation)
+  takes 0.071 s and the rings with face counts 0.069 s. So about 80 % of the costing is the
+  calls themselves: every call of a helper with ~18 array arguments copies their structs and
+  counts their references. ``inline="always"`` on ``_quadric_cost`` alone: 0.395 -> 0.231 s
+  for the 1.47 M edges; with ``_edge_cost_shared``, ``_roles``, ``_has``, ``_shared`` and
+  ``_normal`` inlined too, the whole 700 x 700 torus to 10 % used 9.48 CPU s against 8.78
+  without (noise at load 7-8) and its cold compile took 665 s against 566 (both at nice under
+  load, rough): not landed. The next step is a costing loop with the per-edge work written
+  out (or the few hot helpers taking scalars instead of arrays), measured on a quiet machine.
+* b1cff81, b1f647b: ``_shared`` per edge replaced by the face counts of the ring
+  (``_ring_shared``), the quadric optimum evaluated first (A positive definite: no endpoint
+  can cost less), the duplicate-face check O(valence) (after the link condition only the two
+  opposite corners can make a copy), the re-costing of proposals seen from below in threads
+  (``_redo_block``), the pass's error goal from ``np.partition``. 700 x 700 torus: RMS
+  identical to d018be6 (7.3461e-6 at 10 %, 6.7821e-5 at 1 %), CPU 9.13 -> 8.78 s and 9.58 ->
+  8.78 s (load 7). 2 M torus: 3.666e-6 -> 3.664e-6 at 10 %, 3.343e-5 -> 3.356e-5 at 1 %
+  (rounding of the optimum-first order; pymeshlab 4.051e-6 and 3.601e-5). Side by side, each
+  with FQMS in the same process (A/B of d018be6 and b1f647b alternating, machine shared at
+  load 6-8, no heavy lock: the queue was full), time ours / FQMS:
+  2 M torus to 10 %: d018be6 32.33 / 14.24 s (x2.27), 25.98 / 12.64 (x2.06); b1f647b 35.80 /
+  14.34 (x2.50), 33.53 / 15.16 (x2.21). To 1 %: d018be6 34.72 / 11.52 (x3.01), 33.74 / 12.59
+  (x2.68); b1f647b 28.27 / 8.99 (x3.14), 37.61 / 15.70 (x2.40). Bunny (heap path, 69 k faces)
+  to 10 %: 3.65 / 0.91 (x4.03) against 3.05 / 0.90 (x3.40); to 1 %: 3.53 / 0.61 (x5.76)
+  against 3.15 / 0.75 (x4.21); bunny RMS identical (2.562e-4, 1.818e-3; FQMS 6.345e-4,
+  3.935e-3). At this load the noise (FQMS alone 9-16 s) hides a gain of a few per cent: the
+  goal (x1.0) is not met, and the calls of the per-edge helpers above are the next cost.
+* Side by side before this (d018be6, the command of the item above with ``--repeat 3``,
+  under the lock, 14:03-14:14, load 5-7): to 10 % ours 35.05 s, FQMS 7.03 s (x4.98),
+  pymeshlab 110.71 s; to 1 % 25.80, 12.17 (x2.12) and 147.62 s. RMS 3.666e-6, 1.748e-5,
+  4.051e-6 and 3.343e-5, 1.033e-4, 3.601e-5 (ours the best of the three at both).
 * ``BOUNDARY_WEIGHT = 3`` (``boundary_weight``): scan borders are jagged and every border
   vertex gathers the planes of two edges at an angle, so a heavy weight pins them. Pump at 1 %
   2.854e-3 (10) -> 2.430e-3 (3), at 10 % 1.957e-4 -> 1.976e-4; bunny at 1 % 1.794e-3 ->
