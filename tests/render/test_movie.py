@@ -326,6 +326,35 @@ def test_mp4_joins_the_shots_into_one_film(tmp_path, room_ply, blender):
         blender.data.movieclips.remove(clip)
 
 
+def test_film_mp4_is_encoded_from_the_frames_when_the_movies_cannot_be_joined(tmp_path, clean_scene):
+    """A shot movie the join refuses (here not an MP4 at all) leaves the film to the encoder:
+    film.mp4 is encoded from the shots' frames, in order, and is complete."""
+    from types import SimpleNamespace
+
+    from addon.blender.film import outputs, run
+
+    reports, paths = [], []
+    for name, n in (("first", 3), ("second", 2)):
+        folder = tmp_path / name
+        folder.mkdir()
+        for f in range(1, n + 1):
+            rgb = np.full((26, 48, 3), 0.2 * f, np.float32)
+            outputs.save_png(rgb, folder / f"frame_{f:04d}.png")
+        movie = folder / f"{name}.mp4"
+        movie.write_bytes(b"not a movie")
+        reports.append(SimpleNamespace(movie=movie, out_dir=folder))
+        paths.append(SimpleNamespace(frame_range=(1, n), fps=24.0))
+    lines = []
+    film = run._encode_whole_film(reports, paths, 1, tmp_path / "film.mp4", lines.append)
+    assert film == tmp_path / "film.mp4"
+    assert lines == ["encoding film.mp4 (5 frames from 2 shots)"]
+    clip = clean_scene.data.movieclips.load(str(film))
+    try:
+        assert clip.frame_duration == 5 and tuple(clip.size) == (48, 26)
+    finally:
+        clean_scene.data.movieclips.remove(clip)
+
+
 # --------------------------------------------------------------------------- resume and sharing
 
 def _start(args):
