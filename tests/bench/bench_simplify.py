@@ -121,6 +121,10 @@ truth (``addon.core.demo.score_mesh``).
   against 3.15 / 0.75 (x4.21); bunny RMS identical (2.562e-4, 1.818e-3; FQMS 6.345e-4,
   3.935e-3). At this load the noise (FQMS alone 9-16 s) hides a gain of a few per cent: the
   goal (x1.0) is not met, and the calls of the per-edge helpers above are the next cost.
+* ``pass_until = 1.25`` kept: 1.05 (less for the heap) on the 700 x 700 torus to 10 % took
+  6.67 CPU s against 8.70 (RMS 7.368e-6 against 7.346e-6), but on the 2 M torus 16.37 against
+  16.00 CPU s (RMS 3.672e-6 against 3.664e-6; load 7: 42 s of wall for 16 s of CPU, FQMS
+  13.6 s wall in the same process). To 1 % the switch is ``pass_switch_faces`` anyway.
 * Side by side before this (d018be6, the command of the item above with ``--repeat 3``,
   under the lock, 14:03-14:14, load 5-7): to 10 % ours 35.05 s, FQMS 7.03 s (x4.98),
   pymeshlab 110.71 s; to 1 % 25.80, 12.17 (x2.12) and 147.62 s. RMS 3.666e-6, 1.748e-5,
