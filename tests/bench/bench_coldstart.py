@@ -48,6 +48,32 @@ Notes (issue 18 item 5; 2-core machine shared with other jobs, load 6-10 unless 
   ``--background`` 47.0 s (mesh step 112.5 s: the child shares the two cores), total 229.6 ->
   172.1 s. The goal (15 s) is not met: the child needs about 90 s of CPU and got about half
   of it during reading and meshing.
+* Kernel seed (addon/core/kernel_cache.py; 17 Dec, shared machine, load 5-9, nice 10, so wall
+  times are high and CPU seconds are the figure to compare):
+  - ``warm-up-quadric`` (the Simplify button's first use on a big mesh), ``--compare`` on a
+    checkout seed built for the generic CPU: cold 136 compiles, 237.8 s wall, 107.8 s CPU;
+    seeded 0 compiles, 10.6 s wall, 0.9 s CPU (plus 8.0 s wall to copy the seed, once).
+  - Building the whole chain's kernels (``kernel_cache warm --jobs 2``, generic, empty cache):
+    643.8 s wall, 271 s CPU at load 8-9 (the set-up ``make kernels`` adds on a fresh clone; about
+    2.5 min on two quiet cores); the seed is 234 files, 9.5 MB. On a filled cache the warm-up
+    takes 29-43 s, which is why ``make kernels`` keeps a stamp.
+  - Reading the 300 k demo PTX on the warmed cache: 0 compiles, 2.5 s (before the 3 MiB XYZ file
+    was added to the warm-up: 6 compiles, 17.5 s). The film chain's mesh and simplify steps on
+    the warmed host cache: 0 compiles (16.4 and 14.8 s wall at load 7: the work itself).
+  - Generic against host code, warm caches, same process layout, two rounds alternated
+    (15:13-15:22, unlocked, load 6-7), CPU seconds host / generic: demo mesh step 5.26 / 8.57 and
+    6.96 / 5.71; simplify to 25 % 5.19 / 5.94 and 5.11 / 4.50; 2 M torus to 10 % 18.5 / 12.2 and
+    12.3 / 14.5. The rounds disagree by more than the difference: no cost of generic code is
+    measurable at this noise (means: mesh +17 %, simplify +1 %, torus -14 %). The extension still
+    recompiles for the host in the background after a first use on the seed
+    (``RECOMPILE_FOR_HOST``), as a quiet-machine rerun may show SIMD kernels gaining.
+  - Specialisations the simplifier compiles twice or three times (cold ``warm-up-quadric``
+    above, self seconds wall, signatures): heap._grown 12.0 s (2: a literal 0 and int64 for the
+    same argument), heap._sift_down 4.9 s (3), topology._shared 3.1 s (3), topology._normal
+    3.1 s (2), quadric.add_plane 2.9 s (2: int32 and int64 face index), topology._has 2.2 s (3),
+    topology._ring_buffer 1.9 s (2), collapse._copy_live 1.6 s (2). One signature each would
+    save about 17 s of that compile wall time (about 8 s CPU); it needs the callers in
+    addon/core/simplify/ to pass one integer type (not a literal constant), not done here.
 """
 
 import argparse
