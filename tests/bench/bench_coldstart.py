@@ -53,6 +53,13 @@ Notes (issue 18 item 5; 2-core machine shared with other jobs, load 6-10 unless 
   - ``warm-up-quadric`` (the Simplify button's first use on a big mesh), ``--compare`` on a
     checkout seed built for the generic CPU: cold 136 compiles, 237.8 s wall, 107.8 s CPU;
     seeded 0 compiles, 10.6 s wall, 0.9 s CPU (plus 8.0 s wall to copy the seed, once).
+  - ``film --background --compare`` (the README main command's chain, the child compile as in
+    movie.py; 15:28-15:31, under the lock, load 5 falling to 2.5): cold 41 compiles in the main
+    process (115 s), read 11.4 s, mesh 117.7 s, simplify 28.8 s, wall 158.3 s; seeded 0 compiles,
+    read 2.3 s, mesh 8.2 s, simplify 4.8 s, wall 16.1 s.
+  - ``blender --seed`` (the add-on's first use in the bpy module, load 3): seeding 1.1 s, import
+    the 300 k demo 1.5 s, Triangulate Scan (fused) 8.6 s, Simplify button ready 0.4 s, Simplify
+    to 25 % 6.5 s; 0 compiles: the Blender path needs no kernel the seed lacks.
   - Building the whole chain's kernels (``kernel_cache warm --jobs 2``, generic, empty cache):
     643.8 s wall, 271 s CPU at load 8-9 (the set-up ``make kernels`` adds on a fresh clone; about
     2.5 min on two quiet cores); the seed is 234 files, 9.5 MB. On a filled cache the warm-up
