@@ -24,6 +24,13 @@ and area-weighted surface samples to the theatre, mm). Goals (issue 14):
 5. ``--scale N``: fused meshing within 2x the time of today's per-station ``mesh_scan_set``
    (``fuse=False``) at N points and within 10 GB peak, each in a fresh process.
 
+Measured (loaded shared machine, load about 9, after 7c3aa78/8a7d72b): 300 k fused RMS 3.73, p95
+7.67, max 82.8 mm (one random sample per vertex; 29 triangles have a probe over 50 mm, 59 before),
+double layers 0.30 %, complete 34.5 %, 16.0 s against 2.6 s per station. 4 M (fusion and
+score_mesh only, out of one lock hold): RMS 3.30, p95 6.62, max 60.5 mm (101.3 before: the
+averaging pull above each scanner), 83.3 s, peak 3.1 GB. Peers at 4 M, depth 11, each alone under
+a 560 s limit: pymeshlab and Open3D did not finish (normals 58 s and 78 s, then Poisson cut off).
+
 Completeness is printed too (share of uniform ground-truth samples within 2 cm of the mesh; the
 parts no station saw count against every mesh alike), so a mesh cannot win by leaving things out.
 """
