@@ -49,10 +49,14 @@ def check_tiles(store, scan_set):
             np.testing.assert_allclose(part.intensity, scan_set.intensity[gid], atol=1e-6)
         for scan in part.scans:
             src = next(s for s in scan_set.scans if s.name == scan.name)
-            assert scan.grid_shape == src.grid_shape
             np.testing.assert_allclose(scan.pose, src.pose)
-            if src.grid_index is not None:
-                np.testing.assert_array_equal(scan.grid_index, src.grid_index[gid[scan.slice] - src.start])
+            if src.grid_index is None:
+                assert scan.grid_shape == src.grid_shape and scan.grid_index is None
+            else:
+                # the station's cells, in the window of its range image that the tile uses
+                shape, cells = tiles.crop_grid(src.grid_shape, src.grid_index[gid[scan.slice] - src.start])
+                assert scan.grid_shape == shape
+                np.testing.assert_array_equal(scan.grid_index, cells)
         own += int(((ix[gid] == key[0]) & (iy[gid] == key[1])).sum())
     assert own == scan_set.n_points == store.n_points
 
