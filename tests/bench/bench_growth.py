@@ -70,6 +70,18 @@ largest tile, 7 M points, about 6-7 GB in meshing (0.9 KB a point at 1 M); the g
 holds 20 % of about 155 M faces, 31 M, at about 330 B a face, 11-14 GB: within 24 GB, with
 ``--final seam`` about 7 GB. The 0.5 m margin (half the default at 18x the density) is not
 validated at that density: the seam test runs at 0.3 M with 1 m.
+
+Notes (2026-12-17, the 100 M run, partial; shared machine, nice 10 beside others' work):
+``python -m addon.formats.tiled demo:105000000 /tmp/big100/theatre_100M.ptx`` wrote 100,219,341
+points (5.06 GB PTX) in 11 min 17 s wall, 261 CPU s, 354 MB peak. Split into 2 m tiles with a
+0.5 m margin: 180 tiles, 235.0 M stored points (2.34x), the largest 7.06 M (7.0 %), 290 s wall,
+4.1 GB peak. This run found that every tile denoised both stations' whole ~50 M-pixel range
+images (fixed by ``tiles.crop_grid``: a 130 k-point tile 66.7 -> 1.9 CPU s). After the fix, run on
+the split store (``... /tmp/big100/theatre_100M.ply.tiles/tiles /tmp/big100/theatre_100M.ply
+--work /tmp/big100/work2 --tile-size 2 --margin 0.5 --ratio 0.1``): 113 of 180 tiles (55.5 % of
+the stored points, 84.5 M faces meshed -> 28.6 M) in 57.5 CPU min and 75 min wall, peak RSS
+5.5 GB including the largest tile (254.9 s wall). The stop ended before the remaining tiles and
+the global final pass: the whole run's time and peak are still to be measured on a quiet machine.
 """
 
 from __future__ import annotations
