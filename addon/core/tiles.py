@@ -37,11 +37,13 @@ the stations (name, pose, origin, grid shape) and the point counts.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 import shutil
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -255,6 +257,9 @@ class TileWriter:
                     "tiles": [[k[0], k[1], c] for k, c in sorted(self.counts.items())]}
         if intensity_transform is not None:
             manifest["intensity_transform"] = [float(v) for v in intensity_transform]
+        if self.source and os.path.isfile(self.source):
+            # a resumed job reuses this split only while the file is the same one
+            manifest["source_stat"] = source_stat(self.source)
         tmp = self.folder / (MANIFEST + ".tmp")
         tmp.write_text(json.dumps(manifest, indent=1))
         os.replace(tmp, self.folder / MANIFEST)
@@ -287,6 +292,13 @@ class TileWriter:
             tmp.rename(self.folder / tile_name(new))
         self.counts = counts
         self.open = False
+
+
+def source_stat(path) -> list:
+    """[size in bytes, modification time in ns] of a scan file: what tells a resumed job that
+    the file it split is still the same file."""
+    st = os.stat(path)
+    return [int(st.st_size), int(st.st_mtime_ns)]
 
 
 class TileStore:
@@ -427,6 +439,37 @@ def result_path(store_folder, key, out_folder=None) -> Path:
     return Path(out_folder or Path(store_folder) / "results") / f"{tile_name(key)}.npz"
 
 
+def job_fingerprint(store_folder, target_ratio: float, mesh_options: dict | None, method: str,
+                    final: str) -> str:
+    """What makes a tile's result: the tile store (its manifest) and the job's settings, as text.
+
+    A result file carries it, so a resumed job reuses only results that the same job on the
+    same tiles made; any other file is made again.
+    """
+    manifest = (Path(store_folder) / MANIFEST).read_bytes()
+    return json.dumps({"store": hashlib.sha256(manifest).hexdigest(), "ratio": float(target_ratio),
+                       "method": method, "final": final,
+                       "mesh_options": sorted((str(k), repr(v)) for k, v in (mesh_options or {}).items())},
+                      sort_keys=True)
+
+
+def load_result(store_folder, key, fingerprint: str, out_folder=None) -> "TileResult | None":
+    """The tile's result file when it exists, is whole and was made by the job ``fingerprint``
+    describes (:func:`job_fingerprint`); None otherwise (the tile must be made again)."""
+    path = result_path(store_folder, key, out_folder)
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as f:
+            if "job" not in f.files or str(f["job"]) != fingerprint:
+                return None
+            n_faces, n_locked = len(f["triangles"]), int(f["border"].sum())
+            return TileResult((int(key[0]), int(key[1])), int(f["n_points"]), int(f["n_meshed"]),
+                              n_faces, n_locked, float(f["seconds"]), str(path), "", ["reused"])
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):   # a torn or foreign file
+        return None
+
+
 def process_tile(store_folder, key, target_ratio: float = 1.0, mesh_options: dict | None = None,
                  out_folder=None, method: str = "quadric", final: str = "global") -> TileResult:
     """Mesh, cut and simplify one tile; write its result file atomically and describe it.
@@ -446,6 +489,7 @@ def process_tile(store_folder, key, target_ratio: float = 1.0, mesh_options: dic
     from .simplify import simplify
 
     t0 = time.perf_counter()
+    given_ratio = target_ratio
     store = TileStore(store_folder)
     key = (int(key[0]), int(key[1]))
     scan_set, gid = store.scan_set(key)
@@ -504,13 +548,16 @@ def process_tile(store_folder, key, target_ratio: float = 1.0, mesh_options: dic
     out = result_path(store_folder, key, out_folder)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp.npz")
+    seconds = time.perf_counter() - t0
     np.savez(tmp, positions=np.asarray(pos, np.float64), triangles=np.asarray(tri, np.int32),
-             gid=gid[birth].astype(np.int64), border=border, n_meshed=np.int64(n_meshed), **attrs)
+             gid=gid[birth].astype(np.int64), border=border, n_meshed=np.int64(n_meshed),
+             n_points=np.int64(scan_set.n_points), seconds=np.float64(seconds),
+             job=np.str_(job_fingerprint(store_folder, given_ratio, mesh_options, method, final)), **attrs)
     os.replace(tmp, out)
     import socket
 
     return TileResult(key, scan_set.n_points, n_meshed, len(tri), int(border.sum()),
-                      time.perf_counter() - t0, str(out), socket.gethostname(), notes)
+                      seconds, str(out), socket.gethostname(), notes)
 
 
 @dataclass
@@ -696,13 +743,17 @@ def _resolve_conflicts(triangles, tile_of_face):
 
 def run_tiled(source, output_folder, tile_size: float, target_ratio: float = 1.0,
               margin: float = DEFAULT_MARGIN, mesh_options: dict | None = None, method: str = "quadric",
-              progress=None, keep: bool = False, final: str = "global") -> TiledMesh:
+              progress=None, keep: bool = False, final: str = "global", resume: bool = False) -> TiledMesh:
     """The whole tiled job on this machine: split (unless ``source`` is a TileStore), tiles, stitch.
 
     source : ScanSet or TileStore. ``output_folder`` holds the tiles and results (removed
     afterwards unless ``keep``, or when ``source`` is a store made elsewhere).
     final : "global" or "seam", see :func:`stitch`.
     progress : callable(str) or None, one line per tile.
+    resume : reuse the result files in ``output_folder/results`` that this same job made on
+        these tiles (:func:`load_result`): a job stopped part way (a closed laptop, a killed
+        process) goes on where it stopped. The results are deterministic, so the mesh is the
+        same as an uninterrupted run's.
     """
     say = progress or (lambda message: None)
     t0 = time.perf_counter()
@@ -711,11 +762,16 @@ def run_tiled(source, output_folder, tile_size: float, target_ratio: float = 1.0
     store = split_scan_set(source, folder / "tiles", tile_size, margin) if made else source
     split_seconds = time.perf_counter() - t0
     results = []
+    fingerprint = job_fingerprint(store.folder, target_ratio, mesh_options, method, final) if resume else ""
     for k, key in enumerate(store.keys()):
-        r = process_tile(store.folder, key, target_ratio, mesh_options, folder / "results", method, final)
+        r = load_result(store.folder, key, fingerprint, folder / "results") if resume else None
+        reused = r is not None
+        if r is None:
+            r = process_tile(store.folder, key, target_ratio, mesh_options, folder / "results", method, final)
         results.append(r)
         say(f"tile {k + 1}/{len(store.counts)} {tile_name(key)}: {r.n_points:,} points -> "
-            f"{r.n_meshed:,} -> {r.n_faces:,} faces ({r.seconds:.1f} s)")
+            f"{r.n_meshed:,} -> {r.n_faces:,} faces "
+            + (f"(reused, made in {r.seconds:.1f} s)" if reused else f"({r.seconds:.1f} s)"))
     mesh = stitch([r.path for r in results], target_ratio, method, final=final)
     mesh.tiles = results
     mesh.seconds["split"] = split_seconds

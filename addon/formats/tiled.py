@@ -8,7 +8,8 @@ import shutil
 import time
 from pathlib import Path
 
-from ..core.tiles import DEFAULT_MARGIN, TileStore, TileWriter, run_tiled, split_demo, split_scan_set
+from ..core.tiles import (MANIFEST, DEFAULT_MARGIN, TileStore, TileWriter, run_tiled, source_stat, split_demo,
+                          split_scan_set)
 
 
 def split_file(path, folder, tile_size: float, margin: float = DEFAULT_MARGIN, **options) -> TileStore:
@@ -31,6 +32,22 @@ def split_file(path, folder, tile_size: float, margin: float = DEFAULT_MARGIN, *
     writer = TileWriter(folder, None, margin, str(path), tile_size=tile_size)
     transform = stream_scan(path, writer.add, **options)
     return writer.close(intensity_transform=transform)
+
+
+def _split_of(folder: Path, source: str) -> TileStore | None:
+    """The complete tile store in ``folder`` when it was split from the file ``source`` as it is
+    now (same path, size and modification time); None otherwise. A split that stopped part way
+    has no manifest (it is written last), so it is never taken for a whole one."""
+    if not (folder / MANIFEST).is_file() or not Path(source).is_file():
+        return None
+    try:
+        store = TileStore(folder)
+    except (ValueError, OSError, KeyError):
+        return None
+    m = store.manifest
+    if m.get("source") != str(source) or m.get("source_stat") != source_stat(source):
+        return None
+    return store
 
 
 def main(argv=None) -> int:
@@ -58,6 +75,9 @@ def main(argv=None) -> int:
                         "quality; the simplifier then holds twice the output); seam: each tile to the "
                         "ratio and only the seam band after (memory bounded by one tile)")
     parser.add_argument("--keep", action="store_true", help="keep the tile folder")
+    parser.add_argument("--resume", action="store_true",
+                        help="go on with a job that stopped part way: reuse the tile folder (when it "
+                        "was split from this same file) and every tile result this same job made")
     args = parser.parse_args(argv)
     if args.scheduler and args.final != "global":
         parser.error("--final seam runs on one machine only (the cluster tasks use the global final pass)")
@@ -81,6 +101,10 @@ def main(argv=None) -> int:
         if Path(args.input).is_dir():
             store = TileStore(args.input)
             made = False
+        elif args.resume and _split_of(work / "tiles", args.input) is not None:
+            store = _split_of(work / "tiles", args.input)
+            made = True
+            print(f"{work / 'tiles'}: the split of {args.input} made earlier, reused", flush=True)
         else:
             if work.exists():
                 shutil.rmtree(work)
@@ -98,7 +122,7 @@ def main(argv=None) -> int:
                                         progress=lambda m: print(m, flush=True))
         else:
             mesh = run_tiled(store, work, args.tile_size, args.ratio, args.margin, keep=True,
-                             progress=lambda m: print(m, flush=True), final=args.final)
+                             progress=lambda m: print(m, flush=True), final=args.final, resume=args.resume)
     except ValueError as exc:
         print(f"error: {exc}", file=__import__("sys").stderr)
         if not Path(args.input).is_dir():

@@ -225,3 +225,27 @@ def test_command_line_writes_the_tiled_mesh(tmp_path, capsys):
     assert "faces" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         tiled.main(["demo:40000", str(tmp_path / "x.obj")])
+
+
+def test_a_stopped_job_resumes_where_it_stopped(tmp_path):
+    small = simulate_demo(40_000).scan_set
+    first = tiles.run_tiled(small, tmp_path, 6.0, 0.5, keep=True)
+    store = tiles.TileStore(tmp_path / "tiles")
+    keys = store.keys()
+    assert len(keys) >= 4
+    results = [tiles.result_path(store.folder, k, tmp_path / "results") for k in keys]
+    # a stop part way: one tile never made, one torn mid-write, one made by another job
+    results[0].unlink()
+    results[1].write_bytes(results[1].read_bytes()[:100])
+    tiles.process_tile(store.folder, keys[2], 0.25, None, tmp_path / "results")
+    said = []
+    again = tiles.run_tiled(store, tmp_path, 6.0, 0.5, progress=said.append, resume=True)
+    reused = ["reused" in line for line in said]
+    assert reused[:3] == [False, False, False] and all(reused[3:]), said
+    np.testing.assert_array_equal(again.triangles, first.triangles)
+    np.testing.assert_array_equal(again.positions, first.positions)
+    np.testing.assert_array_equal(again.attributes["colors"], first.attributes["colors"])
+    # without resume every tile is made again, whatever is on disk
+    said.clear()
+    tiles.run_tiled(store, tmp_path, 6.0, 0.5, progress=said.append, keep=True)
+    assert not any("reused" in line for line in said)

@@ -133,3 +133,28 @@ def test_streamed_demo_ptx_reads_as_the_demo(tmp_path):
         np.testing.assert_array_equal(a.grid_index[oa], b.grid_index[ob])
         np.testing.assert_allclose(back.positions[a.slice][oa], demo.positions[b.slice][ob], atol=2e-6)
         np.testing.assert_array_equal(back.colors[a.slice][oa], demo.colors[b.slice][ob])
+
+
+def test_resume_reuses_the_split_and_tiles_of_the_same_file(tmp_path, capsys):
+    import os
+
+    scan = tmp_path / "small.ptx"
+    write(scan, simulate_demo(40_000).scan_set)
+    out = tmp_path / "site.ply"
+    args = [str(scan), str(out), "--tile-size", "6", "--ratio", "0.5", "--keep"]
+    assert main(args) == 0
+    whole = out.read_bytes()
+    capsys.readouterr()
+    assert main(args + ["--resume"]) == 0
+    said = capsys.readouterr().out
+    assert "made earlier, reused" in said
+    tile_lines = [line for line in said.splitlines() if line.startswith("tile ")]
+    assert tile_lines and all("reused" in line for line in tile_lines)
+    assert out.read_bytes() == whole
+    # the file changed since the split: it is split and meshed again
+    st = os.stat(scan)
+    os.utime(scan, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert main(args + ["--resume"]) == 0
+    said = capsys.readouterr().out
+    assert "made earlier" not in said and "reused" not in said
+    assert out.read_bytes() == whole
