@@ -276,6 +276,39 @@ def _store_fit(i, out, ox, oy, oz, ux, uy, uz, out_pos, out_nrm, out_off, out_si
     out_ok[i] = True
 
 
+@njit(cache=True, inline="always")
+def _window(image, r, c, half, wrap, found, slots):
+    """The points of the ``(2 half + 1)^2`` window of the range image around pixel (r, c).
+
+    ``image`` (rows, cols) int32, -1 where empty. Fills ``found[:m]`` with the window's point
+    indices in row-major order (empty pixels and rows beyond the image left out; columns beyond
+    it wrap round when ``wrap``, else are left out) and ``slots[:m]`` with their place in the
+    window, ``(dr + half) * (2 half + 1) + dc + half``; returns m. Both buffers hold at least
+    ``(2 half + 1)^2``. The one window walk of the denoising, the blend test
+    (:mod:`addon.core.fuse.blends`) and the cover look-up (:mod:`addon.core.fuse.overlap`).
+    """
+    rows, cols = image.shape
+    width = 2 * half + 1
+    m = 0
+    for dr in range(-half, half + 1):
+        rr = r + dr
+        if rr < 0 or rr >= rows:
+            continue
+        for dc in range(-half, half + 1):
+            cc = c + dc
+            if cc < 0 or cc >= cols:
+                if not wrap:
+                    continue
+                cc = cc % cols
+            j = image[rr, cc]
+            if j < 0:
+                continue
+            found[m] = j
+            slots[m] = (dr + half) * width + dc + half
+            m += 1
+    return m
+
+
 @njit(cache=True, parallel=True)
 def _denoise_image(image, points, origin, half, iterations, wrap,
                    out_pos, out_nrm, out_off, out_sig, out_ok):
@@ -299,6 +332,8 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
         d1 = np.empty(8)
         out = np.empty(8)
         res = np.empty(5 * size)
+        found = np.empty(size, np.int64)
+        slots = np.empty(size, np.int64)
         for c in range(cols):
             i = image[r, c]
             if i < 0:
@@ -315,32 +350,21 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
             ux, uy, uz = px / ri, py / ri, pz / ri
             m = 0
             n1 = 0
-            for dr in range(-half, half + 1):
-                rr = r + dr
-                if rr < 0 or rr >= rows:
+            for w in range(_window(image, r, c, half, wrap, found, slots)):
+                j = found[w]
+                qx, qy, qz = points[j, 0] - ox, points[j, 1] - oy, points[j, 2] - oz
+                rj = math.sqrt(qx * qx + qy * qy + qz * qz)
+                if rj <= 0.0:
                     continue
-                for dc in range(-half, half + 1):
-                    cc = c + dc
-                    if cc < 0 or cc >= cols:
-                        if not wrap:
-                            continue
-                        cc = cc % cols
-                    j = image[rr, cc]
-                    if j < 0:
-                        continue
-                    qx, qy, qz = points[j, 0] - ox, points[j, 1] - oy, points[j, 2] - oz
-                    rj = math.sqrt(qx * qx + qy * qy + qz * qz)
-                    if rj <= 0.0:
-                        continue
-                    gx[m], gy[m], gz[m], gr[m] = qx / rj, qy / rj, qz / rj, rj
-                    w0[m] = pix_weight[(dr + half) * width + dc + half]
-                    if max(abs(dr), abs(dc)) == 1:
-                        # only differences a surface could make count (see _prior_weights)
-                        dot = min(1.0, (qx * ux + qy * uy + qz * uz) / rj)
-                        if abs(rj - ri) <= slope * ri * math.acos(dot) + 1e-6 * ri:
-                            d1[n1] = abs(rj - ri)
-                            n1 += 1
-                    m += 1
+                gx[m], gy[m], gz[m], gr[m] = qx / rj, qy / rj, qz / rj, rj
+                w0[m] = pix_weight[slots[w]]
+                if max(abs(slots[w] // width - half), abs(slots[w] % width - half)) == 1:
+                    # only differences a surface could make count (see _prior_weights)
+                    dot = min(1.0, (qx * ux + qy * uy + qz * uz) / rj)
+                    if abs(rj - ri) <= slope * ri * math.acos(dot) + 1e-6 * ri:
+                        d1[n1] = abs(rj - ri)
+                        n1 += 1
+                m += 1
             if m < 6 or n1 < 3:
                 continue               # an isolated return: nothing to fit it to
             # range prior: a biweight on the range difference, scaled by a low quantile of the
@@ -548,43 +572,6 @@ def denoise_points(points: np.ndarray, origin: np.ndarray, offsets: np.ndarray,
     return _accept(points, origin, fit, max_shift)
 
 
-@njit(cache=True, parallel=True)
-def _knn_kernel(points, cell_start, items, lo, cell, dims, k, max_d2, reach):
-    """(n, k) int64: the caller's ids of each sorted point's k nearest (itself included), -1 pad."""
-    n = len(points)
-    out = np.full((n, k), -1, np.int64)
-    for p in prange(n):
-        x, y, z = points[p, 0], points[p, 1], points[p, 2]
-        cx = min(max(int(np.floor((x - lo[0]) / cell)), 0), dims[0] - 1)
-        cy = min(max(int(np.floor((y - lo[1]) / cell)), 0), dims[1] - 1)
-        cz = min(max(int(np.floor((z - lo[2]) / cell)), 0), dims[2] - 1)
-        best_d2 = np.full(k, np.inf)
-        best = np.full(k, -1, np.int64)
-        for ix in range(max(cx - reach, 0), min(cx + reach, dims[0] - 1) + 1):
-            for iy in range(max(cy - reach, 0), min(cy + reach, dims[1] - 1) + 1):
-                base = (ix * dims[1] + iy) * dims[2]
-                for iz in range(max(cz - reach, 0), min(cz + reach, dims[2] - 1) + 1):
-                    c = base + iz
-                    for s in range(cell_start[c], cell_start[c + 1]):
-                        dx = points[s, 0] - x
-                        dy = points[s, 1] - y
-                        dz = points[s, 2] - z
-                        d2 = dx * dx + dy * dy + dz * dz
-                        if d2 > max_d2 or d2 >= best_d2[k - 1]:
-                            continue
-                        j = k - 1
-                        while j > 0 and best_d2[j - 1] > d2:
-                            best_d2[j] = best_d2[j - 1]
-                            best[j] = best[j - 1]
-                            j -= 1
-                        best_d2[j] = d2
-                        best[j] = s
-        for j in range(k):
-            if best[j] >= 0:
-                out[items[p], j] = items[best[j]]
-    return out
-
-
 def neighbour_lists(points: np.ndarray, k: int = 16, radius: float | None = None):
     """The ``k`` nearest points of every point (itself included) as CSR lists for :func:`denoise_points`.
 
@@ -603,7 +590,7 @@ def neighbour_lists(points: np.ndarray, k: int = 16, radius: float | None = None
         Neighbours of point ``i``: ``neighbours[offsets[i]:offsets[i + 1]]``, nearest first.
     """
     from .spacing import nearest_neighbour_spacing
-    from .spatial_grid import build_point_index
+    from .spatial_grid import _knn_kernel, build_point_index
 
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:

@@ -481,59 +481,90 @@ def _smallest_eigenvector(a00, a01, a02, a11, a12, a22):
     return vx / nn, vy / nn, vz / nn, l_min, l_mid, l_max
 
 
+@njit(cache=True, inline="always")
+def _k_nearest(points, cell_start, lo, cell, dims, x, y, z, max_d2, reach, best_d2, best):
+    """Fill ``best`` (k,) with the slots of the k sorted points nearest to (x, y, z), nearest first.
+
+    ``best_d2`` (k,) gets their squared distances; -1 / inf pad where fewer than k lie within
+    ``max_d2`` (squared) and ``reach`` cells. The cells are searched in growing rings (Chebyshev
+    distance 0, 1, ... reach from the point's cell) and the search stops once the k-th nearest
+    found is nearer than anything an unopened ring could hold, so a fine grid (a few points a
+    cell) costs a few rings per point instead of every cell within the radius. A point at the
+    same distance as one found earlier comes after it (an exact tie is kept in search order).
+    The one k-nearest search of :func:`estimate_normals` and
+    :func:`addon.core.denoise.neighbour_lists`.
+    """
+    k = len(best)
+    for j in range(k):
+        best_d2[j] = np.inf
+        best[j] = -1
+    cx = min(max(int(np.floor((x - lo[0]) / cell)), 0), dims[0] - 1)
+    cy = min(max(int(np.floor((y - lo[1]) / cell)), 0), dims[1] - 1)
+    cz = min(max(int(np.floor((z - lo[2]) / cell)), 0), dims[2] - 1)
+    # the point's offsets inside its own cell: the nearest face of the ring-r block is at
+    # r * cell + the smallest of them
+    fx = x - (lo[0] + cx * cell)
+    fy = y - (lo[1] + cy * cell)
+    fz = z - (lo[2] + cz * cell)
+    inner = max(min(min(fx, cell - fx), min(min(fy, cell - fy), min(fz, cell - fz))), 0.0)
+    for r in range(reach + 1):
+        for ix in range(max(cx - r, 0), min(cx + r, dims[0] - 1) + 1):
+            ex = ix == cx - r or ix == cx + r
+            for iy in range(max(cy - r, 0), min(cy + r, dims[1] - 1) + 1):
+                exy = ex or iy == cy - r or iy == cy + r
+                base = (ix * dims[1] + iy) * dims[2]
+                for iz in range(max(cz - r, 0), min(cz + r, dims[2] - 1) + 1):
+                    if not (exy or iz == cz - r or iz == cz + r):
+                        continue            # inside the ring: opened before
+                    c = base + iz
+                    for s in range(cell_start[c], cell_start[c + 1]):
+                        dx = points[s, 0] - x
+                        dy = points[s, 1] - y
+                        dz = points[s, 2] - z
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 > max_d2 or d2 >= best_d2[k - 1]:
+                            continue
+                        # k best so far, kept sorted by distance (insertion into a short array)
+                        j = k - 1
+                        while j > 0 and best_d2[j - 1] > d2:
+                            best_d2[j] = best_d2[j - 1]
+                            best[j] = best[j - 1]
+                            j -= 1
+                        best_d2[j] = d2
+                        best[j] = s
+        bound = r * cell + inner             # nothing unopened is nearer than this
+        if best_d2[k - 1] <= bound * bound or bound * bound >= max_d2:
+            break
+
+
+@njit(cache=True, parallel=True)
+def _knn_kernel(points, cell_start, items, lo, cell, dims, k, max_d2, reach):
+    """(n, k) int64: the caller's ids of each sorted point's k nearest (itself included), -1 pad."""
+    n = len(points)
+    out = np.full((n, k), -1, np.int64)
+    for p in prange(n):
+        best_d2 = np.empty(k)
+        best = np.empty(k, np.int64)
+        _k_nearest(points, cell_start, lo, cell, dims, points[p, 0], points[p, 1], points[p, 2], max_d2,
+                   reach, best_d2, best)
+        for j in range(k):
+            if best[j] >= 0:
+                out[items[p], j] = items[best[j]]
+    return out
+
+
 @njit(cache=True, parallel=True)
 def _normals_kernel(points, cell_start, lo, cell, dims, k, max_d2, reach):
-    """PCA normal and surface variation of each sorted point from its k nearest within reach.
-
-    The cells are searched in growing rings (Chebyshev distance 0, 1, ... reach from the
-    point's cell) and the search stops once the k-th nearest found is nearer than anything an
-    unopened ring could hold, so a fine grid (a few points a cell) costs a few rings per point
-    instead of every cell within the radius.
-    """
+    """PCA normal and surface variation of each sorted point from its k nearest within reach
+    (:func:`_k_nearest`)."""
     n = len(points)
     normals = np.zeros((n, 3))
     curvature = np.zeros(n)
     for p in prange(n):
-        x, y, z = points[p, 0], points[p, 1], points[p, 2]
-        cx = min(max(int(np.floor((x - lo[0]) / cell)), 0), dims[0] - 1)
-        cy = min(max(int(np.floor((y - lo[1]) / cell)), 0), dims[1] - 1)
-        cz = min(max(int(np.floor((z - lo[2]) / cell)), 0), dims[2] - 1)
-        # the point's offsets inside its own cell: the nearest face of the ring-r block is at
-        # r * cell + the smallest of them
-        fx = x - (lo[0] + cx * cell)
-        fy = y - (lo[1] + cy * cell)
-        fz = z - (lo[2] + cz * cell)
-        inner = max(min(min(fx, cell - fx), min(min(fy, cell - fy), min(fz, cell - fz))), 0.0)
-        # k best so far, kept sorted by distance (insertion into a short array)
-        best_d2 = np.full(k, np.inf)
-        best = np.full(k, -1, np.int64)
-        for r in range(reach + 1):
-            for ix in range(max(cx - r, 0), min(cx + r, dims[0] - 1) + 1):
-                ex = ix == cx - r or ix == cx + r
-                for iy in range(max(cy - r, 0), min(cy + r, dims[1] - 1) + 1):
-                    exy = ex or iy == cy - r or iy == cy + r
-                    base = (ix * dims[1] + iy) * dims[2]
-                    for iz in range(max(cz - r, 0), min(cz + r, dims[2] - 1) + 1):
-                        if not (exy or iz == cz - r or iz == cz + r):
-                            continue            # inside the ring: opened before
-                        c = base + iz
-                        for s in range(cell_start[c], cell_start[c + 1]):
-                            dx = points[s, 0] - x
-                            dy = points[s, 1] - y
-                            dz = points[s, 2] - z
-                            d2 = dx * dx + dy * dy + dz * dz
-                            if d2 > max_d2 or d2 >= best_d2[k - 1]:
-                                continue
-                            j = k - 1
-                            while j > 0 and best_d2[j - 1] > d2:
-                                best_d2[j] = best_d2[j - 1]
-                                best[j] = best[j - 1]
-                                j -= 1
-                            best_d2[j] = d2
-                            best[j] = s
-            bound = r * cell + inner             # nothing unopened is nearer than this
-            if best_d2[k - 1] <= bound * bound or bound * bound >= max_d2:
-                break
+        best_d2 = np.empty(k)
+        best = np.empty(k, np.int64)
+        _k_nearest(points, cell_start, lo, cell, dims, points[p, 0], points[p, 1], points[p, 2], max_d2,
+                   reach, best_d2, best)
         m = 0
         mx = 0.0
         my = 0.0

@@ -56,6 +56,18 @@ def _box_mean(points, origin, image, half=2):
     return origin + beams * (total / np.maximum(count, 1) / ranges)[:, None]
 
 
+def _fitted_room(sigma, seed=4):
+    """The 90 x 270 room station with range noise, fitted in its range image (5 x 5 windows).
+
+    Returns (exact ScanSet, noisy ScanSet, its Scan, range image, StationFit)."""
+    exact, _ = room_scan(90, 270)
+    noisy = _noisy(exact, sigma, seed=seed)
+    scan = noisy.scans[0]
+    image = dn.range_image(scan.grid_shape, scan.grid_index, scan.n_points)
+    fit = dn.denoise_grid(noisy.positions, scan.origin, image, half=2, wrap=True)
+    return exact, noisy, scan, image, fit
+
+
 def _plane_grid(n, z, size=1.0, x0=0.0):
     """A flat square of (n - 1)^2 * 2 triangles at height z, starting at x = x0."""
     u = np.linspace(x0, x0 + size, n)
@@ -101,11 +113,7 @@ def test_double_layer_fraction_ignores_a_bent_single_surface():
 # --- denoising along the beam ------------------------------------------------------------------------
 
 def test_denoise_grid_flattens_walls_keeps_corners_and_moves_along_beams():
-    exact, _ = room_scan(90, 270)
-    noisy = _noisy(exact, 0.01, seed=4)
-    scan = noisy.scans[0]
-    image = dn.range_image(scan.grid_shape, scan.grid_index, scan.n_points)
-    fit = dn.denoise_grid(noisy.positions, scan.origin, image, half=2, wrap=True)
+    exact, noisy, scan, image, fit = _fitted_room(0.01)
     before = _box_distance(noisy.positions)
     after = _box_distance(fit.positions)
     rms = lambda d: float(np.sqrt(np.mean(d ** 2)))  # noqa: E731
@@ -153,10 +161,12 @@ def test_angular_grid_is_recovered():
 
 # --- fusion ------------------------------------------------------------------------------------------
 
-def _two_stations(sigma=0.01, rows=60, cols=180):
-    first, _ = room_scan(rows, cols, origin=(0, 0, 0), seed=1, dropout=0.01)
-    second, _ = room_scan(rows, cols, origin=(2, 1, 0.5), yaw=1.0, seed=2, dropout=0.01)
-    both = concatenate([_noisy(first, sigma, 5), _noisy(second, sigma, 6)], "two")
+def _two_stations(sigma=0.01, rows=60, cols=180, dropout=0.01, structured=True, name="two"):
+    """The room seen from two stations with range noise: (ScanSet, points of the first)."""
+    first, _ = room_scan(rows, cols, origin=(0, 0, 0), seed=1, dropout=dropout, structured=structured)
+    second, _ = room_scan(rows, cols, origin=(2, 1, 0.5), yaw=1.0, seed=2, dropout=dropout,
+                          structured=structured)
+    both = concatenate([_noisy(first, sigma, 5), _noisy(second, sigma, 6)], name)
     return both, first.n_points
 
 
@@ -386,9 +396,7 @@ def _wall_distances(points):
 
 def test_unstructured_stations_are_denoised_in_the_chain_and_keep_their_corners():
     rms = lambda d: float(np.sqrt(np.mean(d ** 2)))  # noqa: E731
-    first, _ = room_scan(60, 180, origin=(0, 0, 0), seed=1, structured=False)
-    second, _ = room_scan(60, 180, origin=(2, 1, 0.5), yaw=1.0, seed=2, structured=False)
-    both = concatenate([_noisy(first, 0.01, 5), _noisy(second, 0.01, 6)], "two unstructured")
+    both, _ = _two_stations(dropout=0.0, structured=False, name="two unstructured")
     assert all(s.grid_shape is None for s in both.scans)
     scan = both.scans[0]
     points = both.positions[scan.slice]
@@ -463,11 +471,7 @@ def test_crease_side_planes_give_points_beside_a_corner_the_plane_of_their_side(
     # is the wall's. Flat walls keep their own planes.
     from addon.core.fuse import crease_side_planes
 
-    exact, _ = room_scan(90, 270)
-    noisy = _noisy(exact, 0.02, seed=4)
-    scan = noisy.scans[0]
-    image = dn.range_image(scan.grid_shape, scan.grid_index, scan.n_points)
-    fit = dn.denoise_grid(noisy.positions, scan.origin, image, half=2, wrap=True)
+    exact, noisy, scan, image, fit = _fitted_room(0.02)
     normals, source = crease_side_planes(fit.positions, fit, image, wrap=True)
 
     def off_axis(n):
@@ -498,11 +502,7 @@ def test_blend_planes_are_the_tilted_planes_beside_edges_not_noisy_walls():
     # which must not count as sides
     from addon.core.fuse import blend_planes
 
-    exact, _ = room_scan(90, 270)
-    noisy = _noisy(exact, 0.02, seed=4)
-    scan = noisy.scans[0]
-    image = dn.range_image(scan.grid_shape, scan.grid_index, scan.n_points)
-    fit = dn.denoise_grid(noisy.positions, scan.origin, image, half=2, wrap=True)
+    exact, noisy, scan, image, fit = _fitted_room(0.02)
     side = blend_planes(noisy.positions, fit, image, wrap=True)
     blend = side >= 0
     off_axis = np.degrees(np.arccos(np.clip(np.abs(fit.normals).max(axis=1), 0.0, 1.0)))

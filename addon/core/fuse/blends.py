@@ -32,6 +32,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..denoise import _window
 from .options import (BLEND_AGREE_DEG, BLEND_BETWEEN_SLACK_DEG, BLEND_HALF, BLEND_MIN_AGREE, BLEND_MIN_SIDES_DEG,
                       BLEND_MIN_TILT_DEG, BLEND_SIGMAS)
 
@@ -82,32 +83,31 @@ def _blend_kernel(image, points, normals, offsets, noise, fitted, half, wrap, co
                   slack, sigmas, cos_agree, min_agree, out):
     """out[i]: the side (A or B) whose plane blend i lies on, else left (see :func:`blend_planes`)."""
     rows, cols = image.shape
+    size = (2 * half + 1) ** 2
     for r in prange(rows):
+        found = np.empty(size, np.int64)
+        slots = np.empty(size, np.int64)
+        planes = np.empty(size, np.int64)
         for c in range(cols):
             i = image[r, c]
             if i < 0 or not fitted[i]:
                 continue
+            # the window's fitted planes, walked once for the three searches below
+            n_planes = 0
+            for w in range(_window(image, r, c, half, wrap, found, slots)):
+                if fitted[found[w]]:
+                    planes[n_planes] = found[w]
+                    n_planes += 1
             nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
             # A: the window's plane most tilted from the own one
             ja = -1
             low = 2.0
-            for dr in range(-half, half + 1):
-                rr = r + dr
-                if rr < 0 or rr >= rows:
-                    continue
-                for dc in range(-half, half + 1):
-                    cc = c + dc
-                    if cc < 0 or cc >= cols:
-                        if not wrap:
-                            continue
-                        cc = cc % cols
-                    j = image[rr, cc]
-                    if j < 0 or not fitted[j]:
-                        continue
-                    d = nx * normals[j, 0] + ny * normals[j, 1] + nz * normals[j, 2]
-                    if d < low:
-                        low = d
-                        ja = j
+            for w in range(n_planes):
+                j = planes[w]
+                d = nx * normals[j, 0] + ny * normals[j, 1] + nz * normals[j, 2]
+                if d < low:
+                    low = d
+                    ja = j
             if ja < 0:
                 continue
             ax, ay, az = normals[ja, 0], normals[ja, 1], normals[ja, 2]
@@ -116,23 +116,12 @@ def _blend_kernel(image, points, normals, offsets, noise, fitted, half, wrap, co
             # B: the window's plane most tilted from A (the own one among them)
             jb = i
             low = ax * nx + ay * ny + az * nz
-            for dr in range(-half, half + 1):
-                rr = r + dr
-                if rr < 0 or rr >= rows:
-                    continue
-                for dc in range(-half, half + 1):
-                    cc = c + dc
-                    if cc < 0 or cc >= cols:
-                        if not wrap:
-                            continue
-                        cc = cc % cols
-                    j = image[rr, cc]
-                    if j < 0 or not fitted[j]:
-                        continue
-                    d = ax * normals[j, 0] + ay * normals[j, 1] + az * normals[j, 2]
-                    if d < low:
-                        low = d
-                        jb = j
+            for w in range(n_planes):
+                j = planes[w]
+                d = ax * normals[j, 0] + ay * normals[j, 1] + az * normals[j, 2]
+                if d < low:
+                    low = d
+                    jb = j
             if jb == i or low > cos_sides:
                 continue
             bx, by, bz = normals[jb, 0], normals[jb, 1], normals[jb, 2]
@@ -145,24 +134,15 @@ def _blend_kernel(image, points, normals, offsets, noise, fitted, half, wrap, co
             # with each (a grazing wall's most tilted plane is an outlier)
             agree_a = 0
             agree_b = 0
-            for dr in range(-half, half + 1):
-                rr = r + dr
-                if rr < 0 or rr >= rows:
+            for w in range(n_planes):
+                j = planes[w]
+                if j == ja or j == jb:
                     continue
-                for dc in range(-half, half + 1):
-                    cc = c + dc
-                    if cc < 0 or cc >= cols:
-                        if not wrap:
-                            continue
-                        cc = cc % cols
-                    j = image[rr, cc]
-                    if j < 0 or not fitted[j] or j == ja or j == jb:
-                        continue
-                    mx, my, mz = normals[j, 0], normals[j, 1], normals[j, 2]
-                    if mx * ax + my * ay + mz * az >= cos_agree:
-                        agree_a += 1
-                    if mx * bx + my * by + mz * bz >= cos_agree:
-                        agree_b += 1
+                mx, my, mz = normals[j, 0], normals[j, 1], normals[j, 2]
+                if mx * ax + my * ay + mz * az >= cos_agree:
+                    agree_a += 1
+                if mx * bx + my * by + mz * bz >= cos_agree:
+                    agree_b += 1
             if agree_a < min_agree or agree_b < min_agree:
                 continue
             px, py, pz = points[i, 0], points[i, 1], points[i, 2]

@@ -8,6 +8,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from ..denoise import _window
+
 
 def confidence(points: np.ndarray, normals: np.ndarray, origin: np.ndarray) -> np.ndarray:
     """(k,) float64 ``cos(incidence) / range^2`` of each measurement (0 where no normal)."""
@@ -26,41 +28,36 @@ def _cover_kernel(points, normals, sigma, weight, origin, rotation, a0, step_az,
     ``out_weight`` (q,): B's confidence there (0: not covered); ``out_distance`` (q,): signed
     distance of the query to B's plane (positive towards B's scanner).
     """
-    rows, cols = image.shape
-    for q in prange(len(points)):
-        out_weight[q] = 0.0
-        out_distance[q] = 0.0
-        if weight[q] <= 0.0:
-            continue
-        has_normal = (normals[q, 0] != 0.0) or (normals[q, 1] != 0.0) or (normals[q, 2] != 0.0)
-        dx = points[q, 0] - origin[0]
-        dy = points[q, 1] - origin[1]
-        dz = points[q, 2] - origin[2]
-        lx = rotation[0, 0] * dx + rotation[1, 0] * dy + rotation[2, 0] * dz
-        ly = rotation[0, 1] * dx + rotation[1, 1] * dy + rotation[2, 1] * dz
-        lz = rotation[0, 2] * dx + rotation[1, 2] * dy + rotation[2, 2] * dz
-        az = math.atan2(ly, lx)
-        el = math.atan2(lz, math.sqrt(lx * lx + ly * ly))
-        rc = (el - e0) / step_el
-        turn = 2.0 * math.pi / abs(step_az)
-        cc = (az - a0) / step_az
-        cc = cc - turn * math.floor(cc / turn)       # into [0, turn)
-        r0 = int(math.floor(rc + 0.5))
-        c0 = int(math.floor(cc + 0.5))
-        best = 0.0
-        best_d = 0.0
-        for dr in range(-1, 2):
-            rr = r0 + dr
-            if rr < 0 or rr >= rows:
+    n = len(points)
+    # chunks of queries share the window buffers (an allocation per query cost more than the look-up)
+    for chunk in prange((n + 1023) // 1024):
+        found = np.empty(9, np.int64)
+        slots = np.empty(9, np.int64)
+        for q in range(chunk * 1024, min(n, chunk * 1024 + 1024)):
+            out_weight[q] = 0.0
+            out_distance[q] = 0.0
+            if weight[q] <= 0.0:
                 continue
-            for dc in range(-1, 2):
-                c = c0 + dc
-                if c < 0 or c >= cols:
-                    if not wrap:
-                        continue
-                    c = c % cols
-                j = image[rr, c]
-                if j < 0 or b_weight[j] <= 0.0 or not b_fitted[j]:
+            has_normal = (normals[q, 0] != 0.0) or (normals[q, 1] != 0.0) or (normals[q, 2] != 0.0)
+            dx = points[q, 0] - origin[0]
+            dy = points[q, 1] - origin[1]
+            dz = points[q, 2] - origin[2]
+            lx = rotation[0, 0] * dx + rotation[1, 0] * dy + rotation[2, 0] * dz
+            ly = rotation[0, 1] * dx + rotation[1, 1] * dy + rotation[2, 1] * dz
+            lz = rotation[0, 2] * dx + rotation[1, 2] * dy + rotation[2, 2] * dz
+            az = math.atan2(ly, lx)
+            el = math.atan2(lz, math.sqrt(lx * lx + ly * ly))
+            rc = (el - e0) / step_el
+            turn = 2.0 * math.pi / abs(step_az)
+            cc = (az - a0) / step_az
+            cc = cc - turn * math.floor(cc / turn)       # into [0, turn)
+            r0 = int(math.floor(rc + 0.5))
+            c0 = int(math.floor(cc + 0.5))
+            best = 0.0
+            best_d = 0.0
+            for w in range(_window(image, r0, c0, 1, wrap, found, slots)):
+                j = found[w]
+                if b_weight[j] <= 0.0 or not b_fitted[j]:
                     continue              # only a fitted plane can cover a point
                 if has_normal:
                     cosn = (normals[q, 0] * b_normals[j, 0] + normals[q, 1] * b_normals[j, 1]
@@ -75,8 +72,8 @@ def _cover_kernel(points, normals, sigma, weight, origin, rotation, a0, step_az,
                 if b_weight[j] > best:
                     best = b_weight[j]
                     best_d = d
-        out_weight[q] = best
-        out_distance[q] = best_d
+            out_weight[q] = best
+            out_distance[q] = best_d
 
 
 def _cover_nearest(pa, na, noise_a, wa, index_b, radius, reach_b, pb, nb, ob, noise_b, wb, fitted_b,
