@@ -56,6 +56,25 @@ _SEP_DC[44] = 0
 _SEP_DC[255] = 1
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _decimal_value(mant, exp10, neg, pow10):
+    """``(-1)^neg * mant * 10^exp10`` as a float64: one rounding while ``mant`` < 2^53 and
+    ``|exp10|`` <= 22 (Clinger's fast path; the parse keeps at most 18 digits), the power
+    computed beyond that."""
+    value = float(mant)
+    if exp10 < 0:
+        if exp10 >= -22:
+            value = value / pow10[-exp10]
+        else:
+            value = value / 10.0 ** (-exp10)
+    elif exp10 > 0:
+        if exp10 <= 22:
+            value = value * pow10[exp10]
+        else:
+            value = value * 10.0 ** exp10
+    return -value if neg else value
+
+
 @njit(cache=True, nogil=True)
 def _parse_block(buf, pos, end, final, out, max_rows, n_cols, decimal_comma=False):
     """Parse lines of ``buf[pos:end]`` into ``out`` rows.
@@ -177,19 +196,7 @@ def _parse_block(buf, pos, end, final, out, max_rows, n_cols, decimal_comma=Fals
                 break
             if not seen:
                 return line_start, rows, lines, BAD_TOKEN, n_cols, k
-            value = float(mant)
-            if exp10 < 0:
-                if exp10 >= -22:
-                    value = value / pow10[-exp10]
-                else:
-                    value = value / 10.0 ** (-exp10)
-            elif exp10 > 0:
-                if exp10 <= 22:
-                    value = value * pow10[exp10]
-                else:
-                    value = value * 10.0 ** exp10
-            if neg:
-                value = -value
+            value = _decimal_value(mant, exp10, neg, pow10)
             if value - value != 0.0:
                 return line_start, rows, lines, NON_FINITE, n_cols, k
             if k < width:
@@ -310,19 +317,7 @@ def _parse_lines(buf, pos, end, final, out, max_rows, n_cols, decimal_comma=Fals
                 break
             if not seen:
                 return line_start, rows, lines, BAD_TOKEN, n_cols, k
-            value = float(mant)
-            if exp10 < 0:
-                if exp10 >= -22:
-                    value = value / pow10[-exp10]
-                else:
-                    value = value / 10.0 ** (-exp10)
-            elif exp10 > 0:
-                if exp10 <= 22:
-                    value = value * pow10[exp10]
-                else:
-                    value = value * 10.0 ** exp10
-            if neg:
-                value = -value
+            value = _decimal_value(mant, exp10, neg, pow10)
             if value - value != 0.0:
                 return line_start, rows, lines, NON_FINITE, n_cols, k
             if k < width:

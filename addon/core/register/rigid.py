@@ -14,6 +14,21 @@ from .poses import make_pose
 # 3. Weighted rigid fit
 
 
+def _weighted_pairs(source, target, weights, need: int, what: str):
+    """The fits' common start: (m, 3) float64 ``source`` and ``target``, the (m,) weights
+    normalised to sum 1, and the two weighted centroids (3,)."""
+    source = np.asarray(source, np.float64).reshape(-1, 3)
+    target = np.asarray(target, np.float64).reshape(-1, 3)
+    if len(source) != len(target) or len(source) < need:
+        raise ValueError(f"{what} needs at least {need} point pairs, got {len(source)}")
+    w = np.ones(len(source)) if weights is None else np.asarray(weights, np.float64).reshape(-1)
+    total = w.sum()
+    if len(w) != len(source) or not np.isfinite(total) or total <= 0 or (w < 0).any():
+        raise ValueError(f"{what}: the weights must be finite and >= 0, one a pair, not all zero")
+    w = w / total
+    return source, target, w, w @ source, w @ target
+
+
 def fit_rigid(source, target, weights=None) -> np.ndarray:
     """Rigid pose minimising ``sum w_i |R s_i + t - d_i|^2`` (Kabsch / Horn / Umeyama, no scale).
 
@@ -27,14 +42,7 @@ def fit_rigid(source, target, weights=None) -> np.ndarray:
     (4, 4) float64
         Pose mapping source points onto target points.
     """
-    source = np.asarray(source, np.float64).reshape(-1, 3)
-    target = np.asarray(target, np.float64).reshape(-1, 3)
-    if len(source) != len(target) or len(source) < 3:
-        raise ValueError(f"a rigid fit needs at least 3 point pairs, got {len(source)}")
-    w = np.ones(len(source)) if weights is None else np.asarray(weights, np.float64).reshape(-1)
-    w = w / w.sum()
-    cs = w @ source
-    ct = w @ target
+    source, target, w, cs, ct = _weighted_pairs(source, target, weights, 3, "a rigid fit")
     h = (source - cs).T @ ((target - ct) * w[:, None])
     u, _, vt = np.linalg.svd(h)
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
@@ -68,14 +76,7 @@ def fit_level(source, target, weights=None) -> np.ndarray:
     (4, 4) float64
         Pose mapping source points onto target points, its rotation about z only.
     """
-    source = np.asarray(source, np.float64).reshape(-1, 3)
-    target = np.asarray(target, np.float64).reshape(-1, 3)
-    if len(source) != len(target) or len(source) < 2:
-        raise ValueError(f"a levelled fit needs at least 2 point pairs, got {len(source)}")
-    w = np.ones(len(source)) if weights is None else np.asarray(weights, np.float64).reshape(-1)
-    w = w / w.sum()
-    cs = w @ source
-    ct = w @ target
+    source, target, w, cs, ct = _weighted_pairs(source, target, weights, 2, "a levelled fit")
     s = source[:, :2] - cs[:2]
     d = target[:, :2] - ct[:2]
     # 2D Kabsch in closed form: the yaw maximising sum w (s . R d)
