@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .. import denoise as dn
 from .options import (BORROW_PASSES, COVER_SIGMAS, CREASE_MAX_REACH, CREASE_MIN_DEG, JUMP_SIGMAS,
@@ -56,7 +56,6 @@ def crease_side_planes(points, fit: dn.StationFit, image, *, wrap: bool = False,
     source = np.arange(k, dtype=np.int64)
     if k == 0:
         return normals, source
-    rows, cols = image.shape
     have = image >= 0
     r_of = np.empty(k, np.int64)
     c_of = np.empty(k, np.int64)
@@ -74,43 +73,64 @@ def crease_side_planes(points, fit: dn.StationFit, image, *, wrap: bool = False,
     cos_agree = math.cos(math.radians(agree_deg))
     side = np.zeros(k, bool)
 
-    def along(q, dr, dc):
-        """Fitted point (dr, dc) pixels from each of the points q, or -1."""
-        r = r_of[q] + dr
-        c = c_of[q] + dc
-        ok = (r >= 0) & (r < rows)
-        if wrap:
-            c = c % cols
-        else:
-            ok &= (c >= 0) & (c < cols)
-        j = np.full(len(q), -1, np.int64)
-        j[ok] = image[r[ok], c[ok]]
-        j[j >= 0] = np.where(fitted[j[j >= 0]], j[j >= 0], -1)
-        return j
-
-    for d in reach:
-        for sr, sc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-            j = along(me, sr * d, sc * d)
-            # the candidate's plane must be that of a whole side: the point two pixels further
-            # out agrees with it (a plane fitted across the crease does not)
-            j2 = along(me, sr * (d + 2), sc * (d + 2))
-            ok = (j >= 0) & (j2 >= 0)
-            q, j, j2 = me[ok], j[ok], j2[ok]
-            nj = normals[j]
-            ok = np.einsum("ij,ij->i", nj, normals[j2]) >= cos_agree
-            q, j, nj = q[ok], j[ok], nj[ok]
-            dist = np.abs(np.einsum("ij,ij->i", nj, points[q]) - offsets[j])
-            cos_own = np.einsum("ij,ij->i", nj, normals[q])
-            # the own plane agrees with a whole side's: it is one (keep it)
-            side[q[cos_own >= cos_agree]] = True
-            tilt = cos_own < cos_min
-            take = tilt & (dist <= sigmas * noise[q]) & (sigma[j] < best_sigma[q])
-            best[q[take]] = j[take]
-            best_sigma[q[take]] = sigma[j[take]]
+    _reselect_kernel(np.ascontiguousarray(image, np.int32), r_of, c_of, me,
+                     np.ascontiguousarray(points, np.float64), np.ascontiguousarray(normals),
+                     np.ascontiguousarray(offsets, np.float64), sigma, noise,
+                     np.ascontiguousarray(fitted, np.bool_), np.asarray(reach, np.int64), bool(wrap),
+                     float(sigmas), cos_min, cos_agree, best, best_sigma, side)
     moved = (best != source) & ~side
     best[~moved] = source[~moved]
     normals[moved] = normals[best[moved]]
     return normals, best
+
+
+@njit(cache=True, inline="always")
+def _fitted_along(image, fitted, r, c, wrap):
+    """The fitted point at pixel (r, c) (columns wrapped round when ``wrap``), or -1."""
+    rows, cols = image.shape
+    if r < 0 or r >= rows:
+        return -1
+    if wrap:
+        c = c % cols
+    elif c < 0 or c >= cols:
+        return -1
+    j = image[r, c]
+    if j < 0 or not fitted[j]:
+        return -1
+    return j
+
+
+@njit(cache=True, parallel=True)
+def _reselect_kernel(image, r_of, c_of, me, points, normals, offsets, sigma, noise, fitted, reach, wrap,
+                     sigmas, cos_min, cos_agree, best, best_sigma, side):
+    """The candidate search of :func:`crease_side_planes` for the fitted points ``me``: fills
+    ``best``, ``best_sigma`` and ``side`` (k,) in place (a numpy pass per reach and direction
+    took 5.6 of the 300 k demo's 24.6 s)."""
+    for t in prange(len(me)):
+        q = me[t]
+        for d in reach:
+            for k in range(4):
+                sr = 1 if k == 0 else (-1 if k == 1 else 0)
+                sc = 1 if k == 2 else (-1 if k == 3 else 0)
+                j = _fitted_along(image, fitted, r_of[q] + sr * d, c_of[q] + sc * d, wrap)
+                # the candidate's plane must be that of a whole side: the point two pixels
+                # further out agrees with it (a plane fitted across the crease does not)
+                j2 = _fitted_along(image, fitted, r_of[q] + sr * (d + 2), c_of[q] + sc * (d + 2), wrap)
+                if j < 0 or j2 < 0:
+                    continue
+                if (normals[j, 0] * normals[j2, 0] + normals[j, 1] * normals[j2, 1]
+                        + normals[j, 2] * normals[j2, 2]) < cos_agree:
+                    continue
+                dist = abs(normals[j, 0] * points[q, 0] + normals[j, 1] * points[q, 1]
+                           + normals[j, 2] * points[q, 2] - offsets[j])
+                cos_own = (normals[j, 0] * normals[q, 0] + normals[j, 1] * normals[q, 1]
+                           + normals[j, 2] * normals[q, 2])
+                # the own plane agrees with a whole side's: it is one (keep it)
+                if cos_own >= cos_agree:
+                    side[q] = True
+                if cos_own < cos_min and dist <= sigmas * noise[q] and sigma[j] < best_sigma[q]:
+                    best[q] = j
+                    best_sigma[q] = sigma[j]
 
 
 def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER_SIGMAS,
