@@ -262,10 +262,11 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     """The ten Cyberware range images through bun.conf: denoised along their beams and with the
     redundant measurements dropped where another scan's nearest sample has the same plane, the
     fused mesh lies closer to Stanford's zippered reconstruction than the raw scans' meshes
-    (measured: RMS 0.152 -> 0.123 mm, p95 0.319 -> 0.234 mm), covers it as well (99.6 % of
+    (measured: RMS 0.152 -> 0.123 mm, p95 0.319 -> 0.233 mm), covers it as well (99.56 % of
     bun_zipper's vertices within 1 mm, raw 99.99 %) and keeps far fewer double layers (94 % ->
-    3.9 %, 5.7 % before the cover reach followed each scan's own spacing; the issue's goal of
-    1 % is not met yet). Their grids are not angular panoramas, so the
+    2.6 %; 3.9 % before a scan's covering sample was dropped too where the covered point was the
+    better measurement, 5.7 % before the cover reach followed each scan's own spacing; the
+    issue's goal of 1 % is not met yet). Their grids are not angular panoramas, so the
     overlap test is the nearest-point one."""
     from addon.core.distance import point_distances
     from addon.core.spatial_grid import build_grid
@@ -289,7 +290,11 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     # one layer where the scans overlap: 3 sigma of the scanner's range noise (0.28 mm)
     thickness = 3 * 0.28e-3
     assert double_layer_fraction(raw_p, raw_t, thickness, n_samples=40_000) > 0.5
-    assert double_layer_fraction(positions, triangles, thickness, n_samples=40_000) < 0.05
+    assert double_layer_fraction(positions, triangles, thickness, n_samples=40_000) < 0.035
+    # (the one-sided cover alone left 3.9 %)
+    p1, t1, _, r1 = fuse_scan_set(scans, symmetric_cover=False)
+    assert r1.n_beaten_samples == 0 < report.n_beaten_samples
+    assert double_layer_fraction(p1, t1, thickness, n_samples=40_000) > 0.035
 
 
 def test_real_libptx_two_stations_fuse(shared_data):

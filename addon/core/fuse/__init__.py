@@ -14,7 +14,9 @@ Where stations overlap, each point is projected into every other structured stat
 image (its angular grid is fitted from the points: :func:`fit_angular_grid`), as Turk and Levoy
 (1994) and Curless and Levoy (1996) look range images up; a station without an angular grid
 (an unstructured one, or a range image that is not a panorama such as the Stanford bunny's
-Cyberware scans) is looked up through its nearest sample instead (:func:`_cover_nearest`). Another station *covers* the point
+Cyberware scans) is looked up through its nearest sample instead (:func:`_cover_nearest`; that
+look-up runs from one side only, so where the covered point is the better measurement the
+covering sample is dropped as well). Another station *covers* the point
 when the pixel it falls on holds a fitted plane with the same orientation that passes within
 three combined noise sigmas of it. Each covered point is then owned by the station with the
 better measurement there, the larger ``cos(incidence) / range^2`` (Turk and Levoy's confidence

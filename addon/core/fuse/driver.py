@@ -34,13 +34,14 @@ class FusionReport:
     n_unsupported_triangles: int = 0
     n_reselected_planes: int = 0
     n_blend_planes: int = 0
+    n_beaten_samples: int = 0
     notes: list = field(default_factory=list)
 
 
 def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
-                  reselect_planes: bool = True, drop_blends: bool = True,
+                  reselect_planes: bool = True, drop_blends: bool = True, symmetric_cover: bool = True,
                   mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
@@ -68,6 +69,10 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     drop_blends : bool
         Then drop the planes still tilted between the two sides of a crease
         (:func:`addon.core.fuse.blend_planes`), so those points borrow a side's plane.
+    symmetric_cover : bool
+        Where a station without an angular grid covered a point and the point's measurement was
+        the better one, that station's covering sample is dropped too (the nearest-sample cover
+        is looked up from one side; see :func:`addon.core.fuse.overlap._cover_nearest`).
     mesh_options : dict or None
         Keyword options of :func:`addon.core.scanmesh.mesh_station` (``max_edge_factor``,
         ``max_incidence_deg``, ``use_grid``, ``max_edge_length``, ``projection``).
@@ -197,7 +202,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                         reach = COVER_SPACINGS * local
                         radius = max(float(reach.max()), 1e-9)
                         indices[b] = (build_point_index(pb, radius), radius, reach)
-                    wb, db = _cover_nearest(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64),
+                    wb, db, jb = _cover_nearest(pa, fa.normals.astype(np.float64), fa.noise.astype(np.float64),
                                             wa, indices[b][0], indices[b][1], indices[b][2],
                                             moved[scans[b].start:scans[b].stop],
                                             fb.normals.astype(np.float64), fb.offsets,
@@ -212,6 +217,14 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 # ties go to the earlier station, so exactly one owns a shared region
                 better = (wb > wa) | ((wb == wa) & (wb > 0) & (b < a))
                 owned[sa.start:sa.stop] &= ~better
+                if gb is None and symmetric_cover:
+                    # a nearest-sample cover is looked up from A's side: from B's side A's
+                    # nearest sample may lie beyond A's reach or off B's plane, and then both
+                    # kept their triangles (the bunny's double layers). Where A's measurement
+                    # is the better one, the sample of B that covered it is redundant too.
+                    beaten = jb[(wb > 0) & ~better]
+                    report.n_beaten_samples += int(np.count_nonzero(owned[scans[b].start + beaten]))
+                    owned[scans[b].start + beaten] = False
                 if average:
                     take = (wb > 0) & ~better & fa.fitted
                     # accumulate the weighted pull of every covering station

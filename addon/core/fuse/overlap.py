@@ -83,14 +83,15 @@ def _cover_nearest(pa, na, noise_a, wa, index_b, radius, reach_b, pb, nb, ob, no
     B covers a point of A when B's nearest measurement lies within ``reach_b`` (B's own point
     spacing there, times :data:`COVER_SPACINGS`, so B has a sample there; searched up to
     ``radius``) and has a fitted plane of the same orientation
-    passing within ``cover_sigmas`` combined noise sigmas. Returns (B's confidence there, 0
-    where not covered; the signed distance to B's plane, positive on the side A's normal
-    points to).
+    passing within ``cover_sigmas`` combined noise sigmas. Returns (q,) arrays: B's confidence
+    there (0 where not covered); the signed distance to B's plane, positive on the side A's
+    normal points to; the index (into ``pb``) of B's covering sample, -1 where not covered.
     """
     from ..spatial_grid import nearest_points
 
     out_w = np.zeros(len(pa))
     out_d = np.zeros(len(pa))
+    out_j = np.full(len(pa), -1, np.int64)
     j, dist = nearest_points(index_b, pa, radius)
     q = np.flatnonzero((j >= 0) & (wa > 0))
     j = j[q]
@@ -106,4 +107,5 @@ def _cover_nearest(pa, na, noise_a, wa, index_b, radius, reach_b, pb, nb, ob, no
     ok &= np.abs(d) <= cover_sigmas * np.sqrt(noise_a[q] ** 2 + noise_b[j] ** 2)
     out_w[q[ok]] = wb[j[ok]]
     out_d[q[ok]] = d[ok]
-    return out_w, out_d
+    out_j[q[ok]] = j[ok]
+    return out_w, out_d, out_j
