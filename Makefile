@@ -61,7 +61,7 @@ wheels:
 # first film or test run loads them instead of compiling for minutes; skipped while the sources,
 # numba and the CPU are unchanged (the stamp). numba itself recompiles whatever changed later.
 kernels: venv
-	$(PY) -m addon.core.kernel_cache warm --jobs 2 --stamp $(VENV)/.kernels
+	$(PY) -m addon.kernels warm --jobs 2 --stamp $(VENV)/.kernels
 
 # The Linux zip carries those kernels compiled for a generic x86-64 CPU (kernel_seed/, about
 # 2 min to build); the extension seeds the user's cache from them at first use. The macOS and
@@ -77,7 +77,7 @@ extension: wheels
 	$(PYTHON) $(BLENDER_EXT) build --split-platforms --source-dir . --output-dir dist
 ifeq ($(HOST_PLATFORM),Linux x86_64)
 	$(MAKE) venv
-	$(PY) -m addon.core.kernel_cache build $(SEED) --cpu generic --jobs 2
+	$(PY) -m addon.kernels build $(SEED) --cpu generic --jobs 2
 	$(PYTHON) .ci/add_kernel_seed.py dist/scanreel-*-linux_x64.zip $(SEED)
 endif
 	for z in dist/scanreel-*.zip; do $(PYTHON) $(BLENDER_EXT) validate $$z || exit 1; done

@@ -1,9 +1,9 @@
 """Add a numba kernel seed to a built extension zip: ``python add_kernel_seed.py ZIP SEED``.
 
-``SEED`` is a folder written by ``python -m addon.core.kernel_cache build`` (its manifest.json
+``SEED`` is a folder written by ``python -m addon.kernels build`` (its manifest.json
 names the system and machine it was compiled on). Its files go into the zip under
 ``kernel_seed/``, where the installed extension looks for them at first use
-(``addon.core.kernel_cache.use_shipped_seed``). Standard library only. Refuses a seed for another
+(``addon.kernels.use_shipped_seed``). Standard library only. Refuses a seed for another
 platform than the zip's (``..._linux_x64.zip`` takes only a linux / x86_64 seed) and a zip that
 already holds one.
 """

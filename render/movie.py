@@ -204,8 +204,9 @@ def start_local_servers(args) -> None:
 
     from addon.core.dask_cluster import import_file   # standard library only, as farm_task.py
 
-    # The module name cluster.farm_task() uses, so its local workers find these servers.
-    module = import_file(ROOT / "addon" / "blender" / "film" / "farm_task.py", "scanreel_farm_task")
+    # Under the module name the file declares, as cluster.farm_task() imports it, so its local
+    # workers find these servers.
+    module = import_file(ROOT / "addon" / "blender" / "film" / "farm_task.py")
     prefix = (shlex.split(args.worker_command) if args.worker_command
               else [sys.executable, str(ROOT / "render" / "movie.py")])     # cluster.worker_prefix()
     module.start_servers(prefix, int(n))

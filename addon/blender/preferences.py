@@ -111,14 +111,14 @@ def seed_numba_cache() -> None:
     """Fill numba's cache from the kernels shipped in the extension (``kernel_seed/``, built by
     ``make extension`` for Linux), once per installed version, so the first import, mesh and
     simplification load their kernels instead of compiling them for minutes
-    (:func:`..core.kernel_cache.use_shipped_seed`; its report is ``kernel_cache.LAST_SEED``).
+    (:func:`..kernels.use_shipped_seed`; its report is ``core.kernel_cache.LAST_SEED``).
     Without a seed (other platforms) or with one that does not fit, the kernels compile on
     first use as before; the Simplify button does that in a background thread."""
     folder = os.environ.get("NUMBA_CACHE_DIR")
     if not folder:
         return
-    from ..core import kernel_cache
-    kernel_cache.use_shipped_seed(folder, package=ROOT_PACKAGE)
+    from .. import kernels
+    kernels.use_shipped_seed(folder, package=ROOT_PACKAGE)
 
 
 def register_hooks():

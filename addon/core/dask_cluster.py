@@ -9,11 +9,14 @@ the Film panel) can use this module as well as the core.
 A task file is a standard-library module that the client sends to every worker
 (``Client.upload_file``) under a top-level name of its own, so that a worker can run it without
 ScanReel on its path; the client imports the same file under the same name
-(:func:`import_file`), so that the functions it submits pickle by that name.
+(:func:`import_file`), so that the functions it submits pickle by that name. The file declares
+that name itself, as a string constant ``MODULE_NAME`` (:func:`module_name`), so everyone who
+sends or imports it uses the one name.
 """
 
 from __future__ import annotations
 
+import ast
 import importlib.util
 import os
 import shutil
@@ -84,9 +87,25 @@ def connect(scheduler: str, processes: bool, quiet: bool = False, host: str | No
             raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
 
 
-def import_file(path, name: str):
-    """The module in file ``path`` imported as the top-level module ``name`` (once per process:
-    the one in ``sys.modules`` when it is there already)."""
+def module_name(path) -> str:
+    """The top-level module name the task file ``path`` declares: its module-level
+    ``MODULE_NAME = "..."`` (read from the source, without running it). Raises ValueError
+    naming the file when there is none."""
+    tree = ast.parse(open(path, encoding="utf-8").read(), os.fspath(path))
+    for node in tree.body:
+        if (isinstance(node, ast.Assign) and len(node.targets) == 1
+                and isinstance(node.targets[0], ast.Name) and node.targets[0].id == "MODULE_NAME"
+                and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str)):
+            return node.value.value
+    raise ValueError(f"{os.fspath(path)}: a task file declares its module name as "
+                     f"MODULE_NAME = \"...\" at module level; none found")
+
+
+def import_file(path, name: str | None = None):
+    """The module in file ``path`` imported as the top-level module ``name`` (default: the one
+    the file declares, :func:`module_name`), once per process: the one in ``sys.modules`` when
+    it is there already."""
+    name = module_name(path) if name is None else name
     module = sys.modules.get(name)
     if module is None:
         spec = importlib.util.spec_from_file_location(name, os.fspath(path))
@@ -96,9 +115,11 @@ def import_file(path, name: str):
     return module
 
 
-def upload(client, path, name: str):
-    """Send the file ``path`` to every worker of ``client`` as the module ``name`` (workers that
-    join later get it too); returns that module imported here (:func:`import_file`)."""
+def upload(client, path, name: str | None = None):
+    """Send the file ``path`` to every worker of ``client`` as the module ``name`` (default: the
+    one the file declares, :func:`module_name`; workers that join later get it too); returns
+    that module imported here (:func:`import_file`)."""
+    name = module_name(path) if name is None else name
     with tempfile.TemporaryDirectory() as tmp:
         copy = os.path.join(tmp, name + ".py")
         shutil.copyfile(path, copy)

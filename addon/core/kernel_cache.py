@@ -2,16 +2,24 @@
 
 A fresh install compiles every ``@njit(cache=True)`` kernel the scan -> mesh -> simplify -> film
 chain uses the first time it runs (about two minutes of CPU on a 2-core laptop, most of it the
-simplifier and the fusion's denoising). Two ways round that, both built on :func:`warm_chain`,
-which runs every one of those kernels once on small generated data, so each compiles for
-exactly the argument types a real run passes:
+simplifier and the fusion's denoising). Two ways round that are below; both run a *warm-up
+module* (one with ``warm_chain(group, work_dir, progress)``, which runs every kernel of a group
+once on small generated data, so each compiles for exactly the argument types a real run
+passes) in child processes, under a chosen package name and CPU (:func:`compile_chain`). The
+add-on's warm-up module is :mod:`addon.kernels`: it reads and writes scan files, so it sits
+above core and formats, and passes its own name here, where only the children import it. This
+module is the half that knows numba's cache and nothing of the chain: it makes the cache the
+children wrote a seed (:func:`build_seed`, :func:`collect_seed`), checks a seed
+(:func:`check_seed`), copies one into a user's cache (:func:`seed_cache`,
+:func:`use_shipped_seed`) and compiles for this machine's CPU in the background
+(:func:`start_background_compile`); it imports nothing of the add-on outside core.
 
-* **A checkout** (``make film``, ``make test``): ``python -m addon.core.kernel_cache warm``
-  fills the checkout's own cache (numba's default ``__pycache__`` folders, code for this
-  machine's CPU) in two processes at once, before the first real run.
-* **The extension zip**: ``python -m addon.core.kernel_cache build OUT`` compiles them under
-  the module names Blender gives an installed extension (``bl_ext.user_default.scanreel``) into
-  a scratch cache and copies the files to ``OUT/<source folder>/``, with a manifest (numba,
+* **A checkout** (``make film``, ``make test``): ``python -m addon.kernels warm`` fills the
+  checkout's own cache (numba's default ``__pycache__`` folders, code for this machine's CPU)
+  in two processes at once, before the first real run.
+* **The extension zip**: ``python -m addon.kernels build OUT`` compiles the chain under the
+  module names Blender gives an installed extension (``bl_ext.user_default.scanreel``) into a
+  scratch cache and copies the files to ``OUT/<source folder>/``, with a manifest (numba,
   llvmlite and Python versions, target, CPU name, the SHA-256 of every source file and of every
   cache file). ``make extension`` ships that folder in the Linux zip as ``kernel_seed/``. At
   first use :func:`seed_cache` copies the files into ``NUMBA_CACHE_DIR`` under the folder numba
@@ -30,7 +38,6 @@ process that runs with that CPU name finds it.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import os
@@ -42,6 +49,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from .background import BackgroundJob
+
 #: the folder of the extension (and of a checkout) that holds the package ``addon``
 ROOT = Path(__file__).resolve().parents[2]
 #: the seed's folder inside an installed extension (``make extension`` adds it to the Linux zip)
@@ -51,14 +60,6 @@ MANIFEST = "manifest.json"
 SEED_FORMAT = 1
 #: the package name Blender gives the extension installed from a zip (Install from Disk)
 EXTENSION_PACKAGE = "bl_ext.user_default.scanreel"
-#: the groups of :func:`warm_chain`: reading and meshing, and the simplifier (about equal
-#: compile times, run side by side with ``jobs=2``), then the film's own chain, which finds
-#: both in the cache and compiles only what they missed
-GROUPS = ("scan", "simplify", "film")
-#: a small group on its own (not part of the chain's default): the text parsers only, on a
-#: four-line PTS file (a few seconds; the extension's first-use test seeds just these)
-READ_GROUP = "read"
-
 
 def root_package() -> str:
     """The package this code runs under: ``""`` in a checkout (the top package is ``addon``),
@@ -87,6 +88,13 @@ def _source_files(root) -> dict:
             for p in sorted((root / "addon").rglob("*.py")) if "__pycache__" not in p.parts}
 
 
+def checkout_digest(root=ROOT) -> str:
+    """The SHA-256 of the sources under ``root`` and of this process's numba target
+    (:func:`_target`): what a checkout's compiled cache is good for (the ``warm --stamp``)."""
+    return hashlib.sha256(json.dumps([_source_files(root), _target()],
+                                     sort_keys=True).encode()).hexdigest()
+
+
 def _target() -> dict:
     """What numba's cache key holds besides the signature, for this process."""
     import llvmlite
@@ -105,79 +113,10 @@ def _target() -> dict:
 
 # ---------------------------------------------------------------- compiling the chain
 
-def warm_chain(group=None, work_dir=None, progress=None) -> None:
-    """Run every numba kernel of the scan -> mesh -> simplify -> film chain once, so that each
-    compiles (or loads from the cache) for the argument types a real run passes.
-
-    ``group`` ``"scan"``: a 20 k-cell demo scan generated (the scanner kernels) and written as
-    PTX, PTS, PLY and XYZ, each read back (the parsers), the PTX meshed with fusion as the film
-    does and the PTS without a grid (Delaunay, normals); ``"simplify"``:
-    :func:`warmup.warm_up` for every method and both paths; ``"film"``: the demo read, meshed
-    and simplified to 25 % by :func:`reconstruct.reconstruct`, as ``render/movie.py`` does.
-    None: all three. ``work_dir`` holds the generated files, shared by the groups (default: a
-    temporary folder, removed).
-    """
-    say = progress or (lambda message: None)
-    if group not in (None, READ_GROUP) + GROUPS:
-        raise ValueError(f"kernel warm-up: unknown group {group!r}, expected one of {GROUPS}")
-    if work_dir is None:
-        with tempfile.TemporaryDirectory(prefix="scanreel-warm-") as tmp:
-            return warm_chain(group, tmp, progress)
-    from ..formats import demo_scan, read, write
-    from .reconstruct import reconstruct
-    from .scanmesh import mesh_scan_set
-
-    work = Path(work_dir)
-    if group == READ_GROUP:
-        (work / "tiny.pts").write_text("3\n0 0 0 0.5 10 20 30\n1 0 0 0.5 40 50 60\n"
-                                       "0 1 0 0.5 70 80 90\n", encoding="ascii")
-        _points_to_blender(read(work / "tiny.pts"))
-        return
-    if group in (None, "scan", "film"):
-        t = time.perf_counter()
-        # written atomically: the film group, started after the scan group, finds it whole
-        scan_set = read(demo_scan.default_scan_path(work, n_points=20_000))
-        say(f"demo scan generated and read ({time.perf_counter() - t:.1f} s)")
-    if group in (None, "scan"):
-        t = time.perf_counter()
-        for name in ("demo.pts", "demo.ply"):
-            write(work / name, scan_set)
-            unstructured = read(work / name)
-        # over two parse pieces (text.PIECE_BYTES), so the threaded whole-line kernels run
-        # too, as on any real scan file of a few MB
-        import numpy as np
-        from ..formats import text
-        xyz = work / "demo.xyz"
-        rows = np.tile(unstructured.positions[:1000], (3 * text.PIECE_BYTES // 25_000 + 1, 1))
-        np.savetxt(xyz, rows, fmt="%.4f")
-        read(xyz)
-        _points_to_blender(unstructured)
-        mesh_scan_set(unstructured)
-        reconstruct(scan_set, 1.0, name="warm-up demo")
-        say(f"PTS, PLY, XYZ read, demo meshed with and without its grid "
-            f"({time.perf_counter() - t:.1f} s)")
-    if group in (None, "simplify"):
-        from . import warmup
-        t = time.perf_counter()
-        warmup.warm_up()
-        say(f"simplifier warmed up ({time.perf_counter() - t:.1f} s)")
-    if group in (None, "film"):
-        t = time.perf_counter()
-        reconstruct(scan_set, 0.25, name="warm-up demo")
-        say(f"demo meshed and simplified to 25 % ({time.perf_counter() - t:.1f} s)")
-
-
-def _points_to_blender(scan_set) -> None:
-    """The kernels the Blender import runs on a scan's points (bounds, float32 recentring)."""
-    from ..formats.filters import bounding_box, recentred_float32
-    positions = scan_set.positions
-    low, _ = bounding_box(positions)
-    recentred_float32(positions, low)
-
-
 _CHILD = """\
 import importlib, importlib.util, os, sys, tempfile, types
-root, package, work, groups = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4:]
+root, package, module, work = sys.argv[1:5]
+groups = sys.argv[5:]
 if os.environ.get("SCANREEL_KERNEL_NICE") and hasattr(os, "nice"):
     os.nice(int(os.environ["SCANREEL_KERNEL_NICE"]))
 if package:
@@ -189,44 +128,40 @@ if package:
         sys.modules.setdefault(name, types.ModuleType(name)).__path__ = []
     spec = importlib.util.spec_from_file_location(package, root + "/__init__.py",
                                                   submodule_search_locations=[root])
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[package] = module
-    spec.loader.exec_module(module)
+    top = importlib.util.module_from_spec(spec)
+    sys.modules[package] = top
+    spec.loader.exec_module(top)
     prefix = package + "."
 else:
     sys.path.insert(0, root)
     prefix = ""
-kc = importlib.import_module(prefix + "addon.core.kernel_cache")
+warm = importlib.import_module(prefix + module)
 with tempfile.TemporaryDirectory(prefix="scanreel-warm-") as scratch:
     for group in groups:
-        kc.warm_chain(group, work or scratch, progress=lambda m: print(m, flush=True))
+        warm.warm_chain(group, work or scratch, progress=lambda m: print(m, flush=True))
 if os.environ.get("SCANREEL_KERNEL_MARKER"):
     with open(os.environ["SCANREEL_KERNEL_MARKER"], "w") as f:
         f.write(" ".join(groups) + "\\n")
 """
 
 
-def compile_chain(jobs=2, package="", env=None, root=ROOT, quiet=False, groups=None) -> float:
-    """Run :func:`warm_chain` in child processes under ``package``'s module names (``""``: as a
-    checkout): with ``jobs`` 1 one process runs every group; with 2 the scan and simplify
-    groups run side by side, then the film group.
+def compile_chain(module, rounds, package="", env=None, root=ROOT, quiet=False) -> float:
+    """Run the warm-up module ``module`` (its dotted name under the package root, for example
+    ``"addon.kernels"``; it has ``warm_chain(group, work_dir, progress)``) in child processes
+    under ``package``'s module names (``""``: as a checkout).
 
-    ``env`` is the children's environment (default: this process's; ``NUMBA_CACHE_DIR`` and
+    ``rounds`` is a list of rounds, each a list of processes run side by side, each a tuple of
+    the groups that process warms in order (``[[("scan",), ("simplify",)], [("film",)]]``);
+    the processes of all rounds share one scratch folder for the files they generate. ``env``
+    is the children's environment (default: this process's; ``NUMBA_CACHE_DIR`` and
     ``NUMBA_CPU_NAME`` there decide where and for which CPU they compile). Returns the wall
-    seconds. ``groups`` (one process, in order) replaces the chain's groups. Raises
-    RuntimeError with the child's output when one fails.
+    seconds. Raises RuntimeError with the child's output when one fails.
     """
     t0 = time.perf_counter()
-    if groups is not None:
-        rounds = [[tuple(groups)]]
-    elif jobs <= 1:
-        rounds = [[GROUPS]]
-    else:
-        rounds = [[("scan",), ("simplify",)], [("film",)]]
     with tempfile.TemporaryDirectory(prefix="scanreel-warm-") as work:
         for procs in rounds:
             started = [(groups, subprocess.Popen(
-                [sys.executable, "-c", _CHILD, str(root), package, work, *groups],
+                [sys.executable, "-c", _CHILD, str(root), package, module, work, *groups],
                 env=dict(os.environ if env is None else env), stdin=subprocess.DEVNULL,
                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
                 for groups in procs]
@@ -245,12 +180,12 @@ def compile_chain(jobs=2, package="", env=None, root=ROOT, quiet=False, groups=N
 
 # ---------------------------------------------------------------- building a seed
 
-def build_seed(out_dir, cpu_name="generic", package=EXTENSION_PACKAGE, jobs=2, root=ROOT,
-               groups=None) -> dict:
-    """Compile the chain (:func:`compile_chain`) under ``package``'s module names into a scratch
-    cache and make it a seed in ``out_dir`` (:func:`collect_seed`). ``cpu_name`` None compiles
-    for this machine's CPU (not portable); ``groups`` as in :func:`compile_chain`. Returns the
-    manifest.
+def build_seed(out_dir, module, rounds, cpu_name="generic", package=EXTENSION_PACKAGE,
+               root=ROOT) -> dict:
+    """Compile the warm-up module ``module``'s ``rounds`` (:func:`compile_chain`) under
+    ``package``'s module names into a scratch cache and make it a seed in ``out_dir``
+    (:func:`collect_seed`). ``cpu_name`` None compiles for this machine's CPU (not portable).
+    Returns the manifest.
     """
     with tempfile.TemporaryDirectory(prefix="scanreel-seed-") as tmp:
         env = {k: v for k, v in os.environ.items()
@@ -258,7 +193,7 @@ def build_seed(out_dir, cpu_name="generic", package=EXTENSION_PACKAGE, jobs=2, r
         env["NUMBA_CACHE_DIR"] = str(Path(tmp) / "cache")
         if cpu_name:
             env["NUMBA_CPU_NAME"] = cpu_name
-        seconds = compile_chain(jobs, package, env, root, groups=groups)
+        seconds = compile_chain(module, rounds, package, env, root)
         target = json.loads(subprocess.run(
             [sys.executable, "-c", "import json, sys; sys.path.insert(0, sys.argv[1]); "
              "from addon.core.kernel_cache import _target; print(json.dumps(_target()))",
@@ -393,8 +328,8 @@ def seed_cache(seed_dir, cache_dir, root=ROOT, package=None) -> dict:
 
 #: the report of the last :func:`use_shipped_seed` in this process (None: not called)
 LAST_SEED = None
-#: the child of :func:`start_background_compile`, until it is stopped
-BACKGROUND = None
+#: the child of :func:`start_background_compile` (its ``process``); stopped when this process exits
+BACKGROUND = BackgroundJob()
 
 
 def host_marker(cache_dir, root=ROOT) -> Path:
@@ -405,9 +340,10 @@ def host_marker(cache_dir, root=ROOT) -> Path:
     return Path(cache_dir) / f"kernel-host-{digest[:16]}-{ll.get_host_cpu_name()}.done"
 
 
-def start_background_compile(cache_dir, root=ROOT, package=None, groups=GROUPS, nice=10):
-    """Compile the chain's kernels (:func:`warm_chain` ``groups``) for this machine's CPU into
-    ``cache_dir`` in a child process at low priority (``nice``, POSIX), unless a finished one left its
+def start_background_compile(cache_dir, module, groups, root=ROOT, package=None, nice=10):
+    """Compile the kernels of the warm-up module ``module``'s ``groups`` (as in
+    :func:`compile_chain`, one process) for this machine's CPU into ``cache_dir`` in a child
+    process at low priority (``nice``, POSIX), unless a finished one left its
     :func:`host_marker`; returns the ``subprocess.Popen`` (None: nothing to do, or no Python
     to run it with).
 
@@ -415,40 +351,22 @@ def start_background_compile(cache_dir, root=ROOT, package=None, groups=GROUPS, 
     first use on the portable seed, to replace it with code for this CPU at the next start.
     The child runs this package under its own name (``package``, default this process's) with
     this process's module path, ``NUMBA_CPU_NAME`` removed; its output is discarded. It is
-    stopped when this process exits: numba writes each kernel's files whole, so what it
-    compiled so far stays cached and the next start carries on from there.
+    stopped when this process exits (:data:`BACKGROUND`): numba writes each kernel's files
+    whole, so what it compiled so far stays cached and the next start carries on from there.
     """
-    global BACKGROUND
-    if BACKGROUND is not None and BACKGROUND.poll() is None:
-        return BACKGROUND
+    job = BACKGROUND.running()
+    if job is not None:
+        return job
     marker = host_marker(cache_dir, root)
     if marker.is_file() or Path(sys.executable).stem.lower().startswith("blender"):
         return None         # done; or an old Blender whose sys.executable is not a Python
-    import atexit
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")}
     env.update(NUMBA_CACHE_DIR=str(cache_dir), SCANREEL_KERNEL_MARKER=str(marker),
                SCANREEL_KERNEL_NICE=str(int(nice)),
                PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
     package = root_package() if package is None else package
-    BACKGROUND = subprocess.Popen([sys.executable, "-c", _CHILD, str(root), package, "", *groups],
-                                  env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL)
-    atexit.register(stop_background_compile)
-    return BACKGROUND
-
-
-def stop_background_compile(timeout=5.0) -> None:
-    """Stop the child of :func:`start_background_compile` if it still runs."""
-    global BACKGROUND
-    job, BACKGROUND = BACKGROUND, None
-    if job is None or job.poll() is not None:
-        return
-    job.terminate()
-    try:
-        job.wait(timeout)
-    except subprocess.TimeoutExpired:
-        job.kill()
-        job.wait()
+    return BACKGROUND.start([sys.executable, "-c", _CHILD, str(root), package, module, "", *groups],
+                            env)
 
 
 def _numba_started() -> bool:
@@ -475,11 +393,12 @@ def _set_cpu_name(name) -> None:
 RECOMPILE_FOR_HOST = True
 
 
-def use_shipped_seed(cache_dir, root=ROOT, package=None, background=True) -> dict:
+def use_shipped_seed(cache_dir, root=ROOT, package=None, background=None) -> dict:
     """At first use of an installed extension: seed ``cache_dir`` (the ``NUMBA_CACHE_DIR`` in
     use) from ``root/kernel_seed`` and make this process use the seed's CPU name; with
-    ``background``, compile for this machine's CPU in a child process meanwhile
-    (:func:`start_background_compile`).
+    ``background`` (a callable that starts a compile for this machine's CPU and returns its
+    process or None: :func:`start_background_compile` of the warm-up module, as
+    :func:`addon.kernels.use_shipped_seed` passes it), compile for this CPU meanwhile.
 
     The seed is compiled for a portable CPU (``generic``), and numba finds an entry only under
     the CPU name it runs with, so a usable seed sets ``NUMBA_CPU_NAME`` for this process (and
@@ -500,7 +419,7 @@ def use_shipped_seed(cache_dir, root=ROOT, package=None, background=True) -> dic
 
     def compile_for_host():
         try:
-            report["background"] = start_background_compile(cache_dir, root, package) is not None
+            report["background"] = background() is not None
         except Exception as exc:   # noqa: BLE001 - only a missed speed-up; never stop loading
             report["why"] += f"; no background compile ({exc.__class__.__name__}: {exc})"
         return report
@@ -545,62 +464,3 @@ def use_shipped_seed(cache_dir, root=ROOT, package=None, background=True) -> dic
     if background and RECOMPILE_FOR_HOST and before is None:
         compile_for_host()
     return report
-
-
-def main(argv=None) -> int:
-    """``python -m addon.core.kernel_cache warm [--jobs N]`` fills this checkout's kernel cache;
-    ``build OUT [--cpu generic|host] [--package NAME]`` writes a seed; ``seed SEED CACHE`` copies
-    a seed into a cache folder; ``check SEED`` says whether a seed fits."""
-    ap = argparse.ArgumentParser(prog="python -m addon.core.kernel_cache",
-                                 description=main.__doc__)
-    sub = ap.add_subparsers(dest="command", required=True)
-    w = sub.add_parser("warm", help="compile the chain's kernels into this checkout's cache")
-    w.add_argument("--jobs", type=int, default=2)
-    w.add_argument("--stamp", default=None,
-                   help="file recording what was compiled: skip the warm-up while the sources, "
-                        "numba and the CPU are the same as then")
-    b = sub.add_parser("build", help="write a seed folder")
-    b.add_argument("out")
-    b.add_argument("--cpu", default="generic", help="CPU name, or 'host' (default: generic)")
-    b.add_argument("--package", default=EXTENSION_PACKAGE,
-                   help=f"module names to compile under (default {EXTENSION_PACKAGE}; '' for a checkout)")
-    b.add_argument("--jobs", type=int, default=2)
-    b.add_argument("--groups", default=None,
-                   help=f"comma-separated warm-up groups ({', '.join(GROUPS + (READ_GROUP,))}; "
-                        "default: the whole chain)")
-    s = sub.add_parser("seed", help="copy a seed into a numba cache folder")
-    s.add_argument("seed")
-    s.add_argument("cache")
-    s.add_argument("--package", default=None)
-    c = sub.add_parser("check", help="whether a seed fits this process and checkout")
-    c.add_argument("seed")
-    c.add_argument("--package", default=None)
-    args = ap.parse_args(argv)
-    if args.command == "warm":
-        stamp = Path(args.stamp) if args.stamp else None
-        digest = hashlib.sha256(json.dumps([_source_files(ROOT), _target()],
-                                           sort_keys=True).encode()).hexdigest()
-        if stamp is not None and stamp.is_file() and stamp.read_text().strip() == digest:
-            print("kernel warm-up: up to date (sources, numba and CPU unchanged)")
-            return 0
-        seconds = compile_chain(args.jobs)
-        print(f"kernel warm-up: {seconds:.1f} s")
-        if stamp is not None:
-            stamp.write_text(digest + "\n")
-    elif args.command == "build":
-        m = build_seed(args.out, None if args.cpu == "host" else args.cpu, args.package, args.jobs,
-                       groups=args.groups.split(",") if args.groups else None)
-        print(f"kernel seed: {len(m['files'])} files for {m['cpu_name']} ({m['triple']}, numba "
-              f"{m['numba']}, package {m['package']!r}) in {args.out}, compiled in "
-              f"{m['compile_seconds']} s")
-    elif args.command == "seed":
-        print(json.dumps(seed_cache(args.seed, args.cache, package=args.package)))
-    else:
-        manifest, why = check_seed(args.seed, package=args.package)
-        print("fits" if manifest else f"does not fit: {why}")
-        return 0 if manifest else 1
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

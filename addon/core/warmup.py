@@ -19,7 +19,6 @@ the cache instead of compiling them a second time.
 from __future__ import annotations
 
 import argparse
-import atexit
 import os
 import subprocess
 import sys
@@ -29,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from . import simplify
+from .background import BackgroundJob
 
 #: vertices along each side of the warm-up grid: 2 * 23 * 23 = 1058 faces, enough for a pass to
 #: run once the pass switch is lowered (see ``_new_simplifier``), small enough to cost
@@ -47,8 +47,9 @@ _shared = None
 _warmed = set()
 #: the methods it finished on the heap path only (``passes=False``)
 _warmed_heap = set()
-#: the child process started by :func:`compile_in_background`, until waited for
-_background = None
+#: the child process started by :func:`compile_in_background` (its ``process``), until waited
+#: for; stopped when this process exits
+BACKGROUND = BackgroundJob()
 
 
 def _warm_up_grid(k=GRID_SIDE):
@@ -161,10 +162,10 @@ def compile_in_background(methods=("quadric",), passes=True):
     discarded. With a warm cache it only loads the kernels and exits after a second or two.
     A child already running is returned as it is.
     """
-    global _background
     methods = _check_methods(methods)
-    if _background is not None and _background.poll() is None:
-        return _background
+    job = BACKGROUND.running()
+    if job is not None:
+        return job
     # the package this module lives in may be nested (an installed extension): the child runs
     # it under the same name from the folder that holds its top package
     parts = __name__.split(".")
@@ -174,27 +175,7 @@ def compile_in_background(methods=("quadric",), passes=True):
     cmd = [sys.executable, "-m", __name__, "--methods", ",".join(methods)]
     if not passes:
         cmd.append("--no-passes")
-    _background = subprocess.Popen(cmd, cwd=str(root), env=env, stdin=subprocess.DEVNULL,
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    # a caller that ends before it simplifies (a mesh or .blend input, an error, Ctrl-C) must
-    # not leave a compiler running for minutes behind it: numba writes each cache file to a
-    # temporary name and renames it, so stopping the child mid-compile leaves no broken entry
-    atexit.register(stop_background)
-    return _background
-
-
-def stop_background(timeout=5.0):
-    """Stop the child of :func:`compile_in_background` if it is still running (no-op else)."""
-    global _background
-    job, _background = _background, None
-    if job is None or job.poll() is not None:
-        return
-    job.terminate()
-    try:
-        job.wait(timeout)
-    except subprocess.TimeoutExpired:
-        job.kill()
-        job.wait()
+    return BACKGROUND.start(cmd, env, cwd=root)
 
 
 def wait_for_background(timeout=None):
@@ -204,16 +185,7 @@ def wait_for_background(timeout=None):
     or is still running after ``timeout`` (the caller then simply compiles what it needs
     itself; a child still running is left to finish).
     """
-    global _background
-    job = _background
-    if job is None:
-        return None
-    try:
-        rc = job.wait(timeout)
-    except subprocess.TimeoutExpired:
-        return False
-    _background = None
-    return rc == 0
+    return BACKGROUND.wait(timeout)
 
 
 class WarmUp:

@@ -9,7 +9,7 @@ counted apart from the kernel that called them:
     .venv/bin/python tests/bench/bench_coldstart.py --work quadric     # one simplify() call
     .venv/bin/python tests/bench/bench_coldstart.py --cache /tmp/c     # then again: warm
     .venv/bin/python tests/bench/bench_coldstart.py --work film [--background]
-    .venv/bin/python -m addon.core.kernel_cache build /tmp/seed --package ''   # a checkout seed
+    .venv/bin/python -m addon.kernels build /tmp/seed --package ''   # a checkout seed
     .venv/bin/python tests/bench/bench_coldstart.py --work film --seed /tmp/seed
     .venv/bin/python tests/bench/bench_coldstart.py --work film --compare /tmp/seed
 
@@ -48,8 +48,8 @@ Notes (issue 18 item 5; 2-core machine shared with other jobs, load 6-10 unless 
   ``--background`` 47.0 s (mesh step 112.5 s: the child shares the two cores), total 229.6 ->
   172.1 s. The goal (15 s) is not met: the child needs about 90 s of CPU and got about half
   of it during reading and meshing.
-* Kernel seed (addon/core/kernel_cache.py; 17 Dec, shared machine, load 5-9, nice 10, so wall
-  times are high and CPU seconds are the figure to compare):
+* Kernel seed (addon/core/kernel_cache.py, the warm-up now addon/kernels.py; 17 Dec, shared
+  machine, load 5-9, nice 10, so wall times are high and CPU seconds are the figure to compare):
   - ``warm-up-quadric`` (the Simplify button's first use on a big mesh), ``--compare`` on a
     checkout seed built for the generic CPU: cold 136 compiles, 237.8 s wall, 107.8 s CPU;
     seeded 0 compiles, 10.6 s wall, 0.9 s CPU (plus 8.0 s wall to copy the seed, once).
@@ -60,9 +60,9 @@ Notes (issue 18 item 5; 2-core machine shared with other jobs, load 6-10 unless 
   - ``blender --seed`` (the add-on's first use in the bpy module, load 3): seeding 1.1 s, import
     the 300 k demo 1.5 s, Triangulate Scan (fused) 8.6 s, Simplify button ready 0.4 s, Simplify
     to 25 % 6.5 s; 0 compiles: the Blender path needs no kernel the seed lacks.
-  - Building the whole chain's kernels (``kernel_cache warm --jobs 2``, generic, empty cache):
-    643.8 s wall, 271 s CPU at load 8-9 (the set-up ``make kernels`` adds on a fresh clone; about
-    2.5 min on two quiet cores); the seed is 234 files, 9.5 MB. On a filled cache the warm-up
+  - Building the whole chain's kernels (``python -m addon.kernels warm --jobs 2``, generic,
+    empty cache): 643.8 s wall, 271 s CPU at load 8-9 (the set-up ``make kernels`` adds on a
+    fresh clone; about 2.5 min on two quiet cores); the seed is 234 files, 9.5 MB. On a filled cache the warm-up
     takes 29-43 s, which is why ``make kernels`` keeps a stamp.
   - Reading the 300 k demo PTX on the warmed cache: 0 compiles, 2.5 s (before the 3 MiB XYZ file
     was added to the warm-up: 6 compiles, 17.5 s). The film chain's mesh and simplify steps on

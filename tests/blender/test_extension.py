@@ -2,7 +2,6 @@
 it into a temporary user repository, enable it as bl_ext.user_default.scanreel, run an operator
 from the installed copy, disable it."""
 
-import json
 import os
 import subprocess
 import sys
@@ -11,6 +10,7 @@ import zipfile
 import pytest
 
 from conftest import ROOT
+from tests.blender.extension_zip import build_linux_zip, run_installed_check
 
 pytestmark = [pytest.mark.slow, pytest.mark.smoke]
 
@@ -32,17 +32,11 @@ def built_zip(blender_ext_cli, tmp_path_factory):
     missing = [w for w in _manifest_wheels() if not (ROOT / w).is_file()]
     if missing:
         pytest.fail(f"wheels missing ({missing[0]} ...): run `make wheels` first")
-    out = tmp_path_factory.mktemp("dist")
-    build = subprocess.run([sys.executable, str(ROOT / ".ci" / "blender_ext.py"), "build",
-                            "--split-platforms", "--source-dir", str(ROOT), "--output-dir",
-                            str(out)], capture_output=True, text=True)
-    assert build.returncode == 0, build.stdout + build.stderr
-    zips = list(out.glob("scanreel-*-linux_x64.zip"))
-    assert len(zips) == 1, build.stdout
-    check = subprocess.run([sys.executable, blender_ext_cli, "validate", str(zips[0])],
+    zip_path = build_linux_zip(tmp_path_factory.mktemp("dist"))
+    check = subprocess.run([sys.executable, blender_ext_cli, "validate", str(zip_path)],
                            capture_output=True, text=True)
     assert check.returncode == 0, check.stdout + check.stderr
-    return zips[0]
+    return zip_path
 
 
 def _linux_wheels():
@@ -69,16 +63,7 @@ def test_zip_holds_the_addon_and_wheels_but_not_tests(built_zip):
 
 
 def test_installed_extension_registers_runs_and_unregisters(built_zip, tmp_path):
-    pts = tmp_path / "tiny.pts"
-    pts.write_text("3\n0 0 0 0.5 10 20 30\n1 0 0 0.5 40 50 60\n0 1 0 0.5 70 80 90\n")
-    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "blender_user"))
-    proc = subprocess.run([sys.executable, str(ROOT / "tests" / "blender" / "extension_check.py"),
-                           str(built_zip), str(pts)], capture_output=True, text=True, env=env,
-                          cwd=tmp_path, timeout=600)
-    # A class left registered makes bpy 4.2 segfault (rc 139) at exit, so rc 0 is part of the check.
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("EXTENSION_CHECK "))
-    result = json.loads(line.split(" ", 1)[1])
+    result = run_installed_check("extension_check.py", built_zip, tmp_path, "EXTENSION_CHECK")
     assert result["enabled"], result
     assert result["op_module"].startswith("bl_ext.user_default.scanreel"), result
     assert str(tmp_path / "blender_user") in result["module_file"], result

@@ -1,7 +1,7 @@
 """The extension's first use with a shipped kernel seed (real bpy, installed from a zip).
 
 The zip is built as `make extension` builds the Linux one, but its seed holds only the text
-parsers' kernels (``kernel_cache`` group ``read``, compiled in about 15 s for a generic CPU under
+parsers' kernels (``addon.kernels`` group ``read``, compiled in about 15 s for a generic CPU under
 the extension's package name) so the test stays short; the full seed differs only in how many
 kernels it holds. Enabling the extension must seed numba's cache in the user folder (never in the
 extension's own), switch numba to the seed's CPU name, and the first import must load the
@@ -17,6 +17,7 @@ import sys
 import pytest
 
 from conftest import ROOT
+from tests.blender.extension_zip import build_linux_zip, run_installed_check
 
 pytestmark = pytest.mark.slow
 
@@ -24,33 +25,20 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def seeded_zip(tmp_path_factory):
     pytest.importorskip("bpy")
-    from addon.core import kernel_cache
+    from addon import kernels
     out = tmp_path_factory.mktemp("dist")
-    build = subprocess.run([sys.executable, str(ROOT / ".ci" / "blender_ext.py"), "build",
-                            "--split-platforms", "--source-dir", str(ROOT), "--output-dir",
-                            str(out)], capture_output=True, text=True)
-    assert build.returncode == 0, build.stdout + build.stderr
-    zips = list(out.glob("scanreel-*-linux_x64.zip"))
-    assert len(zips) == 1, build.stdout
+    zip_path = build_linux_zip(out)
     seed = out / "seed"
-    manifest = kernel_cache.build_seed(seed, "generic", kernel_cache.EXTENSION_PACKAGE,
-                                       groups=["read"])
+    manifest = kernels.build_seed(seed, "generic", kernels.EXTENSION_PACKAGE, groups=["read"])
     assert manifest["cpu_name"] == "generic" and manifest["cpu_features"] == ""
-    return zips[0], seed
+    return zip_path, seed
 
 
 def _check(zip_path, tmp_path):
-    pts = tmp_path / "tiny.pts"
-    pts.write_text("3\n0 0 0 0.5 10 20 30\n1 0 0 0.5 40 50 60\n0 1 0 0.5 70 80 90\n")
     env = {k: v for k, v in os.environ.items()
            if k not in ("NUMBA_CACHE_DIR", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")}
-    env["BLENDER_USER_RESOURCES"] = str(tmp_path / "blender_user")
-    proc = subprocess.run([sys.executable, str(ROOT / "tests" / "blender" / "extension_seed_check.py"),
-                           str(zip_path), str(pts)], capture_output=True, text=True, env=env,
-                          cwd=tmp_path, timeout=600)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    line = next(ln for ln in proc.stdout.splitlines() if ln.startswith("EXTENSION_SEED_CHECK "))
-    result = json.loads(line.split(" ", 1)[1])
+    result = run_installed_check("extension_seed_check.py", zip_path, tmp_path,
+                                 "EXTENSION_SEED_CHECK", env)
     assert result["enabled"] and result["import_result"] == ["FINISHED"], result
     assert result["n_vertices"] == 3, result
     assert result["cache_files_in_extension"] == [], result

@@ -29,6 +29,27 @@ def test_import_file_imports_once_under_the_given_name(tmp_path):
         sys.modules.pop(name, None)
 
 
+def test_a_task_file_declares_its_own_module_name(tmp_path):
+    """import_file and upload default to the name the file declares (MODULE_NAME), read
+    without running the file; the film's farm task declares one; a file without one is
+    refused with its path."""
+    from conftest import ROOT
+    farm = ROOT / "addon" / "blender" / "film" / "farm_task.py"
+    assert dask_cluster.module_name(farm) == "scanreel_farm_task"
+    task = tmp_path / "some_task.py"
+    task.write_text('import sys\nRAN = True\nMODULE_NAME = "scanreel_test_declared_name"\n')
+    assert dask_cluster.module_name(task) == "scanreel_test_declared_name"
+    try:
+        module = dask_cluster.import_file(task)
+        assert sys.modules["scanreel_test_declared_name"] is module and module.RAN
+    finally:
+        sys.modules.pop("scanreel_test_declared_name", None)
+    bare = tmp_path / "bare_task.py"
+    bare.write_text("NAME = 'x'\nif True:\n    MODULE_NAME = 'inside a block'\n")
+    with pytest.raises(ValueError, match="bare_task.py: a task file declares its module name"):
+        dask_cluster.import_file(bare)
+
+
 def test_quiet_environment_is_the_quiet_config_for_dask_worker():
     """The README's environment for ``dask worker`` on a render machine reads back, through
     Dask's own parser, as exactly QUIET_CONFIG."""

@@ -1,4 +1,4 @@
-"""Seeding numba's kernel cache from a shipped seed (addon.core.kernel_cache).
+"""Seeding numba's kernel cache from a shipped seed (addon.core.kernel_cache, addon.kernels).
 
 A tiny package with one ``@njit(cache=True)`` kernel stands in for the add-on: it is compiled in
 a child process into one cache, the files are made a seed, the package is copied elsewhere (as
@@ -12,10 +12,12 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from addon.core import kernel_cache
+from addon import kernels
+from addon.core import background, kernel_cache
 
 KERNEL = '''from numba import njit
 
@@ -36,12 +38,14 @@ print(json.dumps({"value": value, "hits": sum(twice.stats.cache_hits.values()),
 
 
 def _package(root):
-    """The tiny package, with a copy of kernel_cache.py (its ROOT is then this folder)."""
+    """The tiny package, with a copy of kernel_cache.py and the background.py it imports (its
+    ROOT is then this folder): the seeding needs nothing else of the add-on."""
     (root / "addon" / "core").mkdir(parents=True)
     (root / "addon" / "__init__.py").write_text("")
     (root / "addon" / "core" / "__init__.py").write_text("")
     (root / "addon" / "core" / "tiny.py").write_text(KERNEL)
-    shutil.copyfile(kernel_cache.__file__, root / "addon" / "core" / "kernel_cache.py")
+    for module in (kernel_cache, background):
+        shutil.copyfile(module.__file__, root / "addon" / "core" / Path(module.__file__).name)
     return root
 
 
@@ -159,7 +163,7 @@ FIRST_USE = """
 import json, os, sys
 sys.path.insert(0, sys.argv[1])
 from addon.core import kernel_cache
-report = kernel_cache.use_shipped_seed(sys.argv[2], background=False)
+report = kernel_cache.use_shipped_seed(sys.argv[2])
 from addon.core.tiny import twice
 twice(21.0)
 print(json.dumps({"report": report, "cpu": os.environ.get("NUMBA_CPU_NAME"),
@@ -202,22 +206,30 @@ def test_no_seed_shipped(installed, tmp_path):
 
 
 def test_background_compile_fills_the_cache_and_leaves_its_marker(tmp_path, monkeypatch):
-    """start_background_compile runs the warm-up groups in a child (here only the text
-    parsers, a few seconds) into the cache, for this CPU, and leaves the marker at the end."""
+    """compile_for_host (kernel_cache.start_background_compile of addon.kernels) runs the
+    warm-up groups in a child (here only the text parsers, a few seconds) into the cache, for
+    this CPU, and leaves the marker at the end."""
     monkeypatch.delenv("NUMBA_CPU_NAME", raising=False)
     cache = tmp_path / "cache"
     cache.mkdir()
-    job = kernel_cache.start_background_compile(cache, package="", groups=["read"], nice=0)
+    job = kernels.compile_for_host(cache, package="", groups=["read"], nice=0)
     try:
         assert job is not None and job.wait(600) == 0
     finally:
-        kernel_cache.stop_background_compile()
+        kernel_cache.BACKGROUND.stop()
     assert kernel_cache.host_marker(cache).is_file()
     names = [p.name for p in (cache / kernel_cache.numba_subpath(kernel_cache.ROOT / "addon" / "formats")).iterdir()]
     assert any(n.startswith("text._parse_block") and n.endswith(".nbi") for n in names), names
     # finished: nothing more to start
-    assert kernel_cache.start_background_compile(cache, package="", groups=["read"]) is None
+    assert kernels.compile_for_host(cache, package="", groups=["read"]) is None
 
 
 def test_checkout_package_name():
     assert kernel_cache.root_package() == ""
+
+
+def test_an_unknown_warm_up_group_is_refused():
+    with pytest.raises(ValueError, match="unknown group 'mesh'"):
+        kernels.rounds(groups=["read", "mesh"])
+    with pytest.raises(ValueError, match="unknown group 'mesh'"):
+        kernels.warm_chain("mesh")

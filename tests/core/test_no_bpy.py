@@ -15,7 +15,7 @@ def test_core_and_formats_import_with_bpy_blocked():
     code = (
         "import sys, pkgutil, importlib\n"
         "for m in ('bpy', 'bmesh', 'mathutils', 'gpu', 'bpy_extras'): sys.modules[m] = None\n"
-        "import addon, addon.core, addon.formats\n"
+        "import addon, addon.core, addon.formats, addon.kernels\n"
         "for pkg in (addon.core, addon.formats):\n"
         "    for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + '.'):\n"
         "        importlib.import_module(info.name)\n"

@@ -56,8 +56,8 @@ def test_reconstruct_waits_for_a_background_compile_before_simplifying(monkeypat
     from addon.core import warmup
 
     child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(0.5)"])
-    monkeypatch.setattr(warmup, "_background", child)
+    monkeypatch.setattr(warmup.BACKGROUND, "process", child)
     reconstruct(_terrain(), 1.0)                 # no simplification: nothing waited for
-    assert warmup._background is child
+    assert warmup.BACKGROUND.process is child
     reconstruct(_terrain(), 0.25)
-    assert child.returncode == 0 and warmup._background is None
+    assert child.returncode == 0 and warmup.BACKGROUND.process is None

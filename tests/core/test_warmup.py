@@ -195,7 +195,7 @@ def test_background_compile_fills_the_cache_for_another_process(tmp_path):
 def test_background_compile_reports_a_failing_child(monkeypatch):
     # a child that failed (here one that exits 3) is reported as False, never raised: the
     # caller then compiles what it needs itself
-    monkeypatch.setattr(warmup, "_background", subprocess.Popen(
+    monkeypatch.setattr(warmup.BACKGROUND, "process", subprocess.Popen(
         [sys.executable, "-c", "import sys; sys.exit(3)"]))
     assert warmup.wait_for_background(600) is False
     assert warmup.wait_for_background(0) is None

@@ -54,15 +54,15 @@ TASK_RETRIES = 3           # a task lost with its worker, or failed, is tried ag
 
 
 # The task a worker runs lives in farm_task.py, a standard-library-only file that the client sends
-# to every worker (Client.upload_file) and imports under the same top-level name, so a worker
-# needs neither ScanReel nor bpy importable to run it.
+# to every worker (Client.upload_file) and imports under the same top-level name (the file's own
+# MODULE_NAME, see dask_cluster.module_name), so a worker needs neither ScanReel nor bpy
+# importable to run it.
 FARM_TASK_FILE = Path(__file__).with_name("farm_task.py")
-FARM_TASK_MODULE = "scanreel_farm_task"
 
 
 def farm_task():
     """:mod:`.farm_task` imported as the top-level module the workers get (see above)."""
-    return dask_cluster.import_file(FARM_TASK_FILE, FARM_TASK_MODULE)
+    return dask_cluster.import_file(FARM_TASK_FILE)
 
 
 # --------------------------------------------------------------------------- the client's side
@@ -209,7 +209,7 @@ def _start(scheduler: str, prefix) -> tuple:
     """Connect, send the task module, and have every worker start its render server now."""
     client, cluster = _connect(scheduler)
     try:
-        dask_cluster.upload(client, FARM_TASK_FILE, FARM_TASK_MODULE)
+        dask_cluster.upload(client, FARM_TASK_FILE)
         client.run(farm_task().warm, prefix, wait=False)
     except BaseException:
         client.close()

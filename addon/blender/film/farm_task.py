@@ -2,7 +2,7 @@
 process that the worker keeps between tasks.
 
 Standard library only, and importable on its own: :mod:`.cluster` sends this file to every
-worker (``Client.upload_file``) as the module ``scanreel_farm_task``, so workers need Dask and
+worker (``Client.upload_file``) as the module :data:`MODULE_NAME`, so workers need Dask and
 a way to start Blender, not ScanReel or bpy on their Python path.
 
 A worker starts ``render/movie.py --serve`` once (:class:`RenderServer`) and hands it each task
@@ -40,7 +40,8 @@ FAILED = "SCANREEL-TASK-FAILED "
 #: A server without a task for this long exits (its worker's next task starts another).
 IDLE_SECONDS = 900
 
-#: The module name the workers import this file under (``Client.upload_file``).
+#: The module name the workers import this file under (``Client.upload_file``), and the client
+#: too: ``dask_cluster.module_name`` reads it from the source, so keep it a plain string.
 MODULE_NAME = "scanreel_farm_task"
 
 # This process's servers. Dask's upload_file reloads this module on a worker that has it
