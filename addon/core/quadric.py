@@ -61,7 +61,7 @@ def borrow(typingctx, arr):
 BOUNDARY_WEIGHT = 3.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def add_plane(Q, W, i, a, b, c, d, w):
     """Add ``w`` times the plane ``a x + b y + c z + d = 0`` (unit normal) to quadric ``i``."""
     Q[i, 0] += w * a * a
@@ -146,18 +146,29 @@ def boundary_quadrics(P, T, edge_tri, edge_a, edge_b, Q, W, weight):
 
 @njit(cache=True, error_model="numpy")
 def quadric_error(q, x, y, z):
-    """Error ``p^T Q p`` of the point (x, y, z) for one quadric row ``q`` (10 floats)."""
+    """Error ``p^T Q p`` of the point (x, y, z) for one quadric ``q`` (10 floats: a row of the
+    (n, 10) array, or the tuple of :func:`summed_quadric`)."""
     return (q[0] * x * x + 2.0 * q[1] * x * y + 2.0 * q[2] * x * z + 2.0 * q[3] * x
             + q[4] * y * y + 2.0 * q[5] * y * z + 2.0 * q[6] * y
             + q[7] * z * z + 2.0 * q[8] * z + q[9])
 
 
 @njit(cache=True, error_model="numpy")
-def optimal_point(q, out):
-    """Minimiser of quadric ``q``: solve ``A p = -b`` into ``out`` (3,).
+def summed_quadric(Q, a, b):
+    """``Q[a] + Q[b]`` as a tuple of 10 floats (registers, not a buffer: the edge costs run
+    millions of times)."""
+    return (Q[a, 0] + Q[b, 0], Q[a, 1] + Q[b, 1], Q[a, 2] + Q[b, 2], Q[a, 3] + Q[b, 3],
+            Q[a, 4] + Q[b, 4], Q[a, 5] + Q[b, 5], Q[a, 6] + Q[b, 6], Q[a, 7] + Q[b, 7],
+            Q[a, 8] + Q[b, 8], Q[a, 9] + Q[b, 9])
 
-    Returns False (``out`` untouched) when A is near singular, e.g. for a flat or a straight
-    neighbourhood, where the caller falls back to the endpoints or the midpoint.
+
+@njit(cache=True, error_model="numpy")
+def optimum(q):
+    """Minimiser of quadric ``q`` (a tuple, :func:`summed_quadric`): ``(ok, x, y, z)``, the
+    solution of ``A p = -b``.
+
+    ``ok`` is False (and the point zeros) when A is near singular, e.g. for a flat or a
+    straight neighbourhood, where the caller falls back to the endpoints or the midpoint.
     """
     a00, a01, a02, a11, a12, a22 = q[0], q[1], q[2], q[4], q[5], q[7]
     c00 = a11 * a22 - a12 * a12
@@ -171,12 +182,10 @@ def optimal_point(q, out):
     # torus, and falling back to the endpoints there cost 30 % RMS. A solution from a nearly
     # singular system that lands far from the edge is rejected by the caller.
     if scale <= 0.0 or abs(det) <= 1e-13 * scale * scale * scale:
-        return False
+        return False, 0.0, 0.0, 0.0
     c11 = a00 * a22 - a02 * a02
     c12 = a01 * a02 - a00 * a12
     c22 = a00 * a11 - a01 * a01
     bx, by, bz = -q[3], -q[6], -q[8]
-    out[0] = (c00 * bx + c01 * by + c02 * bz) / det
-    out[1] = (c01 * bx + c11 * by + c12 * bz) / det
-    out[2] = (c02 * bx + c12 * by + c22 * bz) / det
-    return True
+    return (True, (c00 * bx + c01 * by + c02 * bz) / det, (c01 * bx + c11 * by + c12 * bz) / det,
+            (c02 * bx + c12 * by + c22 * bz) / det)

@@ -14,13 +14,13 @@ when that module is missing), and a 2 M-face bumpy torus; each to 10 % and 1 % o
 For every result: the symmetric Hausdorff and RMS distance to the input as a fraction of the
 bounding-box diagonal (``addon.core.distance``, the same sampling for every tool), faces
 and seconds. Peers:
-pymeshlab's quadric edge collapse, fast-simplification (FQMS) and Blender's Decimate modifier
-(bpy). On the scan, ours also runs with ``close_holes`` (``--close-holes``, 16 border edges):
+pymeshlab's quadric edge collapse, fast-simplification (FQMS), meshoptimizer's ``simplify`` and
+Blender's Decimate modifier (bpy). On the scan, ours also runs with ``close_holes`` (``--close-holes``, 16 border edges):
 the scan has 336 holes, which ours keeps by default while the peers close most of them as they
 go. pymeshlab with its border and topology preserved is the one peer that keeps them too; it
 stops far above a 1 % target, so ours is also run at the face count it reached. Ratios are
-ours / peer in the same run; on the 2 M-face case ours and fast-simplification are timed as
-the median of ``--repeat`` runs. Numba compilation is warmed up first. ``--memory`` measures
+ours / peer in the same run; ours, fast-simplification and meshoptimizer are timed as the
+median of ``--repeat`` runs (pymeshlab and Blender once). Numba compilation is warmed up first. ``--memory`` measures
 the peak resident memory of ours and fast-simplification instead, one fresh process per tool
 and size, above what the process held with the input loaded.
 
@@ -121,6 +121,13 @@ truth (``addon.core.demo.score_mesh``).
   against 3.15 / 0.75 (x4.21); bunny RMS identical (2.562e-4, 1.818e-3; FQMS 6.345e-4,
   3.935e-3). At this load the noise (FQMS alone 9-16 s) hides a gain of a few per cent: the
   goal (x1.0) is not met, and the calls of the per-edge helpers above are the next cost.
+* The per-edge calls written out (this stop): ``_edge_cost`` / ``_edge_cost_shared`` and
+  ``_roles`` inlined into the costing loops (numba ``inline="always"``), the quadric cost
+  taking only the four arrays it reads with the summed quadric in a tuple (``_quadric_edge``);
+  ``_has``, ``_shared``, ``_normal`` and ``add_plane`` inlined too. Identical results (700 x
+  700 torus to 10 %: same faces, same coordinate sum to 10 digits; 100 x 100 to 10 % and 1 %,
+  heap and pass paths). A/B of the old and new trees alternated (``time.process_time``, nice
+  5, load 8-9): 8.23 and 7.60 CPU s against 6.31 and 6.57 (-19 %).
 * ``pass_until = 1.25`` kept: 1.05 (less for the heap) on the 700 x 700 torus to 10 % took
   6.67 CPU s against 8.70 (RMS 7.368e-6 against 7.346e-6), but on the 2 M torus 16.37 against
   16.00 CPU s (RMS 3.672e-6 against 3.664e-6; load 7: 42 s of wall for 16 s of CPU, FQMS
@@ -209,6 +216,19 @@ def fqms(P, T, ratio):
     return fast_simplification.simplify(P.astype(np.float32), T, target_reduction=1 - ratio)
 
 
+def meshopt(P, T, ratio):
+    """meshoptimizer's ``simplify`` (its default: borders may move; ``target_error`` 1.0 of the
+    mesh extent, so the face count, not the error, stops it as for the other tools)."""
+    import meshoptimizer
+    idx = np.ascontiguousarray(T, np.uint32).ravel()
+    dest = np.empty_like(idx)
+    count = meshoptimizer.simplify(dest, idx, np.ascontiguousarray(P, np.float32),
+                                   target_index_count=3 * int(round(ratio * len(T))),
+                                   target_error=1.0)
+    used, inverse = np.unique(dest[:count], return_inverse=True)
+    return P[used], inverse.reshape(-1, 3).astype(np.int32)
+
+
 def meshlab(P, T, ratio, preserveboundary=False, preservetopology=False):
     import pymeshlab
     ms = pymeshlab.MeshSet()
@@ -273,7 +293,8 @@ def main():
     parser.add_argument("--ratios", default="0.1,0.01")
     parser.add_argument("--close-holes", type=int, default=16,
                         help="also run ours with close_holes=N on the scan (0: don't)")
-    parser.add_argument("--peers", default="fast-simplification,pymeshlab,blender-decimate",
+    parser.add_argument("--peers",
+                        default="fast-simplification,pymeshlab,meshoptimizer,blender-decimate",
                         help="comma-separated subset of the peers")
     parser.add_argument("--memory", action="store_true",
                         help="only measure peak memory (ours and fast-simplification, tori of "
@@ -292,7 +313,8 @@ def main():
 
     tools = [(f"ours-{m}", ours(m)) for m in args.methods.split(",")]
     peers = args.peers.split(",")
-    tools += [(name, fn) for name, fn in (("fast-simplification", fqms), ("pymeshlab", meshlab))
+    tools += [(name, fn) for name, fn in (("fast-simplification", fqms), ("pymeshlab", meshlab),
+                                          ("meshoptimizer", meshopt))
               if name in peers]
     if not args.no_blender and "blender-decimate" in peers:
         import bpy  # noqa: F401  (imported once, before timing)
@@ -333,7 +355,7 @@ def main():
                 if tool == "ours-random" and len(T) > 1_000_000:
                     continue
                 slow_peer = tool in ("pymeshlab", "blender-decimate")
-                repeat = args.repeat if len(T) > 1_000_000 and not slow_peer else 1
+                repeat = 1 if slow_peer else args.repeat
                 p, t2, seconds = timed(fn, P, T, ratio, repeat)
                 d = mesh_distance(P, T, p, t2, n_samples=args.samples)
                 rows[tool] = (seconds, d["rms"], d["hausdorff"])
@@ -359,11 +381,15 @@ def report(rows, suffix):
     """Ratios to the peers and the issue's goals for one variant of ours (``suffix``)."""
     q = rows.get("ours-quadric" + suffix)
     if q:
-        for tool in ("fast-simplification", "pymeshlab", "blender-decimate"):
+        for tool in ("fast-simplification", "pymeshlab", "meshoptimizer", "blender-decimate"):
             if tool in rows:
                 s, rms, h = rows[tool]
                 print(f"{'':<12}{'':>6} quadric{suffix}/{tool}: time x{q[0] / s:.2f}, "
                       f"RMS x{q[1] / rms:.3f}, Hausdorff x{q[2] / h:.3f}")
+        if "fast-simplification" in rows:
+            s = rows["fast-simplification"][0]
+            print(f"{'':<12}{'':>6} goal time{suffix} <= fast-simplification's ({s:.2f} s): "
+                  f"{'MET' if q[0] <= s else 'NOT MET'}")
         peers = [rows[t][1] for t in ("pymeshlab", "blender-decimate") if t in rows]
         if peers:
             print(f"{'':<12}{'':>6} goal RMS{suffix} <= best of pymeshlab/Blender "

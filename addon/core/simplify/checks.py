@@ -6,14 +6,17 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..quadric import njit, quadric_error
 from .options import INF as _INF, P_MAX_ERR2, P_MIN_COS, REJECTED as _REJECTED
 from .topology import _has, _normal, _ring, _shared
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _roles(a, b, shared, locked, bnd, keep_boundary):
-    """Which endpoint may go: 0 neither, 1 either (free placement), 2 only ``a``, 3 only ``b``."""
+    """Which endpoint may go: 0 neither, 1 either (free placement), 2 only ``a``, 3 only ``b``.
+    Inlined into its callers (it runs for every edge costed)."""
     if shared == 0 or shared > 2:
         return 0
     on_border = shared == 1
@@ -55,14 +58,15 @@ def _duplicate_after(r, k, T, tdead, R, tstart, tcount):
         t = R[i]
         if tdead[t] or _has(T, t, k):
             continue
-        a = -1
-        b = -1
+        # int64 throughout: one signature of _face_with (see heap._fill_heap)
+        a = np.int64(-1)
+        b = np.int64(-1)
         for c in range(3):
             if T[t, c] != r:
                 if a < 0:
-                    a = T[t, c]
+                    a = np.int64(T[t, c])
                 else:
-                    b = T[t, c]
+                    b = np.int64(T[t, c])
         if _face_with(k, a, b, r, T, tdead, R, tstart, tcount):
             return True
     return False

@@ -34,7 +34,7 @@ def _compact_refs(R, tstart, tcount, vdead, tdead, extra):
                 total += 1
     cap = max(R.shape[0], 2 * (total + extra) + 16)
     R2 = np.empty(cap, np.int32)
-    used = 0
+    used = np.int64(0)  # not a literal: one signature of _copy_live (see heap._fill_heap)
     for v in range(n):
         if vdead[v]:
             tcount[v] = 0

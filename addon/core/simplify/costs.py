@@ -1,7 +1,9 @@
-"""Edge costs, one function per method with the same signature
-(``a, b, shared, role, params, P, Q, W, C, T, tdead, R, tstart, tcount, qbuf, pbuf -> cost,
-keep, remove``; the new position of ``keep`` goes to ``pbuf``), and :func:`_edge_cost`, which
-checks the roles and calls the method's. The random method has no cost (see ``sweep.py``).
+"""Edge costs, one function per method (:func:`_quadric_edge`, :func:`_melax_cost`), and
+:func:`_edge_cost` / :func:`_edge_cost_shared`, which check the roles and call the method's
+(``-> cost, keep, remove``; the new position of ``keep`` goes to ``pbuf``). Those two are
+inlined into their callers and the quadric cost takes only the arrays it reads: called per
+edge with every array of the mesh, the calls cost several times the arithmetic (the notes of
+``tests/bench/bench_simplify.py``). The random method has no cost (see ``sweep.py``).
 
 * quadric: ``Q_a + Q_b`` at the optimal point (a 3x3 solve), falling back to the best of the
   endpoints and the midpoint when that point is ill-defined; plus, when colours are given,
@@ -18,49 +20,53 @@ from __future__ import annotations
 
 import math
 
-from ..quadric import njit, optimal_point, quadric_error
+from ..quadric import njit, optimum, quadric_error, summed_quadric
 from .checks import _roles
 from .options import (INF as _INF, P_COLOR_W2, P_MELAX_BORDER_BEND, P_MELAX_FLOOR, QUADRIC)
 from .topology import _has, _normal, _shared
 
 
 @njit(cache=True, error_model="numpy")
-def _quadric_cost(a, b, shared, role, params, P, Q, W, C, T, tdead, R, tstart, tcount, qbuf,
-                  pbuf):
-    """Garland-Heckbert cost of collapsing (a, b) at the best placement, plus the colour term.
-    ``role`` (from :func:`checks._roles`, not 0): 1 either end may go, 2 only a, 3 only b."""
-    for k in range(10):
-        qbuf[k] = Q[a, k] + Q[b, k]
+def _quadric_edge(a, b, role, P, Q, W, C, color_w2):
+    """Garland-Heckbert cost of collapsing (a, b) at the best placement, plus the colour term
+    (``color_w2`` > 0); returns ``(cost, keep, remove, x, y, z)``, (x, y, z) the new position
+    of ``keep``. ``role`` (from :func:`checks._roles`, not 0): 1 either end may go, 2 only a,
+    3 only b.
+
+    It takes only the arrays it reads, and scalars: a helper with the common signature of 16
+    arrays cost more in the call (numba passes every array as its whole struct) than in the
+    arithmetic (1.47 M edges: 0.44 s called, 0.07 s written out; bench_simplify's notes)."""
+    q = summed_quadric(Q, a, b)
     if role == 2 or role == 3:
         keep = b if role == 2 else a
-        pbuf[0], pbuf[1], pbuf[2] = P[keep, 0], P[keep, 1], P[keep, 2]
-        cost = quadric_error(qbuf, pbuf[0], pbuf[1], pbuf[2])
+        bx, by, bz = P[keep, 0], P[keep, 1], P[keep, 2]
+        cost = quadric_error(q, bx, by, bz)
     else:
         # candidates: the optimum (when well defined and near the edge), both ends, midpoint
         ex, ey, ez = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1], P[b, 2] - P[a, 2]
         elen2 = ex * ex + ey * ey + ez * ez
         mx, my, mz = 0.5 * (P[a, 0] + P[b, 0]), 0.5 * (P[a, 1] + P[b, 1]), 0.5 * (P[a, 2] + P[b, 2])
+        ok, ox, oy, oz = optimum(q)
         near = False
-        if optimal_point(qbuf, pbuf):
-            dx, dy, dz = pbuf[0] - mx, pbuf[1] - my, pbuf[2] - mz
+        if ok:
+            dx, dy, dz = ox - mx, oy - my, oz - mz
             # an optimum far from the edge comes from a nearly singular system
             near = dx * dx + dy * dy + dz * dz <= 4.0 * elen2
         if near:
             # A is positive definite here (the solve passed its determinant test), so the
             # optimum is the minimum of the quadric over all points: no endpoint or midpoint
             # can cost less, and this, the usual case inside a surface, needs one evaluation
-            bx, by, bz = pbuf[0], pbuf[1], pbuf[2]
-            best = quadric_error(qbuf, bx, by, bz)
+            bx, by, bz = ox, oy, oz
+            best = quadric_error(q, bx, by, bz)
         else:
-            best = quadric_error(qbuf, mx, my, mz)
+            best = quadric_error(q, mx, my, mz)
             bx, by, bz = mx, my, mz
-            e = quadric_error(qbuf, P[a, 0], P[a, 1], P[a, 2])
+            e = quadric_error(q, P[a, 0], P[a, 1], P[a, 2])
             if e < best:
                 best, bx, by, bz = e, P[a, 0], P[a, 1], P[a, 2]
-            e = quadric_error(qbuf, P[b, 0], P[b, 1], P[b, 2])
+            e = quadric_error(q, P[b, 0], P[b, 1], P[b, 2])
             if e < best:
                 best, bx, by, bz = e, P[b, 0], P[b, 1], P[b, 2]
-        pbuf[0], pbuf[1], pbuf[2] = bx, by, bz
         cost = best
         da = (P[a, 0] - bx) ** 2 + (P[a, 1] - by) ** 2 + (P[a, 2] - bz) ** 2
         db = (P[b, 0] - bx) ** 2 + (P[b, 1] - by) ** 2 + (P[b, 2] - bz) ** 2
@@ -68,11 +74,10 @@ def _quadric_cost(a, b, shared, role, params, P, Q, W, C, T, tdead, R, tstart, t
     remove = b if keep == a else a
     if cost < 0.0:
         cost = 0.0
-    color_w2 = params[P_COLOR_W2]
     if color_w2 > 0.0:
         dc = ((C[a, 0] - C[b, 0]) ** 2 + (C[a, 1] - C[b, 1]) ** 2 + (C[a, 2] - C[b, 2]) ** 2)
         cost += color_w2 * (W[a] + W[b]) * dc
-    return cost, keep, remove
+    return cost, keep, remove, bx, by, bz
 
 
 @njit(cache=True, error_model="numpy")
@@ -162,27 +167,29 @@ def _melax_cost(a, b, shared, role, params, P, Q, W, C, T, tdead, R, tstart, tco
     return best, keep, (b if keep == a else a)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _edge_cost(a, b, method, keep_boundary, params, P, Q, W, C, T, tdead, R, tstart, tcount,
                locked, bnd, qbuf, pbuf):
     """Cost of collapsing edge (a, b) by ``method`` (quadric or Melax). Returns ``(cost, keep,
     remove)``; the new position of ``keep`` is written to ``pbuf``. ``cost`` is inf when the
-    edge may not collapse."""
+    edge may not collapse. Inlined into its callers, as :func:`_edge_cost_shared`."""
     shared = _shared(a, b, T, tdead, R, tstart, tcount)
     return _edge_cost_shared(a, b, shared, method, keep_boundary, params, P, Q, W, C, T, tdead,
                              R, tstart, tcount, locked, bnd, qbuf, pbuf)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _edge_cost_shared(a, b, shared, method, keep_boundary, params, P, Q, W, C, T, tdead, R,
                       tstart, tcount, locked, bnd, qbuf, pbuf):
     """:func:`_edge_cost` with the live faces on the edge, ``shared``, already counted (by
-    :func:`topology._ring_shared`)."""
+    :func:`topology._ring_shared`). Inlined into its callers (numba's ``inline="always"``):
+    called per edge with its 16 arrays it cost more than the costing itself."""
     role = _roles(a, b, shared, locked, bnd, keep_boundary)
     if role == 0:
         return _INF, -1, -1
     if method == QUADRIC:
-        return _quadric_cost(a, b, shared, role, params, P, Q, W, C, T, tdead, R, tstart, tcount,
-                             qbuf, pbuf)
+        cost, keep, remove, x, y, z = _quadric_edge(a, b, role, P, Q, W, C, params[P_COLOR_W2])
+        pbuf[0], pbuf[1], pbuf[2] = x, y, z
+        return cost, keep, remove
     return _melax_cost(a, b, shared, role, params, P, Q, W, C, T, tdead, R, tstart, tcount, qbuf,
                        pbuf)

@@ -83,14 +83,28 @@ class Simplifier:
         self.n_dropped = int(repeated.sum())
         triangles = triangles[~repeated]
         self.n_closed = 0
+        # int32 indices (vertex and face ids fit: check_triangles gives int32): T and the face
+        # lists R are the biggest per-face arrays (R has room for twice the references)
+        T = triangles.astype(np.int32)
+        built = None  # the face lists and topology of T, when built before closing holes
         if isinstance(close_holes, str):
             if close_holes != "auto":
                 raise ValueError(f"{what}: close_holes must be an int or 'auto', got {close_holes!r}")
             max_edges = auto_hole_edges(len(triangles), target_ratio, target_count, opt)
-            if max_edges:
-                triangles, self.n_closed = _close_inner_holes(positions, triangles, max_edges)
-        elif close_holes:
-            triangles, self.n_closed = close_small_holes(positions, triangles, int(close_holes))
+            close = _close_inner_holes
+        else:
+            max_edges = int(close_holes) if close_holes else 0
+            close = close_small_holes
+        if max_edges:
+            # the topology first (it is needed anyway): a mesh without border edges has no
+            # hole, and the border walk would find that out by sorting every half-edge (0.8 s
+            # of a closed 2 M-face torus)
+            built = _build_refs(T, n)
+            built = built + _topology(T, n, built[0], built[1], built[2])
+            if len(built[7]):  # border edges
+                triangles, self.n_closed = close(positions, triangles, max_edges)
+                if self.n_closed:
+                    T, built = triangles.astype(np.int32), None
         m = len(triangles)
         if m == 0:
             raise ValueError(f"{what}: all {self.n_dropped} faces are degenerate "
@@ -129,11 +143,12 @@ class Simplifier:
         scale = scale if scale > 0.0 else 1.0
         self.lo, self.scale = lo, scale
         self.P = (positions - lo) / scale
-        # int32 indices (vertex and face ids fit: check_triangles gives int32): T and the face
-        # lists R are the biggest per-face arrays (R has room for twice the references)
-        self.T = triangles.astype(np.int32)
-        self.R, self.tstart, self.tcount, used = _build_refs(self.T, n)
-        self.bnd, bad, fans, et, ea, eb = _topology(self.T, n, self.R, self.tstart, self.tcount)
+        self.T = T
+        if built is None:
+            built = _build_refs(T, n)
+            built = built + _topology(T, n, built[0], built[1], built[2])
+        self.R, self.tstart, self.tcount, used, self.bnd, bad, fans, et, ea, eb = built
+        del built
         # origin: the input vertex each vertex here stands for (copies of split fans past n)
         self.origin = np.arange(n, dtype=np.int64)
         # quadric only: Melax and random never move a vertex, so a copy that goes along its

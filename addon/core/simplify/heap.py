@@ -18,7 +18,8 @@ from .collapse import _collapse
 from .costs import _edge_cost, _edge_cost_shared
 from .options import (INF as _INF, MELAX, P_SPAN_HEAP, P_TURN_COS, P_TURN_PENALTY, QUADRIC,
                       REJECTED as _REJECTED)
-from .topology import _borrowed, _borrowed_scratch, _ring, _ring_buffer, _ring_shared
+from .topology import (_borrowed, _borrowed_scratch, _opened, _ring, _ring_buffer,
+                       _ring_shared)
 
 
 @njit(cache=True, error_model="numpy")
@@ -99,7 +100,7 @@ def _push(H, E, F, state, a, b, cost, version, vdead):
     """Push edge (a, b); drops stale entries or grows the heap when full. Returns (H, E, F)."""
     size = state[1]
     if size >= H.shape[0]:
-        k = 0
+        k = np.int64(0)  # typed, not a literal: one signature of _sift_down (see _fill_heap)
         for i in range(size):
             slot = int(H[i, 1])
             if _stale(E, slot, version, vdead):
@@ -141,12 +142,8 @@ def _all_edge_costs(opts, geom, flags, refs, blocks):
     Returns ``(start, cost, other)``: the edges of vertex v are ``(v, other[j])`` for j in
     ``start[v]:start[v + 1]`` with ``other[j] >= 0`` ((n + 1,) int64, (s,) float64 and int64;
     a vertex gets as many slots as it could have neighbours, twice its faces)."""
-    method, keep_boundary, params = opts
-    params = borrow(params)
-    geom, flags, refs = _borrowed(geom, flags, refs)
-    P, Q, W, C, T, N0 = geom
-    tdead, vdead, version, moved, bnd, locked = flags
-    R, tstart, tcount = refs
+    (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
+     R, tstart, tcount) = _opened(opts, geom, flags, refs)
     n = P.shape[0]
     start = np.empty(n + 1, np.int64)
     acc = 0
@@ -157,7 +154,7 @@ def _all_edge_costs(opts, geom, flags, refs, blocks):
     start[n] = acc
     cost = np.empty(acc)
     other = np.full(acc, -1, np.int64)
-    buf = _ring_buffer(tcount, 0, n)
+    buf = _ring_buffer(tcount, np.int64(0), n)
     cnt = np.empty_like(buf)
     qbuf = np.empty(10)
     pbuf = np.empty(3)
@@ -195,7 +192,10 @@ def _fill_heap(heap, state, opts, geom, flags, refs, blocks):
     for j in range(cap):
         F[j] = cap - 1 - j
     state[7] = cap
-    size = 0
+    # int64, not the literal 0: numba types a call from a loop as soon as it knows one type of
+    # its arguments, so a counter that starts at a literal compiles the callee for the literal
+    # too (two or three signatures of _grown and _sift_down, 17 s of a cold compile)
+    size = np.int64(0)
     for v in range(n):
         for j in range(start[v], start[v + 1]):
             w = others[j]
@@ -256,7 +256,7 @@ def _heap_steps(budget, target, opts, geom, flags, refs, heap, state, scratch, b
         H[0, 0] = H[size, 0]
         H[0, 1] = H[size, 1]
         state[1] = size
-        _sift_down(H, 0, size)
+        _sift_down(H, np.int64(0), size)
         F[state[7]] = slot
         state[7] += 1
         if _stale(E, slot, version, vdead):

@@ -25,7 +25,7 @@ from .checks import _collapse_turn, _span_error
 from .collapse import _collapse, _compact_refs
 from .costs import _edge_cost, _edge_cost_shared
 from .options import INF as _INF, P_SPAN_PASS, REJECTED as _REJECTED
-from .topology import _borrowed, _borrowed_scratch, _ring_buffer, _ring_shared
+from .topology import _borrowed, _borrowed_scratch, _opened, _ring_buffer, _ring_shared
 
 
 @njit(cache=True, error_model="numpy")
@@ -51,12 +51,8 @@ def _candidates_block(block, opts, geom, flags, refs, work):
     kernel cost several times its compile time on a fresh install
     (``tests/bench/bench_coldstart.py``).
     """
-    method, keep_boundary, params = opts
-    params = borrow(params)
-    geom, flags, refs = _borrowed(geom, flags, refs)
-    P, Q, W, C, T, N0 = geom
-    tdead, vdead, version, moved, bnd, locked = flags
-    R, tstart, tcount = refs
+    (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
+     R, tstart, tcount) = _opened(opts, geom, flags, refs)
     best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
     n = P.shape[0]
     blocks = low_cost.shape[0]
@@ -105,12 +101,8 @@ def _candidates_collect(opts, geom, flags, refs, work, props):
     from below that its lower end did not propose) have no keep and position yet:
     :func:`_redo_block` costs them again, in threads.
     """
-    method, keep_boundary, params = opts
-    params = borrow(params)
-    geom, flags, refs = _borrowed(geom, flags, refs)
-    P, Q, W, C, T, N0 = geom
-    tdead, vdead, version, moved, bnd, locked = flags
-    R, tstart, tcount = refs
+    (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
+     R, tstart, tcount) = _opened(opts, geom, flags, refs)
     best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
     n = P.shape[0]
     blocks = low_cost.shape[0]
@@ -159,12 +151,8 @@ def _redo_block(block, blocks, redo, opts, geom, flags, refs, work, props):
     """Cost again, for their keep and position, the proposals :func:`_candidates_collect`
     listed in ``low_from[0, :redo]`` (edges seen from below), block ``block`` of ``blocks``
     of that list; one call per block, each in a thread of its own (it releases the GIL)."""
-    method, keep_boundary, params = opts
-    params = borrow(params)
-    geom, flags, refs = _borrowed(geom, flags, refs)
-    P, Q, W, C, T, N0 = geom
-    tdead, vdead, version, moved, bnd, locked = flags
-    R, tstart, tcount = refs
+    (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
+     R, tstart, tcount) = _opened(opts, geom, flags, refs)
     low_from = borrow(work[5])
     ccost, ca, cb, ckeep, cpos = props
     ca, cb, ckeep, cpos = borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)

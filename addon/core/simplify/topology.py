@@ -28,6 +28,21 @@ def _borrowed(geom, flags, refs):
 
 
 @njit(cache=True, error_model="numpy")
+def _opened(opts, geom, flags, refs):
+    """Every array of the ``opts``, ``geom``, ``flags`` and ``refs`` bundles, borrowed (see
+    :func:`_borrowed`), in one flat tuple: ``(method, keep_boundary, params, P, Q, W, C, T,
+    N0, tdead, vdead, version, moved, bnd, locked, R, tstart, tcount)``, what a kernel that
+    only reads them (no reallocated ``R``) opens at entry."""
+    method, keep_boundary, params = opts
+    geom, flags, refs = _borrowed(geom, flags, refs)
+    P, Q, W, C, T, N0 = geom
+    tdead, vdead, version, moved, bnd, locked = flags
+    R, tstart, tcount = refs
+    return (method, keep_boundary, borrow(params), P, Q, W, C, T, N0, tdead, vdead, version,
+            moved, bnd, locked, R, tstart, tcount)
+
+
+@njit(cache=True, error_model="numpy")
 def _borrowed_scratch(scratch):
     """The ``scratch`` bundle with every array borrowed (see :func:`_borrowed`)."""
     mark, mark2, buf, buf2, buf3, qbuf, pbuf = scratch
@@ -68,7 +83,7 @@ def _face_normals(P, T):
     return N
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _has(T, t, v):
     return T[t, 0] == v or T[t, 1] == v or T[t, 2] == v
 
@@ -269,9 +284,13 @@ def _ring_buffer(tcount, lo, hi):
     return np.empty(2 * most + 1, np.int64)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _shared(a, b, T, tdead, R, tstart, tcount):
-    """Number of live faces holding both ``a`` and ``b`` (0: no edge, 1: border, 2: inside)."""
+    """Number of live faces holding both ``a`` and ``b`` (0: no edge, 1: border, 2: inside).
+
+    This, :func:`_has` and :func:`_normal` are inlined into their callers (numba's
+    ``inline="always"``): tiny, called millions of times, and compiled apart they took two or
+    three signatures each (int32 and int64 vertex ids, literal constants)."""
     s = 0
     for i in range(tstart[a], tstart[a] + tcount[a]):
         t = R[i]
@@ -280,7 +299,7 @@ def _shared(a, b, T, tdead, R, tstart, tcount):
     return s
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _normal(P, T, t, v, px, py, pz):
     """Unnormalised normal of face ``t`` with vertex ``v`` placed at (px, py, pz)."""
     i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
