@@ -292,9 +292,15 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     assert double_layer_fraction(raw_p, raw_t, thickness, n_samples=40_000) > 0.5
     assert double_layer_fraction(positions, triangles, thickness, n_samples=40_000) < 0.035
     # (the one-sided cover alone left 3.9 %)
-    p1, t1, _, r1 = fuse_scan_set(scans, symmetric_cover=False)
-    assert r1.n_beaten_samples == 0 < report.n_beaten_samples
-    assert double_layer_fraction(p1, t1, thickness, n_samples=40_000) > 0.035
+    assert report.n_beaten_samples > 0
+    # only one station's triangles reach across each border: under the 1 %, and closer
+    # to the Stanford mesh still, at the price of slits where the other scan is coarser
+    # (measured: 0.90 %, RMS 0.118 mm, 98.85 % covered)
+    p1, t1, _, _ = fuse_scan_set(scans, one_sided_borders=True)
+    assert double_layer_fraction(p1, t1, thickness, n_samples=40_000) < 0.01
+    one_sided = point_distances(p1, grid=truth)
+    assert np.sqrt(np.mean(one_sided ** 2)) <= np.sqrt(np.mean(fused ** 2))
+    assert (point_distances(truth_p, grid=build_grid(p1, t1)) <= 1e-3).mean() > 0.98
 
 
 def test_real_libptx_two_stations_fuse(shared_data):

@@ -42,6 +42,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
                   reselect_planes: bool = True, drop_blends: bool = True, symmetric_cover: bool = True,
+                  one_sided_borders: bool = False,
                   mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
@@ -73,6 +74,13 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         Where a station without an angular grid covered a point and the point's measurement was
         the better one, that station's covering sample is dropped too (the nearest-sample cover
         is looked up from one side; see :func:`addon.core.fuse.overlap._cover_nearest`).
+    one_sided_borders : bool
+        At the border between two stations' regions only the lower-numbered station keeps its
+        triangles with one corner across it (by default both do, which leaves a strip of two
+        layers about a triangle wide). The bunny through bun.conf: double layers 2.6 -> 0.9 %,
+        RMS to bun_zipper 0.123 -> 0.118 mm, but bun_zipper covered within 1 mm 99.56 -> 98.85 %:
+        where the other station samples more coarsely, a slit opens between the two meshes
+        (separate meshes, so no hole to close). Off until the borders are zippered.
     mesh_options : dict or None
         Keyword options of :func:`addon.core.scanmesh.mesh_station` (``max_edge_factor``,
         ``max_incidence_deg``, ``use_grid``, ``max_edge_length``, ``projection``).
@@ -147,6 +155,8 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
 
     # ownership: who has the better measurement where stations overlap
     owned = np.ones(len(positions), bool)
+    # the lowest station index that had a better measurement of each point (n_stations: none)
+    beater = np.full(len(positions), len(scans), np.int64)
     weights = []
     for k, scan in enumerate(scans):
         fit = fits[k]
@@ -217,6 +227,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 # ties go to the earlier station, so exactly one owns a shared region
                 better = (wb > wa) | ((wb == wa) & (wb > 0) & (b < a))
                 owned[sa.start:sa.stop] &= ~better
+                beater[sa.start:sa.stop][better] = np.minimum(beater[sa.start:sa.stop][better], b)
                 if gb is None and symmetric_cover:
                     # a nearest-sample cover is looked up from A's side: from B's side A's
                     # nearest sample may lie beyond A's reach or off B's plane, and then both
@@ -225,6 +236,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                     beaten = jb[(wb > 0) & ~better]
                     report.n_beaten_samples += int(np.count_nonzero(owned[scans[b].start + beaten]))
                     owned[scans[b].start + beaten] = False
+                    beater[scans[b].start + beaten] = np.minimum(beater[scans[b].start + beaten], a)
                 if average:
                     take = (wb > 0) & ~better & fa.fitted
                     # accumulate the weighted pull of every covering station
@@ -265,6 +277,14 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         if remove_overlap and len(tris):
             count = owned[tris].sum(axis=1)
             keep = count >= 2
+            if one_sided_borders:
+                # at the border between the regions of stations a < b both kept the triangles with
+                # one corner across it, a strip of two layers about a triangle wide; only the
+                # lower-numbered station's reach across now (the border's triangles of b end at
+                # its own last points, a's reach one of its spacings past them)
+                two = np.flatnonzero(count == 2)
+                lone = tris[two][~owned[tris[two]]]
+                keep[two] = beater[lone] > k
             report.n_redundant_triangles += int((~keep).sum())
             tris = tris[keep]
         parts.append(tris)
