@@ -121,6 +121,18 @@ truth (``addon.core.demo.score_mesh``).
   against 3.15 / 0.75 (x4.21); bunny RMS identical (2.562e-4, 1.818e-3; FQMS 6.345e-4,
   3.935e-3). At this load the noise (FQMS alone 9-16 s) hides a gain of a few per cent: the
   goal (x1.0) is not met, and the calls of the per-edge helpers above are the next cost.
+* Memory after this stop (``--memory-child ours 1000``, the 2 M torus to 10 %, old and new
+  trees one after the other): 433.5 -> 374.4 MiB above the input, 227 -> 196 B/face (float32
+  input face normals ``N0``: the flip check reads only their sign against the new normal; the
+  pass proposals keep only cost and vertex, their other end, kept vertex and position read
+  from the per-vertex arrays: 40 bytes a vertex less). Same results. Where the 374 MiB is
+  (VmRSS around each kernel, 1 M vertices): set-up 214 (Q 76, T 23, P 23, N0 23, the filled
+  half of R 23, tstart/tcount 15, topology 13, W 8, stamps and flags the rest); the first pass
+  adds 160: best/other/bkeep/bpos 46, low_cost/low_from 31 (2 blocks), ccost/ca 15, the numpy
+  temporaries ordering the proposals 23, the plan 23 and R's spare half as blocks append to
+  it 23. 100 B/face (190 MiB here) is below the set-up alone: Q in float64 is 40 B/face by
+  itself, so the goal needs the quadrics recomputed or stored in less, int32 pass arrays, and
+  proposals per block instead of (blocks, n) rows.
 * The per-edge calls written out (this stop): ``_edge_cost`` / ``_edge_cost_shared`` and
   ``_roles`` inlined into the costing loops (numba ``inline="always"``), the quadric cost
   taking only the four arrays it reads with the summed quadric in a tuple (``_quadric_edge``);

@@ -217,11 +217,8 @@ class Simplifier:
                 self.other = np.empty(n, np.int64)
                 self.ccost = np.empty(n)
                 self.ca = np.empty(n, np.int64)
-                self.cb = np.empty(n, np.int64)
                 self.bkeep = np.empty(n, np.int64)
                 self.bpos = np.empty((n, 3))
-                self.ckeep = np.empty(n, np.int64)
-                self.cpos = np.empty((n, 3))
                 self.touched = np.zeros(n, np.int64)
                 self.low_cost = np.empty((self.blocks, n))
                 self.low_from = np.empty((self.blocks, n), np.int64)
@@ -250,8 +247,8 @@ class Simplifier:
 
     def _drop_pass_arrays(self):
         s = self
-        s.best = s.other = s.ccost = s.ca = s.cb = s.touched = s.low_cost = s.low_from = None
-        s.bkeep = s.bpos = s.ckeep = s.cpos = None
+        s.best = s.other = s.ccost = s.ca = s.touched = s.low_cost = s.low_from = None
+        s.bkeep = s.bpos = None
 
     def _start_heap(self):
         self.passes = False
@@ -277,7 +274,7 @@ class Simplifier:
         opts, geom, flags, refs = s._opts(), s._geom(), s._flags(), s._refs()
         work = (s.best, s.other, s.bkeep, s.bpos, s.low_cost, s.low_from)
         _each_block(lambda b: _candidates_block(b, opts, geom, flags, refs, work), s.blocks)
-        props = (s.ccost, s.ca, s.cb, s.ckeep, s.cpos)
+        props = (s.ccost, s.ca)
         count, redo = _candidates_collect(opts, geom, flags, refs, work, props)
         if redo:
             _each_block(lambda b: _redo_block(b, s.blocks, redo, opts, geom, flags, refs, work,
@@ -304,7 +301,7 @@ class Simplifier:
                 # the keys are distinct (a vertex proposes once): any sort gives this order
                 order = sel[np.argsort(step * len(s.P) + vertex)]
             s.pass_id += 1
-            props = (costs, s.ca[:count], s.cb[:count], s.ckeep[:count], s.cpos[:count])
+            props = (costs, s.ca[:count], s.other, s.bkeep, s.bpos)
             s.R, plan = _blocks_plan(order, props, error_goal, goal, geom, flags, s._refs(),
                                      s.state, opt.pass_blocks)
             refs, scratch, touched, pass_id = s._refs(), s._scratch(), s.touched, s.pass_id

@@ -12,7 +12,7 @@ positional arguments (every kernel unpacks them at entry, in this order):
 =========== ===========================================================================
 ``geom``    ``(P, Q, W, C, T, N0)``: positions (n, 3) float64 in the unit box, quadrics
             (n, 10) float64, plane weights (n,) float64, colours (n, 3) float64 (zeros when
-            unused: (1, 3)), triangles (m, 3) int32, the input face normals (m, 3) float64
+            unused: (1, 3)), triangles (m, 3) int32, the input face normals (m, 3) float32
 ``flags``   ``(tdead, vdead, version, moved, bnd, locked)``: (m,) bool, (n,) bool, (n,)
             int64, (n,) bool, (n,) bool, (n,) bool
 ``refs``    ``(R, tstart, tcount)``: vertex -> faces lists, ``R[tstart[v]:tstart[v] +
@@ -22,7 +22,7 @@ positional arguments (every kernel unpacks them at entry, in this order):
 ``opts``    ``(method, keep_boundary, params)``: the method's code, bool, and the float64
             ``params`` row below (:func:`kernel_params`)
 ``heap``    ``(H, E, F)``: the heap, its edge pool and free rows (see ``heap.py``)
-``props``   ``(ccost, ca, cb, ckeep, cpos)``: a pass's proposals (see ``passes.py``)
+``props``   ``(ccost, ca, other, bkeep, bpos)``: a pass's proposals (see ``passes.py``)
 ``state``   (8,) int64 counters (see ``heap.py``, :data:`STATE_FIELDS`)
 =========== ===========================================================================
 """

@@ -92,22 +92,23 @@ def _candidates_block(block, opts, geom, flags, refs, work):
 
 @njit(cache=True, error_model="numpy")
 def _candidates_collect(opts, geom, flags, refs, work, props):
-    """Cheapest collapsible edge of every live vertex into ``ccost, ca, cb``, with the vertex
-    it keeps and that vertex's new position in ``ckeep, cpos``; returns ``(count, redo)``. Runs
-    after :func:`_candidates_block` for every block: merges the blocks' edges seen from below.
-    Ties go to the lower vertex, as a sequential scan would, so the result does not depend on
-    the number of blocks. ``props`` is ``(ccost, ca, cb, ckeep, cpos)`` ((n,) float64, int64 x
-    3, (n, 3) float64). The ``redo`` proposals listed in ``low_from[0, :redo]`` (an edge seen
-    from below that its lower end did not propose) have no keep and position yet:
-    :func:`_redo_block` costs them again, in threads.
+    """Cheapest collapsible edge of every live vertex: proposal ``k`` is the edge ``(ca[k],
+    other[ca[k]])`` at cost ``ccost[k]``, keeping ``bkeep[ca[k]]`` at ``bpos[ca[k]]``; returns
+    ``(count, redo)``. Runs after :func:`_candidates_block` for every block: merges the blocks'
+    edges seen from below. Ties go to the lower vertex, as a sequential scan would, so the
+    result does not depend on the number of blocks. ``props`` is ``(ccost, ca)`` ((n,) float64
+    and int64); the other three stay in the per-vertex ``work`` arrays (the pass's bundle
+    ``props`` is ``(ccost, ca, other, bkeep, bpos)``: 40 bytes a vertex less than copies). The
+    ``redo`` proposals listed in ``low_from[0, :redo]`` (an edge seen from below that its lower
+    end did not propose) have no keep and position yet: :func:`_redo_block` costs them again,
+    in threads.
     """
     (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
      R, tstart, tcount) = _opened(opts, geom, flags, refs)
     best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
     n = P.shape[0]
     blocks = low_cost.shape[0]
-    ccost, ca, cb, ckeep, cpos = props
-    ccost, ca, cb, ckeep, cpos = borrow(ccost), borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
+    ccost, ca = borrow(props[0]), borrow(props[1])
     # merge: the cheapest edge from below (blocks in vertex order, so ties keep the lowest v),
     # then the vertex's own upper edges, which lose ties to it
     for v in range(n):
@@ -132,16 +133,12 @@ def _candidates_collect(opts, geom, flags, refs, work, props):
             continue  # no edge, or the same edge already proposed by w
         ccost[k] = best[v]
         ca[k] = v
-        cb[k] = w
-        ckeep[k] = bkeep[v]
         if bkeep[v] == -2:
             # an edge from below that its lower endpoint did not propose: costed again
             # (_redo_block) so that the proposal carries its keep and position; low_from's
             # first row is free now and lists these proposals
             low_from[0, redo] = k
             redo += 1
-        else:
-            cpos[k, 0], cpos[k, 1], cpos[k, 2] = bpos[v, 0], bpos[v, 1], bpos[v, 2]
         k += 1
     return k, redo
 
@@ -153,17 +150,16 @@ def _redo_block(block, blocks, redo, opts, geom, flags, refs, work, props):
     of that list; one call per block, each in a thread of its own (it releases the GIL)."""
     (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
      R, tstart, tcount) = _opened(opts, geom, flags, refs)
-    low_from = borrow(work[5])
-    ccost, ca, cb, ckeep, cpos = props
-    ca, cb, ckeep, cpos = borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
+    best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
+    ca = borrow(props[1])
     qbuf = np.empty(10)
     pbuf = np.empty(3)
     for j in range(block * redo // blocks, (block + 1) * redo // blocks):
-        i = low_from[0, j]
-        cost, keep, remove = _edge_cost(cb[i], ca[i], method, keep_boundary, params, P, Q, W, C,
+        v = ca[low_from[0, j]]
+        cost, keep, remove = _edge_cost(other[v], v, method, keep_boundary, params, P, Q, W, C,
                                         T, tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
-        ckeep[i] = keep
-        cpos[i, 0], cpos[i, 1], cpos[i, 2] = pbuf[0], pbuf[1], pbuf[2]
+        bkeep[v] = keep
+        bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
 
 
 @njit(cache=True, error_model="numpy")
@@ -181,23 +177,23 @@ def _pass_apply(order, props, error_goal, goal, target, opts, geom, flags, refs,
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
     mark, mark2, buf, buf2, buf3, qbuf, pbuf = _borrowed_scratch(scratch)
-    ccost, ca, cb, ckeep, cpos = props
+    ccost, ca, other, bkeep, bpos = props
     state, touched, order, ccost = borrow(state), borrow(touched), borrow(order), borrow(ccost)
-    ca, cb, ckeep, cpos = borrow(ca), borrow(cb), borrow(ckeep), borrow(cpos)
+    ca, other, bkeep, bpos = borrow(ca), borrow(other), borrow(bkeep), borrow(bpos)
     made = 0
     for j in range(order.shape[0]):
         i = order[j]
         if ccost[i] > error_goal or made >= goal or state[2] <= target:
             break
         a = ca[i]
-        b = cb[i]
+        b = other[a]
         if vdead[a] or vdead[b] or touched[a] == pass_id or touched[b] == pass_id:
             continue
         # both ends are untouched in this pass, so their quadrics, positions, border flags and
         # shared faces are those the proposal saw: its cost, kept vertex and position still hold
-        keep = ckeep[i]
+        keep = bkeep[a]
         remove = b if keep == a else a
-        px, py, pz = cpos[i, 0], cpos[i, 1], cpos[i, 2]
+        px, py, pz = bpos[a, 0], bpos[a, 1], bpos[a, 2]
         state[3] += 2
         if _collapse_turn(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
                           mark2, state[3], buf, buf2, mark, state[3] - 1, params,
@@ -250,7 +246,7 @@ def _blocks_plan(order, props, error_goal, goal, geom, flags, refs, state, block
     P, Q, W, C, T, N0 = geom
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
-    ccost, ca, cb, ckeep, cpos = props
+    ccost, ca, other = props[0], props[1], props[2]
     n = P.shape[0]
     # the proposals below the error goal, dealt to the block of their first vertex in order
     count = np.zeros(blocks + 1, np.int64)
@@ -271,7 +267,7 @@ def _blocks_plan(order, props, error_goal, goal, geom, flags, refs, state, block
             b = ca[i] * blocks // n
             listed[fill[b]] = j
             fill[b] += 1
-            need[b + 1] += tcount[ca[i]] + tcount[cb[i]]
+            need[b + 1] += tcount[ca[i]] + tcount[other[ca[i]]]
     for b in range(blocks):
         need[b + 1] += need[b]
     # room in R for every block's appends, compacting first when short
@@ -301,7 +297,7 @@ def _apply_block(b, order, props, error_goal, opts, geom, flags, refs, scratch, 
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
     mark, mark2 = scratch[0], scratch[1]
-    ccost, ca, cb, ckeep, cpos = props
+    ccost, ca, other, bkeep, bpos = props
     count, listed, need, quota, bstate, deferred, deferred_count, base_stamp = plan
     span_weight = params[P_SPAN_PASS]
     base, stamp0 = base_stamp[0], base_stamp[1]
@@ -323,29 +319,30 @@ def _apply_block(b, order, props, error_goal, opts, geom, flags, refs, scratch, 
         if made >= quota[b]:
             break  # the block's share is done; the next pass sees the rest
         a = ca[i]
-        o = cb[i]
+        o = other[a]
         if o < lo or o >= hi or not _inside(a, o, lo, hi, T, tdead, R, tstart, tcount):
             deferred[count[b] + nd] = listed[j]
             nd += 1
             continue
         if vdead[a] or vdead[o] or touched[a] == pass_id or touched[o] == pass_id:
             continue
-        keep = ckeep[i]
+        keep = bkeep[a]
+        px, py, pz = bpos[a, 0], bpos[a, 1], bpos[a, 2]
         remove = o if keep == a else a
         if st[0] + tcount[keep] + tcount[remove] > end:
             deferred[count[b] + nd] = listed[j]
             nd += 1
             continue
         st[3] += 2
-        if _collapse_turn(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T,
+        if _collapse_turn(remove, keep, px, py, pz, P, Q, W, T,
                           N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
                           st[3] - 1, params, qbuf) == _REJECTED:
             continue
         if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
-                remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead, R,
+                remove, keep, px, py, pz, P, Q, W, T, tdead, R,
                 tstart, tcount, qbuf) > error_goal:
             continue
-        _collapse(remove, keep, cpos[i, 0], cpos[i, 1], cpos[i, 2], P, Q, W, T, tdead,
+        _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead,
                   vdead, version, bnd, moved, R, tstart, tcount, st)
         touched[keep] = pass_id
         made += 1

@@ -76,8 +76,9 @@ def _build_refs(T, n):
 
 @njit(cache=True, error_model="numpy")
 def _face_normals(P, T):
-    """Unnormalised face normals (twice the area vector), (m, 3) float64."""
-    N = np.empty((T.shape[0], 3))
+    """Unnormalised face normals (twice the area vector), (m, 3) float32: the flip check only
+    reads their direction (12 bytes a face less than float64)."""
+    N = np.empty((T.shape[0], 3), np.float32)
     for t in range(T.shape[0]):
         N[t, 0], N[t, 1], N[t, 2] = triangle_normal(P, T, t)
     return N
