@@ -70,6 +70,10 @@ class StationFit:
         Whether the point was moved (a trusted fit).
     noise : (k,) float32
         The station's range noise at each point's range (:func:`noise_model`), file units.
+    outliers : (k,) bool or None
+        Points whose window fitted a trusted plane (robust scale within the noise allowance)
+        that they lie off by more than the allowed move: a range outlier on a surface, kept at
+        its measured range here (the fusion leaves them out of the mesh). None: not known.
     """
 
     positions: np.ndarray
@@ -78,6 +82,7 @@ class StationFit:
     sigma: np.ndarray
     fitted: np.ndarray
     noise: np.ndarray
+    outliers: np.ndarray | None = None
 
 
 def range_image(grid_shape, grid_index: np.ndarray, n_points: int) -> np.ndarray:
@@ -494,13 +499,16 @@ def _accept(points, origin, fit, max_shift):
     at, noise = noise_model(ranges[ok], sigma[ok])
     expected = np.interp(ranges, at, noise)
     shift = np.linalg.norm(fitted_pos - points, axis=1)
+    outliers = np.zeros(len(points), bool)
     if max_shift > 0:
-        ok = ok & (sigma <= max_shift * expected) & (shift <= max_shift * expected)
+        plane_ok = ok & (sigma <= max_shift * expected)
+        ok = plane_ok & (shift <= max_shift * expected)
+        outliers = plane_ok & ~ok
     positions = np.where(ok[:, None], fitted_pos, points)
     normals[~ok] = 0.0
     sigma = np.where(ok, sigma, 0.0).astype(np.float32)
     offsets[~ok] = 0.0
-    return StationFit(positions, normals, offsets, sigma, ok, expected.astype(np.float32))
+    return StationFit(positions, normals, offsets, sigma, ok, expected.astype(np.float32), outliers)
 
 
 def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, half: int = 2,

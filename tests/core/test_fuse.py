@@ -264,7 +264,7 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     fused mesh lies closer to Stanford's zippered reconstruction than the raw scans' meshes
     (measured: RMS 0.152 -> 0.123 mm, p95 0.319 -> 0.233 mm), covers it as well (99.56 % of
     bun_zipper's vertices within 1 mm, raw 99.99 %) and keeps far fewer double layers (94 % ->
-    2.6 %; 3.9 % before a scan's covering sample was dropped too where the covered point was the
+    2.7 %; 3.9 % before a scan's covering sample was dropped too where the covered point was the
     better measurement, 5.7 % before the cover reach followed each scan's own spacing; the
     issue's goal of 1 % is not met yet). Their grids are not angular panoramas, so the
     overlap test is the nearest-point one."""
@@ -573,3 +573,26 @@ def test_fused_points_stay_within_their_noise_along_the_beam():
     assert report.n_averaged > 0
     # measured: at most 4.3 sigmas (10.3 without the cap)
     assert (shift <= 6.0 * noise + 1e-9).all()
+
+
+def test_range_outliers_on_a_trusted_plane_are_left_out_of_the_mesh():
+    # a return 10 noise sigmas off a flat wall: its window fits the wall (a trusted plane), but
+    # the move onto it is more than the denoising allows, so it used to stay at its measured
+    # range as a vertex (the 4 M demo's worst triangles: 53-61 mm off the front wall)
+    exact, _ = room_scan(60, 180, origin=(0, 0, 0), seed=1)
+    noisy = _noisy(exact, 0.01, 3)
+    scan = noisy.scans[0]
+    _, second = _wall_distances(exact.positions)
+    pick = int(np.flatnonzero(second > 0.5)[0])           # on a wall, far from its edges
+    positions = noisy.positions.copy()
+    beam = positions[pick] - scan.origin
+    positions[pick] -= 0.1 * beam / np.linalg.norm(beam)  # 10 cm towards the scanner
+    spiked = ScanSet(positions, noisy.colors, noisy.intensity, None, noisy.scans, "spike")
+    p, t, birth, report = fuse_scan_set(spiked)
+    p0, t0, birth0, report0 = fuse_scan_set(spiked, drop_outliers=False)
+    assert report.n_outlier_points >= 1 and report0.n_outlier_points == 0
+    used = np.unique(birth[np.unique(t)])
+    assert pick not in used and pick in np.unique(birth0[np.unique(t0)])
+    # the hole it leaves is a dropout's, closed: the mesh there is on the wall
+    assert report.n_holes_closed > report0.n_holes_closed
+    assert _box_distance(p[np.unique(t)]).max() < 0.05 < _box_distance(p0[np.unique(t0)]).max()

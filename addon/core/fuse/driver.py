@@ -35,6 +35,7 @@ class FusionReport:
     n_reselected_planes: int = 0
     n_blend_planes: int = 0
     n_beaten_samples: int = 0
+    n_outlier_points: int = 0
     notes: list = field(default_factory=list)
 
 
@@ -42,7 +43,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
                   reselect_planes: bool = True, drop_blends: bool = True, symmetric_cover: bool = True,
-                  one_sided_borders: bool = False,
+                  one_sided_borders: bool = False, drop_outliers: bool = True,
                   mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
@@ -81,6 +82,10 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         RMS to bun_zipper 0.123 -> 0.118 mm, but bun_zipper covered within 1 mm 99.56 -> 98.85 %:
         where the other station samples more coarsely, a slit opens between the two meshes
         (separate meshes, so no hole to close). Off until the borders are zippered.
+    drop_outliers : bool
+        Leave out of the mesh the points that lie off their window's trusted plane by more than
+        the denoising may move them (``StationFit.outliers``); the holes are closed with the
+        dropouts.
     mesh_options : dict or None
         Keyword options of :func:`addon.core.scanmesh.mesh_station` (``max_edge_factor``,
         ``max_incidence_deg``, ``use_grid``, ``max_edge_length``, ``projection``).
@@ -145,6 +150,15 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         if len(tris) and fits[k] is not None and fits[k].fitted.any():
             keep = drop_depth_jumps(points, tris, fits[k], scan.origin)
             report.n_jump_triangles += int((~keep).sum())
+            tris = tris[keep]
+        if drop_outliers and len(tris) and fits[k] is not None and fits[k].outliers is not None \
+                and fits[k].outliers.any():
+            # a return off a trusted plane by more than the denoising may move it is a range
+            # outlier (4 M demo: unfitted vertices 53-61 mm off the front wall, 4 noise sigmas,
+            # made the mesh's worst triangles); its triangles go, the dropout-sized hole they
+            # leave is closed below
+            keep = ~fits[k].outliers[tris].any(axis=1)
+            report.n_outlier_points += int(fits[k].outliers.sum())
             tris = tris[keep]
         if len(tris) == 0 and scan.n_points >= 3 and not any(p.startswith(f"station {scan.name!r}") for p in problems):
             problems.append(f"station {scan.name!r}: every triangle was filtered out")
