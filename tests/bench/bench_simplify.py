@@ -121,6 +121,17 @@ truth (``addon.core.demo.score_mesh``).
   against 3.15 / 0.75 (x4.21); bunny RMS identical (2.562e-4, 1.818e-3; FQMS 6.345e-4,
   3.935e-3). At this load the noise (FQMS alone 9-16 s) hides a gain of a few per cent: the
   goal (x1.0) is not met, and the calls of the per-edge helpers above are the next cost.
+* One signature per simplifier helper (issue 18 item 5): loop counters and corner ids that
+  reach a helper start typed (``np.int64(0)``, ``np.int64(-1)``): numba types a call in a loop
+  as soon as it knows one type of its arguments, so a counter starting at a literal compiled the
+  callee for the literal too; the tiny helpers are inlined. ``tests/bench/bench_coldstart.py
+  --work warm-up-quadric`` (new empty cache, nice 10, load 9-10): 127 compiles (136 before),
+  every ``addon.core.simplify`` kernel once (``heap._grown`` 2 -> 1, ``_sift_down`` 3 -> 1,
+  ``_copy_live``, ``_ring_buffer``, ``_face_with``, ``_melax_cost`` 2 -> 1; ``_shared``,
+  ``_has``, ``_normal``, ``_roles`` and ``add_plane`` no longer compiled apart), only
+  ``quadric.quadric_error`` twice (a row of Q in the checks, a tuple in the costs); 114.7 s
+  CPU against 107.8 s last stop at load 6 (not comparable at this load; the inlined helpers
+  make ``_heap_steps`` (39 s self) and ``_melax_cost`` (30 s) the dearest compiles).
 * Memory after this stop (``--memory-child ours 1000``, the 2 M torus to 10 %, old and new
   trees one after the other): 433.5 -> 374.4 MiB above the input, 227 -> 196 B/face (float32
   input face normals ``N0``: the flip check reads only their sign against the new normal; the

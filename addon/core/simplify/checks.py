@@ -132,13 +132,13 @@ def _collapse_turn(r, k, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount, m
     # c1, c2 of the faces on the edge, so with one face on the edge (one common neighbour)
     # there is nothing to check, and with two only the faces (r, c1, c2) and (k, c1, c2)
     if shared == 2:
-        c1 = -1
-        c2 = -1
+        c1 = np.int64(-1)  # int64 throughout: one signature of _face_with
+        c2 = np.int64(-1)
         for i in range(tstart[r], tstart[r] + tcount[r]):
             t = R[i]
             if not tdead[t] and _has(T, t, k):
                 for j in range(3):
-                    c = T[t, j]
+                    c = np.int64(T[t, j])
                     if c != r and c != k:
                         if c1 < 0:
                             c1 = c

@@ -292,7 +292,7 @@ def _shared(a, b, T, tdead, R, tstart, tcount):
     This, :func:`_has` and :func:`_normal` are inlined into their callers (numba's
     ``inline="always"``): tiny, called millions of times, and compiled apart they took two or
     three signatures each (int32 and int64 vertex ids, literal constants)."""
-    s = 0
+    s = np.int64(0)  # typed: a literal 0 gave the callers' callees a literal signature too
     for i in range(tstart[a], tstart[a] + tcount[a]):
         t = R[i]
         if not tdead[t] and _has(T, t, b):
