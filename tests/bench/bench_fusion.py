@@ -24,12 +24,25 @@ and area-weighted surface samples to the theatre, mm). Goals (issue 14):
 5. ``--scale N``: fused meshing within 2x the time of today's per-station ``mesh_scan_set``
    (``fuse=False``) at N points and within 10 GB peak, each in a fresh process.
 
-Measured (loaded shared machine, load about 9, after 7c3aa78/8a7d72b): 300 k fused RMS 3.73, p95
-7.67, max 82.8 mm (one random sample per vertex; 29 triangles have a probe over 50 mm, 59 before),
-double layers 0.30 %, complete 34.5 %, 16.0 s against 2.6 s per station. 4 M (fusion and
-score_mesh only, out of one lock hold): RMS 3.30, p95 6.62, max 60.5 mm (101.3 before: the
-averaging pull above each scanner), 83.3 s, peak 3.1 GB. Peers at 4 M, depth 11, each alone under
-a 560 s limit: pymeshlab and Open3D did not finish (normals 58 s and 78 s, then Poisson cut off).
+Measured (loaded shared machine, load 7-9, each figure from one run; after the range outliers
+left the mesh, 0f810f5): 300 k fused RMS 3.68 mm (3.73 before), p95 7.61 (7.67), max 60.8 mm
+(82.8; one random sample per vertex: a denser check, 10 probes per triangle, still finds a
+77.5 mm chamfer at the rear wall under balcony 1 and 29 triangles with a probe over 50 mm, 147
+over 40 mm, 159 before), double layers 0.30 %, complete 34.4 % (34.5). 4 M (one lock hold, warmed
+up on 20 k): RMS 3.10 (3.30), p95 6.46 (6.62), max 62.9 mm (60.5: the same sampling; the dense
+check, run just before this change, found as worst 65 mm triangles seen at 80-82 degrees with
+edges of 5-7 beam footprints at the triple corner of a side wall, the rear wall and balcony 1's
+underside, from station 1, and next the outlier corners now left out; 93 triangles over 50 mm), fused
+207.6 s against 22.9 s for the per-station mesh_scan_set (ratio 9.1), peak 3.29 GB. Where the
+4 M fusion's time goes (cProfile, 224.9 s, load about 8): range-image denoising 83.5 s, blend
+planes 21.4 s, plane re-selection 16.1 s (13.2 s in its kernel; at 300 k the numpy version
+took 5.6 s, the kernel 0.9 s), hole closing 14.7 s, support 9.8 s, borrowing 9.3 s, crease
+splitting 8.8 s, the driver's own numpy 12.7 s. Option one_sided_borders on the 300 k demo: RMS
+3.67, double layers 0.16 %, complete 33.3 % (off by default: see fuse_scan_set). Before: 300 k RMS
+3.73, p95 7.67, max 82.8 mm, 16.0 s against 2.6 s per station; 4 M RMS 3.30, p95 6.62, max 60.5
+mm (101.3 before the averaging pull was capped), 83.3 s, peak 3.1 GB. Peers at 4 M, depth 11, each
+alone under a 560 s limit: pymeshlab and Open3D did not finish (normals 58 s and 78 s, then
+Poisson cut off).
 
 Completeness is printed too (share of uniform ground-truth samples within 2 cm of the mesh; the
 parts no station saw count against every mesh alike), so a mesh cannot win by leaving things out.
