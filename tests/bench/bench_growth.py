@@ -14,10 +14,25 @@ then in the time).
 
 Every run takes ``/tmp/heavy.lock`` (shared machine; ``--no-lock`` when the whole benchmark runs
 under ``flock``) and gets ``--timeout`` seconds; the PTX files are generated niced, outside it. The log-log
-plot is written as SVG (no matplotlib here) with the fitted exponents (slope of log time or log
-memory against log points, least squares) in its legend and printed.
+plot is written as SVG (no matplotlib here): three panels, wall seconds, CPU seconds (the
+process's, all threads: on a shared machine the wall time follows the load, the CPU time much
+less) and peak memory, each with the fitted exponents (slope of log y against log points, least
+squares) in its legend; they are printed too.
 
     .venv/bin/python tests/bench/bench_growth.py --sizes 1,4,12 --tiled 4,12 --out growth.svg
+
+One size per call, each a short hold of the lock, all in one JSON and one plot (``--append``);
+a size too long for one hold runs as ``--stages read,mesh`` (the mesh is kept in ``--cache``)
+and then ``--stages simplify``; a point measured elsewhere (the 100 M-point tiled command under
+``/usr/bin/time -v``: points, wall seconds, peak RSS in bytes, stage, CPU seconds) is added
+with ``--add-point`` and drawn hollow:
+
+    B="tests/bench/bench_growth.py --append /tmp/growth.json --out tests/bench/results/growth.svg"
+    .venv/bin/python $B --sizes 1
+    .venv/bin/python $B --sizes 12 --stages read,mesh
+    .venv/bin/python $B --sizes 12 --stages simplify
+    .venv/bin/python $B --sizes= --tiled 4 --tile-size 2 --margin 0.5
+    .venv/bin/python $B --sizes= --add-point 100219341,SECONDS,PEAK_BYTES,tiled,CPU_SECONDS
 
 Notes (2026-12-17, shared 2-core machine, load about 9; ratio 0.1, tiles 6 m, margin 1 m, 20 tiles):
 
@@ -82,6 +97,33 @@ the split store (``... /tmp/big100/theatre_100M.ply.tiles/tiles /tmp/big100/thea
 the stored points, 84.5 M faces meshed -> 28.6 M) in 57.5 CPU min and 75 min wall, peak RSS
 5.5 GB including the largest tile (254.9 s wall). The stop ended before the remaining tiles and
 the global final pass: the whole run's time and peak are still to be measured on a quiet machine.
+
+Notes (2026-12-17, 17:42-18:10, main at 37371e9; shared 2-core machine, load 6.7-9 the whole
+time, others' benchmarks beside: the wall times are 2.4-3x the CPU times, so compare CPU; one
+size per call under the lock, ratio 0.1, the demo PTX file read, fused mesh; 4 M as read,mesh
+then simplify; ``tests/bench/results/growth.svg``):
+
+    B="tests/bench/bench_growth.py --cache /tmp/clean_growth --append /tmp/clean_growth/growth.json
+       --out /tmp/clean_growth/growth.svg --timeout 590"
+    .venv/bin/python $B --sizes 1;  .venv/bin/python $B --sizes 2
+    .venv/bin/python $B --sizes=4 --stages read,mesh;  .venv/bin/python $B --sizes=4 --stages simplify
+
+=========  =========  ====================  =======================  =======================
+points     faces      read: wall/CPU, peak  mesh: wall/CPU s, peak   simplify: wall/CPU, peak
+=========  =========  ====================  =======================  =======================
+954,650    1,522,621  4.3 / 1.6 s, 237 MiB  55.5 / 20.7 s, 898 MiB   82.4 / 33.7 s, 701 MiB
+1,910,099  3,079,033  5.4 / 2.3 s, 302 MiB  110.3 / 40.7 s, 1.6 GiB  126.0 / 48.2 s, 1.2 GiB
+3,817,842  6,194,586  10.4 / 3.2 s, 432 MiB 214.2 / 77.4 s, 3.0 GiB  271.6 / 114.2 s, 1.7 GiB
+=========  =========  ====================  =======================  =======================
+
+Fitted exponents, 1 -> 4 M (wall / CPU / peak memory): read n^0.63 / n^0.49 / n^0.43 (a fixed
+cost of imports and kernel loading, about 1 CPU s and 200 MiB, dominates; the parse is linear),
+mesh n^0.97 / n^0.95 / n^0.88 (linear: 20 CPU s and about 0.8 KB a point per million points),
+simplify n^0.86 / n^0.88 / n^0.67 (the 1 M simplify carries a fixed few seconds; its peak is the
+mesh it is given plus its own buffers, 290-470 B a face). Nothing grows faster than linearly
+from 1 to 4 M. Linear extrapolation of the CPU (rough): 12 M mesh about 245 CPU s and 9 GB,
+simplify about 360 CPU s; the 12 M point and the tiled 4 M point did not get a turn of the
+heavy lock before the stop.
 """
 
 from __future__ import annotations
@@ -120,43 +162,75 @@ def _peak_mib():
     return float("nan")
 
 
-def child(n_points: int, cache: str, ratio: float) -> None:
-    """One in-memory run; prints one JSON line of stage -> (seconds, peak MiB)."""
+#: ``--stages``: the in-memory stages one child runs. ``read,mesh`` keeps the mesh (positions,
+#: triangles, colours: what simplify takes) in ``--cache`` for a later ``simplify`` child, so a
+#: large size can be measured in two shorter holds of the lock; that child's peak counts the
+#: same arrays the one-process run holds when it simplifies (the scan set is freed before).
+STAGES = ("read,mesh,simplify", "read,mesh", "simplify")
+
+
+def _mesh_file(cache, n_points):
+    return Path(cache) / f"growth_mesh_{n_points}.npz"
+
+
+def child(n_points: int, cache: str, ratio: float, stages="read,mesh,simplify") -> None:
+    """One in-memory run of ``stages`` (see :data:`STAGES`); prints one JSON line of
+    stage -> (wall seconds, peak MiB, CPU seconds of the process, all threads)."""
+    import numpy as np
+
     from addon.core.scanmesh import mesh_scan_set
     from addon.core.simplify import simplify
     from addon.formats import read
     from addon.formats.demo_scan import default_scan_path
 
-    path = default_scan_path(cache, n_points)
-    out = {"points": n_points}
-    _peak_reset()
-    t, c = time.perf_counter(), time.process_time()
-    scan_set = read(path)
-    out["read"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
-    out["points"] = scan_set.n_points
-    _peak_reset()
-    t, c = time.perf_counter(), time.process_time()
-    positions, triangles, birth = mesh_scan_set(scan_set)[:3]
-    out["mesh"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
-    out["faces"] = len(triangles)
-    colors = scan_set.colors[birth]
-    del scan_set
-    _peak_reset()
-    t, c = time.perf_counter(), time.process_time()
-    result = simplify(positions, triangles, target_ratio=ratio, attributes={"colors": colors})
-    out["simplify"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
-    out["faces_out"] = len(result[1])
+    out = {"points": n_points, "stages": stages}
+    if stages.startswith("read"):
+        path = default_scan_path(cache, n_points)
+        _peak_reset()
+        t, c = time.perf_counter(), time.process_time()
+        scan_set = read(path)
+        out["read"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
+        out["points"] = scan_set.n_points
+        _peak_reset()
+        t, c = time.perf_counter(), time.process_time()
+        positions, triangles, birth = mesh_scan_set(scan_set)[:3]
+        out["mesh"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
+        out["faces"] = len(triangles)
+        colors = scan_set.colors[birth]
+        del scan_set
+        if stages == "read,mesh":
+            np.savez(_mesh_file(cache, n_points), positions=positions, triangles=triangles,
+                     colors=colors, points=out["points"])
+    else:
+        with np.load(_mesh_file(cache, n_points)) as kept:
+            positions, triangles, colors = kept["positions"], kept["triangles"], kept["colors"]
+            out["points"] = int(kept["points"])
+        out["faces"] = len(triangles)
+    if stages.endswith("simplify"):
+        _peak_reset()
+        t, c = time.perf_counter(), time.process_time()
+        result = simplify(positions, triangles, target_ratio=ratio, attributes={"colors": colors})
+        out["simplify"] = (time.perf_counter() - t, _peak_mib(), time.process_time() - c)
+        out["faces_out"] = len(result[1])
+        if stages == "simplify":
+            _mesh_file(cache, n_points).unlink()
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def run_in_memory(n_points, cache, ratio, timeout):
-    _scan_file(n_points, cache, timeout)
+def run_in_memory(n_points, cache, ratio, timeout, stages="read,mesh,simplify"):
+    if stages.startswith("read"):
+        _scan_file(n_points, cache, timeout)
+    elif not _mesh_file(cache, n_points).is_file():
+        raise SystemExit(f"bench_growth: --stages simplify needs the mesh a --stages read,mesh "
+                         f"run keeps ({_mesh_file(cache, n_points)})")
     proc = subprocess.run(LOCKED + ["timeout", str(timeout), sys.executable, __file__, "--child",
-                           str(n_points), "--cache", cache, "--ratio", str(ratio)],
-                          capture_output=True, text=True)
+                           str(n_points), "--cache", cache, "--ratio", str(ratio),
+                           "--stages", stages], capture_output=True, text=True)
     for line in proc.stdout.splitlines():
         if line.startswith("RESULT "):
-            return json.loads(line[7:])
+            # the machine's 1-minute load at the end: the runs' wall times are only comparable
+            # at a similar load (their CPU times more so)
+            return dict(json.loads(line[7:]), load=round(os.getloadavg()[0], 1))
     raise RuntimeError(f"in-memory run at {n_points} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
 
 
@@ -197,7 +271,7 @@ def run_tiled(n_points, ratio, tile_size, timeout, work, margin=None, source=Non
     return {"points": int(split.group(1).replace(",", "")), "tiles": int(split.group(2)),
             "split_seconds": float(split.group(3)), "tiled": (seconds, rss, cpu),
             "faces": int(faces.group(1).replace(",", "")), "faces_out": int(faces.group(2).replace(",", "")),
-            "command": " ".join(cmd[len(LOCKED):])}
+            "command": " ".join(cmd[len(LOCKED):]), "load": round(os.getloadavg()[0], 1)}
 
 
 def fit_exponent(xs, ys):
@@ -212,15 +286,24 @@ def fit_exponent(xs, ys):
 
 
 COLORS = {"read": "#1f77b4", "mesh": "#2ca02c", "simplify": "#d62728", "tiled": "#9467bd"}
+#: the plot's panels: (index into a series point (points, wall s, peak MiB, CPU s), title)
+PANELS = ((1, "wall seconds"), (3, "CPU seconds (all threads)"), (2, "peak memory (MiB)"))
 
 
-def write_svg(path, series, exponents):
-    """Two log-log panels (seconds, peak MiB against points); ``series[stage] = [(points, s, MiB)]``."""
-    W, H, pad = 460, 340, 60
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{2 * W}" height="{H}" '
-             f'font-family="sans-serif" font-size="11">', f'<rect width="{2 * W}" height="{H}" fill="white"/>']
+def write_svg(path, series, exponents, title=""):
+    """Three log-log panels (wall seconds, CPU seconds, peak MiB against points), one line per
+    stage with its fitted exponent in the legend; ``series[stage] = [(points, wall s, peak MiB,
+    CPU s or nan)]``, ``exponents[stage] = (wall, CPU, memory)``. Points measured outside this
+    benchmark (``--add-point``) are drawn hollow."""
+    W, H, pad = 420, 360, 60
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{len(PANELS) * W}" height="{H}" '
+             f'font-family="sans-serif" font-size="11">',
+             f'<rect width="{len(PANELS) * W}" height="{H}" fill="white"/>']
+    if title:
+        parts.append(f'<text x="{len(PANELS) * W / 2}" y="16" text-anchor="middle" '
+                     f'font-size="12">{_xml(title)}</text>')
     all_x = [p[0] for s in series.values() for p in s]
-    for panel, (col, label) in enumerate(((1, "seconds"), (2, "peak memory (MiB)"))):
+    for panel, (col, label) in enumerate(PANELS):
         ox = panel * W
         all_y = [p[col] for s in series.values() for p in s if p[col] > 0]
         if not all_x or not all_y:
@@ -238,13 +321,18 @@ def write_svg(path, series, exponents):
         parts.append(f'<rect x="{ox + pad}" y="{pad}" width="{W - 2 * pad}" height="{H - 2 * pad}" '
                      f'fill="none" stroke="black"/>')
         for e in range(x0, x1 + 1):
-            parts.append(f'<line x1="{X(10 ** e):.1f}" y1="{pad}" x2="{X(10 ** e):.1f}" y2="{H - pad}" stroke="#ddd"/>')
-            parts.append(f'<text x="{X(10 ** e):.1f}" y="{H - pad + 14}" text-anchor="middle">1e{e}</text>')
+            parts.append(f'<line x1="{X(10 ** e):.1f}" y1="{pad}" x2="{X(10 ** e):.1f}" '
+                         f'y2="{H - pad}" stroke="#ddd"/>')
+            parts.append(f'<text x="{X(10 ** e):.1f}" y="{H - pad + 14}" '
+                         f'text-anchor="middle">1e{e}</text>')
         for e in range(y0, y1 + 1):
-            parts.append(f'<line x1="{ox + pad}" y1="{Y(10 ** e):.1f}" x2="{ox + W - pad}" y2="{Y(10 ** e):.1f}" stroke="#ddd"/>')
-            parts.append(f'<text x="{ox + pad - 4}" y="{Y(10 ** e) + 4:.1f}" text-anchor="end">1e{e}</text>')
+            parts.append(f'<line x1="{ox + pad}" y1="{Y(10 ** e):.1f}" x2="{ox + W - pad}" '
+                         f'y2="{Y(10 ** e):.1f}" stroke="#ddd"/>')
+            parts.append(f'<text x="{ox + pad - 4}" y="{Y(10 ** e) + 4:.1f}" '
+                         f'text-anchor="end">1e{e}</text>')
         parts.append(f'<text x="{ox + W / 2}" y="{H - 15}" text-anchor="middle">points</text>')
-        parts.append(f'<text x="{ox + W / 2}" y="{pad - 25}" text-anchor="middle" font-size="13">{label}</text>')
+        parts.append(f'<text x="{ox + W / 2}" y="{pad - 22}" text-anchor="middle" '
+                     f'font-size="13">{label}</text>')
         for k, (stage, pts) in enumerate(series.items()):
             pts = sorted(p for p in pts if p[col] > 0)
             color = COLORS.get(stage, "black")
@@ -252,12 +340,67 @@ def write_svg(path, series, exponents):
                 d = " ".join(f"{X(p[0]):.1f},{Y(p[col]):.1f}" for p in pts)
                 parts.append(f'<polyline points="{d}" fill="none" stroke="{color}" stroke-width="2"/>')
             for p in pts:
-                parts.append(f'<circle cx="{X(p[0]):.1f}" cy="{Y(p[col]):.1f}" r="3" fill="{color}"/>')
+                fill = "white" if len(p) > 4 and p[4] else color
+                parts.append(f'<circle cx="{X(p[0]):.1f}" cy="{Y(p[col]):.1f}" r="3.5" '
+                             f'fill="{fill}" stroke="{color}" stroke-width="1.5"/>')
             exp = exponents[stage][panel]
-            parts.append(f'<text x="{ox + pad + 8}" y="{pad + 16 + 14 * k}" fill="{color}">{stage}: '
-                         f'exponent {exp:.2f}</text>')
+            text = f"n^{exp:.2f}" if exp == exp else "no fit"
+            parts.append(f'<text x="{ox + pad + 8}" y="{pad + 16 + 14 * k}" fill="{color}">'
+                         f'{stage}: {text} ({len(pts)} sizes)</text>')
     parts.append("</svg>")
-    Path(path).write_text("\n".join(parts))
+    Path(path).write_text("\n".join(parts) + "\n")
+
+
+def _xml(text):
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def parse_point(text):
+    """A point measured outside this benchmark, ``POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS]``
+    (for example the 100 M-point tiled command under ``/usr/bin/time -v``), as a run row."""
+    fields = [f.strip() for f in text.split(",")]
+    if len(fields) not in (4, 5):
+        raise argparse.ArgumentTypeError(
+            f"--add-point {text!r}: expected POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS]")
+    stage = fields[3]
+    if stage not in COLORS:
+        raise argparse.ArgumentTypeError(f"--add-point {text!r}: stage {stage!r} is not one of "
+                                         f"{', '.join(COLORS)}")
+    try:
+        points, seconds, peak = int(fields[0]), float(fields[1]), float(fields[2])
+        cpu = float(fields[4]) if len(fields) == 5 else float("nan")
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--add-point {text!r}: POINTS must be a whole number, "
+                                         "SECONDS, PEAK_BYTES and CPU_SECONDS numbers") from None
+    if points <= 0 or seconds <= 0 or peak <= 0:
+        raise argparse.ArgumentTypeError(f"--add-point {text!r}: POINTS, SECONDS and PEAK_BYTES "
+                                         "must be positive")
+    return {"points": points, stage: (seconds, peak / 2 ** 20, cpu), "external": True}
+
+
+def series_of(rows):
+    """``{stage: [(points, wall s, peak MiB, CPU s or nan, external)]}`` of the run rows."""
+    series = {stage: [] for stage in COLORS}
+    for r in rows:
+        for stage in series:
+            if stage in r:
+                v = r[stage]
+                series[stage].append((r["points"], v[0], v[1], v[2] if len(v) > 2 else float("nan"),
+                                      bool(r.get("external"))))
+    return {k: v for k, v in series.items() if v}
+
+
+def fit_series(series):
+    """``{stage: (wall, CPU, memory exponent)}``, in the order of :data:`PANELS`."""
+    return {k: tuple(fit_exponent([p[0] for p in v if p[col] == p[col]],
+                                  [p[col] for p in v if p[col] == p[col]]) for col, _ in PANELS)
+            for k, v in series.items()}
+
+
+def _write_json(path, rows, exponents):
+    tmp = Path(f"{path}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps({"runs": rows, "exponents": exponents}, indent=1))
+    os.replace(tmp, path)
 
 
 def main(argv=None):
@@ -276,49 +419,62 @@ def main(argv=None):
     parser.add_argument("--json", default=None, help="also write the figures as JSON")
     parser.add_argument("--merge", nargs="*", default=[],
                         help="JSON files of earlier runs (--json) to plot and fit together with this one")
+    parser.add_argument("--append", default=None, metavar="JSON",
+                        help="read the runs in this JSON file (when it exists), add this call's and "
+                        "write them all back after every run: one size per call, each call a short "
+                        "hold of the lock, one plot of them all")
+    parser.add_argument("--add-point", type=parse_point, action="append", default=[],
+                        metavar="POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS]",
+                        help="a point measured elsewhere (stage read, mesh, simplify or tiled), for "
+                        "example the 100 M-point tiled command; repeatable; drawn hollow")
+    parser.add_argument("--title", default="", help="a line above the plot (machine, load, date)")
     parser.add_argument("--no-lock", action="store_true",
                         help=f"do not take {LOCK} per run (run the whole benchmark under flock instead)")
+    parser.add_argument("--stages", choices=STAGES, default=STAGES[0],
+                        help="in-memory stages per process: all three (default), or read,mesh "
+                        "then (another call) simplify, for a size too long for one hold of the lock")
     parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.no_lock:
         LOCKED.clear()
     cache = args.cache or str(Path(tempfile.gettempdir()) / "scanreel_growth_cache")
     if args.child is not None:
-        child(args.child, cache, args.ratio)
+        child(args.child, cache, args.ratio, args.stages)
         return 0
     rows = []
-    for earlier in args.merge:
+    for earlier in args.merge + ([args.append] if args.append and Path(args.append).is_file() else []):
         rows += json.loads(Path(earlier).read_text())["runs"]
+    # a point given again (the same size, stage and source) replaces the earlier one
+    for point in args.add_point:
+        stage = next(k for k in point if k in COLORS)
+        rows = [r for r in rows if not (r.get("external") and r["points"] == point["points"]
+                                        and stage in r)]
+        rows.append(point)
 
     def report(final=False):
         """Fit, plot and save after every run, so a run cut short by its time limit keeps the others."""
-        series = {"read": [], "mesh": [], "simplify": [], "tiled": []}
-        for r in rows:
-            for stage in series:
-                if stage in r:
-                    series[stage].append((r["points"], r[stage][0], r[stage][1]))
-        series = {k: v for k, v in series.items() if v}
-        exponents = {k: (fit_exponent([p[0] for p in v], [p[1] for p in v]),
-                         fit_exponent([p[0] for p in v], [p[2] for p in v])) for k, v in series.items()}
-        write_svg(args.out, series, exponents)
-        if args.json:
-            Path(args.json).write_text(json.dumps({"runs": rows, "exponents": exponents}, indent=1))
+        series = series_of(rows)
+        exponents = fit_series(series)
+        write_svg(args.out, series, exponents, args.title)
+        for path in {args.json, args.append} - {None}:
+            _write_json(path, rows, exponents)
         if final:
-            for stage, (et, em) in exponents.items():
-                # CPU seconds (all threads) where the runs recorded them: on a shared machine the
-                # wall time follows the load, the CPU time much less
-                cpu = [(r["points"], r[stage][2]) for r in rows if stage in r and len(r[stage]) > 2]
-                ec = fit_exponent([p[0] for p in cpu], [p[1] for p in cpu])
-                print(f"fitted exponent {stage:>8}: time ~ points^{et:.2f}, CPU time ~ points^{ec:.2f} "
-                      f"({len(cpu)} sizes), peak memory ~ points^{em:.2f}")
+            # CPU seconds (all threads) where the runs recorded them: on a shared machine the
+            # wall time follows the load, the CPU time much less
+            for stage, (et, ec, em) in exponents.items():
+                sizes = sorted({p[0] for p in series[stage]})
+                print(f"fitted exponent {stage:>8}: wall time ~ points^{et:.2f}, CPU time ~ "
+                      f"points^{ec:.2f}, peak memory ~ points^{em:.2f} ({len(sizes)} sizes, "
+                      f"{sizes[0]:,}-{sizes[-1]:,} points)")
             print(f"plot: {args.out}")
 
     for m in [float(s) for s in args.sizes.split(",") if s]:
-        r = run_in_memory(int(m * 1e6), cache, args.ratio, args.timeout)
+        r = run_in_memory(int(m * 1e6), cache, args.ratio, args.timeout, args.stages)
         rows.append(r)
-        print(f"in memory {r['points']:>11,} points, {r['faces']:,} faces -> {r['faces_out']:,}: " +
+        print(f"in memory {r['points']:>11,} points, {r['faces']:,} faces"
+              + (f" -> {r['faces_out']:,}" if "faces_out" in r else "") + ": " +
               ", ".join(f"{s} {r[s][0]:.1f} s ({r[s][2]:.1f} CPU s) / {r[s][1]:,.0f} MiB"
-                        for s in ("read", "mesh", "simplify")),
+                        for s in ("read", "mesh", "simplify") if s in r),
               flush=True)
         report()
     with tempfile.TemporaryDirectory() as work:
