@@ -14,10 +14,11 @@ from ..holes import close_small_holes
 from ..quadric import boundary_quadrics, face_quadrics, get_num_threads
 from .heap import _fill_heap, _heap_steps, _new_heap
 from .options import (DEFAULT_OPTIONS, INF as _INF, MELAX as _MELAX, METHODS,
-                      QUADRIC as _QUADRIC, RANDOM as _RANDOM, SimplifyOptions, kernel_params)
+                      QUADRIC as _QUADRIC, RANDOM as _RANDOM, SimplifyOptions, boundary_weight,
+                      kernel_params)
 from .passes import (_apply_block, _blocks_finish, _blocks_plan, _candidates_block,
                      _candidates_collect, _pass_apply, _redo_block, _shuffled_runs)
-from .prepare import _close_inner_holes, auto_hole_edges
+from .prepare import _close_inner_holes, _drop_small_parts, auto_hole_edges
 from .sweep import _random_steps
 from .topology import _build_refs, _face_normals, _split_fans, _topology
 
@@ -126,12 +127,23 @@ class Simplifier:
                                  f"{m} faces; nothing to simplify")
         else:
             target = 0
+        # the share of faces kept, read by the border weight; with a target of 0 (as far as
+        # max_error or the checks allow) the borders keep their full weight
+        ratio = target / m if target > 0 else 1.0
         if max_error is not None and not (float(max_error) >= 0.0):
             raise ValueError(f"{what}: max_error must be >= 0, got {max_error}")
         if locked is not None:
             locked = np.asarray(locked, dtype=bool)
             if locked.shape != (n,):
                 raise ValueError(f"{what}: locked must be ({n},) bool, got shape {locked.shape}")
+        # parts too small for the target are dropped first, or they keep a face each and the
+        # large surfaces pay for it (see prepare._drop_small_parts); close_holes=0 keeps the
+        # topology as it is, every part included
+        self.n_parts_dropped = 0
+        if target < m and (isinstance(close_holes, str) or bool(close_holes)):
+            triangles, self.n_parts_dropped = _drop_small_parts(
+                positions, triangles, target, opt.small_part_factor, locked)
+            m = len(triangles)
 
         n_input = n
         self.method = METHODS.index(method)
@@ -171,7 +183,8 @@ class Simplifier:
         face_quadrics(self.P, self.T, self.Q, self.W)
         self.keep_boundary = bool(keep_boundary)
         if self.keep_boundary and len(et):
-            boundary_quadrics(self.P, self.T, et, ea, eb, self.Q, self.W, opt.boundary_weight)
+            boundary_quadrics(self.P, self.T, et, ea, eb, self.Q, self.W,
+                              boundary_weight(opt, ratio))
 
         self.C = np.zeros((1, 3))
         self.color_w2 = 0.0
@@ -423,7 +436,11 @@ def simplify(positions, triangles, *, target_ratio=None, target_count=None, max_
         ``"auto"`` (the default) closes the holes too small to survive the target, those whose
         rim has fewer than ``3 / sqrt(ratio)`` edges (:func:`auto_hole_edges`: 9 at 10 %, 30 at
         1 %), and none when there is only ``max_error``. The closing faces only join existing
-        vertices, so ``birth_vertex`` is unaffected.
+        vertices, so ``birth_vertex`` is unaffected. Unless it is 0, a face target also drops
+        the connected parts too small to get a face of the result (area under
+        ``options.small_part_factor`` times the result's mean face area; never the largest part
+        or one with a ``locked`` vertex): kept, each would hold a face or two of the budget and
+        the large surfaces would pay for them. 0 keeps the topology: every hole and every part.
     locked : (n,) bool, optional
         Vertices that must neither move nor disappear.
     seed : int

@@ -68,10 +68,17 @@ class SimplifyOptions:
         collapse leaves stray from the surface between their ends) added to a quadric
         collapse's cost in the heap (0: off), and in the passes too with ``span_in_passes``.
         ``max_flip_angle``: the largest turn of a face normal a collapse may cause (degrees).
-        ``boundary_weight``: weight of a border plane against its edge's squared length.
+        ``boundary_weight``: weight of a border plane against its edge's squared length, for
+        targets of ``boundary_ratio`` of the faces and more; below, it falls with the square
+        root of the ratio (:func:`boundary_weight`).
     Holes
         ``close_holes="auto"`` closes holes of fewer than ``auto_hole_factor / sqrt(ratio)``
         border edges, at most ``auto_hole_max_edges``.
+    Parts
+        With a face target, connected parts whose area is under ``small_part_factor`` times the
+        result's mean face area (total area / target) are dropped first, unless
+        ``close_holes=0`` (0: keep every part; the largest part and parts with a locked vertex
+        always stay).
     Passes (quadric and Melax on big meshes, see ``passes.py``)
         They run while more than ``pass_switch_faces`` faces and more than ``pass_until``
         times the target are left; the exact heap does the rest. A pass accepts proposals up
@@ -95,8 +102,10 @@ class SimplifyOptions:
     span_in_passes: bool = True
     max_flip_angle: float = 89.0
     boundary_weight: float = BOUNDARY_WEIGHT
+    boundary_ratio: float = 0.1
     auto_hole_factor: float = 3.0
     auto_hole_max_edges: int = 64
+    small_part_factor: float = 0.5
     pass_switch_faces: int = 100_000
     pass_until: float = 1.25
     pass_share: float = 1.0
@@ -110,6 +119,23 @@ class SimplifyOptions:
 
 
 DEFAULT_OPTIONS = SimplifyOptions()
+
+
+def boundary_weight(options: SimplifyOptions, ratio: float) -> float:
+    """The border planes' weight for a target of ``ratio`` (0..1) of the faces.
+
+    ``options.boundary_weight`` down to ``options.boundary_ratio``, then times
+    ``sqrt(ratio / boundary_ratio)``. The border planes hold scan borders, which are jagged; at
+    a high reduction the faces they hold there are missed inside, where the large surfaces
+    bend: the demo at 1 % of the faces scored 2.50x its unsimplified RMS at 300 k points with the
+    full weight and 1.78x with 1, while at 10 % the full weight stays the best (the pump scan:
+    1 best at 1 %, 3 at 10 %; figures: the notes of ``tests/bench/bench_quality.py``).
+    """
+    full = float(options.boundary_weight)
+    edge = float(options.boundary_ratio)
+    if not (ratio < edge) or edge <= 0.0:
+        return full
+    return full * math.sqrt(max(ratio, 0.0) / edge)
 
 
 def kernel_params(options: SimplifyOptions, max_err2: float, color_w2: float) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""Before simplifying: which holes ``close_holes="auto"`` closes, and closing them."""
+"""Before simplifying: which holes ``close_holes="auto"`` closes, and closing them; which small
+parts a face target drops (:func:`_drop_small_parts`)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import math
 import numpy as np
 
 from ..holes import boundary_loops, close_small_holes
+from ..quadric import njit
 from .options import DEFAULT_OPTIONS
 
 
@@ -70,3 +72,103 @@ def _close_inner_holes(positions, triangles, max_edges):
     keep = hole[fill_loop]
     return (np.concatenate([closed[:m], new[keep]]).astype(np.int32),
             len(np.unique(fill_loop[keep])))
+
+
+@njit(cache=True, error_model="numpy")
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]  # path halving
+        a = parent[a]
+    return a
+
+
+@njit(cache=True, error_model="numpy")
+def _face_parts(T, n):
+    """(m,) int32 label of each face's part: faces joined through shared edges (not through a
+    lone shared vertex, where fans touch), for (m, 3) int32 triangles ``T`` on ``n`` vertices.
+
+    Every edge is listed at its lower vertex (a counting sort, no global sort), the faces
+    that list the same edge there are joined by union-find; the label is the part's lowest
+    face."""
+    m = T.shape[0]
+    count = np.zeros(n + 1, np.int64)
+    for t in range(m):
+        for c in range(3):
+            a = T[t, c]
+            b = T[t, (c + 1) % 3]
+            count[min(a, b) + 1] += 1
+    for v in range(n):
+        count[v + 1] += count[v]
+    fill = count[:n].copy()
+    other = np.empty(3 * m, np.int32)
+    face = np.empty(3 * m, np.int32)
+    for t in range(m):
+        for c in range(3):
+            a = T[t, c]
+            b = T[t, (c + 1) % 3]
+            lo = min(a, b)
+            other[fill[lo]] = max(a, b)
+            face[fill[lo]] = t
+            fill[lo] += 1
+    parent = np.arange(m).astype(np.int32)
+    for v in range(n):
+        for i in range(count[v], count[v + 1]):
+            for j in range(i + 1, count[v + 1]):
+                if other[i] == other[j]:
+                    x = _find(parent, face[i])
+                    y = _find(parent, face[j])
+                    # the lower index becomes the root, so a root precedes its members
+                    if x < y:
+                        parent[y] = x
+                    elif y < x:
+                        parent[x] = y
+    for t in range(m):
+        # parent[t] <= t and every earlier face already points at its root
+        parent[t] = parent[parent[t]]
+    return parent
+
+
+def _drop_small_parts(positions, triangles, target, factor, locked=None):
+    """Drop the connected parts too small for a target of ``target`` faces.
+
+    The result's faces cover on average ``total area / target``; a part under ``factor`` times
+    that could get less than a face of its own, yet the simplifier never deletes a part's last
+    face (a lone triangle is not collapsed). On a scan's mesh, the hundreds of specks (seat
+    edges and far fragments seen through gaps) then keep one or two faces each and the large
+    surfaces pay for them with faces that span tens of square metres across openings: on the
+    20 k-point demo at 1 %, 204 of 227 parts are under half a result face, 3.8 % of the area
+    (figures: the notes of ``tests/bench/bench_quality.py``). The largest part and every part
+    with a ``locked`` (n,) bool vertex (a tile's border, where the part continues next door)
+    are kept. Parts are joined through edges: a speck touching a wall at one vertex is a part
+    of its own (the fan split would part them anyway).
+
+    Parameters
+    ----------
+    positions : (n, 3) float64, triangles : (m, 3) int32
+    target : int
+        The face target (>= 1; nothing is dropped below that).
+    factor : float
+        0 drops nothing.
+
+    Returns
+    -------
+    (triangles (m', 3) int32, parts dropped)
+    """
+    m = len(triangles)
+    if factor <= 0.0 or target < 1 or m == 0:
+        return triangles, 0
+    face_part = _face_parts(np.ascontiguousarray(triangles, dtype=np.int32), len(positions))
+    p = positions[triangles]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    del p
+    part_area = np.bincount(face_part, area, minlength=m)
+    is_part = np.zeros(m, bool)
+    is_part[face_part] = True
+    small = is_part & (part_area < factor * float(area.sum()) / target)
+    small[int(np.argmax(part_area))] = False
+    if locked is not None and locked.any():
+        at_locked = locked[triangles].any(axis=1)
+        small[np.unique(face_part[at_locked])] = False
+    if not small.any():
+        return triangles, 0
+    return triangles[~small[face_part]], int(small.sum())
