@@ -142,8 +142,10 @@ class Simplifier:
         self.n_parts_dropped = 0
         if target < m and (isinstance(close_holes, str) or bool(close_holes)):
             triangles, self.n_parts_dropped = _drop_small_parts(
-                positions, triangles, target, opt.small_part_factor, locked)
-            m = len(triangles)
+                positions, T, target, opt.small_part_factor, locked)
+            if self.n_parts_dropped:
+                m = len(triangles)
+                T, built = triangles, None
 
         n_input = n
         self.method = METHODS.index(method)
