@@ -128,6 +128,29 @@ def _face_parts(T, n):
     return parent
 
 
+@njit(cache=True, error_model="numpy")
+def _part_areas(P, T, label):
+    """(m,) float64: the area of each part at its label (``label`` (m,) from
+    :func:`_face_parts`, zero elsewhere), and the total area; no (m, 3, 3) corner array."""
+    out = np.zeros(T.shape[0])
+    total = 0.0
+    for t in range(T.shape[0]):
+        a, b, c = T[t, 0], T[t, 1], T[t, 2]
+        ux = P[b, 0] - P[a, 0]
+        uy = P[b, 1] - P[a, 1]
+        uz = P[b, 2] - P[a, 2]
+        vx = P[c, 0] - P[a, 0]
+        vy = P[c, 1] - P[a, 1]
+        vz = P[c, 2] - P[a, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        area = 0.5 * np.sqrt(nx * nx + ny * ny + nz * nz)
+        out[label[t]] += area
+        total += area
+    return out, total
+
+
 def _drop_small_parts(positions, triangles, target, factor, locked=None):
     """Drop the connected parts too small for a target of ``target`` faces.
 
@@ -157,14 +180,12 @@ def _drop_small_parts(positions, triangles, target, factor, locked=None):
     m = len(triangles)
     if factor <= 0.0 or target < 1 or m == 0:
         return triangles, 0
-    face_part = _face_parts(np.ascontiguousarray(triangles, dtype=np.int32), len(positions))
-    p = positions[triangles]
-    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-    del p
-    part_area = np.bincount(face_part, area, minlength=m)
+    T = np.ascontiguousarray(triangles, dtype=np.int32)
+    face_part = _face_parts(T, len(positions))
+    part_area, total = _part_areas(np.ascontiguousarray(positions, dtype=np.float64), T, face_part)
     is_part = np.zeros(m, bool)
     is_part[face_part] = True
-    small = is_part & (part_area < factor * float(area.sum()) / target)
+    small = is_part & (part_area < factor * total / target)
     small[int(np.argmax(part_area))] = False
     if locked is not None and locked.any():
         at_locked = locked[triangles].any(axis=1)
