@@ -53,6 +53,11 @@ Notes (shared 2-core machine, load 6-9 from other work; seconds are wall, not co
   planes, one part, and that benchmark passes ``close_holes=0``): its results are unchanged
   (bit-identical on a 300 x 300 torus at 10 % and 1 %). Bunny (``close_holes=0``): 10 %
   identical, 1 % RMS 1.8176e-3 -> 1.8117e-3, Hausdorff 1.26e-2 -> 1.52e-2.
+* Cost of the drop: the part labels (one counting sort and a union-find over the edges, no
+  global sort) 0.06 s CPU at 444 k faces, the whole drop 0.3 s with numpy areas, which made a
+  (m, 3, 3) corner array, so the areas are summed in a kernel now; about 40 bytes per face
+  held while it runs, freed before the passes and the heap. 4 M at 10 % was not measured
+  (the run was cut off by its time limit on the loaded machine).
 * The per-station mesh (``mesh_scan_set(..., fuse=False)``, not this benchmark's chain) at
   300 k: 538.6 k faces, 9.43 mm; 10 % 1.06x before and now, 1 % 1.57x -> 1.41x.
 """
