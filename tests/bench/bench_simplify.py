@@ -121,6 +121,25 @@ truth (``addon.core.demo.score_mesh``).
   against 3.15 / 0.75 (x4.21); bunny RMS identical (2.562e-4, 1.818e-3; FQMS 6.345e-4,
   3.935e-3). At this load the noise (FQMS alone 9-16 s) hides a gain of a few per cent: the
   goal (x1.0) is not met, and the calls of the per-edge helpers above are the next cost.
+* Side by side this stop (the command of the issue, ``--methods quadric --no-blender
+  --repeat 3 --samples 100000``, under the heavy lock, the machine shared at load 8-10; the
+  new tree is 2040f26's kernels): 2 M torus to 10 %, before (0a36b10, 17:04) ours 34.04 s,
+  FQMS 11.52 s (x2.95), meshoptimizer 7.12 s, pymeshlab 166.7 s; after (18:15) ours 35.14 s,
+  FQMS 13.10 s (x2.68), meshoptimizer 10.64 s. To 1 % before: ours 44.27, FQMS 11.39 (x3.89);
+  after: not finished inside the lock's time. RMS unchanged and the best: 3.664e-6 against
+  FQMS 1.748e-5, pymeshlab 4.051e-6, meshoptimizer 4.445e-5; at 1 % 3.356e-5 against 1.033e-4
+  (pymeshlab 3.601e-5 last stop). With one core busy (``python -c 'while 1: pass'``) ours took
+  43.70 s to 10 %; FQMS did not run inside the time. Bunny (the heap path, 69 k faces), before
+  / after: to 10 % 2.88 / 0.67 s (x4.32) and 3.19 / 0.79 (x4.05), to 1 % 4.06 / 1.08 (x3.76)
+  and 3.14 / 0.68 (x4.62); RMS identical (2.562e-4, 1.818e-3: FQMS 6.345e-4, 3.935e-3,
+  pymeshlab 2.850e-4, 2.459e-3, meshoptimizer 4.009e-4, 3.078e-3). At this load the wall
+  times hide the -19 % CPU of the costing change (item below); the goal (x1.0) is not met.
+  ``--profile`` after it (2 M torus to 10 %, load 10, seconds summed over the threads): the
+  applying stage (``_apply_block``) 29.0 s, the costing (``_candidates_block``) 16.1 s, the
+  heap 4.1 s, face quadrics 1.7 s, the plan 1.5 s, topology 1.3 s, numpy/Python between the
+  kernels 3.1 s: the applying stage (``_collapse_turn`` and ``_collapse``, each called with
+  about 15 arrays per proposal) is now the largest cost. On the bunny 3 s for 62 k collapses
+  (about 50 us each) points at fixed costs of the heap path, not profiled yet.
 * One signature per simplifier helper (issue 18 item 5): loop counters and corner ids that
   reach a helper start typed (``np.int64(0)``, ``np.int64(-1)``): numba types a call in a loop
   as soon as it knows one type of its arguments, so a counter starting at a literal compiled the
