@@ -123,8 +123,8 @@ truth (``addon.core.demo.score_mesh``).
   goal (x1.0) is not met, and the calls of the per-edge helpers above are the next cost.
 * Side by side this stop (the command of the issue, ``--methods quadric --no-blender
   --repeat 3 --samples 100000``, under the heavy lock, the machine shared at load 8-10; the
-  new tree is 2040f26's kernels): 2 M torus to 10 %, before (0a36b10, 17:04) ours 34.04 s,
-  FQMS 11.52 s (x2.95), meshoptimizer 7.12 s, pymeshlab 166.7 s; after (18:15) ours 35.14 s,
+  new tree is f4dd71e, whose kernels 2040f26 only retypes): 2 M torus to 10 %, before
+  (0a36b10, 17:04) ours 34.04 s, FQMS 11.52 s (x2.95), meshoptimizer 7.12 s, pymeshlab 166.7 s; after (18:15) ours 35.14 s,
   FQMS 13.10 s (x2.68), meshoptimizer 10.64 s. To 1 % before: ours 44.27, FQMS 11.39 (x3.89);
   after: not finished inside the lock's time. RMS unchanged and the best: 3.664e-6 against
   FQMS 1.748e-5, pymeshlab 4.051e-6, meshoptimizer 4.445e-5; at 1 % 3.356e-5 against 1.033e-4
