@@ -18,7 +18,8 @@ that drops parts shows it here, since the RMS is one-sided). ``--before`` runs t
 before this benchmark (no part dropped, the full border weight at every ratio) side by side;
 ``--worst K`` lists the K faces of the 1 % result with the largest squared error (area x mean
 squared distance of 50 samples): where they are, their size, and whether their corners lie on
-the result's and the input's borders. The meshes are cached in ``out/cache``.
+the result's and the input's borders. The meshes are cached in ``out/cache`` (``--fresh``
+remeshes: the cache does not know when the mesher changed).
 
 Notes (shared 2-core machine, load 6-9 from other work; seconds are wall, not comparable):
 
@@ -53,6 +54,12 @@ Notes (shared 2-core machine, load 6-9 from other work; seconds are wall, not co
   planes, one part, and that benchmark passes ``close_holes=0``): its results are unchanged
   (bit-identical on a 300 x 300 torus at 10 % and 1 %). Bunny (``close_holes=0``): 10 %
   identical, 1 % RMS 1.8176e-3 -> 1.8117e-3, Hausdorff 1.26e-2 -> 1.52e-2.
+* Rerun on f1d5aed (main with this and the fusion's range-outlier change 0f810f5, so the meshes
+  differ slightly), ``--before``, x the unsimplified RMS (completeness 2 cm / 10 cm): 20 k
+  (25,970 faces, 226 parts, 23.14 mm): 10 % before 1.13x, now 1.17x; 1 % before **29.6x**
+  (308 faces, 1.7 / 5.1 %), now **2.69x** (260 faces, 23 parts, 10.6 / 21.8 %). 300 k (442,897
+  faces, 1,815 parts, 3.68 mm): 10 % 1.27x -> 1.26x (34.3 / 41.1 -> 34.0 / 39.9 %); 1 %
+  **3.51x -> 1.91x** (7.03 mm; 28.5 / 38.9 -> 31.6 / 36.9 %, 1,815 -> 111 parts).
 * Cost of the drop: the part labels (one counting sort and a union-find over the edges, no
   global sort) 0.06 s CPU at 444 k faces, the whole drop 0.3 s with numpy areas, which made a
   (m, 3, 3) corner array, so the areas are summed in a kernel now; about 40 bytes per face
@@ -85,10 +92,10 @@ from addon.core.spatial_grid import build_grid  # noqa: E402
 BEFORE = SimplifyOptions(small_part_factor=0.0, boundary_ratio=0.0)
 
 
-def demo_mesh(n_points: int):
+def demo_mesh(n_points: int, fresh: bool = False):
     """The fused demo mesh of ``n_points`` cells, cached in out/cache."""
     cache = ROOT / "out" / "cache" / f"bench_quality_mesh_{n_points}.npz"
-    if cache.is_file():
+    if cache.is_file() and not fresh:
         data = np.load(cache)
         return data["positions"], data["triangles"]
     t0 = time.perf_counter()
@@ -152,6 +159,7 @@ def main(argv=None) -> int:
                         help="also run the rules of before (every part kept, full border weight)")
     parser.add_argument("--worst", type=int, default=0,
                         help="list this many worst faces of the smallest ratio's result")
+    parser.add_argument("--fresh", action="store_true", help="remesh instead of the cached mesh")
     args = parser.parse_args(argv)
     site = demo.ground_truth()
     grid = build_grid(site.positions, site.triangles)
@@ -163,7 +171,7 @@ def main(argv=None) -> int:
 
     ratios = [float(r) for r in args.ratios.split(",")]
     for n_points in (int(x) for x in args.points.split(",")):
-        P, T = demo_mesh(n_points)
+        P, T = demo_mesh(n_points, args.fresh)
         full = demo.score_mesh(P, T, site=site, grid=grid)
         print(f"\n{n_points:,} cells, {len(T):,} faces, {n_parts(T, len(P)):,} parts: {full}, "
               f"{complete(P, T)} (2 cm / 10 cm)", flush=True)

@@ -28,7 +28,7 @@ def demo_20k():
 
 @pytest.mark.parametrize("ratio, bound", [(0.1, 1.5), (0.01, 3.0)])
 def test_demo_20k_simplified_stays_within_the_bound(demo_20k, ratio, bound):
-    """Measured 1.16x at 10 % and 2.63x at 1 % (was 1.14x and 31.7x: at 1 % the hundreds of
+    """Measured 1.17x at 10 % and 2.69x at 1 % (was 1.13x and 29.6x: at 1 % the hundreds of
     specks each kept a face and the walls were left with faces spanning the proscenium
     opening, 1-3 m off any surface)."""
     site, P, T = demo_20k
