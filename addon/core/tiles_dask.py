@@ -28,8 +28,6 @@ REPO_ROOT = str(Path(__file__).resolve().parents[2])
 
 
 TASK_FILE = Path(__file__).with_name("tiles_task.py")
-TASK_MODULE = "scanreel_tiles_task"
-
 
 def _connect(scheduler: str):
     """``(Client, LocalCluster or None)``; ``local:N`` is N worker processes on 127.0.0.1 (the
@@ -59,7 +57,7 @@ def run_tiled_on_cluster(store, output_folder, scheduler: str, target_ratio: flo
     client, cluster = _connect(scheduler)
     t0 = time.perf_counter()
     try:
-        run_tile = dask_cluster.upload(client, TASK_FILE, TASK_MODULE).run_tile
+        run_tile = dask_cluster.upload(client, TASK_FILE).run_tile
         keys = store.keys()
         futures = {}
         for key in keys:

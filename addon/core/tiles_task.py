@@ -11,6 +11,9 @@ import os
 import sys
 import time
 
+#: the name the workers import this file under (:func:`addon.core.dask_cluster.module_name`)
+MODULE_NAME = "scanreel_tiles_task"
+
 
 def run_tile(repo_root, store_folder, key, target_ratio, mesh_options, out_folder, method):
     """Process one tile; returns its record (tile, counts, seconds, host, worker, pid, path)."""
