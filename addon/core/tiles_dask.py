@@ -25,9 +25,8 @@ from . import dask_cluster
 
 TASK_RETRIES = 3
 REPO_ROOT = str(Path(__file__).resolve().parents[2])
-
-
 TASK_FILE = Path(__file__).with_name("tiles_task.py")
+
 
 def _connect(scheduler: str):
     """``(Client, LocalCluster or None)``; ``local:N`` is N worker processes on 127.0.0.1 (the
