@@ -68,8 +68,10 @@ def _warm_up_grid(k=GRID_SIDE):
     a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
     c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
     triangles = np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32)
-    # a triangle on corner 0 alone, outside the grid: two fans meet there
-    positions = np.r_[positions, [[-0.1, -0.02, 0.0], [-0.02, -0.1, 0.0]]]
+    # a triangle on corner 0 alone, outside the grid: two fans meet there. It is a part of its
+    # own, large enough (0.04 m², over 4 faces of the 10 % result) that the simplifier keeps it
+    # rather than dropping it as a speck (prepare._drop_small_parts), so the split still runs
+    positions = np.r_[positions, [[-0.3, -0.06, 0.0], [-0.06, -0.3, 0.0]]]
     triangles = np.r_[triangles, [[0, k * k + 1, k * k]]].astype(np.int32)
     colors = np.where((positions[:, 0] < 0.5)[:, None], [[220, 40, 40]], [[40, 40, 220]])
     return positions, triangles, colors.astype(np.uint8)
