@@ -310,3 +310,13 @@ def test_bunny_range_scans_perturbed_are_registered_as_well_as_published(shared_
     assert np.median(ours) <= np.median(theirs) * 1.02
     assert len(ours) >= len(theirs)
     assert sum(p.kind == "icp" for p in report.pairs) >= 4                      # a loop, not a chain
+
+
+def test_fits_refuse_weights_that_give_no_pose():
+    from addon.core.register.rigid import fit_level, fit_rigid
+
+    src = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    for fit in (fit_rigid, fit_level):
+        for weights in ([0, 0, 0, 0], [1, -1, 1, 1], [1, np.nan, 1, 1], [1, 1, 1]):
+            with pytest.raises(ValueError, match="weights"):
+                fit(src, src + 0.5, weights)
