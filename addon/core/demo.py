@@ -15,6 +15,7 @@ z so that registration is not trivially the identity; all six marker spheres
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -51,7 +52,7 @@ def clearance(points, site: theatre.Theatre | None = None) -> np.ndarray:
 
 
 def score_mesh(positions, triangles, offset=(0.0, 0.0, 0.0), site: theatre.Theatre | None = None,
-               **options):
+               *, dense_max: bool = False, **options):
     """Accuracy of a mesh reconstructed from the demo scan against the theatre, in millimetres.
 
     Parameters
@@ -61,8 +62,14 @@ def score_mesh(positions, triangles, offset=(0.0, 0.0, 0.0), site: theatre.Theat
         ``scanreel_offset``).
     triangles : (m, 3) int
         May be empty to score the points alone.
+    dense_max : bool
+        Take ``max_mm`` from :func:`dense_max_error` (fixed probes on every triangle that can
+        hold the maximum) instead of the random samples, so it no longer moves with the
+        sampling: one random sample per vertex missed chamfers of single large triangles and
+        moved the maximum by +-20 mm between meshes that hardly differ.
     **options
-        Passed to :func:`addon.core.accuracy.mesh_accuracy` (``n_surface_samples``, ``seed``).
+        Passed to :func:`addon.core.accuracy.mesh_accuracy` (``n_surface_samples``, ``seed``,
+        ``grid``).
 
     Returns
     -------
@@ -72,7 +79,120 @@ def score_mesh(positions, triangles, offset=(0.0, 0.0, 0.0), site: theatre.Theat
 
     site = site or ground_truth()
     positions = np.asarray(positions, dtype=np.float64) + np.asarray(offset, dtype=np.float64)
-    return mesh_accuracy(positions, triangles, site.positions, site.triangles, **options)
+    report = mesh_accuracy(positions, triangles, site.positions, site.triangles, **options)
+    if dense_max and len(np.asarray(triangles).reshape(-1, 3)):
+        worst = dense_max_error(positions, triangles, site=site, grid=options.get("grid"))
+        report = dataclasses.replace(report, max_mm=1000.0 * worst.max_m)
+    return report
+
+
+@dataclasses.dataclass(frozen=True)
+class DenseMax:
+    """Result of :func:`dense_max_error` (metres).
+
+    ``max_m`` is the largest distance found at a probe, ``bound_m`` an upper bound of the true
+    maximum over the whole surface (the distance to the truth is 1-Lipschitz: no point is
+    farther than its nearest probe plus the probe spacing), ``triangle`` the index of the
+    triangle holding ``max_m`` and ``errors`` (m,) the probed maximum of each triangle: exact
+    at the probes where ``probed``, else the largest corner distance (then known below
+    ``max_m``).
+    """
+
+    max_m: float
+    bound_m: float
+    triangle: int
+    errors: np.ndarray
+    probed: np.ndarray
+
+
+def _lattice(order: int) -> np.ndarray:
+    """(k, 3) barycentric points i/order, j/order, k/order with i + j + k = order."""
+    rows = [(i, j, order - i - j) for i in range(order + 1) for j in range(order + 1 - i)]
+    return np.asarray(rows, np.float64) / order
+
+
+def dense_max_error(positions, triangles, site: theatre.Theatre | None = None, grid=None, *,
+                    order: int = 4, refine: int = 4, floor: float | None = None,
+                    chunk: int = 2_000_000) -> DenseMax:
+    """Largest distance from a mesh to the theatre, probed at fixed points of its triangles.
+
+    Deterministic and dense: every triangle that can hold the maximum is probed on a
+    barycentric lattice of ``order`` (15 points at 4: corners, edges, inside), and those whose
+    probes plus the lattice spacing could still beat the largest value found are probed again
+    on a lattice ``refine`` times finer. A triangle is skipped only when the distance bound
+    (from its corners' distances and its longest edge) stays below ``floor`` (default: the
+    largest corner distance), so it cannot hold the maximum.
+
+    Parameters
+    ----------
+    positions : (n, 3) float, triangles : (m, 3) int
+        The mesh, in the theatre's frame (add any offset first).
+    grid : TriangleGrid, optional
+        The ground truth binned (:func:`~addon.core.spatial_grid.build_grid`).
+    order, refine : int
+        Lattice order of the first pass and the refinement factor.
+    floor : float, optional
+        Also probe every triangle whose bound exceeds this (metres; the largest corner
+        distance when that is lower), so ``errors`` is exact for every triangle that may
+        reach it (for counting the triangles over a tolerance).
+    chunk : int
+        Probes measured at a time (memory: about 100 bytes each).
+
+    Returns
+    -------
+    DenseMax
+    """
+    from .distance import point_distances
+    from .spatial_grid import build_grid
+
+    positions = np.asarray(positions, np.float64).reshape(-1, 3)
+    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+    if len(triangles) == 0:
+        raise ValueError("no triangles to probe")
+    if order < 1 or refine < 1:
+        raise ValueError(f"order and refine must be at least 1, got {order} and {refine}")
+    if triangles.min() < 0 or triangles.max() >= len(positions):
+        raise ValueError(f"triangles index outside 0..{len(positions) - 1}")
+    if grid is None:
+        site = site or ground_truth()
+        grid = build_grid(site.positions, site.triangles)
+    used = np.unique(triangles)
+    corner = np.zeros(len(positions))
+    corner[used] = point_distances(positions[used], grid=grid)
+    cd = corner[triangles]
+    corners = positions[triangles]
+    edges = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).max(axis=1)
+    errors = cd.max(axis=1)
+    floor = float(errors.max()) if floor is None else min(float(floor), float(errors.max()))
+    # no point of a triangle is farther than its longest edge from any corner, nor farther
+    # than longest edge / sqrt(3) from its nearest corner (the circumradius of an acute
+    # triangle with that longest side, half of it for an obtuse one)
+    reach = np.minimum(cd.min(axis=1) + edges, cd.max(axis=1) + edges / math.sqrt(3.0))
+    probed = reach > floor
+
+    def probe(sel, lattice):
+        out = np.empty(len(sel))
+        per = max(1, chunk // len(lattice))
+        for lo in range(0, len(sel), per):
+            part = sel[lo:lo + per]
+            q = np.einsum("kc,mcd->mkd", lattice, corners[part]).reshape(-1, 3)
+            out[lo:lo + per] = point_distances(q, grid=grid).reshape(len(part), -1).max(axis=1)
+        return out
+
+    # the Lipschitz bound: unprobed, the nearest corner plus the longest edge; probed, the
+    # largest probe plus the spacing (any point is within longest edge / order of a probe)
+    bound = reach
+    sel = np.flatnonzero(probed)
+    if len(sel):
+        errors[sel] = np.maximum(errors[sel], probe(sel, _lattice(order)))
+        bound[sel] = errors[sel] + edges[sel] / order
+        again = sel[bound[sel] > errors.max()]
+        if len(again) and refine > 1:
+            errors[again] = np.maximum(errors[again], probe(again, _lattice(order * refine)))
+            bound[again] = errors[again] + edges[again] / (order * refine)
+    bound = float(bound.max())
+    worst = int(np.argmax(errors))
+    return DenseMax(float(errors[worst]), bound, worst, errors, probed)
 
 
 def demo_settings(n_points: int = DEFAULT_N_POINTS, stations=DEFAULT_STATIONS, **overrides) -> ScannerSettings:

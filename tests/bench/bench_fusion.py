@@ -7,7 +7,8 @@ Run as a plain script (never in CI)::
     flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_fusion.py --scale 12600000
 
 Every mesh is scored with :func:`addon.core.demo.score_mesh` (distance from the mesh's vertices
-and area-weighted surface samples to the theatre, mm). Goals (issue 14):
+and area-weighted surface samples to the theatre, mm; the max from fixed probes on every
+triangle that can hold it, :func:`addon.core.demo.dense_max_error`). Goals (issue 14):
 
 1. fused mesh RMS at most 0.6x the raw points' RMS, p95 no higher than the raw points', max
    under 50 mm;
@@ -235,7 +236,9 @@ def main(argv=None) -> int:
     print(f"demo scan: {ss.n_points:,} points, {len(ss.scans)} stations (machine shared, timings noisy)")
 
     def score(p, t):
-        return demo.score_mesh(p, t, site=site, grid=grid)
+        # the max of a mesh from fixed probes on its triangles (demo.dense_max_error), not
+        # from the random samples: it no longer moves +-20 mm between runs
+        return demo.score_mesh(p, t, site=site, grid=grid, dense_max=True)
 
     # completeness: share of the theatre's surface (uniform samples) within 2 cm of a mesh;
     # parts no station saw count against every mesh alike
@@ -269,6 +272,10 @@ def main(argv=None) -> int:
         f"double layer {100 * dl0:.2f} %  complete {100 * completeness(p0, t0_, truth):.1f} %")
     row("fused mesh (default)", fused, t_fused,
         f"double layer {100 * dl1:.2f} %  complete {100 * completeness(p1, t1, truth):.1f} %")
+    dm = demo.dense_max_error(p1, t1, grid=grid, floor=0.04)
+    print(f"  fused max (dense probes) {1000 * dm.max_m:.1f} mm, at most {1000 * dm.bound_m:.1f} mm "
+          f"anywhere; triangles over 50 mm: {int((dm.errors > 0.05).sum())}, over 40 mm: "
+          f"{int((dm.errors > 0.04).sum())}; worst at {np.round(p1[t1[dm.triangle]].mean(0), 2)}")
     print(f"  fusion: {report.n_denoised:,} points denoised, {report.n_jump_triangles:,} depth-jump "
           f"triangles dropped, {report.n_redundant_triangles:,} redundant triangles dropped, "
           f"{report.n_averaged:,} points averaged, {report.n_holes_closed:,} holes closed")
@@ -284,7 +291,7 @@ def main(argv=None) -> int:
     goals = [("RMS <= 0.6 x raw points", fused.rms_mm <= 0.6 * raw.rms_mm,
               f"{fused.rms_mm:.2f} vs {0.6 * raw.rms_mm:.2f} mm"),
              ("p95 <= raw points'", fused.p95_mm <= raw.p95_mm, f"{fused.p95_mm:.2f} vs {raw.p95_mm:.2f} mm"),
-             ("max < 50 mm", fused.max_mm < 50.0, f"{fused.max_mm:.1f} mm"),
+             ("max < 50 mm (dense probes)", fused.max_mm < 50.0, f"{fused.max_mm:.1f} mm"),
              ("double layer < 1 %", dl1 < 0.01, f"{100 * dl1:.2f} %")]
 
     if args.simplify:
