@@ -228,15 +228,16 @@ class Simplifier:
             self.switch = max(opt.pass_switch_faces, opt.pass_until * target)
             self.passes = self.method in (_QUADRIC, _MELAX) and m > self.switch
             if self.passes:
+                # vertex ids in int32 (T's type); the quadric's keep and position are costed
+                # again where a proposal is applied (passes._placement), Melax keeps its keep
                 self.best = np.empty(n)
-                self.other = np.empty(n, np.int64)
+                self.other = np.empty(n, np.int32)
                 self.ccost = np.empty(n)
-                self.ca = np.empty(n, np.int64)
-                self.bkeep = np.empty(n, np.int64)
-                self.bpos = np.empty((n, 3))
-                self.touched = np.zeros(n, np.int64)
+                self.ca = np.empty(n, np.int32)
+                self.bkeep = np.empty(n if self.method == _MELAX else 0, np.int32)
+                self.touched = np.zeros(n, np.int32)
                 self.low_cost = np.empty((self.blocks, n))
-                self.low_from = np.empty((self.blocks, n), np.int64)
+                self.low_from = np.empty((self.blocks, n), np.int32)
                 self.pass_id = 0
             else:
                 self._start_heap()
@@ -263,7 +264,7 @@ class Simplifier:
     def _drop_pass_arrays(self):
         s = self
         s.best = s.other = s.ccost = s.ca = s.touched = s.low_cost = s.low_from = None
-        s.bkeep = s.bpos = None
+        s.bkeep = None
 
     def _start_heap(self):
         self.passes = False
@@ -287,7 +288,7 @@ class Simplifier:
             s._start_heap()
             return
         opts, geom, flags, refs = s._opts(), s._geom(), s._flags(), s._refs()
-        work = (s.best, s.other, s.bkeep, s.bpos, s.low_cost, s.low_from)
+        work = (s.best, s.other, s.bkeep, s.low_cost, s.low_from)
         _each_block(lambda b: _candidates_block(b, opts, geom, flags, refs, work), s.blocks)
         props = (s.ccost, s.ca)
         count, redo = _candidates_collect(opts, geom, flags, refs, work, props)
@@ -310,13 +311,13 @@ class Simplifier:
                 sel = np.flatnonzero(costs <= error_goal)
                 step = np.floor(np.log2(np.maximum(costs[sel], 1e-300)) * steps)
                 step = (step - step.min()).astype(np.int64) if len(sel) else step.astype(np.int64)
-                vertex = s.ca[sel]
+                vertex = s.ca[sel].astype(np.int64)
                 if s.pass_id == 0 and opt.pass_shuffle_bits:
                     vertex = _shuffled_runs(vertex, opt.pass_shuffle_bits)
                 # the keys are distinct (a vertex proposes once): any sort gives this order
                 order = sel[np.argsort(step * len(s.P) + vertex)]
             s.pass_id += 1
-            props = (costs, s.ca[:count], s.other, s.bkeep, s.bpos)
+            props = (costs, s.ca[:count], s.other, s.bkeep)
             s.R, plan = _blocks_plan(order, props, error_goal, goal, geom, flags, s._refs(),
                                      s.state, opt.pass_blocks)
             refs, scratch, touched, pass_id = s._refs(), s._scratch(), s.touched, s.pass_id

@@ -22,7 +22,7 @@ positional arguments (every kernel unpacks them at entry, in this order):
 ``opts``    ``(method, keep_boundary, params)``: the method's code, bool, and the float64
             ``params`` row below (:func:`kernel_params`)
 ``heap``    ``(H, E, F)``: the heap, its edge pool and free rows (see ``heap.py``)
-``props``   ``(ccost, ca, other, bkeep, bpos)``: a pass's proposals (see ``passes.py``)
+``props``   ``(ccost, ca, other, bkeep)``: a pass's proposals (see ``passes.py``)
 ``state``   (8,) int64 counters (see ``heap.py``, :data:`STATE_FIELDS`)
 =========== ===========================================================================
 """

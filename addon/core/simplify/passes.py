@@ -21,19 +21,50 @@ from __future__ import annotations
 import numpy as np
 
 from ..quadric import borrow, njit
-from .checks import _collapse_turn, _span_error
+from .checks import _collapse_turn, _roles, _span_error
 from .collapse import _collapse, _compact_refs
-from .costs import _edge_cost, _edge_cost_shared
-from .options import INF as _INF, P_SPAN_PASS, REJECTED as _REJECTED
-from .topology import _borrowed, _borrowed_scratch, _opened, _ring_buffer, _ring_shared
+from .costs import _edge_cost, _edge_cost_shared, _quadric_edge
+from .options import (INF as _INF, P_COLOR_W2, P_SPAN_PASS, QUADRIC as _QUADRIC,
+                      REJECTED as _REJECTED)
+from .topology import _borrowed, _borrowed_scratch, _opened, _ring_buffer, _ring_shared, _shared
+
+# The applying loops below make two calls per proposal with about 15 arrays each; numba passes
+# every array as its whole struct, which cost more than the work inside (the notes of
+# tests/bench/bench_simplify.py). These are the same two functions inlined into the pass
+# kernels only (the heap and the sweep keep calling them, so their compile does not grow).
+_collapse_turn_inline = njit(cache=True, error_model="numpy",
+                             inline="always")(_collapse_turn.py_func)
+_collapse_inline = njit(cache=True, error_model="numpy", inline="always")(_collapse.py_func)
 
 
 @njit(cache=True, error_model="numpy")
 def _borrowed_work(work):
     """A pass's ``work`` bundle (see :func:`_candidates_block`) with every array borrowed."""
-    best, other, bkeep, bpos, low_cost, low_from = work
-    return (borrow(best), borrow(other), borrow(bkeep), borrow(bpos), borrow(low_cost),
-            borrow(low_from))
+    best, other, bkeep, low_cost, low_from = work
+    return (borrow(best), borrow(other), borrow(bkeep), borrow(low_cost), borrow(low_from))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _placement(a, o, method, keep_boundary, color_w2, P, Q, W, C, T, tdead, R, tstart, tcount,
+               locked, bnd, bkeep):
+    """The kept vertex, removed vertex and new position of the proposal ``(a, o)`` of a pass,
+    both ends untouched since it was costed: ``(keep, remove, x, y, z)``.
+
+    Quadric: costed again, from the lower end as the costing did (:func:`_quadric_edge` on the
+    same quadrics, positions, border flags and face count gives the same keep and position to
+    the last bit), so a pass stores no keep and position per vertex (32 bytes a vertex).
+    Melax: the keep the costing stored in ``bkeep``, the new position is the kept vertex's own
+    (it never moves a vertex). Inlined into the applying loops."""
+    if method == _QUADRIC:
+        e0 = min(a, o)
+        e1 = max(a, o)
+        shared = _shared(e0, e1, T, tdead, R, tstart, tcount)
+        role = _roles(e0, e1, shared, locked, bnd, keep_boundary)
+        cost, keep, remove, x, y, z = _quadric_edge(e0, e1, role, P, Q, W, C, color_w2)
+        return keep, remove, x, y, z
+    keep = np.int64(bkeep[a])
+    remove = np.int64(o) if keep == a else np.int64(a)
+    return keep, remove, P[keep, 0], P[keep, 1], P[keep, 2]
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
@@ -43,17 +74,18 @@ def _candidates_block(block, opts, geom, flags, refs, work):
 
     The edge costs are the bulk of a pass and independent: the vertices are cut into
     ``blocks`` contiguous blocks and every edge is costed once, by the block of its lower
-    endpoint. That endpoint keeps its cheapest (upper) edge in ``best, other, bkeep, bpos``
-    ((n,) float64, (n,) int64, (n,) int64, (n, 3) float64); the cheapest edge seen from below is
-    kept per block in ``low_cost, low_from`` ((blocks, n) float64 and int64, no two blocks write
-    the same row). ``work`` is ``(best, other, bkeep, bpos, low_cost, low_from)``; the number of
-    blocks is its rows. Threads rather than ``parallel=True``: the same speed, and a parallel
+    endpoint. That endpoint keeps its cheapest (upper) edge in ``best, other`` ((n,) float64,
+    (n,) int32) and, for Melax, the vertex it keeps in ``bkeep`` ((n,) int32; (0,) for the
+    quadric, whose keep and position the applying loops cost again, see :func:`_placement`);
+    the cheapest edge seen from below is kept per block in ``low_cost, low_from`` ((blocks, n)
+    float64 and int32, no two blocks write the same row). ``work`` is ``(best, other, bkeep,
+    low_cost, low_from)``; the number of blocks is its rows. Threads rather than ``parallel=True``: the same speed, and a parallel
     kernel cost several times its compile time on a fresh install
     (``tests/bench/bench_coldstart.py``).
     """
     (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
      R, tstart, tcount) = _opened(opts, geom, flags, refs)
-    best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
+    best, other, bkeep, low_cost, low_from = _borrowed_work(work)
     n = P.shape[0]
     blocks = low_cost.shape[0]
     lo = block * n // blocks
@@ -83,8 +115,8 @@ def _candidates_block(block, opts, geom, flags, refs, work):
             if cost < best[v]:
                 best[v] = cost
                 other[v] = w
-                bkeep[v] = keep
-                bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
+                if method != _QUADRIC:
+                    bkeep[v] = keep
             if cost < lc[w]:
                 lc[w] = cost
                 lf[w] = v
@@ -93,19 +125,19 @@ def _candidates_block(block, opts, geom, flags, refs, work):
 @njit(cache=True, error_model="numpy")
 def _candidates_collect(opts, geom, flags, refs, work, props):
     """Cheapest collapsible edge of every live vertex: proposal ``k`` is the edge ``(ca[k],
-    other[ca[k]])`` at cost ``ccost[k]``, keeping ``bkeep[ca[k]]`` at ``bpos[ca[k]]``; returns
-    ``(count, redo)``. Runs after :func:`_candidates_block` for every block: merges the blocks'
-    edges seen from below. Ties go to the lower vertex, as a sequential scan would, so the
-    result does not depend on the number of blocks. ``props`` is ``(ccost, ca)`` ((n,) float64
-    and int64); the other three stay in the per-vertex ``work`` arrays (the pass's bundle
-    ``props`` is ``(ccost, ca, other, bkeep, bpos)``: 40 bytes a vertex less than copies). The
-    ``redo`` proposals listed in ``low_from[0, :redo]`` (an edge seen from below that its lower
-    end did not propose) have no keep and position yet: :func:`_redo_block` costs them again,
-    in threads.
+    other[ca[k]])`` at cost ``ccost[k]`` (Melax: keeping ``bkeep[ca[k]]``); returns ``(count,
+    redo)``. Runs after :func:`_candidates_block` for every block: merges the blocks' edges
+    seen from below. Ties go to the lower vertex, as a sequential scan would, so the result
+    does not depend on the number of blocks. ``props`` is ``(ccost, ca)`` ((n,) float64 and
+    int32); the other end and keep stay in the per-vertex ``work`` arrays (the pass's bundle
+    ``props`` is ``(ccost, ca, other, bkeep)``). Melax only: the ``redo`` proposals listed in
+    ``low_from[0, :redo]`` (an edge seen from below that its lower end did not propose) have
+    no keep yet: :func:`_redo_block` costs them again, in threads (the quadric's keep and
+    position are costed again where the proposal is applied, :func:`_placement`).
     """
     (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
      R, tstart, tcount) = _opened(opts, geom, flags, refs)
-    best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
+    best, other, bkeep, low_cost, low_from = _borrowed_work(work)
     n = P.shape[0]
     blocks = low_cost.shape[0]
     ccost, ca = borrow(props[0]), borrow(props[1])
@@ -124,7 +156,8 @@ def _candidates_collect(opts, geom, flags, refs, work, props):
         if frm >= 0 and cost <= best[v]:
             best[v] = cost
             other[v] = frm
-            bkeep[v] = -2  # from below: keep and position are not at v
+            if method != _QUADRIC:
+                bkeep[v] = -2  # from below: the keep is not at v
     k = 0
     redo = 0
     for v in range(n):
@@ -133,10 +166,10 @@ def _candidates_collect(opts, geom, flags, refs, work, props):
             continue  # no edge, or the same edge already proposed by w
         ccost[k] = best[v]
         ca[k] = v
-        if bkeep[v] == -2:
+        if method != _QUADRIC and bkeep[v] == -2:
             # an edge from below that its lower endpoint did not propose: costed again
-            # (_redo_block) so that the proposal carries its keep and position; low_from's
-            # first row is free now and lists these proposals
+            # (_redo_block) so that the proposal carries its keep; low_from's first row is
+            # free now and lists these proposals
             low_from[0, redo] = k
             redo += 1
         k += 1
@@ -145,21 +178,21 @@ def _candidates_collect(opts, geom, flags, refs, work, props):
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def _redo_block(block, blocks, redo, opts, geom, flags, refs, work, props):
-    """Cost again, for their keep and position, the proposals :func:`_candidates_collect`
-    listed in ``low_from[0, :redo]`` (edges seen from below), block ``block`` of ``blocks``
-    of that list; one call per block, each in a thread of its own (it releases the GIL)."""
+    """Cost again, for their keep (Melax), the proposals :func:`_candidates_collect` listed in
+    ``low_from[0, :redo]`` (edges seen from below), block ``block`` of ``blocks`` of that list;
+    one call per block, each in a thread of its own (it releases the GIL)."""
     (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
      R, tstart, tcount) = _opened(opts, geom, flags, refs)
-    best, other, bkeep, bpos, low_cost, low_from = _borrowed_work(work)
+    best, other, bkeep, low_cost, low_from = _borrowed_work(work)
     ca = borrow(props[1])
     qbuf = np.empty(10)
     pbuf = np.empty(3)
     for j in range(block * redo // blocks, (block + 1) * redo // blocks):
-        v = ca[low_from[0, j]]
-        cost, keep, remove = _edge_cost(other[v], v, method, keep_boundary, params, P, Q, W, C,
-                                        T, tdead, R, tstart, tcount, locked, bnd, qbuf, pbuf)
+        v = np.int64(ca[low_from[0, j]])
+        cost, keep, remove = _edge_cost(np.int64(other[v]), v, method, keep_boundary, params, P,
+                                        Q, W, C, T, tdead, R, tstart, tcount, locked, bnd, qbuf,
+                                        pbuf)
         bkeep[v] = keep
-        bpos[v, 0], bpos[v, 1], bpos[v, 2] = pbuf[0], pbuf[1], pbuf[2]
 
 
 @njit(cache=True, error_model="numpy")
@@ -167,9 +200,10 @@ def _pass_apply(order, props, error_goal, goal, target, opts, geom, flags, refs,
                 touched, pass_id):
     """Apply the sorted proposals ``order`` of one pass, up to ``goal`` collapses, the cost
     ``error_goal`` or ``target`` live faces; returns ``(R, collapses made)``. ``touched`` (n,)
-    int64: the pass that last kept each vertex (``pass_id`` is this one)."""
+    int32: the pass that last kept each vertex (``pass_id`` is this one)."""
     method, keep_boundary, params = opts
     span_weight = params[P_SPAN_PASS]
+    color_w2 = params[P_COLOR_W2]
     params = borrow(params)
     Rown = refs[0]  # reallocated by _collapse and returned: never borrowed
     geom, flags, refs = _borrowed(geom, flags, refs)
@@ -177,34 +211,33 @@ def _pass_apply(order, props, error_goal, goal, target, opts, geom, flags, refs,
     tdead, vdead, version, moved, bnd, locked = flags
     R, tstart, tcount = refs
     mark, mark2, buf, buf2, buf3, qbuf, pbuf = _borrowed_scratch(scratch)
-    ccost, ca, other, bkeep, bpos = props
+    ccost, ca, other, bkeep = props
     state, touched, order, ccost = borrow(state), borrow(touched), borrow(order), borrow(ccost)
-    ca, other, bkeep, bpos = borrow(ca), borrow(other), borrow(bkeep), borrow(bpos)
+    ca, other, bkeep = borrow(ca), borrow(other), borrow(bkeep)
     made = 0
     for j in range(order.shape[0]):
         i = order[j]
         if ccost[i] > error_goal or made >= goal or state[2] <= target:
             break
-        a = ca[i]
-        b = other[a]
+        a = np.int64(ca[i])
+        b = np.int64(other[a])
         if vdead[a] or vdead[b] or touched[a] == pass_id or touched[b] == pass_id:
             continue
         # both ends are untouched in this pass, so their quadrics, positions, border flags and
         # shared faces are those the proposal saw: its cost, kept vertex and position still hold
-        keep = bkeep[a]
-        remove = b if keep == a else a
-        px, py, pz = bpos[a, 0], bpos[a, 1], bpos[a, 2]
+        keep, remove, px, py, pz = _placement(a, b, method, keep_boundary, color_w2, P, Q, W, C,
+                                              T, tdead, R, tstart, tcount, locked, bnd, bkeep)
         state[3] += 2
-        if _collapse_turn(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart, tcount,
-                          mark2, state[3], buf, buf2, mark, state[3] - 1, params,
-                          qbuf) == _REJECTED:
+        if _collapse_turn_inline(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart,
+                                 tcount, mark2, state[3], buf, buf2, mark, state[3] - 1, params,
+                                 qbuf) == _REJECTED:
             continue
         if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
                 remove, keep, px, py, pz, P, Q, W, T, tdead, R, tstart, tcount,
                 qbuf) > error_goal:
             continue  # the span makes it dearer than this pass takes: a later pass sees it
-        Rown = _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
-                      moved, Rown, tstart, tcount, state)
+        Rown = _collapse_inline(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
+                                moved, Rown, tstart, tcount, state)
         R = borrow(Rown)
         touched[keep] = pass_id
         made += 1
@@ -292,13 +325,17 @@ def _apply_block(b, order, props, error_goal, opts, geom, flags, refs, scratch, 
     it returned). One call per block, each in a thread of its own (it releases the GIL); the
     blocks touch disjoint faces and vertices. Of ``scratch`` only the stamps are used (each
     block has its own ring buffers)."""
-    params = opts[2]
-    P, Q, W, C, T, N0 = geom
-    tdead, vdead, version, moved, bnd, locked = flags
-    R, tstart, tcount = refs
-    mark, mark2 = scratch[0], scratch[1]
-    ccost, ca, other, bkeep, bpos = props
+    # everything borrowed (no reference counts in the per-proposal work): the blocks never
+    # reallocate R (the plan made room), so nothing borrowed is returned
+    (method, keep_boundary, params, P, Q, W, C, T, N0, tdead, vdead, version, moved, bnd, locked,
+     R, tstart, tcount) = _opened(opts, geom, flags, refs)
+    color_w2 = params[P_COLOR_W2]
+    mark, mark2 = borrow(scratch[0]), borrow(scratch[1])
+    ccost, ca, other, bkeep = props
+    ccost, ca, other, bkeep = borrow(ccost), borrow(ca), borrow(other), borrow(bkeep)
+    order, touched = borrow(order), borrow(touched)
     count, listed, need, quota, bstate, deferred, deferred_count, base_stamp = plan
+    listed, deferred, bstate = borrow(listed), borrow(deferred), borrow(bstate)
     span_weight = params[P_SPAN_PASS]
     base, stamp0 = base_stamp[0], base_stamp[1]
     n = P.shape[0]
@@ -318,32 +355,31 @@ def _apply_block(b, order, props, error_goal, opts, geom, flags, refs, scratch, 
         i = order[listed[j]]
         if made >= quota[b]:
             break  # the block's share is done; the next pass sees the rest
-        a = ca[i]
-        o = other[a]
+        a = np.int64(ca[i])
+        o = np.int64(other[a])
         if o < lo or o >= hi or not _inside(a, o, lo, hi, T, tdead, R, tstart, tcount):
             deferred[count[b] + nd] = listed[j]
             nd += 1
             continue
         if vdead[a] or vdead[o] or touched[a] == pass_id or touched[o] == pass_id:
             continue
-        keep = bkeep[a]
-        px, py, pz = bpos[a, 0], bpos[a, 1], bpos[a, 2]
-        remove = o if keep == a else a
+        keep, remove, px, py, pz = _placement(a, o, method, keep_boundary, color_w2, P, Q, W, C,
+                                              T, tdead, R, tstart, tcount, locked, bnd, bkeep)
         if st[0] + tcount[keep] + tcount[remove] > end:
             deferred[count[b] + nd] = listed[j]
             nd += 1
             continue
         st[3] += 2
-        if _collapse_turn(remove, keep, px, py, pz, P, Q, W, T,
-                          N0, tdead, R, tstart, tcount, mark2, st[3], buf, buf2, mark,
-                          st[3] - 1, params, qbuf) == _REJECTED:
+        if _collapse_turn_inline(remove, keep, px, py, pz, P, Q, W, T, N0, tdead, R, tstart,
+                                 tcount, mark2, st[3], buf, buf2, mark, st[3] - 1, params,
+                                 qbuf) == _REJECTED:
             continue
         if span_weight > 0.0 and ccost[i] + span_weight * _span_error(
                 remove, keep, px, py, pz, P, Q, W, T, tdead, R,
                 tstart, tcount, qbuf) > error_goal:
             continue
-        _collapse(remove, keep, px, py, pz, P, Q, W, T, tdead,
-                  vdead, version, bnd, moved, R, tstart, tcount, st)
+        _collapse_inline(remove, keep, px, py, pz, P, Q, W, T, tdead, vdead, version, bnd,
+                         moved, R, tstart, tcount, st)
         touched[keep] = pass_id
         made += 1
     deferred_count[b] = nd

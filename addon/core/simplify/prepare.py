@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from ..holes import boundary_loops, close_small_holes
-from ..quadric import njit
+from ..quadric import njit, triangle_normal
 from .options import DEFAULT_OPTIONS
 
 
@@ -135,16 +135,7 @@ def _part_areas(P, T, label):
     out = np.zeros(T.shape[0])
     total = 0.0
     for t in range(T.shape[0]):
-        a, b, c = T[t, 0], T[t, 1], T[t, 2]
-        ux = P[b, 0] - P[a, 0]
-        uy = P[b, 1] - P[a, 1]
-        uz = P[b, 2] - P[a, 2]
-        vx = P[c, 0] - P[a, 0]
-        vy = P[c, 1] - P[a, 1]
-        vz = P[c, 2] - P[a, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
+        nx, ny, nz = triangle_normal(P, T, t)
         area = 0.5 * np.sqrt(nx * nx + ny * ny + nz * nz)
         out[label[t]] += area
         total += area
