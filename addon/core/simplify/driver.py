@@ -164,12 +164,12 @@ class Simplifier:
         self.R, self.tstart, self.tcount, used, self.bnd, bad, fans, et, ea, eb = built
         del built
         # origin: the input vertex each vertex here stands for (copies of split fans past n)
-        self.origin = np.arange(n, dtype=np.int64)
+        self.origin = np.arange(n, dtype=np.int32)
         # quadric only: Melax and random never move a vertex, so a copy that goes along its
         # border would part two hole rims that touched, which they keep apart from the budget
         if fans.any() and self.method == _QUADRIC:
             copies = _split_fans(self.T, n, self.R, self.tstart, self.tcount, fans)
-            self.origin = np.concatenate([self.origin, copies])
+            self.origin = np.concatenate([self.origin, copies.astype(np.int32)])
             n = len(self.origin)
             self.P = self.P[self.origin]
             if locked is not None:
@@ -209,7 +209,8 @@ class Simplifier:
         self.mark2 = np.full(n, -1, np.int64)
         self.buf = np.empty(n + 1, np.int64)
         self.buf2 = np.empty(n + 1, np.int64)
-        self.buf3 = np.empty(n + 1, np.int64)
+        # the third ring buffer only serves Melax's heap and the random sweep
+        self.buf3 = np.empty(n + 1 if self.method != _QUADRIC else 1, np.int64)
         self.qbuf = np.zeros(10)
         self.pbuf = np.zeros(3)
         err = _INF if max_error is None else float(max_error) / scale
@@ -305,17 +306,29 @@ class Simplifier:
                 # not a sort of all proposals
                 error_goal = opt.pass_error_factor * np.partition(costs, at)[at]
             else:
-                order = np.argsort(costs, kind="stable")
+                order = np.argsort(costs, kind="stable").astype(np.int32)
                 error_goal = opt.pass_error_factor * costs[order[at]]
             if steps:
-                sel = np.flatnonzero(costs <= error_goal)
-                step = np.floor(np.log2(np.maximum(costs[sel], 1e-300)) * steps)
-                step = (step - step.min()).astype(np.int64) if len(sel) else step.astype(np.int64)
+                # proposal indices in int32 (the order and the plan's lists: 4 bytes each less)
+                # and the sort key computed in place: these temporaries are the peak of a pass
+                sel = np.flatnonzero(costs <= error_goal).astype(np.int32)
+                key = costs[sel]
+                np.maximum(key, 1e-300, out=key)
+                np.log2(key, out=key)
+                key *= steps
+                np.floor(key, out=key)
+                if len(sel):
+                    key -= key.min()
+                key = key.astype(np.int64)
+                key *= len(s.P)
                 vertex = s.ca[sel].astype(np.int64)
                 if s.pass_id == 0 and opt.pass_shuffle_bits:
                     vertex = _shuffled_runs(vertex, opt.pass_shuffle_bits)
+                key += vertex
+                del vertex
                 # the keys are distinct (a vertex proposes once): any sort gives this order
-                order = sel[np.argsort(step * len(s.P) + vertex)]
+                order = sel[np.argsort(key)]
+                del key, sel
             s.pass_id += 1
             props = (costs, s.ca[:count], s.other, s.bkeep)
             s.R, plan = _blocks_plan(order, props, error_goal, goal, geom, flags, s._refs(),

@@ -244,9 +244,10 @@ def _pass_apply(order, props, error_goal, goal, target, opts, geom, flags, refs,
     return Rown, made
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _inside(a, b, lo, hi, T, tdead, R, tstart, tcount):
-    """True when every live face around ``a`` and ``b`` has all its vertices in [lo, hi)."""
+    """True when every live face around ``a`` and ``b`` has all its vertices in [lo, hi).
+    Inlined (one call per proposal)."""
     for d in range(2):
         v = a if d == 0 else b
         for i in range(tstart[v], tstart[v] + tcount[v]):
@@ -291,7 +292,7 @@ def _blocks_plan(order, props, error_goal, goal, geom, flags, refs, state, block
             k += 1
     for b in range(blocks):
         count[b + 1] += count[b]
-    listed = np.empty(k, np.int64)
+    listed = np.empty(k, np.int32)
     fill = count[:blocks].copy()
     need = np.zeros(blocks + 1, np.int64)
     for j in range(order.shape[0]):
@@ -312,7 +313,7 @@ def _blocks_plan(order, props, error_goal, goal, geom, flags, refs, state, block
         quota[b] = goal * (count[b + 1] - count[b]) // max(k, 1)
     bstate = np.zeros((blocks, 8), np.int64)
     deferred_count = np.zeros(blocks, np.int64)
-    deferred = np.empty(k, np.int64)
+    deferred = np.empty(k, np.int32)
     stamp0 = state[3]
     base_stamp = np.array([base, stamp0], np.int64)
     return R, (count, listed, need, quota, bstate, deferred, deferred_count, base_stamp)
@@ -357,11 +358,18 @@ def _apply_block(b, order, props, error_goal, opts, geom, flags, refs, scratch, 
             break  # the block's share is done; the next pass sees the rest
         a = np.int64(ca[i])
         o = np.int64(other[a])
-        if o < lo or o >= hi or not _inside(a, o, lo, hi, T, tdead, R, tstart, tcount):
+        if o < lo or o >= hi:
             deferred[count[b] + nd] = listed[j]
             nd += 1
             continue
+        # both ends are in the block, so only this block writes their flags: an end already
+        # gone or kept in this pass is skipped before the walk over their faces (deferred, it
+        # would be skipped by _pass_apply for the same reason: the same result)
         if vdead[a] or vdead[o] or touched[a] == pass_id or touched[o] == pass_id:
+            continue
+        if not _inside(a, o, lo, hi, T, tdead, R, tstart, tcount):
+            deferred[count[b] + nd] = listed[j]
+            nd += 1
             continue
         keep, remove, px, py, pz = _placement(a, o, method, keep_boundary, color_w2, P, Q, W, C,
                                               T, tdead, R, tstart, tcount, locked, bnd, bkeep)
@@ -402,14 +410,14 @@ def _blocks_finish(order, state, plan):
         state[3] = max(state[3], bstate[b, 3])
     state[0] = base + need[blocks] if made else state[0]
     # deferred proposals in the pass's order (a merge of the blocks' ordered lists)
-    out = np.empty(k, np.int64)
+    out = np.empty(k, np.int32)
     nout = 0
     for b in range(blocks):
         for j in range(deferred_count[b]):
             out[nout] = deferred[count[b] + j]
             nout += 1
     positions = np.sort(out[:nout])
-    result = np.empty(nout, np.int64)
+    result = np.empty(nout, np.int32)
     for j in range(nout):
         result[j] = order[positions[j]]
     return made, result
