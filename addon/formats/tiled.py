@@ -8,8 +8,8 @@ import shutil
 import time
 from pathlib import Path
 
-from ..core.tiles import (MANIFEST, DEFAULT_MARGIN, TileStore, TileWriter, run_tiled, source_stat, split_demo,
-                          split_scan_set)
+from ..core.tiles import (MANIFEST, DEFAULT_MARGIN, SeamReport, TileStore, TileWriter, control_grid, run_tiled,
+                          seam_check, source_stat, split_demo, split_scan_set)
 
 
 def split_file(path, folder, tile_size: float, margin: float = DEFAULT_MARGIN, **options) -> TileStore:
@@ -50,6 +50,28 @@ def _split_of(folder: Path, source: str) -> TileStore | None:
     return store
 
 
+def check_seams(mesh_path, store_folder, band_width: float | None = None,
+                control: bool = False) -> SeamReport | tuple[SeamReport, SeamReport]:
+    """The seam check (:func:`addon.core.tiles.seam_check`) of a tiled mesh file (.ply) against the
+    grid of the tile folder it was made from; with ``control`` also against the lines midway
+    between the borders (:func:`addon.core.tiles.control_grid`, same band width): (borders, control)."""
+    from .ply import read_ply
+
+    grid = TileStore(store_folder).grid
+    mesh = read_ply(mesh_path, convert_units=False)
+    if mesh.triangles is None or len(mesh.triangles) == 0:
+        raise ValueError(f"{mesh_path}: no faces to check")
+    report = seam_check(mesh.positions, mesh.triangles, grid, band_width)
+    if not control:
+        return report
+    return report, seam_check(mesh.positions, mesh.triangles, control_grid(grid), report.band_width)
+
+
+def _seam_lines(borders: SeamReport, control: SeamReport) -> list[str]:
+    return (["seams: along the tile borders"] + borders.lines()
+            + ["control: along the lines midway between them (no tile was cut there)"] + control.lines())
+
+
 def main(argv=None) -> int:
     """``python -m addon.formats.tiled INPUT OUTPUT.ply --tile-size M [--ratio R] [--scheduler ...]``."""
     import argparse
@@ -78,7 +100,24 @@ def main(argv=None) -> int:
     parser.add_argument("--resume", action="store_true",
                         help="go on with a job that stopped part way: reuse the tile folder (when it "
                         "was split from this same file) and every tile result this same job made")
+    parser.add_argument("--check-seams", action="store_true",
+                        help="after the job, compare open and non-manifold edges, doubled faces and the "
+                        "face density along the tile borders with the rest of the mesh")
+    parser.add_argument("--only-check", action="store_true",
+                        help="make nothing: check the seams of OUTPUT (made earlier) against the grid "
+                        "of INPUT, its tile folder")
+    parser.add_argument("--band", type=float, default=None,
+                        help="half-width of the seam check's border band in metres (default: three "
+                        "median edge lengths)")
     args = parser.parse_args(argv)
+    if args.only_check:
+        try:
+            reports = check_seams(args.output, args.input, args.band, control=True)
+        except (ValueError, OSError) as exc:
+            print(f"error: {exc}", file=__import__("sys").stderr)
+            return 1
+        print("\n".join(_seam_lines(*reports)))
+        return 0
     if args.scheduler and args.final != "global":
         parser.error("--final seam runs on one machine only (the cluster tasks use the global final pass)")
     if not 0.0 < args.ratio <= 1.0:
@@ -138,6 +177,10 @@ def main(argv=None) -> int:
     print(f"{output}: {mesh.n_meshed:,} meshed -> {len(mesh.triangles):,} faces, "
           f"{mesh.n_seam_faces:,} in the seam band, {mesh.duplicates} duplicate and "
           f"{mesh.conflicts} conflicting border faces dropped ({time.perf_counter() - t0:.1f} s)")
+    if args.check_seams:
+        borders = seam_check(mesh.positions, mesh.triangles, store.grid, args.band)
+        control = seam_check(mesh.positions, mesh.triangles, control_grid(store.grid), borders.band_width)
+        print("\n".join(_seam_lines(borders, control)))
     return 0
 
 

@@ -53,6 +53,8 @@ def test_zip_holds_the_addon_and_wheels_but_not_tests(built_zip):
     names = zipfile.ZipFile(built_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
     assert "addon/blender/__init__.py" in names and "addon/core/scanset.py" in names
+    # the core's sub-packages go whole (the tiled job is one)
+    assert {"addon/core/tiles/__init__.py", "addon/core/tiles/seams.py", "addon/core/simplify/__init__.py"} <= set(names)
     assert "render/movie.py" in names
     for wheel in _linux_wheels():
         assert wheel in names
