@@ -250,6 +250,11 @@ def _apply(op, context):
     closed = op._simplifier.n_closed
     if closed:
         note += rpt_(" ({:d} holes closed)").format(closed)
+    # specks too small for a face of the result (far fragments, seat edges seen through gaps):
+    # they leave the mesh, and a user who sees fewer islands should read why
+    parts = op._simplifier.n_parts_dropped
+    if parts:
+        note += rpt_(" ({:d} small parts dropped)").format(parts)
     if op._triangulated:
         note += rpt_(" (polygons were triangulated first)")
     op.report({'INFO'}, rpt_("{:s}: {:,d} -> {:,d} faces in {:.2f} s{:s}").format(

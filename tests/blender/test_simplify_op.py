@@ -294,6 +294,40 @@ def test_close_holes_report(clean_scene):
     assert reports[-1][0] == {'INFO'} and "(5 holes closed)" in reports[-1][1]
 
 
+def test_small_parts_dropped_report(clean_scene):
+    bpy = clean_scene
+    from addon.blender import ops_simplify
+    from addon.blender.mesh_bridge import new_mesh, new_object
+
+    positions, triangles = grid(31, waves)
+    # three specks of 1 mm² above the sheet, each a part far under a result face of its own
+    speck = np.array([[0.0, 0.0, 0.0], [0.001, 0.0, 0.0], [0.0, 0.002, 0.0]])
+    specks = [speck + (0.2 + 0.3 * k, 0.5, 1.0) for k in range(3)]
+    n = len(positions)
+    positions = np.concatenate([positions] + specks)
+    triangles = np.concatenate([triangles, n + np.arange(9).reshape(3, 3)]).astype(np.int32)
+    obj = new_object("specks", new_mesh("specks", positions, triangles, {}))
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    reports = []
+    op = modal_op(reports, target_ratio=0.1, close_holes=8, use_colors=False)
+    ops_simplify._prepare(op, bpy.context)
+    while not op._simplifier.step():
+        pass
+    ops_simplify._apply(op, bpy.context)
+    assert op._simplifier.n_parts_dropped == 3
+    assert reports[-1][0] == {'INFO'} and "(3 small parts dropped)" in reports[-1][1]
+    # the sheet alone: nothing dropped, nothing said
+    scan_mesh(bpy, name="plain")
+    reports = []
+    op = modal_op(reports, target_ratio=0.1, close_holes=8)
+    ops_simplify._prepare(op, bpy.context)
+    while not op._simplifier.step():
+        pass
+    ops_simplify._apply(op, bpy.context)
+    assert op._simplifier.n_parts_dropped == 0 and "parts dropped" not in reports[-1][1]
+
+
 def test_poll_message(clean_scene):
     bpy = clean_scene
     with pytest.raises(RuntimeError, match="No active mesh"):
