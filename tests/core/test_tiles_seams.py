@@ -42,6 +42,7 @@ def test_a_clean_sheet_looks_the_same_along_the_borders():
     # the crossing counted once
     assert r.band.area == pytest.approx(8 * 0.4 - 0.4 ** 2)
     assert r.ratio("faces") == pytest.approx(1.0, rel=0.05)
+    assert r.along.faces == 0 and r.along.area == 0
     for region in (r.band, r.away):
         assert region.nonmanifold_edges == region.duplicate_faces == region.coincident_vertices == 0
     # the sheet's own rim, where the border lines meet it: 4 ends x 4 edges (midpoints 0.05 and
@@ -85,6 +86,23 @@ def test_a_crack_a_doubled_face_and_a_fold_at_a_border_are_counted_there():
     r = tiles.seam_check(np.r_[positions, [[positions[a, 0], positions[a, 1], 0.1]]], folded, GRID, 0.2)
     assert r.away.nonmanifold_edges == 1 and r.band.nonmanifold_edges == 0
     assert r.ratio("nonmanifold_edges") == 0.0
+
+
+def test_a_wall_in_a_border_plane_is_along_the_border_not_across_it():
+    floor_p, floor_t = sheet()
+    # a wall standing in the plane x = 2, 1 m high, 0.1 m cells: inside the band over all its area
+    wall_p, wall_t = sheet(0.0, 1.0, 0.0, 4.0)
+    wall_p = np.c_[np.full(len(wall_p), 2.0), wall_p[:, 1], wall_p[:, 0]]
+    positions = np.r_[floor_p, wall_p]
+    triangles = np.r_[floor_t, wall_t + len(floor_p)]
+    floor = tiles.seam_check(floor_p, floor_t, GRID, band_width=0.2)
+    r = tiles.seam_check(positions, triangles, GRID, band_width=0.2)
+    assert r.along.area == pytest.approx(4.0) and r.along.faces == len(wall_t)
+    assert r.band.area == pytest.approx(floor.band.area) and r.band.faces == floor.band.faces
+    # the wall's rim is its own: its open edges count along, the floor's rates stay as they were
+    assert r.along.open_edges == 2 * (10 + 40)
+    assert r.band.open_edges == floor.band.open_edges
+    assert r.ratio("faces") == pytest.approx(floor.ratio("faces"))
 
 
 def test_a_dense_strip_along_a_border_shows_in_the_face_rate():

@@ -9,6 +9,11 @@ the inner border lines and away from them, per square metre of surface, so the t
 compared: "no visible seams" means the band's rates are those of the rest, and those of a band
 along lines midway between the borders (:func:`control_grid`), where no tile was cut.
 
+A surface that lies *in* a border plane (a wall on a grid line: buildings and the demo theatre
+stand on round coordinates, and a streamed file's grid starts on multiples of the tile size) is
+in the band over its whole area, though the cut does not cross it; its faces go to a region of
+their own, ``along``, so that the band holds the surfaces the cut runs across.
+
 Every figure is on the mesh as it is (vertex indices), except ``coincident_vertices`` (vertices at
 the very same position as another: a seam whose sides were not merged would show there too, but the
 simplifier's fan split makes some everywhere) and ``duplicate_faces``, which counts faces whose
@@ -28,8 +33,13 @@ from .store import TileGrid
 #: that cross the cut line (centroids within about one edge of it); three edges leave room for the
 #: few rings of faces around the cut that the seam pass or a conflict at the cut changes.
 BAND_EDGES = 3.0
+#: A face in the band whose unit normal has at least this component across its nearest border
+#: line (the line's own axis) lies in the border plane rather than across it: 30 degrees or less
+#: from the plane.
+ALONG_COS = float(np.cos(np.radians(30.0)))
 _BLOCK = 1 << 20
 _FIGURES = ("faces", "open_edges", "nonmanifold_edges", "duplicate_faces", "coincident_vertices")
+_REGIONS = ("band", "along", "away")
 
 
 @dataclass
@@ -50,7 +60,9 @@ class RegionStats:
 
 @dataclass
 class SeamReport:
-    """What :func:`seam_check` found; ``band`` / ``away`` are the two regions' counts.
+    """What :func:`seam_check` found: the counts of ``band`` (surfaces the border lines cross,
+    within ``band_width`` of one), ``along`` (surfaces in the band that lie in a border plane) and
+    ``away`` (the rest).
 
     band_width : half-width of the band in metres (x or y distance to an inner border line).
     border_length : metres of inner border line within the mesh's x/y extent.
@@ -61,6 +73,7 @@ class SeamReport:
     border_length: float
     median_edge: float
     band: RegionStats = field(default_factory=RegionStats)
+    along: RegionStats = field(default_factory=RegionStats)
     away: RegionStats = field(default_factory=RegionStats)
 
     def ratio(self, name: str) -> float:
@@ -77,15 +90,17 @@ class SeamReport:
         return getattr(self.band, name) / self.border_length if self.border_length > 0 else float("nan")
 
     def lines(self) -> list[str]:
-        """A small table: each figure in the band and away, per m², their ratio, and per metre of border."""
+        """A small table: each figure in the band, along and away, per m² in the band and away,
+        their ratio, and per metre of border in the band."""
         out = [f"band: {self.band_width:.3f} m either side of {self.border_length:.1f} m of inner tile border "
-               f"(median edge {1000 * self.median_edge:.1f} mm); surface {self.band.area:.1f} m² in the band, "
-               f"{self.away.area:.1f} m² away",
-               f"{'':20s} {'band':>10s} {'away':>10s} {'band /m²':>10s} {'away /m²':>10s} {'ratio':>7s} {'band /m':>9s}"]
+               f"(median edge {1000 * self.median_edge:.1f} mm); surface {self.band.area:.1f} m² across the "
+               f"band, {self.along.area:.1f} m² along it (in a border plane), {self.away.area:.1f} m² away",
+               f"{'':20s} {'band':>10s} {'along':>9s} {'away':>10s} {'band /m²':>10s} {'away /m²':>10s} "
+               f"{'ratio':>7s} {'band /m':>9s}"]
         for name in _FIGURES:
-            out.append(f"{name:20s} {getattr(self.band, name):10,d} {getattr(self.away, name):10,d} "
-                       f"{self.band.per_m2(name):10.4g} {self.away.per_m2(name):10.4g} "
-                       f"{self.ratio(name):7.3g} {self.per_metre(name):9.4g}")
+            out.append(f"{name:20s} {getattr(self.band, name):10,d} {getattr(self.along, name):9,d} "
+                       f"{getattr(self.away, name):10,d} {self.band.per_m2(name):10.4g} "
+                       f"{self.away.per_m2(name):10.4g} {self.ratio(name):7.3g} {self.per_metre(name):9.4g}")
         return out
 
 
@@ -93,13 +108,20 @@ def border_distance(xy: np.ndarray, grid: TileGrid) -> np.ndarray:
     """(k,) float64: the x or y distance of each point ``xy`` (k, 2+) to the nearest *inner* border
     line of ``grid`` (the outer cells reach to infinity, so their outer edges are no borders); inf
     for a grid of one cell."""
-    d = np.full(len(xy), np.inf)
+    dx, dy = _axis_distances(xy, grid)
+    return np.minimum(dx, dy)
+
+
+def _axis_distances(xy, grid: TileGrid):
+    """(k,) x distance to the nearest inner line x = const and (k,) y distance to the nearest y = const."""
+    out = []
     for axis, origin, n in ((0, grid.x0, grid.nx), (1, grid.y0, grid.ny)):
         if n < 2:
+            out.append(np.full(len(xy), np.inf))
             continue
         k = np.clip(np.rint((xy[:, axis] - origin) / grid.size), 1, n - 1)
-        np.minimum(d, np.abs(xy[:, axis] - (origin + k * grid.size)), out=d)
-    return d
+        out.append(np.abs(xy[:, axis] - (origin + k * grid.size)))
+    return out
 
 
 def control_grid(grid: TileGrid) -> TileGrid:
@@ -121,9 +143,11 @@ def seam_check(positions, triangles, grid: TileGrid, band_width: float | None = 
     grid : the tile grid the mesh was made on (a tile store's ``grid``)
     band_width : half-width of the border band in metres; default ``BAND_EDGES`` median edges
 
-    An edge is in the band when its midpoint is, a face when its centroid is, a vertex when it is;
-    face areas give each region's surface. Memory: about 150 bytes a face and 80 a vertex (the
-    edge codes, the corner positions' sort).
+    A face is in the band when its centroid is, and ``along`` instead when it also lies in its
+    nearest border plane (:data:`ALONG_COS`); an edge counts in the region of (one of) its faces,
+    a vertex in that of one of its faces; face areas give each region's surface. Memory: about
+    150 bytes a face and 80 a vertex (the edge codes and their sort, the corner positions' sort);
+    16 M faces took 3.7 GB of peak RSS with the mesh read from its PLY.
     """
     positions = np.ascontiguousarray(positions, np.float64)
     triangles = np.asarray(triangles, np.int64)
@@ -140,46 +164,56 @@ def seam_check(positions, triangles, grid: TileGrid, band_width: float | None = 
     for k in range(3):
         a, b = triangles[:, k], triangles[:, (k + 1) % 3]
         code[k::3] = np.minimum(a, b) * n + np.maximum(a, b)
-    code.sort()
+    order = np.argsort(code, kind="stable")
+    code = code[order]
     starts = np.flatnonzero(np.r_[True, code[1:] != code[:-1]])
     counts = np.diff(np.r_[starts, len(code)])
     edges = code[starts]
-    del code, starts
+    edge_face = order[starts] // 3                   # a face of each edge (the lowest numbered)
+    del code, starts, order
     v0, v1 = np.divmod(edges, n)
     del edges
-    # edge lengths and midpoints, faces' areas and centroids a block at a time: (k, 3, 3) corner
-    # arrays of a whole 16 M-face mesh would take more than the rest of the check together
+    # edge lengths, faces' areas and centroids a block at a time: (k, 3, 3) corner arrays of a
+    # whole 16 M-face mesh would take more than the rest of the check together
     lengths = np.concatenate([np.linalg.norm(positions[v0[a:a + _BLOCK]] - positions[v1[a:a + _BLOCK]], axis=1)
                               for a in range(0, len(v0), _BLOCK)])
     median_edge = float(np.median(lengths))
-    del lengths
+    del lengths, v0, v1
     width = float(band_width) if band_width is not None else BAND_EDGES * median_edge
     if not (width > 0 and np.isfinite(width)):
         raise ValueError(f"seam check: the band width must be a positive number of metres, got {width}")
-    edge_in = np.concatenate([
-        border_distance(0.5 * (positions[v0[a:a + _BLOCK], :2] + positions[v1[a:a + _BLOCK], :2]), grid) <= width
-        for a in range(0, len(v0), _BLOCK)])
-    del v0, v1
     area = np.empty(len(triangles))
-    face_in = np.empty(len(triangles), bool)
+    # 0 band, 1 along, 2 away (the order of _REGIONS)
+    face_region = np.empty(len(triangles), np.int8)
     for a in range(0, len(triangles), _BLOCK):
         corners = positions[triangles[a:a + _BLOCK]]                       # (k, 3, 3)
-        area[a:a + _BLOCK] = 0.5 * np.linalg.norm(
-            np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
-        face_in[a:a + _BLOCK] = border_distance(corners.mean(axis=1)[:, :2], grid) <= width
+        cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        double_area = np.linalg.norm(cross, axis=1)
+        area[a:a + _BLOCK] = 0.5 * double_area
+        dx, dy = _axis_distances(corners.mean(axis=1)[:, :2], grid)
+        across = np.abs(np.where(dx <= dy, cross[:, 0], cross[:, 1]))   # the normal across the nearest line
+        along = (double_area > 0) & (across >= ALONG_COS * double_area)
+        face_region[a:a + _BLOCK] = np.where(np.minimum(dx, dy) <= width, np.where(along, 1, 0), 2)
+    del corners, cross
     # vertices at one position are one "place": a face is doubled when its corner places repeat
-    _, place, place_count = np.unique(positions.view(np.dtype((np.void, 24))).ravel(),
-                                      return_inverse=True, return_counts=True)
-    place = place.ravel()
+    # (a lexsort of the coordinates: numpy's unique on rows of bytes sorts several times slower)
+    by_position = np.lexsort((positions[:, 2], positions[:, 1], positions[:, 0]))
+    sorted_positions = positions[by_position]
+    new_place = np.r_[True, (sorted_positions[1:] != sorted_positions[:-1]).any(axis=1)]
+    del sorted_positions
+    place = np.empty(n, np.int64)
+    place[by_position] = np.cumsum(new_place) - 1
     # each group of coincident vertices counts all but its first
-    coincident = place_count[place] > 1
-    first = np.zeros(n, bool)
-    first[np.unique(place, return_index=True)[1]] = True
-    coincident &= ~first
-    vertex_in = border_distance(positions[:, :2], grid) <= width
+    coincident = np.empty(n, bool)
+    coincident[by_position] = ~new_place
+    del by_position, new_place
+    # a vertex's region is one of its faces' (a vertex of no face: band or away by its position)
+    vertex_region = np.where(border_distance(positions[:, :2], grid) <= width, 0, 2).astype(np.int8)
+    vertex_region[triangles.ravel()] = np.repeat(face_region, 3)
     corner_places = np.sort(place[triangles], axis=1)
     del place
-    order = np.lexsort((corner_places[:, 2], corner_places[:, 1], corner_places[:, 0]))
+    # two places of at most n in one int64 code (n² < 2^63 for n < 3e9), the third a second key
+    order = np.lexsort((corner_places[:, 2], corner_places[:, 0] * n + corner_places[:, 1]))
     sorted_places = corner_places[order]
     doubled = np.zeros(len(triangles), bool)
     doubled[order[1:]] = (sorted_places[1:] == sorted_places[:-1]).all(axis=1)
@@ -193,8 +227,10 @@ def seam_check(positions, triangles, grid: TileGrid, band_width: float | None = 
         border_length += float(inside.sum()) * float(hi[1 - axis] - lo[1 - axis])
 
     report = SeamReport(width, border_length, median_edge)
-    for region, e_sel, f_sel, v_sel in ((report.band, edge_in, face_in, vertex_in),
-                                        (report.away, ~edge_in, ~face_in, ~vertex_in)):
+    edge_region = face_region[edge_face]
+    for k, name in enumerate(_REGIONS):
+        region = getattr(report, name)
+        e_sel, f_sel, v_sel = edge_region == k, face_region == k, vertex_region == k
         region.area = float(area[f_sel].sum())
         region.faces = int(f_sel.sum())
         region.edges = int(e_sel.sum())
