@@ -296,9 +296,15 @@ def write_svg(path, series, exponents, title=""):
     CPU s or nan)]``, ``exponents[stage] = (wall, CPU, memory)``. Points measured outside this
     benchmark (``--add-point``) are drawn hollow."""
     W, H, pad = 420, 360, 60
-    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{len(PANELS) * W}" height="{H}" '
+    # what each partial point (one with a note) covers, printed under the panels
+    notes = sorted({(stage, p[0], p[5]) for stage, pts in series.items() for p in pts if len(p) > 5 and p[5]})
+    foot = 16 * len(notes) + (8 if notes else 0)
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{len(PANELS) * W}" height="{H + foot}" '
              f'font-family="sans-serif" font-size="11">',
-             f'<rect width="{len(PANELS) * W}" height="{H}" fill="white"/>']
+             f'<rect width="{len(PANELS) * W}" height="{H + foot}" fill="white"/>']
+    for k, (stage, points, note) in enumerate(notes):
+        parts.append(f'<text x="{pad}" y="{H + 4 + 16 * k}" fill="{COLORS.get(stage, "black")}">'
+                     f'* {stage}, {points:,} points (hollow, not in the fit): {_xml(note)}</text>')
     if title:
         parts.append(f'<text x="{len(PANELS) * W / 2}" y="16" text-anchor="middle" '
                      f'font-size="12">{_xml(title)}</text>')
@@ -345,8 +351,11 @@ def write_svg(path, series, exponents, title=""):
                              f'fill="{fill}" stroke="{color}" stroke-width="1.5"/>')
             exp = exponents[stage][panel]
             text = f"n^{exp:.2f}" if exp == exp else "no fit"
+            fitted = sum(_fitted(p, col) for p in pts)
+            partial = len(pts) - fitted
             parts.append(f'<text x="{ox + pad + 8}" y="{pad + 16 + 14 * k}" fill="{color}">'
-                         f'{stage}: {text} ({len(pts)} sizes)</text>')
+                         f'{stage}: {text} ({fitted} sizes' + (f"; +{partial} partial*, not fitted" if partial else "")
+                         + ')</text>')
     parts.append("</svg>")
     Path(path).write_text("\n".join(parts) + "\n")
 
@@ -356,44 +365,60 @@ def _xml(text):
 
 
 def parse_point(text):
-    """A point measured outside this benchmark, ``POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS]``
-    (for example the 100 M-point tiled command under ``/usr/bin/time -v``), as a run row."""
-    fields = [f.strip() for f in text.split(",")]
-    if len(fields) not in (4, 5):
+    """A point measured outside this benchmark, ``POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS[,NOTE]]``
+    (for example the 100 M-point tiled command under ``/usr/bin/time -v``), as a run row.
+
+    A NOTE (the rest of the text, commas and all) says what the figures cover when it is not the
+    whole run, for example only the part of a resumed job that ran this time: the plot prints it
+    under the panels and leaves the point out of the fitted exponents (it is not the same measure
+    as the others)."""
+    fields = [f.strip() for f in text.split(",", 5)]
+    if len(fields) < 4:
         raise argparse.ArgumentTypeError(
-            f"--add-point {text!r}: expected POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS]")
+            f"--add-point {text!r}: expected POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS[,NOTE]]")
     stage = fields[3]
     if stage not in COLORS:
         raise argparse.ArgumentTypeError(f"--add-point {text!r}: stage {stage!r} is not one of "
                                          f"{', '.join(COLORS)}")
     try:
         points, seconds, peak = int(fields[0]), float(fields[1]), float(fields[2])
-        cpu = float(fields[4]) if len(fields) == 5 else float("nan")
+        cpu = float(fields[4]) if len(fields) >= 5 and fields[4] else float("nan")
     except ValueError:
         raise argparse.ArgumentTypeError(f"--add-point {text!r}: POINTS must be a whole number, "
                                          "SECONDS, PEAK_BYTES and CPU_SECONDS numbers") from None
     if points <= 0 or seconds <= 0 or peak <= 0:
         raise argparse.ArgumentTypeError(f"--add-point {text!r}: POINTS, SECONDS and PEAK_BYTES "
                                          "must be positive")
-    return {"points": points, stage: (seconds, peak / 2 ** 20, cpu), "external": True}
+    row = {"points": points, stage: (seconds, peak / 2 ** 20, cpu), "external": True}
+    if len(fields) == 6 and fields[5]:
+        row["note"] = fields[5]
+    return row
 
 
 def series_of(rows):
-    """``{stage: [(points, wall s, peak MiB, CPU s or nan, external)]}`` of the run rows."""
+    """``{stage: [(points, wall s, peak MiB, CPU s or nan, external, note)]}`` of the run rows
+    (note: "" for a whole run, else what a point measured elsewhere covers)."""
     series = {stage: [] for stage in COLORS}
     for r in rows:
         for stage in series:
             if stage in r:
                 v = r[stage]
                 series[stage].append((r["points"], v[0], v[1], v[2] if len(v) > 2 else float("nan"),
-                                      bool(r.get("external"))))
+                                      bool(r.get("external")), str(r.get("note", ""))))
     return {k: v for k, v in series.items() if v}
 
 
+def _fitted(p, col):
+    """Whether point ``p`` of a series counts in the fit of column ``col``: measured there, and a
+    whole run (a point with a note covers only part of one)."""
+    return p[col] == p[col] and not (len(p) > 5 and p[5])
+
+
 def fit_series(series):
-    """``{stage: (wall, CPU, memory exponent)}``, in the order of :data:`PANELS`."""
-    return {k: tuple(fit_exponent([p[0] for p in v if p[col] == p[col]],
-                                  [p[col] for p in v if p[col] == p[col]]) for col, _ in PANELS)
+    """``{stage: (wall, CPU, memory exponent)}``, in the order of :data:`PANELS`; points with a
+    note (part of a run) are left out."""
+    return {k: tuple(fit_exponent([p[0] for p in v if _fitted(p, col)],
+                                  [p[col] for p in v if _fitted(p, col)]) for col, _ in PANELS)
             for k, v in series.items()}
 
 
@@ -424,9 +449,10 @@ def main(argv=None):
                         "write them all back after every run: one size per call, each call a short "
                         "hold of the lock, one plot of them all")
     parser.add_argument("--add-point", type=parse_point, action="append", default=[],
-                        metavar="POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS]",
+                        metavar="POINTS,SECONDS,PEAK_BYTES,STAGE[,CPU_SECONDS[,NOTE]]",
                         help="a point measured elsewhere (stage read, mesh, simplify or tiled), for "
-                        "example the 100 M-point tiled command; repeatable; drawn hollow")
+                        "example the 100 M-point tiled command; repeatable; drawn hollow; a NOTE says "
+                        "what part of a run it covers (printed under the plot, not fitted)")
     parser.add_argument("--title", default="", help="a line above the plot (machine, load, date)")
     parser.add_argument("--no-lock", action="store_true",
                         help=f"do not take {LOCK} per run (run the whole benchmark under flock instead)")
@@ -462,7 +488,7 @@ def main(argv=None):
             # CPU seconds (all threads) where the runs recorded them: on a shared machine the
             # wall time follows the load, the CPU time much less
             for stage, (et, ec, em) in exponents.items():
-                sizes = sorted({p[0] for p in series[stage]})
+                sizes = sorted({p[0] for p in series[stage] if not (len(p) > 5 and p[5])}) or [0]
                 print(f"fitted exponent {stage:>8}: wall time ~ points^{et:.2f}, CPU time ~ "
                       f"points^{ec:.2f}, peak memory ~ points^{em:.2f} ({len(sizes)} sizes, "
                       f"{sizes[0]:,}-{sizes[-1]:,} points)")
