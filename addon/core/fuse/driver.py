@@ -36,6 +36,7 @@ class FusionReport:
     n_blend_planes: int = 0
     n_beaten_samples: int = 0
     n_outlier_points: int = 0
+    n_zipper_triangles: int = 0
     notes: list = field(default_factory=list)
 
 
@@ -43,7 +44,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
                   reselect_planes: bool = True, drop_blends: bool = True, symmetric_cover: bool = True,
-                  one_sided_borders: bool = False, drop_outliers: bool = True,
+                  one_sided_borders: bool = False, drop_outliers: bool = True, zipper: bool = False,
                   mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
@@ -82,6 +83,10 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         RMS to bun_zipper 0.123 -> 0.118 mm, but bun_zipper covered within 1 mm 99.56 -> 98.85 %:
         where the other station samples more coarsely, a slit opens between the two meshes
         (separate meshes, so no hole to close). Off until the borders are zippered.
+    zipper : bool
+        Stitch the slits between different stations' pieces before closing holes
+        (:func:`addon.core.fuse.zipper.zipper_borders`, Turk and Levoy 1994), so the fused mesh
+        is one surface rather than a patchwork of station meshes.
     drop_outliers : bool
         Leave out of the mesh the points that lie off their window's trusted plane by more than
         the denoising may move them (``StationFit.outliers``); the holes are closed with the
@@ -316,6 +321,14 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     new_index = (np.cumsum(used_mask, dtype=np.int64) - 1).astype(np.int32)
     out_positions = moved[used]
     out_triangles = new_index[triangles]
+    if zipper and len(scans) > 1:
+        from .zipper import zipper_borders
+
+        station_of = np.full(len(positions), -1, np.int64)
+        for k, scan in enumerate(scans):
+            station_of[scan.start:scan.stop] = k
+        out_triangles, report.n_zipper_triangles = zipper_borders(out_positions, out_triangles,
+                                                                  station_of[used])
     if close_holes and close_holes >= 3:
         out_triangles, n_closed = close_small_holes(out_positions, out_triangles, int(close_holes))
         report.n_holes_closed = int(n_closed)

@@ -1,0 +1,326 @@
+"""Zippering the borders between stations' pieces (Turk and Levoy 1994), on flat arrays.
+
+After the redundant triangles of overlapping stations are dropped (one-sided borders: only one
+station's triangles reach across an owner border), the fused mesh is a patchwork of station
+pieces with a slit about one sample wide between them. Hole closing cannot reach a slit: its two
+rims belong to different meshes, so they are no single border loop. :func:`zipper_borders`
+stitches each pair of facing border chains of different stations with a strip of triangles:
+
+1. Border half-edges ``a -> b`` (whose face lies on their left seen from the normal) are chained
+   into loops (:func:`addon.core.holes._walk_loops`); each border vertex gets its face normal and
+   the *open side* (``(b - a) x n``, away from its faces).
+2. Each border vertex is matched to the nearest border vertex of another station within
+   ``factor`` times its local edge length, on its open side, with a normal within 60 degrees
+   and (symmetrically) itself on the open side of that vertex.
+3. Walking a loop, consecutive vertices matched into one other loop, whose matches step
+   backwards along that loop (facing chains run in opposite directions), form a chain pair.
+4. Each strip between the chains is triangulated by the shortest-diagonal merge walk
+   (Christiansen and Sederberg 1978; Fuchs, Kedem and Uselton 1977): at each step the next
+   triangle takes the next edge of the chain whose diagonal is shorter. Each triangle reuses a
+   border half-edge in reverse, so it is oriented like its neighbours.
+
+A triangle is left out when an edge is longer than the tolerance, when its normal turns away
+from its corners' faces, when its border half-edge was used by an earlier strip, or when one of
+its new directed edges exists already (so no edge gets a third face, no face is made twice and
+each chain pair is stitched once). Small holes left over are the dropout closer's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, types
+from numba.typed import Dict
+
+#: match reach in local edge lengths (the slit of one-sided borders is about one sample wide)
+ZIPPER_FACTOR = 2.0
+#: largest angle between the normals of matched border vertices
+ZIPPER_NORMAL_DEG = 60.0
+#: at most this many steps back along the other loop between two neighbours' matches
+MAX_MATCH_STEP = 4
+
+
+def _vertex_frames(positions, triangles, tails, heads):
+    """Local edge length (n,), border vertex normals and open-side directions ((n, 3) each)."""
+    n = len(positions)
+    t = triangles.astype(np.int64)
+    a, b, c = (positions[t[:, k]] for k in range(3))
+    face_n = np.cross(b - a, c - a)
+    normals = np.zeros((n, 3))
+    for k in range(3):
+        np.add.at(normals, t[:, k], face_n)
+    lens = np.linalg.norm(normals, axis=1)
+    normals /= np.maximum(lens, 1e-300)[:, None]
+    # local edge length: mean of each vertex's face edges
+    ea = t.ravel()
+    eb = np.roll(t, -1, axis=1).ravel()
+    length = np.linalg.norm(positions[ea] - positions[eb], axis=1)
+    total = np.bincount(ea, length, minlength=n) + np.bincount(eb, length, minlength=n)
+    count = np.bincount(ea, minlength=n) + np.bincount(eb, minlength=n)
+    local = total / np.maximum(count, 1)
+    # open side: each border half-edge a -> b has its face on the left seen from the normal,
+    # so (b - a) x n points away from it; a vertex takes the sum of its two border edges'
+    d = positions[heads] - positions[tails]
+    out = np.cross(d, normals[tails])
+    opens = np.zeros((n, 3))
+    np.add.at(opens, tails, out)
+    np.add.at(opens, heads, np.cross(d, normals[heads]))
+    opens /= np.maximum(np.linalg.norm(opens, axis=1), 1e-300)[:, None]
+    return local, normals, opens
+
+
+@njit(cache=True)
+def _match_kernel(queries, q_label, q_tol, q_normal, q_open, points, p_label, p_normal, p_open,
+                  cell_start, cell_items, lo, cell, dims, reach, cos_normal, slack):
+    """Nearest point of another label within q_tol on the open side of each query, -1 if none.
+
+    ``points`` are the same border vertices as ``queries`` (the grid's items are their rows).
+    """
+    n_q = len(queries)
+    out = np.full(n_q, -1, np.int64)
+    for q in range(n_q):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        tol = q_tol[q]
+        best = tol * tol
+        cx = int(np.floor((x - lo[0]) / cell))
+        cy = int(np.floor((y - lo[1]) / cell))
+        cz = int(np.floor((z - lo[2]) / cell))
+        for ix in range(max(cx - reach, 0), min(cx + reach, dims[0] - 1) + 1):
+            for iy in range(max(cy - reach, 0), min(cy + reach, dims[1] - 1) + 1):
+                base = (ix * dims[1] + iy) * dims[2]
+                for iz in range(max(cz - reach, 0), min(cz + reach, dims[2] - 1) + 1):
+                    c = base + iz
+                    for s in range(cell_start[c], cell_start[c + 1]):
+                        p = cell_items[s]
+                        if p_label[p] == q_label[q]:
+                            continue
+                        dx = points[p, 0] - x
+                        dy = points[p, 1] - y
+                        dz = points[p, 2] - z
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 > best:
+                            continue
+                        if (q_normal[q, 0] * p_normal[p, 0] + q_normal[q, 1] * p_normal[p, 1]
+                                + q_normal[q, 2] * p_normal[p, 2]) < cos_normal:
+                            continue
+                        # each on the other's open side (a little overlap allowed: the pieces'
+                        # rims are noisy)
+                        lim = -slack * tol
+                        if dx * q_open[q, 0] + dy * q_open[q, 1] + dz * q_open[q, 2] < lim:
+                            continue
+                        if -(dx * p_open[p, 0] + dy * p_open[p, 1] + dz * p_open[p, 2]) < lim:
+                            continue
+                        best = d2
+                        out[q] = p
+    return out
+
+
+@njit(cache=True)
+def _d2(positions, u, v):
+    dx = positions[u, 0] - positions[v, 0]
+    dy = positions[u, 1] - positions[v, 1]
+    dz = positions[u, 2] - positions[v, 2]
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True)
+def _try_triangle(positions, normals, tol, used, new_edges, n, u, v, w, border_tail, out, n_out):
+    """Append (u, v, w) to out when it passes the checks; it reuses border half-edge
+    ``border_tail -> next`` (flag ``used[border_tail]``). Returns the new count."""
+    if used[border_tail]:
+        return n_out
+    t = max(tol[u], tol[v], tol[w])
+    t2 = t * t
+    if _d2(positions, u, v) > t2 or _d2(positions, v, w) > t2 or _d2(positions, w, u) > t2:
+        return n_out
+    e1x = positions[v, 0] - positions[u, 0]
+    e1y = positions[v, 1] - positions[u, 1]
+    e1z = positions[v, 2] - positions[u, 2]
+    e2x = positions[w, 0] - positions[u, 0]
+    e2y = positions[w, 1] - positions[u, 1]
+    e2z = positions[w, 2] - positions[u, 2]
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    sx = normals[u, 0] + normals[v, 0] + normals[w, 0]
+    sy = normals[u, 1] + normals[v, 1] + normals[w, 1]
+    sz = normals[u, 2] + normals[v, 2] + normals[w, 2]
+    if nx * sx + ny * sy + nz * sz <= 0.0:
+        return n_out
+    # directed edges u -> v, v -> w, w -> u; the cross-station ones are new (station meshes
+    # share no vertex), and none may exist already
+    corners = (u, v, w)
+    keys = np.empty(3, np.int64)
+    for k in range(3):
+        a = corners[k]
+        b = corners[(k + 1) % 3]
+        keys[k] = a * n + b
+    for k in range(3):
+        if keys[k] in new_edges:
+            return n_out
+    for k in range(3):
+        new_edges[keys[k]] = 1
+    used[border_tail] = True
+    out[n_out, 0] = u
+    out[n_out, 1] = v
+    out[n_out, 2] = w
+    return n_out + 1
+
+
+@njit(cache=True)
+def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, loop_of, pos_in_loop, match,
+                max_step, n):
+    """Stitch every chain pair; returns (k, 3) int64 new triangles."""
+    n_b = len(loop_vertices)
+    used = np.zeros(n, np.bool_)          # border half-edge by its tail, used by a new triangle
+    new_edges = Dict.empty(key_type=types.int64, value_type=types.int64)
+    out = np.empty((2 * n_b + 3, 3), np.int64)
+    n_out = 0
+    n_loops = len(loop_start) - 1
+    a_chain = np.empty(n_b + 1, np.int64)
+    c_chain = np.empty(n_b + 1, np.int64)
+    for L in range(n_loops):
+        s0 = loop_start[L]
+        size = loop_start[L + 1] - s0
+        if size < 3:
+            continue
+        # a vertex "links" to its successor when both match into one other loop and the
+        # successor's match is at most max_step back along it
+        link = np.zeros(size, np.bool_)
+        for i in range(size):
+            v = loop_vertices[s0 + i]
+            w = loop_vertices[s0 + (i + 1) % size]
+            mv, mw = match[v], match[w]
+            if mv < 0 or mw < 0:
+                continue
+            M = loop_of[mv]
+            if M < 0 or loop_of[mw] != M or M == L:
+                continue
+            m_size = loop_start[M + 1] - loop_start[M]
+            step = (pos_in_loop[mv] - pos_in_loop[mw]) % m_size
+            if step <= max_step:
+                link[i] = True
+        # start after a break so runs do not wrap; a loop linked all round is cut at 0
+        first = 0
+        for i in range(size):
+            if not link[i]:
+                first = (i + 1) % size
+                break
+        i = 0
+        while i < size:
+            if not link[(first + i) % size]:
+                i += 1
+                continue
+            # a run of links from vertex first + i
+            k = 0
+            a_chain[0] = loop_vertices[s0 + (first + i) % size]
+            while i < size and link[(first + i) % size]:
+                k += 1
+                a_chain[k] = loop_vertices[s0 + (first + i + 1) % size]
+                i += 1
+            # the other chain: backwards along M from the match of the first to that of the last
+            M = loop_of[match[a_chain[0]]]
+            m0 = loop_start[M]
+            m_size = loop_start[M + 1] - m0
+            p_first = pos_in_loop[match[a_chain[0]]]
+            p_last = pos_in_loop[match[a_chain[k]]]
+            l = (p_first - p_last) % m_size
+            if l > max_step * k or l >= m_size - 1:
+                continue
+            for j in range(l + 1):
+                c_chain[j] = loop_vertices[m0 + (p_first - j) % m_size]
+            # merge walk: advance the chain whose new diagonal is shorter
+            ia = 0
+            jc = 0
+            while ia < k or jc < l:
+                if ia == k:
+                    go_a = False
+                elif jc == l:
+                    go_a = True
+                else:
+                    go_a = _d2(positions, a_chain[ia + 1], c_chain[jc]) <= _d2(positions, a_chain[ia], c_chain[jc + 1])
+                if go_a:
+                    # reuses a_i -> a_{i+1} in reverse
+                    n_out = _try_triangle(positions, normals, tol, used, new_edges, n,
+                                          a_chain[ia], c_chain[jc], a_chain[ia + 1], a_chain[ia],
+                                          out, n_out)
+                    ia += 1
+                else:
+                    # reuses the other mesh's border half-edge c_{j+1} -> c_j in reverse
+                    n_out = _try_triangle(positions, normals, tol, used, new_edges, n,
+                                          c_chain[jc], c_chain[jc + 1], a_chain[ia], c_chain[jc + 1],
+                                          out, n_out)
+                    jc += 1
+    return out[:n_out]
+
+
+def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTOR,
+                   normal_deg: float = ZIPPER_NORMAL_DEG, slack: float = 0.25):
+    """Stitch the facing borders of different stations' pieces (see the module docstring).
+
+    Parameters
+    ----------
+    positions : (n, 3) float
+    triangles : (m, 3) int
+        Counter-clockwise seen from the normal; each triangle's corners share one label.
+    labels : (n,) int
+        Station (piece) of each vertex; only borders of different labels are stitched.
+    factor : float
+        Match reach and longest new edge, in local edge lengths (mean of a vertex's edges).
+    normal_deg : float
+        Largest angle between the vertex normals of two matched border vertices.
+    slack : float
+        How far (in reaches) a match may lie behind the other's open side (noisy rims overlap).
+
+    Returns
+    -------
+    triangles : (m + k, 3) int32
+        The input triangles followed by the k stitching triangles.
+    n_new : int
+        k.
+    """
+    from ..holes import _border_halfedges, _walk_loops
+    from ..spatial_grid import build_point_index
+
+    positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+    triangles = np.asarray(triangles).reshape(-1, 3)
+    labels = np.asarray(labels).reshape(-1)
+    n = len(positions)
+    if len(labels) != n:
+        raise ValueError(f"zipper: {len(labels)} labels for {n} vertices")
+    if len(triangles) and (triangles.min() < 0 or triangles.max() >= n):
+        raise ValueError("zipper: triangle corners out of range")
+    plain = np.ascontiguousarray(triangles, dtype=np.int32)
+    if len(triangles) == 0 or len(np.unique(labels)) < 2:
+        return plain, 0
+    tails, heads, _ = _border_halfedges(plain, n)
+    if len(tails) == 0:
+        return plain, 0
+    loop_vertices, sizes = _walk_loops(tails, heads, n)
+    if len(sizes) == 0:
+        return plain, 0
+    local, normals, opens = _vertex_frames(positions, plain, tails, heads)
+    tol = factor * local
+    loop_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    loop_of = np.full(n, -1, np.int64)
+    loop_of[loop_vertices] = np.repeat(np.arange(len(sizes)), sizes)
+    pos_in_loop = np.full(n, -1, np.int64)
+    pos_in_loop[loop_vertices] = np.arange(len(loop_vertices)) - np.repeat(loop_start[:-1], sizes)
+    border = loop_vertices
+    bp = positions[border]
+    btol = tol[border]
+    radius = max(float(btol.max()), 1e-12)
+    index = build_point_index(bp, radius)
+    g = index.grid
+    reach = int(np.ceil(radius / g.cell))
+    found = _match_kernel(bp, labels[border].astype(np.int64), btol, normals[border], opens[border],
+                          bp, labels[border].astype(np.int64), normals[border], opens[border],
+                          g.cell_start, g.cell_items.astype(np.int64), g.lo, float(g.cell),
+                          g.dims.astype(np.int64), reach, float(np.cos(np.radians(normal_deg))),
+                          float(slack))
+    match = np.full(n, -1, np.int64)
+    match[border] = np.where(found >= 0, border[np.maximum(found, 0)], -1)
+    new = _zip_kernel(positions, normals, tol, loop_vertices.astype(np.int64), loop_start, loop_of,
+                      pos_in_loop, match, MAX_MATCH_STEP, n)
+    if len(new) == 0:
+        return plain, 0
+    return np.concatenate([plain, new.astype(np.int32)]), int(len(new))
