@@ -7,7 +7,7 @@ rims belong to different meshes, so they are no single border loop. :func:`zippe
 stitches each pair of facing border chains of different stations with a strip of triangles:
 
 1. Border half-edges ``a -> b`` (whose face lies on their left seen from the normal) are chained
-   into loops (:func:`addon.core.holes._walk_loops`); each border vertex gets its face normal and
+   into loops, or open chains where several border edges meet at a vertex; each border vertex gets its face normal and
    the *open side* (``(b - a) x n``, away from its faces).
 2. Each border vertex is matched to the nearest border vertex of another station within
    ``factor`` times its local edge length, on its open side, with a normal within 60 degrees
@@ -68,6 +68,53 @@ def _vertex_frames(positions, triangles, tails, heads):
     return local, normals, opens
 
 
+def _border_chains(tails, heads, n):
+    """Border half-edges chained into closed loops and, where a vertex has several border edges
+    (two holes or pieces touching at a corner), open chains ending at it.
+
+    Returns
+    -------
+    chain_vertices : (s,) int64, each chain's vertices in border order, chain after chain (a
+        closed loop lists each vertex once, an open chain its last head too)
+    chain_start : (c + 1,) int64
+    closed : (c,) bool
+    """
+    n_out = np.bincount(tails, minlength=n)
+    n_in = np.bincount(heads, minlength=n)
+    good = (n_out == 1) & (n_in == 1)
+    out_edge = np.full(n, -1, np.int64)
+    single = n_out[tails] == 1
+    out_edge[tails[single]] = np.flatnonzero(single)
+    succ = np.where(good[heads], out_edge[heads], -1)
+    has_pred = good[tails]
+    succ_list = succ.tolist()
+    tails_list, heads_list = tails.tolist(), heads.tolist()
+    seen = [False] * len(succ_list)
+    verts, starts, closed = [], [0], []
+    # open chains first: from every edge whose tail is a meeting vertex (or has no inflow)
+    for start in np.flatnonzero(~has_pred).tolist():
+        e = start
+        while e >= 0 and not seen[e]:
+            seen[e] = True
+            verts.append(tails_list[e])
+            last = e
+            e = succ_list[e]
+        verts.append(heads_list[last])
+        starts.append(len(verts))
+        closed.append(False)
+    for start in range(len(succ_list)):
+        if seen[start]:
+            continue
+        e = start
+        while e >= 0 and not seen[e]:
+            seen[e] = True
+            verts.append(tails_list[e])
+            e = succ_list[e]
+        starts.append(len(verts))
+        closed.append(e == start)
+    return (np.asarray(verts, np.int64), np.asarray(starts, np.int64), np.asarray(closed, np.bool_))
+
+
 @njit(cache=True)
 def _match_kernel(queries, q_label, q_tol, q_normal, q_open, points, p_label, p_normal, p_open,
                   cell_start, cell_items, lo, cell, dims, reach, cos_normal, slack):
@@ -123,11 +170,9 @@ def _d2(positions, u, v):
 
 
 @njit(cache=True)
-def _try_triangle(positions, normals, tol, used, new_edges, n, u, v, w, border_tail, out, n_out):
-    """Append (u, v, w) to out when it passes the checks; it reuses border half-edge
-    ``border_tail -> next`` (flag ``used[border_tail]``). Returns the new count."""
-    if used[border_tail]:
-        return n_out
+def _try_triangle(positions, normals, tol, new_edges, n, u, v, w, out, n_out):
+    """Append (u, v, w) to out when it passes the checks; returns the new count. One of its
+    edges is a border half-edge reversed: its key in ``new_edges`` marks that border edge used."""
     t = max(tol[u], tol[v], tol[w])
     t2 = t * t
     if _d2(positions, u, v) > t2 or _d2(positions, v, w) > t2 or _d2(positions, w, u) > t2:
@@ -146,8 +191,9 @@ def _try_triangle(positions, normals, tol, used, new_edges, n, u, v, w, border_t
     sz = normals[u, 2] + normals[v, 2] + normals[w, 2]
     if nx * sx + ny * sy + nz * sz <= 0.0:
         return n_out
-    # directed edges u -> v, v -> w, w -> u; the cross-station ones are new (station meshes
-    # share no vertex), and none may exist already
+    # directed edges u -> v, v -> w, w -> u: the cross-station ones are new (station meshes
+    # share no vertex), the third reverses a border half-edge (no face runs that way yet);
+    # none may have been made by an earlier new triangle
     corners = (u, v, w)
     keys = np.empty(3, np.int64)
     for k in range(3):
@@ -159,7 +205,6 @@ def _try_triangle(positions, normals, tol, used, new_edges, n, u, v, w, border_t
             return n_out
     for k in range(3):
         new_edges[keys[k]] = 1
-    used[border_tail] = True
     out[n_out, 0] = u
     out[n_out, 1] = v
     out[n_out, 2] = w
@@ -167,11 +212,10 @@ def _try_triangle(positions, normals, tol, used, new_edges, n, u, v, w, border_t
 
 
 @njit(cache=True)
-def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, loop_of, pos_in_loop, match,
+def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, closed, loop_of, pos_in_loop, match,
                 max_step, n):
     """Stitch every chain pair; returns (k, 3) int64 new triangles."""
     n_b = len(loop_vertices)
-    used = np.zeros(n, np.bool_)          # border half-edge by its tail, used by a new triangle
     new_edges = Dict.empty(key_type=types.int64, value_type=types.int64)
     out = np.empty((2 * n_b + 3, 3), np.int64)
     n_out = 0
@@ -181,12 +225,12 @@ def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, loop_of, pos
     for L in range(n_loops):
         s0 = loop_start[L]
         size = loop_start[L + 1] - s0
-        if size < 3:
+        if size < 2:
             continue
         # a vertex "links" to its successor when both match into one other loop and the
         # successor's match is at most max_step back along it
         link = np.zeros(size, np.bool_)
-        for i in range(size):
+        for i in range(size if closed[L] else size - 1):
             v = loop_vertices[s0 + i]
             w = loop_vertices[s0 + (i + 1) % size]
             mv, mw = match[v], match[w]
@@ -196,15 +240,18 @@ def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, loop_of, pos
             if M < 0 or loop_of[mw] != M or M == L:
                 continue
             m_size = loop_start[M + 1] - loop_start[M]
-            step = (pos_in_loop[mv] - pos_in_loop[mw]) % m_size
-            if step <= max_step:
+            step = pos_in_loop[mv] - pos_in_loop[mw]
+            if closed[M]:
+                step = step % m_size
+            if 0 <= step <= max_step:
                 link[i] = True
         # start after a break so runs do not wrap; a loop linked all round is cut at 0
         first = 0
-        for i in range(size):
-            if not link[i]:
-                first = (i + 1) % size
-                break
+        if closed[L]:
+            for i in range(size):
+                if not link[i]:
+                    first = (i + 1) % size
+                    break
         i = 0
         while i < size:
             if not link[(first + i) % size]:
@@ -223,8 +270,10 @@ def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, loop_of, pos
             m_size = loop_start[M + 1] - m0
             p_first = pos_in_loop[match[a_chain[0]]]
             p_last = pos_in_loop[match[a_chain[k]]]
-            l = (p_first - p_last) % m_size
-            if l > max_step * k or l >= m_size - 1:
+            l = p_first - p_last
+            if closed[M]:
+                l = l % m_size
+            if l < 0 or l > max_step * k or (closed[M] and l >= m_size - 1):
                 continue
             for j in range(l + 1):
                 c_chain[j] = loop_vertices[m0 + (p_first - j) % m_size]
@@ -240,15 +289,13 @@ def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, loop_of, pos
                     go_a = _d2(positions, a_chain[ia + 1], c_chain[jc]) <= _d2(positions, a_chain[ia], c_chain[jc + 1])
                 if go_a:
                     # reuses a_i -> a_{i+1} in reverse
-                    n_out = _try_triangle(positions, normals, tol, used, new_edges, n,
-                                          a_chain[ia], c_chain[jc], a_chain[ia + 1], a_chain[ia],
-                                          out, n_out)
+                    n_out = _try_triangle(positions, normals, tol, new_edges, n,
+                                          a_chain[ia], c_chain[jc], a_chain[ia + 1], out, n_out)
                     ia += 1
                 else:
                     # reuses the other mesh's border half-edge c_{j+1} -> c_j in reverse
-                    n_out = _try_triangle(positions, normals, tol, used, new_edges, n,
-                                          c_chain[jc], c_chain[jc + 1], a_chain[ia], c_chain[jc + 1],
-                                          out, n_out)
+                    n_out = _try_triangle(positions, normals, tol, new_edges, n,
+                                          c_chain[jc], c_chain[jc + 1], a_chain[ia], out, n_out)
                     jc += 1
     return out[:n_out]
 
@@ -278,7 +325,7 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
     n_new : int
         k.
     """
-    from ..holes import _border_halfedges, _walk_loops
+    from ..holes import _border_halfedges
     from ..spatial_grid import build_point_index
 
     positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
@@ -295,17 +342,21 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
     tails, heads, _ = _border_halfedges(plain, n)
     if len(tails) == 0:
         return plain, 0
-    loop_vertices, sizes = _walk_loops(tails, heads, n)
-    if len(sizes) == 0:
-        return plain, 0
+    loop_vertices, loop_start, closed = _border_chains(tails, heads, n)
+    sizes = np.diff(loop_start)
     local, normals, opens = _vertex_frames(positions, plain, tails, heads)
     tol = factor * local
-    loop_start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    # chain and place of each border vertex; a vertex where chains meet has neither (it is
+    # matched from, never to: its place along the other chain is not one)
+    owner = np.repeat(np.arange(len(sizes)), sizes)
+    place = np.arange(len(loop_vertices)) - np.repeat(loop_start[:-1], sizes)
+    n_uses = np.bincount(loop_vertices, minlength=n)
+    once = n_uses[loop_vertices] == 1
     loop_of = np.full(n, -1, np.int64)
-    loop_of[loop_vertices] = np.repeat(np.arange(len(sizes)), sizes)
+    loop_of[loop_vertices[once]] = owner[once]
     pos_in_loop = np.full(n, -1, np.int64)
-    pos_in_loop[loop_vertices] = np.arange(len(loop_vertices)) - np.repeat(loop_start[:-1], sizes)
-    border = loop_vertices
+    pos_in_loop[loop_vertices[once]] = place[once]
+    border = np.unique(loop_vertices)
     bp = positions[border]
     btol = tol[border]
     radius = max(float(btol.max()), 1e-12)
@@ -319,7 +370,7 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
                           float(slack))
     match = np.full(n, -1, np.int64)
     match[border] = np.where(found >= 0, border[np.maximum(found, 0)], -1)
-    new = _zip_kernel(positions, normals, tol, loop_vertices.astype(np.int64), loop_start, loop_of,
+    new = _zip_kernel(positions, normals, tol, loop_vertices, loop_start, closed, loop_of,
                       pos_in_loop, match, MAX_MATCH_STEP, n)
     if len(new) == 0:
         return plain, 0
