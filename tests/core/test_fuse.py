@@ -363,6 +363,37 @@ def test_split_crease_edges_puts_a_chamfered_corner_back_on_its_planes():
     assert np.isclose(np.maximum(positions[parent, 0], positions[parent, 2]), 0.1).all()
 
 
+def test_split_crease_edges_propagates_to_the_second_crossing_edge():
+    """A wall vertex of the corner row lost its plane: its rung and its diagonal fail the test,
+    and each triangle beside it gets one split edge only, leaving a chamfered half. The third
+    corner lies on one split end's plane and off the other's, so its edge across the corner is
+    split too, at the split edge's crease."""
+    from addon.core.fuse import split_crease_edges
+
+    positions, tris, normals, floor = _chamfered_corner()
+    noise = np.full(len(positions), 1e-3)
+    lost = np.flatnonzero((positions[:, 0] == 0.0) & np.isclose(positions[:, 2], 0.1)
+                          & np.isclose(positions[:, 1], 0.2))
+    cut = normals.copy()
+    cut[lost] = 0.0
+
+    def chamfered(p, t):
+        centroids = p[t].mean(axis=1)
+        return int((np.minimum(np.abs(centroids[:, 0]), np.abs(centroids[:, 2])) > 1e-9).sum())
+
+    p, t, parent = split_crease_edges(positions, tris, cut, noise, propagate=False)
+    assert len(parent) == 9 and chamfered(p, t) == 3
+    p, t, parent = split_crease_edges(positions, tris, cut, noise)
+    assert len(parent) == 11 and chamfered(p, t) == 0
+    assert np.allclose(p[len(positions):, [0, 2]], 0.0)        # on the corner line
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    assert np.unique(e, axis=0, return_counts=True)[1].max() == 2
+    # nothing to propagate on the intact corner: the same split as before
+    a = split_crease_edges(positions, tris, normals, noise)
+    b = split_crease_edges(positions, tris, normals, noise, propagate=False)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
 def test_split_crease_edges_leaves_a_flat_or_curved_mesh_alone():
     from addon.core.fuse import split_crease_edges
 

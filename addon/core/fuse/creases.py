@@ -193,7 +193,7 @@ def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER
 
 def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
                        min_angle_deg: float = CREASE_MIN_DEG, sigmas: float = JUMP_SIGMAS,
-                       max_reach: float = CREASE_MAX_REACH):
+                       max_reach: float = CREASE_MAX_REACH, propagate: bool = True):
     """Split the edges that cut a corner at the crease of their end points' fitted planes.
 
     A mesh whose vertices are measured points chamfers every corner: an edge from a wall to
@@ -204,6 +204,14 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
     the edge's midpoint, and every triangle on a split edge is cut into two to four (the usual
     red-green patterns), so both sides end on the crease.
 
+    A triangle with corners on both sides has two edges across the crease. Where only one of
+    them passed the test (the third corner's own plane is missing, or tilted near the crease),
+    the triangle was cut in two and one half still chamfered the corner. With ``propagate``,
+    when the third corner lies on the plane of one end of the split edge and off the other's
+    (and its own plane, if it has one, is nearer the former), the edge from it to that other
+    end is split too, at the crease of the split edge's planes (300 k demo, with each end's own
+    error as the tolerance: triangles more than 50 mm off 73 -> 60).
+
     Parameters
     ----------
     positions : (n, 3) float64
@@ -212,9 +220,12 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
     normals : (n, 3) float
         Fitted plane normal per vertex (unit; zero where none was fitted).
     noise : (n,) float
-        Range-noise sigma at each vertex (the depth-jump tolerance).
+        Position error of each vertex along its normal (the test's tolerance is ``sigmas``
+        times it).
     anchors : (n, 3) float, optional
         A point on each vertex's plane (default: the vertex; see :func:`borrow_planes`).
+    propagate : bool
+        Also split the second crossing edge of a triangle cut once (see above).
 
     Returns
     -------
@@ -258,31 +269,35 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
     cand = np.flatnonzero(has & off_u & off_v & (np.abs(c) < math.cos(math.radians(min_angle_deg))))
     if len(cand) == 0:
         return empty
-    # nearest point to the midpoint m on both planes: x = m + s nu + t nv with
-    # [1 c; c 1] [s t] = [du - nu.m, dv - nv.m]
-    m = 0.5 * (pu[cand] + pv[cand])
-    cc = c[cand]
-    r1 = du[cand] - np.einsum("ij,ij->i", nu[cand], m)
-    r2 = dv[cand] - np.einsum("ij,ij->i", nv[cand], m)
-    det = 1.0 - cc * cc
-    s = (r1 - cc * r2) / det
-    t = (r2 - cc * r1) / det
-    x = m + s[:, None] * nu[cand] + t[:, None] * nv[cand]
-    e = pv[cand] - pu[cand]
-    length2 = np.einsum("ij,ij->i", e, e)
-    along = np.einsum("ij,ij->i", x - pu[cand], e) / np.maximum(length2, 1e-300)
-    reach2 = np.einsum("ij,ij->i", x - m, x - m)
-    ok = (reach2 <= max_reach ** 2 * length2) & (along > 0.05) & (along < 0.95) & np.isfinite(x).all(1)
+    x, along, ok = _crease_points(pu[cand], pv[cand], nu[cand], nv[cand], anchors[u[cand]],
+                                  anchors[v[cand]], max_reach)
     cand, x, along = cand[ok], x[ok], along[ok]
     if len(cand) == 0:
         return empty
-    split = np.full(len(codes), -1, np.int64)
-    split[cand] = n + np.arange(len(cand))
+    # the split edges (sorted codes lo * n + hi), their crease points and parents
+    split_codes = codes[cand]
     parent = np.where(along <= 0.5, u[cand], v[cand])
-    # crease vertex on edge k = (c_k, c_k+1), or -1 (codes are sorted and unique)
-    sx = np.full(len(a), -1, np.int64)
-    sx[pick] = split[np.searchsorted(codes, lo * n + hi)]
-    sx = sx.reshape(-1, 3)
+    edge_codes = np.minimum(a, b) * n + np.maximum(a, b)
+
+    def crease_of_half_edges(sorted_codes):
+        """(m, 3) int64: index into sorted_codes of half-edge (c_k, c_k+1)'s split, or -1."""
+        at = np.minimum(np.searchsorted(sorted_codes, edge_codes), len(sorted_codes) - 1)
+        return np.where(sorted_codes[at] == edge_codes, at, -1).reshape(-1, 3)
+
+    if propagate:
+        more = _second_crossings(triangles, crease_of_half_edges(split_codes), positions, normals,
+                                 anchors, noise, sigmas, max_reach)
+        code2, x2, parent2 = more
+        fresh = ~np.isin(code2, split_codes)
+        if fresh.any():
+            merged = np.concatenate([split_codes, code2[fresh]])
+            order = np.argsort(merged, kind="stable")
+            split_codes = merged[order]
+            x = np.concatenate([x, x2[fresh]])[order]
+            parent = np.concatenate([parent, parent2[fresh]])[order]
+    # crease vertex on edge k = (c_k, c_k+1), or -1
+    sx = crease_of_half_edges(split_codes)
+    sx = np.where(sx >= 0, sx + n, -1)
     count = (sx >= 0).sum(axis=1)
     rows = np.arange(len(triangles))
     out = [triangles[count == 0]]
@@ -313,6 +328,70 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
                 np.column_stack([xs[:, 2], xs[:, 1], cs[:, 2]]),
                 np.column_stack([xs[:, 0], xs[:, 1], xs[:, 2]])]
     return (np.concatenate([positions, x]), np.concatenate(out).astype(np.int32), parent)
+
+
+def _crease_points(pu, pv, nu, nv, au, av, max_reach):
+    """Crease points of edges (pu, pv) (e, 3) between the planes (nu through au, nv through av).
+
+    Returns x (e, 3), the point of the planes' intersection line nearest each edge's midpoint,
+    along (e,) its projection onto the edge (0 at pu, 1 at pv), and ok (e,): it lies within
+    ``max_reach`` edge lengths of the midpoint and projects onto the edge's inner 90 %.
+    """
+    # x = m + s nu + t nv with [1 c; c 1] [s t] = [du - nu.m, dv - nv.m]
+    c = np.einsum("ij,ij->i", nu, nv)
+    m = 0.5 * (pu + pv)
+    r1 = np.einsum("ij,ij->i", nu, au) - np.einsum("ij,ij->i", nu, m)
+    r2 = np.einsum("ij,ij->i", nv, av) - np.einsum("ij,ij->i", nv, m)
+    det = 1.0 - c * c
+    s = (r1 - c * r2) / det
+    t = (r2 - c * r1) / det
+    x = m + s[:, None] * nu + t[:, None] * nv
+    e = pv - pu
+    length2 = np.einsum("ij,ij->i", e, e)
+    along = np.einsum("ij,ij->i", x - pu, e) / np.maximum(length2, 1e-300)
+    reach2 = np.einsum("ij,ij->i", x - m, x - m)
+    ok = (reach2 <= max_reach ** 2 * length2) & (along > 0.05) & (along < 0.95) & np.isfinite(x).all(1)
+    return x, along, ok
+
+
+def _second_crossings(triangles, crease, positions, normals, anchors, noise, sigmas, max_reach):
+    """The second edge across the crease of each triangle with one split edge (c0, c1).
+
+    When the third corner c2 lies on c1's plane within ``sigmas`` of c0's error and off c0's,
+    edge (c2, c0) crosses the crease too (and (c1, c2) in the mirror case); it is split at the
+    crease of c0's and c1's planes. Returns the edges' codes lo * n + hi (unique, sorted), their
+    crease points (e, 3) and parents (e,) (the nearer end).
+    """
+    n = len(positions)
+    none = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0, np.int64))
+    one = np.flatnonzero((crease >= 0).sum(axis=1) == 1)
+    if len(one) == 0:
+        return none
+    k = np.argmax(crease[one] >= 0, axis=1)
+    cs = np.take_along_axis(triangles[one], (k[:, None] + np.arange(3)) % 3, axis=1)
+    c0, c1, c2 = cs[:, 0], cs[:, 1], cs[:, 2]
+    d0 = np.abs(np.einsum("ij,ij->i", normals[c0], positions[c2] - anchors[c0]))
+    d1 = np.abs(np.einsum("ij,ij->i", normals[c1], positions[c2] - anchors[c1]))
+    # c2's own plane, where it has one, must be nearer the side's it lies on: on a smoothly
+    # curved surface (the bunny) a third corner between the two planes is no side (bun.conf,
+    # one-sided borders: double layers 0.90 -> 1.05 % without this check, 0.90 % with it)
+    n2 = normals[c2]
+    own = np.abs(n2).sum(axis=1) > 0
+    to0 = np.abs(np.einsum("ij,ij->i", n2, normals[c0]))
+    to1 = np.abs(np.einsum("ij,ij->i", n2, normals[c1]))
+    beside1 = (d0 > sigmas * noise[c0]) & (d1 <= sigmas * noise[c1]) & (~own | (to1 > to0))  # (c2, c0) crosses
+    beside0 = (d1 > sigmas * noise[c1]) & (d0 <= sigmas * noise[c0]) & (~own | (to0 > to1))  # (c1, c2) crosses
+    eu = np.concatenate([c2[beside1], c1[beside0]])
+    ev = np.concatenate([c0[beside1], c2[beside0]])
+    pa = np.concatenate([c0[beside1], c0[beside0]])
+    pb = np.concatenate([c1[beside1], c1[beside0]])
+    if len(eu) == 0:
+        return none
+    x, along, ok = _crease_points(positions[eu], positions[ev], normals[pa], normals[pb],
+                                  anchors[pa], anchors[pb], max_reach)
+    eu, ev, x, along = eu[ok], ev[ok], x[ok], along[ok]
+    codes, first = np.unique(np.minimum(eu, ev) * n + np.maximum(eu, ev), return_index=True)
+    return codes, x[first], np.where(along[first] <= 0.5, eu[first], ev[first])
 
 
 @njit(cache=True)

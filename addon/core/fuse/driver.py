@@ -364,8 +364,13 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 places[scan.start:scan.stop] = True
         normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used],
                                          anchors=plane_anchor[used])
+        # the crease test's tolerance is each end's own position error: a denoised point is
+        # known to a share of the noise (with the raw noise at 16 m, 4 sigmas = 56 mm, ends of
+        # 23 cm chamfers were found on the other side's plane; 300 k demo: triangles more than
+        # 40 mm off 254 -> 213, RMS 3.69 -> 3.65 mm)
+        crease_error = noise[used] * np.where(fitted_all[used], FITTED_ERROR_SHARE, 1.0)
         out_positions, out_triangles, parent = split_crease_edges(
-            out_positions, out_triangles, normals, noise[used], anchors=anchors)
+            out_positions, out_triangles, normals, crease_error, anchors=anchors)
         used = np.concatenate([used, used[parent]]).astype(np.int32)
         report.n_crease_points = int(len(parent))
         normals = np.concatenate([normals, np.zeros((len(parent), 3))])
