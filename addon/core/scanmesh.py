@@ -73,8 +73,10 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
         ``Scan.pose``), Delaunay on the sphere of directions;
         "plane": the least-squares plane of the station's points; "xy": the common XY plane
         (terrain, as in the seed paper). "auto" uses the grid for structured stations (when
-        ``use_grid``), "spherical" when the station origin lies inside the bounding box of
-        its points (a terrestrial scanner), otherwise "xy" (aerial and unregistered data).
+        ``use_grid``); for the others "xy" when the station origin is far from its points
+        (aerial and mapped data), otherwise whichever of "spherical" and "xy" triangulates a
+        sample of the points with the shorter edges (:func:`_auto_domain`: a terrestrial
+        scanner's points are one surface seen from its origin, terrain is one over XY).
     max_edge_factor : float or None
         Drop triangles with an edge longer than this many times range x angular step
         (grid and spherical only). None or 0 disables.
@@ -195,10 +197,7 @@ def mesh_station(points: np.ndarray, scan: Scan, projection: str = "auto",
         if structured:
             method = "grid"
         else:
-            low, high = points.min(axis=0), points.max(axis=0)
-            pad = 0.1 * (high - low)
-            inside = bool(((origin >= low - pad) & (origin <= high + pad)).all())
-            method = "spherical" if inside else "xy"
+            method = _auto_domain(points, origin, rotation)
     elif projection == "spherical" and structured:
         method = "grid"
 
@@ -220,6 +219,51 @@ def mesh_station(points: np.ndarray, scan: Scan, projection: str = "auto",
 
 
 # --- domains -------------------------------------------------------------------------------------
+
+#: Points of the sample on which "auto" compares the sphere of directions with the XY plane.
+DOMAIN_SAMPLE = 20_000
+#: An origin farther from the points' box than this many box diagonals is no scanner position
+#: (aerial or mapped data in projected coordinates: a LAS tile in UTM has its origin 1000 km away).
+FAR_ORIGIN_DIAGONALS = 2.0
+
+
+def _auto_domain(points: np.ndarray, origin: np.ndarray, rotation: np.ndarray) -> str:
+    """"spherical" or "xy" for an unstructured station of (k, 3) ``points``.
+
+    Whether the station's origin is where the scanner stood cannot be read from the file (PTS,
+    XYZ and LAS carry no pose; a reader gives the origin 0), and the box test it replaces
+    was wrong both ways: a scanner with a limited field of view stands outside its points' box
+    (the pump scan: 0.8 m in front of it; meshed in XY it got triangles 1-3.7 m long across
+    the room), while terrain in local coordinates can have its origin inside. So unless the
+    origin is far from the points, both domains triangulate a sample of the points and the one
+    whose triangles are shorter (90th percentile of each triangle's longest edge) wins: the
+    domain in which the points are a single-valued surface has neighbours that are neighbours
+    in 3D too, while the other folds distant parts together.
+    """
+    low, high = points.min(axis=0), points.max(axis=0)
+    diagonal = float(np.linalg.norm(high - low))
+    gap = float(np.linalg.norm(np.maximum(low - origin, 0.0) + np.maximum(origin - high, 0.0)))
+    if gap > FAR_ORIGIN_DIAGONALS * diagonal:
+        return "xy"
+    sample = points[:: max(1, len(points) // DOMAIN_SAMPLE)]
+    beams = sample - origin
+    ranges = np.sqrt(np.einsum("ij,ij->i", beams, beams))
+    lengths = {}
+    for domain, triangulate_sample in (
+            ("spherical", lambda: _spherical_triangles(beams @ rotation, ranges)),
+            ("xy", lambda: _triangulate_2d(sample[:, :2]))):
+        try:
+            triangles = triangulate_sample()
+        except ValueError:                  # degenerate in this domain (a wall seen from above)
+            continue
+        if len(triangles):
+            corners = sample[triangles]
+            longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+            lengths[domain] = float(np.percentile(longest, 90))
+    if not lengths:
+        return "spherical"                  # let the full triangulation give its own error
+    return min(lengths, key=lambda d: (lengths[d], d != "spherical"))
+
 
 def _triangulate_2d(uv: np.ndarray) -> np.ndarray:
     triangles, _ = triangulate(uv)

@@ -309,3 +309,45 @@ def test_real_pump_e57_grid(shared_data):
     positions, triangles, birth = mesh_scan_set(scan_set)
     assert len(triangles) > 1.2 * scan_set.n_points
     assert scan_set.colors[birth].shape == (len(positions), 3)
+
+
+# --- "auto" for stations without a grid -----------------------------------------------------------
+
+def test_auto_meshes_a_partial_view_scan_from_its_origin_not_in_xy(shared_data):
+    # the real pump as PTS: no grid, no pose, and the scanner (origin 0) stands 0.8 m in front of
+    # the points' box. In XY its floor, pump and walls fold together (triangles up to 3.7 m long).
+    from addon.formats import read
+
+    scan_set = read(shared_data / "pump-ptx-pts-derived" / "pump_stride2.pts")
+    positions, triangles, _ = mesh_scan_set(scan_set)
+    spherical = mesh_scan_set(scan_set, projection="spherical")[1]
+    assert np.array_equal(triangles, spherical)
+    corners = positions[triangles]
+    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+    assert longest.max() < 0.5                  # the PTX grid mesh of the same points: 0.28 m
+    xy_positions, xy_triangles, _ = mesh_scan_set(scan_set, projection="xy")
+    xy_corners = xy_positions[xy_triangles]
+    assert np.linalg.norm(xy_corners - np.roll(xy_corners, 1, axis=1), axis=2).max() > 2.0
+
+
+def _terrain(n_side=120, size=40.0):
+    """(n, 3) a rolling terrain over [0, size]^2 in local coordinates, its origin at a corner."""
+    g = np.linspace(0.0, size, n_side)
+    x, y = np.meshgrid(g, g)
+    z = 0.8 * np.sin(x / 5.0) * np.cos(y / 7.0)
+    rng = np.random.default_rng(3)
+    return np.column_stack([x.ravel(), y.ravel(), z.ravel()]) + rng.normal(0, 0.01, (n_side * n_side, 3))
+
+
+def test_auto_meshes_terrain_in_xy_even_with_its_origin_among_the_points():
+    points = _terrain()
+    scan_set = ScanSet(points, None, None, None, [Scan("tile", np.eye(4), np.zeros(3), 0, len(points))])
+    triangles = mesh_scan_set(scan_set)[1]
+    assert np.array_equal(triangles, mesh_scan_set(scan_set, projection="xy")[1])
+
+
+def test_auto_takes_xy_for_an_origin_far_from_the_points():
+    points = _terrain() + np.array([637_000.0, 849_000.0, 120.0])    # projected coordinates
+    scan_set = ScanSet(points, None, None, None, [Scan("tile", np.eye(4), np.zeros(3), 0, len(points))])
+    triangles = mesh_scan_set(scan_set)[1]
+    assert np.array_equal(triangles, mesh_scan_set(scan_set, projection="xy")[1])
