@@ -124,6 +124,43 @@ mesh it is given plus its own buffers, 290-470 B a face). Nothing grows faster t
 from 1 to 4 M. Linear extrapolation of the CPU (rough): 12 M mesh about 245 CPU s and 9 GB,
 simplify about 360 CPU s; the 12 M point and the tiled 4 M point did not get a turn of the
 heavy lock before the stop.
+
+Notes (2026-12-17, 20:38-20:54, branch scale at f013b96 + the tiles package; shared 2-core
+machine, load 4.3-5.5 at the ends of the runs, others' benchmarks and a film render beside; 12 M
+as read,mesh then simplify, one hold of the lock each; the PTX file generated earlier, niced):
+
+    B="tests/bench/bench_growth.py --cache /tmp/scale_growth --append /tmp/scale_growth/growth.json
+       --out /tmp/scale_growth/growth.svg --tiled-from file"
+    .venv/bin/python $B --sizes=12 --stages read,mesh --timeout 900    # 6 min 39 s, 8.7 GB peak
+    .venv/bin/python $B --sizes=12 --stages simplify --timeout 900     # 9 min 44 s
+
+==========  ==========  ====================  =======================  ========================
+points      faces       read: wall/CPU, peak  mesh: wall/CPU s, peak   simplify: wall/CPU, peak
+==========  ==========  ====================  =======================  ========================
+11,455,883  18,540,030  18.1 / 8.9 s, 944 MiB 365.1 / 241.5 s, 8.5 GiB 391.6 / 320.3 s, 4.2 GiB
+==========  ==========  ====================  =======================  ========================
+
+(simplify to 1,854,892 faces). With the 1-4 M rows above, fitted 1 -> 11.5 M (wall / CPU / peak
+memory): read n^0.60 / n^0.68 / n^0.56 (the fixed second and 200 MiB of imports and kernel
+loading still weigh at 1 M), mesh n^0.76 / n^0.99 / n^0.92, simplify n^0.65 / n^0.94 / n^0.72.
+The wall exponents are below the CPU ones because the 1-4 M runs had load 6.7-9 and the 12 M run
+4-5.5: CPU is what compares, and it is linear for meshing and slightly below linear for
+simplification. Memory: meshing 0.76 KB a point at 11.5 M (8.5 GiB), so an in-memory 100 M-point
+mesh would need about 65 GB (n^0.92): it cannot fit 24 GB, which is what the tiles are for.
+
+The 100 M-point tiled run (issue 18 item 2, 2 m tiles, 0.5 m margin, 10 %) is drawn hollow with
+``--add-point "100219341,9000,23366610944,tiled,5863,NOTE"``: its 9,000 s wall and 5,863 CPU s
+are the resumed part only (tiles 115-180 of 180 and the global final pass); the split (290 s
+wall) and tiles 1-114 (57.5 CPU min) ran before it, so the whole job took about 9,300 CPU s plus
+the split, with a 21.8 GiB peak (the global pass). It is not fitted. For scale: the in-memory CPU
+exponents extrapolated to 100 M give about 2,100 CPU s to mesh and 2,500 to simplify, about
+4,600 with the read, so the tiles cost about twice the CPU of a run that could not fit: they
+store 2.34x the points (the margins) and mesh and simplify each twice (the tile, then the
+global pass over 47.7 M kept faces).
+
+The seam check of that output (``python -m addon.formats.tiled
+/tmp/big100/theatre_100M.ply.tiles/tiles /tmp/big100/theatre_100M.ply --only-check``) is in the
+tiles package's :mod:`addon.core.tiles.seams` and its figures in the closing note.
 """
 
 from __future__ import annotations
@@ -136,6 +173,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
@@ -298,13 +336,17 @@ def write_svg(path, series, exponents, title=""):
     W, H, pad = 420, 360, 60
     # what each partial point (one with a note) covers, printed under the panels
     notes = sorted({(stage, p[0], p[5]) for stage, pts in series.items() for p in pts if len(p) > 5 and p[5]})
-    foot = 16 * len(notes) + (8 if notes else 0)
+    # wrapped to the figure's width (about 6 px a character at 11 px)
+    foot_lines = [(stage, line) for stage, points, note in notes
+                  for line in textwrap.wrap(f"* {stage}, {points:,} points (hollow, not in the fit): {note}",
+                                            (len(PANELS) * W - 2 * pad) // 6)]
+    foot = 15 * len(foot_lines) + (8 if foot_lines else 0)
     parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{len(PANELS) * W}" height="{H + foot}" '
              f'font-family="sans-serif" font-size="11">',
              f'<rect width="{len(PANELS) * W}" height="{H + foot}" fill="white"/>']
-    for k, (stage, points, note) in enumerate(notes):
-        parts.append(f'<text x="{pad}" y="{H + 4 + 16 * k}" fill="{COLORS.get(stage, "black")}">'
-                     f'* {stage}, {points:,} points (hollow, not in the fit): {_xml(note)}</text>')
+    for k, (stage, line) in enumerate(foot_lines):
+        parts.append(f'<text x="{pad}" y="{H + 4 + 15 * k}" fill="{COLORS.get(stage, "black")}">'
+                     f'{_xml(line)}</text>')
     if title:
         parts.append(f'<text x="{len(PANELS) * W / 2}" y="16" text-anchor="middle" '
                      f'font-size="12">{_xml(title)}</text>')
@@ -488,7 +530,10 @@ def main(argv=None):
             # CPU seconds (all threads) where the runs recorded them: on a shared machine the
             # wall time follows the load, the CPU time much less
             for stage, (et, ec, em) in exponents.items():
-                sizes = sorted({p[0] for p in series[stage] if not (len(p) > 5 and p[5])}) or [0]
+                sizes = sorted({p[0] for p in series[stage] if not (len(p) > 5 and p[5])})
+                if not sizes:
+                    print(f"fitted exponent {stage:>8}: none (only partial points)")
+                    continue
                 print(f"fitted exponent {stage:>8}: wall time ~ points^{et:.2f}, CPU time ~ "
                       f"points^{ec:.2f}, peak memory ~ points^{em:.2f} ({len(sizes)} sizes, "
                       f"{sizes[0]:,}-{sizes[-1]:,} points)")

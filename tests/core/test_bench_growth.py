@@ -22,6 +22,10 @@ def test_a_partial_point_is_drawn_with_its_note_and_left_out_of_the_fit(tmp_path
     bg.write_svg(svg, series, bg.fit_series(series))
     text = svg.read_text()
     assert "the resumed part only, tiles 115-180" in text and "100,219,341 points" in text
+    long = bg.parse_point("100219341,9000,23366610944,tiled,5863," + "a long note " * 40)
+    bg.write_svg(svg, bg.series_of(rows + [long]), bg.fit_series(bg.series_of(rows + [long])))
+    lines = [t for t in svg.read_text().splitlines() if "long note" in t]
+    assert len(lines) >= 2 and all(len(t) < 300 for t in lines)          # wrapped to the figure
     assert "+1 partial*, not fitted" in text
     # without a note a point measured elsewhere is a whole run: fitted
     plain = bg.parse_point("100219341,9000,23366610944,tiled,5863")
