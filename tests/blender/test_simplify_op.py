@@ -294,9 +294,18 @@ def test_close_holes_report(clean_scene):
     assert reports[-1][0] == {'INFO'} and "(5 holes closed)" in reports[-1][1]
 
 
+def run_to_the_end(op, bpy):
+    """Prepare, step to the end and apply the modal run of ``op`` (a :func:`modal_op`)."""
+    from addon.blender import ops_simplify
+
+    ops_simplify._prepare(op, bpy.context)
+    while not op._simplifier.step():
+        pass
+    ops_simplify._apply(op, bpy.context)
+
+
 def test_small_parts_dropped_report(clean_scene):
     bpy = clean_scene
-    from addon.blender import ops_simplify
     from addon.blender.mesh_bridge import new_mesh, new_object
 
     positions, triangles = grid(31, waves)
@@ -311,20 +320,14 @@ def test_small_parts_dropped_report(clean_scene):
     obj.select_set(True)
     reports = []
     op = modal_op(reports, target_ratio=0.1, close_holes=8, use_colors=False)
-    ops_simplify._prepare(op, bpy.context)
-    while not op._simplifier.step():
-        pass
-    ops_simplify._apply(op, bpy.context)
+    run_to_the_end(op, bpy)
     assert op._simplifier.n_parts_dropped == 3
     assert reports[-1][0] == {'INFO'} and "(3 small parts dropped)" in reports[-1][1]
     # the sheet alone: nothing dropped, nothing said
     scan_mesh(bpy, name="plain")
     reports = []
     op = modal_op(reports, target_ratio=0.1, close_holes=8)
-    ops_simplify._prepare(op, bpy.context)
-    while not op._simplifier.step():
-        pass
-    ops_simplify._apply(op, bpy.context)
+    run_to_the_end(op, bpy)
     assert op._simplifier.n_parts_dropped == 0 and "parts dropped" not in reports[-1][1]
 
 
