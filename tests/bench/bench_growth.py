@@ -158,9 +158,33 @@ exponents extrapolated to 100 M give about 2,100 CPU s to mesh and 2,500 to simp
 store 2.34x the points (the margins) and mesh and simplify each twice (the tile, then the
 global pass over 47.7 M kept faces).
 
-The seam check of that output (``python -m addon.formats.tiled
-/tmp/big100/theatre_100M.ply.tiles/tiles /tmp/big100/theatre_100M.ply --only-check``) is in the
-tiles package's :mod:`addon.core.tiles.seams` and its figures in the closing note.
+Seam check of that output (:mod:`addon.core.tiles.seams`; ``python -m addon.formats.tiled
+/tmp/big100/theatre_100M.ply.tiles/tiles /tmp/big100/theatre_100M.ply --only-check``, 9.6 M
+vertices, 15.9 M faces, under the lock: 102 CPU s for the borders and the control, 3.7 GB peak
+with the mesh). Default band: 3 median edges, 49 mm either side of 568.5 m of inner border;
+"across": surfaces the border lines cross (the walls that stand in border planes, 434 m², are
+counted apart); control: the same band along the lines midway between the borders:
+
+===================  ==============  ==============  ==============
+per m² of surface    border band     control band    away
+===================  ==============  ==============  ==============
+faces                9,282           9,377           9,496
+open edges           1,172           1,523           1,807
+non-manifold edges   0.17 (32)       0.043 (6)       0.041 (53)
+doubled faces        0.037 (7)       0.0072 (1)      0.0008 (1)
+===================  ==============  ==============  ==============
+
+No dense strip (the face density of the band is the rest's), no cracks (fewer open edges at the
+borders than elsewhere). What is left at the borders is small but real: 12 doubled faces (7 across,
+5 in border planes) and 55 non-manifold edges (32 + 23), of 108 in the whole mesh, 40 of them
+within 3 mm of a line: one per 10-15 m of border. Every doubled face repeats its twin's three
+vertices wound the other way, all but one within 5 mm of a line: two tiles made the same border
+triangle with opposite windings, and stitch() took a face and its reverse for two faces (fixed
+after this run: the key is the sorted corners; the 300 k seam test had 4 such pairs with the
+global final pass and 5 with the seam pass, unseen until then). The non-manifold edges at the lines are not
+explained: the stitch's conflict pass keeps one tile's faces at every edge with more than two,
+so they come out of the global simplification, perhaps around those double layers; a rerun of
+the global pass (45 min, 21.8 GiB) would tell, and did not fit this session.
 """
 
 from __future__ import annotations

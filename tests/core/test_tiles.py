@@ -184,7 +184,12 @@ def test_simplified_tiles_have_no_seams(demo, grid, in_memory_10, tmp_path, fina
     # no cracks: open edges along the borders no more than where the in-memory mesh has holes
     assert tiled["boundary_near"] <= 1.2 * mem["boundary_near"]
     assert tiled["nonmanifold"] <= mem["nonmanifold"]
-    assert mesh.duplicates == 0 and mesh.conflicts <= 1e-3 * mesh.n_meshed
+    # two simplified tiles now and then both make a sliver on three locked border vertices, wound
+    # opposite ways (a double layer on the cut); stitch() keeps one, and the output has no face
+    # twice, whatever the winding or the vertex copies
+    assert mesh.duplicates <= 1e-4 * mesh.n_meshed and mesh.conflicts <= 1e-3 * mesh.n_meshed
+    checked = tiles.seam_check(mesh.positions, mesh.triangles, grid, 0.1)
+    assert checked.band.duplicate_faces == checked.along.duplicate_faces == checked.away.duplicate_faces == 0
     assert abs(len(mesh.triangles) - len(t_mem)) <= 0.05 * len(t_mem)
     # vertices are scan points, colours follow them
     assert mesh.birth_vertex.max() < demo.n_points
@@ -249,3 +254,23 @@ def test_a_stopped_job_resumes_where_it_stopped(tmp_path):
     said.clear()
     tiles.run_tiled(store, tmp_path, 6.0, 0.5, progress=said.append, keep=True)
     assert not any("reused" in line for line in said)
+
+
+def test_stitch_keeps_a_face_two_tiles_wound_opposite_ways_once(tmp_path):
+    # two tiles made the same border triangle (scan points 0, 1, 2), the second wound the other
+    # way; each also has a face of its own across the cut line x = 1
+    p = np.array([[1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.5, 0.5, 0.0], [0.0, 0.0, 0.0], [1.5, 0.5, 0.0]])
+    paths = []
+    for k, (faces, keep) in enumerate((([[0, 1, 2], [0, 2, 3]], [0, 1, 2, 3]), ([[0, 2, 1], [0, 4, 1]], [0, 1, 2, 4]))):
+        renumber = {g: i for i, g in enumerate(keep)}
+        path = tmp_path / f"t{k}.npz"
+        np.savez(path, positions=p[keep], triangles=np.array([[renumber[g] for g in f] for f in faces], np.int32),
+                 gid=np.array(keep, np.int64), border=np.isin(keep, [0, 1, 2]), n_meshed=np.int64(2))
+        paths.append(path)
+    mesh = tiles.stitch(paths, 1.0)
+    assert mesh.duplicates == 1 and len(mesh.triangles) == 3
+    faces = {tuple(mesh.birth_vertex[f]) for f in mesh.triangles}
+    # the first tile's winding stays
+    assert any(set(f) == {0, 1, 2} and f in {(0, 1, 2), (1, 2, 0), (2, 0, 1)} for f in faces)
+    r = tiles.seam_check(mesh.positions, mesh.triangles, tiles.TileGrid(0.0, -1.0, 1.0, 2, 1), 0.6)
+    assert r.band.duplicate_faces == 0

@@ -242,10 +242,12 @@ def stitch(paths, target_ratio: float = 1.0, method: str = "quadric", seam: bool
         if all(name in p for p in parts):
             attributes[name] = np.concatenate([p[name] for p in parts])[first]
     del parts, gid_all, inverse
-    # a face both tiles made (its corners in the same order up to rotation) is kept once
-    rot = np.argmin(triangles, axis=1)
-    canon = np.stack([triangles[np.arange(len(triangles)), (rot + k) % 3] for k in range(3)], axis=1)
-    order = np.lexsort((canon[:, 2], canon[:, 1], canon[:, 0]))
+    # a face both tiles made is kept once, the first tile's, whichever way each tile wound it: the
+    # 100 M-point run kept 13 faces twice with opposite windings (the same three vertices, all
+    # but one within 5 mm of a border line), which a key up to rotation only took for two faces;
+    # a surface mesh has no use for a face and its reverse (a double layer of no thickness)
+    canon = np.sort(triangles, axis=1)
+    order = np.lexsort((canon[:, 2], canon[:, 1], canon[:, 0]))    # stable: the first tile first
     sorted_canon = canon[order]
     repeat = np.zeros(len(order), bool)
     repeat[1:] = (sorted_canon[1:] == sorted_canon[:-1]).all(axis=1)
