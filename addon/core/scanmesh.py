@@ -436,8 +436,14 @@ def angular_step(beams: np.ndarray, triangles: np.ndarray, sample: int = 200_000
     pick = triangles[:: max(1, len(triangles) // sample)]
     i = pick[:, [0, 1, 2]].ravel()
     j = pick[:, [1, 2, 0]].ravel()
-    u = beams[i] / np.linalg.norm(beams[i], axis=1, keepdims=True)
-    v = beams[j] / np.linalg.norm(beams[j], axis=1, keepdims=True)
+    if 2 * len(i) > len(beams):
+        # every point is an end of several sampled edges: normalise each beam once (the same
+        # values, row by row; normalising 2 x 3 m edge ends took 2.1 of the 300 k fusion's 11 s)
+        unit = beams / np.linalg.norm(beams, axis=1, keepdims=True)
+        u, v = unit[i], unit[j]
+    else:
+        u = beams[i] / np.linalg.norm(beams[i], axis=1, keepdims=True)
+        v = beams[j] / np.linalg.norm(beams[j], axis=1, keepdims=True)
     chord = np.linalg.norm(u - v, axis=1)
     return float(np.median(2.0 * np.arcsin(np.clip(0.5 * chord, 0.0, 1.0))))
 

@@ -25,7 +25,18 @@ triangle that can hold it, :func:`addon.core.demo.dense_max_error`). Goals (issu
 5. ``--scale N``: fused meshing within 2x the time of today's per-station ``mesh_scan_set``
    (``fuse=False``) at N points and within 10 GB peak, each in a fresh process.
 
-Measured (loaded shared machine, load 7-9, each figure from one run; after the range outliers
+Measured with the dense max (demo.dense_max_error; shared machine, load about 6, one run
+each): 300 k, on e6fe357: RMS 3.68, p95 7.61, max 81.1 mm (at most 98.8 anywhere), 73 triangles
+over 50 mm, 269 over 40 mm, double layers 0.30 %; with the second crossing edges split and the
+crease test at each end's own error (60b2eeb): RMS 3.67, p95 7.58, max 81.1 mm (a wall meeting
+the vaulted ceiling above the proscenium at an owner border: the lone corner across the border
+has no plane), 60 over 50 mm, 256 over 40 mm, 0.29 %. 4 M (flock, fusion and scoring in
+separate holds): before RMS 3.095, p95 6.461, max 70.4 mm (bound 82.4), 29 over 50 mm, 133 over
+40 mm, fused in 124.6 s, peak 3.14 GB; after RMS 3.095, p95 6.464, max 70.4 mm, 30 over 50 mm,
+134 over 40 mm, 178.2 s (a more loaded moment), peak 3.30 GB; the worst at (-9.88, 25.91, 3.65),
+the triple corner of side wall, rear wall and balcony 1's underside.
+
+Earlier (loaded shared machine, load 7-9, each figure from one run; after the range outliers
 left the mesh, 0f810f5): 300 k fused RMS 3.68 mm (3.73 before), p95 7.61 (7.67), max 60.8 mm
 (82.8; one random sample per vertex: a denser check, 10 probes per triangle, still finds a
 77.5 mm chamfer at the rear wall under balcony 1 and 29 triangles with a probe over 50 mm, 147
