@@ -170,6 +170,64 @@ truth (``addon.core.demo.score_mesh``).
   700 torus to 10 %: same faces, same coordinate sum to 10 digits; 100 x 100 to 10 % and 1 %,
   heap and pass paths). A/B of the old and new trees alternated (``time.process_time``, nice
   5, load 8-9): 8.23 and 7.60 CPU s against 6.31 and 6.57 (-19 %).
+* The applying loops (3413e2f, ba66e7c, issue 18 item 1). A pass no longer stores a keep and
+  position per vertex for the quadric (``passes._placement`` costs the proposal again from its
+  lower end where it is applied: both ends untouched since, the same bits), so ``_redo_block``
+  runs for Melax only; ``_apply_block`` and ``_pass_apply`` call inlined copies of
+  ``_collapse_turn`` and ``_collapse`` (``inline="always"`` on the same Python functions, the
+  heap and the sweep still call them) with every array borrowed; ``_apply_block`` skips an end
+  already gone or kept before ``_inside`` walks the faces; the pass arrays, the order and the
+  plan's lists are int32 and the sort key is computed in place. Identical results (100 x 100
+  torus to 10 % and 1 % on the heap, pass and Melax pass paths, the bunny on the pass path, 700
+  x 700 to 10 %: the same triangles and coordinate sum). 700 x 700 to 10 %, ``process_time``,
+  load 5-7: 6.44 and 6.02 CPU s before, 5.46 and 5.42 after 3413e2f, 4.94 after ba66e7c (-20 %).
+  Memory (``--memory-child ours 1000``): 374.3 -> 330.8 -> 320.0 MiB above the input, 196 ->
+  173 -> 168 B/face. Where the 320 MiB is now (VmRSS after each stage): set-up 190 (Q 76, the
+  rest as listed above), the passes' per-vertex arrays 52 (best and ccost 16, low_cost and
+  low_from 24 with 2 blocks, other, ca and touched 12), the ordering and the plan about 25, and
+  R's spare half as the blocks append to it 23; the peak is at the last pass. 100 B/face (190 MiB
+  here) is the set-up alone: it needs the quadrics in less than float64 (or recomputed),
+  valence-sized ring buffers and int32 stamps and versions, one (n,) array of costs from below
+  instead of one per block, and R with less spare room.
+  Side by side (the issue's command without pymeshlab, whose figures do not change, under the
+  lock, load 7-8, 21:03-21:12; before: f013b96, 20:11-20:25, load 6-7): 2 M torus to 10 %
+  ours 26.52 -> 21.18 s, FQMS 10.18 and 8.65 s (x2.61 -> x2.45), meshoptimizer 9.81 and 10.95 s,
+  pymeshlab 153.96 s (before); to 1 % ours 29.12 and 30.88 s, FQMS 12.27 and 11.71 (x2.37 and
+  x2.64 across the two holds; in one hold, below, x2.68 -> x2.00), meshoptimizer 8.05 s
+  (before; after, cut off by the hold's limit). RMS unchanged and the best of the four: 3.664e-6
+  (FQMS 1.748e-5, pymeshlab 4.051e-6, meshoptimizer 4.445e-5) and 3.356e-5 (1.033e-4, 3.601e-5,
+  1.126e-4). Bunny (the heap path, unchanged code, so the two runs show the noise): to 10 %
+  2.45 / 0.77 s (x3.17) and 1.57 / 0.28 (x5.55), to 1 % 2.82 / 0.48 (x5.86) and 2.93 / 0.71
+  (x4.11); RMS 2.562e-4 and 1.812e-3 against FQMS 6.345e-4 and 3.935e-3, pymeshlab 2.850e-4
+  and 2.459e-3, meshoptimizer 4.009e-4 and 3.078e-3. With one core busy
+  (``python -c 'while 1: pass'`` in the same hold, 21:14-21:20, load 5-6: the other sessions'
+  jobs had ended, so the machine was quieter than above): 2 M torus to 10 % ours 13.16 s, FQMS
+  9.26 (x1.42), meshoptimizer 10.69; to 1 % ours 8.76 s, FQMS 13.65 (x0.64), meshoptimizer 8.54.
+  The x0.64 did not hold: ours and FQMS alone in one hold right after (21:23-21:27, load
+  3.4-4.1), new tree then f013b96, to 1 %: 16.56 / 8.28 s (x2.00) and 12.78 / 4.76 s (x2.68).
+  The spread between holds (ours 8.8-30.9 s to 1 %, FQMS 4.8-13.7 s) is the load of the other
+  sessions, larger than any change here: only a ratio within one hold means something.
+  ``--profile`` after (2 M torus to 10 %, load 7, seconds summed over the threads): 17.9 s
+  wall; applying 13.1, costing 8.7, heap 1.7 + fill 0.6, plan 0.6, face quadrics 0.5, topology
+  0.5, numpy/Python 1.9. In CPU (``time.thread_time`` per stage, 700 x 700 to 10 %, 5.76 s):
+  applying 2.22, costing 1.39, heap 0.56 + fill 0.22, topology 0.18, face quadrics 0.17, plan
+  0.16. The first pass applies 200 k of the 470 k proposals under its error goal: most of the
+  rest have an end kept already.
+* The heap is the slow path per collapse: on the bunny (69 k faces, all heap) 3 pops a collapse
+  at first and 15 at the end (the heap keeps 60 k entries for 14 k faces: every collapse makes
+  the entries of both ends stale), about 28 us of CPU a collapse against about 6 us in the
+  passes, FQMS 0.25 CPU s for the whole bunny against our 1.1. Lowering ``pass_switch_faces``
+  moves that work to the passes (CPU s and RMS; demo scored in mm against the ground truth):
+  bunny to 10 % 100 k: about 1.1 s, 2.562e-4; 30 k: 0.89 s, 2.590e-4; 0: 0.41 s, 2.630e-4 (to
+  1 %: 1.12, 0.92, 0.51 s; 1.812e-3, 1.819e-3, 1.875e-3); 700 x 700 torus to 1 %: 6.35, 5.31,
+  5.19 s; 6.782e-5, 6.765e-5, 6.802e-5. 100 k against 20 k: demo 20 k points to 10 % 1.174x ->
+  1.147x (0.45 -> 0.36 s), to 1 % 2.687x both; demo 100 k points to 10 % 1.229x -> 1.220x
+  (1.48 -> 0.98 s), to 1 % 2.989x -> 2.727x (1.72 -> 1.11 s); pump scan to 10 % 2.133e-4 ->
+  2.266e-4 (+6 %, 2.05 -> 1.62 s), to 1 % 1.314e-3 -> 1.299e-3 (2.78 -> 1.60 s). Not changed:
+  the pump at 10 % loses 6 %. Result-identical heap changes not yet made: ``_stale`` without the
+  ``vdead`` reads (a collapse raises the removed vertex's version too) and int32 pool rows E
+  (16 bytes instead of 32); the heap's children rows straddle two cache lines (the root at row
+  0), an offset of three rows would put each node's four children in one.
 * ``pass_until = 1.25`` kept: 1.05 (less for the heap) on the 700 x 700 torus to 10 % took
   6.67 CPU s against 8.70 (RMS 7.368e-6 against 7.346e-6), but on the 2 M torus 16.37 against
   16.00 CPU s (RMS 3.672e-6 against 3.664e-6; load 7: 42 s of wall for 16 s of CPU, FQMS
