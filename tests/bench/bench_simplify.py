@@ -224,10 +224,13 @@ truth (``addon.core.demo.score_mesh``).
   1.147x (0.45 -> 0.36 s), to 1 % 2.687x both; demo 100 k points to 10 % 1.229x -> 1.220x
   (1.48 -> 0.98 s), to 1 % 2.989x -> 2.727x (1.72 -> 1.11 s); pump scan to 10 % 2.133e-4 ->
   2.266e-4 (+6 %, 2.05 -> 1.62 s), to 1 % 1.314e-3 -> 1.299e-3 (2.78 -> 1.60 s). Not changed:
-  the pump at 10 % loses 6 %. Result-identical heap changes not yet made: ``_stale`` without the
-  ``vdead`` reads (a collapse raises the removed vertex's version too) and int32 pool rows E
-  (16 bytes instead of 32); the heap's children rows straddle two cache lines (the root at row
-  0), an offset of three rows would put each node's four children in one.
+  the pump at 10 % loses 6 %. Tried and not landed: ``_stale`` without the ``vdead`` reads (a
+  collapse raises the removed vertex's version too) and int32 pool rows E (16 bytes instead of
+  32): identical results (100 x 100 torus on every path and method, bunny on both paths), but
+  the bunny to 10 % and 1 % took 1.75-2.19 CPU s against 1.78-2.19 (4 pairs each, load 3-4):
+  nothing measurable. Not tried: the heap's children rows straddle two cache lines (the root at
+  row 0; an offset of three rows would put each node's four children in one), and purging the
+  stale entries once they are the majority (that changes the order of equal keys, so the result).
 * ``pass_until = 1.25`` kept: 1.05 (less for the heap) on the 700 x 700 torus to 10 % took
   6.67 CPU s against 8.70 (RMS 7.368e-6 against 7.346e-6), but on the 2 M torus 16.37 against
   16.00 CPU s (RMS 3.672e-6 against 3.664e-6; load 7: 42 s of wall for 16 s of CPU, FQMS
