@@ -227,7 +227,7 @@ truth (``addon.core.demo.score_mesh``).
   the pump at 10 % loses 6 %. Tried and not landed: ``_stale`` without the ``vdead`` reads (a
   collapse raises the removed vertex's version too) and int32 pool rows E (16 bytes instead of
   32): identical results (100 x 100 torus on every path and method, bunny on both paths), but
-  the bunny to 10 % and 1 % took 1.75-2.19 CPU s against 1.78-2.19 (4 pairs each, load 3-4):
+  the bunny to 10 % and 1 % took 1.81-2.19 CPU s against 1.75-2.19 before (8 runs each, load 3-4):
   nothing measurable. Not tried: the heap's children rows straddle two cache lines (the root at
   row 0; an offset of three rows would put each node's four children in one), and purging the
   stale entries once they are the majority (that changes the order of equal keys, so the result).
