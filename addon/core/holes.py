@@ -220,6 +220,24 @@ def _clip_ears(positions, loops, uv, codes, n_vertices):
     return ears, ok, loops[keep].reshape(L, k - 1), uv[keep].reshape(L, k - 1, 2)
 
 
+def _faces_in(faces, triangles, n_vertices):
+    """(k,) bool: True where ``faces[i]`` has the corners of some row of ``triangles`` (any order)."""
+    def key(t):
+        t = np.sort(np.asarray(t, np.int64), axis=1)
+        return (t[:, 0] * n_vertices + t[:, 1]) * n_vertices + t[:, 2]
+    # n < 2**21 keeps the key in int64; beyond, fall back to row comparison of sorted corners
+    if n_vertices < 2 ** 21:
+        have = np.sort(key(triangles))
+        k = key(faces)
+        pos = np.minimum(np.searchsorted(have, k), len(have) - 1)
+        return have[pos] == k
+    have = np.unique(np.sort(np.asarray(triangles, np.int64), axis=1), axis=0)
+    rows = np.sort(np.asarray(faces, np.int64), axis=1)
+    both = np.concatenate([have, rows])
+    _, inv, counts = np.unique(both, axis=0, return_inverse=True, return_counts=True)
+    return counts[inv.ravel()[len(have):]] > 1
+
+
 def close_small_holes(positions: np.ndarray, triangles: np.ndarray, max_edges: int):
     """Close every hole bounded by at most ``max_edges`` border edges, adding faces only.
 
@@ -319,6 +337,10 @@ def close_small_holes(positions: np.ndarray, triangles: np.ndarray, max_edges: i
         return triangles.copy(), 0
     faces = np.concatenate(new_faces)
     loops = np.concatenate(new_loops)
+    # a lone triangle hanging at a vertex inside another fan is attached by that fan, yet its
+    # outline's fill is itself reversed (seen on the zippered bunny: 2 duplicate faces); a hole
+    # whose fill repeats an existing face is no hole
+    failed[loops[_faces_in(faces, triangles, n)]] = True
     keep = ~failed[loops]
     order = np.argsort(loops[keep], kind="stable")  # group each hole's faces together
     added = faces[keep][order].astype(np.int32)

@@ -140,6 +140,18 @@ def test_lone_triangle_and_lone_strip_are_left_alone():
     assert sorted(out[-1]) == sorted(triangles[faces[3, 3, 1]])
 
 
+def test_lone_triangle_hanging_inside_a_fan_is_left_alone():
+    # a lone triangle at an inner vertex of a grid: the grid's faces at that vertex reach off its
+    # outline, yet filling it would only repeat the triangle reversed (a zippered bunny had two)
+    positions, triangles, _ = grid()
+    v = 5 * K + 5
+    positions = np.concatenate([positions, [[5.0, 5.5, 1.0], [5.5, 5.0, 1.0]]])
+    triangles = np.concatenate([triangles, [[v, len(positions) - 2, len(positions) - 1]]]).astype(np.int32)
+    out, n_closed = holes.close_small_holes(positions, triangles, 24)
+    assert n_closed == 0
+    assert np.array_equal(out, triangles)
+
+
 def test_closed_mesh_unchanged():
     positions, triangles = meshes.torus(24, 12, 1.0, 0.3)
     assert holes.boundary_loops(triangles, len(positions)) == []

@@ -46,6 +46,15 @@ def n_parts(n, triangles):
     return len({find(v) for v in used})
 
 
+def check_manifold(n, triangles):
+    """No edge with a third face, no duplicate faces."""
+    t = np.asarray(triangles, np.int64)
+    und = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(und[:, 0] * n + und[:, 1], return_counts=True)
+    assert counts.max() <= 2, f"{(counts > 2).sum()} non-manifold edges"
+    assert len(np.unique(np.sort(t, axis=1), axis=0)) == len(t), "duplicate face"
+
+
 def check_manifold_oriented(n, triangles):
     """No directed edge twice (consistent orientation, no third face), no duplicate faces."""
     t = np.asarray(triangles, np.int64)
@@ -118,6 +127,28 @@ def test_overlapping_sheets_facing_away_are_not_folded_together():
     assert k == 0
 
 
+def test_an_edge_two_faces_use_the_same_way_gets_no_third_face():
+    # a station mesh with a flipped triangle on the slit's rim: the rim edge a -> b is used by
+    # two faces the same way, so it is listed as border twice, and stitching it would give it
+    # a third face
+    P, T, labels = two_sheets(gap=0.1)
+    on_rim = [i for i in range(len(T)) if np.isclose(P[T[i], 0], 1.0).sum() == 2][0]
+    tri = T[on_rim]
+    k = int(np.flatnonzero(~np.isclose(P[tri, 0], 1.0))[0])
+    a, b = tri[(k + 1) % 3], tri[(k + 2) % 3]           # the rim edge a -> b of that face
+    x = len(P)
+    P = np.concatenate([P, [0.5 * (P[a] + P[b]) + [0.03, 0, 0]]])
+    labels = np.concatenate([labels, [0]])
+    T = np.concatenate([T, [[a, b, x]]])               # faces -z: a -> b once more
+    T2, k = zipper_borders(P, T, labels)
+    assert k > 0
+    t = T2.astype(np.int64)
+    und = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    keys, counts = np.unique(und[:, 0] * len(P) + und[:, 1], return_counts=True)
+    assert counts.max() == 2
+    assert counts[keys == min(a, b) * len(P) + max(a, b)][0] == 2
+
+
 def test_same_station_borders_and_empty_input_are_unchanged():
     P, T, labels = two_sheets(gap=0.1)
     T2, k = zipper_borders(P, T, np.zeros(len(P), int))
@@ -131,3 +162,49 @@ def test_same_station_borders_and_empty_input_are_unchanged():
     assert k == 0 and np.array_equal(T2, T4)
     with pytest.raises(ValueError, match="labels"):
         zipper_borders(P, T, labels[:-1])
+
+
+# --- real scans ----------------------------------------------------------------------------------
+
+def _border_edges(n, triangles):
+    tails, _, _ = _border_halfedges(np.asarray(triangles, np.int32), n)
+    return len(tails)
+
+
+def test_real_bunny_zippered_is_one_surface(shared_data):
+    """The ten bunny range scans through bun.conf, fused with one-sided borders: without the
+    zipper a patchwork of station pieces with slits between them; zippered, far fewer parts and
+    border edges, still one layer (under the issue's 1 %), an edge manifold, and as close to
+    Stanford's bun_zipper and as complete."""
+    from addon.core.distance import point_distances
+    from addon.core.fuse import double_layer_fraction, fuse_scan_set
+    from addon.core.spatial_grid import build_grid
+    from addon.formats import read
+    from meshes import read_ascii_ply
+
+    scans = read(shared_data / "stanford-bunny-range" / "bun.conf")
+    truth_p, truth_t = read_ascii_ply(shared_data / "stanford-bunny-mesh" / "bun_zipper.ply")
+    truth = build_grid(truth_p, truth_t)
+    p0, t0, _, r0 = fuse_scan_set(scans, one_sided_borders=True, zipper=False)
+    p1, t1, _, r1 = fuse_scan_set(scans, one_sided_borders=True, zipper=True)
+    assert r0.n_zipper_triangles == 0 and r1.n_zipper_triangles > 10_000
+    # measured: parts 1,285 -> about 270, border edges 42,685 -> 36,155 (the rest are the scans'
+    # outer rims, holes over the dropout size and slits wider than the reach)
+    assert n_parts(len(p1), t1) < 0.3 * n_parts(len(p0), t0)
+    assert _border_edges(len(p1), t1) < 0.9 * _border_edges(len(p0), t0)
+    # (the station meshes have a few flipped triangles already, so orientation is not checked)
+    check_manifold(len(p1), t1)
+    thickness = 3 * 0.28e-3
+    assert double_layer_fraction(p1, t1, thickness, n_samples=40_000) < 0.01
+    # no farther from bun_zipper than the fusion without the zipper (two-sided borders; measured
+    # RMS 0.1221 -> 0.1177 mm; the crease points the new edges get move it against one-sided
+    # borders unzipped, 0.1171 mm, by half a percent)
+    p2, t2, _, _ = fuse_scan_set(scans, one_sided_borders=False, zipper=False)
+    d1 = point_distances(p1, grid=truth)
+    d2 = point_distances(p2, grid=truth)
+    assert np.sqrt(np.mean(d1 ** 2)) <= np.sqrt(np.mean(d2 ** 2))
+    assert np.percentile(d1, 95) <= np.percentile(d2, 95)
+    # and it covers bun_zipper at least as well as the one-sided pieces it stitched
+    c0 = (point_distances(truth_p, grid=build_grid(p0, t0)) <= 1e-3).mean()
+    c1 = (point_distances(truth_p, grid=build_grid(p1, t1)) <= 1e-3).mean()
+    assert c1 >= c0

@@ -20,7 +20,7 @@ stitches each pair of facing border chains of different stations with a strip of
    border half-edge in reverse, so it is oriented like its neighbours.
 
 A triangle is left out when an edge is longer than the tolerance, when its normal turns away
-from its corners' faces, when its border half-edge was used by an earlier strip, or when one of
+from a corner's faces by more than the match angle, when its border half-edge was used by an earlier strip, or when one of
 its new directed edges exists already (so no edge gets a third face, no face is made twice and
 each chain pair is stitched once). Small holes left over are the dropout closer's.
 """
@@ -35,6 +35,8 @@ from numba.typed import Dict
 ZIPPER_FACTOR = 2.0
 #: largest angle between the normals of matched border vertices
 ZIPPER_NORMAL_DEG = 60.0
+#: a match lies this share of the reach in front of the other's rim (on its open side)
+ZIPPER_FRONT = 0.1
 #: at most this many steps back along the other loop between two neighbours' matches
 MAX_MATCH_STEP = 4
 
@@ -117,7 +119,7 @@ def _border_chains(tails, heads, n):
 
 @njit(cache=True)
 def _match_kernel(queries, q_label, q_tol, q_normal, q_open, points, p_label, p_normal, p_open,
-                  cell_start, cell_items, lo, cell, dims, reach, cos_normal, slack):
+                  cell_start, cell_items, lo, cell, dims, reach, cos_normal, front):
     """Nearest point of another label within q_tol on the open side of each query, -1 if none.
 
     ``points`` are the same border vertices as ``queries`` (the grid's items are their rows).
@@ -149,9 +151,11 @@ def _match_kernel(queries, q_label, q_tol, q_normal, q_open, points, p_label, p_
                         if (q_normal[q, 0] * p_normal[p, 0] + q_normal[q, 1] * p_normal[p, 1]
                                 + q_normal[q, 2] * p_normal[p, 2]) < cos_normal:
                             continue
-                        # each on the other's open side (a little overlap allowed: the pieces'
-                        # rims are noisy)
-                        lim = -slack * tol
+                        # each on the other's open side, by a little more than nothing: rims
+                        # that overlap (a double layer, not a slit) would fold a strip over
+                        # one piece (bunny: front 0.1 of the reach, 0.25 behind allowed
+                        # instead: double layers 0.95 -> 1.14 %)
+                        lim = front * tol
                         if dx * q_open[q, 0] + dy * q_open[q, 1] + dz * q_open[q, 2] < lim:
                             continue
                         if -(dx * p_open[p, 0] + dy * p_open[p, 1] + dz * p_open[p, 2]) < lim:
@@ -170,7 +174,7 @@ def _d2(positions, u, v):
 
 
 @njit(cache=True)
-def _try_triangle(positions, normals, tol, new_edges, n, u, v, w, out, n_out):
+def _try_triangle(positions, normals, tol, cos_normal, new_edges, n, u, v, w, out, n_out):
     """Append (u, v, w) to out when it passes the checks; returns the new count. One of its
     edges is a border half-edge reversed: its key in ``new_edges`` marks that border edge used."""
     t = max(tol[u], tol[v], tol[w])
@@ -186,15 +190,19 @@ def _try_triangle(positions, normals, tol, new_edges, n, u, v, w, out, n_out):
     nx = e1y * e2z - e1z * e2y
     ny = e1z * e2x - e1x * e2z
     nz = e1x * e2y - e1y * e2x
-    sx = normals[u, 0] + normals[v, 0] + normals[w, 0]
-    sy = normals[u, 1] + normals[v, 1] + normals[w, 1]
-    sz = normals[u, 2] + normals[v, 2] + normals[w, 2]
-    if nx * sx + ny * sy + nz * sz <= 0.0:
+    # facing like each corner's faces (within the match angle): a triangle folded over a
+    # piece's rim, or across a crease, turns away from one of them
+    length = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if not length > 0.0:
         return n_out
+    corners = (u, v, w)
+    for k in range(3):
+        x = corners[k]
+        if nx * normals[x, 0] + ny * normals[x, 1] + nz * normals[x, 2] < cos_normal * length:
+            return n_out
     # directed edges u -> v, v -> w, w -> u: the cross-station ones are new (station meshes
     # share no vertex), the third reverses a border half-edge (no face runs that way yet);
     # none may have been made by an earlier new triangle
-    corners = (u, v, w)
     keys = np.empty(3, np.int64)
     for k in range(3):
         a = corners[k]
@@ -212,8 +220,8 @@ def _try_triangle(positions, normals, tol, new_edges, n, u, v, w, out, n_out):
 
 
 @njit(cache=True)
-def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, closed, loop_of, pos_in_loop, match,
-                max_step, n):
+def _zip_kernel(positions, normals, tol, cos_normal, loop_vertices, loop_start, closed, loop_of, pos_in_loop,
+                match, max_step, n):
     """Stitch every chain pair; returns (k, 3) int64 new triangles."""
     n_b = len(loop_vertices)
     new_edges = Dict.empty(key_type=types.int64, value_type=types.int64)
@@ -289,19 +297,19 @@ def _zip_kernel(positions, normals, tol, loop_vertices, loop_start, closed, loop
                     go_a = _d2(positions, a_chain[ia + 1], c_chain[jc]) <= _d2(positions, a_chain[ia], c_chain[jc + 1])
                 if go_a:
                     # reuses a_i -> a_{i+1} in reverse
-                    n_out = _try_triangle(positions, normals, tol, new_edges, n,
+                    n_out = _try_triangle(positions, normals, tol, cos_normal, new_edges, n,
                                           a_chain[ia], c_chain[jc], a_chain[ia + 1], out, n_out)
                     ia += 1
                 else:
                     # reuses the other mesh's border half-edge c_{j+1} -> c_j in reverse
-                    n_out = _try_triangle(positions, normals, tol, new_edges, n,
+                    n_out = _try_triangle(positions, normals, tol, cos_normal, new_edges, n,
                                           c_chain[jc], c_chain[jc + 1], a_chain[ia], out, n_out)
                     jc += 1
     return out[:n_out]
 
 
 def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTOR,
-                   normal_deg: float = ZIPPER_NORMAL_DEG, slack: float = 0.25):
+                   normal_deg: float = ZIPPER_NORMAL_DEG, front: float = ZIPPER_FRONT):
     """Stitch the facing borders of different stations' pieces (see the module docstring).
 
     Parameters
@@ -315,8 +323,8 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
         Match reach and longest new edge, in local edge lengths (mean of a vertex's edges).
     normal_deg : float
         Largest angle between the vertex normals of two matched border vertices.
-    slack : float
-        How far (in reaches) a match may lie behind the other's open side (noisy rims overlap).
+    front : float
+        How far (in reaches) a match must lie in front of the other's rim, on its open side.
 
     Returns
     -------
@@ -340,6 +348,13 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
     if len(triangles) == 0 or len(np.unique(labels)) < 2:
         return plain, 0
     tails, heads, _ = _border_halfedges(plain, n)
+    # an edge two faces use in the same direction (a flipped triangle of a station mesh; the
+    # bunny's have 822) is listed twice and is no border: a third face there would make it
+    # non-manifold
+    key = np.minimum(tails, heads) * n + np.maximum(tails, heads)
+    _, first, counts = np.unique(key, return_index=True, return_counts=True)
+    single = first[counts == 1]
+    tails, heads = tails[single], heads[single]
     if len(tails) == 0:
         return plain, 0
     loop_vertices, loop_start, closed = _border_chains(tails, heads, n)
@@ -357,6 +372,7 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
     pos_in_loop = np.full(n, -1, np.int64)
     pos_in_loop[loop_vertices[once]] = place[once]
     border = np.unique(loop_vertices)
+    cos_normal = float(np.cos(np.radians(normal_deg)))
     bp = positions[border]
     btol = tol[border]
     radius = max(float(btol.max()), 1e-12)
@@ -366,11 +382,11 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
     found = _match_kernel(bp, labels[border].astype(np.int64), btol, normals[border], opens[border],
                           bp, labels[border].astype(np.int64), normals[border], opens[border],
                           g.cell_start, g.cell_items.astype(np.int64), g.lo, float(g.cell),
-                          g.dims.astype(np.int64), reach, float(np.cos(np.radians(normal_deg))),
-                          float(slack))
+                          g.dims.astype(np.int64), reach, cos_normal,
+                          float(front))
     match = np.full(n, -1, np.int64)
     match[border] = np.where(found >= 0, border[np.maximum(found, 0)], -1)
-    new = _zip_kernel(positions, normals, tol, loop_vertices, loop_start, closed, loop_of,
+    new = _zip_kernel(positions, normals, tol, cos_normal, loop_vertices, loop_start, closed, loop_of,
                       pos_in_loop, match, MAX_MATCH_STEP, n)
     if len(new) == 0:
         return plain, 0
