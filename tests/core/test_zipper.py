@@ -149,6 +149,27 @@ def test_an_edge_two_faces_use_the_same_way_gets_no_third_face():
     assert counts[keys == min(a, b) * len(P) + max(a, b)][0] == 2
 
 
+def test_no_strip_is_laid_over_another_layer():
+    # a third station's patch 0.02 over the middle of the slit (the slit's rims overlap it): the
+    # strip under it would be a second layer and is left out; elsewhere the slit is stitched
+    P, T, labels = two_sheets(gap=0.1)
+    pc, tc = sheet(0.9, 1.2, 4, 0.3, 0.7, 5, z=0.02, start=len(P))
+    P = np.concatenate([P, pc])
+    T = np.concatenate([T, tc])
+    labels = np.concatenate([labels, np.full(len(pc), 2)])
+
+    def under(T2):
+        centres = P[T2[len(T):]].mean(axis=1)
+        return ((centres[:, 0] > 1.0) & (centres[:, 0] < 1.1) & (centres[:, 1] > 0.3)
+                & (centres[:, 1] < 0.7))
+
+    T0, k0 = zipper_borders(P, T, labels, layer_check=0.0)
+    T1, k1 = zipper_borders(P, T, labels)
+    assert under(T0).sum() >= 6 and under(T1).sum() == 0
+    assert k1 == k0 - under(T0).sum() and k1 >= 12
+    check_manifold_oriented(len(P), T1)
+
+
 def test_same_station_borders_and_empty_input_are_unchanged():
     P, T, labels = two_sheets(gap=0.1)
     T2, k = zipper_borders(P, T, np.zeros(len(P), int))

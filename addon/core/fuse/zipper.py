@@ -22,7 +22,9 @@ stitches each pair of facing border chains of different stations with a strip of
 A triangle is left out when an edge is longer than the tolerance, when its normal turns away
 from a corner's faces by more than the match angle, when its border half-edge was used by an earlier strip, or when one of
 its new directed edges exists already (so no edge gets a third face, no face is made twice and
-each chain pair is stitched once). Small holes left over are the dropout closer's.
+each chain pair is stitched once). Last, a new triangle with another layer of the mesh close
+along its normal at its centre (a strip over a stretch where the rims overlap) is dropped. Small
+holes left over are the dropout closer's.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ ZIPPER_FACTOR = 2.0
 ZIPPER_NORMAL_DEG = 60.0
 #: a match lies this share of the reach in front of the other's rim (on its open side)
 ZIPPER_FRONT = 0.1
+#: new triangles over another layer within this many local edge lengths are dropped
+ZIPPER_LAYER_CHECK = 0.5
 #: at most this many steps back along the other loop between two neighbours' matches
 MAX_MATCH_STEP = 4
 
@@ -309,7 +313,8 @@ def _zip_kernel(positions, normals, tol, cos_normal, loop_vertices, loop_start, 
 
 
 def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTOR,
-                   normal_deg: float = ZIPPER_NORMAL_DEG, front: float = ZIPPER_FRONT):
+                   normal_deg: float = ZIPPER_NORMAL_DEG, front: float = ZIPPER_FRONT,
+                   layer_check: float = ZIPPER_LAYER_CHECK):
     """Stitch the facing borders of different stations' pieces (see the module docstring).
 
     Parameters
@@ -325,6 +330,9 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
         Largest angle between the vertex normals of two matched border vertices.
     front : float
         How far (in reaches) a match must lie in front of the other's rim, on its open side.
+    layer_check : float
+        Drop the new triangles with another layer of the mesh within this many local edge
+        lengths along their normal at their centre (0: no check).
 
     Returns
     -------
@@ -390,4 +398,33 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
                       pos_in_loop, match, MAX_MATCH_STEP, n)
     if len(new) == 0:
         return plain, 0
-    return np.concatenate([plain, new.astype(np.int32)]), int(len(new))
+    out = np.concatenate([plain, new.astype(np.int32)])
+    if layer_check > 0:
+        # a strip over a stretch where the rims overlap lies on top of a piece (the demo: 0.30
+        # -> 0.61 % double layers without this check): drop the new triangles whose centre has
+        # another layer within layer_check local edge lengths along its normal
+        over = _over_a_layer(positions, out, len(plain), layer_check * local)
+        out = np.concatenate([plain, new[~over].astype(np.int32)])
+    return out, int(len(out) - len(plain))
+
+
+def _over_a_layer(positions, triangles, first_new, thickness):
+    """(k,) bool: new triangles (rows ``first_new:``) whose centre's normal segment, the
+    largest ``thickness`` (n,) of its corners long each way, meets a triangle sharing no corner."""
+    from ..spatial_grid import build_grid
+    from .layers import _layer_kernel
+
+    t = np.ascontiguousarray(triangles, dtype=np.int64)
+    new = t[first_new:]
+    a, b, c = (positions[new[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)
+    normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
+    centres = (a + b + c) / 3.0
+    reach = thickness[new].max(axis=1)
+    grid = build_grid(positions, t)
+    hit = np.zeros(len(new), np.bool_)
+    _layer_kernel(np.ascontiguousarray(centres), np.arange(first_new, len(t), dtype=np.int64),
+                  np.ascontiguousarray(normals), np.ascontiguousarray(reach, dtype=np.float64), t,
+                  grid.v0, grid.e1, grid.e2, grid.lo, grid.cell, grid.dims, grid.cell_start,
+                  grid.cell_items, hit)
+    return hit
