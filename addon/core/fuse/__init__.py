@@ -42,7 +42,8 @@ M. Levoy, "A volumetric method for building complex models from range images" (S
 The package, by concern: :mod:`.stations` (angular grids, the denoising hand-off, pose checks),
 :mod:`.overlap` (confidence and cover), :mod:`.jumps` (depth jumps), :mod:`.creases` (plane
 re-selection, borrowing, crease splitting), :mod:`.support` (unsupported triangles),
-:mod:`.layers` (the double-layer measurement), :mod:`.driver` (:func:`fuse_scan_set`) and
+:mod:`.layers` (the double-layer measurement), :mod:`.zipper` (stitching the slits between
+stations' pieces, ``fuse_scan_set(one_sided_borders=True, zipper=True)``), :mod:`.driver` (:func:`fuse_scan_set`) and
 :mod:`.options` (the tuning constants).
 """
 
@@ -62,7 +63,8 @@ from .overlap import _cover_kernel, _cover_nearest, confidence
 from .stations import (AngularGrid, _origin_known, _station_parts, check_pose, fit_angular_grid,
                        smooth_on_image, smooth_on_lists)
 from .support import _unsupported_kernel, unsupported_triangles
+from .zipper import zipper_borders
 
 __all__ = ["AngularGrid", "FusionReport", "blend_planes", "borrow_planes", "check_pose", "confidence", "crease_side_planes",
            "double_layer_fraction", "drop_depth_jumps", "fit_angular_grid", "fuse_scan_set", "smooth_on_image",
-           "smooth_on_lists", "split_crease_edges", "unsupported_triangles"]
+           "smooth_on_lists", "split_crease_edges", "unsupported_triangles", "zipper_borders"]

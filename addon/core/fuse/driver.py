@@ -82,11 +82,16 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         layers about a triangle wide). The bunny through bun.conf: double layers 2.6 -> 0.9 %,
         RMS to bun_zipper 0.123 -> 0.118 mm, but bun_zipper covered within 1 mm 99.56 -> 98.85 %:
         where the other station samples more coarsely, a slit opens between the two meshes
-        (separate meshes, so no hole to close). Off until the borders are zippered.
+        (separate meshes, so no hole to close). With ``zipper`` the slits are stitched (bunny:
+        98.85 -> 99.01 %), but coverage stays below the two-sided default's, so both stay off.
     zipper : bool
         Stitch the slits between different stations' pieces before closing holes
         (:func:`addon.core.fuse.zipper.zipper_borders`, Turk and Levoy 1994), so the fused mesh
-        is one surface rather than a patchwork of station meshes.
+        is one surface rather than a patchwork of station meshes. Meant with
+        ``one_sided_borders`` (two-sided borders overlap, a strip there would be a second
+        layer). Off by default: on the 300 k demo it joins the pieces (largest part 25.9 ->
+        75 % of the area) and keeps RMS, p95 and double layers, but one-sided borders lose
+        coverage (34.4 -> 34.1 %; bunny 99.55 -> 99.01 % of bun_zipper within 1 mm).
     drop_outliers : bool
         Leave out of the mesh the points that lie off their window's trusted plane by more than
         the denoising may move them (``StationFit.outliers``); the holes are closed with the
