@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from addon.core.fuse.zipper import zipper_borders
+from addon.core.fuse.zipper import _pinched, zipper_borders
 from addon.core.holes import _border_halfedges
 
 
@@ -44,6 +44,27 @@ def n_parts(n, triangles):
                 parent[ru] = rv
     used = np.unique(triangles)
     return len({find(v) for v in used})
+
+
+def edge_parts(P, T):
+    """Number of parts whose faces are joined through shared edges, and the largest's share of
+    the area."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    t = np.asarray(T, np.int64)
+    n = len(P)
+    und = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    _, edge = np.unique(und[:, 0] * n + und[:, 1], return_inverse=True)
+    face = np.tile(np.arange(len(t)), 3)
+    # faces and edges as one graph: a face is joined to its three edges
+    g = coo_matrix((np.ones(len(face)), (face, len(t) + edge.ravel())),
+                   shape=(len(t) + edge.max() + 1,) * 2)
+    _, label = connected_components(g, directed=False)
+    a, b, c = (P[t[:, k]] for k in range(3))
+    area = np.bincount(label[:len(t)], 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1))
+    area = area[area > 0]
+    return len(area), area.max() / area.sum()
 
 
 def check_manifold(n, triangles):
@@ -209,9 +230,15 @@ def test_real_bunny_zippered_is_one_surface(shared_data):
     p0, t0, _, r0 = fuse_scan_set(scans, one_sided_borders=True, zipper=False)
     p1, t1, _, r1 = fuse_scan_set(scans, one_sided_borders=True, zipper=True)
     assert r0.n_zipper_triangles == 0 and r1.n_zipper_triangles > 10_000
-    # measured: parts 1,285 -> about 270, border edges 42,685 -> 36,155 (the rest are the scans'
-    # outer rims, holes over the dropout size and slits wider than the reach)
-    assert n_parts(len(p1), t1) < 0.3 * n_parts(len(p0), t0)
+    # measured (parts joined through edges; a vertex where two pieces touch joins nothing, and
+    # the zipper leaves no new such pinches): parts 2,475 -> 1,322, the largest 13 -> 95 % of
+    # the area; border edges 42,685 -> 36,155 (the rest are the scans' outer rims, holes over
+    # the dropout size and slits wider than the reach)
+    n0, big0 = edge_parts(p0, t0)
+    n1, big1 = edge_parts(p1, t1)
+    assert n1 < 0.6 * n0 and big0 < 0.2 and big1 > 0.9
+    # pinched vertices: 1,816 unzipped, 1,720 zipped (3,350 before the zipper dropped its own)
+    assert _pinched(t1, len(p1)).sum() <= _pinched(t0, len(p0)).sum()
     assert _border_edges(len(p1), t1) < 0.9 * _border_edges(len(p0), t0)
     # (the station meshes have a few flipped triangles already, so orientation is not checked)
     check_manifold(len(p1), t1)
@@ -229,3 +256,28 @@ def test_real_bunny_zippered_is_one_surface(shared_data):
     c0 = (point_distances(truth_p, grid=build_grid(p0, t0)) <= 1e-3).mean()
     c1 = (point_distances(truth_p, grid=build_grid(p1, t1)) <= 1e-3).mean()
     assert c1 >= c0
+
+
+def test_new_triangles_that_pinch_a_vertex_are_left_out():
+    # sheets A (x <= 1) and B (x >= 1.1) with a slit: a new triangle on an edge of each sheet
+    # joins them; one on B's edge that touches A only at a corner would make that corner two
+    # fans touching at a point (the simplifier splits such a vertex, and the tiled job merges the
+    # copies again: a third face on an edge), so it goes; a pinch the input had already stays
+    from addon.core.fuse.zipper import _drop_new_pinches
+
+    P, T, _ = two_sheets(gap=0.1, step_a=0.5, step_b=0.5)   # A: 0..8, B: 9..17, 3 x 3 each
+    # A's right rim is 6 (y 0), 7 (y 0.5), 8 (y 1); B's left rim 9, 10, 11
+    good = [[7, 10, 8], [7, 9, 10]]        # on A's edge 7 -> 8 and B's edge 9 -> 10 (reversed)
+    pinch = [[6, 10, 11]]                  # on B's edge 11 -> 10, touching A only at 6
+    assert not _pinched(T, len(P)).any()
+    out = np.concatenate([T, good, pinch])
+    assert _pinched(out, len(P))[6]
+    kept = _drop_new_pinches(T, out, len(P))
+    assert sorted(map(tuple, kept[len(T):].tolist())) == sorted(map(tuple, good))
+    assert not _pinched(kept, len(P)).any()
+    # a pinch of the input (two corners of A's triangles touching) is not the zipper's: kept
+    P2 = np.concatenate([P, [[-0.5, -0.2, 0], [-0.2, -0.5, 0]]])
+    T2 = np.concatenate([T, [[18, 19, 0]]])
+    assert _pinched(T2, len(P2))[0]
+    out2 = np.concatenate([T2, good])
+    np.testing.assert_array_equal(_drop_new_pinches(T2, out2, len(P2)), out2)

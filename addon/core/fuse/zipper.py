@@ -23,8 +23,9 @@ A triangle is left out when an edge is longer than the tolerance, when its norma
 from a corner's faces by more than the match angle, when its border half-edge was used by an earlier strip, or when one of
 its new directed edges exists already (so no edge gets a third face, no face is made twice and
 each chain pair is stitched once). Last, a new triangle with another layer of the mesh close
-along its normal at its centre (a strip over a stretch where the rims overlap) is dropped. Small
-holes left over are the dropout closer's.
+along its normal at its centre (a strip over a stretch where the rims overlap) is dropped, and so
+are the new triangles that would pinch a vertex (meet its old faces at the vertex alone, a second
+fan there: see :func:`_drop_new_pinches`). Small holes left over are the dropout closer's.
 """
 
 from __future__ import annotations
@@ -404,8 +405,100 @@ def zipper_borders(positions, triangles, labels, *, factor: float = ZIPPER_FACTO
         # -> 0.61 % double layers without this check): drop the new triangles whose centre has
         # another layer within layer_check local edge lengths along its normal
         over = _over_a_layer(positions, out, len(plain), layer_check * local)
-        out = np.concatenate([plain, new[~over].astype(np.int32)])
+        new = new[~over]
+        out = np.concatenate([plain, new.astype(np.int32)])
+    out = _drop_new_pinches(plain, out, n)
     return out, int(len(out) - len(plain))
+
+
+def _pinched(triangles, n):
+    """(n,) bool: vertices whose faces are not one fan (a disk, or one fan with two border
+    edges), or that lie on an edge with more than two faces; the simplifier's test
+    (:func:`addon.core.simplify.topology._topology`)."""
+    t = np.asarray(triangles, np.int64)
+    e = np.sort(np.stack([t, np.roll(t, -1, axis=1)], axis=2).reshape(-1, 2), axis=1)
+    key, count = np.unique(e[:, 0] * n + e[:, 1], return_counts=True)
+    a, b = key // n, key % n
+    n_edges = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    border = count == 1
+    n_border = np.bincount(a[border], minlength=n) + np.bincount(b[border], minlength=n)
+    n_faces = np.bincount(t.ravel(), minlength=n)
+    fan = ((n_border == 0) & (n_edges == n_faces)) | ((n_border == 2) & (n_edges == n_faces + 1))
+    bad = (n_faces > 0) & ~fan
+    many = count > 2
+    bad[a[many]] = True
+    bad[b[many]] = True
+    return bad
+
+
+def _drop_new_pinches(plain, out, n):
+    """Leave out the new triangles (rows ``len(plain):`` of ``out``) that make a vertex a pinch
+    (several fans touching at one point, see :func:`_pinched`) where it was one fan before.
+
+    The simplifier gives each fan of a pinched vertex a vertex of its own and simplifies them
+    apart; the tiled job then merges the copies again by the scan point they continue, so two
+    fans that each gained a face on one edge leave it with three (the 300 k demo in 8 m tiles
+    at 10 %: 4-5 non-manifold edges, all at zipper pinches). New triangles only join fans, so
+    at such a vertex the old faces are one fan still: the new triangles of its other fans (those
+    meeting the old ones at the vertex alone) go. Dropping them can pinch another vertex, so
+    this repeats until none is left. Pinches the station meshes had already stay.
+    """
+    m = len(plain)
+    before = _pinched(plain, n)
+    keep = np.ones(len(out) - m, np.bool_)
+    new = np.asarray(out[m:], np.int64)
+    while keep.any():
+        rows = np.concatenate([np.arange(m), m + np.flatnonzero(keep)])
+        cur = np.asarray(out[rows], np.int64)
+        worse = np.flatnonzero(_pinched(cur, n) & ~before)
+        if len(worse) == 0:
+            break
+        # faces around each pinched vertex
+        flat = cur.ravel()
+        at = np.isin(flat, worse)
+        corner_face = np.flatnonzero(at) // 3
+        corner_vertex = flat[at]
+        order = np.argsort(corner_vertex, kind="stable")
+        corner_face, corner_vertex = corner_face[order], corner_vertex[order]
+        first = np.concatenate([[0], np.flatnonzero(np.diff(corner_vertex)) + 1])
+        drop = set()
+        for faces, v in zip(np.split(corner_face, first[1:]), corner_vertex[first].tolist()):
+            drop.update(_stray_fans(cur, faces, v, rows, m))
+        if not drop:
+            break
+        keep[np.asarray(sorted(drop), np.int64) - m] = False
+    return np.concatenate([plain, new[keep].astype(plain.dtype if len(plain) else np.int32)])
+
+
+def _stray_fans(cur, faces, v, rows, m):
+    """Rows (into ``out``) of the new faces among ``faces`` (rows of ``cur``, the faces around
+    vertex ``v``) in another fan of v than its old faces (with no old face: than its largest)."""
+    tri = cur[faces]
+    parent = list(range(len(faces)))
+
+    def find(x):
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    by_corner = {}
+    for i, t in enumerate(tri.tolist()):
+        for w in t:
+            if w != v:
+                if w in by_corner:
+                    parent[find(i)] = find(by_corner[w])
+                else:
+                    by_corner[w] = i
+    root = [find(i) for i in range(len(faces))]
+    old = [rows[f] < m for f in faces]
+    main = {r for r, o in zip(root, old) if o}
+    if not main:
+        sizes = {}
+        for r in root:
+            sizes[r] = sizes.get(r, 0) + 1
+        main = {max(sizes, key=sizes.get)}
+    return [int(rows[f]) for f, r, o in zip(faces, root, old) if r not in main and not o]
 
 
 def _over_a_layer(positions, triangles, first_new, thickness):
