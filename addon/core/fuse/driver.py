@@ -83,15 +83,21 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         RMS to bun_zipper 0.123 -> 0.118 mm, but bun_zipper covered within 1 mm 99.56 -> 98.85 %:
         where the other station samples more coarsely, a slit opens between the two meshes
         (separate meshes, so no hole to close). With ``zipper`` the slits are stitched (bunny:
-        98.85 -> 99.01 %), but coverage stays below the two-sided default's, so both stay off.
+        98.85 -> 98.96 %), but coverage stays below the two-sided default's, so both stay off.
     zipper : bool
         Stitch the slits between different stations' pieces before closing holes
         (:func:`addon.core.fuse.zipper.zipper_borders`, Turk and Levoy 1994), so the fused mesh
         is one surface rather than a patchwork of station meshes. Meant with
         ``one_sided_borders`` (two-sided borders overlap, a strip there would be a second
-        layer). Off by default: on the 300 k demo it joins the pieces (largest part 25.9 ->
-        75 % of the area) and keeps RMS, p95 and double layers, but one-sided borders lose
-        coverage (34.4 -> 34.1 %; bunny 99.55 -> 99.01 % of bun_zipper within 1 mm).
+        layer). Off by default: on the 300 k demo it joins the pieces (parts through edges
+        1,809 -> 1,451, the largest 20 -> 70 % of the area; double layers 0.30 -> 0.18 %) and
+        keeps RMS and p95 within 0.3 % (3.67 -> 3.68 mm, 7.58 -> 7.60 mm), but one-sided
+        borders lose coverage (34.4 -> 34.1 %; bunny 99.55 -> 98.96 % of bun_zipper within
+        1 mm), and the sparse 20 k demo simplified to 1 % scores 3.4 times its unsimplified RMS
+        (two-sided, unzipped: 2.9; the figure moves by +-0.4 with the zipper's normal angle, 30
+        to 60 degrees: a few hundred faces). Its long strips (median longest edge 0.87 m, the
+        station triangles' 0.43 m) lie farther from the theatre (90th percentile of their
+        centres 69 mm, the station triangles' 27 mm): strips across creases.
     drop_outliers : bool
         Leave out of the mesh the points that lie off their window's trusted plane by more than
         the denoising may move them (``StationFit.outliers``); the holes are closed with the
