@@ -80,7 +80,13 @@ def add_plane(Q, W, i, a, b, c, d, w):
 @njit(cache=True, error_model="numpy")
 def triangle_normal(P, T, t):
     """Unnormalised normal of triangle ``t`` (twice its area vector), as three floats."""
-    i0, i1, i2 = T[t, 0], T[t, 1], T[t, 2]
+    return corner_normal(P, T[t, 0], T[t, 1], T[t, 2])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def corner_normal(P, i0, i1, i2):
+    """Unnormalised normal (twice the area vector) of the triangle of vertices ``i0, i1, i2``
+    of ``P``, counter-clockwise, as three floats."""
     ux = P[i1, 0] - P[i0, 0]
     uy = P[i1, 1] - P[i0, 1]
     uz = P[i1, 2] - P[i0, 2]

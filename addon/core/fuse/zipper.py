@@ -34,6 +34,8 @@ import numpy as np
 from numba import njit, types
 from numba.typed import Dict
 
+from ..quadric import corner_normal
+
 #: match reach in local edge lengths (the slit of one-sided borders is about one sample wide)
 ZIPPER_FACTOR = 2.0
 #: largest angle between the normals of matched border vertices
@@ -186,15 +188,7 @@ def _try_triangle(positions, normals, tol, cos_normal, new_edges, n, u, v, w, ou
     t2 = t * t
     if _d2(positions, u, v) > t2 or _d2(positions, v, w) > t2 or _d2(positions, w, u) > t2:
         return n_out
-    e1x = positions[v, 0] - positions[u, 0]
-    e1y = positions[v, 1] - positions[u, 1]
-    e1z = positions[v, 2] - positions[u, 2]
-    e2x = positions[w, 0] - positions[u, 0]
-    e2y = positions[w, 1] - positions[u, 1]
-    e2z = positions[w, 2] - positions[u, 2]
-    nx = e1y * e2z - e1z * e2y
-    ny = e1z * e2x - e1x * e2z
-    nz = e1x * e2y - e1y * e2x
+    nx, ny, nz = corner_normal(positions, u, v, w)
     # facing like each corner's faces (within the match angle): a triangle folded over a
     # piece's rim, or across a crease, turns away from one of them
     length = np.sqrt(nx * nx + ny * ny + nz * nz)
