@@ -54,12 +54,34 @@ PROJECTIONS = ("auto", "spherical", "plane", "xy")
 MAX_BEAM_ANGLE_STEPS = 4.0
 
 
+# fuse_scan_set's keywords that mesh_scan_set sets itself, so fusion_options cannot set them twice.
+_OWN_FUSION_KEYWORDS = ("denoise", "remove_overlap", "average", "close_holes", "split_creases",
+                        "mesh_options", "progress")
+
+
+def _fusion_keywords(fusion_options: dict | None) -> dict:
+    """``fusion_options`` checked against fuse_scan_set's keyword-only parameters."""
+    import inspect
+
+    from .fuse import fuse_scan_set
+
+    extra = dict(fusion_options or {})
+    accepted = {name for name, p in inspect.signature(fuse_scan_set).parameters.items()
+                if p.kind is inspect.Parameter.KEYWORD_ONLY} - set(_OWN_FUSION_KEYWORDS)
+    unknown = sorted(set(extra) - accepted)
+    if unknown:
+        raise ValueError(f"mesh_scan_set: fusion_options {unknown} are not options of fuse_scan_set "
+                         f"here; use one of {sorted(accepted)} (the others are mesh_scan_set's own "
+                         "keywords)")
+    return extra
+
+
 def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: float | None = 8.0,
                   max_incidence_deg: float | None = 85.0, use_grid: bool = True,
                   max_edge_length: float | None = None, progress=None, *, fuse: bool | None = None,
                   denoise: bool = True, remove_overlap: bool = True, average: bool = True,
                   split_creases: bool = True,
-                  close_holes: int = DROPOUT_HOLE_EDGES):
+                  close_holes: int = DROPOUT_HOLE_EDGES, fusion_options: dict | None = None):
     """Triangulate every station of a scan set and merge them into one mesh.
 
     Parameters
@@ -105,6 +127,10 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
         and leave out triangles off every plane their corners measured
         (:func:`addon.core.fuse.split_crease_edges`); the crease points are new vertices, born
         of the nearer end of their edge. False keeps every vertex an input point.
+    fusion_options : dict or None
+        With ``fuse``: further keyword options of :func:`addon.core.fuse.fuse_scan_set`
+        (for example ``zipper`` or ``one_sided_borders``); None keeps its defaults. A key it
+        does not take, or one given here twice, raises ValueError.
 
     Returns
     -------
@@ -129,13 +155,14 @@ def mesh_scan_set(scan_set: ScanSet, projection: str = "auto", max_edge_factor: 
     if fuse:
         from .fuse import fuse_scan_set
 
+        extra = _fusion_keywords(fusion_options)
         options = {"projection": projection, "max_edge_factor": max_edge_factor,
                    "max_incidence_deg": max_incidence_deg, "use_grid": use_grid,
                    "max_edge_length": max_edge_length}
         positions, triangles, birth, _ = fuse_scan_set(
             scan_set, denoise=denoise, remove_overlap=remove_overlap, average=average,
             close_holes=close_holes, split_creases=split_creases, mesh_options=options,
-            progress=progress)
+            progress=progress, **extra)
         return positions, triangles, birth
     scans = scan_set.scans or [Scan("points", np.eye(4), np.zeros(3), 0, len(positions))]
     total = max(1, sum(s.n_points for s in scans))

@@ -351,3 +351,41 @@ def test_auto_takes_xy_for_an_origin_far_from_the_points():
     scan_set = ScanSet(points, None, None, None, [Scan("tile", np.eye(4), np.zeros(3), 0, len(points))])
     triangles = mesh_scan_set(scan_set)[1]
     assert np.array_equal(triangles, mesh_scan_set(scan_set, projection="xy")[1])
+
+
+def test_auto_falls_back_to_spherical_when_xy_is_degenerate():
+    # a wall seen square on: in XY its points lie on one line, so only the beams can mesh it
+    rng = np.random.default_rng(4)
+    x, z = rng.uniform(0.0, 4.0, 3000), rng.uniform(0.0, 3.0, 3000)
+    wall = np.column_stack([x, np.zeros_like(x), z])
+    origin = np.array([2.0, -3.0, 1.5])
+    scan_set = ScanSet(wall, None, None, None, [Scan("wall", np.eye(4), origin, 0, len(wall))])
+    positions, triangles, _ = mesh_scan_set(scan_set)
+    assert np.array_equal(triangles, mesh_scan_set(scan_set, projection="spherical")[1])
+    assert len(triangles) > 1.8 * len(wall) and _faces_scanner(positions, triangles, origin)
+    with pytest.raises(ValueError, match="collinear"):
+        mesh_scan_set(scan_set, projection="xy")
+    # no domain works (every point on one line): the error of the full triangulation, by name
+    line = ScanSet(np.column_stack([np.linspace(0, 5, 50), np.zeros(50), np.zeros(50)]),
+                   None, None, None, [Scan("line", np.eye(4), origin, 0, 50)], source="line.pts")
+    with pytest.raises(ValueError, match="line.pts"):
+        mesh_scan_set(line)
+
+
+def test_fusion_options_reach_fuse_scan_set_and_unknown_ones_are_named():
+    from addon.core.fuse import fuse_scan_set
+
+    from addon.core.scanset import concatenate
+
+    first, _ = room_scan(30, 90, origin=(0, 0, 0), seed=1, dropout=0.01)
+    second, _ = room_scan(30, 90, origin=(2, 1, 0.5), yaw=1.0, seed=2, dropout=0.01)
+    both = concatenate([first, second], "two")
+    zipped = mesh_scan_set(both, fusion_options={"one_sided_borders": True, "zipper": True})
+    direct = fuse_scan_set(both, one_sided_borders=True, zipper=True)
+    assert np.array_equal(zipped[1], direct[1]) and np.array_equal(zipped[0], direct[0])
+    plain = mesh_scan_set(both, fusion_options={"one_sided_borders": False, "zipper": False})
+    assert not np.array_equal(plain[1], zipped[1])
+    with pytest.raises(ValueError, match="fusion_options.*'zipers'"):
+        mesh_scan_set(both, fusion_options={"zipers": True})
+    with pytest.raises(ValueError, match="fusion_options.*'denoise'"):
+        mesh_scan_set(both, fusion_options={"denoise": False})    # a keyword of its own
