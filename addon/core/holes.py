@@ -225,6 +225,18 @@ def _faces_in(faces, triangles, n_vertices):
     def key(t):
         t = np.sort(np.asarray(t, np.int64), axis=1)
         return (t[:, 0] * n_vertices + t[:, 1]) * n_vertices + t[:, 2]
+    faces = np.asarray(faces).reshape(-1, 3)
+    triangles = np.asarray(triangles).reshape(-1, 3)
+    if len(faces) == 0 or len(triangles) == 0:
+        return np.zeros(len(faces), bool)
+    # only a triangle whose three corners are all corners of the (few) faces can repeat one:
+    # sorting every triangle (or np.unique of rows beyond 2**21 vertices) took 27 of the 4 M
+    # fusion's 92 s
+    corner = np.zeros(n_vertices, bool)
+    corner[faces.ravel()] = True
+    triangles = triangles[corner[triangles].all(axis=1)]
+    if len(triangles) == 0:
+        return np.zeros(len(faces), bool)
     # n < 2**21 keeps the key in int64; beyond, fall back to row comparison of sorted corners
     if n_vertices < 2 ** 21:
         have = np.sort(key(triangles))
