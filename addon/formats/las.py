@@ -17,6 +17,7 @@ Reference: ASPRS LAS Specification 1.4 R15.
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -27,10 +28,58 @@ from . import georef
 from .errors import ScanFormatError
 
 CHUNK_POINTS = 2_000_000
+# No survey frame reaches this far in any unit (Earth-centred coordinates stay under 2.1e7 feet):
+# coordinates beyond it come from a corrupt scale or offset, not from a place
+MAX_COORDINATE = 1e9
 
 
 def _compressed(header) -> bool:
     return bool(getattr(header, "are_points_compressed", False))
+
+
+def _check_scales(path, header) -> None:
+    """Scale factors and offsets that can give coordinates: finite, and the scales above zero.
+
+    Coordinates are ``X * scale + offset`` and LAS has no checksum, so a corrupt scale silently
+    flattens an axis (0) or mirrors it (negative), and a NaN one makes every point NaN; the
+    header bytes are named so the file can be repaired.
+    """
+    for axis, scale, offset in zip("xyz", np.asarray(header.scales, float), np.asarray(header.offsets, float)):
+        if not (math.isfinite(scale) and scale > 0):
+            raise ScanFormatError(path, f"header's {axis} scale factor is {scale!r} (bytes 131-154 hold the "
+                                        "x, y, z scales): a corrupt header, coordinates cannot be decoded")
+        if not math.isfinite(offset):
+            raise ScanFormatError(path, f"header's {axis} offset is {offset!r} (bytes 155-178 hold the "
+                                        "x, y, z offsets): a corrupt header")
+
+
+def _check_coordinates(path, header, positions, warnings) -> None:
+    """Decoded (n, 3) ``positions`` against what any survey has and what the header says.
+
+    Beyond ``MAX_COORDINATE`` is an error (a scale or offset gone wrong). Outside the header's
+    bounding box by more than 1 % of its size is only a warning: some writers never update the
+    box, but it is also what a corrupt scale or offset looks like, so the import reports it.
+    """
+    if not np.isfinite(positions).all():
+        raise ScanFormatError(path, "non-finite coordinates")
+    if not len(positions):
+        return
+    low, high = positions.min(axis=0), positions.max(axis=0)
+    reach = float(max(np.abs(low).max(), np.abs(high).max()))
+    if reach > MAX_COORDINATE:
+        raise ScanFormatError(path, f"coordinates reach {reach:.3g} (header scales "
+                                    f"{np.asarray(header.scales).tolist()}, offsets "
+                                    f"{np.asarray(header.offsets).tolist()}): no survey frame is "
+                                    "that large, so the header's scale or offset is corrupt")
+    box_low, box_high = np.asarray(header.mins, float), np.asarray(header.maxs, float)
+    if not (np.isfinite(box_low).all() and np.isfinite(box_high).all()):
+        return
+    slack = 0.01 * (box_high - box_low) + 2 * np.asarray(header.scales, float)
+    if (low < box_low - slack).any() or (high > box_high + slack).any():
+        warnings.append(f"{Path(path).name}: the points span {low.round(3).tolist()} to "
+                        f"{high.round(3).tolist()}, outside the header's bounds "
+                        f"{box_low.round(3).tolist()} to {box_high.round(3).tolist()} (a stale "
+                        "header box, or a corrupt scale or offset)")
 
 
 def _checked_point_count(path, header, warnings) -> int:
@@ -179,6 +228,7 @@ def read_las(path, *, progress=None, convert_units=True) -> ScanSet:
     with reader:
         header = reader.header
         warnings = []
+        _check_scales(path, header)
         n = _checked_point_count(path, header, warnings)
         dims = set(header.point_format.dimension_names)
         has_rgb = {"red", "green", "blue"} <= dims
@@ -229,10 +279,9 @@ def read_las(path, *, progress=None, convert_units=True) -> ScanSet:
                     "scales": np.asarray(header.scales).tolist(),
                     "offsets": np.asarray(header.offsets).tolist()}
         metadata.update(cs.as_metadata())
+        _check_coordinates(path, header, positions[:n], warnings)
         if warnings:
             metadata["warnings"] = warnings
-    if not np.isfinite(positions).all():
-        raise ScanFormatError(path, "non-finite coordinates")
     metadata["converted_to_metres"] = bool(convert_units) and georef.convert_to_metres(positions, cs)
     metadata["unit_scale"] = georef.unit_scale(cs) if metadata["converted_to_metres"] else (1.0, 1.0, 1.0)
     colors = None
@@ -312,6 +361,7 @@ def stream_las(path, emit, *, convert_units=True, chunk_points=1 << 20):
     reader = _open_reader(laspy, path)
     with reader:
         header = reader.header
+        _check_scales(path, header)
         n = _checked_point_count(path, header, [])
         has_rgb = {"red", "green", "blue"} <= set(header.point_format.dimension_names)
         cs = coordinate_system(path, list(header.vlrs) + list(getattr(reader, "evlrs", None) or []))
@@ -330,8 +380,7 @@ def stream_las(path, emit, *, convert_units=True, chunk_points=1 << 20):
             raise ScanFormatError(path, f"holds more points than its header's {n}")
         positions = np.column_stack([np.asarray(chunk.x, np.float64), np.asarray(chunk.y, np.float64),
                                      np.asarray(chunk.z, np.float64)])
-        if not np.isfinite(positions).all():
-            raise ScanFormatError(path, "non-finite coordinates")
+        _check_coordinates(path, header, positions, [])
         if convert_units:
             georef.convert_to_metres(positions, cs)
         raw_intensity = np.asarray(chunk.intensity)

@@ -106,6 +106,38 @@ def test_las_truncated_points_are_an_error(shared_data, tmp_path):
         read(path)
 
 
+@pytest.mark.parametrize("offset, value, message", [
+    (147, 0.0, "z scale factor is 0.0"),                  # every z would be the offset
+    (131, float("nan"), "x scale factor is nan"),
+    (139, -0.01, "y scale factor is -0.01"),               # the axis mirrored
+    (155, float("inf"), "x offset is inf"),
+    (131, 1e9, "coordinates reach 6.39e\\+16"),           # decodes, but to no place on Earth
+    (163, 1e300, "coordinates reach 1e\\+300"),
+])
+def test_las_corrupt_scale_or_offset_is_an_error_naming_the_header(shared_data, tmp_path, offset, value,
+                                                                    message):
+    # LAS has no checksum: a corrupt scale or offset decodes without complaint unless checked
+    path = _patched(shared_data, tmp_path, LAS, offset, "<d", value)
+    with pytest.raises(ScanFormatError, match=f"{path.name}.*{message}"):
+        read(path)
+    from addon.formats.las import stream_las
+    with pytest.raises(ScanFormatError, match=message):       # the tiled path, chunk by chunk
+        stream_las(path, lambda chunk: None)
+
+
+def test_las_points_outside_the_header_box_read_with_a_warning(shared_data, tmp_path):
+    full = read(shared_data / LAS)
+    low_x = float(full.positions[:, 0].min())
+    # the header's max x (byte 179) put 10 % of the span below the points' own maximum
+    span = float(np.ptp(full.positions[:, 0]))
+    path = _patched(shared_data, tmp_path, LAS, 179, "<d", low_x + 0.9 * span)
+    scan_set = read(path)
+    np.testing.assert_array_equal(scan_set.positions, full.positions)
+    (warning,) = scan_set.metadata["warnings"]
+    assert "outside the header's bounds" in warning and path.name in warning
+    assert "warnings" not in full.metadata
+
+
 def _camera_path(tmp_path, **fields):
     import json
     doc = {"scanreel_camera_path": cpath.SCHEMA_VERSION, "keyframes": [
