@@ -5,6 +5,7 @@ Run as a plain script (never in CI)::
     .venv/bin/python tests/bench/bench_fusion.py [--points 300000] [--peers] [--simplify]
     flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_fusion.py --points 4000000 --peers
     flock /tmp/heavy.lock .venv/bin/python tests/bench/bench_fusion.py --scale 12600000
+    .venv/bin/python tests/bench/bench_fusion.py --zipper-table [--points 300000]
 
 Every mesh is scored with :func:`addon.core.demo.score_mesh` (distance from the mesh's vertices
 and area-weighted surface samples to the theatre, mm; the max from fixed probes on every
@@ -55,6 +56,13 @@ splitting 8.8 s, the driver's own numpy 12.7 s. Option one_sided_borders on the 
 mm (101.3 before the averaging pull was capped), 83.3 s, peak 3.1 GB. Peers at 4 M, depth 11, each
 alone under a 560 s limit: pymeshlab and Open3D did not finish (normals 58 s and 78 s, then
 Poisson cut off).
+
+``--zipper-table``: the station-border options of :func:`fuse_scan_set` side by side, on the
+ten bunny range scans (bun.conf, scored against Stanford's bun_zipper: distances of the fused
+vertices, bun_zipper's vertices within 1 mm) and on the demo scan (scored against the theatre,
+completeness as below): parts (faces joined through shared edges), the largest part's share of
+the area, double layers, RMS / p95, coverage, and the area kept and the RMS after quadric
+simplification to 1 % (a patchwork's pieces each lose their rim).
 
 Completeness is printed too (share of uniform ground-truth samples within 2 cm of the mesh; the
 parts no station saw count against every mesh alike), so a mesh cannot win by leaving things out.
@@ -116,6 +124,98 @@ def row(name, report, seconds=None, extra=""):
     t = "" if seconds is None else f"{seconds:7.1f} s"
     print(f"{name:<34} RMS {report.rms_mm:6.2f}  p95 {report.p95_mm:6.2f}  max {report.max_mm:7.1f} mm"
           f"  {t}  {extra}")
+
+
+def edge_parts(positions, triangles):
+    """Number of parts of a mesh whose faces are joined through shared edges (a vertex where two
+    pieces touch joins nothing: the simplifier splits it), and the largest part's area share."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    t = np.asarray(triangles, np.int64)
+    n = len(positions)
+    und = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    _, edge = np.unique(und[:, 0] * n + und[:, 1], return_inverse=True)
+    face = np.tile(np.arange(len(t)), 3)
+    size = len(t) + int(edge.max()) + 1
+    graph = coo_matrix((np.ones(len(face)), (face, len(t) + edge.ravel())), shape=(size, size))
+    _, label = connected_components(graph, directed=False)
+    area = mesh_area(positions, t, per_face=True)
+    _, part = np.unique(label[:len(t)], return_inverse=True)
+    per_part = np.bincount(part, area)
+    return len(per_part), float(per_part.max() / per_part.sum())
+
+
+def mesh_area(positions, triangles, per_face=False):
+    t = np.asarray(triangles, np.int64)
+    p = np.asarray(positions, np.float64)
+    a = 0.5 * np.linalg.norm(np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]]), axis=1)
+    return a if per_face else float(a.sum())
+
+
+#: the station-border options compared by --zipper-table
+BORDER_OPTIONS = (("two-sided, unzipped", {"one_sided_borders": False, "zipper": False}),
+                  ("one-sided, zipped", {"one_sided_borders": True, "zipper": True}))
+
+
+def zipper_table(n_points: int) -> None:
+    """Print the table of ``--zipper-table`` (see the module docstring)."""
+    import inspect
+    import os
+
+    from addon.core.simplify import simplify
+    from addon.formats import read
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from meshes import read_ascii_ply
+
+    defaults = {k: v.default for k, v in inspect.signature(fuse_scan_set).parameters.items()}
+    data = Path(os.environ.get("SCANREEL_SHARED_DATA", ROOT.parent / "shared" / "data"))
+
+    def line(case, name, opts, p, t, rep, rms, p95, cover, dl, simplified_rms):
+        is_default = all(defaults[k] == v for k, v in opts.items())
+        parts, big = edge_parts(p, t)
+        ps, ts = simplify(p, t, target_ratio=0.01)[:2]
+        kept = mesh_area(ps, ts) / mesh_area(p, t)
+        print(f"{case:<6} {name + (' (default)' if is_default else ''):<31} {parts:>6,} {100 * big:6.1f} % "
+              f"{100 * dl:6.2f} % {rms:8.4f} {p95:8.4f} {100 * cover:7.2f} % {100 * kept:6.1f} % "
+              f"{simplified_rms(ps, ts):8.3f}   {rep.n_zipper_triangles:>6,} {rep.n_gap_triangles:>6,}", flush=True)
+
+    print("machine shared: timings not compared here; double layers sampled (+-0.05 %)")
+    print(f"{'case':<6} {'fuse_scan_set':<31} {'parts':>6} {'largest':>8} {'2 layers':>8} {'RMS':>8} "
+          f"{'p95':>8} {'covered':>9} {'1 %: area':>8} {'1 %: RMS':>8}   {'zipper':>6} {'gaps':>6}")
+    scans = read(data / "stanford-bunny-range" / "bun.conf")
+    truth_p, truth_t = read_ascii_ply(data / "stanford-bunny-mesh" / "bun_zipper.ply")
+    truth = build_grid(truth_p, truth_t)
+
+    def bunny_rms(p, t):
+        return float(np.sqrt(np.mean(point_distances(p, grid=truth) ** 2)) * 1e3)
+
+    for name, opts in BORDER_OPTIONS:
+        p, t, _, rep = fuse_scan_set(scans, **opts)
+        d = point_distances(p, grid=truth) * 1e3
+        cover = float((point_distances(truth_p, grid=build_grid(p, t)) <= 1e-3).mean())
+        dl = double_layer_fraction(p, t, 3 * 0.28e-3, n_samples=40_000)
+        line("bunny", name, opts, p, t, rep, float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 95)),
+             cover, dl, bunny_rms)
+    print("  (bunny: mm from the fused vertices to bun_zipper; covered: bun_zipper's vertices within "
+          "1 mm; thickness 3 x 0.28 mm)")
+    site = demo.ground_truth()
+    grid = build_grid(site.positions, site.triangles)
+    sim = simulate_cached(n_points)
+    truth_samples = sample_surface(site.positions, site.triangles, 200_000, seed=1)
+
+    def demo_rms(p, t):
+        return demo.score_mesh(p, t, site=site, grid=grid).rms_mm
+
+    for name, opts in BORDER_OPTIONS:
+        p, t, b, rep = fuse_scan_set(sim.scan_set, **opts)
+        sc = demo.score_mesh(p, t, site=site, grid=grid)
+        dl = double_layer_fraction(p, t, noise_thickness(sim, p, t, b))
+        line(f"{n_points // 1000} k", name, opts, p, t, rep, sc.rms_mm, sc.p95_mm,
+             completeness(p, t, truth_samples), dl, demo_rms)
+    print(f"  (demo, {sim.scan_set.n_points:,} points: mm to the theatre, score_mesh; covered: "
+          "theatre samples within 2 cm)")
 
 
 def peers(sim, score, truth_samples, depth, which=("open3d", "pymeshlab")):
@@ -215,11 +315,16 @@ def main(argv=None) -> int:
     parser.add_argument("--no-ablations", action="store_true", help="skip the runs with parts off")
     parser.add_argument("--repeats", type=int, default=2,
                         help="--scale: runs of each, alternated, best kept (default 2)")
+    parser.add_argument("--zipper-table", action="store_true",
+                        help="the station-border options side by side on the bunny and the demo")
     parser.add_argument("--child", nargs=2, metavar=("N", "FUSE"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
     if args.child:
         print(json.dumps(scale_child(int(args.child[0]), args.child[1] == "1")))
+        return 0
+    if args.zipper_table:
+        zipper_table(args.points)
         return 0
     if args.scale:
         sim = simulate_cached(args.scale)

@@ -252,10 +252,14 @@ def test_real_bunny_zippered_is_one_surface(shared_data):
     d2 = point_distances(p2, grid=truth)
     assert np.sqrt(np.mean(d1 ** 2)) <= np.sqrt(np.mean(d2 ** 2))
     assert np.percentile(d1, 95) <= np.percentile(d2, 95)
-    # and it covers bun_zipper at least as well as the one-sided pieces it stitched
+    # and it covers bun_zipper at least as well as the one-sided pieces it stitched, and over
+    # 99 % within 1 mm: the one-sided border keeps a dropped triangle that no other station's
+    # triangle lies over (measured 99.57 %, two-sided unzipped 99.55 %; 98.96 % when every
+    # such triangle went and the slits wider than the zipper's reach stayed open)
     c0 = (point_distances(truth_p, grid=build_grid(p0, t0)) <= 1e-3).mean()
     c1 = (point_distances(truth_p, grid=build_grid(p1, t1)) <= 1e-3).mean()
-    assert c1 >= c0
+    assert c1 >= c0 and c1 > 0.99
+    assert r1.n_gap_triangles > 1000
 
 
 def test_new_triangles_that_pinch_a_vertex_are_left_out():
@@ -281,3 +285,22 @@ def test_new_triangles_that_pinch_a_vertex_are_left_out():
     assert _pinched(T2, len(P2))[0]
     out2 = np.concatenate([T2, good])
     np.testing.assert_array_equal(_drop_new_pinches(T2, out2, len(P2)), out2)
+
+
+def test_dropped_border_triangles_are_kept_only_where_nothing_covers_them():
+    # kept: sheet A on x in [0, 1]; candidates of another station 1 mm above it (a second
+    # layer), 0.2 mm above and half over its rim, and beyond its rim (a slit only they cover)
+    from addon.core.fuse.zipper import uncovered_triangles
+
+    P, T = sheet(0, 1, 11, 0, 1, 11)
+    cand_p = np.array([[0.42, 0.42, 1e-3], [0.58, 0.42, 1e-3], [0.5, 0.58, 1e-3],      # over A
+                       [0.95, 0.42, 2e-4], [1.1, 0.42, 2e-4], [1.0, 0.58, 2e-4],      # half over
+                       [1.2, 0.42, 0.0], [1.4, 0.42, 0.0], [1.3, 0.58, 0.0]])         # beyond
+    P2 = np.concatenate([P, cand_p])
+    cand = len(P) + np.arange(9).reshape(3, 3)
+    reach = np.full(3, 0.2)
+    np.testing.assert_array_equal(uncovered_triangles(P2, T, cand, reach), [False, False, True])
+    # within a reach of 0.5 mm the sheet 1 mm below is no cover, 0.2 mm below it is
+    np.testing.assert_array_equal(uncovered_triangles(P2, T, cand, np.full(3, 5e-4)), [True, False, True])
+    # nothing kept: every candidate stays
+    assert uncovered_triangles(P2, T[:0], cand, reach).all()

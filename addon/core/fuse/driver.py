@@ -37,6 +37,7 @@ class FusionReport:
     n_beaten_samples: int = 0
     n_outlier_points: int = 0
     n_zipper_triangles: int = 0
+    n_gap_triangles: int = 0
     notes: list = field(default_factory=list)
 
 
@@ -79,25 +80,30 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     one_sided_borders : bool
         At the border between two stations' regions only the lower-numbered station keeps its
         triangles with one corner across it (by default both do, which leaves a strip of two
-        layers about a triangle wide). The bunny through bun.conf: double layers 2.6 -> 0.9 %,
-        RMS to bun_zipper 0.123 -> 0.118 mm, but bun_zipper covered within 1 mm 99.56 -> 98.85 %:
-        where the other station samples more coarsely, a slit opens between the two meshes
-        (separate meshes, so no hole to close). With ``zipper`` the slits are stitched (bunny:
-        98.85 -> 98.96 %), but coverage stays below the two-sided default's, so both stay off.
+        layers about a triangle wide), except where no kept triangle lies over such a dropped
+        one (within its longest edge along its normal, :func:`.zipper.uncovered_triangles`):
+        ownership is decided from each station's side, so the regions' borders need not meet,
+        and dropping those opened slits wider than the zipper's reach. The bunny through
+        bun.conf: double layers 2.60 -> 0.95 %, RMS to bun_zipper 0.1226 -> 0.1205 mm,
+        bun_zipper covered within 1 mm 99.55 -> 99.54 % (98.85 % when every dropped triangle
+        went); with ``zipper`` 0.77 %, 0.1219 mm, 99.57 %.
     zipper : bool
         Stitch the slits between different stations' pieces before closing holes
         (:func:`addon.core.fuse.zipper.zipper_borders`, Turk and Levoy 1994), so the fused mesh
         is one surface rather than a patchwork of station meshes. Meant with
         ``one_sided_borders`` (two-sided borders overlap, a strip there would be a second
-        layer). Off by default: on the 300 k demo it joins the pieces (parts through edges
-        1,809 -> 1,451, the largest 20 -> 70 % of the area; double layers 0.30 -> 0.18 %) and
-        keeps RMS and p95 within 0.3 % (3.67 -> 3.68 mm, 7.58 -> 7.60 mm), but one-sided
-        borders lose coverage (34.4 -> 34.1 %; bunny 99.55 -> 98.96 % of bun_zipper within
-        1 mm), and the sparse 20 k demo simplified to 1 % scores 3.4 times its unsimplified RMS
-        (two-sided, unzipped: 2.9; the figure moves by +-0.4 with the zipper's normal angle, 30
-        to 60 degrees: a few hundred faces). Its long strips (median longest edge 0.87 m, the
-        station triangles' 0.43 m) lie farther from the theatre (90th percentile of their
-        centres 69 mm, the station triangles' 27 mm): strips across creases.
+        layer). Off by default. The bunny: parts through edges 2,891 -> 1,493, the largest 12 ->
+        95 % of the area, simplified to 1 % it keeps 104 % of its area (two-sided, unzipped:
+        50 %; every piece's rim retreats). The 300 k demo: parts 1,809 -> 1,568, the largest 20
+        -> 71 %, double layers 0.29 -> 0.22 %, complete 34.5 -> 34.9 %, but RMS and p95 rise by
+        1 % (3.67 -> 3.72 mm, 7.58 -> 7.65 mm) and the mesh simplified to 1 % scores worse (300
+        k 6.77 -> 7.56 mm; the sparse 20 k demo 4.1 times its unsimplified RMS against 2.9, the
+        test's bound is 3; two-sided gives 3.0-3.3 on demo seeds 1-3 too). That is not the
+        strips' error: leaving out the strip triangles more than 30 mm off the theatre, or
+        those whose corners' normals differ by more than 10 degrees, does not lower it; the 38
+        triangles (within a few mm of the vault) that join the vault's two station pieces
+        along y = 15 m raise it by a third. The patchwork's rims there hold vertices that keep
+        the vault's curve at 1 %; joined, the simplifier spends them elsewhere.
     drop_outliers : bool
         Leave out of the mesh the points that lie off their window's trusted plane by more than
         the denoising may move them (``StationFit.outliers``); the holes are closed with the
@@ -301,7 +307,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                     report.n_averaged += int(pull.sum())
             report.n_redundant_points += int((~owned[sa.start:sa.stop]).sum())
 
-    parts = []
+    parts, gaps = [], []
     for k, scan in enumerate(scans):
         tris = local_tris[k] + scan.start
         if remove_overlap and len(tris):
@@ -315,6 +321,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 two = np.flatnonzero(count == 2)
                 lone = tris[two][~owned[tris[two]]]
                 keep[two] = beater[lone] > k
+                gaps.append(tris[two[beater[lone] <= k]])
             report.n_redundant_triangles += int((~keep).sum())
             tris = tris[keep]
         parts.append(tris)
@@ -322,6 +329,18 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                                 "denoised": 0 if fits[k] is None else int(fits[k].fitted.sum()),
                                 "angular_grid": grids[k] is not None})
     triangles = np.concatenate(parts) if parts else np.zeros((0, 3), np.int64)
+    gaps = np.concatenate(gaps) if gaps else np.zeros((0, 3), np.int64)
+    if len(gaps):
+        # where the other station's triangles end short of the border, the dropped ones are
+        # no second layer but the only surface there: they stay (bunny: bun_zipper covered
+        # within 1 mm 98.96 -> 99.57 % with the zipper, see zipper.uncovered_triangles)
+        from .zipper import GAP_REACH, uncovered_triangles
+
+        longest = np.linalg.norm(moved[gaps] - moved[np.roll(gaps, -1, axis=1)], axis=2).max(axis=1)
+        back = gaps[uncovered_triangles(moved, triangles, gaps, GAP_REACH * longest)]
+        report.n_gap_triangles = len(back)
+        report.n_redundant_triangles -= len(back)
+        triangles = np.concatenate([triangles, back])
     if len(triangles) == 0:
         where = scan_set.source or "scan"
         raise ValueError(f"{where}: no triangles: " + "; ".join(problems or ["no station has points"]))

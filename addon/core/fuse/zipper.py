@@ -46,6 +46,9 @@ ZIPPER_FRONT = 0.1
 ZIPPER_LAYER_CHECK = 0.5
 #: at most this many steps back along the other loop between two neighbours' matches
 MAX_MATCH_STEP = 4
+#: a one-sided border's dropped triangle is kept when no kept triangle lies within this many of
+#: its longest edges along its normal (see :func:`uncovered_triangles`)
+GAP_REACH = 1.0
 
 
 def _vertex_frames(positions, triangles, tails, heads):
@@ -515,3 +518,57 @@ def _over_a_layer(positions, triangles, first_new, thickness):
                   grid.v0, grid.e1, grid.e2, grid.lo, grid.cell, grid.dims, grid.cell_start,
                   grid.cell_items, hit)
     return hit
+
+
+
+
+
+#: barycentric points a border triangle is checked at: its corners, edge midpoints and centre
+_GAP_PROBES = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [.5, .5, 0], [0, .5, .5], [.5, 0, .5],
+                        [1 / 3, 1 / 3, 1 / 3]])
+
+
+def uncovered_triangles(positions, kept, candidates, reach):
+    """(k,) bool: the candidate triangles that no kept triangle lies over.
+
+    A candidate is uncovered when the normal segment (``reach`` (k,) each way) at each of its
+    corners, edge midpoints and centre meets no triangle of ``kept`` that shares no corner with
+    it (the layer test of :func:`addon.core.fuse.double_layer_fraction`).
+
+    With one-sided borders the higher-numbered station's triangles that reach into another
+    station's region are dropped, on the premise that the other station's triangles cover that
+    stretch. They do not always: ownership is decided from each station's side separately, so
+    the regions' borders need not meet, and where the other station's triangles end short a
+    slit opens, often wider than the zipper's reach (the bunny: bun_zipper covered within 1 mm
+    99.55 % with both stations' triangles, 98.85 % one-sided). A dropped triangle that is
+    uncovered is no second layer: the driver keeps it.
+
+    Parameters
+    ----------
+    positions : (n, 3) float
+    kept, candidates : (m, 3), (k, 3) int
+    reach : (k,) float
+    """
+    from ..spatial_grid import build_grid
+    from .layers import _layer_kernel
+
+    kept = np.ascontiguousarray(kept, dtype=np.int64).reshape(-1, 3)
+    cand = np.ascontiguousarray(candidates, dtype=np.int64).reshape(-1, 3)
+    if len(cand) == 0 or len(kept) == 0:
+        return np.ones(len(cand), np.bool_)
+    positions = np.asarray(positions, dtype=np.float64)
+    corners = positions[cand]                                   # (k, 3, 3)
+    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
+    s = len(_GAP_PROBES)
+    probes = np.einsum("sj,kjd->ksd", _GAP_PROBES, corners).reshape(-1, 3)
+    grid = build_grid(positions, kept)
+    # the kernel looks the probes' own triangles up in the same array as the grid's
+    both = np.concatenate([kept, cand])
+    hit = np.zeros(len(probes), np.bool_)
+    _layer_kernel(np.ascontiguousarray(probes), np.repeat(np.arange(len(kept), len(both), dtype=np.int64), s),
+                  np.ascontiguousarray(np.repeat(normals, s, axis=0)),
+                  np.ascontiguousarray(np.repeat(np.asarray(reach, np.float64), s)), both,
+                  grid.v0, grid.e1, grid.e2, grid.lo, grid.cell, grid.dims, grid.cell_start,
+                  grid.cell_items, hit)
+    return ~hit.reshape(-1, s).any(axis=1)
