@@ -160,14 +160,19 @@ def borrow_planes(positions, triangles, normals, noise, *, sigmas: float = COVER
         A point on each vertex's plane (the vertex itself where it had one).
     """
     positions = np.asarray(positions, np.float64)
-    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+    # int32 half-edge ends where they fit: the 6 m of them were the 4 M fusion's peak memory
+    # (borrow_planes 3.3 GB against 2.3 GB before it); the planes borrowed are the same
+    index_type = np.int32 if len(positions) < 2 ** 31 else np.int64
+    triangles = np.asarray(triangles).reshape(-1, 3).astype(index_type, copy=False)
     normals = np.array(normals, np.float64)
     noise = np.asarray(noise, np.float64)
     anchors = positions.copy() if anchors is None else np.array(anchors, np.float64)
     if len(triangles) == 0:
         return normals, anchors
-    a = np.concatenate([triangles.ravel(), np.roll(triangles, -1, axis=1).ravel()])
-    b = np.concatenate([np.roll(triangles, -1, axis=1).ravel(), triangles.ravel()])
+    rolled = np.roll(triangles, -1, axis=1).ravel()
+    a = np.concatenate([triangles.ravel(), rolled])
+    b = np.concatenate([rolled, triangles.ravel()])
+    del rolled
     for _ in range(int(passes)):
         has = np.abs(normals).sum(1) > 0
         # a vertex with a plane keeps it: only edges from the planeless ones are looked at again
@@ -277,12 +282,20 @@ def split_crease_edges(positions, triangles, normals, noise, *, anchors=None,
     # the split edges (sorted codes lo * n + hi), their crease points and parents
     split_codes = codes[cand]
     parent = np.where(along <= 0.5, u[cand], v[cand])
-    edge_codes = np.minimum(a, b) * n + np.maximum(a, b)
 
     def crease_of_half_edges(sorted_codes):
         """(m, 3) int64: index into sorted_codes of half-edge (c_k, c_k+1)'s split, or -1."""
+        # only half-edges with both ends on split edges can be one: codes and look-ups for
+        # those alone (for all 3 m the (3 m,) int64 temporaries made the 4 M fusion's peak)
+        ends = np.zeros(n, bool)
+        ends[sorted_codes // n] = True
+        ends[sorted_codes % n] = True
+        near = np.flatnonzero(ends[a] & ends[b])
+        edge_codes = np.minimum(a[near], b[near]) * n + np.maximum(a[near], b[near])
         at = np.minimum(np.searchsorted(sorted_codes, edge_codes), len(sorted_codes) - 1)
-        return np.where(sorted_codes[at] == edge_codes, at, -1).reshape(-1, 3)
+        out = np.full(len(a), -1, np.int64)
+        out[near] = np.where(sorted_codes[at] == edge_codes, at, -1)
+        return out.reshape(-1, 3)
 
     if propagate:
         more = _second_crossings(triangles, crease_of_half_edges(split_codes), positions, normals,

@@ -341,6 +341,9 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         report.n_gap_triangles = len(back)
         report.n_redundant_triangles -= len(back)
         triangles = np.concatenate([triangles, back])
+    # the stations' (m, 3) int64 copies are done with: held on, three copies of every triangle
+    # were the largest arrays at the peak (about 110 bytes a point)
+    local_tris = parts = tris = gaps = None
     if len(triangles) == 0:
         where = scan_set.source or "scan"
         raise ValueError(f"{where}: no triangles: " + "; ".join(problems or ["no station has points"]))
@@ -351,6 +354,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     new_index = (np.cumsum(used_mask, dtype=np.int64) - 1).astype(np.int32)
     out_positions = moved[used]
     out_triangles = new_index[triangles]
+    triangles = new_index = None
     if zipper and len(scans) > 1:
         from .zipper import zipper_borders
 
