@@ -76,6 +76,7 @@ import resource
 import subprocess
 import sys
 import time
+import math
 from pathlib import Path
 
 import numpy as np
@@ -118,6 +119,47 @@ def completeness(positions, triangles, truth_samples, reach=0.02):
         return 0.0
     grid = build_grid(positions, triangles)
     return float((point_distances(truth_samples, grid=grid) <= reach).mean())
+
+
+def worst_triangles(sim, positions, triangles, birth, report, dense, grid, n=20):
+    """Lines describing the ``n`` triangles farthest from the theatre (``dense``: a
+    :class:`addon.core.demo.DenseMax` of the mesh), worst first.
+
+    Per triangle: its probed error and centroid, the angle between its normal and the beam of
+    the first corner's station (incidence, degrees) and its edge lengths (mm); per corner: the
+    station (``x`` marks a crease point, born of that station's point), the corner's own
+    distance to the theatre (mm) and its plane as the support test judged it (``-``: none,
+    else the angle between the plane's normal and the triangle's, degrees; from
+    ``report.planes``).
+    """
+    from addon.core.distance import point_distances
+
+    ss = sim.scan_set
+    origins = np.array([s.origin for s in ss.scans], np.float64)
+    station = station_of(ss, birth)
+    measured = len(positions) - report.n_crease_points
+    normals = report.planes[0] if report.planes is not None else np.zeros((len(positions), 3))
+    order = np.argsort(-dense.errors, kind="stable")[:n]
+    corners = positions[triangles[order]]
+    corner_error = point_distances(corners.reshape(-1, 3), grid=grid).reshape(-1, 3)
+    lines = []
+    for row_, t in enumerate(order):
+        c = corners[row_]
+        cross = np.cross(c[1] - c[0], c[2] - c[0])
+        tn = cross / max(np.linalg.norm(cross), 1e-300)
+        beam = c.mean(0) - origins[station[triangles[t, 0]]]
+        incidence = math.degrees(math.acos(min(1.0, abs(beam @ tn) / np.linalg.norm(beam))))
+        edges = np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)
+        parts = []
+        for k, v in enumerate(triangles[t]):
+            nv = normals[v]
+            plane = "-" if not np.abs(nv).sum() else f"{math.degrees(math.acos(min(1.0, abs(nv @ tn)))):.0f}d"
+            mark = "x" if v >= measured else ""
+            parts.append(f"s{station[v]}{mark} {1000 * corner_error[row_, k]:4.1f}mm {plane:>4}")
+        lines.append(f"{1000 * dense.errors[t]:6.1f} mm at {np.array2string(c.mean(0), precision=2)} "
+                     f"inc {incidence:4.1f}d edges {'/'.join(f'{1000 * e:.0f}' for e in edges)} | "
+                     + " | ".join(parts))
+    return lines
 
 
 def row(name, report, seconds=None, extra=""):
@@ -317,6 +359,12 @@ def main(argv=None) -> int:
                         help="--scale: runs of each, alternated, best kept (default 2)")
     parser.add_argument("--zipper-table", action="store_true",
                         help="the station-border options side by side on the bunny and the demo")
+    parser.add_argument("--worst", type=int, default=0,
+                        help="list the fused mesh's N worst triangles (dense probes) and exit "
+                             "after the fused row")
+    parser.add_argument("--options", default="{}",
+                        help="fuse_scan_set keyword options as JSON, for --worst (e.g. "
+                             "'{\"one_sided_borders\": true, \"zipper\": true}')")
     parser.add_argument("--child", nargs=2, metavar=("N", "FUSE"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
@@ -366,6 +414,22 @@ def main(argv=None) -> int:
         for name, rep, seconds, comp in peers(sim, score, truth, depth, args.peer_list.split(",")):
             row(name, rep, seconds, f"complete {100 * comp:.1f} %")
         print(f"peak memory {peak_gb():.2f} GB")
+        return 0
+    fuse_options = json.loads(args.options)
+    if args.worst:
+        # the diagnosis alone: the fused mesh, its scores and its worst triangles
+        t0 = time.perf_counter()
+        p1, t1, b1, report = fuse_scan_set(ss, **fuse_options)
+        t_fused = time.perf_counter() - t0
+        fused = score(p1, t1)
+        dl1 = double_layer_fraction(p1, t1, noise_thickness(sim, p1, t1, b1))
+        row(f"fused mesh {fuse_options or '(default)'}", fused, t_fused,
+            f"double layer {100 * dl1:.2f} %  complete {100 * completeness(p1, t1, truth):.1f} %")
+        dm = demo.dense_max_error(p1, t1, grid=grid, floor=0.04)
+        print(f"  max {1000 * dm.max_m:.1f} mm (at most {1000 * dm.bound_m:.1f}); triangles over 50 mm: "
+              f"{int((dm.errors > 0.05).sum())}, over 40 mm: {int((dm.errors > 0.04).sum())}")
+        for line in worst_triangles(sim, p1, t1, b1, report, dm, grid, args.worst):
+            print("  " + line)
         return 0
     raw = score(ss.positions, np.zeros((0, 3), int))
     row("raw points", raw)

@@ -295,9 +295,11 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     assert report.n_beaten_samples > 0
     # only one station's triangles reach across each border: under the issue's 1 %, and closer
     # to the Stanford mesh still, at the price of slits where the other scan is coarser
-    # (measured: 0.90 %, RMS 0.118 mm, 98.85 % covered)
+    # (measured: 0.90 %, RMS 0.118 mm, 98.85 % covered; 0.93 % with 400 k samples since crease
+    # points may lie near an edge's end). 200 k samples: with 40 k the estimate's standard
+    # error, 0.05 %, moved it by 0.13 % between two meshes 3 crease points apart
     p1, t1, _, _ = fuse_scan_set(scans, one_sided_borders=True)
-    assert double_layer_fraction(p1, t1, thickness, n_samples=40_000) < 0.01
+    assert double_layer_fraction(p1, t1, thickness, n_samples=200_000) < 0.01
     one_sided = point_distances(p1, grid=truth)
     assert np.sqrt(np.mean(one_sided ** 2)) <= np.sqrt(np.mean(fused ** 2))
     assert (point_distances(truth_p, grid=build_grid(p1, t1)) <= 1e-3).mean() > 0.98
@@ -313,16 +315,21 @@ def test_real_libptx_two_stations_fuse(shared_data):
     assert scans.colors[birth].shape == (len(positions), 3)
 
 
-def _chamfered_corner(n=6, step=0.1):
+def _chamfered_corner(n=6, step=0.1, wall_gap=None, floor_step=None):
     """A floor (z = 0, x > 0) and a wall (x = 0, z > 0) meshed as one strip that cuts the corner.
 
     Vertices lie on the two planes only, ``step`` apart, the nearest rows at x = step and
-    z = step, so the strip between them is a chamfer ``step / sqrt(2)`` off the corner. Returns
-    positions, counter-clockwise triangles, normals, floor mask.
+    z = step, so the strip between them is a chamfer ``step / sqrt(2)`` off the corner. With
+    ``wall_gap`` the wall's lowest row is at that height instead, and with ``floor_step`` the
+    floor's rows are that far apart (a floor seen at a grazing angle). Returns positions,
+    counter-clockwise triangles, normals, floor mask.
     """
     ys = np.arange(n) * step
+    wall_gap = step if wall_gap is None else wall_gap
+    floor_step = step if floor_step is None else floor_step
     # one "range image" row: wall from the top down, then the floor outwards
-    profile = [(0.0, (n - k) * step) for k in range(n)] + [(k * step, 0.0) for k in range(1, n + 1)]
+    profile = ([(0.0, wall_gap + (n - 1 - k) * step) for k in range(n)]
+               + [(k * floor_step, 0.0) for k in range(1, n + 1)])
     positions = np.array([[x, y, z] for x, z in profile for y in ys])
     floor = positions[:, 2] == 0.0
     tris = []
@@ -392,6 +399,37 @@ def test_split_crease_edges_propagates_to_the_second_crossing_edge():
     a = split_crease_edges(positions, tris, normals, noise)
     b = split_crease_edges(positions, tris, normals, noise, propagate=False)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_split_crease_edges_where_the_crease_projects_near_an_edge_end():
+    """A floor seen at a grazing angle (rows 0.35 m apart) meets a wall whose lowest row is 4 cm
+    above it: the rungs from that row to the floor's first row chamfer the corner by 4 cm, and
+    the corner projects onto their first 1.3 % (the crease point is 4 cm from the wall end,
+    11 % of the rung). Such edges are split too (before, only crease points projecting onto
+    an edge's inner 90 % were taken, and the chamfer stayed: the 300 k demo's worst triangles
+    at balcony 2's underside meeting the rear wall)."""
+    from addon.core.fuse import split_crease_edges
+
+    positions, tris, normals, floor = _chamfered_corner(wall_gap=0.04, floor_step=0.35)
+    noise = np.full(len(positions), 1e-3)
+    p, t, parent = split_crease_edges(positions, tris, normals, noise)
+    n = len(positions)
+    assert len(parent) == 11                      # each chamfer edge crossing: 6 rungs, 5 diagonals
+    assert np.allclose(p[n:, [0, 2]], 0.0)        # on the corner line x = z = 0
+    probes = np.einsum("kc,mcd->mkd", np.array([[1, 1, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1]]) /
+                       np.array([[3.0], [2.0], [2.0], [2.0]]), p[t])
+    assert np.minimum(np.abs(probes[..., 0]), np.abs(probes[..., 2])).max() < 1e-12
+    area = np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])
+    assert (np.sign(area @ [1.0, 0.0, 1.0]) == np.sign(area[0] @ [1.0, 0.0, 1.0])).all()
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    assert np.unique(e, axis=0, return_counts=True)[1].max() == 2
+    # a crease point that would leave a piece under 5 % of the edge is not made (degenerate):
+    # 1 cm above the floor, the rungs' crease points would be 2.9 % from the wall end; the
+    # diagonals' (their nearest crease point is half a row along y) are 14 % from it
+    positions, tris, normals, floor = _chamfered_corner(wall_gap=0.01, floor_step=0.35)
+    p, t, parent = split_crease_edges(positions, tris, normals, noise)
+    assert len(parent) == 5
+    assert np.allclose(np.abs(p[len(positions):, 1] - np.arange(5) * 0.1 - 0.05), 0.0)
 
 
 def test_split_crease_edges_leaves_a_flat_or_curved_mesh_alone():

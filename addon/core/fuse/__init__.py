@@ -55,7 +55,7 @@ from .driver import FusionReport, fuse_scan_set
 from .jumps import _jump_kernel, drop_depth_jumps
 from .layers import _layer_kernel, double_layer_fraction
 from .options import (BORROW_PASSES, COVER_NORMAL_DEG, COVER_SIGMAS, COVER_SPACINGS, CREASE_MAX_REACH,
-                      CREASE_MIN_DEG, DROPOUT_HOLE_EDGES, FITTED_ERROR_SHARE, JUMP_BEAM_DEG, JUMP_EDGE_SLACK,
+                      CREASE_MIN_DEG, CREASE_MIN_PIECE, DROPOUT_HOLE_EDGES, FITTED_ERROR_SHARE, JUMP_BEAM_DEG, JUMP_EDGE_SLACK,
                       JUMP_SIGMAS, JUMP_UNFITTED_FOOTPRINTS, OWNER_SMOOTHING, RESELECT_AGREE_DEG,
                       RESELECT_MIN_DEG, RESELECT_REACH, RESELECT_SIGMAS, SUPPORT_TILT_SLACK,
                       UNFITTED_CONFIDENCE, UNSTRUCTURED_NEIGHBOURS)

@@ -9,8 +9,8 @@ import numpy as np
 from numba import njit, prange
 
 from .. import denoise as dn
-from .options import (BORROW_PASSES, COVER_SIGMAS, CREASE_MAX_REACH, CREASE_MIN_DEG, JUMP_SIGMAS,
-                      RESELECT_AGREE_DEG, RESELECT_MIN_DEG, RESELECT_REACH, RESELECT_SIGMAS)
+from .options import (BORROW_PASSES, COVER_SIGMAS, CREASE_MAX_REACH, CREASE_MIN_DEG, CREASE_MIN_PIECE,
+                      JUMP_SIGMAS, RESELECT_AGREE_DEG, RESELECT_MIN_DEG, RESELECT_REACH, RESELECT_SIGMAS)
 
 
 def crease_side_planes(points, fit: dn.StationFit, image, *, wrap: bool = False,
@@ -348,7 +348,8 @@ def _crease_points(pu, pv, nu, nv, au, av, max_reach):
 
     Returns x (e, 3), the point of the planes' intersection line nearest each edge's midpoint,
     along (e,) its projection onto the edge (0 at pu, 1 at pv), and ok (e,): it lies within
-    ``max_reach`` edge lengths of the midpoint and projects onto the edge's inner 90 %.
+    ``max_reach`` edge lengths of the midpoint, projects onto the edge and is at least
+    :data:`CREASE_MIN_PIECE` edge lengths from either end.
     """
     # x = m + s nu + t nv with [1 c; c 1] [s t] = [du - nu.m, dv - nv.m]
     c = np.einsum("ij,ij->i", nu, nv)
@@ -363,7 +364,13 @@ def _crease_points(pu, pv, nu, nv, au, av, max_reach):
     length2 = np.einsum("ij,ij->i", e, e)
     along = np.einsum("ij,ij->i", x - pu, e) / np.maximum(length2, 1e-300)
     reach2 = np.einsum("ij,ij->i", x - m, x - m)
-    ok = (reach2 <= max_reach ** 2 * length2) & (along > 0.05) & (along < 0.95) & np.isfinite(x).all(1)
+    # the pieces must not be degenerate, but the projection onto the edge may lie near an end:
+    # where one side is seen grazing, an edge runs from a point a few cm below the crease to
+    # one far out on the grazing side, so the crease projects onto its first 3 % (300 k demo:
+    # with the projection held to the inner 90 % as before, triangles over 50 mm 60 -> 41)
+    piece2 = np.minimum(np.einsum("ij,ij->i", x - pu, x - pu), np.einsum("ij,ij->i", x - pv, x - pv))
+    ok = ((reach2 <= max_reach ** 2 * length2) & (along > 0.0) & (along < 1.0)
+          & (piece2 >= CREASE_MIN_PIECE ** 2 * length2) & np.isfinite(x).all(1))
     return x, along, ok
 
 

@@ -39,6 +39,10 @@ class FusionReport:
     n_zipper_triangles: int = 0
     n_gap_triangles: int = 0
     notes: list = field(default_factory=list)
+    #: (normals (n', 3), anchors (n', 3)) of the output vertices' planes as the support test
+    #: judged them (zero normals: none; crease points have none of their own), or None without
+    #: ``split_creases``; for diagnosing the worst triangles (``bench_fusion.py --worst``)
+    planes: tuple | None = None
 
 
 def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
@@ -424,6 +428,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
             judged = places[used][out_triangles].all(axis=1)
             off |= judged & (planed[out_triangles].sum(axis=1) < MIN_CORNER_PLANES)
         report.n_unsupported_triangles = int(off.sum())
+        report.planes = (normals, anchors)
         out_triangles = out_triangles[~off]
     if progress is not None:
         progress(1.0, "stations fused")

@@ -41,8 +41,10 @@ FITTED_ERROR_SHARE = 0.5
 #: off the other's plane by more than JUMP_SIGMAS noise sigmas, is split at the planes' crease.
 CREASE_MIN_DEG = 30.0
 #: ... when the crease point lies within this share of the edge length of its midpoint (a
-#: right-angled corner puts it at 0.5) and projects onto the edge's inner 90 %.
+#: right-angled corner puts it at 0.5), projects onto the edge ...
 CREASE_MAX_REACH = 0.6
+#: ... and lies at least this share of the edge length from either end (no degenerate pieces).
+CREASE_MIN_PIECE = 0.05
 
 
 #: Plane re-selection near creases (:func:`crease_side_planes`): candidate planes lie this many
