@@ -214,18 +214,18 @@ def zipper_table(n_points: int) -> None:
     defaults = {k: v.default for k, v in inspect.signature(fuse_scan_set).parameters.items()}
     data = Path(os.environ.get("SCANREEL_SHARED_DATA", ROOT.parent / "shared" / "data"))
 
-    def line(case, name, opts, p, t, rep, rms, p95, cover, dl, simplified_rms):
+    def line(case, name, opts, p, t, rep, rms, p95, top, cover, dl, simplified_rms):
         is_default = all(defaults[k] == v for k, v in opts.items())
         parts, big = edge_parts(p, t)
         ps, ts = simplify(p, t, target_ratio=0.01)[:2]
         kept = mesh_area(ps, ts) / mesh_area(p, t)
         print(f"{case:<6} {name + (' (default)' if is_default else ''):<31} {parts:>6,} {100 * big:6.1f} % "
-              f"{100 * dl:6.2f} % {rms:8.4f} {p95:8.4f} {100 * cover:7.2f} % {100 * kept:6.1f} % "
+              f"{100 * dl:6.2f} % {rms:8.4f} {p95:8.4f} {top:7.2f} {100 * cover:7.2f} % {100 * kept:6.1f} % "
               f"{simplified_rms(ps, ts):8.3f}   {rep.n_zipper_triangles:>6,} {rep.n_gap_triangles:>6,}", flush=True)
 
     print("machine shared: timings not compared here; double layers sampled (+-0.05 %)")
     print(f"{'case':<6} {'fuse_scan_set':<31} {'parts':>6} {'largest':>8} {'2 layers':>8} {'RMS':>8} "
-          f"{'p95':>8} {'covered':>9} {'1 %: area':>8} {'1 %: RMS':>8}   {'zipper':>6} {'gaps':>6}")
+          f"{'p95':>8} {'max':>7} {'covered':>9} {'1 %: area':>8} {'1 %: RMS':>8}   {'zipper':>6} {'gaps':>6}")
     scans = read(data / "stanford-bunny-range" / "bun.conf")
     truth_p, truth_t = read_ascii_ply(data / "stanford-bunny-mesh" / "bun_zipper.ply")
     truth = build_grid(truth_p, truth_t)
@@ -239,8 +239,8 @@ def zipper_table(n_points: int) -> None:
         cover = float((point_distances(truth_p, grid=build_grid(p, t)) <= 1e-3).mean())
         dl = double_layer_fraction(p, t, 3 * 0.28e-3, n_samples=40_000)
         line("bunny", name, opts, p, t, rep, float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 95)),
-             cover, dl, bunny_rms)
-    print("  (bunny: mm from the fused vertices to bun_zipper; covered: bun_zipper's vertices within "
+             float(d.max()), cover, dl, bunny_rms)
+    print("  (bunny: mm from the fused vertices to bun_zipper, max at a vertex; covered: bun_zipper's vertices within "
           "1 mm; thickness 3 x 0.28 mm)")
     site = demo.ground_truth()
     grid = build_grid(site.positions, site.triangles)
@@ -252,11 +252,11 @@ def zipper_table(n_points: int) -> None:
 
     for name, opts in BORDER_OPTIONS:
         p, t, b, rep = fuse_scan_set(sim.scan_set, **opts)
-        sc = demo.score_mesh(p, t, site=site, grid=grid)
+        sc = demo.score_mesh(p, t, site=site, grid=grid, dense_max=True)
         dl = double_layer_fraction(p, t, noise_thickness(sim, p, t, b))
-        line(f"{n_points // 1000} k", name, opts, p, t, rep, sc.rms_mm, sc.p95_mm,
+        line(f"{n_points // 1000} k", name, opts, p, t, rep, sc.rms_mm, sc.p95_mm, sc.max_mm,
              completeness(p, t, truth_samples), dl, demo_rms)
-    print(f"  (demo, {sim.scan_set.n_points:,} points: mm to the theatre, score_mesh; covered: "
+    print(f"  (demo, {sim.scan_set.n_points:,} points: mm to the theatre, score_mesh, max from dense probes; covered: "
           "theatre samples within 2 cm)")
 
 

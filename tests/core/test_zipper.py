@@ -140,6 +140,25 @@ def test_no_stitching_across_a_depth_jump_or_beyond_the_reach():
     check_manifold_oriented(len(P), T3)
 
 
+def test_no_strip_across_a_step_off_the_planes():
+    # B 3 cm below A across a 10 cm slit (a step of a third of the spacing, not a depth jump:
+    # the strip would tilt only 17 degrees): its triangles' centres lie 1-2 cm off the corners'
+    # planes, over 5 % of their longest edge, so nothing is stitched
+    P, T, labels = two_sheets(gap=0.1, dz=-0.03)
+    planes = np.tile([0.0, 0.0, 1.0], (len(P), 1))
+    T2, k = zipper_borders(P, T, labels, plane_normals=planes)
+    assert k == 0
+    # without the check it is stitched, and so it is where the corners' position error (1 cm
+    # each) explains the step
+    assert zipper_borders(P, T, labels, plane_normals=planes, flat=1e9)[1] > 0
+    T3, k3 = zipper_borders(P, T, labels, plane_normals=planes, plane_error=np.full(len(P), 0.01))
+    assert k3 > 0
+    check_manifold_oriented(len(P), T3)
+    # level sheets are stitched with the planes given
+    P, T, labels = two_sheets(gap=0.1)
+    assert zipper_borders(P, T, labels, plane_normals=np.tile([0.0, 0.0, 1.0], (len(P), 1)))[1] > 0
+
+
 def test_overlapping_sheets_facing_away_are_not_folded_together():
     # A's rim lies over B's interior and B's rim over A's (a double layer, not a slit): the
     # matches lie behind each other's open side, so nothing is stitched

@@ -96,18 +96,20 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         (:func:`addon.core.fuse.zipper.zipper_borders`, Turk and Levoy 1994), so the fused mesh
         is one surface rather than a patchwork of station meshes. Meant with
         ``one_sided_borders`` (two-sided borders overlap, a strip there would be a second
-        layer). Off by default. The bunny: parts through edges 2,891 -> 1,493, the largest 12 ->
-        95 % of the area, simplified to 1 % it keeps 104 % of its area (two-sided, unzipped:
-        50 %; every piece's rim retreats). The 300 k demo: parts 1,809 -> 1,568, the largest 20
-        -> 71 %, double layers 0.29 -> 0.22 %, complete 34.5 -> 34.9 %, but RMS and p95 rise by
-        1 % (3.67 -> 3.72 mm, 7.58 -> 7.65 mm) and the mesh simplified to 1 % scores worse (300
-        k 6.77 -> 7.56 mm; the sparse 20 k demo 4.1 times its unsimplified RMS against 2.9, the
-        test's bound is 3; two-sided gives 3.0-3.3 on demo seeds 1-3 too). That is not the
-        strips' error: leaving out the strip triangles more than 30 mm off the theatre, or
-        those whose corners' normals differ by more than 10 degrees, does not lower it; the 38
-        triangles (within a few mm of the vault) that join the vault's two station pieces
-        along y = 15 m raise it by a third. The patchwork's rims there hold vertices that keep
-        the vault's curve at 1 %; joined, the simplifier spends them elsewhere.
+        layer). Off by default. Against two-sided, unzipped (``bench_fusion.py --zipper-table``):
+        the bunny's parts through edges 2,891 -> 1,557, the largest 12 -> 93 % of the area,
+        double layers 2.60 -> 0.89 %, RMS to bun_zipper 0.1226 -> 0.1206 mm, covered 99.55 ->
+        99.57 %, and simplified to 1 % it keeps 103 % of its area (50 %: every piece's rim
+        retreats). The 300 k demo: parts 1,809 -> 1,598, the largest 20 -> 71 %, double layers
+        0.29 -> 0.21 %, complete 34.5 -> 34.8 %, RMS 3.672 -> 3.678 mm, p95 7.58 -> 7.59 mm.
+        But the mesh simplified to 1 % scores worse (300 k 6.77 -> 7.13 mm; the sparse 20 k
+        demo 4.8 times its unsimplified RMS against 2.9, the test's bound is 3; two-sided
+        gives 3.0-3.3 on demo seeds 1-3 too). That is not the strips' error: leaving out the
+        strip triangles more than 30 mm off the theatre, or those whose corners' normals differ
+        by more than 10 degrees, does not lower it; the 38 triangles (within a few mm of the
+        vault) that join the vault's two station pieces along y = 15 m raise it by a third.
+        The patchwork's rims there hold vertices that keep the vault's curve at 1 %; joined,
+        the simplifier spends them elsewhere.
     drop_outliers : bool
         Leave out of the mesh the points that lie off their window's trusted plane by more than
         the denoising may move them (``StationFit.outliers``); the holes are closed with the
@@ -365,8 +367,17 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         station_of = np.full(len(positions), -1, np.int64)
         for k, scan in enumerate(scans):
             station_of[scan.start:scan.stop] = k
-        out_triangles, report.n_zipper_triangles = zipper_borders(out_positions, out_triangles,
-                                                                  station_of[used])
+        # the fitted planes, so a strip across a crease or a depth step can be told (see
+        # zipper_borders' plane_normals); a vertex without one takes its faces' normal
+        planes = np.zeros((len(positions), 3))
+        error = np.zeros(len(positions))
+        for k, scan in enumerate(scans):
+            if fits[k] is not None:
+                planes[scan.start:scan.stop] = fits[k].normals
+                error[scan.start:scan.stop] = fits[k].noise * np.where(fits[k].fitted, FITTED_ERROR_SHARE, 1.0)
+        out_triangles, report.n_zipper_triangles = zipper_borders(
+            out_positions, out_triangles, station_of[used], plane_normals=planes[used],
+            plane_error=error[used])
     if close_holes and close_holes >= 3:
         out_triangles, n_closed = close_small_holes(out_positions, out_triangles, int(close_holes))
         report.n_holes_closed = int(n_closed)
