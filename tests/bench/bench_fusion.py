@@ -26,6 +26,21 @@ triangle that can hold it, :func:`addon.core.demo.dense_max_error`). Goals (issu
 5. ``--scale N``: fused meshing within 2x the time of today's per-station ``mesh_scan_set``
    (``fuse=False``) at N points and within 10 GB peak, each in a fresh process.
 
+Time and memory (``--scale``; flock, shared 2-core machine, load 4-6 throughout, so the wall
+times are long and the CPU seconds are printed beside them). 12 M (``--scale 12600000``:
+12,030,752 points, ``--repeats 1``, on 6ae5039): per-station 54.0 s, peak 2.59 GB; fused
+486.7 s, peak **7.93 GB** (met; 10.05 GB on e9cc9b4, before the half-edge and triangle copies
+were cut); ratio **9.0** (goal 2: not met). 4 M (``--scale 4000000``, best of 2 each, same
+commit): per-station 9.2 s (CPU 6.5), fused 118.4 s (CPU 71.0), ratio 12.9 (CPU 11.0), fused
+peak 2.69 GB (3.33 before). Where the 12 M fusion's time went (RSS and wall per phase, e9cc9b4,
+load 5-6, 523 s): denoising and planes per station 167 s, split_crease_edges 47, hole closing
+43, blend planes 43, mesh_station 36 (the per-station chain's own meshing), plane re-selection
+30, borrowing 26, support 26, depth jumps 18, cover 16, owner smoothing 9, the driver's own
+numpy about 60. So the fusion is about ten passes each as costly as the meshing itself; 2x
+would need each of them about five times faster (the denoising by a non-iterative block fit,
+the range-image kernels fused into one window walk), not a tuning of one. At 4 M, before
+e9cc9b4, the hole closing's duplicate check alone took 27.5 of 91.7 s under cProfile.
+
 Measured with the dense max (demo.dense_max_error; shared machine, load about 6, one run
 each): 300 k, on e6fe357: RMS 3.68, p95 7.61, max 81.1 mm (at most 98.8 anywhere), 73 triangles
 over 50 mm, 269 over 40 mm, double layers 0.30 %; with the second crossing edges split and the
@@ -72,6 +87,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -320,9 +336,13 @@ def scale_child(n_points: int, fuse: bool) -> dict:
     # so the time is the meshing's
     mesh_scan_set(simulate_cached(WARMUP_POINTS).scan_set, fuse=fuse)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     positions, triangles, _ = mesh_scan_set(scan_set, fuse=fuse)
     seconds = time.perf_counter() - t0
-    return {"seconds": seconds, "peak_gb": peak_gb(), "triangles": int(len(triangles))}
+    # CPU seconds of all threads: on the shared machine the wall time moves with the load
+    # (the numba kernels run on both cores when they are free, the numpy passes on one)
+    return {"seconds": seconds, "cpu_seconds": time.process_time() - c0, "peak_gb": peak_gb(),
+            "triangles": int(len(triangles)), "load": os.getloadavg()[0]}
 
 
 def simulate_cached(n_points: int):
@@ -386,11 +406,14 @@ def main(argv=None) -> int:
         for fuse, runs in res.items():
             best = min(r["seconds"] for r in runs)
             print(f"{'fused' if fuse else 'per-station (fuse=False)':<26} {best:6.1f} s (best of "
-                  f"{len(runs)})  peak {max(r['peak_gb'] for r in runs):.2f} GB  "
-                  f"{runs[0]['triangles']:,} triangles")
+                  f"{len(runs)}; CPU {min(r['cpu_seconds'] for r in runs):.1f} s)  peak "
+                  f"{max(r['peak_gb'] for r in runs):.2f} GB  {runs[0]['triangles']:,} triangles  "
+                  f"load at the ends {', '.join(format(r['load'], '.1f') for r in runs)}")
         ratio = min(r["seconds"] for r in res[True]) / min(r["seconds"] for r in res[False])
+        cpu_ratio = min(r["cpu_seconds"] for r in res[True]) / min(r["cpu_seconds"] for r in res[False])
         peak = max(r["peak_gb"] for r in res[True])
-        print(f"fused / per-station time: {ratio:.2f} (goal <= 2)   fused peak {peak:.2f} GB (goal <= 10)")
+        print(f"fused / per-station time: {ratio:.2f} (goal <= 2; CPU seconds {cpu_ratio:.2f})   "
+              f"fused peak {peak:.2f} GB (goal <= 10)")
         return 0
 
     site = demo.ground_truth()
