@@ -312,11 +312,14 @@ def read_ply(path, *, pose=None, name=None, convert_units=True) -> ScanSet:
         if (cell_of_vertex >= 0).all():
             grid_shape, grid_index = (n_rows, n_cols), cell_of_vertex
     pose = np.eye(4) if pose is None else np.asarray(pose, np.float64)
+    origin = pose[:3, 3].copy()
+    if grid_cells is not None and n:
+        origin = pose[:3, :3] @ _range_scan_viewpoint(positions) + pose[:3, 3]
     if not np.allclose(pose, np.eye(4)):
         positions = positions @ pose[:3, :3].T + pose[:3, 3]
         if normals is not None:
             normals = (normals @ pose[:3, :3].T.astype(np.float32)).astype(np.float32)
-    scan = Scan(name or Path(path).stem, pose, pose[:3, 3].copy(), 0, n, grid_shape, grid_index)
+    scan = Scan(name or Path(path).stem, pose, origin, 0, n, grid_shape, grid_index)
     if comments.get("crs_wkt") or comments.get("crs_epsg"):
         cs = georef.CoordinateSystem()
         if comments.get("crs_wkt"):
@@ -565,6 +568,26 @@ def _read_ascii_body(path, elements, body, header_lines):
                                       line=first_line)
             grid = (lengths, tokens[offsets[lengths > 0]].astype(np.int64))
     return columns, grid, faces
+
+
+#: how far above a range scan's points (in their diagonals) its viewpoint is put (see below)
+RANGE_VIEW_DIAGONALS = 5.0
+
+
+def _range_scan_viewpoint(local: np.ndarray) -> np.ndarray:
+    """(3,) where the scanner of a Stanford range scan stood, in the scan's own frame.
+
+    A range image (``range_grid``) is stored in its scanner's frame looking down -Z, so the
+    surface was seen from +Z (every scan of the bunny: its outward normals point +Z in the
+    scan's frame, 0.65-0.73 on average). The Cyberware scanner sweeps a near-orthographic
+    view, so the viewpoint goes well above the points, ``RANGE_VIEW_DIAGONALS`` of their
+    diagonal: beams then run within a few degrees of -Z. The local origin, which was used
+    before, lies inside the object: every triangle faced inwards.
+    """
+    low, high = local.min(axis=0), local.max(axis=0)
+    diagonal = float(np.linalg.norm(high - low)) or 1.0
+    return np.array([0.5 * (low[0] + high[0]), 0.5 * (low[1] + high[1]),
+                     high[2] + RANGE_VIEW_DIAGONALS * diagonal])
 
 
 def read_conf(path) -> ScanSet:

@@ -262,12 +262,11 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     """The ten Cyberware range images through bun.conf: denoised along their beams and with the
     redundant measurements dropped where another scan's nearest sample has the same plane, the
     fused mesh lies closer to Stanford's zippered reconstruction than the raw scans' meshes
-    (measured: RMS 0.152 -> 0.123 mm, p95 0.319 -> 0.233 mm), covers it as well (99.56 % of
-    bun_zipper's vertices within 1 mm, raw 99.99 %) and keeps far fewer double layers (94 % ->
-    2.7 %; 3.9 % before a scan's covering sample was dropped too where the covered point was the
-    better measurement, 5.7 % before the cover reach followed each scan's own spacing; the
-    issue's goal of 1 % is not met yet). Their grids are not angular panoramas, so the
-    overlap test is the nearest-point one."""
+    (measured with each scan seen from its true side, +Z of its frame: RMS 0.154 -> 0.121 mm,
+    p95 0.322 -> 0.204 mm), covers it as well (99.99 % of bun_zipper's vertices within 1 mm,
+    raw 100 %) and keeps far fewer double layers (96 % -> 3.4 %; the issue's goal of 1 % is not
+    met by default). Their grids are not angular panoramas, so the overlap test is the
+    nearest-point one. Every fused triangle faces outwards (bun_zipper's side)."""
     from addon.core.distance import point_distances
     from addon.core.spatial_grid import build_grid
     from addon.formats import read
@@ -286,23 +285,40 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     assert np.percentile(fused, 95) < 0.8 * np.percentile(raw, 95)
     # nothing the scans saw is lost: the Stanford surface is still covered
     covered = point_distances(truth_p, grid=build_grid(positions, triangles)) <= 1e-3
-    assert covered.mean() > 0.995
+    assert covered.mean() > 0.999
+    # every triangle faces out: the Cyberware scans were seen from +Z of their own frames (with
+    # the viewpoint inside the bunny, 90 % of the area faced in)
+    from scipy.spatial import cKDTree
+
+    truth_normals = np.zeros_like(truth_p)        # area-weighted, bun_zipper faces outwards
+    for k in range(3):
+        np.add.at(truth_normals, truth_t[:, k], np.cross(truth_p[truth_t[:, 1]] - truth_p[truth_t[:, 0]],
+                                                         truth_p[truth_t[:, 2]] - truth_p[truth_t[:, 0]]))
+    corners = positions[triangles]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    _, nearest = cKDTree(truth_p).query(corners.mean(axis=1))
+    area = np.linalg.norm(normals, axis=1)
+    cosine = np.einsum("ij,ij->i", normals, truth_normals[nearest]) / (
+        area * np.linalg.norm(truth_normals[nearest], axis=1) + 1e-300)
+    assert area[cosine < -0.3].sum() < 0.005 * area.sum()     # measured 0.05 % (the ears' tips)
     # one layer where the scans overlap: 3 sigma of the scanner's range noise (0.28 mm)
     thickness = 3 * 0.28e-3
     assert double_layer_fraction(raw_p, raw_t, thickness, n_samples=40_000) > 0.5
     assert double_layer_fraction(positions, triangles, thickness, n_samples=40_000) < 0.035
     # (the one-sided cover alone left 3.9 %)
     assert report.n_beaten_samples > 0
-    # only one station's triangles reach across each border: under the issue's 1 %, and closer
-    # to the Stanford mesh still, at the price of slits where the other scan is coarser
-    # (measured: 0.90 %, RMS 0.118 mm, 98.85 % covered; 0.93 % with 400 k samples since crease
-    # points may lie near an edge's end). 200 k samples: with 40 k the estimate's standard
-    # error, 0.05 %, moved it by 0.13 % between two meshes 3 crease points apart
+    # only one station's triangles reach across each border: fewer double layers, and closer to
+    # the Stanford mesh still (measured: 1.40 %, RMS 0.110 mm, p95 0.181 mm, 99.97 % covered).
+    # With each scan's viewpoint at its local origin, inside the bunny, the grid mesher had
+    # dropped the triangles it took for grazing (270 k -> 170 k fused faces): 0.90 % double, but
+    # 98.85 % covered. The issue's 1 % is not met on the bunny with the true viewpoints. 200 k
+    # samples: with 40 k the estimate's standard error, 0.05 %, moved it by 0.13 % between two
+    # meshes 3 crease points apart
     p1, t1, _, _ = fuse_scan_set(scans, one_sided_borders=True)
-    assert double_layer_fraction(p1, t1, thickness, n_samples=200_000) < 0.01
+    assert double_layer_fraction(p1, t1, thickness, n_samples=200_000) < 0.016
     one_sided = point_distances(p1, grid=truth)
     assert np.sqrt(np.mean(one_sided ** 2)) <= np.sqrt(np.mean(fused ** 2))
-    assert (point_distances(truth_p, grid=build_grid(p1, t1)) <= 1e-3).mean() > 0.98
+    assert (point_distances(truth_p, grid=build_grid(p1, t1)) <= 1e-3).mean() > 0.999
 
 
 def test_real_libptx_two_stations_fuse(shared_data):

@@ -148,6 +148,22 @@ def test_bunny_scans_overlap_after_registration(bunny):
     assert np.median(d) > 5e-3
 
 
+def test_range_scans_are_seen_from_plus_z_of_their_own_frame(bunny):
+    # the scanner of a range image stood above it (+Z of the scan's frame, looking down -Z):
+    # there the beams meet the surface from its outer side; the scan's local origin lies inside
+    # the bunny, and meshing from there turned 90 % of the triangles inside out
+    for scan in bunny.scans:
+        local = (bunny.positions[scan.slice] - scan.pose[:3, 3]) @ scan.pose[:3, :3]
+        viewpoint = scan.pose[:3, :3].T @ (scan.origin - scan.pose[:3, 3])
+        low, high = local.min(axis=0), local.max(axis=0)
+        diagonal = np.linalg.norm(high - low)
+        np.testing.assert_allclose(viewpoint[:2], (low[:2] + high[:2]) / 2, atol=1e-9)
+        assert viewpoint[2] == pytest.approx(high[2] + 5 * diagonal)
+        beams = local - viewpoint
+        beams /= np.linalg.norm(beams, axis=1, keepdims=True)
+        assert beams[:, 2].max() < -0.98        # within 11 degrees of -Z: near-orthographic
+
+
 def test_bunny_conf_bad_lines(tmp_path, shared_data):
     conf = tmp_path / "x.conf"
     conf.write_text("bmesh missing.ply 0 0 0 0 0 0 1\n")
