@@ -115,6 +115,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "or mp4 (png frames, then an H.264 movie)")
     p.add_argument("--mode", type=str.lower, choices=("points", "mesh", "both"), default=None,
                    help="what to render of scan inputs (default: mesh for the demo, both otherwise)")
+    p.add_argument("--up-axis", type=str.upper, choices=("AUTO", "Z", "Y", "X", "-Z", "-Y", "-X"),
+                   default="AUTO", help="the inputs' axis that points up, turned to Blender's Z; "
+                   "auto (default): for scans the axis their stations turn about (the Stanford "
+                   "bunny's turntable: Y), else Z; meshes stay as their importer reads them")
     p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops (AgX view)")
     p.add_argument("--environment", type=Path, metavar="HDR",
                    help="HDR/EXR environment map (default: procedural sky)")
@@ -177,7 +181,8 @@ def options_from_args(args):
         point_radius=args.point_radius, seed=args.seed, max_bounces=args.bounces if args.bounces is not None
         else bounces, frame_step=args.frame_step or step, contact_sheet=not args.no_contact_sheet,
         transparent=args.transparent,
-        register=args.register, marker_radius=args.marker_radius, register_report=args.register_report)
+        register=args.register, marker_radius=args.marker_radius, register_report=args.register_report,
+        up_axis=args.up_axis.lower() if args.up_axis == "AUTO" else args.up_axis)
 
 
 def write_report(path: Path, result) -> None:

@@ -42,6 +42,22 @@ SUBSAMPLE_ITEMS = (
 )
 
 
+UP_AXIS_ITEMS = (
+    ('Z', "Z", "Z is up (scanners level themselves: most scans)"),
+    ('Y', "Y", "Y is up (many object scans and meshes)"),
+    ('X', "X", "X is up"),
+    ('NEGATIVE_Z', "-Z", "-Z is up"),
+    ('NEGATIVE_Y', "-Y", "-Y is up"),
+    ('NEGATIVE_X', "-X", "-X is up"),
+    ('AUTO', "Auto", "The axis the stations turn about; Z when they do not all turn about one"),
+)
+
+
+def up_axis_option(identifier: str) -> str:
+    """An Up Axis enum identifier ('NEGATIVE_Y', 'AUTO') as :func:`addon.formats.read` takes it."""
+    return "auto" if identifier == 'AUTO' else identifier.replace("NEGATIVE_", "-")
+
+
 def _import_properties():
     """Import options shared by the scene settings and the operator (one definition)."""
     return {
@@ -80,6 +96,12 @@ def _import_properties():
             name="Crop Max", default=(0.0, 0.0, 0.0), size=3, subtype='XYZ', unit='LENGTH',
             description="Upper corner of the crop box in the scan's coordinates (after unit "
                         "conversion); left unset, the scan's own upper corner"),
+        # Blender's importers' "Up Axis" (their identifiers), plus the stations' own say
+        "up_axis": EnumProperty(
+            name="Up Axis", items=UP_AXIS_ITEMS, default='Z',
+            description="The file's axis that points up, turned to Blender's Z (points, normals "
+                        "and station poses); Auto takes the axis the stations turn about (a "
+                        "turntable's, such as the Stanford scans' Y)"),
         "convert_units": BoolProperty(
             name="Convert to Metres", default=True,
             description="Scale LAS/LAZ coordinates in feet or US survey feet (as their coordinate "
@@ -136,6 +158,8 @@ def read_options(settings, path=None) -> dict:
         options["crop_max"] = tuple(settings.crop_max) if _is_set(settings, "crop_max") else (inf,) * 3
     if settings.max_range > 0:
         options["max_range"] = settings.max_range
+    if settings.up_axis != 'Z':
+        options["up_axis"] = up_axis_option(settings.up_axis)
     return options
 
 
@@ -467,6 +491,7 @@ class IMPORT_SCENE_FH_scanreel_points(bpy.types.FileHandler):
 def _draw_options(layout, settings):
     col = layout.column(heading="Units")
     col.prop(settings, "convert_units")
+    layout.prop(settings, "up_axis")
     col = layout.column(heading="Objects")
     col.prop(settings, "per_station")
     col.prop(settings, "as_points")

@@ -37,7 +37,7 @@ WRITERS = {
 
 #: Options handled by :func:`apply_options` after reading (the rest go to the reader).
 FILTER_OPTIONS = ("every_nth", "random_fraction", "voxel_size", "crop_min", "crop_max",
-                  "max_range", "seed")
+                  "max_range", "seed", "up_axis")
 
 
 def supported_extensions() -> tuple[str, ...]:
@@ -75,6 +75,11 @@ def read(path, **options):
         Drop points farther than this from their station's scanner origin.
     seed : int, optional
         Random seed for ``random_fraction`` (default 0, so imports are repeatable).
+    up_axis : str, optional
+        The file axis that points up: "Z" (default, no change), "Y", "X", "-Z", "-Y", "-X",
+        or "auto" (the axis the stations turn about, :func:`addon.core.up_axis.turntable_up_axis`:
+        "Y" for the Stanford bunny's turntable). Points, normals and station poses are turned
+        so that it becomes +Z, before the crop box (which is in the turned frame).
     progress : callable(fraction: float, message: str), optional
         Called with the fraction done (0..1) while reading, for a progress bar
         (:mod:`addon.core.progress`); the last call has 1.0.

@@ -83,12 +83,17 @@ def voxel_mask(positions: np.ndarray, size: float) -> np.ndarray:
 
 
 def apply_options(scan_set: ScanSet, *, every_nth=None, random_fraction=None, voxel_size=None,
-                  crop_min=None, crop_max=None, max_range=None, seed=0) -> ScanSet:
+                  crop_min=None, crop_max=None, max_range=None, seed=0, up_axis=None) -> ScanSet:
     """Return ``scan_set`` filtered by the given options (unchanged when none apply).
 
-    Order: range and crop first (they are geometric), then every-nth, random and voxel
-    subsampling of what is left. See :func:`addon.formats.read` for the meaning of each.
+    Order: the up axis first (the crop box is in the turned frame), range and crop next (they
+    are geometric), then every-nth, random and voxel subsampling of what is left. See
+    :func:`addon.formats.read` for the meaning of each.
     """
+    if up_axis is not None:
+        from ..core.up_axis import rotate_up
+
+        scan_set = rotate_up(scan_set, up_axis)
     keep = None
 
     def combine(mask):

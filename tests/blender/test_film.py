@@ -359,3 +359,33 @@ def test_render_operator_modal_renders_a_frame_per_tick_and_stops_on_esc(clean_s
         "frame_0001.png", "frame_0002.png", "frame_0003.png"]
     assert (tmp_path / "frames" / "contact_sheet.png").is_file()
     assert messages[-1] == ({'INFO'}, f"2 frames rendered, 1 skipped into {tmp_path / 'frames'}")
+
+
+def test_film_inputs_turn_the_up_axis_of_scans_and_meshes(clean_scene, shared_data):
+    # the Stanford bunny is Y-up: a film of it must not orbit it lying on its side
+    bpy = clean_scene
+    from addon.blender import mesh_bridge
+    from addon.blender.film.inputs import load_inputs
+    from addon.formats import read
+    from render.movie import build_parser, options_from_args
+
+    conf = shared_data / "stanford-bunny-range" / "bun.conf"
+    options = options_from_args(build_parser().parse_args(["--input", str(conf), "--mode", "points"]))
+    assert options.up_axis == "auto"
+    made = load_inputs([conf], options, progress=lambda s: None)
+    points = np.concatenate([mesh_bridge.mesh_positions(o.data) + np.array(o["scanreel_offset"])
+                             for o in made if o.type == 'MESH'])
+    raw = read(conf).positions
+    # auto: the stations turn about the file's Y, so Y is up now (z extent = the file's y extent)
+    assert np.ptp(points[:, 2]) == pytest.approx(np.ptp(raw[:, 1]), rel=1e-5)
+    # a mesh goes through Blender's importer, turned the same way when the axis is given
+    mesh_file = shared_data / "stanford-bunny-mesh" / "bun_zipper_res4.ply"
+    options = options_from_args(build_parser().parse_args(["--input", str(mesh_file), "--up-axis", "y"]))
+    (obj,) = load_inputs([mesh_file], options, progress=lambda s: None)
+    got = np.array([obj.matrix_world @ v.co for v in obj.data.vertices])
+    mesh = read(mesh_file).positions
+    np.testing.assert_allclose(np.sort(got[:, 2]), np.sort(mesh[:, 1]), atol=1e-5)
+    np.testing.assert_allclose(np.sort(got[:, 1]), np.sort(-mesh[:, 2]), atol=1e-5)
+    from addon.blender.film.options import FilmError, FilmOptions
+    with pytest.raises(FilmError, match="up axis"):
+        FilmOptions(up_axis="up").validate()

@@ -113,6 +113,24 @@ def test_merged_and_subsampled(clean_scene, shared_data):
     assert "station" in obj.data.attributes
 
 
+@pytest.mark.smoke
+@pytest.mark.parametrize("up_axis, turned", [('Y', True), ('AUTO', False), ('Z', False)])
+def test_up_axis_turns_a_y_up_range_scan_to_z(clean_scene, shared_data, up_axis, turned):
+    # the Stanford scans are Y-up: imported as they are, the bunny lies on its side
+    bpy = clean_scene
+    from addon.blender import mesh_bridge
+    path = shared_data / "stanford-bunny-range" / "bun000.ply"
+    assert bpy.ops.import_scene.scanreel_points(filepath=str(path), up_axis=up_axis) == {'FINISHED'}
+    obj = bpy.data.objects["bun000"]
+    got = mesh_bridge.mesh_positions(obj.data) + np.array(obj["scanreel_offset"])
+    reference = read(path)
+    if turned:
+        np.testing.assert_allclose(got[:, 2], reference.positions[:, 1], atol=1e-6)
+        np.testing.assert_allclose(got[:, 1], -reference.positions[:, 2], atol=1e-6)
+    else:         # one station says nothing about a turntable: auto keeps the file's Z
+        np.testing.assert_allclose(got, reference.positions, atol=1e-6)
+
+
 def test_large_coordinates_recentred_and_exported_exactly(clean_scene, tmp_path):
     bpy = clean_scene
     rng = np.random.default_rng(2)

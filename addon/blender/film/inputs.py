@@ -20,14 +20,27 @@ from .scene import scene_offset
 
 # --------------------------------------------------------------------------- inputs and the film
 
-def _import_with_blender(path: Path, kind: str):
-    """Run one of Blender's importers; return the objects it created."""
+# Blender's (forward_axis, up_axis) for each up axis, turning a mesh as addon.core.up_axis turns a
+# scan (the same rotation, so a scan and its mesh in one film line up)
+_IMPORTER_AXES = {"Y": ("NEGATIVE_Z", "Y"), "-Y": ("Z", "NEGATIVE_Y"), "X": ("Y", "X"),
+                  "-X": ("Y", "NEGATIVE_X"), "-Z": ("NEGATIVE_Y", "NEGATIVE_Z")}
+
+
+def _import_with_blender(path: Path, kind: str, up_axis: str = "auto"):
+    """Run one of Blender's importers; return the objects it created.
+
+    An explicit ``up_axis`` other than Z reaches the importers that take one (PLY, OBJ, STL);
+    glTF is Y-up by definition and its importer turns it already.
+    """
     before = set(bpy.data.objects)
+    axes = {}
+    if up_axis.upper() in _IMPORTER_AXES and path.suffix.lower() not in (".glb", ".gltf"):
+        axes = dict(zip(("forward_axis", "up_axis"), _IMPORTER_AXES[up_axis.upper()]))
     if kind == "ply":
-        result = bpy.ops.wm.ply_import(filepath=str(path))
+        result = bpy.ops.wm.ply_import(filepath=str(path), **axes)
     else:
         category, op = MESH_IMPORTERS[path.suffix.lower()]
-        result = getattr(getattr(bpy.ops, category), op)(filepath=str(path))
+        result = getattr(getattr(bpy.ops, category), op)(filepath=str(path), **axes)
     if 'FINISHED' not in result:
         raise FilmError(f"{path}: Blender could not import this file")
     return [o for o in bpy.data.objects if o not in before]
@@ -75,16 +88,18 @@ def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float
             continue
         t0 = time.perf_counter()
         if ext in MESH_IMPORTERS or (ext == ".ply" and ply_has_faces(p)):
-            made = _import_with_blender(p, "ply" if ext == ".ply" else "mesh")
+            made = _import_with_blender(p, "ply" if ext == ".ply" else "mesh", options.up_axis)
             for obj in made:
                 obj[SOURCE] = str(p)          # a film object (film_objects), like imported scans
             objects.extend(made)
             progress(f"imported mesh {p.name}: {len(made)} object(s) ({time.perf_counter() - t0:.1f} s)")
             continue
         from ...formats import read
-        scan_set = read(p)
-        progress(f"read {p.name}: {scan_set.n_points:,} points, {len(scan_set.scans)} station(s) "
-                 f"({time.perf_counter() - t0:.1f} s)")
+        scan_set = read(p, up_axis=options.up_axis)
+        turned = scan_set.metadata.get("up_axis")
+        progress(f"read {p.name}: {scan_set.n_points:,} points, {len(scan_set.scans)} station(s)"
+                 + (f", its {turned} axis turned up" if turned else "")
+                 + f" ({time.perf_counter() - t0:.1f} s)")
         if options.register and len(scan_set.scans) > 1:
             from ..ops_register import register_scan_set
             from .options import REGISTER_METHODS

@@ -104,6 +104,7 @@ class FilmOptions:
     register: str | None = None                # "markers", "icp", "both": register scan stations
     marker_radius: float = 0.2                 # m, sphere targets for register
     register_report: bool = False              # write <scan>.registration.json beside each scan
+    up_axis: str = "auto"                      # the inputs' up axis (addon.core.up_axis), turned to Z
 
     def validate(self) -> None:
         if self.engine not in ENGINES:
@@ -117,6 +118,9 @@ class FilmOptions:
             raise FilmError(f"format must be one of {', '.join(FORMATS)}, got {self.format!r}")
         if self.mode not in MODES:
             raise FilmError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
+        from ...core.up_axis import UP_AXES
+        if str(self.up_axis).upper() not in (*UP_AXES, "AUTO"):
+            raise FilmError(f"up axis must be auto or one of {', '.join(UP_AXES)}, got {self.up_axis!r}")
         if self.register not in (None, *REGISTER_METHODS):
             raise FilmError(f"register must be one of {', '.join(REGISTER_METHODS)}, got {self.register!r}")
         w, h = self.resolution
