@@ -308,7 +308,7 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     # (the one-sided cover alone left 3.9 %)
     assert report.n_beaten_samples > 0
     # only one station's triangles reach across each border: fewer double layers, and closer to
-    # the Stanford mesh still (measured: 1.40 %, RMS 0.110 mm, p95 0.181 mm, 99.97 % covered).
+    # the Stanford mesh still (measured: 1.44 %, RMS 0.112 mm, p95 0.185 mm, 99.99 % covered).
     # With each scan's viewpoint at its local origin, inside the bunny, the grid mesher had
     # dropped the triangles it took for grazing (270 k -> 170 k fused faces): 0.90 % double, but
     # 98.85 % covered. The 1 % is not met on the bunny with the true viewpoints. 200 k

@@ -252,8 +252,8 @@ def test_real_bunny_zippered_is_one_surface(shared_data):
     # the bunny its grazing-looking triangles were dropped, and the slits were wider: 12 k)
     assert r0.n_zipper_triangles == 0 and r1.n_zipper_triangles > 6_000
     # measured (parts joined through edges; a vertex where two pieces touch joins nothing, and
-    # the zipper leaves no new such pinches): parts 642 -> 426, the largest 16 -> 99.3 % of the
-    # area; border edges 22,633 -> 15,161 (the rest are the scans' outer rims, holes over the
+    # the zipper leaves no new such pinches): parts 724 -> 534, the largest 16 -> 99.1 % of the
+    # area; border edges 23,656 -> 17,379 (the rest are the scans' outer rims, holes over the
     # dropout size and slits wider than the reach). With each scan's viewpoint inside the bunny
     # (before the range scans were seen from +Z) the pieces were smaller: 2,475 -> 1,322 parts.
     n0, big0 = edge_parts(p0, t0)
@@ -274,7 +274,7 @@ def test_real_bunny_zippered_is_one_surface(shared_data):
     # (the station meshes have a few flipped triangles already, so orientation is not checked)
     check_manifold(len(p1), t1)
     thickness = 3 * 0.28e-3
-    # measured 1.24 % (one-sided unzipped 1.40 %); 0.84 % with the viewpoints inside the bunny,
+    # measured 1.39 % (one-sided unzipped 1.44 %); 0.84 % with the viewpoints inside the bunny,
     # which dropped 38 % of the fused triangles as grazing. The issue's 1 % is not met here.
     assert double_layer_fraction(p1, t1, thickness, n_samples=40_000) < 0.015
     # no farther from bun_zipper than the fusion without the zipper (two-sided borders; measured
