@@ -143,7 +143,8 @@ def worst_triangles(sim, positions, triangles, birth, report, dense, grid, n=20)
 
     Per triangle: its probed error and centroid, the angle between its normal and the beam of
     the first corner's station (incidence, degrees) and its edge lengths (mm); per corner: the
-    station (``x`` marks a crease point, born of that station's point), the corner's own
+    station (``x`` marks a crease point, born of that station's point; ``L`` a plane lent by
+    another station), the corner's own
     distance to the theatre (mm) and its plane as the support test judged it (``-``: none,
     else the angle between the plane's normal and the triangle's, degrees; from
     ``report.planes``).
@@ -170,7 +171,7 @@ def worst_triangles(sim, positions, triangles, birth, report, dense, grid, n=20)
         for k, v in enumerate(triangles[t]):
             nv = normals[v]
             plane = "-" if not np.abs(nv).sum() else f"{math.degrees(math.acos(min(1.0, abs(nv @ tn)))):.0f}d"
-            mark = "x" if v >= measured else ""
+            mark = "x" if v >= measured else ("L" if report.planes is not None and report.planes[2][v] else "")
             parts.append(f"s{station[v]}{mark} {1000 * corner_error[row_, k]:4.1f}mm {plane:>4}")
         lines.append(f"{1000 * dense.errors[t]:6.1f} mm at {np.array2string(c.mean(0), precision=2)} "
                      f"inc {incidence:4.1f}d edges {'/'.join(f'{1000 * e:.0f}' for e in edges)} | "

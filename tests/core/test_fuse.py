@@ -208,6 +208,31 @@ def test_fused_room_is_one_layer_more_accurate_than_raw():
     assert len(raw_t) > len(triangles)
 
 
+def test_points_without_a_plane_take_the_covering_stations_plane():
+    """Near the room's corners a point's window spans two walls and gets no plane; where the
+    other station owns the region next to it, its own neighbours there are not in the mesh, so
+    it has none to borrow either (the 300 k demo's worst triangle, 81 mm: a ceiling point
+    among its station's wall points at the owner border). Such points take the plane of the
+    other station's sample that covered them, the one passing nearest, and the crease is
+    split there: every lent plane is a wall of the box that passes through its vertex."""
+    both, _ = _two_stations()
+    positions, triangles, birth, report = fuse_scan_set(both)
+    measured = len(positions) - report.n_crease_points
+    normals, anchors, lent = report.planes
+    assert report.n_lent_planes == lent.sum() > 0
+    # the lent vertices are points without a plane of their own near an edge of the room
+    # (within the 5 x 5 fitting window: 2 beams of 2 degrees at up to 7 m, 0.5 m); each lent
+    # plane is a wall of the box (within 10 degrees) ...
+    near = np.sort(np.minimum(positions - ROOM_LO, ROOM_HI - positions), axis=1)
+    assert np.median(near[lent, 1]) < 0.5
+    assert (np.abs(normals[lent]).max(axis=1) > math.cos(math.radians(10))).all()
+    # ... passing near its vertex: within the cover test's 3 combined sigmas (3 sqrt(2) 0.01 m
+    # for two stations of 1 cm noise, 0.042 m; the stations' noise is estimated, so 0.05)
+    assert (np.abs(np.einsum("ij,ij->i", normals[lent], positions[lent] - anchors[lent])) < 0.05).all()
+    # and the crease points lie on the room's edges
+    assert np.median(near[measured:, 1]) < 0.02
+
+
 def test_dropouts_are_closed_and_big_holes_stay_open():
     both, _ = _two_stations()
     from addon.core.holes import boundary_loops

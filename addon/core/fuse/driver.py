@@ -37,10 +37,12 @@ class FusionReport:
     n_beaten_samples: int = 0
     n_outlier_points: int = 0
     n_zipper_triangles: int = 0
+    n_lent_planes: int = 0
     n_gap_triangles: int = 0
     notes: list = field(default_factory=list)
-    #: (normals (n', 3), anchors (n', 3)) of the output vertices' planes as the support test
-    #: judged them (zero normals: none; crease points have none of their own), or None without
+    #: (normals (n', 3), anchors (n', 3), lent (n',) bool) of the output vertices' planes as the
+    #: creases were split at them (zero normals: none; crease points have none of their own;
+    #: ``lent``: another station's plane, see ``fuse_scan_set``), or None without
     #: ``split_creases``; for diagnosing the worst triangles (``bench_fusion.py --worst``)
     planes: tuple | None = None
 
@@ -222,6 +224,9 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 w = np.where(fit.fitted, smooth_on_lists(w, fit.fitted, *lists[k]), 0.0)
         weights.append(np.where(fit.fitted, w, w_unfitted))
     n_stations = len(scans)
+    # per point: the sample of another station whose fitted plane covers it (-1: none)
+    cover_source = np.full(len(positions), -1, np.int64)
+    cover_weight = np.zeros(len(positions))
     usable = [k for k in range(n_stations) if weights[k] is not None and len(local_tris[k])]
     if remove_overlap and len(usable) > 1:
         from ..spacing import nearest_neighbour_spacing
@@ -242,6 +247,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 gb, fb = grids[b], fits[b]
                 wb = np.empty(len(pa))
                 db = np.empty(len(pa))
+                jb = np.empty(len(pa), np.int64)
                 if gb is None:
                     if b not in indices:
                         pb = moved[scans[b].start:scans[b].stop]
@@ -265,7 +271,12 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                                   gb.origin, gb.rotation, gb.az0, gb.step_az, gb.el0, gb.step_el,
                                   gb.wrap, images[b], moved[scans[b].start:scans[b].stop],
                                   fb.normals.astype(np.float64), fb.offsets, fb.noise.astype(np.float64),
-                                  weights[b], fb.fitted, COVER_SIGMAS, cos_normal, wb, db)
+                                  weights[b], fb.fitted, COVER_SIGMAS, cos_normal, wb, db, jb)
+                # the best-covering station's sample lends its plane to a point without one
+                # (see below)
+                lend = wb > cover_weight[sa.start:sa.stop]
+                cover_weight[sa.start:sa.stop][lend] = wb[lend]
+                cover_source[sa.start:sa.stop][lend] = scans[b].start + jb[lend]
                 # ties go to the earlier station, so exactly one owns a shared region
                 better = (wb > wa) | ((wb == wa) & (wb > 0) & (b < a))
                 owned[sa.start:sa.stop] &= ~better
@@ -411,8 +422,24 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 noise[scan.start:scan.stop] = fits[k].noise
                 fitted_all[scan.start:scan.stop] = fits[k].fitted
                 places[scan.start:scan.stop] = True
+        normals_all = normals
         normals, anchors = borrow_planes(out_positions, out_triangles, normals[used], noise[used],
                                          anchors=plane_anchor[used])
+        # a point still without a plane takes that of the other station's sample that covered
+        # it: at the border of two stations' regions its own neighbours across the border are
+        # not in the mesh (300 k demo: a ceiling point of station 1 among its wall points had
+        # none to borrow, and its triangle chamfered the corner by 81 mm). A lent plane only
+        # places creases: it neither vouches for a triangle (MIN_CORNER_PLANES) nor supports one
+        # (the other station has its own surface there; counted, the triangles it kept made a
+        # second layer, 0.29 -> 0.36 %)
+        own_plane = np.abs(normals).sum(axis=1) > 0
+        source = cover_source[used]
+        lent = ~own_plane & (source >= 0)
+        lent[lent] = (np.abs(normals_all[source[lent]]).sum(axis=1) > 0) & places[source[lent]]
+        normals[lent] = normals_all[source[lent]]
+        anchors[lent] = plane_anchor[source[lent]]
+        report.n_lent_planes = int(lent.sum())
+        del normals_all
         # the crease test's tolerance is each end's own position error: a denoised point is
         # known to a share of the noise (with the raw noise at 16 m, 4 sigmas = 56 mm, ends of
         # 23 cm chamfers were found on the other side's plane; 300 k demo: triangles more than
@@ -430,16 +457,16 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         fitted_out = np.concatenate([fitted_all[used[:len(used) - len(parent)]],
                                      np.ones(len(parent), bool)])
         error = noise_out * np.where(fitted_out, FITTED_ERROR_SHARE, 1.0)
-        off = unsupported_triangles(out_positions, out_triangles, normals, anchors, noise_out, error=error)
+        planed = np.concatenate([own_plane, np.ones(len(parent), bool)])
+        off = unsupported_triangles(out_positions, out_triangles, np.where(planed[:, None], normals, 0.0),
+                                    anchors, noise_out, error=error)
         if MIN_CORNER_PLANES > 0:
             # a triangle with fewer planed corners is vouched for by too few measurements
             # (see MIN_CORNER_PLANES); crease points lie on two planes
-            planed = (np.abs(normals).sum(axis=1) > 0)
-            planed[len(planed) - len(parent):] = True
             judged = places[used][out_triangles].all(axis=1)
             off |= judged & (planed[out_triangles].sum(axis=1) < MIN_CORNER_PLANES)
         report.n_unsupported_triangles = int(off.sum())
-        report.planes = (normals, anchors)
+        report.planes = (normals, anchors, np.concatenate([lent, np.zeros(len(parent), bool)]))
         out_triangles = out_triangles[~off]
     if progress is not None:
         progress(1.0, "stations fused")

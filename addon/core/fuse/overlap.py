@@ -22,11 +22,13 @@ def confidence(points: np.ndarray, normals: np.ndarray, origin: np.ndarray) -> n
 @njit(cache=True, parallel=True)
 def _cover_kernel(points, normals, sigma, weight, origin, rotation, a0, step_az, e0, step_el, wrap,
                   image, b_points, b_normals, b_offsets, b_sigma, b_weight, b_fitted, cover_sigmas,
-                  cos_normal, out_weight, out_distance):
+                  cos_normal, out_weight, out_distance, out_index):
     """For every query point the best covering measurement of station B (see the module).
 
     ``out_weight`` (q,): B's confidence there (0: not covered); ``out_distance`` (q,): signed
-    distance of the query to B's plane (positive towards B's scanner).
+    distance of the query to B's plane (positive towards B's scanner); ``out_index`` (q,): the
+    covering point of B whose plane passes nearest to the query (its index into ``b_points``;
+    near a crease both sides' planes may cover it), -1 where not covered.
     """
     n = len(points)
     # chunks of queries share the window buffers (an allocation per query cost more than the look-up)
@@ -36,6 +38,7 @@ def _cover_kernel(points, normals, sigma, weight, origin, rotation, a0, step_az,
         for q in range(chunk * 1024, min(n, chunk * 1024 + 1024)):
             out_weight[q] = 0.0
             out_distance[q] = 0.0
+            out_index[q] = -1
             if weight[q] <= 0.0:
                 continue
             has_normal = (normals[q, 0] != 0.0) or (normals[q, 1] != 0.0) or (normals[q, 2] != 0.0)
@@ -55,6 +58,8 @@ def _cover_kernel(points, normals, sigma, weight, origin, rotation, a0, step_az,
             c0 = int(math.floor(cc + 0.5))
             best = 0.0
             best_d = 0.0
+            best_j = -1
+            nearest = np.inf
             for w in range(_window(image, r0, c0, 1, wrap, found, slots)):
                 j = found[w]
                 if b_weight[j] <= 0.0 or not b_fitted[j]:
@@ -72,8 +77,12 @@ def _cover_kernel(points, normals, sigma, weight, origin, rotation, a0, step_az,
                 if b_weight[j] > best:
                     best = b_weight[j]
                     best_d = d
+                if abs(d) < nearest:
+                    nearest = abs(d)
+                    best_j = j
             out_weight[q] = best
             out_distance[q] = best_d
+            out_index[q] = best_j
 
 
 def _cover_nearest(pa, na, noise_a, wa, index_b, radius, reach_b, pb, nb, ob, noise_b, wb, fitted_b,
