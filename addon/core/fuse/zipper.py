@@ -63,9 +63,11 @@ def _vertex_frames(positions, triangles, tails, heads):
     t = triangles.astype(np.int64)
     a, b, c = (positions[t[:, k]] for k in range(3))
     face_n = np.cross(b - a, c - a)
+    # bincount, not np.add.at (the same sums in the same order; 4 M demo: 23 s of np.add.at)
     normals = np.zeros((n, 3))
     for k in range(3):
-        np.add.at(normals, t[:, k], face_n)
+        for d in range(3):
+            normals[:, d] += np.bincount(t[:, k], face_n[:, d], minlength=n)
     lens = np.linalg.norm(normals, axis=1)
     normals /= np.maximum(lens, 1e-300)[:, None]
     # local edge length: mean of each vertex's face edges
@@ -80,8 +82,9 @@ def _vertex_frames(positions, triangles, tails, heads):
     d = positions[heads] - positions[tails]
     out = np.cross(d, normals[tails])
     opens = np.zeros((n, 3))
-    np.add.at(opens, tails, out)
-    np.add.at(opens, heads, np.cross(d, normals[heads]))
+    into = np.cross(d, normals[heads])
+    for k in range(3):
+        opens[:, k] = np.bincount(tails, out[:, k], minlength=n) + np.bincount(heads, into[:, k], minlength=n)
     opens /= np.maximum(np.linalg.norm(opens, axis=1), 1e-300)[:, None]
     return local, normals, opens
 
@@ -482,13 +485,18 @@ def _drop_new_pinches(plain, out, n):
     this repeats until none is left. Pinches the station meshes had already stay.
     """
     m = len(plain)
-    before = _pinched(plain, n)
-    keep = np.ones(len(out) - m, np.bool_)
     new = np.asarray(out[m:], np.int64)
+    keep = np.ones(len(new), np.bool_)
+    # a vertex's pinch depends on its own faces only: only the new triangles' corners can
+    # change, so only the old faces at them are looked at (4 M demo: 32 s over the whole mesh)
+    touched = np.zeros(n, np.bool_)
+    touched[new.ravel()] = True
+    near = np.flatnonzero(touched[np.asarray(plain, np.int64)].any(axis=1))
+    before = _pinched(np.asarray(plain, np.int64)[near].reshape(-1, 3), n)
     while keep.any():
-        rows = np.concatenate([np.arange(m), m + np.flatnonzero(keep)])
+        rows = np.concatenate([near, m + np.flatnonzero(keep)])
         cur = np.asarray(out[rows], np.int64)
-        worse = np.flatnonzero(_pinched(cur, n) & ~before)
+        worse = np.flatnonzero(_pinched(cur, n) & ~before & touched)
         if len(worse) == 0:
             break
         # faces around each pinched vertex
