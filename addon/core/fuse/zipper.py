@@ -560,13 +560,44 @@ def _over_a_layer(positions, triangles, first_new, thickness):
     normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
     centres = (a + b + c) / 3.0
     reach = thickness[new].max(axis=1)
+    # only the triangles a segment can meet are binned (the new ones among them, last)
+    near = _rows_near(positions, t[:first_new], centres, reach)
+    t = np.concatenate([t[:first_new][near], new])
     grid = build_grid(positions, t)
     hit = np.zeros(len(new), np.bool_)
-    _layer_kernel(np.ascontiguousarray(centres), np.arange(first_new, len(t), dtype=np.int64),
+    _layer_kernel(np.ascontiguousarray(centres), np.arange(len(t) - len(new), len(t), dtype=np.int64),
                   np.ascontiguousarray(normals), np.ascontiguousarray(reach, dtype=np.float64), t,
                   grid.v0, grid.e1, grid.e2, grid.lo, grid.cell, grid.dims, grid.cell_start,
                   grid.cell_items, hit)
     return hit
+
+
+def _rows_near(positions, triangles, probes, reach):
+    """(m,) bool: the triangles that a segment of at most ``reach`` (k,) from one of ``probes``
+    (k, 3) can meet, and a few more: those with a corner in a voxel (2 x the largest reach) next
+    to a probe's, and every triangle with an edge longer than the largest reach. Binning only
+    these for the layer kernel gives the same hits (4 M demo: the grids over all 6.2 M faces
+    took 24 and 28 s)."""
+    m = len(triangles)
+    if m == 0 or len(probes) == 0:
+        return np.zeros(m, np.bool_)
+    size = 2.0 * max(float(np.max(reach)), 1e-12)
+    t = np.asarray(triangles, np.int64)
+    corners = positions[t]                                           # (m, 3, 3)
+    longest = np.max(np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2), axis=1)
+    # a triangle met within reach r <= size / 2 of a probe, with edges <= size / 2, has every
+    # corner within size of the probe: in the probe's voxel or a neighbour
+    lo = np.minimum(probes.min(axis=0), positions.min(axis=0))
+    cells = np.floor((probes - lo) / size).astype(np.int64)
+    dims = np.floor((positions.max(axis=0) - lo) / size).astype(np.int64) + 3
+    offsets = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij"), -1).reshape(-1, 3)
+    around = (cells[:, None, :] + offsets[None]).reshape(-1, 3) + 1
+    keys = np.unique((around[:, 0] * dims[1] + around[:, 1]) * dims[2] + around[:, 2])
+    used = np.unique(t)
+    vc = np.floor((positions[used] - lo) / size).astype(np.int64) + 1
+    mark = np.zeros(len(positions), np.bool_)
+    mark[used] = np.isin((vc[:, 0] * dims[1] + vc[:, 1]) * dims[2] + vc[:, 2], keys)
+    return mark[t].any(axis=1) | (longest > size / 2.0)
 
 
 
@@ -611,6 +642,10 @@ def uncovered_triangles(positions, kept, candidates, reach):
     normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-300)[:, None]
     s = len(_GAP_PROBES)
     probes = np.einsum("sj,kjd->ksd", _GAP_PROBES, corners).reshape(-1, 3)
+    reach = np.asarray(reach, np.float64)
+    kept = kept[_rows_near(positions, kept, probes, np.repeat(reach, s))]
+    if len(kept) == 0:
+        return np.ones(len(cand), np.bool_)
     grid = build_grid(positions, kept)
     # the kernel looks the probes' own triangles up in the same array as the grid's
     both = np.concatenate([kept, cand])
