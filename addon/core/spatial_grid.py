@@ -141,11 +141,16 @@ def build_grid(positions, triangles, cells_per_triangle: float = 2.0) -> Triangl
     if len(triangles) == 0:
         raise ValueError("cannot build a ray-casting grid over zero triangles")
     corners = positions[triangles]                                # (m, 3, 3)
-    tmin, tmax = corners.min(1), corners.max(1)
-    extent = positions[triangles.ravel()].max(0) - positions[triangles.ravel()].min(0)
+    # elementwise over the three corners, not a reduction along the short middle axis, and the
+    # extent from the boxes rather than two more gathers of every corner (same values: min and
+    # max are exact; at 4 M points the zipper's build_grid took 22 of its 85 s)
+    tmin = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])
+    tmax = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
+    low, high = tmin.min(0), tmax.max(0)
+    extent = high - low
     pad = 1e-6 * max(float(extent.max()), 1.0)
-    lo = tmin.min(0) - pad
-    hi = tmax.max(0) + pad
+    lo = low - pad
+    hi = high + pad
     size = hi - lo
     volume = float(np.prod(np.maximum(size, 1e-9 * size.max())))
     cell = (volume / (cells_per_triangle * len(triangles))) ** (1 / 3)
