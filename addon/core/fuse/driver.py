@@ -89,22 +89,26 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         layers about a triangle wide), except where no kept triangle lies over such a dropped
         one (within its longest edge along its normal, :func:`.zipper.uncovered_triangles`):
         ownership is decided from each station's side, so the regions' borders need not meet,
-        and dropping those opened slits wider than the zipper's reach. The bunny through
-        bun.conf: double layers 2.60 -> 0.95 %, RMS to bun_zipper 0.1226 -> 0.1205 mm,
-        bun_zipper covered within 1 mm 99.55 -> 99.54 % (98.85 % when every dropped triangle
-        went); with ``zipper`` 0.77 %, 0.1219 mm, 99.57 %.
+        and dropping those opened slits wider than the zipper's reach (the bunny, zipped, with
+        its viewpoints inside it before 063a077: bun_zipper covered within 1 mm 98.96 -> 99.57
+        %, two-sided 99.55 %). The bunny through bun.conf now: double layers 3.43 -> 1.40 %,
+        RMS to bun_zipper 0.1212 -> 0.1097 mm, covered 99.99 -> 99.97 %; with ``zipper`` 1.32
+        %, 0.1121 mm, 99.99 % (the layers left are the station triangles' own: the zipper's
+        and the kept triangles' 0.05 % of the area).
     zipper : bool
         Stitch the slits between different stations' pieces before closing holes
         (:func:`addon.core.fuse.zipper.zipper_borders`, Turk and Levoy 1994), so the fused mesh
         is one surface rather than a patchwork of station meshes. Meant with
         ``one_sided_borders`` (two-sided borders overlap, a strip there would be a second
-        layer). Off by default. Against two-sided, unzipped (``bench_fusion.py --zipper-table``):
-        the bunny's parts through edges 2,891 -> 1,557, the largest 12 -> 93 % of the area,
-        double layers 2.60 -> 0.89 %, RMS to bun_zipper 0.1226 -> 0.1206 mm, covered 99.55 ->
-        99.57 %, and simplified to 1 % it keeps 103 % of its area (50 %: every piece's rim
-        retreats). The 300 k demo: parts 1,809 -> 1,598, the largest 20 -> 71 %, double layers
-        0.29 -> 0.21 %, complete 34.5 -> 34.8 %, RMS 3.672 -> 3.678 mm, p95 7.58 -> 7.59 mm.
-        But the mesh simplified to 1 % scores worse (300 k 6.77 -> 7.13 mm; the sparse 20 k
+        layer). Off by default. Against two-sided, unzipped (``bench_fusion.py --zipper-table``
+        on 40da4b9): the bunny's parts through edges 991 -> 535, the largest 15 -> 99 % of the
+        area, double layers 3.43 -> 1.32 %, RMS to bun_zipper 0.1212 -> 0.1121 mm, p95 0.2049
+        -> 0.1852 mm, covered 99.99 % both, area kept when simplified to 1 % 95.3 -> 97.3 %.
+        The 300 k demo: parts 1,808 -> 1,597, the largest 20 -> 71 %, double layers 0.30 ->
+        0.21 %, complete 34.5 -> 34.9 %, RMS 3.674 -> 3.652 mm, p95 7.62 -> 7.61 mm, max 79.5
+        mm both; 4 M: zipper_borders 97 s of a 244 s fusion before its layer and pinch checks
+        were limited to the triangles near the strips (not timed again yet).
+        But the mesh simplified to 1 % scores worse (300 k 6.76 -> 7.53 mm; the sparse 20 k
         demo 4.8 times its unsimplified RMS against 2.9, the test's bound is 3; two-sided
         gives 3.0-3.3 on demo seeds 1-3 too). That is not the strips' error: leaving out the
         strip triangles more than 30 mm off the theatre, or those whose corners' normals differ
