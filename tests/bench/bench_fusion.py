@@ -32,14 +32,19 @@ times are long and the CPU seconds are printed beside them). 12 M (``--scale 126
 486.7 s, peak **7.93 GB** (met; 10.05 GB on e9cc9b4, before the half-edge and triangle copies
 were cut); ratio **9.0** (goal 2: not met). 4 M (``--scale 4000000``, best of 2 each, same
 commit): per-station 9.2 s (CPU 6.5), fused 118.4 s (CPU 71.0), ratio 12.9 (CPU 11.0), fused
-peak 2.69 GB (3.33 before). Where the 12 M fusion's time went (RSS and wall per phase, e9cc9b4,
+peak 2.69 GB (3.33 before); again on ae66b4e at load 3 (--repeats 1): 8.7 s (CPU 7.0) vs 76.3 s
+(CPU 77.3), ratio 8.8 (CPU 11.0), peak 2.80 GB: the CPU ratio holds at about 11 while the wall
+ratio moves with the load. Where the 12 M fusion's time went (RSS and wall per phase, e9cc9b4,
 load 5-6, 523 s): denoising and planes per station 167 s, split_crease_edges 47, hole closing
 43, blend planes 43, mesh_station 36 (the per-station chain's own meshing), plane re-selection
 30, borrowing 26, support 26, depth jumps 18, cover 16, owner smoothing 9, the driver's own
 numpy about 60. So the fusion is about ten passes each as costly as the meshing itself; 2x
 would need each of them about five times faster (the denoising by a non-iterative block fit,
 the range-image kernels fused into one window walk), not a tuning of one. At 4 M, before
-e9cc9b4, the hole closing's duplicate check alone took 27.5 of 91.7 s under cProfile.
+e9cc9b4, the hole closing's duplicate check alone took 27.5 of 91.7 s under cProfile. The
+zipper options (``one_sided_borders=True, zipper=True``) at 4 M on 356a09e, before the
+zipper's speed-ups 72493c2 and 40da4b9: 103.5 -> 218.2 s (zipper_borders 98.9 s wall, 63.4 CPU
+s; under cProfile 85 s: pinch checks 26, build_grid 22, vertex frames 21, matching 10).
 
 Measured with the dense max (demo.dense_max_error; shared machine, load about 6, one run
 each): 300 k, on e6fe357: RMS 3.68, p95 7.61, max 81.1 mm (at most 98.8 anywhere), 73 triangles
