@@ -106,8 +106,9 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         -> 0.1852 mm, covered 99.99 % both, area kept when simplified to 1 % 95.3 -> 97.3 %.
         The 300 k demo: parts 1,808 -> 1,597, the largest 20 -> 71 %, double layers 0.30 ->
         0.21 %, complete 34.5 -> 34.9 %, RMS 3.674 -> 3.652 mm, p95 7.62 -> 7.61 mm, max 79.5
-        mm both; 4 M: zipper_borders 97 s of a 244 s fusion before its layer and pinch checks
-        were limited to the triangles near the strips (not timed again yet).
+        mm both. 4 M (3.8 M points, shared machine): the zipper and the kept-triangle check
+        took 126 of a 244 s fusion (load 5), 53 of 142 s (load 4) with their checks limited to
+        the triangles near the strips, less again with the vertex frames on border faces only.
         But the mesh simplified to 1 % scores worse (300 k 6.76 -> 7.53 mm; the sparse 20 k
         demo 4.8 times its unsimplified RMS against 2.9, the test's bound is 3; two-sided
         gives 3.0-3.3 on demo seeds 1-3 too). That is not the strips' error: leaving out the

@@ -58,9 +58,16 @@ GAP_REACH = 1.0
 
 
 def _vertex_frames(positions, triangles, tails, heads):
-    """Local edge length (n,), border vertex normals and open-side directions ((n, 3) each)."""
+    """Local edge length (n,), normals and open-side directions ((n, 3) each) of the border
+    vertices (zero elsewhere)."""
     n = len(positions)
     t = triangles.astype(np.int64)
+    # only border vertices are asked for (the others get zeros): their sums need only the faces
+    # touching them, in the same order (4 M demo: 13 s over all 6.2 M faces)
+    on = np.zeros(n, np.bool_)
+    on[tails] = True
+    on[heads] = True
+    t = t[on[t].any(axis=1)]
     a, b, c = (positions[t[:, k]] for k in range(3))
     face_n = np.cross(b - a, c - a)
     # bincount, not np.add.at (the same sums in the same order; 4 M demo: 23 s of np.add.at)
