@@ -20,10 +20,18 @@ from .scene import scene_offset
 
 # --------------------------------------------------------------------------- inputs and the film
 
-# Blender's (forward_axis, up_axis) for each up axis, turning a mesh as addon.core.up_axis turns a
-# scan (the same rotation, so a scan and its mesh in one film line up)
-_IMPORTER_AXES = {"Y": ("NEGATIVE_Z", "Y"), "-Y": ("Z", "NEGATIVE_Y"), "X": ("Y", "X"),
-                  "-X": ("Y", "NEGATIVE_X"), "-Z": ("NEGATIVE_Y", "NEGATIVE_Z")}
+def _importer_axes(up_axis: str) -> dict:
+    """Blender's importer ``forward_axis``/``up_axis`` for the rotation that
+    :func:`addon.core.up_axis.up_rotation` gives, so a scan and its mesh in one film line up:
+    the file axes that rotation takes to +Y and +Z (its rows 1 and 2)."""
+    from ...core.up_axis import up_rotation
+
+    rotation = up_rotation(up_axis)
+
+    def name(row):
+        k = int(np.argmax(np.abs(row)))
+        return ("NEGATIVE_" if row[k] < 0 else "") + "XYZ"[k]
+    return {"forward_axis": name(rotation[1]), "up_axis": name(rotation[2])}
 
 
 def _import_with_blender(path: Path, kind: str, up_axis: str = "auto"):
@@ -34,8 +42,8 @@ def _import_with_blender(path: Path, kind: str, up_axis: str = "auto"):
     """
     before = set(bpy.data.objects)
     axes = {}
-    if up_axis.upper() in _IMPORTER_AXES and path.suffix.lower() not in (".glb", ".gltf"):
-        axes = dict(zip(("forward_axis", "up_axis"), _IMPORTER_AXES[up_axis.upper()]))
+    if up_axis.upper() not in ("AUTO", "Z") and path.suffix.lower() not in (".glb", ".gltf"):
+        axes = _importer_axes(up_axis)
     if kind == "ply":
         result = bpy.ops.wm.ply_import(filepath=str(path), **axes)
     else:
