@@ -16,7 +16,9 @@ Each station is a 10-line header followed by ``columns * rows`` point lines::
 
 A line ``0 0 0 ...`` is a missing return (Cyclone writes ``0 0 0 0.500000 0 0 0``). Points are in
 the scanner's local frame; the reader registers them with the 4x4 (column-vector pose = M^T), keeps
-only the returns and records each one's grid cell ``row * columns + column``.
+only the returns and records each one's grid cell ``row * columns + column``. A header whose
+scanner position or axes disagree with the 4x4 is reconciled and said in ``metadata["warnings"]``
+(:func:`_scanner_pose`): the scanner origin is what denoising and fusion look along.
 
 Reference: Leica Cyclone "PTX format" notes; libptx (github.com/srajotte/libptx).
 """
@@ -222,7 +224,61 @@ def _read_header(text: NumericText, station: int):
                               f"(R R^T differs from the identity by {error:.3g}, det "
                               f"{np.linalg.det(rotation):.3g})", line=first_line + 6)
     pose = np.ascontiguousarray(matrix.T)
-    return n_cols, n_rows, block3[0].copy(), block3[1:4].copy(), pose, first_line
+    position, axis_rows = block3[0].copy(), block3[1:4].copy()
+    origin, station_pose, warning = _scanner_pose(text.path, station, pose, position, axis_rows, first_line)
+    return n_cols, n_rows, origin, station_pose, axis_rows, pose, first_line, warning
+
+
+#: How far (m) the header's scanner position may lie from the 4x4's translation, and its axes
+#: from the 4x4's rows, before they are taken to disagree (writers print about 6 decimals).
+POSITION_TOLERANCE = 1e-3
+AXES_TOLERANCE = 1e-3
+
+
+def _scanner_pose(path, station, pose, position, axis_rows, first_line):
+    """Reconcile the header's scanner position and axes with its 4x4 transform.
+
+    They should agree: the header gives the scanner's registered pose, and the 4x4 registers the
+    points from the scanner's own frame, which puts the scanner where the header says. When
+    they disagree, two cases are told apart:
+
+    * the 4x4 is the identity: the writer stored the points already registered and only the
+      header places the scanner. The points are kept as they are and the station's pose is the
+      header's (when its axes form a rotation), so the scanner origin that denoising and fusion
+      look along is right;
+    * otherwise the points are registered with the 4x4 (the points are in the scanner's frame,
+      so the 4x4 is what is consistent with them) and the scanner stands at its translation.
+
+    The points are always registered with the 4x4. Returns ``(origin (3,), station pose (4, 4),
+    warning or None)``.
+    """
+    translation, rotation = pose[:3, 3], pose[:3, :3]
+    header_rotation = axis_rows.T                   # the axes are the rotation's columns
+    moved = float(np.linalg.norm(position - translation))
+    turned = float(np.abs(header_rotation - rotation).max())
+    if moved <= POSITION_TOLERANCE and turned <= AXES_TOLERANCE:
+        return position, pose, None
+    name = Path(path).name
+    identity = np.abs(pose - np.eye(4)).max() <= 1e-6
+    if identity:
+        station_pose = np.eye(4)
+        station_pose[:3, 3] = position
+        is_rotation = (np.abs(header_rotation @ header_rotation.T - np.eye(3)).max() <= 1e-4
+                       and np.linalg.det(header_rotation) > 0)
+        if is_rotation:
+            station_pose[:3, :3] = header_rotation
+        axes_note = "" if is_rotation or turned <= AXES_TOLERANCE else (
+            "; its axes are not a rotation, so the station keeps the identity's")
+        return position, station_pose, (
+            f"{name}, station {station} (line {first_line + 2}): the 4x4 transform is the identity "
+            f"but the header puts the scanner at {np.round(position, 4).tolist()}: the points are "
+            f"read as already registered, with the scanner where the header says{axes_note}")
+    return translation.copy(), pose, (
+        f"{name}, station {station} (line {first_line + 2}): the header's scanner position "
+        f"{np.round(position, 4).tolist()} and axes disagree with the 4x4 transform (by "
+        f"{moved:.4g} m and {turned:.3g} in the axes): the points are registered with the 4x4 "
+        f"and the scanner is put where it puts the scanner's own origin, "
+        f"{np.round(translation, 4).tolist()}")
 
 
 def read_ptx(path, *, progress=None) -> ScanSet:
@@ -265,10 +321,13 @@ def stream_ptx(path, emit, *, progress=None):
 class _StationEmitter:
     """Sink that registers each parsed block of a station and hands its returns on as a chunk."""
 
-    def __init__(self, path, station, n_rows, n_cols, pose, name, origin, emit, ranges):
+    def __init__(self, path, station, n_rows, n_cols, pose, name, origin, emit, ranges,
+                 station_pose=None, warning=None):
         self.path, self.station, self.n_rows, self.n_cols = path, station, n_rows, n_cols
         self.pose = np.ascontiguousarray(pose, dtype=np.float64)
+        self.station_pose = self.pose if station_pose is None else station_pose
         self.name, self.origin, self.emit, self.ranges = name, np.asarray(origin, float), emit, ranges
+        self.warning = warning          # said with the station's first chunk
         self.count = 0
 
     def __call__(self, block, row0, n_values):
@@ -285,26 +344,31 @@ class _StationEmitter:
         positions, grid_index, intensity, colors = (a[:m] for a in arrays)
         if has_intensity:
             self.ranges.add(intensity)
+        metadata = {"format": "PTX"}
+        if self.warning:
+            metadata["warnings"], self.warning = [self.warning], None
         self.emit(ScanSet(positions, colors if has_rgb else None, intensity if has_intensity else None,
-                          None, [Scan(self.name, self.pose, self.origin, 0, m, (self.n_rows, self.n_cols),
-                                      grid_index)], self.path, {"format": "PTX"}))
+                          None, [Scan(self.name, self.station_pose, self.origin, 0, m,
+                                      (self.n_rows, self.n_cols), grid_index)], self.path, metadata))
         self.count = row0 + k
 
 
 def _read_stations(path, progress=None, emit=None, ranges=None):
     """:func:`read_ptx`, or with ``emit`` :func:`stream_ptx` (returns None then)."""
-    positions, intensities, colors, scans, axes = [], [], [], [], []
+    positions, intensities, colors, scans, axes, warnings = [], [], [], [], [], []
     with NumericText(path, "PTX", progress=progress) as text:
         station = 0
         while True:
             header = _read_header(text, station)
             if header is None:
                 break
-            n_cols, n_rows, position, axis_rows, pose, header_line = header
+            n_cols, n_rows, position, station_pose, axis_rows, pose, header_line, warning = header
+            if warning:
+                warnings.append(warning)
             n_cells = n_cols * n_rows
             name = f"{Path(path).stem}_{station}"
             station_sink = (_StationEmitter(path, station, n_rows, n_cols, pose, name, position, emit,
-                                            ranges) if emit else
+                                            ranges, station_pose, warning) if emit else
                             _StationSink(path, station, n_rows, n_cols, pose))
             _, n_values = text.read_rows(n_cells, 0, width=7, what=f"station {station} point",
                                          sink=station_sink)
@@ -320,7 +384,7 @@ def _read_stations(path, progress=None, emit=None, ranges=None):
             positions.append(registered)
             intensities.append(intensity)
             colors.append(rgb)
-            scans.append(Scan(name, pose, position, start,
+            scans.append(Scan(name, station_pose, position, start,
                               start + len(registered), (n_rows, n_cols), grid_index))
             axes.append(axis_rows)
             station += 1
@@ -332,6 +396,8 @@ def _read_stations(path, progress=None, emit=None, ranges=None):
     join = lambda parts: parts[0] if len(parts) == 1 else np.concatenate(parts)  # noqa: E731
     all_positions = join(positions)
     metadata = {"format": "PTX", "scanner_axes": axes}
+    if warnings:
+        metadata["warnings"] = warnings
     intensity = None
     if all(i is not None for i in intensities):
         intensity, metadata["intensity_encoding"] = _intensity_to_unit(join(intensities),

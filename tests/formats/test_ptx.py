@@ -67,6 +67,37 @@ def test_two_stations_and_round_trip(tmp_path):
         np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
 
 
+def test_header_pose_that_disagrees_with_the_transform_is_reconciled_and_said(tmp_path):
+    """The header's scanner position and axes should be where the 4x4 puts the scanner. A file
+    whose 4x4 registers the points but whose header says otherwise gets the scanner at the
+    4x4's translation (the points are in the scanner's frame); one whose 4x4 is the identity
+    holds registered points, and the header places the scanner. Either way a warning names the
+    file, the station and the line."""
+    assert "warnings" not in read(write_text(tmp_path, "ok.ptx", HEADER + POINTS)).metadata
+    wrong_header = HEADER.replace("10 20 1\n0 1 0\n-1 0 0", "0 0 0\n1 0 0\n0 1 0", 1)
+    s = read(write_text(tmp_path, "moved.ptx", wrong_header + POINTS))
+    np.testing.assert_allclose(s.positions[0], [10, 21, 1])          # registered with the 4x4
+    np.testing.assert_allclose(s.scans[0].origin, [10, 20, 1])       # not the header's 0 0 0
+    (warning,) = s.metadata["warnings"]
+    assert "moved.ptx, station 0 (line 3)" in warning and "4x4" in warning
+
+    identity = "\n".join(HEADER.splitlines()[:6] + ["1 0 0 0", "0 1 0 0", "0 0 1 0", "0 0 0 1"]) + "\n"
+    s = read(write_text(tmp_path, "registered.ptx", identity + POINTS))
+    np.testing.assert_allclose(s.positions[0], [1, 0, 0])            # kept as stored
+    np.testing.assert_allclose(s.scans[0].origin, [10, 20, 1])
+    np.testing.assert_allclose(s.scans[0].pose[:3, :3] @ [1, 0, 0], [0, 1, 0])   # the header's axes
+    np.testing.assert_allclose(s.scans[0].pose[:3, 3], [10, 20, 1])
+    (warning,) = s.metadata["warnings"]
+    assert "registered.ptx, station 0 (line 3)" in warning and "identity" in warning
+    # the streaming reader says the same and places the scanner alike
+    from addon.formats.ptx import stream_ptx
+
+    chunks = []
+    stream_ptx(tmp_path / "registered.ptx", chunks.append)
+    assert chunks[0].metadata["warnings"] == [warning]
+    np.testing.assert_allclose(chunks[0].scans[0].pose, s.scans[0].pose)
+
+
 def test_write_ptx_synthetic_station_without_colour(tmp_path):
     rng = np.random.default_rng(1)
     rows, cols = 4, 5
