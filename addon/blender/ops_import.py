@@ -53,6 +53,22 @@ UP_AXIS_ITEMS = (
 )
 
 
+def _turned_bounds(bounds, identifier: str):
+    """A file's (lower, upper) corners in the frame the crop box is in: turned by the Up Axis
+    (a quarter turn only permutes and negates axes, so the box stays a box). AUTO is Z for the
+    files whose header has bounds (LAS/LAZ: no stations to guess from)."""
+    import numpy as np
+
+    from ..core.up_axis import up_rotation
+
+    axis = up_axis_option(identifier)
+    if axis.lower() == "auto" or axis.upper() == "Z":
+        return bounds
+    corners = np.array([[x, y, z] for x in (bounds[0][0], bounds[1][0]) for y in (bounds[0][1], bounds[1][1])
+                        for z in (bounds[0][2], bounds[1][2])], np.float64) @ up_rotation(axis).T
+    return tuple(corners.min(axis=0)), tuple(corners.max(axis=0))
+
+
 def up_axis_option(identifier: str) -> str:
     """An Up Axis enum identifier ('NEGATIVE_Y', 'AUTO') as :func:`addon.formats.read` takes it."""
     return "auto" if identifier == 'AUTO' else identifier.replace("NEGATIVE_", "-")
@@ -91,11 +107,11 @@ def _import_properties():
         "crop_min": FloatVectorProperty(
             name="Crop Min", default=(0.0, 0.0, 0.0), size=3, subtype='XYZ', unit='LENGTH',
             description="Lower corner of the crop box in the scan's coordinates (after unit "
-                        "conversion); left unset, the scan's own lower corner"),
+                        "conversion and the Up Axis turn); left unset, the scan's own lower corner"),
         "crop_max": FloatVectorProperty(
             name="Crop Max", default=(0.0, 0.0, 0.0), size=3, subtype='XYZ', unit='LENGTH',
             description="Upper corner of the crop box in the scan's coordinates (after unit "
-                        "conversion); left unset, the scan's own upper corner"),
+                        "conversion and the Up Axis turn); left unset, the scan's own upper corner"),
         # Blender's importers' "Up Axis" (their identifiers), plus the stations' own say
         "up_axis": EnumProperty(
             name="Up Axis", items=UP_AXIS_ITEMS, default='Z',
@@ -329,6 +345,7 @@ class IMPORT_SCENE_OT_scanreel_points(bpy.types.Operator, ImportHelper):
         if len(_selected_paths(self)) == 1:
             bounds = read_bounds(_selected_paths(self)[0], convert_units=self.convert_units)
             if bounds is not None:
+                bounds = _turned_bounds(bounds, self.up_axis)
                 if not self.properties.is_property_set("crop_min"):
                     self.crop_min = bounds[0]
                 if not self.properties.is_property_set("crop_max"):

@@ -18,15 +18,25 @@ from .errors import ScanFormatError
 STREAMED = (".pts", ".ptx", ".xyz", ".txt", ".csv", ".las", ".laz", ".e57")
 
 
-def stream_scan(path, emit, **options):
+def stream_scan(path, emit, up_axis=None, **options):
     """Read ``path`` chunk by chunk into ``emit(ScanSet)``; returns the intensity ``(shift,
     scale)`` or None. ``options`` go to the reader (``columns=`` etc. for ASCII tables).
+    ``up_axis``: the file axis that points up (:data:`addon.core.up_axis.UP_AXES`), each chunk
+    turned to Z-up as :func:`addon.formats.read` turns a whole scan. "auto" is Z here: guessing
+    a turntable's axis needs every station's pose before the first point, and the files that
+    are streamed are terrestrial and airborne scans, which are levelled (Z-up).
     Raises ScanFormatError as the in-memory readers do.
     """
     path = str(path)
     suffix = Path(path).suffix.lower()
     if not Path(path).is_file():
         raise ScanFormatError(path, "no such file")
+    if up_axis is not None and str(up_axis).upper() not in ("Z", "AUTO"):
+        from ..core.up_axis import rotate_up, up_rotation
+
+        up_rotation(up_axis)            # a bad name fails before the file is read
+        target = emit
+        emit = lambda chunk: target(rotate_up(chunk, up_axis))  # noqa: E731
     if suffix == ".pts":
         from .pts import stream_pts
         return stream_pts(path, emit, **options)

@@ -34,10 +34,16 @@ def split_file(path, folder, tile_size: float, margin: float = DEFAULT_MARGIN, *
     return writer.close(intensity_transform=transform)
 
 
-def _split_of(folder: Path, source: str) -> TileStore | None:
+def _up_axis_of(up_axis) -> str:
+    """The name a tile store records for ``up_axis`` (None and "auto" on a levelled scan: Z)."""
+    return "Z" if up_axis is None or str(up_axis).lower() == "auto" else str(up_axis).upper()
+
+
+def _split_of(folder: Path, source: str, up_axis: str = "Z") -> TileStore | None:
     """The complete tile store in ``folder`` when it was split from the file ``source`` as it is
-    now (same path, size and modification time); None otherwise. A split that stopped part way
-    has no manifest (it is written last), so it is never taken for a whole one."""
+    now (same path, size and modification time) with the same up axis; None otherwise. A split
+    that stopped part way has no manifest (it is written last), so it is never taken for a
+    whole one."""
     if not (folder / MANIFEST).is_file() or not Path(source).is_file():
         return None
     try:
@@ -46,6 +52,8 @@ def _split_of(folder: Path, source: str) -> TileStore | None:
         return None
     m = store.manifest
     if m.get("source") != str(source) or m.get("source_stat") != source_stat(source):
+        return None
+    if m.get("up_axis", "Z") != up_axis:
         return None
     return store
 
@@ -96,6 +104,9 @@ def main(argv=None) -> int:
                         "mesh to the ratio, one error budget for the whole scan (the in-memory "
                         "quality; the simplifier then holds twice the output); seam: each tile to the "
                         "ratio and only the seam band after (memory bounded by one tile)")
+    parser.add_argument("--up-axis", default="Z", choices=("Z", "Y", "X", "-Z", "-Y", "-X", "auto"),
+                        help="the file axis that points up, turned to Z (default Z, as levelled "
+                        "scanners write; auto guesses a turntable's axis for files read whole)")
     parser.add_argument("--keep", action="store_true", help="keep the tile folder")
     parser.add_argument("--resume", action="store_true",
                         help="go on with a job that stopped part way: reuse the tile folder (when it "
@@ -140,8 +151,8 @@ def main(argv=None) -> int:
         if Path(args.input).is_dir():
             store = TileStore(args.input)
             made = False
-        elif args.resume and _split_of(work / "tiles", args.input) is not None:
-            store = _split_of(work / "tiles", args.input)
+        elif args.resume and _split_of(work / "tiles", args.input, _up_axis_of(args.up_axis)) is not None:
+            store = _split_of(work / "tiles", args.input, _up_axis_of(args.up_axis))
             made = True
             print(f"{work / 'tiles'}: the split of {args.input} made earlier, reused", flush=True)
         else:
@@ -150,7 +161,8 @@ def main(argv=None) -> int:
             if args.input.startswith("demo:"):
                 store = split_demo(int(float(args.input[5:])), work / "tiles", args.tile_size, args.margin)
             else:
-                store = split_file(args.input, work / "tiles", args.tile_size, args.margin)
+                store = split_file(args.input, work / "tiles", args.tile_size, args.margin,
+                                   up_axis=args.up_axis)
             made = True
         print(f"split {store.n_points:,} points into {len(store.counts)} tiles "
               f"({time.perf_counter() - t0:.1f} s)", flush=True)

@@ -60,7 +60,7 @@ def dropped(directory, *names, **props):
             self.directory = str(directory)
             self.filepath = os.path.join(str(directory), names[0])
             self.files = _Files(SimpleNamespace(name=n) for n in names)
-            self.convert_units, self.use_crop = True, False
+            self.convert_units, self.use_crop, self.up_axis = True, False, 'Z'
             self.crop_min, self.crop_max = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
             self.__dict__.update(props)
             given = {"filepath", "directory", "files", *props}
@@ -95,6 +95,12 @@ def test_drop_fills_the_crop_box_with_the_scans_bounds(clean_scene, shared_data)
     feet = dropped(folder, "autzen_trim.laz", convert_units=False)
     feet.invoke(clean_scene.context, None)
     assert 636001 < feet.crop_min[0] < 636002
+    # the crop box is in the frame the Up Axis turns the scan into
+    turned = dropped(folder, "autzen_trim.laz", up_axis='NEGATIVE_X')
+    turned.invoke(clean_scene.context, None)
+    expected = read(folder / "autzen_trim.laz", up_axis="-X").positions
+    np.testing.assert_allclose(turned.crop_min, expected.min(axis=0), atol=0.01)
+    np.testing.assert_allclose(turned.crop_max, expected.max(axis=0), atol=0.01)
 
 
 def test_dropped_text_that_is_no_point_list_is_refused(clean_scene, tmp_path):

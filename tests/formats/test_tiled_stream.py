@@ -77,6 +77,26 @@ def test_text_files_stream_into_the_tiles_the_reader_gives(files, kind, tmp_path
     assert len(store.keys()) == len(store.counts) and store.grid.nx * store.grid.ny >= len(store.counts)
 
 
+def test_a_streamed_split_turns_the_up_axis_as_the_reader_does(files, tmp_path):
+    """``up_axis`` turns each streamed chunk as :func:`read` turns the whole scan (points, the
+    stations' poses and origins); the store records it, so a resumed job never reuses a split
+    made with another axis."""
+    from addon.formats.tiled import _split_of
+
+    path = files["ptx"]
+    store = split_file(path, tmp_path / "tiles", TILE, up_axis="Y")
+    whole = read(path, up_axis="Y")
+    check_tiles(store, whole)
+    assert store.manifest["up_axis"] == "Y"
+    for info, scan in zip(store.manifest["stations"], whole.scans):
+        np.testing.assert_allclose(info["origin"], scan.origin, atol=1e-9)
+        np.testing.assert_allclose(info["pose"], scan.pose, atol=1e-9)
+    assert _split_of(tmp_path / "tiles", str(path), "Y") is not None
+    assert _split_of(tmp_path / "tiles", str(path), "Z") is None
+    with pytest.raises(ValueError, match="up axis must be one of"):
+        stream_scan(path, lambda chunk: None, up_axis="W")
+
+
 @pytest.mark.parametrize("name", ["las-autzen/autzen_trim.las", "las-autzen/autzen_trim.laz",
                                   "e57-pump/pumpAVisualReferenceImage.e57",
                                   "pump-ptx-pts-derived/pump_stride2.ptx"])

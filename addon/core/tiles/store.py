@@ -112,6 +112,7 @@ class TileWriter:
         self.counts: dict[tuple[int, int], int] = {}
         self.n_points = 0
         self.has = None                  # (colors, intensity) fixed by the first chunk
+        self.up_axis = "Z"               # the file axis turned up (a chunk's metadata says)
         self.own_lo = self.own_hi = None  # open grid: the cells points lie in (not their margins)
 
     def _cells(self, xy):
@@ -141,6 +142,7 @@ class TileWriter:
         from ..scanmesh import check_scan_positions
 
         positions = check_scan_positions(chunk)
+        self.up_axis = (chunk.metadata or {}).get("up_axis", self.up_axis)
         has = (chunk.colors is not None, chunk.intensity is not None)
         if self.has is None:
             self.has = has
@@ -213,6 +215,7 @@ class TileWriter:
                     "source": self.source, "n_points": self.n_points, "stations": self.stations,
                     "colors": bool(self.has[0]), "intensity": bool(self.has[1]),
                     "fuse": bool(len(self.stations) > 1 if fuse is None else fuse),
+                    "up_axis": self.up_axis,
                     "tiles": [[k[0], k[1], c] for k, c in sorted(self.counts.items())]}
         if intensity_transform is not None:
             manifest["intensity_transform"] = [float(v) for v in intensity_transform]
