@@ -23,7 +23,7 @@ from . import theatre
 from .scanner import ScannerSettings, Simulation, Station, simulate_scans, step_for_points
 
 #: Bump when the theatre, the scanner model or the file layout changes, to invalidate caches.
-DEMO_VERSION = 1
+DEMO_VERSION = 2
 DEFAULT_N_POINTS = 300_000
 DEFAULT_SEED = 2007
 DEFAULT_STATIONS = (

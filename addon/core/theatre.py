@@ -379,6 +379,29 @@ def _balcony_front(half_width, depth, n):
     return np.stack([x, y], 1), np.stack([wx, wy], 1)
 
 
+def _with_rear_corners(front, wall):
+    """The slab's plan curves: ``front``, ``wall`` (n, 2) with a row added at each rear corner.
+
+    Where the radial wall points pass from a side wall to the rear wall, the quad between them
+    would cut the plan corner and leave a triangle of slab missing. The added row's wall point is
+    the corner itself and its front point lies on the front polyline's segment there, at the
+    corner's fraction of the angle (about the ellipse centre) between the two wall points, so the
+    front edge keeps its shape. Returns (n + 2, 2) x2.
+    """
+    corners = np.array([[-HALF_WIDTH, DEPTH], [HALF_WIDTH, DEPTH]])
+    centre = np.array([0.0, BALCONY_ELLIPSE_Y])
+    angle = np.arctan2(wall[:, 1] - centre[1], wall[:, 0] - centre[0])      # falls along the curve
+    rows_front, rows_wall, at = [], [], []
+    for corner in corners:
+        corner_angle = np.arctan2(*(corner - centre)[::-1])
+        k = int(np.flatnonzero((angle[:-1] > corner_angle) & (angle[1:] < corner_angle))[0])
+        t = (angle[k] - corner_angle) / (angle[k] - angle[k + 1])
+        rows_front.append(front[k] + t * (front[k + 1] - front[k]))
+        rows_wall.append(corner)
+        at.append(k + 1)
+    return np.insert(front, at, rows_front, axis=0), np.insert(wall, at, rows_wall, axis=0)
+
+
 def _balconies(b, cell):
     """Two horseshoe tiers: slab top and underside, parapet, two seat rows each, columns below."""
     previous_top = 0.0
@@ -390,9 +413,9 @@ def _balconies(b, cell):
         nv = _cells(3.5, cell)
 
         def strip(points_a, points_b, z_a, z_b):
-            """(n, 2) x2 plan curves and heights -> a sheet between them, u along, v across."""
+            """(k, 2) x2 plan curves and heights -> a sheet between them, u along, v across."""
             def surface(u, v):
-                i = np.rint(u * (n - 1)).astype(int)
+                i = np.rint(u * (len(points_a) - 1)).astype(int)
                 pa, pb = points_a[i], points_b[i]
                 za, zb = np.broadcast_to(z_a, u.shape), np.broadcast_to(z_b, u.shape)
                 return np.stack([pa[..., 0] + (pb[..., 0] - pa[..., 0]) * v,
@@ -401,8 +424,12 @@ def _balconies(b, cell):
 
         # The front curve runs clockwise seen from above (left side, back, right side) and
         # v runs outward, so du x dv points up: keep the top, flip the underside.
-        _sheet(b, strip(front, wall, z, z), n - 1, nv, "wall")
-        _sheet(b, strip(front, wall, z - BALCONY_SLAB, z - BALCONY_SLAB), n - 1, nv, "wall", flip=True)
+        # The slab reaches the wall rectangle's rear corners; the parapet and seats below keep
+        # the front curve's own n points.
+        slab_front, slab_wall = _with_rear_corners(front, wall)
+        _sheet(b, strip(slab_front, slab_wall, z, z), n + 1, nv, "wall")
+        _sheet(b, strip(slab_front, slab_wall, z - BALCONY_SLAB, z - BALCONY_SLAB), n + 1, nv,
+               "wall", flip=True)
         # Parapet: outer face (front curve, facing the room), inner face, cap.
         inner = front + 0.12 * outward
         lo, hi = z - BALCONY_SLAB, z + PARAPET_HEIGHT

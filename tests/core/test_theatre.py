@@ -77,3 +77,43 @@ def test_deterministic():
 def test_bad_cell_size_is_rejected(cell):
     with pytest.raises(ValueError, match="cell size"):
         build_theatre(cell)
+
+
+def _slab_faces(site, z, up):
+    """Plan corners (k, 3, 2) of the wall-material triangles flat at height ``z`` facing up/down."""
+    corners = site.positions[site.triangles]
+    normal_z = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])[:, 2]
+    flat = np.all(np.abs(corners[:, :, 2] - z) < 1e-9, axis=1)
+    keep = flat & (site.material_ids == MATERIAL_INDEX["wall"]) & ((normal_z > 0) == up)
+    return corners[keep][:, :, :2]
+
+
+def _covers(plan, point):
+    """Whether any of the plan triangles (k, 3, 2) holds ``point`` (2,) (edges included)."""
+    a, b, c = plan[:, 0] - point, plan[:, 1] - point, plan[:, 2] - point
+    cross = lambda p, q: p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]
+    s = np.stack([cross(a, b), cross(b, c), cross(c, a)], 1)
+    return bool(np.any(np.all(s >= -1e-12, 1) | np.all(s <= 1e-12, 1)))
+
+
+@pytest.mark.parametrize("tier", [0, 1])
+def test_balcony_slab_reaches_the_rear_corners(site, tier):
+    # The slab runs radially from the horseshoe front to the wall rectangle; the rear corners of
+    # the room must be inside it (they were once cut off by a quad from the side wall straight
+    # to the rear wall, leaving a 71 mm-inradius hole the demo's max error landed in).
+    z = theatre.BALCONY_HEIGHTS[tier]
+    half_width, depth = theatre.BALCONY_FRONT[tier]
+    for faces in (_slab_faces(site, z, True), _slab_faces(site, z - theatre.BALCONY_SLAB, False)):
+        for sx in (-1.0, 1.0):
+            assert _covers(faces, np.array([sx * (theatre.HALF_WIDTH - 0.02), theatre.DEPTH - 0.02]))
+        # Plan area: exactly the region between the front polyline and the walls.
+        n = theatre._cells(2 * (theatre.BALCONY_ELLIPSE_Y - theatre.BALCONY_START_Y)
+                           + np.pi * (half_width + depth) / 2, 0.25) + 1
+        front, _ = theatre._balcony_front(half_width, depth, n)
+        w, d, y0 = theatre.HALF_WIDTH, theatre.DEPTH, theatre.BALCONY_START_Y
+        ring = np.concatenate([front, [[w, y0], [w, d], [-w, d], [-w, y0]]])
+        expected = 0.5 * abs(np.dot(ring[:, 0], np.roll(ring[:, 1], -1))
+                             - np.dot(ring[:, 1], np.roll(ring[:, 0], -1)))
+        e1, e2 = faces[:, 1] - faces[:, 0], faces[:, 2] - faces[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+        assert area == pytest.approx(expected, rel=1e-9)
