@@ -336,6 +336,32 @@ def test_generated_shots_fill_the_frame_and_a_one_sided_scan_gets_an_arc():
     assert shots.check_clearance(path, site).ok
 
 
+def test_a_turntable_keeps_the_whole_object_in_frame_thin_parts_too():
+    """An object with a thin part (a sphere with an ear: 2 % of its points on a rod above it,
+    as the Stanford bunny's ears) stays whole in every frame of the turn: the site orbit's
+    cover goal and dense-part fit cropped the bunny's ears and feet."""
+    from addon.core.rotation import quaternions_to_matrices
+
+    rng = np.random.default_rng(3)
+    ball = rng.normal(size=(20000, 3))
+    ball = 0.1 * ball / np.linalg.norm(ball, axis=1, keepdims=True)
+    ear = np.c_[np.full(400, 0.03), np.zeros(400), np.linspace(0.1, 0.22, 400)] + rng.normal(0, 0.002, (400, 3))
+    pts = np.concatenate([ball, ear])
+    site = shots.make_site(pts)
+    path = shots.turntable(site)
+    s = cp.sample_path(path)
+    axes = quaternions_to_matrices(s.rotations)
+    th = shots.SENSOR_WIDTH / 2 / path.lens
+    tv = th * 9 / 16
+    for k in range(0, len(s.frames), 6):
+        rel = pts - s.locations[k]
+        depth = rel @ -axes[k][:, 2]
+        x, y = np.abs(rel @ axes[k][:, 0]) / depth, np.abs(rel @ axes[k][:, 1]) / depth
+        inside = (depth > 0) & (x <= th) & (y <= tv)
+        assert inside.mean() >= 0.995 and inside[-400:].mean() >= 0.94, (k, inside.mean())
+        assert y.max() > 0.7 * tv or x.max() > 0.7 * th        # and it still fills the frame
+
+
 def test_free_space_walk_through_a_room_without_stations():
     """No stations: the walk is planned through the room's free space, at eye height, from one
     end of the L to the other, round the pillar, and passes the clearance check."""

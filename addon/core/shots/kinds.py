@@ -9,9 +9,13 @@ import math
 import numpy as np
 
 from .. import camera_path as cpath
-from .framing import _orbit_geometry, _tan_half_fov, readable_side
+from .framing import _orbit_geometry, _tan_half_fov, _view_dirs, fit_distance, readable_side
 from .freespace import plan_free_path
 from .site import Site
+
+
+#: percentile of an object's points a turntable keeps in frame (a few stray returns may not)
+OBJECT_KEEP = 99.9
 
 
 def _frames_for(seconds: float, fps: float) -> int:
@@ -86,8 +90,17 @@ def turntable(site: Site, seconds: float = 8.0, fps: float = 24.0, elevation: fl
     else:
         angles = math.radians(middle - 45.0) + np.linspace(0.0, math.pi / 2, 5)
         what = "a quarter turn over the scanned side"
-    radius, height = _orbit_geometry(site, elevation, lens, aspect, fill, angles)
-    return _circle_path("Turntable", site.centre, radius, height, angles, _frames_for(seconds, fps),
+    # An object is shown whole: aimed at the middle of all its points (not the dense part's,
+    # which leaves out thin parts such as the bunny's ears), at the distance that keeps
+    # OBJECT_KEEP % of them in frame from every angle of the turn. The site orbit's cover goal
+    # would come closer and crop it.
+    target = np.mean(np.percentile(site.points, [100.0 - OBJECT_KEEP, OBJECT_KEEP], axis=0), axis=0)
+    el = math.radians(elevation)
+    steps = np.linspace(angles[0], angles[-1], 4 * len(angles))   # the views between the keys too
+    dist = float(fit_distance(site.points, target, _view_dirs(steps, elevation), lens, aspect, fill,
+                              keep=OBJECT_KEEP).max())
+    radius, height = dist * math.cos(el), target[2] + dist * math.sin(el)
+    return _circle_path("Turntable", target, radius, height, angles, _frames_for(seconds, fps),
                         lens, fps, description=f"generated turntable, {what}")
 
 
