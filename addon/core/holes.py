@@ -25,62 +25,116 @@ added. All loops of one length are clipped together, one vectorised step per ear
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from . import mesh as meshutil
 
 
+@njit(cache=True)
+def _outgoing(t, n_vertices):
+    """CSR of the half-edges of faces ``t`` (m, 3) int64 by tail: ``heads[start[a]:start[a + 1]]``
+    are the heads of the half-edges leaving vertex a (start (n + 1,), heads (3m,) int64)."""
+    start = np.zeros(n_vertices + 1, np.int64)
+    for f in range(t.shape[0]):
+        for s in range(3):
+            start[t[f, s] + 1] += 1
+    for v in range(n_vertices):
+        start[v + 1] += start[v]
+    fill = start[:-1].copy()
+    heads = np.empty(3 * t.shape[0], np.int64)
+    for f in range(t.shape[0]):
+        for s in range(3):
+            a = t[f, s]
+            heads[fill[a]] = t[f, (s + 1) % 3]
+            fill[a] += 1
+    return start, heads
+
+
+@njit(cache=True)
+def _border_kernel(t, start, heads):
+    """The half-edges a -> b of faces ``t`` (m, 3) whose reverse b -> a is in no face: (tails,
+    heads) (b,) int64 in face order, every use of such a half-edge listed."""
+    m = t.shape[0]
+    flag = np.zeros(3 * m, np.bool_)
+    count = 0
+    for f in range(m):
+        for s in range(3):
+            a = t[f, s]
+            b = t[f, (s + 1) % 3]
+            twin = False
+            for p in range(start[b], start[b + 1]):
+                if heads[p] == a:
+                    twin = True
+                    break
+            if not twin:
+                flag[3 * f + s] = True
+                count += 1
+    tails_out = np.empty(count, np.int64)
+    heads_out = np.empty(count, np.int64)
+    k = 0
+    for e in range(3 * m):
+        if flag[e]:
+            f = e // 3
+            s = e - 3 * f
+            tails_out[k] = t[f, s]
+            heads_out[k] = t[f, (s + 1) % 3]
+            k += 1
+    return tails_out, heads_out
+
+
+@njit(cache=True)
+def _has_edge_kernel(start, heads, a, b):
+    """(q,) bool: whether the undirected edge a[i] - b[i] is a face's (CSR from :func:`_outgoing`)."""
+    out = np.zeros(len(a), np.bool_)
+    for i in range(len(a)):
+        x, y = a[i], b[i]
+        for p in range(start[x], start[x + 1]):
+            if heads[p] == y:
+                out[i] = True
+                break
+        if out[i]:
+            continue
+        for p in range(start[y], start[y + 1]):
+            if heads[p] == x:
+                out[i] = True
+                break
+    return out
+
+
 def _border_halfedges(triangles: np.ndarray, n_vertices: int):
-    """Border half-edges and the sorted undirected edge keys of a mesh.
+    """Border half-edges of a mesh and its half-edges by tail vertex.
 
     Returns
     -------
-    tails, heads : (b,) int64, border half-edge ``tails[i] -> heads[i]``.
-    codes : (3m,) int64, sorted ``(min * n + max) * 2 + (tail > head)`` of every face
-        half-edge, for membership tests (:func:`_has_edge`).
+    tails, heads : (b,) int64, border half-edge ``tails[i] -> heads[i]`` (one entry per use,
+        so a half-edge of two faces whose reverse is in none is listed twice), in the order
+        of ``(min * n + max) * 2 + (tail > head)``.
+    edges : (start (n + 1,), heads (3m,)) int64, the faces' half-edges as CSR by tail, for
+        membership tests (:func:`_has_edge`).
+
+    One pass over the half-edges against the CSR (a few heads per vertex), not a sort of all
+    3m edge keys (the 4 M fusion: 1.7 of the hole closing's 2.7 s was that sort).
     """
     t = triangles.astype(np.int64)
     proper = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 2] != t[:, 0])
     if not proper.all():
         t = t[proper]
-    # one sort (not argsort: faster) of undirected key * 2 + direction bit puts the uses of an
-    # edge next to each other, a -> b (bit 0) before b -> a (bit 1); half-edge order is lost,
-    # which is fine: only the edges are needed
-    codes = np.empty(3 * len(t), np.int64)
-    for side, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
-        tails, heads = t[:, i], t[:, j]
-        code = codes[side * len(t):(side + 1) * len(t)]
-        np.minimum(tails, heads, out=code)
-        code *= n_vertices
-        code += np.maximum(tails, heads)
-        code *= 2
-        code += tails > heads
-    codes.sort()
-    if len(codes) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), codes
-    # where a run of a -> b uses meets the b -> a uses the codes step by exactly 1 from an even
-    # one; both entries there have a reverse, and on a manifold mesh that is every other entry
-    junction = (np.diff(codes) == 1) & (codes[:-1] & 1 == 0)
-    paired = np.zeros(len(codes), bool)
-    paired[:-1] = junction
-    paired[1:] |= junction
-    # the rest are border, unless they repeat a paired edge (an edge used more than twice)
-    rest = np.flatnonzero(~paired)
-    rest_keys = codes[rest] >> 1
-    two_way = codes[:-1][junction] >> 1                     # sorted
-    pos = np.minimum(np.searchsorted(two_way, rest_keys), max(len(two_way) - 1, 0))
-    unpaired = two_way[pos] != rest_keys if len(two_way) else np.ones(len(rest), bool)
-    border = codes[rest[unpaired]]
-    keys, flipped = border >> 1, (border & 1).astype(bool)
-    a, b = keys // n_vertices, keys % n_vertices
-    return np.where(flipped, b, a), np.where(flipped, a, b), codes
+    t = np.ascontiguousarray(t)
+    start, heads = _outgoing(t, int(n_vertices))
+    tails_b, heads_b = _border_kernel(t, start, heads)
+    code = (np.minimum(tails_b, heads_b) * n_vertices + np.maximum(tails_b, heads_b)) * 2 \
+        + (tails_b > heads_b)
+    order = np.argsort(code, kind="stable")
+    return tails_b[order], heads_b[order], (start, heads)
 
 
-def _has_edge(codes, a, b, n_vertices):
-    """(…) bool: True where the undirected edge a - b is used by a face (codes from
+def _has_edge(edges, a, b, n_vertices):
+    """(…) bool: True where the undirected edge a - b is used by a face (``edges`` from
     :func:`_border_halfedges`)."""
-    key = (np.minimum(a, b) * n_vertices + np.maximum(a, b)) * 2
-    pos = np.minimum(np.searchsorted(codes, key), len(codes) - 1)
-    return (codes[pos] >> 1) == (key >> 1)
+    a = np.asarray(a, np.int64)
+    shape = a.shape
+    found = _has_edge_kernel(edges[0], edges[1], a.ravel(), np.asarray(b, np.int64).ravel())
+    return found.reshape(shape)
 
 
 def _walk_loops(tails: np.ndarray, heads: np.ndarray, n_vertices: int):
