@@ -4,6 +4,7 @@ Tiny Workbench renders (64x36, transparent background) through ``render/movie.py
 it; the scan's share of the frame is the fraction of pixels with alpha above one half.
 """
 
+import numpy as np
 import pytest
 
 from conftest import run_movie
@@ -14,23 +15,46 @@ from tests.rooms import inside_l_room, l_room_mesh
 # 17 m long and 2 mm wide, plus a 90-point patch 43 m away, its SOURCE.md) held only 8-10 % from
 # an orbit that kept the whole line in frame; --path auto now tracks along the line
 # (core/shots.tracking), a short stretch at a time, and reaches the quarter like the others.
+# An object (a turntable: the bunny) is instead shown whole: no pixel of it on the frame's
+# border in any frame, and its extent at least OBJECT_EXTENT of the frame's height or width
+# in every frame. Held to a quarter of the frame, the turntable came closer than the whole
+# bunny and cropped its ears and feet; whole, a bunny in a 16:9 frame covers 18-23 % of it (the
+# mesh), 8-12 % (one range image, seen edge-on in part of the turn).
 COVER_GOAL = 0.25
+OBJECT = "object"
+OBJECT_EXTENT = 0.45
 SAMPLES = {
-    "stanford-bunny-mesh/bun_zipper_res2.ply": COVER_GOAL,
+    "stanford-bunny-mesh/bun_zipper_res2.ply": OBJECT,
     "las-autzen/autzen_trim.las": COVER_GOAL,
     "las-autzen/autzen_trim.laz": COVER_GOAL,
-    "stanford-bunny-range/bun000.ply": COVER_GOAL,
+    "stanford-bunny-range/bun000.ply": OBJECT,
     "e57-pump/pumpAVisualReferenceImage.e57": COVER_GOAL,
     "pump-ptx-pts-derived/pump_stride2.ptx": COVER_GOAL,
     "ptx-libptx/points.ptx": COVER_GOAL,
 }
 
 
-def alpha_coverage(path):
-    """The share of ``path``'s pixels the scan covers (alpha above one half)."""
+def alpha_mask(path):
+    """(h, w) bool: the pixels of ``path`` the scan covers (alpha above one half)."""
     from addon.blender.film.outputs import image_pixels
 
-    return float((image_pixels(path)[:, :, 3] > 0.5).mean())
+    return image_pixels(path)[:, :, 3] > 0.5
+
+
+def alpha_coverage(path):
+    """The share of ``path``'s pixels the scan covers (alpha above one half)."""
+    return float(alpha_mask(path).mean())
+
+
+def whole_and_extent(path):
+    """(whether no covered pixel touches the frame's border, the scan's extent as the larger of
+    its share of the frame's height and of its width)."""
+    mask = alpha_mask(path)
+    border = mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return not border, 0.0
+    return not border, max((rows[-1] - rows[0] + 1) / mask.shape[0], (cols[-1] - cols[0] + 1) / mask.shape[1])
 
 
 @pytest.mark.slow
@@ -50,7 +74,12 @@ def test_auto_path_frames_every_real_sample(shared_data, tmp_path, name):
     cover = [alpha_coverage(f) for f in frames]
     print(f"{name}: {r.stdout.split('generated shot auto: ')[1].split(',')[0]}; "
           f"coverage {min(cover):.2f}-{max(cover):.2f} over {len(cover)} frames")   # seen with -s
-    assert min(cover) >= SAMPLES[name], cover
+    if SAMPLES[name] == OBJECT:
+        framing = [whole_and_extent(f) for f in frames]
+        assert all(whole for whole, _ in framing), framing            # nothing cropped
+        assert min(extent for _, extent in framing) >= OBJECT_EXTENT, framing
+    else:
+        assert min(cover) >= SAMPLES[name], cover
     assert (out / "auto" / "camera_path.json").is_file()
 
 
