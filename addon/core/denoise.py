@@ -18,6 +18,13 @@ with sharp features", SIGGRAPH 2005). At a corner each point therefore lands on 
 side it belongs to (the majority of its window), and the corner stays sharp. Points whose fit
 is not trusted (too few neighbours, the beam almost in the plane) keep their range.
 
+That robust fit walks every window and re-weights it three times, yet most windows of a scan
+lie on one smooth surface, where it finds the plain weighted least-squares plane anyway. So a
+grid station is first fitted by blocks (:func:`_block_fits`: the window sums of the normal
+equations from separable passes over the range image, no per-window gather), and only the
+windows whose plane leaves more scatter than the station's noise allows (edges, depth jumps,
+clutter, outliers: about half of them on the demo theatre) are fitted robustly.
+
 Besides the smoothed positions the fit gives, per point, the plane normal (towards the scanner),
 the plane distance, and a robust noise scale (MAD of the range residuals): the fusion and the
 depth-jump test of :mod:`addon.core.fuse` use them.
@@ -120,10 +127,10 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
     ``(ux, uy, uz)`` is the centre beam (unit), ``ri`` its range; ``gx..gz`` (m,) unit
     directions and ``gr`` (m,) ranges of the neighbours (centre included), ``w0`` (m,) their
     prior weights (modified: they become the final weights). ``out`` (8,): g (3), new range,
-    MAD sigma, effective neighbour count, ok flag, residual of the centre. ``res`` (>= 5 m,) is
+    MAD sigma, effective neighbour count, ok flag, residual of the centre. ``res`` (>= 6 m,) is
     scratch space: the residuals, then each beam's coordinates in the local basis and its
     inverse range, computed once rather than three times per re-weighting step (the fit was
-    about half of the denoising's time).
+    about half of the denoising's time), then the residuals in beam order.
     """
     # local basis (u, e1, e2) around the centre beam: the columns of the normal equations are
     # then of similar size once the tangential ones are scaled (conditioning)
@@ -139,6 +146,7 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
     cb = res[2 * m:3 * m]
     cc = res[3 * m:4 * m]
     cy = res[4 * m:5 * m]
+    resid = res[5 * m:6 * m]
     # scale of the tangential offsets
     spread = 0.0
     for j in range(m):
@@ -206,6 +214,7 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
             c = cc[j]
             q = g0 * a + g1 * b + g2 * c
             res[k] = abs(gr[j] - 1.0 / q) if q > 0.0 else math.inf
+            resid[j] = res[k]              # the median sorts res: kept for the re-weighting
             k += 1
         if k == 0:
             return
@@ -218,11 +227,8 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
         for j in range(m):
             if w0[j] <= 0.0:
                 continue
-            a = ca[j]
-            b = cb[j]
-            c = cc[j]
-            q = g0 * a + g1 * b + g2 * c
-            e = abs(gr[j] - 1.0 / q) / cut if q > 0.0 else 2.0
+            # (infinite where the plane is behind the scanner along the beam: weight 0)
+            e = resid[j] / cut
             w0[j] = w0[j] * (1.0 - e * e) ** 2 if e < 1.0 else 0.0
     if not (g0 > 0.0):
         return
@@ -253,16 +259,33 @@ def _prior_weights(ux, uy, uz, ri, gx, gy, gz, gr, w0, m, tau):
     slope = math.tan(math.radians(MAX_PLAUSIBLE_INCIDENCE_DEG))
     support = 0
     for j in range(m):
-        dot = min(1.0, gx[j] * ux + gy[j] * uy + gz[j] * uz)
-        angle = math.acos(dot)
         dr = abs(gr[j] - ri)
         e = dr / tau
-        if e >= 1.0 or dr > slope * ri * angle + 1e-6 * ri:
+        if e >= 1.0:
+            w0[j] = 0.0
+            continue
+        dot = min(1.0, gx[j] * ux + gy[j] * uy + gz[j] * uz)
+        if not _plausible_step(dr, ri, dot, slope):
             w0[j] = 0.0
         else:
             w0[j] = w0[j] * (1.0 - e * e) ** 2
             support += 1
     return support
+
+
+@njit(cache=True, inline="always")
+def _plausible_step(dr, ri, dot, slope):
+    """``dr <= slope * ri * acos(dot) + 1e-6 * ri``: a range step a plane could make between two
+    beams ``acos(dot)`` apart.
+
+    The arc cosine is taken only when the chord ``sqrt(2 - 2 dot)``, a lower bound of the
+    angle (2 sin(a / 2) <= a), cannot decide with a margin of 0.1 % far beyond rounding: in a
+    window on one surface the step is millimetres against decimetres allowed, and the
+    robust fit spent about a fifth of its time on 33 arc cosines per point.
+    """
+    if dr <= 0.999 * slope * ri * math.sqrt(max(2.0 - 2.0 * dot, 0.0)) + 1e-6 * ri:
+        return True
+    return dr <= slope * ri * math.acos(dot) + 1e-6 * ri
 
 
 @njit(cache=True, inline="always")
@@ -314,8 +337,209 @@ def _window(image, r, c, half, wrap, found, slots):
     return m
 
 
+#: Block fit (:func:`_block_fits`): a window whose weighted least-squares plane (the robust
+#: fit's pixel Gaussian, no range prior, no re-weighting) leaves a scatter within this many
+#: times the station's noise at its range is one surface, and that plane is its fit; the
+#: others (edges, depth jumps, clutter, outliers) get the robust fit. Measured on the demo
+#: (bench_fusion.py): 1.1 kept RMS, p95, the max and double layers at or below the robust
+#: fit's at 300 k; 1.25 let crease windows through (max 79.5 -> 81.5 mm).
+BLOCK_SCATTER = 1.1
+#: ... and only windows this full (share of their pixels with a return) take the block fit.
+BLOCK_FILL = 0.8
+#: One point in this many is fitted robustly first, for the station's noise (the yardstick).
+BLOCK_SAMPLE = 8
+#: Tiles of the range image that share one frame for the block sums, in pixels.
+BLOCK_TILE = 32
+
+
 @njit(cache=True, parallel=True)
-def _denoise_image(image, points, origin, half, iterations, wrap,
+def _block_fits(image, points, origin, half, wrap, tile, out_g, out_rn, out_sig, out_n):
+    """Weighted least-squares plane ``1 / r = g . u`` of every pixel's window, without a gather.
+
+    The normal equations of a window are weighted sums of per-beam products, and the robust
+    fit's pixel Gaussian is separable: so each tile of ``tile`` x ``tile`` pixels (plus the
+    window's reach) computes the 11 products once per pixel and sums them along the rows, then
+    along the columns, 2 (2 half + 1) multiply-adds per product instead of a (2 half + 1)^2
+    window walk with a square root, four divisions and an arc cosine per neighbour. The
+    products are taken in the frame of the tile's mean beam (tangential axes scaled to about
+    1), so the small spread of directions in a window keeps the 3 x 3 system well conditioned.
+    About 30 times cheaper per point than :func:`_denoise_image` (one thread, 300 k demo).
+
+    ``image`` (rows, cols) int32, ``points`` (k, 3), ``origin`` (3,). Writes per point: ``out_g``
+    (k, 3) the plane's g in the common frame, ``out_rn`` (k,) its range along the point's beam,
+    ``out_sig`` (k,) the range scatter ``r^2 sqrt(RSS_w / (W - 3 W2 / W))`` of the window (RSS_w
+    of the inverse ranges, W and W2 the sums of the weights and of their squares), ``out_n``
+    (k,) the window's point count; 0 where no plane (too few points, singular, behind the
+    scanner).
+    """
+    rows, cols = image.shape
+    n_tr = (rows + tile - 1) // tile
+    n_tc = (cols + tile - 1) // tile
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    w = tile + 2 * half
+    k = 2 * half + 1
+    # the robust fit's pixel Gaussian (window edge at 1.5 sigma), one axis of it
+    pix = np.empty(k)
+    for d in range(k):
+        pix[d] = math.exp(-0.5 * (d - half) ** 2 / (max(half, 1) / 1.5) ** 2)
+    for t in prange(n_tr * n_tc):
+        acc = np.empty(13)
+        tr = t // n_tc
+        tc = t - tr * n_tc
+        r0 = tr * tile
+        c0 = tc * tile
+        r1 = min(r0 + tile, rows)
+        c1 = min(c0 + tile, cols)
+        # the block: the tile and its window reach; u (3) and 1 / r per pixel, 0 where empty
+        blk = np.zeros((w, w, 4))
+        mx = my = mz = 0.0
+        for br in range(w):
+            rr = r0 - half + br
+            if rr < 0 or rr >= rows:
+                continue
+            for bc in range(w):
+                cc = c0 - half + bc
+                if cc < 0 or cc >= cols:
+                    if not wrap:
+                        continue
+                    cc = cc % cols
+                j = image[rr, cc]
+                if j < 0:
+                    continue
+                px, py, pz = points[j, 0] - ox, points[j, 1] - oy, points[j, 2] - oz
+                rj = math.sqrt(px * px + py * py + pz * pz)
+                if rj <= 0.0:
+                    continue
+                blk[br, bc, 0] = px / rj
+                blk[br, bc, 1] = py / rj
+                blk[br, bc, 2] = pz / rj
+                blk[br, bc, 3] = 1.0 / rj
+                mx += px / rj
+                my += py / rj
+                mz += pz / rj
+        mn = math.sqrt(mx * mx + my * my + mz * mz)
+        if mn <= 0.0:
+            continue
+        ux, uy, uz = mx / mn, my / mn, mz / mn
+        if abs(ux) < 0.9:
+            ax, ay, az = 1.0, 0.0, 0.0
+        else:
+            ax, ay, az = 0.0, 1.0, 0.0
+        e1x, e1y, e1z = uy * az - uz * ay, uz * ax - ux * az, ux * ay - uy * ax
+        n1 = math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+        e1x, e1y, e1z = e1x / n1, e1y / n1, e1z / n1
+        e2x, e2y, e2z = uy * e1z - uz * e1y, uz * e1x - ux * e1z, ux * e1y - uy * e1x
+        # tile frame coordinates; spread: the largest tangential offset
+        spread = 0.0
+        for br in range(w):
+            for bc in range(w):
+                if blk[br, bc, 3] == 0.0:
+                    continue
+                gx, gy, gz = blk[br, bc, 0], blk[br, bc, 1], blk[br, bc, 2]
+                b = gx * e1x + gy * e1y + gz * e1z
+                c = gx * e2x + gy * e2y + gz * e2z
+                blk[br, bc, 0] = gx * ux + gy * uy + gz * uz
+                blk[br, bc, 1] = b
+                blk[br, bc, 2] = c
+                spread = max(spread, abs(b), abs(c))
+        inv_s = 1.0 / spread if spread > 0.0 else 1.0
+        # per-pixel products: A A, A B, A C, B B, B C, C C, A y, B y, C y, y y, 1
+        prod = np.zeros((w, w, 11))
+        for br in range(w):
+            for bc in range(w):
+                y = blk[br, bc, 3]
+                if y == 0.0:
+                    continue
+                a = blk[br, bc, 0]
+                b = blk[br, bc, 1] * inv_s
+                c = blk[br, bc, 2] * inv_s
+                pp = prod[br, bc]
+                pp[0] = a * a
+                pp[1] = a * b
+                pp[2] = a * c
+                pp[3] = b * b
+                pp[4] = b * c
+                pp[5] = c * c
+                pp[6] = a * y
+                pp[7] = b * y
+                pp[8] = c * y
+                pp[9] = y * y
+                pp[10] = 1.0
+        # the window's weighted sums by the separable pixel Gaussian: along the rows, then the
+        # columns (13: the 11 with weights w, then sum w^2 and the plain count)
+        hor = np.zeros((w, tile, 13))
+        for br in range(w):
+            for cc in range(c1 - c0):
+                hh = hor[br, cc]
+                for d in range(k):
+                    pp = prod[br, cc + d]
+                    if pp[10] == 0.0:
+                        continue
+                    wd = pix[d]
+                    for q in range(11):
+                        hh[q] += wd * pp[q]
+                    hh[11] += wd * wd
+                    hh[12] += 1.0
+        for r in range(r0, r1):
+            for c in range(c0, c1):
+                i = image[r, c]
+                if i < 0:
+                    continue
+                out_n[i] = 0
+                out_sig[i] = 0.0
+                out_rn[i] = 0.0
+                out_g[i, 0] = out_g[i, 1] = out_g[i, 2] = 0.0
+                br = r - r0 + half
+                bc = c - c0 + half
+                yc = blk[br, bc, 3]
+                if yc == 0.0:
+                    continue
+                for q in range(13):
+                    acc[q] = 0.0
+                for d in range(k):
+                    hh = hor[br - half + d, c - c0]
+                    wd = pix[d]
+                    for q in range(11):
+                        acc[q] += wd * hh[q]
+                    acc[11] += wd * wd * hh[11]
+                    acc[12] += hh[12]
+                s00, s01, s02, s11, s12, s22 = acc[0], acc[1], acc[2], acc[3], acc[4], acc[5]
+                t0, t1, t2, yy = acc[6], acc[7], acc[8], acc[9]
+                wsum, w2sum = acc[10], acc[11]
+                n = int(round(acc[12]))
+                if n < 6:
+                    continue
+                det = (s00 * (s11 * s22 - s12 * s12) - s01 * (s01 * s22 - s12 * s02)
+                       + s02 * (s01 * s12 - s11 * s02))
+                scale = s00 * s11 * s22
+                if not (scale > 0.0) or abs(det) <= 1e-10 * scale:
+                    continue
+                g0 = (t0 * (s11 * s22 - s12 * s12) - s01 * (t1 * s22 - s12 * t2)
+                      + s02 * (t1 * s12 - s11 * t2)) / det
+                g1 = (s00 * (t1 * s22 - s12 * t2) - t0 * (s01 * s22 - s12 * s02)
+                      + s02 * (s01 * t2 - t1 * s02)) / det
+                g2 = (s00 * (s11 * t2 - t1 * s12) - s01 * (s01 * t2 - t1 * s02)
+                      + t0 * (s01 * s12 - s11 * s02)) / det
+                # residual sum of squares from the sums: yy - 2 g . t + g^T S g
+                gsg = (g0 * g0 * s00 + g1 * g1 * s11 + g2 * g2 * s22
+                       + 2.0 * (g0 * g1 * s01 + g0 * g2 * s02 + g1 * g2 * s12))
+                rss = max(yy - 2.0 * (g0 * t0 + g1 * t1 + g2 * t2) + gsg, 0.0)
+                q = (g0 * blk[br, bc, 0] + g1 * blk[br, bc, 1] * inv_s + g2 * blk[br, bc, 2] * inv_s)
+                if not (q > 0.0):
+                    continue
+                ri = 1.0 / yc
+                out_g[i, 0] = g0 * ux + g1 * inv_s * e1x + g2 * inv_s * e2x
+                out_g[i, 1] = g0 * uy + g1 * inv_s * e1y + g2 * inv_s * e2y
+                out_g[i, 2] = g0 * uz + g1 * inv_s * e1z + g2 * inv_s * e2z
+                out_rn[i] = 1.0 / q
+                # E[RSS_w] = sigma^2 (sum w - sum w h) and sum w h is about 3 sum w^2 / sum w
+                dof = wsum - 3.0 * w2sum / wsum
+                out_sig[i] = ri * ri * math.sqrt(rss / dof) if dof > 0.0 else 0.0
+                out_n[i] = n
+
+
+@njit(cache=True, parallel=True)
+def _denoise_image(image, points, origin, half, iterations, wrap, todo,
                    out_pos, out_nrm, out_off, out_sig, out_ok):
     rows, cols = image.shape
     size = (2 * half + 1) ** 2
@@ -336,12 +560,12 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
         w0 = np.empty(size)
         d1 = np.empty(8)
         out = np.empty(8)
-        res = np.empty(5 * size)
+        res = np.empty(6 * size)
         found = np.empty(size, np.int64)
         slots = np.empty(size, np.int64)
         for c in range(cols):
             i = image[r, c]
-            if i < 0:
+            if i < 0 or not todo[i]:
                 continue
             px, py, pz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
             ri = math.sqrt(px * px + py * py + pz * pz)
@@ -366,7 +590,7 @@ def _denoise_image(image, points, origin, half, iterations, wrap,
                 if max(abs(slots[w] // width - half), abs(slots[w] % width - half)) == 1:
                     # only differences a surface could make count (see _prior_weights)
                     dot = min(1.0, (qx * ux + qy * uy + qz * uz) / rj)
-                    if abs(rj - ri) <= slope * ri * math.acos(dot) + 1e-6 * ri:
+                    if _plausible_step(abs(rj - ri), ri, dot, slope):
                         d1[n1] = abs(rj - ri)
                         n1 += 1
                 m += 1
@@ -403,7 +627,7 @@ def _denoise_lists(offsets, neighbours, points, origin, iterations,
         w0 = np.empty(m_all + 1)
         d1 = np.empty(m_all + 1)
         out = np.empty(8)
-        res = np.empty(5 * (m_all + 1))
+        res = np.empty(6 * (m_all + 1))
         px, py, pz = points[i, 0] - ox, points[i, 1] - oy, points[i, 2] - oz
         ri = math.sqrt(px * px + py * py + pz * pz)
         out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = points[i, 0], points[i, 1], points[i, 2]
@@ -427,7 +651,7 @@ def _denoise_lists(offsets, neighbours, points, origin, iterations,
                 continue
             gx[m], gy[m], gz[m], gr[m] = qx / rj, qy / rj, qz / rj, rj
             dot = min(1.0, (qx * ux + qy * uy + qz * uz) / rj)
-            if abs(rj - ri) <= slope * ri * math.acos(dot) + 1e-6 * ri:
+            if _plausible_step(abs(rj - ri), ri, dot, slope):
                 d1[n1] = abs(rj - ri)
                 n1 += 1
             m += 1
@@ -512,7 +736,8 @@ def _accept(points, origin, fit, max_shift):
 
 
 def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, half: int = 2,
-                 iterations: int = 2, wrap: bool = False, max_shift: float = 3.0) -> StationFit:
+                 iterations: int = 2, wrap: bool = False, max_shift: float = 3.0,
+                 block: bool = True) -> StationFit:
     """Denoise a structured station in its range image, along the beams.
 
     Parameters
@@ -533,6 +758,10 @@ def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, h
         A fit is used only where its robust scale and the point's move along the beam are at
         most this many times the station's noise at that range (:func:`noise_model`); 0 takes
         every fit.
+    block : bool
+        Fit the windows that are one surface by one plain least-squares plane from running
+        sums (:func:`_block_fits`, O(1) per point) and only the rest robustly; False fits
+        every window robustly.
 
     Returns
     -------
@@ -543,8 +772,64 @@ def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, h
     origin = np.ascontiguousarray(origin, dtype=np.float64).reshape(3)
     fit = _empty_fit(points)
     if half > 0 and len(points):
-        _denoise_image(image, points, origin, int(half), int(iterations), bool(wrap), *fit)
+        todo = np.ones(len(points), bool)
+        if block and len(points) >= 16 * BLOCK_SAMPLE:
+            # the station's noise from the robust fits of a sample of the points: the block
+            # fits' own scatter is no measure of it where clutter fills a range (300 k demo:
+            # the seats made the median scatter 27 mm from 7 m on, 7 mm robust)
+            sample = np.zeros(len(points), bool)
+            sample[::BLOCK_SAMPLE] = True
+            _denoise_image(image, points, origin, int(half), int(iterations), bool(wrap), sample, *fit)
+            ranges = np.linalg.norm(points - origin, axis=1)
+            known = sample & fit[4]
+            if known.sum() >= 20:
+                at, noise = noise_model(ranges[known], fit[3][known])
+                fast = _block_accept(points, origin, image, int(half), bool(wrap), fit,
+                                     np.interp(ranges, at, noise), ~sample)
+                todo = ~sample & ~fast
+            else:
+                todo = ~sample
+        _denoise_image(image, points, origin, int(half), int(iterations), bool(wrap), todo, *fit)
     return _accept(points, origin, fit, max_shift)
+
+
+def _block_accept(points, origin, image, half, wrap, fit, expected, wanted):
+    """Give the windows that are one surface their block fit (:func:`_block_fits`).
+
+    A full window whose plain least-squares plane leaves a scatter within ``BLOCK_SCATTER``
+    times the station's noise at its range (:func:`noise_model` of the block fits' scatters)
+    holds no edge, depth jump or outlier worth down-weighting, and there the robust fit would
+    find the same plane; its plane, range and scatter are written into ``fit`` (the tuple of
+    :func:`_empty_fit`) for the ``wanted`` (k,) points. ``expected`` (k,): the station's noise
+    at each point's range. Returns (k,) bool: the points so fitted.
+    """
+    k = len(points)
+    g = np.empty((k, 3))
+    rn = np.zeros(k)
+    sig = np.zeros(k)
+    n = np.zeros(k, np.int64)
+    _block_fits(image, points, origin, half, wrap, BLOCK_TILE, g, rn, sig, n)
+    beams = points - origin
+    ranges = np.sqrt(np.einsum("ij,ij->i", beams, beams))
+    have = wanted & (n >= BLOCK_FILL * (2 * half + 1) ** 2) & (rn > 0) & (ranges > 0)
+    if not have.any():
+        return have
+    sig = np.maximum(sig, 1e-6 * ranges)
+    gn = np.sqrt(np.einsum("ij,ij->i", g, g))
+    u = beams / np.where(ranges > 0, ranges, 1.0)[:, None]
+    cos = np.einsum("ij,ij->i", g, u) / np.where(gn > 0, gn, 1.0)
+    fast = (have & (sig <= BLOCK_SCATTER * expected)
+            & (cos >= math.cos(math.radians(MAX_FIT_INCIDENCE_DEG)))
+            & (np.abs(ranges - rn) <= TUKEY_C * sig))
+    out_pos, out_nrm, out_off, out_sig, out_ok = fit
+    idx = np.flatnonzero(fast)
+    out_pos[idx] = origin + rn[idx, None] * u[idx]
+    nrm = -g[idx] / gn[idx, None]
+    out_nrm[idx] = nrm
+    out_off[idx] = nrm @ origin - 1.0 / gn[idx]
+    out_sig[idx] = sig[idx]
+    out_ok[idx] = True
+    return fast
 
 
 def denoise_points(points: np.ndarray, origin: np.ndarray, offsets: np.ndarray,
