@@ -242,8 +242,10 @@ def mesh_area(positions, triangles, per_face=False):
 
 
 #: the station-border options compared by --zipper-table
-BORDER_OPTIONS = (("two-sided, unzipped", {"one_sided_borders": False, "zipper": False}),
-                  ("one-sided, zipped", {"one_sided_borders": True, "zipper": True}))
+BORDER_OPTIONS = (("two-sided, no layer pass", {"one_sided_borders": False, "drop_layers": False, "zipper": False}),
+                  ("one-sided, no layer pass", {"one_sided_borders": True, "drop_layers": False, "zipper": False}),
+                  ("one-sided, layer pass", {"one_sided_borders": True, "drop_layers": True, "zipper": False}),
+                  ("one-sided, layer pass, zipped", {"one_sided_borders": True, "drop_layers": True, "zipper": True}))
 
 
 def zipper_table(n_points: int) -> None:
@@ -265,12 +267,12 @@ def zipper_table(n_points: int) -> None:
         parts, big = edge_parts(p, t)
         ps, ts = simplify(p, t, target_ratio=0.01)[:2]
         kept = mesh_area(ps, ts) / mesh_area(p, t)
-        print(f"{case:<6} {name + (' (default)' if is_default else ''):<31} {parts:>6,} {100 * big:6.1f} % "
+        print(f"{case:<6} {name + (' (default)' if is_default else ''):<40} {parts:>6,} {100 * big:6.1f} % "
               f"{100 * dl:6.2f} % {rms:8.4f} {p95:8.4f} {top:7.2f} {100 * cover:7.2f} % {100 * kept:6.1f} % "
               f"{simplified_rms(ps, ts):8.3f}   {rep.n_zipper_triangles:>6,} {rep.n_gap_triangles:>6,}", flush=True)
 
-    print("machine shared: timings not compared here; double layers sampled (+-0.05 %)")
-    print(f"{'case':<6} {'fuse_scan_set':<31} {'parts':>6} {'largest':>8} {'2 layers':>8} {'RMS':>8} "
+    print("machine shared: timings not compared here; double layers sampled (bunny 200 k samples, +-0.02 %)")
+    print(f"{'case':<6} {'fuse_scan_set':<40} {'parts':>6} {'largest':>8} {'2 layers':>8} {'RMS':>8} "
           f"{'p95':>8} {'max':>7} {'covered':>9} {'1 %: area':>8} {'1 %: RMS':>8}   {'zipper':>6} {'gaps':>6}")
     scans = read(data / "stanford-bunny-range" / "bun.conf")
     truth_p, truth_t = read_ascii_ply(data / "stanford-bunny-mesh" / "bun_zipper.ply")
@@ -283,7 +285,7 @@ def zipper_table(n_points: int) -> None:
         p, t, _, rep = fuse_scan_set(scans, **opts)
         d = point_distances(p, grid=truth) * 1e3
         cover = float((point_distances(truth_p, grid=build_grid(p, t)) <= 1e-3).mean())
-        dl = double_layer_fraction(p, t, 3 * 0.28e-3, n_samples=40_000)
+        dl = double_layer_fraction(p, t, 3 * 0.28e-3, n_samples=200_000)
         line("bunny", name, opts, p, t, rep, float(np.sqrt(np.mean(d ** 2))), float(np.percentile(d, 95)),
              float(d.max()), cover, dl, bunny_rms)
     print("  (bunny: mm from the fused vertices to bun_zipper, max at a vertex; covered: bun_zipper's vertices within "

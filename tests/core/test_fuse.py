@@ -287,11 +287,11 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     """The ten Cyberware range images through bun.conf: denoised along their beams and with the
     redundant measurements dropped where another scan's nearest sample has the same plane, the
     fused mesh lies closer to Stanford's zippered reconstruction than the raw scans' meshes
-    (measured with each scan seen from its true side, +Z of its frame: RMS 0.154 -> 0.121 mm,
-    p95 0.322 -> 0.204 mm), covers it as well (99.99 % of bun_zipper's vertices within 1 mm,
-    raw 100 %) and keeps far fewer double layers (96 % -> 3.4 %; the issue's goal of 1 % is not
-    met by default). Their grids are not angular panoramas, so the overlap test is the
-    nearest-point one. Every fused triangle faces outwards (bun_zipper's side)."""
+    (measured with each scan seen from its true side, +Z of its frame: RMS 0.154 -> 0.107 mm,
+    p95 0.322 -> 0.176 mm), covers it as well (99.994 % of bun_zipper's vertices within 1 mm,
+    raw 100 %) and keeps one layer where the scans overlap (double layers 96 % -> 0.60 %, 200 k
+    samples; the issue's goal is 1 %). Their grids are not angular panoramas, so the overlap
+    test is the nearest-point one. Every fused triangle faces outwards (bun_zipper's side)."""
     from addon.core.distance import point_distances
     from addon.core.spatial_grid import build_grid
     from addon.formats import read
@@ -326,24 +326,21 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     cosine = np.einsum("ij,ij->i", normals, truth_normals[nearest]) / (
         area * np.linalg.norm(truth_normals[nearest], axis=1) + 1e-300)
     assert area[cosine < -0.3].sum() < 0.005 * area.sum()     # measured 0.05 % (the ears' tips)
-    # one layer where the scans overlap: 3 sigma of the scanner's range noise (0.28 mm)
-    thickness = 3 * 0.28e-3
-    assert double_layer_fraction(raw_p, raw_t, thickness, n_samples=40_000) > 0.5
-    assert double_layer_fraction(positions, triangles, thickness, n_samples=40_000) < 0.035
-    # (the one-sided cover alone left 3.9 %)
-    assert report.n_beaten_samples > 0
-    # only one station's triangles reach across each border: fewer double layers, and closer to
-    # the Stanford mesh still (measured: 1.44 %, RMS 0.112 mm, p95 0.185 mm, 99.99 % covered).
-    # With each scan's viewpoint at its local origin, inside the bunny, the grid mesher had
-    # dropped the triangles it took for grazing (270 k -> 170 k fused faces): 0.90 % double, but
-    # 98.85 % covered. The issue's 1 % is not met on the bunny with the true viewpoints. 200 k
+    # one layer where the scans overlap: 3 sigma of the scanner's range noise (0.28 mm). 200 k
     # samples: with 40 k the estimate's standard error, 0.05 %, moved it by 0.13 % between two
     # meshes 3 crease points apart
-    p1, t1, _, _ = fuse_scan_set(scans, one_sided_borders=True)
-    assert double_layer_fraction(p1, t1, thickness, n_samples=200_000) < 0.016
-    one_sided = point_distances(p1, grid=truth)
-    assert np.sqrt(np.mean(one_sided ** 2)) <= np.sqrt(np.mean(fused ** 2))
-    assert (point_distances(truth_p, grid=build_grid(p1, t1)) <= 1e-3).mean() > 0.999
+    thickness = 3 * 0.28e-3
+    assert double_layer_fraction(raw_p, raw_t, thickness, n_samples=40_000) > 0.5
+    fused_layers = double_layer_fraction(positions, triangles, thickness, n_samples=200_000)
+    assert fused_layers < 0.01
+    assert report.n_beaten_samples > 0 and report.n_layer_triangles > 0
+    # the second layers left by the overlap test alone: the scans are registered 0.1-0.7 mm
+    # apart, more than three of their fitted noise sigmas (0.1 mm), so both kept their
+    # triangles there (measured: 1.40 % with the one-sided borders, 3.43 % two-sided; the
+    # layer pass drops the triangles lying over a better scan's, RMS 0.110 -> 0.107 mm)
+    p1, t1, _, _ = fuse_scan_set(scans, drop_layers=False)
+    assert double_layer_fraction(p1, t1, thickness, n_samples=200_000) > fused_layers + 0.005
+    assert np.sqrt(np.mean(fused ** 2)) <= np.sqrt(np.mean(point_distances(p1, grid=truth) ** 2))
 
 
 def test_real_libptx_two_stations_fuse(shared_data):

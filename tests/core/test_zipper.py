@@ -337,3 +337,29 @@ def test_dropped_border_triangles_are_kept_only_where_nothing_covers_them():
     np.testing.assert_array_equal(uncovered_triangles(P2, T, cand, np.full(3, 5e-4)), [True, False, True])
     # nothing kept: every candidate stays
     assert uncovered_triangles(P2, T[:0], cand, reach).all()
+
+
+def test_a_layer_over_a_better_station_is_dropped_and_the_better_one_kept():
+    from addon.core.fuse.layers import covered_layers
+
+    # A on x in [0, 1] at z = 0; B, the better, on x in [0.5, 1.5], 0.03 above (under one edge)
+    pa, ta = sheet(0, 1, 11, 0, 1, 11)
+    pb, tb = sheet(0.5, 1.5, 11, 0, 1, 11, z=0.03, start=len(pa))
+    P, T = np.concatenate([pa, pb]), np.concatenate([ta, tb])
+    station = np.repeat([0, 1], [len(ta), len(tb)])
+    longest = np.full(len(T), 0.1 * np.sqrt(2))
+    off = covered_layers(P, T, station, np.where(station == 1, 2.0, 1.0), longest)
+    centre_x = P[T].mean(axis=1)[:, 0]
+    # A's triangles over B go, B's and the rest of A's stay
+    assert np.array_equal(off, (station == 0) & (centre_x > 0.5))
+    # the worse one on top: still the worse one goes
+    off2 = covered_layers(P, T, station, np.where(station == 1, 0.5, 1.0), longest)
+    assert np.array_equal(off2, (station == 1) & (centre_x < 1.0))
+    # equal priorities: the lower station keeps its triangles
+    assert np.array_equal(covered_layers(P, T, station, np.ones(len(T)), longest), off2)
+    # beyond the reach, or the other side of a thin sheet (B facing down): both stay
+    assert not covered_layers(P, T, station, np.where(station == 1, 2.0, 1.0), np.full(len(T), 0.02)).any()
+    flipped = np.concatenate([ta, tb[:, ::-1]])
+    assert not covered_layers(P, flipped, station, np.where(station == 1, 2.0, 1.0), longest).any()
+    # one station only: nothing to compare with
+    assert not covered_layers(pa, ta, np.zeros(len(ta), int), np.ones(len(ta)), longest[:len(ta)]).any()

@@ -25,6 +25,10 @@ their own beam towards the other station's plane, by the other's share of the tw
 (a weighted average of the redundant measurements, as VRIP averages distances). A triangle
 stays with its station when at least two of its corners are owned there, so the stations meet
 at the border of their regions with neither a second layer nor a gap wider than a triangle;
+only the lower-numbered station's reach across the border, and a kept triangle that lies over
+another, better station's surface over half its area or more is dropped as well
+(:func:`covered_layers`: the overlap test decides point by point within three noise sigmas, so
+stations registered a little apart both kept their triangles there);
 the small holes left there and the scanner's dropouts are closed by ear clipping
 (:func:`addon.core.holes.close_small_holes`), while big holes (where nothing was seen) stay open.
 
@@ -42,7 +46,7 @@ M. Levoy, "A volumetric method for building complex models from range images" (S
 The package, by concern: :mod:`.stations` (angular grids, the denoising hand-off, pose checks),
 :mod:`.overlap` (confidence and cover), :mod:`.jumps` (depth jumps), :mod:`.creases` (plane
 re-selection, borrowing, crease splitting), :mod:`.support` (unsupported triangles),
-:mod:`.layers` (the double-layer measurement), :mod:`.zipper` (stitching the slits between
+:mod:`.layers` (the double-layer measurement and the layer pass), :mod:`.zipper` (stitching the slits between
 stations' pieces, ``fuse_scan_set(one_sided_borders=True, zipper=True)``), :mod:`.driver` (:func:`fuse_scan_set`) and
 :mod:`.options` (the tuning constants).
 """
@@ -53,9 +57,10 @@ from .blends import _blend_kernel, blend_planes
 from .creases import _crease_candidates, borrow_planes, crease_side_planes, split_crease_edges
 from .driver import FusionReport, fuse_scan_set
 from .jumps import _jump_kernel, drop_depth_jumps
-from .layers import _layer_kernel, double_layer_fraction
+from .layers import _covered_kernel, _layer_kernel, covered_layers, double_layer_fraction
 from .options import (BORROW_PASSES, COVER_NORMAL_DEG, COVER_SIGMAS, COVER_SPACINGS, CREASE_MAX_REACH,
                       CREASE_MIN_DEG, CREASE_MIN_PIECE, DROPOUT_HOLE_EDGES, FITTED_ERROR_SHARE, JUMP_BEAM_DEG, JUMP_EDGE_SLACK,
+                      LAYER_REACH, LAYER_SHARE,
                       JUMP_SIGMAS, JUMP_UNFITTED_FOOTPRINTS, OWNER_SMOOTHING, RESELECT_AGREE_DEG,
                       RESELECT_MIN_DEG, RESELECT_REACH, RESELECT_SIGMAS, SUPPORT_TILT_SLACK,
                       UNFITTED_CONFIDENCE, UNSTRUCTURED_NEIGHBOURS)
@@ -65,6 +70,6 @@ from .stations import (AngularGrid, _origin_known, _station_parts, check_pose, f
 from .support import _unsupported_kernel, unsupported_triangles
 from .zipper import zipper_borders
 
-__all__ = ["AngularGrid", "FusionReport", "blend_planes", "borrow_planes", "check_pose", "confidence", "crease_side_planes",
+__all__ = ["AngularGrid", "FusionReport", "blend_planes", "borrow_planes", "check_pose", "confidence", "covered_layers", "crease_side_planes",
            "double_layer_fraction", "drop_depth_jumps", "fit_angular_grid", "fuse_scan_set", "smooth_on_image",
            "smooth_on_lists", "split_crease_edges", "unsupported_triangles", "zipper_borders"]

@@ -13,7 +13,7 @@ from .blends import blend_planes
 from .creases import borrow_planes, crease_side_planes, split_crease_edges
 from .jumps import drop_depth_jumps
 from .options import (COVER_NORMAL_DEG, COVER_SIGMAS, COVER_SPACINGS, DROPOUT_HOLE_EDGES,
-                      FITTED_ERROR_SHARE, MIN_CORNER_PLANES, OWNER_SMOOTHING, UNFITTED_CONFIDENCE)
+                      FITTED_ERROR_SHARE, LAYER_REACH, LAYER_SHARE, MIN_CORNER_PLANES, OWNER_SMOOTHING, UNFITTED_CONFIDENCE)
 from .overlap import _cover_kernel, _cover_nearest, confidence
 from .stations import _station_parts, check_pose, smooth_on_image, smooth_on_lists
 from .support import unsupported_triangles
@@ -39,6 +39,7 @@ class FusionReport:
     n_zipper_triangles: int = 0
     n_lent_planes: int = 0
     n_gap_triangles: int = 0
+    n_layer_triangles: int = 0
     notes: list = field(default_factory=list)
     #: (normals (n', 3), anchors (n', 3), lent (n',) bool) of the output vertices' planes as the
     #: creases were split at them (zero normals: none; crease points have none of their own;
@@ -51,8 +52,8 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
                   reselect_planes: bool = True, drop_blends: bool = True, symmetric_cover: bool = True,
-                  one_sided_borders: bool = False, drop_outliers: bool = True, zipper: bool = False,
-                  mesh_options: dict | None = None, progress=None):
+                  one_sided_borders: bool = True, drop_outliers: bool = True, zipper: bool = False,
+                  drop_layers: bool = True, mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
     Parameters
@@ -85,7 +86,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         is looked up from one side; see :func:`addon.core.fuse.overlap._cover_nearest`).
     one_sided_borders : bool
         At the border between two stations' regions only the lower-numbered station keeps its
-        triangles with one corner across it (by default both do, which leaves a strip of two
+        triangles with one corner across it (with False both do, which leaves a strip of two
         layers about a triangle wide), except where no kept triangle lies over such a dropped
         one (within its longest edge along its normal, :func:`.zipper.uncovered_triangles`):
         ownership is decided from each station's side, so the regions' borders need not meet,
@@ -117,6 +118,16 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         vault) that join the vault's two station pieces along y = 15 m raise it by a third.
         The patchwork's rims there hold vertices that keep the vault's curve at 1 %; joined,
         the simplifier spends them elsewhere.
+    drop_layers : bool
+        Then drop the kept triangles that lie over another, better station's surface over at
+        least half their area (:func:`addon.core.fuse.layers.covered_layers`: another station's
+        triangle facing the same way within one longest edge along the normal, with the higher
+        mean confidence at its corners). The overlap test decides point by point and only within
+        three combined noise sigmas, so two stations registered a little apart (the bunny's
+        scans: their layers 0.1-0.7 mm apart, fitted noise 0.1 mm) both keep their triangles
+        there, and each station's border triangles reach past the other's. The bunny with
+        one-sided borders: double layers 1.40 -> 0.60 %, RMS to bun_zipper 0.110 -> 0.107 mm,
+        covered 99.994 % both; the 300 k demo 0.17 -> 0.12 %, RMS 3.673 -> 3.642 mm.
     drop_outliers : bool
         Leave out of the mesh the points that lie off their window's trusted plane by more than
         the denoising may move them (``StationFit.outliers``); the holes are closed with the
@@ -363,6 +374,8 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         report.n_gap_triangles = len(back)
         report.n_redundant_triangles -= len(back)
         triangles = np.concatenate([triangles, back])
+    if drop_layers and remove_overlap and len(usable) > 1 and len(triangles):
+        triangles = _drop_layers(moved, triangles, scans, weights, report)
     # the stations' (m, 3) int64 copies are done with: held on, three copies of every triangle
     # were the largest arrays at the peak (about 110 bytes a point)
     local_tris = parts = tris = gaps = None
@@ -494,3 +507,24 @@ def _local_spacing(n, triangles, points, spacing, cap: float = 1.5):
     have = count > 0
     out[have] = np.minimum(total[have] / count[have], cap * spacing)
     return np.maximum(out, spacing)
+
+
+def _drop_layers(moved, triangles, scans, weights, report):
+    """The kept triangles less those lying wholly over a better station's triangles
+    (:func:`.layers.covered_layers`, within LAYER_REACH of their longest edge)."""
+    from .layers import covered_layers
+
+    station_of = np.zeros(len(moved), np.int64)
+    w = np.zeros(len(moved))
+    for k, scan in enumerate(scans):
+        station_of[scan.start:scan.stop] = k
+        if weights[k] is not None:
+            w[scan.start:scan.stop] = weights[k]
+    corners = moved[triangles]
+    longest = np.linalg.norm(corners - np.roll(corners, -1, axis=1), axis=2).max(axis=1)
+    off = covered_layers(moved, triangles, station_of[triangles[:, 0]], w[triangles].mean(axis=1),
+                         LAYER_REACH * longest, cos_normal=math.cos(math.radians(COVER_NORMAL_DEG)),
+                         share=LAYER_SHARE)
+    report.n_layer_triangles = int(off.sum())
+    report.n_redundant_triangles += int(off.sum())
+    return triangles[~off]

@@ -80,3 +80,12 @@ BLEND_SIGMAS = 3.0
 #: many corners. Measured on the 300 k demo: 1.5 % of the triangles have fewer than 3, but 19 of
 #: the 32 more than 50 mm off (concave corners where one side is seen grazing and has no plane).
 MIN_CORNER_PLANES = 2
+
+#: Second layers (:func:`addon.core.fuse.layers.covered_layers`): a kept triangle with another,
+#: better station's surface within this share of its longest edge along its normal (a mesh
+#: cannot tell two layers apart closer than its own edges) ...
+LAYER_REACH = 1.0
+#: ... over at least this share of it (of its four quarters' centroids) is dropped. The fused
+#: bunny (one-sided borders): double layers 1.40 % without, 0.69 % at 3 of 4, 0.60 % at 2 of 4
+#: (covered 99.994 % each); the 300 k demo 0.17, 0.16, 0.12 %.
+LAYER_SHARE = 0.5
