@@ -118,7 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--up-axis", type=str.upper, choices=("AUTO", "Z", "Y", "X", "-Z", "-Y", "-X"),
                    default="AUTO", help="the inputs' axis that points up, turned to Blender's Z; "
                    "auto (default): for scans the axis their stations turn about (the Stanford "
-                   "bunny's turntable: Y), else Z; meshes stay as their importer reads them")
+                   "bunny's turntable: Y); for meshes, PLY and point lists without one, the side "
+                   "a compact object rests on (a flat base; sites keep Z); else Z")
     p.add_argument("--exposure", type=float, default=0.0, help="exposure in stops (AgX view)")
     p.add_argument("--environment", type=Path, metavar="HDR",
                    help="HDR/EXR environment map (default: procedural sky)")

@@ -49,7 +49,8 @@ UP_AXIS_ITEMS = (
     ('NEGATIVE_Z', "-Z", "-Z is up"),
     ('NEGATIVE_Y', "-Y", "-Y is up"),
     ('NEGATIVE_X', "-X", "-X is up"),
-    ('AUTO', "Auto", "The axis the stations turn about; Z when they do not all turn about one"),
+    ('AUTO', "Auto", "The axis the stations turn about; where they say nothing, for PLY and point "
+                     "lists, the side a compact object rests on; else Z"),
 )
 
 

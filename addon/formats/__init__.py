@@ -78,7 +78,9 @@ def read(path, **options):
     up_axis : str, optional
         The file axis that points up: "Z" (default, no change), "Y", "X", "-Z", "-Y", "-X",
         or "auto" (the axis the stations turn about, :func:`addon.core.up_axis.turntable_up_axis`:
-        "Y" for the Stanford bunny's turntable). Points, normals and station poses are turned
+        "Y" for the Stanford bunny's turntable; where they say nothing, for PLY and point lists,
+        the side a compact object rests on, :func:`addon.core.up_axis.resting_up_axis`; PTX, E57,
+        PTS and LAS come from levelled scanners and keep Z). Points, normals and station poses are turned
         so that it becomes +Z, before the crop box (which is in the turned frame).
     progress : callable(fraction: float, message: str), optional
         Called with the fraction done (0..1) while reading, for a progress bar

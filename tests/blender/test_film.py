@@ -386,6 +386,13 @@ def test_film_inputs_turn_the_up_axis_of_scans_and_meshes(clean_scene, shared_da
     mesh = read(mesh_file).positions
     np.testing.assert_allclose(np.sort(got[:, 2]), np.sort(mesh[:, 1]), atol=1e-5)
     np.testing.assert_allclose(np.sort(got[:, 1]), np.sort(-mesh[:, 2]), atol=1e-5)
+    # and by default (auto) it is stood on the base it rests on: the same as --up-axis y
+    bpy.data.objects.remove(obj)
+    options = options_from_args(build_parser().parse_args(["--input", str(mesh_file)]))
+    (obj,) = load_inputs([mesh_file], options, progress=lambda s: None)
+    assert obj["scanreel_up_axis"] == "Y"
+    standing = np.array([obj.matrix_world @ v.co for v in obj.data.vertices])
+    np.testing.assert_allclose(standing, got, atol=1e-5)
     from addon.blender.film.options import FilmError, FilmOptions
     with pytest.raises(FilmError, match="up axis"):
         FilmOptions(up_axis="up").validate()

@@ -114,7 +114,7 @@ def test_merged_and_subsampled(clean_scene, shared_data):
 
 
 @pytest.mark.smoke
-@pytest.mark.parametrize("up_axis, turned", [('Y', True), ('AUTO', False), ('Z', False)])
+@pytest.mark.parametrize("up_axis, turned", [('Y', True), ('AUTO', True), ('Z', False)])
 def test_up_axis_turns_a_y_up_range_scan_to_z(clean_scene, shared_data, up_axis, turned):
     # the Stanford scans are Y-up: imported as they are, the bunny lies on its side
     bpy = clean_scene
@@ -127,7 +127,8 @@ def test_up_axis_turns_a_y_up_range_scan_to_z(clean_scene, shared_data, up_axis,
     if turned:
         np.testing.assert_allclose(got[:, 2], reference.positions[:, 1], atol=1e-6)
         np.testing.assert_allclose(got[:, 1], -reference.positions[:, 2], atol=1e-6)
-    else:         # one station says nothing about a turntable: auto keeps the file's Z
+    else:         # Z keeps the file's axes (AUTO: one station says nothing about a turntable,
+        # and the bunny's flat base says Y, addon.core.up_axis.resting_up_axis)
         np.testing.assert_allclose(got, reference.positions, atol=1e-6)
 
 

@@ -5,7 +5,7 @@ import pytest
 
 from addon.core.rotation import quaternion_to_matrix
 from addon.core.scanset import Scan, ScanSet
-from addon.core.up_axis import UP_AXES, rotate_up, turntable_up_axis, up_rotation
+from addon.core.up_axis import UP_AXES, resting_up_axis, rotate_up, turntable_up_axis, up_rotation
 
 
 @pytest.mark.parametrize("axis", UP_AXES)
@@ -87,3 +87,30 @@ def test_read_up_axis_option_on_the_real_bunny(shared_data):
     assert "up_axis" not in ptx.metadata
     with pytest.raises(ValueError, match="up axis"):
         read(path, up_axis="sideways")
+
+
+def test_resting_up_axis_stands_an_object_on_its_base(shared_data):
+    """The Stanford bunny (a Y-up mesh) turned so that each file axis in turn is its up: the
+    side it rests on is found every time. A sphere, a cube, a room, the theatre and a flat
+    terrain tile give Z (no base flatter than Z's, or not a compact object)."""
+    from addon.formats import read
+    from tests.rooms import l_room_mesh
+
+    bunny = read(shared_data / "stanford-bunny-mesh" / "bun_zipper_res2.ply").positions
+    for axis in UP_AXES:
+        made = bunny @ (up_rotation(axis).T @ up_rotation("Y")).T       # the bunny's up -> axis
+        assert resting_up_axis(made) == axis
+    rng = np.random.default_rng(0)
+    sphere = rng.normal(size=(5000, 3))
+    sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
+    cube = rng.uniform(-1, 1, (5000, 3))
+    cube[np.arange(5000), rng.integers(0, 3, 5000)] = rng.choice([-1.0, 1.0], 5000)
+    xy = rng.uniform(0, 100, (5000, 2))
+    terrain = np.c_[xy, 5 * np.sin(xy[:, 0] / 20) + 0.05 * xy[:, 1]]
+    for points in (sphere, cube, l_room_mesh()[0], terrain, np.zeros((5, 3))):
+        assert resting_up_axis(points) == "Z"
+    # read(up_axis="auto"): one range scan, no turntable to tell from, stands on its base;
+    # a levelled scanner's file is never guessed at
+    one = read(shared_data / "stanford-bunny-range" / "bun000.ply", up_axis="auto")
+    assert one.metadata["up_axis"] == "Y"
+    assert "up_axis" not in read(shared_data / "e57-pump" / "pumpAVisualReferenceImage.e57", up_axis="auto").metadata

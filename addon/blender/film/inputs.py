@@ -38,7 +38,8 @@ def _import_with_blender(path: Path, kind: str, up_axis: str = "auto"):
     """Run one of Blender's importers; return the objects it created.
 
     An explicit ``up_axis`` other than Z reaches the importers that take one (PLY, OBJ, STL);
-    glTF is Y-up by definition and its importer turns it already.
+    glTF is Y-up by definition and its importer turns it already. "auto" stands the imported
+    objects on the side they rest on (:func:`_stand_up`).
     """
     before = set(bpy.data.objects)
     axes = {}
@@ -51,7 +52,38 @@ def _import_with_blender(path: Path, kind: str, up_axis: str = "auto"):
         result = getattr(getattr(bpy.ops, category), op)(filepath=str(path), **axes)
     if 'FINISHED' not in result:
         raise FilmError(f"{path}: Blender could not import this file")
-    return [o for o in bpy.data.objects if o not in before]
+    made = [o for o in bpy.data.objects if o not in before]
+    if up_axis.upper() == "AUTO" and path.suffix.lower() not in (".glb", ".gltf"):
+        turned = _stand_up(made)
+        if turned != "Z":
+            for obj in made:
+                obj["scanreel_up_axis"] = turned      # said in the film's log
+    return made
+
+
+def _stand_up(objects) -> str:
+    """Turn imported mesh objects so that the side they rest on is down
+    (:func:`addon.core.up_axis.resting_up_axis` over all their vertices, in world space): a
+    Y-up file (the Stanford bunny's PLY) no longer lies on its side. Returns the file axis that
+    was turned up ("Z": nothing turned)."""
+    from mathutils import Matrix
+
+    from ...core.up_axis import resting_up_axis, up_rotation
+    from ..mesh_bridge import mesh_positions
+
+    meshes = [o for o in objects if o.type == 'MESH' and len(o.data.vertices)]
+    if not meshes:
+        return "Z"
+    world = [mesh_positions(o.data) @ np.array(o.matrix_world)[:3, :3].T + np.array(o.matrix_world)[:3, 3]
+             for o in meshes]
+    axis = resting_up_axis(np.concatenate(world))
+    if axis != "Z":
+        turn = Matrix(np.pad(up_rotation(axis), ((0, 1), (0, 1))).tolist())
+        turn[3][3] = 1.0
+        for obj in objects:
+            if obj.parent is None:           # children follow their parents
+                obj.matrix_world = turn @ obj.matrix_world
+    return axis
 
 
 def _scan_objects(scan_set, path, progress):
@@ -100,7 +132,10 @@ def load_inputs(paths, options: FilmOptions, progress=print, target_ratio: float
             for obj in made:
                 obj[SOURCE] = str(p)          # a film object (film_objects), like imported scans
             objects.extend(made)
-            progress(f"imported mesh {p.name}: {len(made)} object(s) ({time.perf_counter() - t0:.1f} s)")
+            turned = made[0].get("scanreel_up_axis") if made else None
+            progress(f"imported mesh {p.name}: {len(made)} object(s)"
+                     + (f", its {turned} axis turned up (the side it rests on down)" if turned else "")
+                     + f" ({time.perf_counter() - t0:.1f} s)")
             continue
         from ...formats import read
         scan_set = read(p, up_axis=options.up_axis)
