@@ -539,8 +539,27 @@ def _block_fits(image, points, origin, half, wrap, tile, out_g, out_rn, out_sig,
 
 
 @njit(cache=True, parallel=True)
-def _denoise_image(image, points, origin, half, iterations, wrap, todo,
+def _unit_beams(points, origin):
+    """(k, 4) float64: each point's unit beam from ``origin`` and its range (0 where the
+    range is 0), by the very operations the window walk used, so the fits are unchanged."""
+    k = points.shape[0]
+    out = np.zeros((k, 4))
+    ox, oy, oz = origin[0], origin[1], origin[2]
+    for j in prange(k):
+        qx, qy, qz = points[j, 0] - ox, points[j, 1] - oy, points[j, 2] - oz
+        rj = math.sqrt(qx * qx + qy * qy + qz * qz)
+        if rj <= 0.0:
+            continue
+        out[j, 0], out[j, 1], out[j, 2], out[j, 3] = qx / rj, qy / rj, qz / rj, rj
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _denoise_image(image, points, beams, origin, half, iterations, wrap, todo,
                    out_pos, out_nrm, out_off, out_sig, out_ok):
+    """The robust fit of the ``todo`` (k,) points of a grid station; ``beams`` (k, 4): each
+    point's unit beam and range (:func:`_unit_beams`), computed once rather than once for
+    every window a point is in (25 square roots and 75 divisions per point)."""
     rows, cols = image.shape
     size = (2 * half + 1) ** 2
     ox, oy, oz = origin[0], origin[1], origin[2]
@@ -581,14 +600,14 @@ def _denoise_image(image, points, origin, half, iterations, wrap, todo,
             n1 = 0
             for w in range(_window(image, r, c, half, wrap, found, slots)):
                 j = found[w]
-                qx, qy, qz = points[j, 0] - ox, points[j, 1] - oy, points[j, 2] - oz
-                rj = math.sqrt(qx * qx + qy * qy + qz * qz)
+                rj = beams[j, 3]
                 if rj <= 0.0:
                     continue
-                gx[m], gy[m], gz[m], gr[m] = qx / rj, qy / rj, qz / rj, rj
+                gx[m], gy[m], gz[m], gr[m] = beams[j, 0], beams[j, 1], beams[j, 2], rj
                 w0[m] = pix_weight[slots[w]]
                 if max(abs(slots[w] // width - half), abs(slots[w] % width - half)) == 1:
                     # only differences a surface could make count (see _prior_weights)
+                    qx, qy, qz = points[j, 0] - ox, points[j, 1] - oy, points[j, 2] - oz
                     dot = min(1.0, (qx * ux + qy * uy + qz * uz) / rj)
                     if _plausible_step(abs(rj - ri), ri, dot, slope):
                         d1[n1] = abs(rj - ri)
@@ -772,6 +791,7 @@ def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, h
     origin = np.ascontiguousarray(origin, dtype=np.float64).reshape(3)
     fit = _empty_fit(points)
     if half > 0 and len(points):
+        beams = _unit_beams(points, origin)
         todo = np.ones(len(points), bool)
         if block and len(points) >= 16 * BLOCK_SAMPLE:
             # the station's noise from the robust fits of a sample of the points: the block
@@ -779,7 +799,7 @@ def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, h
             # the seats made the median scatter 27 mm from 7 m on, 7 mm robust)
             sample = np.zeros(len(points), bool)
             sample[::BLOCK_SAMPLE] = True
-            _denoise_image(image, points, origin, int(half), int(iterations), bool(wrap), sample, *fit)
+            _denoise_image(image, points, beams, origin, int(half), int(iterations), bool(wrap), sample, *fit)
             ranges = np.linalg.norm(points - origin, axis=1)
             known = sample & fit[4]
             if known.sum() >= 20:
@@ -789,7 +809,7 @@ def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, h
                 todo = ~sample & ~fast
             else:
                 todo = ~sample
-        _denoise_image(image, points, origin, int(half), int(iterations), bool(wrap), todo, *fit)
+        _denoise_image(image, points, beams, origin, int(half), int(iterations), bool(wrap), todo, *fit)
     return _accept(points, origin, fit, max_shift)
 
 
