@@ -114,7 +114,9 @@ def test_crop_grid_keeps_cells_and_the_seam():
 
 
 def test_cropped_tile_meshes_like_the_whole_image(demo, tmp_path):
-    """Cropping a tile's range images changes nothing but their size: the same mesh."""
+    """Cropping a tile's range images changes nothing but their size: the same mesh (the same
+    triangles; positions within a micrometre: the denoiser's block fit sums its windows in
+    passes over tiles of the image, so a cropped image adds them in another order)."""
     from dataclasses import replace
 
     store = tiles.split_scan_set(demo, tmp_path / "t", TILE)
@@ -130,7 +132,7 @@ def test_cropped_tile_meshes_like_the_whole_image(demo, tmp_path):
     a = mesh_scan_set(cropped, split_creases=False)
     b = mesh_scan_set(whole, split_creases=False)
     np.testing.assert_array_equal(a[1], b[1])
-    np.testing.assert_allclose(a[0], b[0], atol=1e-9)
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-6)
 
 
 def test_bad_arguments(demo, tmp_path):
