@@ -703,3 +703,18 @@ def test_range_outliers_on_a_trusted_plane_are_left_out_of_the_mesh():
     # the hole it leaves is a dropout's, closed: the mesh there is on the wall
     assert report.n_holes_closed > report0.n_holes_closed
     assert _box_distance(p[np.unique(t)]).max() < 0.05 < _box_distance(p0[np.unique(t0)]).max()
+
+
+def test_fusion_reports_progress_through_every_phase():
+    """A long fusion says what it is doing: the denoising, each station's meshing and the fusion
+    passes each report, in order, with fractions that only grow (at 12 M the passes after the
+    meshing are half the time; the bar used to sit at 80 % through them)."""
+    both, _ = _two_stations(rows=30, cols=90)
+    seen = []
+    fuse_scan_set(both, progress=lambda fraction, message: seen.append((fraction, message)))
+    fractions = [f for f, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    said = " | ".join(m for _, m in seen)
+    for phase in ("denoising station", "meshing station", "overlaps", "dropout holes", "creases",
+                  "surface", "stations fused"):
+        assert phase in said, said

@@ -164,8 +164,15 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
     options = dict(mesh_options or {})
     report = FusionReport()
     moved = positions.copy()
+    # Progress by phase, as shares of a 12 M fusion's time (bench_fusion.py --scale): the
+    # denoising about a third, each station's meshing a tenth, the fusion passes the rest.
+    say = progress if progress is not None else (lambda fraction, message: None)
+    total = max(1, sum(s.n_points for s in scans))
+    done = 0
     fits, grids, images, lists = [], [], [], []
     for scan in scans:
+        say(0.35 * done / total, f"denoising station {scan.name}")
+        done += scan.n_points
         fit = grid = image = neighbours = None
         if scan.n_points >= 3:
             try:
@@ -184,9 +191,9 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
 
     # mesh each station on its denoised points
     local_tris, problems = [], []
-    total = max(1, sum(s.n_points for s in scans))
     done = 0
     for k, scan in enumerate(scans):
+        say(0.35 + 0.1 * done / total, f"meshing station {scan.name}")
         points = moved[scan.start:scan.stop]
         try:
             tris = mesh_station(points, scan, **options)
@@ -210,8 +217,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
             problems.append(f"station {scan.name!r}: every triangle was filtered out")
         local_tris.append(tris)
         done += scan.n_points
-        if progress is not None:
-            progress(0.8 * done / total, f"station {scan.name} denoised and meshed")
+    say(0.45, "fusing the stations' overlaps")
 
     # ownership: who has the better measurement where stations overlap
     owned = np.ones(len(positions), bool)
@@ -408,9 +414,11 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
             out_positions, out_triangles, station_of[used], plane_normals=planes[used],
             plane_error=error[used])
     if close_holes and close_holes >= 3:
+        say(0.6, "closing dropout holes")
         out_triangles, n_closed = close_small_holes(out_positions, out_triangles, int(close_holes))
         report.n_holes_closed = int(n_closed)
     if split_creases:
+        say(0.7, "placing creases")
         normals = np.zeros((len(positions), 3))
         noise = np.zeros(len(positions))
         fitted_all = np.zeros(len(positions), bool)
@@ -476,6 +484,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                                      np.ones(len(parent), bool)])
         error = noise_out * np.where(fitted_out, FITTED_ERROR_SHARE, 1.0)
         planed = np.concatenate([own_plane, np.ones(len(parent), bool)])
+        say(0.92, "checking every triangle lies on the surface")
         off = unsupported_triangles(out_positions, out_triangles, np.where(planed[:, None], normals, 0.0),
                                     anchors, noise_out, error=error)
         if MIN_CORNER_PLANES > 0:
@@ -486,8 +495,7 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         report.n_unsupported_triangles = int(off.sum())
         report.planes = (normals, anchors, np.concatenate([lent, np.zeros(len(parent), bool)]))
         out_triangles = out_triangles[~off]
-    if progress is not None:
-        progress(1.0, "stations fused")
+    say(1.0, "stations fused")
     return out_positions, np.ascontiguousarray(out_triangles, dtype=np.int32), used, report
 
 
