@@ -288,8 +288,8 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     redundant measurements dropped where another scan's nearest sample has the same plane, the
     fused mesh lies closer to Stanford's zippered reconstruction than the raw scans' meshes
     (measured with each scan seen from its true side, +Z of its frame: RMS 0.154 -> 0.107 mm,
-    p95 0.322 -> 0.176 mm), covers it as well (99.994 % of bun_zipper's vertices within 1 mm,
-    raw 100 %) and keeps one layer where the scans overlap (double layers 96 % -> 0.60 %, 200 k
+    p95 0.322 -> 0.175 mm), covers it as well (99.99 % of bun_zipper's vertices within 1 mm,
+    raw 100 %) and keeps one layer where the scans overlap (double layers 96 % -> 0.65 %, 200 k
     samples; the issue's goal is 1 %). Their grids are not angular panoramas, so the overlap
     test is the nearest-point one. Every fused triangle faces outwards (bun_zipper's side)."""
     from addon.core.distance import point_distances
@@ -336,8 +336,8 @@ def test_real_bunny_range_scans_fused_are_closer_to_the_stanford_mesh(shared_dat
     assert report.n_beaten_samples > 0 and report.n_layer_triangles > 0
     # the second layers left by the overlap test alone: the scans are registered 0.1-0.7 mm
     # apart, more than three of their fitted noise sigmas (0.1 mm), so both kept their
-    # triangles there (measured: 1.40 % with the one-sided borders, 3.43 % two-sided; the
-    # layer pass drops the triangles lying over a better scan's, RMS 0.110 -> 0.107 mm)
+    # triangles there (measured: 1.52 % with the one-sided borders, 3.56 % two-sided; the
+    # layer pass drops the triangles lying over a better scan's, RMS 0.112 -> 0.107 mm)
     p1, t1, _, _ = fuse_scan_set(scans, drop_layers=False)
     assert double_layer_fraction(p1, t1, thickness, n_samples=200_000) > fused_layers + 0.005
     assert np.sqrt(np.mean(fused ** 2)) <= np.sqrt(np.mean(point_distances(p1, grid=truth) ** 2))

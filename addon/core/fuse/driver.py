@@ -92,10 +92,11 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         ownership is decided from each station's side, so the regions' borders need not meet,
         and dropping those opened slits wider than the zipper's reach (the bunny, zipped, with
         its viewpoints inside it before 063a077: bun_zipper covered within 1 mm 98.96 -> 99.57
-        %, two-sided 99.55 %). The bunny through bun.conf now: double layers 3.43 -> 1.40 %,
-        RMS to bun_zipper 0.1212 -> 0.1097 mm, covered 99.99 -> 99.97 %; with ``zipper`` 1.32
-        %, 0.1121 mm, 99.99 % (the layers left are the station triangles' own: the zipper's
-        and the kept triangles' 0.05 % of the area).
+        %, two-sided 99.55 %). The bunny through bun.conf (``bench_fusion.py --zipper-table``
+        on 0ac8c29, 200 k samples), both without the layer pass: double layers 3.56 -> 1.52 %,
+        RMS to bun_zipper 0.1216 -> 0.1123 mm, covered 99.99 % both; the 300 k demo 0.29 ->
+        0.16 %, RMS 3.543 -> 3.553 mm, complete 34.47 -> 34.34 % (the slits it leaves). The
+        layers it leaves are the station triangles' own (see ``drop_layers``).
     zipper : bool
         Stitch the slits between different stations' pieces before closing holes
         (:func:`addon.core.fuse.zipper.zipper_borders`, Turk and Levoy 1994), so the fused mesh
@@ -125,9 +126,11 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         mean confidence at its corners). The overlap test decides point by point and only within
         three combined noise sigmas, so two stations registered a little apart (the bunny's
         scans: their layers 0.1-0.7 mm apart, fitted noise 0.1 mm) both keep their triangles
-        there, and each station's border triangles reach past the other's. The bunny with
-        one-sided borders: double layers 1.40 -> 0.60 %, RMS to bun_zipper 0.110 -> 0.107 mm,
-        covered 99.994 % both; the 300 k demo 0.17 -> 0.12 %, RMS 3.673 -> 3.642 mm.
+        there, and each station's border triangles reach past the other's. With one-sided
+        borders (``--zipper-table`` on 0ac8c29): the bunny's double layers 1.52 -> 0.65 %, RMS
+        to bun_zipper 0.1123 -> 0.1066 mm, p95 0.184 -> 0.175 mm, covered 99.99 % both, RMS
+        simplified to 1 % 0.219 -> 0.215 mm; the 300 k demo 0.16 -> 0.10 %, RMS 3.553 -> 3.558
+        mm, p95 7.49 -> 7.51 mm, complete 34.34 % both, simplified to 1 % 6.68 -> 6.49 mm.
     drop_outliers : bool
         Leave out of the mesh the points that lie off their window's trusted plane by more than
         the denoising may move them (``StationFit.outliers``); the holes are closed with the

@@ -86,6 +86,7 @@ MIN_CORNER_PLANES = 2
 #: cannot tell two layers apart closer than its own edges) ...
 LAYER_REACH = 1.0
 #: ... over at least this share of it (of its four quarters' centroids) is dropped. The fused
-#: bunny (one-sided borders): double layers 1.40 % without, 0.69 % at 3 of 4, 0.60 % at 2 of 4
-#: (covered 99.994 % each); the 300 k demo 0.17, 0.16, 0.12 %.
+#: bunny (one-sided borders, on 12fd162): double layers 1.40 % without, 0.69 % at 3 of 4, 0.60 %
+#: at 2 of 4 (covered 99.994 % each; 4 of 7 probes on corners, edge midpoints and centre: 0.65
+#: %); the 300 k demo 0.17, 0.16, 0.12 %.
 LAYER_SHARE = 0.5
