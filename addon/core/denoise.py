@@ -715,10 +715,14 @@ def noise_model(ranges: np.ndarray, sigma: np.ndarray, n_bins: int = 24):
         return np.array([0.0]), np.array([0.0])
     edges = np.unique(np.quantile(ranges, np.linspace(0.0, 1.0, n_bins + 1)))
     which = np.clip(np.searchsorted(edges, ranges, side="right") - 1, 0, max(len(edges) - 2, 0))
+    n_b = max(len(edges) - 1, 1)
+    # the points bin by bin from one counting sort (radix on int16), not a mask per bin
+    order = np.argsort(which.astype(np.int16), kind="stable")
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(which, minlength=n_b))])
     centres, values = [], []
-    for b in range(max(len(edges) - 1, 1)):
-        pick = which == b
-        if pick.sum() >= 20:
+    for b in range(n_b):
+        pick = order[bounds[b]:bounds[b + 1]]
+        if len(pick) >= 20:
             centres.append(float(np.median(ranges[pick])))
             values.append(float(np.median(sigma[pick])))
     if not centres:
@@ -726,16 +730,17 @@ def noise_model(ranges: np.ndarray, sigma: np.ndarray, n_bins: int = 24):
     return np.array(centres), np.maximum.accumulate(np.array(values))
 
 
-def _accept(points, origin, fit, max_shift):
+def _accept(points, origin, fit, max_shift, ranges=None):
     """Keep the fitted positions whose window was one surface and whose move is plausible.
 
     A fit is trusted when its robust scale is at most ``max_shift`` times the station's noise
     at that range (:func:`noise_model`) and the point moves by at most as much: otherwise the
     window held several surfaces (clutter, a corner of few points) and the point keeps its
-    measured range.
+    measured range. ``ranges`` (k,): the points' ranges, if known.
     """
     fitted_pos, normals, offsets, sigma, ok = fit
-    ranges = np.linalg.norm(points - origin, axis=1)
+    if ranges is None:
+        ranges = np.linalg.norm(points - origin, axis=1)
     if not ok.any():
         return StationFit(np.array(points, copy=True), normals, offsets, sigma, ok,
                           np.zeros(len(points), np.float32))
@@ -800,28 +805,30 @@ def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, h
             sample = np.zeros(len(points), bool)
             sample[::BLOCK_SAMPLE] = True
             _denoise_image(image, points, beams, origin, int(half), int(iterations), bool(wrap), sample, *fit)
-            ranges = np.linalg.norm(points - origin, axis=1)
+            ranges = beams[:, 3]
             known = sample & fit[4]
             if known.sum() >= 20:
                 at, noise = noise_model(ranges[known], fit[3][known])
-                fast = _block_accept(points, origin, image, int(half), bool(wrap), fit,
+                fast = _block_accept(points, origin, image, int(half), bool(wrap), fit, beams,
                                      np.interp(ranges, at, noise), ~sample)
                 todo = ~sample & ~fast
             else:
                 todo = ~sample
         _denoise_image(image, points, beams, origin, int(half), int(iterations), bool(wrap), todo, *fit)
+        return _accept(points, origin, fit, max_shift, np.ascontiguousarray(beams[:, 3]))
     return _accept(points, origin, fit, max_shift)
 
 
-def _block_accept(points, origin, image, half, wrap, fit, expected, wanted):
+def _block_accept(points, origin, image, half, wrap, fit, beams, expected, wanted):
     """Give the windows that are one surface their block fit (:func:`_block_fits`).
 
     A full window whose plain least-squares plane leaves a scatter within ``BLOCK_SCATTER``
     times the station's noise at its range (:func:`noise_model` of the block fits' scatters)
     holds no edge, depth jump or outlier worth down-weighting, and there the robust fit would
     find the same plane; its plane, range and scatter are written into ``fit`` (the tuple of
-    :func:`_empty_fit`) for the ``wanted`` (k,) points. ``expected`` (k,): the station's noise
-    at each point's range. Returns (k,) bool: the points so fitted.
+    :func:`_empty_fit`) for the ``wanted`` (k,) points. ``beams`` (k, 4): unit beams and ranges
+    (:func:`_unit_beams`); ``expected`` (k,): the station's noise at each point's range.
+    Returns (k,) bool: the points so fitted.
     """
     k = len(points)
     g = np.empty((k, 3))
@@ -829,14 +836,13 @@ def _block_accept(points, origin, image, half, wrap, fit, expected, wanted):
     sig = np.zeros(k)
     n = np.zeros(k, np.int64)
     _block_fits(image, points, origin, half, wrap, BLOCK_TILE, g, rn, sig, n)
-    beams = points - origin
-    ranges = np.sqrt(np.einsum("ij,ij->i", beams, beams))
+    ranges = beams[:, 3]
     have = wanted & (n >= BLOCK_FILL * (2 * half + 1) ** 2) & (rn > 0) & (ranges > 0)
     if not have.any():
         return have
     sig = np.maximum(sig, 1e-6 * ranges)
     gn = np.sqrt(np.einsum("ij,ij->i", g, g))
-    u = beams / np.where(ranges > 0, ranges, 1.0)[:, None]
+    u = beams[:, :3]
     cos = np.einsum("ij,ij->i", g, u) / np.where(gn > 0, gn, 1.0)
     fast = (have & (sig <= BLOCK_SCATTER * expected)
             & (cos >= math.cos(math.radians(MAX_FIT_INCIDENCE_DEG)))
