@@ -27,22 +27,22 @@ triangle that can hold it, :func:`addon.core.demo.dense_max_error`). Goals (issu
 5. ``--scale N``: fused meshing within 2x the time of today's per-station ``mesh_scan_set``
    (``fuse=False``) at N points and within 10 GB peak, each in a fresh process.
 
-Time and memory (``--scale``; flock, shared 2-core machine, load 4-6 throughout, so the wall
-times are long and the CPU seconds are printed beside them). 12 M (``--scale 12600000``:
-12,030,752 points, ``--repeats 1``, on 6ae5039): per-station 54.0 s, peak 2.59 GB; fused
-486.7 s, peak **7.93 GB** (met; 10.05 GB on e9cc9b4, before the half-edge and triangle copies
-were cut); ratio **9.0** (goal 2: not met). 4 M (``--scale 4000000``, best of 2 each, same
-commit): per-station 9.2 s (CPU 6.5), fused 118.4 s (CPU 71.0), ratio 12.9 (CPU 11.0), fused
-peak 2.69 GB (3.33 before); again on ae66b4e at load 3 (--repeats 1): 8.7 s (CPU 7.0) vs 76.3 s
-(CPU 77.3), ratio 8.8 (CPU 11.0), peak 2.80 GB: the CPU ratio holds at about 11 while the wall
-ratio moves with the load. Where the 12 M fusion's time went (RSS and wall per phase, e9cc9b4,
-load 5-6, 523 s): denoising and planes per station 167 s, split_crease_edges 47, hole closing
-43, blend planes 43, mesh_station 36 (the per-station chain's own meshing), plane re-selection
-30, borrowing 26, support 26, depth jumps 18, cover 16, owner smoothing 9, the driver's own
-numpy about 60. So the fusion is about ten passes each as costly as the meshing itself; 2x
-would need each of them about five times faster (the denoising by a non-iterative block fit,
-the range-image kernels fused into one window walk), not a tuning of one. At 4 M, before
-e9cc9b4, the hole closing's duplicate check alone took 27.5 of 91.7 s under cProfile. The
+Time and memory (``--scale``; flock, shared 2-core machine; the wall ratio moves with the load:
+at load 5-6 the 12 M per-station run took 54 s, at load 2-3 8-9 s). One hold, ``--repeats 1``,
+load 2-3: 12 M (``--scale 12600000``, 12,030,750 points) before the block-fit denoising
+(6b402ed): per-station 9.0 s (CPU 8.8), fused 91.9 s (CPU 99.0), ratio **10.3** (CPU 11.3), peak
+8.28 GB; with it and the hole closing's CSR (455ecca + 4788e92's denoise.py): 7.7 s (CPU 7.2)
+vs 69.6 s (CPU 85.7), ratio **9.0** (CPU 11.9), peak 8.24 GB (goal 2: not met). 4 M, same hold:
+2.9 vs 35.0 s (CPU 30.3), ratio 11.9 -> 3.1 vs 34.1 s (CPU 26.6), ratio 10.9, peak 2.80 GB.
+With the layer pass (0ac8c29, ``drop_layers`` on by default; 4788e92 on main, load 3): 12 M
+8.5 vs 359.9 s (CPU 403), ratio **42**, peak **9.79 GB** (goal 10 GB); 4 M 2.7 vs 73.7 s, of
+which ``layers._covered_kernel`` alone 40.4 of 70.6 s under cProfile. Where the 4 M fusion's
+time goes without it (cProfile, load 1.9, 18.7 s): denoising 5.3 s (the robust kernel on the 55 %
+of windows that are not one surface 3.4, the block decision and acceptance 1.6, the block sums
+0.3), split_crease_edges 2.0, mesh_station 1.9 (the per-station chain's own meshing), hole
+closing 1.85, the driver's own numpy 1.9, blend planes 1.1, plane re-selection 0.9, borrowing
+0.8, cover 0.5, depth jumps 0.4, support 0.4: ten passes each about as costly as the meshing, so
+2x needs each several times faster (or fused into one range-image walk), not one of them. The
 zipper options (``one_sided_borders=True, zipper=True``) at 4 M on 356a09e, before the
 zipper's speed-ups 72493c2 and 40da4b9: 103.5 -> 218.2 s (zipper_borders 98.9 s wall, 63.4 CPU
 s; under cProfile 85 s: pinch checks 26, build_grid 22, vertex frames 21, matching 10).
