@@ -30,19 +30,29 @@ from numba import njit
 from . import mesh as meshutil
 
 
+@njit(cache=True, inline="always")
+def _proper(t, f):
+    return t[f, 0] != t[f, 1] and t[f, 1] != t[f, 2] and t[f, 2] != t[f, 0]
+
+
 @njit(cache=True)
 def _outgoing(t, n_vertices):
-    """CSR of the half-edges of faces ``t`` (m, 3) int64 by tail: ``heads[start[a]:start[a + 1]]``
-    are the heads of the half-edges leaving vertex a (start (n + 1,), heads (3m,) int64)."""
+    """CSR of the half-edges of the proper faces of ``t`` (m, 3) by tail (faces that repeat a
+    vertex are left out): ``heads[start[a]:start[a + 1]]`` are the heads of the half-edges
+    leaving vertex a (start (n + 1,), heads (<= 3m,) int64)."""
     start = np.zeros(n_vertices + 1, np.int64)
     for f in range(t.shape[0]):
+        if not _proper(t, f):
+            continue
         for s in range(3):
             start[t[f, s] + 1] += 1
     for v in range(n_vertices):
         start[v + 1] += start[v]
     fill = start[:-1].copy()
-    heads = np.empty(3 * t.shape[0], np.int64)
+    heads = np.empty(start[n_vertices], np.int64)
     for f in range(t.shape[0]):
+        if not _proper(t, f):
+            continue
         for s in range(3):
             a = t[f, s]
             heads[fill[a]] = t[f, (s + 1) % 3]
@@ -51,13 +61,35 @@ def _outgoing(t, n_vertices):
 
 
 @njit(cache=True)
+def _attached_loops(t, loop_of_vertex, n_loops):
+    """(l,) bool: the loops with a face of ``t`` (m, 3) that has a corner on them and a corner
+    off them (on no loop or on another one); ``loop_of_vertex`` (n,) int64, -1: none."""
+    attached = np.zeros(n_loops, np.bool_)
+    for f in range(t.shape[0]):
+        a = loop_of_vertex[t[f, 0]]
+        b = loop_of_vertex[t[f, 1]]
+        c = loop_of_vertex[t[f, 2]]
+        if (a < 0 and b < 0 and c < 0) or (a == b and b == c):
+            continue
+        if a >= 0:
+            attached[a] = True
+        if b >= 0:
+            attached[b] = True
+        if c >= 0:
+            attached[c] = True
+    return attached
+
+
+@njit(cache=True)
 def _border_kernel(t, start, heads):
-    """The half-edges a -> b of faces ``t`` (m, 3) whose reverse b -> a is in no face: (tails,
-    heads) (b,) int64 in face order, every use of such a half-edge listed."""
+    """The half-edges a -> b of the proper faces of ``t`` (m, 3) whose reverse b -> a is in no
+    face: (tails, heads) (b,) int64 in face order, every use of such a half-edge listed."""
     m = t.shape[0]
     flag = np.zeros(3 * m, np.bool_)
     count = 0
     for f in range(m):
+        if not _proper(t, f):
+            continue
         for s in range(3):
             a = t[f, s]
             b = t[f, (s + 1) % 3]
@@ -115,11 +147,7 @@ def _border_halfedges(triangles: np.ndarray, n_vertices: int):
     One pass over the half-edges against the CSR (a few heads per vertex), not a sort of all
     3m edge keys (the 4 M fusion: 1.7 of the hole closing's 2.7 s was that sort).
     """
-    t = triangles.astype(np.int64)
-    proper = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 2] != t[:, 0])
-    if not proper.all():
-        t = t[proper]
-    t = np.ascontiguousarray(t)
+    t = np.ascontiguousarray(triangles)
     start, heads = _outgoing(t, int(n_vertices))
     tails_b, heads_b = _border_kernel(t, start, heads)
     code = (np.minimum(tails_b, heads_b) * n_vertices + np.maximum(tails_b, heads_b)) * 2 \
@@ -364,13 +392,7 @@ def close_small_holes(positions: np.ndarray, triangles: np.ndarray, max_edges: i
     for k in np.unique(sizes[wanted]):
         ids = wanted[sizes[wanted] == k]
         loop_of_vertex[vertices[offsets[ids, None] + np.arange(k)]] = ids[:, None]
-    corner_loops = loop_of_vertex[triangles]
-    touching = corner_loops.max(axis=1) >= 0
-    mixed = touching & ((corner_loops[:, 0] != corner_loops[:, 1])
-                        | (corner_loops[:, 1] != corner_loops[:, 2]))
-    attached = np.zeros(len(sizes), bool)
-    attached[corner_loops[mixed][corner_loops[mixed] >= 0]] = True
-    fragment = ~attached
+    fragment = ~_attached_loops(triangles, loop_of_vertex, len(sizes))
 
     failed = fragment.copy()
     new_faces, new_loops = [], []
