@@ -52,8 +52,8 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                   remove_overlap: bool = True, average: bool = True,
                   close_holes: int = DROPOUT_HOLE_EDGES, split_creases: bool = True,
                   reselect_planes: bool = True, drop_blends: bool = True, symmetric_cover: bool = True,
-                  one_sided_borders: bool = True, drop_outliers: bool = True, zipper: bool = False,
-                  drop_layers: bool = True, mesh_options: dict | None = None, progress=None):
+                  one_sided_borders: bool | None = None, drop_outliers: bool = True, zipper: bool = False,
+                  drop_layers: bool | None = None, mesh_options: dict | None = None, progress=None):
     """Mesh a multi-station scan set into one surface (see the module docstring).
 
     Parameters
@@ -84,10 +84,16 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         Where a station without an angular grid covered a point and the point's measurement was
         the better one, that station's covering sample is dropped too (the nearest-sample cover
         is looked up from one side; see :func:`addon.core.fuse.overlap._cover_nearest`).
-    one_sided_borders : bool
+    one_sided_borders : bool or None
         At the border between two stations' regions only the lower-numbered station keeps its
         triangles with one corner across it (with False both do, which leaves a strip of two
-        layers about a triangle wide), except where no kept triangle lies over such a dropped
+        layers about a triangle wide). None (the default): True where a station without an
+        angular grid takes part (its nearest-sample cover is decided from one side), False
+        between panoramas only: their range-image look-ups leave 0.29 % double layers on the
+        300 k demo, under the goal (0.16 % one-sided), and one-sided borders moved the 20 k
+        demo simplified to 1 % from 2.78x to 3.03x its unsimplified RMS (seed 2007; the bound
+        of tests/core/test_simplify_quality.py is 3x; seeds 0-3 move either way). One-sided
+        borders keep a dropped triangle, though, where no kept triangle lies over such a dropped
         one (within its longest edge along its normal, :func:`.zipper.uncovered_triangles`):
         ownership is decided from each station's side, so the regions' borders need not meet,
         and dropping those opened slits wider than the zipper's reach (the bunny, zipped, with
@@ -119,14 +125,17 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
         vault) that join the vault's two station pieces along y = 15 m raise it by a third.
         The patchwork's rims there hold vertices that keep the vault's curve at 1 %; joined,
         the simplifier spends them elsewhere.
-    drop_layers : bool
+    drop_layers : bool or None
         Then drop the kept triangles that lie over another, better station's surface over at
         least half their area (:func:`addon.core.fuse.layers.covered_layers`: another station's
         triangle facing the same way within one longest edge along the normal, with the higher
         mean confidence at its corners). The overlap test decides point by point and only within
         three combined noise sigmas, so two stations registered a little apart (the bunny's
         scans: their layers 0.1-0.7 mm apart, fitted noise 0.1 mm) both keep their triangles
-        there, and each station's border triangles reach past the other's. With one-sided
+        there, and each station's border triangles reach past the other's. None (the
+        default): as ``one_sided_borders``; between panoramas the range-image look-ups find the
+        overlaps (4 M demo: the pass dropped 180 of 6.2 M triangles, double layers 0.42 % both,
+        and took 46 of a 72 s fusion, load 1.6). With one-sided
         borders (``--zipper-table`` on 0ac8c29): the bunny's double layers 1.52 -> 0.65 %, RMS
         to bun_zipper 0.1123 -> 0.1066 mm, p95 0.184 -> 0.175 mm, covered 99.99 % both, RMS
         simplified to 1 % 0.219 -> 0.215 mm; the 300 k demo 0.16 -> 0.10 %, RMS 3.553 -> 3.558
@@ -249,6 +258,11 @@ def fuse_scan_set(scan_set: ScanSet, *, denoise: bool = True, window: int = 2,
                 w = np.where(fit.fitted, smooth_on_lists(w, fit.fitted, *lists[k]), 0.0)
         weights.append(np.where(fit.fitted, w, w_unfitted))
     n_stations = len(scans)
+    # the border and layer options by default where a station without an angular grid takes
+    # part: its nearest-sample cover is looked up from one side (see one_sided_borders)
+    nearest_cover = any(grids[k] is None for k in range(n_stations) if weights[k] is not None)
+    one_sided_borders = nearest_cover if one_sided_borders is None else bool(one_sided_borders)
+    drop_layers = nearest_cover if drop_layers is None else bool(drop_layers)
     # per point: the sample of another station whose fitted plane covers it (-1: none)
     cover_source = np.full(len(positions), -1, np.int64)
     cover_weight = np.zeros(len(positions))
