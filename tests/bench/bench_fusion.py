@@ -361,7 +361,8 @@ def scale_child(n_points: int, fuse: bool) -> dict:
     """Run in a fresh process: mesh the n-point demo scan once, report seconds and peak GB."""
     import pickle
 
-    cache = ROOT / "out" / "cache" / f"bench_fusion_sim_{n_points}.pkl"
+    # keyed on the demo's version: a changed theatre or scanner model must not reuse old scans
+    cache = ROOT / "out" / "cache" / f"bench_fusion_sim_v{demo.DEMO_VERSION}_{n_points}.pkl"
     with open(cache, "rb") as f:
         scan_set = pickle.load(f).scan_set      # the cache holds the whole simulation
     # a fresh process loads the numba caches on first call: do that on a small scan first,
@@ -380,7 +381,8 @@ def scale_child(n_points: int, fuse: bool) -> dict:
 def simulate_cached(n_points: int):
     import pickle
 
-    cache = ROOT / "out" / "cache" / f"bench_fusion_sim_{n_points}.pkl"
+    # keyed on the demo's version: a changed theatre or scanner model must not reuse old scans
+    cache = ROOT / "out" / "cache" / f"bench_fusion_sim_v{demo.DEMO_VERSION}_{n_points}.pkl"
     if cache.is_file():
         with open(cache, "rb") as f:
             return pickle.load(f)
