@@ -614,6 +614,59 @@ def test_crease_side_planes_give_points_beside_a_corner_the_plane_of_their_side(
     assert good.sum() > 5000 and (source[good] != np.flatnonzero(good)).mean() < 0.002
 
 
+def _hand_fit(points, normals, sigma, noise):
+    """A StationFit with the given planes through the given points (float64 / float32 as fitted)."""
+    normals = np.asarray(normals, np.float64)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    k = len(points)
+    return dn.StationFit(np.asarray(points, np.float64), normals.astype(np.float32),
+                         np.einsum("ij,ij->i", normals, points), np.asarray(sigma, np.float32),
+                         np.ones(k, bool), np.full(k, noise, np.float32), np.zeros(k, bool))
+
+
+def test_crease_side_planes_take_a_side_plane_at_the_noise_over_a_tilted_one_below_it():
+    # a plane fitted across a crease where one side is seen grazing can scatter below the noise
+    # (the window's points crowd along the crease line): the side's plane a few pixels along
+    # the row, scattering at the noise, replaces it; one scattering twice the noise does not
+    from addon.core.fuse import crease_side_planes
+
+    cols = 12
+    image = np.arange(cols, dtype=np.int32)[None, :]
+    points = np.c_[np.linspace(0.0, 1.1, cols), np.zeros(cols), np.zeros(cols)]   # on z = 0
+    normals = np.tile([0.0, 0.0, 1.0], (cols, 1))
+    normals[0] = [0.0, math.sin(math.radians(25)), math.cos(math.radians(25))]   # tilted, through it
+    sigma = np.full(cols, 0.010)
+    sigma[0] = 0.005
+    got, source = crease_side_planes(points, _hand_fit(points, normals, sigma, 0.010), image)
+    assert source[0] in (3, 4, 5)
+    np.testing.assert_allclose(got[0], [0.0, 0.0, 1.0], atol=1e-6)
+    sigma[1:] = 0.020
+    _, source = crease_side_planes(points, _hand_fit(points, normals, sigma, 0.010), image)
+    assert source[0] == 0
+
+
+@pytest.mark.parametrize("own", [(1.0, 0.0, 2.0), (1.0, 1.0, 2.0)])
+def test_blend_planes_catch_a_scattered_plane_beside_an_unconfirmed_grazing_side(own):
+    # a 7 x 7 window on a floor z = 0 whose one pixel is on a wall x = const (the grazing side:
+    # a single plane, unconfirmed). The centre's plane tilts between them, (1, 0, 2), or off
+    # their arc, (1, 1, 2) (free to turn about the crease), and scatters 2.5 times the noise:
+    # a blend, its side the floor. At the noise it is not one (the sides must be confirmed).
+    from addon.core.fuse import blend_planes
+
+    yy, xx = np.mgrid[0:7, 0:7]
+    image = (yy * 7 + xx).astype(np.int32)
+    points = np.c_[0.1 * xx.ravel(), 0.1 * yy.ravel(), np.zeros(49)]
+    normals = np.tile([0.0, 0.0, 1.0], (49, 1))
+    normals[0] = [1.0, 0.0, 0.0]                       # the wall, 0.3 m from the centre point
+    normals[24] = own
+    sigma = np.full(49, 0.010)
+    sigma[24] = 0.025
+    side = blend_planes(points, _hand_fit(points, normals, sigma, 0.010), image)
+    assert side[24] >= 0 and side[24] != 0 and np.allclose(normals[side[24]], [0.0, 0.0, 1.0])
+    sigma[24] = 0.010
+    assert blend_planes(points, _hand_fit(points, normals, sigma, 0.010), image)[24] == -1
+
+
 def test_blend_planes_are_the_tilted_planes_beside_edges_not_noisy_walls():
     # a plane fitted across a concave edge settles between the two walls; the 2 cm noise of the
     # room also gives single planes 30 degrees apart on its grazing walls, far from any edge,

@@ -17,7 +17,11 @@ measured point lies on A's or B's plane within ``sigmas`` noise sigmas and off t
 crease is two planes meeting: a smoothly curved surface such as a column lies off its
 neighbours' tangent planes, and its planes between theirs are right; on a noisy stretch seen
 at a grazing angle, planes 30 degrees apart occur in a window too, but both pass through the
-point). The fusion drops such planes before planes are
+point). A plane whose robust scatter exceeds :data:`BLEND_SCATTER` times the noise was fitted
+across two surfaces: it needs neither confirmed sides nor to lie between them (where one side
+is seen grazing it has one or two planes in the window, and a window whose points crowd along
+the crease leaves the plane free to turn about it), only the point on one side and off the
+other. The fusion drops such planes before planes are
 borrowed along the mesh (:func:`addon.core.fuse.borrow_planes`), so the point takes the plane of
 a neighbour on a side it lies on, and the crease is split there
 (:func:`addon.core.fuse.split_crease_edges`) or the chamfer's triangles are found unsupported.
@@ -36,11 +40,20 @@ from ..denoise import _window
 from .options import (BLEND_AGREE_DEG, BLEND_BETWEEN_SLACK_DEG, BLEND_HALF, BLEND_MIN_AGREE, BLEND_MIN_SIDES_DEG,
                       BLEND_MIN_TILT_DEG, BLEND_SIGMAS)
 
+#: A plane whose robust scatter (``StationFit.sigma``) exceeds this many times the station's noise
+#: there does not describe its window as one surface: it is a blend when the window holds two
+#: planes at least BLEND_MIN_SIDES_DEG apart and the point lies on one of them and off the other,
+#: without the sides' confirmation and the between test (see the module docstring). 300 k demo,
+#: with crease_side_planes' RESELECT_NOISE_SCATTER: triangles over 50 mm 29 -> 23 at 1.6 and at
+#: 2.0; the bunny through bun.conf, double layers 3.53 and 3.28 % (3.43 without either).
+BLEND_SCATTER = 2.0
+
 
 def blend_planes(points, fit, image, *, wrap: bool = False, half: int = BLEND_HALF,
                  min_sides_deg: float = BLEND_MIN_SIDES_DEG, min_tilt_deg: float = BLEND_MIN_TILT_DEG,
                  between_slack_deg: float = BLEND_BETWEEN_SLACK_DEG, sigmas: float = BLEND_SIGMAS,
-                 agree_deg: float = BLEND_AGREE_DEG, min_agree: int = BLEND_MIN_AGREE):
+                 agree_deg: float = BLEND_AGREE_DEG, min_agree: int = BLEND_MIN_AGREE,
+                 scatter: float = BLEND_SCATTER):
     """The fitted points of one station whose plane is a blend (see the module), and their side.
 
     Parameters
@@ -66,7 +79,8 @@ def blend_planes(points, fit, image, *, wrap: bool = False, half: int = BLEND_HA
         return out
     _blend_kernel(np.ascontiguousarray(image, np.int32), np.ascontiguousarray(points, np.float64),
                   np.ascontiguousarray(fit.normals, np.float64), np.ascontiguousarray(fit.offsets, np.float64),
-                  np.ascontiguousarray(fit.noise, np.float64), np.ascontiguousarray(fit.fitted, np.bool_),
+                  np.ascontiguousarray(fit.noise, np.float64), np.ascontiguousarray(fit.sigma, np.float64),
+                  float(scatter), np.ascontiguousarray(fit.fitted, np.bool_),
                   int(half), bool(wrap), math.cos(math.radians(min_sides_deg)), math.radians(min_tilt_deg),
                   math.radians(between_slack_deg), float(sigmas), math.cos(math.radians(agree_deg)),
                   int(min_agree), out)
@@ -79,7 +93,7 @@ def _angle(ax, ay, az, bx, by, bz):
 
 
 @njit(cache=True, parallel=True)
-def _blend_kernel(image, points, normals, offsets, noise, fitted, half, wrap, cos_sides, min_tilt,
+def _blend_kernel(image, points, normals, offsets, noise, sigma, scatter, fitted, half, wrap, cos_sides, min_tilt,
                   slack, sigmas, cos_agree, min_agree, out):
     """out[i]: the side (A or B) whose plane blend i lies on, else left (see :func:`blend_planes`)."""
     rows, cols = image.shape
@@ -128,7 +142,12 @@ def _blend_kernel(image, points, normals, offsets, noise, fitted, half, wrap, co
             to_a = _angle(nx, ny, nz, ax, ay, az)
             to_b = _angle(nx, ny, nz, bx, by, bz)
             sides = _angle(ax, ay, az, bx, by, bz)
-            if to_a + to_b > sides + slack or min(to_a, to_b) < min_tilt:
+            # a plane that scatters beyond the noise was fitted across two surfaces: its tilt
+            # need not lie between the sides' (a window whose points crowd along the crease
+            # leaves the plane free to turn about it), and a grazing side is too sparse to be
+            # confirmed by other planes
+            scattered = scatter > 0.0 and sigma[i] > scatter * noise[i]
+            if (to_a + to_b > sides + slack and not scattered) or min(to_a, to_b) < min_tilt:
                 continue
             # A and B must be sides, not single noisy fits: other planes of the window agree
             # with each (a grazing wall's most tilted plane is an outlier)
@@ -143,7 +162,7 @@ def _blend_kernel(image, points, normals, offsets, noise, fitted, half, wrap, co
                     agree_a += 1
                 if mx * bx + my * by + mz * bz >= cos_agree:
                     agree_b += 1
-            if agree_a < min_agree or agree_b < min_agree:
+            if (agree_a < min_agree or agree_b < min_agree) and not scattered:
                 continue
             px, py, pz = points[i, 0], points[i, 1], points[i, 2]
             da = abs(ax * px + ay * py + az * pz - offsets[ja])

@@ -12,6 +12,10 @@ from .. import denoise as dn
 from .options import (BORROW_PASSES, COVER_SIGMAS, CREASE_MAX_REACH, CREASE_MIN_DEG, CREASE_MIN_PIECE,
                       JUMP_SIGMAS, RESELECT_AGREE_DEG, RESELECT_MIN_DEG, RESELECT_REACH, RESELECT_SIGMAS)
 
+#: :func:`crease_side_planes`: a candidate plane whose scatter is at most this many times the
+#: station's noise may replace a tilted own plane that scatters less (see there).
+RESELECT_NOISE_SCATTER = 1.5
+
 
 def crease_side_planes(points, fit: dn.StationFit, image, *, wrap: bool = False,
                        reach=RESELECT_REACH, sigmas: float = RESELECT_SIGMAS,
@@ -27,7 +31,8 @@ def crease_side_planes(points, fit: dn.StationFit, image, *, wrap: bool = False,
     fitted planes ``reach`` pixels away in the four image directions and takes, of those it lies
     within ``sigmas`` of its noise and that are tilted from its own by more than
     ``min_angle_deg``, the one with the smallest fit scatter, when that scatter is below its
-    own (a flat wall's neighbours agree with it and change nothing). A candidate counts only
+    own or at most :data:`RESELECT_NOISE_SCATTER` times the noise (a flat wall's neighbours
+    agree with it and change nothing). A candidate counts only
     when the point two pixels further out has a plane within ``agree_deg`` of it: a plane
     fitted across the crease has no such neighbour (without this check a point beside the
     band took a tilted plane from inside it), and a point keeps its plane when one of those
@@ -68,7 +73,12 @@ def crease_side_planes(points, fit: dn.StationFit, image, *, wrap: bool = False,
     offsets = fit.offsets
     me = np.flatnonzero(fitted)
     best = source.copy()
-    best_sigma = sigma.copy()
+    # a candidate must scatter less than the own plane, or at most RESELECT_NOISE_SCATTER times
+    # the noise: a plane fitted across the crease where one side is seen grazing can scatter
+    # below the noise (the window's points crowd along the crease line), and the side's planes
+    # a few pixels away, at the noise, were refused (300 k demo: triangles over 50 mm 34 -> 29,
+    # RMS 3.674 -> 3.649 mm, p95 7.63 -> 7.58 mm, complete 34.48 -> 34.50 %)
+    best_sigma = np.maximum(sigma, RESELECT_NOISE_SCATTER * noise)
     cos_min = math.cos(math.radians(min_angle_deg))
     cos_agree = math.cos(math.radians(agree_deg))
     side = np.zeros(k, bool)
