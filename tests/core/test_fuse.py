@@ -667,6 +667,42 @@ def test_blend_planes_catch_a_scattered_plane_beside_an_unconfirmed_grazing_side
     assert blend_planes(points, _hand_fit(points, normals, sigma, 0.010), image)[24] == -1
 
 
+def test_lone_returns_are_single_points_off_the_surface_all_their_neighbours_measured():
+    # a flat grid whose points have the floor's plane, but one point (no plane: the fit refused
+    # it) lies 3.6 noise sigmas above: a lone return, its triangles go as a depth jump. At 2
+    # sigmas it is kept, as it is with a planeless neighbour (a small object of its own) or on
+    # a crease (it lies on one side's planes)
+    from addon.core.fuse.jumps import drop_depth_jumps, lone_returns
+
+    points, tris = _plane_grid(9, 0.0)
+    centre = 4 * 9 + 4
+    normals = np.tile([0.0, 0.0, 1.0], (len(points), 1))
+    noise = 0.01
+
+    def fit_with(lift, planeless=(centre,), wall=()):
+        p = points.copy()
+        p[centre, 2] = lift
+        n = normals.copy()
+        n[list(wall)] = [1.0, 0.0, 0.0]
+        fit = _hand_fit(p, n, np.full(len(p), noise), noise)
+        fit.fitted[list(planeless)] = False
+        return p, fit
+
+    p, fit = fit_with(0.036)
+    lone = lone_returns(p, tris, fit)
+    assert np.flatnonzero(lone).tolist() == [centre]
+    keep = drop_depth_jumps(p, tris, fit, np.array([0.5, 0.5, 10.0]))
+    assert np.array_equal(~keep, (tris == centre).any(axis=1))
+    p, fit = fit_with(0.02)
+    assert not lone_returns(p, tris, fit).any()
+    p, fit = fit_with(0.036, planeless=(centre, centre + 1))
+    assert not lone_returns(p, tris, fit).any()
+    # its right-hand neighbour is on a wall x = const through the point: the point lies on it
+    p, fit = fit_with(0.036, wall=(centre + 1,))
+    fit.offsets[centre + 1] = p[centre, 0]
+    assert not lone_returns(p, tris, fit).any()
+
+
 def test_blend_planes_are_the_tilted_planes_beside_edges_not_noisy_walls():
     # a plane fitted across a concave edge settles between the two walls; the 2 cm noise of the
     # room also gives single planes 30 degrees apart on its grazing walls, far from any edge,
