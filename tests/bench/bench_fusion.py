@@ -58,28 +58,19 @@ separate holds): before RMS 3.095, p95 6.461, max 70.4 mm (bound 82.4), 29 over 
 134 over 40 mm, 178.2 s (a more loaded moment), peak 3.30 GB; the worst at (-9.88, 25.91, 3.65),
 the triple corner of side wall, rear wall and balcony 1's underside.
 
-``--worst N`` (the diagnosis of the max: the fused mesh's N worst triangles, dense probes; shared
-machine, load 5-6). 300 k, on ae05ce2: RMS 3.67, p95 7.62, max **79.5 mm** (bound 98.8), **34**
-triangles over 50 mm, **212** over 40 mm, double layers 0.30 %, complete 34.5 %; step by step
-from 60b2eeb (81.1 mm, 60 / 256): crease points that project near an edge's end (ec818d9)
-81.1 mm, 41 / 219, RMS 3.66, p95 7.57, 0.29 %; planes lent by the covering station (ae05ce2)
-79.5 mm, 34 / 212. With ``--options '{"one_sided_borders": true, "zipper": true}'``: RMS 3.65,
-p95 7.61, max 79.5 mm, 31 / 201, double layers 0.21 %, complete 34.9 %. 4 M on ae05ce2 (flock,
-one hold, fused 108.6 s, peak 2.87 GB): RMS 3.095, p95 6.464, max 70.4 mm (bound 82.4), 32 over
-50 mm, 136 over 40 mm, double layers 0.53 % (0.52 % with the near-end crease points alone).
-**24 of the 32, and the 70.4 mm max, are not reconstruction errors but a gap in the ground
-truth:** the horseshoe tiers' underside and top strips run radially from the front curve to the
-wall rectangle, and the quad between the last wall point on the side wall and the first on the
-rear wall cuts the plan corner, so at both rear corners of each tier a triangle of the slab is
-missing (balcony 1: from (-10, 25.42) to (-9.83, 26.0), inradius 71 mm; a point 5 cm from both
-walls at z 3.65 is 50 mm from the truth). The mesh spans it in the soffit's plane, as a real
-soffit would be. Elsewhere at 4 M: max 53.9 mm (a corner 54 mm off the proscenium wall at
-(-7.59, 0.02, 5.54) with no plane), 8 triangles over 50 mm. What is left at 300 k (34 over
-50 mm): blend planes that blend_planes does not catch (29 of them have a corner whose plane,
-own or borrowed, is more than 20 degrees off the truth: tilted between the two sides of a
-crease whose one side is seen grazing, so the crease test sees two planes under 30 degrees
-apart and the support test finds the chamfer on the tilted plane), at the proscenium wall under
-the vault, the rear wall under balcony 2 and the side walls under balcony 2.
+``--worst N`` (the diagnosis of the max: the fused mesh's N worst triangles, dense probes).
+Now (9ec1a06, flock, load 1.4-2.6): 4 M RMS 2.82, p95 5.86, max **46.4 mm** (bound 53.2), **0**
+triangles over 50 mm, 49 over 40 mm, double layers 0.50 %, complete 39.3 % (goal met); 300 k
+RMS 3.55, p95 7.50, max **79.5 mm** (bound 98.8), **20** over 50 mm, 172 over 40 mm, 0.30 %,
+complete 34.5 % (not met). How (each pair from one run): the theatre's balcony slabs once
+stopped short of the rear corners (2a37fbd, demo v2: the 4 M max 70.4 -> 53.9 mm, 32 -> 8 over
+50 mm); planes fitted across a crease re-selected and dropped by their scatter (a4a0ec1) and
+lone range outliers left out as one-beam jumps (9ec1a06): on bfb5e43, 300 k 28 -> 18 over 50
+mm, 197 -> 169 over 40, RMS 3.557 -> 3.531, p95 7.51 -> 7.46, complete 34.34 -> 34.35 %; 4 M
+(before 0ac8c29) 53.9 -> 46.4 mm, 8 -> 0 over 50 mm. Left at 300 k: concave corners with one
+side seen grazing (edges of 150-600 mm there), e.g. the stage wall under the vault's crown
+(79.5 mm: that side has no fitted plane within 3 pixels, only the wall's and blends), and
+unfitted corners that borrowed the other side's plane.
 
 Earlier (loaded shared machine, load 7-9, each figure from one run; after the range outliers
 left the mesh, 0f810f5): 300 k fused RMS 3.68 mm (3.73 before), p95 7.61 (7.67), max 60.8 mm
