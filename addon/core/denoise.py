@@ -802,8 +802,7 @@ def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, h
             # the station's noise from the robust fits of a sample of the points: the block
             # fits' own scatter is no measure of it where clutter fills a range (300 k demo:
             # the seats made the median scatter 27 mm from 7 m on, 7 mm robust)
-            sample = np.zeros(len(points), bool)
-            sample[::BLOCK_SAMPLE] = True
+            sample = _noise_sample(points)
             _denoise_image(image, points, beams, origin, int(half), int(iterations), bool(wrap), sample, *fit)
             ranges = beams[:, 3]
             known = sample & fit[4]
@@ -817,6 +816,22 @@ def denoise_grid(points: np.ndarray, origin: np.ndarray, image: np.ndarray, *, h
         _denoise_image(image, points, beams, origin, int(half), int(iterations), bool(wrap), todo, *fit)
         return _accept(points, origin, fit, max_shift, np.ascontiguousarray(beams[:, 3]))
     return _accept(points, origin, fit, max_shift)
+
+
+def _noise_sample(points: np.ndarray) -> np.ndarray:
+    """(k,) bool: one point in about :data:`BLOCK_SAMPLE`, chosen by a hash of its coordinates'
+    bits, not its index, so the same points are chosen in any part of the station: a tile of a
+    tiled job (a cropped range image) then fits them as the whole station does. By index, a
+    tile's sample differed from the station's, the sampled points (always fitted robustly) and
+    the noise model with it, and a tiled mesh shared only 95 % of its triangles with the
+    in-memory one (tests/core/test_tiles.py)."""
+    bits = np.ascontiguousarray(points, dtype=np.float64).view(np.uint64)
+    h = bits[:, 0] * np.uint64(0x9E3779B97F4A7C15) ^ bits[:, 1] * np.uint64(0xC2B2AE3D27D4EB4F) \
+        ^ bits[:, 2] * np.uint64(0x165667B19E3779F9)
+    h ^= h >> np.uint64(29)
+    h *= np.uint64(0xBF58476D1CE4E5B9)
+    h ^= h >> np.uint64(32)
+    return (h % np.uint64(BLOCK_SAMPLE)) == 0
 
 
 def _block_accept(points, origin, image, half, wrap, fit, beams, expected, wanted):
