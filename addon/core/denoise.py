@@ -121,6 +121,25 @@ def _median(values, k):
 
 
 @njit(cache=True, inline="always")
+def _solve_symmetric3(s00, s01, s02, s11, s12, s22, t0, t1, t2):
+    """Solve S g = t for a symmetric 3x3 S (its upper triangle) by Cramer's rule, shared by the
+    robust and the block fits. Returns (ok, g0, g1, g2); not ok when S is near singular
+    (|det| at most 1e-10 of its diagonal's product: the window's beams are nearly parallel)."""
+    det = (s00 * (s11 * s22 - s12 * s12) - s01 * (s01 * s22 - s12 * s02)
+           + s02 * (s01 * s12 - s11 * s02))
+    scale = s00 * s11 * s22
+    if not (scale > 0.0) or abs(det) <= 1e-10 * scale:
+        return False, 0.0, 0.0, 0.0
+    g0 = (t0 * (s11 * s22 - s12 * s12) - s01 * (t1 * s22 - s12 * t2)
+          + s02 * (t1 * s12 - s11 * t2)) / det
+    g1 = (s00 * (t1 * s22 - s12 * t2) - t0 * (s01 * s22 - s12 * s02)
+          + s02 * (s01 * t2 - t1 * s02)) / det
+    g2 = (s00 * (s11 * t2 - t1 * s12) - s01 * (s01 * t2 - t1 * s02)
+          + t0 * (s01 * s12 - s11 * s02)) / det
+    return True, g0, g1, g2
+
+
+@njit(cache=True, inline="always")
 def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, out, res):
     """Robust fit of ``1 / r = g . u`` to ``m`` gathered beams; writes the result into ``out``.
 
@@ -193,17 +212,9 @@ def _fit_plane(ox, oy, oz, ux, uy, uz, ri, gx, gy, gz, gr, w0, m, iterations, ou
             t1 += ww * b * y
             t2 += ww * c * y
             wsum += w
-        det = (s00 * (s11 * s22 - s12 * s12) - s01 * (s01 * s22 - s12 * s02)
-               + s02 * (s01 * s12 - s11 * s02))
-        scale = s00 * s11 * s22
-        if not (scale > 0.0) or abs(det) <= 1e-10 * scale:
+        ok, g0, g1, g2 = _solve_symmetric3(s00, s01, s02, s11, s12, s22, t0, t1, t2)
+        if not ok:
             return
-        g0 = (t0 * (s11 * s22 - s12 * s12) - s01 * (t1 * s22 - s12 * t2)
-              + s02 * (t1 * s12 - s11 * t2)) / det
-        g1 = (s00 * (t1 * s22 - s12 * t2) - t0 * (s01 * s22 - s12 * s02)
-              + s02 * (s01 * t2 - t1 * s02)) / det
-        g2 = (s00 * (s11 * t2 - t1 * s12) - s01 * (s01 * t2 - t1 * s02)
-              + t0 * (s01 * s12 - s11 * s02)) / det
         # range residuals and their robust scale (median absolute deviation)
         k = 0
         for j in range(m):
@@ -509,17 +520,9 @@ def _block_fits(image, points, origin, half, wrap, tile, out_g, out_rn, out_sig,
                 n = int(round(acc[12]))
                 if n < 6:
                     continue
-                det = (s00 * (s11 * s22 - s12 * s12) - s01 * (s01 * s22 - s12 * s02)
-                       + s02 * (s01 * s12 - s11 * s02))
-                scale = s00 * s11 * s22
-                if not (scale > 0.0) or abs(det) <= 1e-10 * scale:
+                ok, g0, g1, g2 = _solve_symmetric3(s00, s01, s02, s11, s12, s22, t0, t1, t2)
+                if not ok:
                     continue
-                g0 = (t0 * (s11 * s22 - s12 * s12) - s01 * (t1 * s22 - s12 * t2)
-                      + s02 * (t1 * s12 - s11 * t2)) / det
-                g1 = (s00 * (t1 * s22 - s12 * t2) - t0 * (s01 * s22 - s12 * s02)
-                      + s02 * (s01 * t2 - t1 * s02)) / det
-                g2 = (s00 * (s11 * t2 - t1 * s12) - s01 * (s01 * t2 - t1 * s02)
-                      + t0 * (s01 * s12 - s11 * s02)) / det
                 # residual sum of squares from the sums: yy - 2 g . t + g^T S g
                 gsg = (g0 * g0 * s00 + g1 * g1 * s11 + g2 * g2 * s22
                        + 2.0 * (g0 * g1 * s01 + g0 * g2 * s02 + g1 * g2 * s12))
